@@ -1,0 +1,1 @@
+"""File formats, one module each with a ``read``/``write`` pair (installed as ``jarfix.adapters``)."""

@@ -1,0 +1,1 @@
+"""Benchmark protocol: corruption of real annotations, motion capture, metrics."""

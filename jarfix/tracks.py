@@ -1,0 +1,113 @@
+"""The track data model: one person over the frames of one video.
+
+Every adapter reads a file into an :class:`AnnotationSet` (the parsed document plus its tracks)
+and writes one back; everything between reading and writing works on :class:`Track` arrays.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Hashable
+
+import numpy as np
+
+COCO17 = (
+    "nose", "left_eye", "right_eye", "left_ear", "right_ear",
+    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+    "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
+)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Keypoint names and skeleton edges (0-based index pairs) of one category."""
+
+    names: tuple[str, ...]
+    skeleton: tuple[tuple[int, int], ...] = ()
+
+    @property
+    def num_keypoints(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int | None:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            return None
+
+    def mirror(self) -> np.ndarray:
+        """For each keypoint, the index of its left/right counterpart (itself if it has none)."""
+        out = np.arange(len(self.names))
+        for i, name in enumerate(self.names):
+            for a, b in (("left", "right"), ("right", "left")):
+                if name.startswith(a):
+                    j = self.index(b + name[len(a):])
+                    if j is not None:
+                        out[i] = j
+        return out
+
+    @classmethod
+    def from_category(cls, category: dict) -> "Layout":
+        names = tuple(str(n) for n in category["keypoints"])
+        edges = []
+        for edge in category.get("skeleton") or []:
+            a, b = int(edge[0]) - 1, int(edge[1]) - 1  # COCO skeletons are 1-based
+            if 0 <= a < len(names) and 0 <= b < len(names) and a != b:
+                edges.append((a, b))
+        return cls(names, tuple(edges))
+
+
+@dataclass
+class Track:
+    """One person in one video.
+
+    ``keypoints`` is frames x K x 3 (x, y, visibility) in the order of ``frames`` (the frame index of
+    each row within the video, increasing, with gaps where the person was not annotated).
+    ``annotations`` holds, for each row, the index of the source annotation in the document.
+    Keypoints with visibility 0 were never annotated: they are masked and never invented.
+    """
+
+    video: Hashable
+    track_id: Hashable
+    frames: np.ndarray
+    keypoints: np.ndarray
+    annotations: np.ndarray
+    layout: Layout
+    linked: bool = False  # track identity was inferred by jarfix, not read from the file
+
+    @property
+    def mask(self) -> np.ndarray:
+        """frames x K, True where the keypoint was annotated."""
+        return self.keypoints[..., 2] > 0
+
+    @property
+    def xy(self) -> np.ndarray:
+        return self.keypoints[..., :2]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def person_size(self) -> np.ndarray:
+        """Per frame, max(width, height) of the box around the annotated keypoints (NaN if none)."""
+        xy = np.where(self.mask[..., None], self.xy, np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames give NaN
+            extent = np.nanmax(xy, axis=1) - np.nanmin(xy, axis=1)
+            return np.nanmax(extent, axis=1)
+
+
+@dataclass
+class AnnotationSet:
+    """A parsed annotation file: the original document (kept for lossless write-back) and its tracks."""
+
+    source: str
+    format: str
+    document: Any
+    layout: Layout
+    tracks: list[Track]
+    style: dict = field(default_factory=dict)  # how the file was formatted, for writing back alike
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def num_poses(self) -> int:
+        return sum(len(t) for t in self.tracks)
