@@ -1,0 +1,301 @@
+"""What PoseTrack and COCO-video documents share: images, annotations, categories with keypoints.
+
+Reading validates the document, groups annotations into per-person tracks and keeps the document
+itself for write-back. Writing puts back only the keypoint coordinates that changed; every other
+value, key order and list order stay as they were.
+"""
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Any, Hashable, Sequence
+
+import numpy as np
+
+from jarfix.errors import InputError
+from jarfix.jsonio import dump_json, load_json
+from jarfix.linking import link_poses
+from jarfix.tracks import AnnotationSet, Layout, Track
+
+COORD_DECIMALS = 3  # changed coordinates are written with this many decimals
+
+
+@dataclass(frozen=True)
+class Conventions:
+    """Where a format keeps the video, the frame and the track of each annotation."""
+
+    video_keys: tuple[str, ...]
+    frame_keys: tuple[str, ...]
+    track_keys: tuple[str, ...]
+    require_video: bool = False
+
+
+def _is_number(v: Any) -> bool:
+    return type(v) in (int, float)
+
+
+def require_list(doc: dict, key: str, source: str) -> list:
+    if key not in doc:
+        raise InputError(f"missing '{key}'", source)
+    value = doc[key]
+    if not isinstance(value, list):
+        raise InputError(f"'{key}' must be a list, got {type(value).__name__}", source, key)
+    return value
+
+
+def _first_key(d: dict, keys: Sequence[str]) -> Any:
+    for k in keys:
+        if k in d:
+            return d[k]
+    return None
+
+
+def read_layouts(categories: list, source: str) -> dict[Hashable, Layout]:
+    layouts = {}
+    for i, cat in enumerate(categories):
+        if not isinstance(cat, dict):
+            raise InputError("must be an object", source, f"categories[{i}]")
+        if "keypoints" not in cat:
+            continue
+        names = cat["keypoints"]
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+            raise InputError("must be a non-empty list of keypoint names", source, f"categories[{i}].keypoints")
+        skeleton = cat.get("skeleton") or []
+        if not isinstance(skeleton, list) or not all(
+            isinstance(e, list) and len(e) == 2 and all(type(v) is int for v in e) for e in skeleton
+        ):
+            raise InputError("must be a list of [a, b] keypoint numbers", source, f"categories[{i}].skeleton")
+        if cat.get("id") in layouts:
+            raise InputError(f"duplicate id {cat.get('id')!r}", source, f"categories[{i}].id")
+        layouts[cat.get("id")] = Layout.from_category(cat)
+    if not layouts:
+        raise InputError("no category declares 'keypoints'", source, "categories")
+    return layouts
+
+
+def index_images(images: list, source: str) -> dict[Hashable, int]:
+    by_id: dict[Hashable, int] = {}
+    for i, img in enumerate(images):
+        if not isinstance(img, dict):
+            raise InputError("must be an object", source, f"images[{i}]")
+        if "id" not in img:
+            raise InputError("missing 'id'", source, f"images[{i}]")
+        iid = img["id"]
+        if not isinstance(iid, (int, str)) or isinstance(iid, bool):
+            raise InputError(f"id must be a number or a string, got {iid!r}", source, f"images[{i}].id")
+        if iid in by_id:
+            raise InputError(f"duplicate id {iid!r} (also images[{by_id[iid]}])", source, f"images[{i}].id")
+        by_id[iid] = i
+    return by_id
+
+
+def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list, np.ndarray]:
+    """The video of each image and its frame index within that video (gaps kept)."""
+    videos: list = []
+    for i, img in enumerate(images):
+        video = _first_key(img, conv.video_keys)
+        if video is None:
+            if conv.require_video:
+                raise InputError(f"missing '{conv.video_keys[0]}'", source, f"images[{i}]")
+            video = os.path.dirname(str(img.get("file_name", "")))
+        videos.append(video)
+    frames = np.zeros(len(images), dtype=np.int64)
+    members: dict[Hashable, list[int]] = defaultdict(list)
+    for i, v in enumerate(videos):
+        members[v].append(i)
+    for idx in members.values():
+        raw = [_first_key(images[i], conv.frame_keys) for i in idx]
+        if all(type(r) is int for r in raw):
+            frames[idx] = np.asarray(raw, dtype=np.int64) - min(raw)
+        else:  # no usable frame numbers: the order of the file names is the order of the frames
+            order = sorted(idx, key=lambda i: (str(images[i].get("file_name", "")), i))
+            frames[order] = np.arange(len(order))
+    return videos, frames
+
+
+def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, prefix: str) -> np.ndarray:
+    """(len(rows), num, 3) float array; validated: right length, numbers only, finite."""
+    lists = [annotations[i]["keypoints"] for i in rows]
+    try:
+        arr = np.array(lists)
+        ok = arr.ndim == 2 and arr.shape[1] == 3 * num and arr.dtype.kind in "if"
+    except (ValueError, TypeError):
+        ok = False
+    if not ok:
+        for i, kp in zip(rows, lists):
+            path = f"{prefix}[{i}].keypoints"
+            if not isinstance(kp, list):
+                raise InputError(f"must be a list, got {type(kp).__name__}", source, path)
+            if len(kp) != 3 * num:
+                raise InputError(f"expected {3 * num} numbers ({num} keypoints x 3), got {len(kp)}", source, path)
+            bad = next((j for j, v in enumerate(kp) if not _is_number(v)), None)
+            if bad is not None:
+                raise InputError(f"value {bad} is {kp[bad]!r}, not a number", source, path)
+        raise InputError("keypoints are not numbers", source, prefix)
+    return arr.astype(np.float64, copy=False).reshape(len(rows), num, 3)
+
+
+def read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventions,
+                  images: str | os.PathLike | None = None) -> AnnotationSet:
+    """An annotation document (an object), or a results list whose frames come from ``images``."""
+    if isinstance(doc, list):
+        return _read_results(source, fmt, doc, style, conv, images)
+    if not isinstance(doc, dict):
+        raise InputError(f"top level must be an object with 'images' and 'annotations', got {type(doc).__name__}",
+                         source)
+    image_list = require_list(doc, "images", source)
+    annotations = require_list(doc, "annotations", source)
+    categories = require_list(doc, "categories", source)
+    return build_set(source, fmt, doc, style, image_list, annotations, categories, conv)
+
+
+def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conventions,
+                  images: str | os.PathLike | None) -> AnnotationSet:
+    if not any(isinstance(r, dict) and "keypoints" in r for r in results):
+        # Box detections or an empty list: nothing to refine, so it is written back as it was.
+        return AnnotationSet(source, fmt, results, Layout(()), [], style,
+                             ["no keypoints in this results list: passed through unchanged"])
+    if images is None:
+        raise InputError("a results list needs --images GT.json to know its frames and keypoint layout", source)
+    gt, _ = load_json(images)
+    if not isinstance(gt, dict):
+        raise InputError("top level must be an object with 'images' and 'categories'", str(images))
+    image_list = require_list(gt, "images", str(images))
+    categories = require_list(gt, "categories", str(images))
+    return build_set(source, fmt, results, style, image_list, results, categories, conv, prefix="",
+                     ids_required=False)
+
+
+def build_set(
+    source: str,
+    fmt: str,
+    document: Any,
+    style: dict,
+    images: list,
+    annotations: list,
+    categories: list,
+    conv: Conventions,
+    prefix: str = "annotations",
+    ids_required: bool = True,
+) -> AnnotationSet:
+    layouts = read_layouts(categories, source)
+    image_index = index_images(images, source)
+    videos, frames = frame_positions(images, conv, source)
+    default_cat = next(iter(layouts)) if len(layouts) == 1 else None
+
+    rows_by_cat: dict[Hashable, list[int]] = defaultdict(list)
+    ann_ids: dict[Hashable, int] = {}
+    for i, ann in enumerate(annotations):
+        path = f"{prefix}[{i}]"
+        if not isinstance(ann, dict):
+            raise InputError("must be an object", source, path)
+        if ids_required or "id" in ann:
+            if "id" not in ann:
+                raise InputError("missing 'id'", source, path)
+            aid = ann["id"]
+            if aid in ann_ids:
+                raise InputError(f"duplicate id {aid!r} (also {prefix}[{ann_ids[aid]}])", source, f"{path}.id")
+            ann_ids[aid] = i
+        if "image_id" not in ann:
+            raise InputError("missing 'image_id'", source, path)
+        if ann["image_id"] not in image_index:
+            raise InputError(f"image_id {ann['image_id']!r} is not in 'images'", source, f"{path}.image_id")
+        cat = ann.get("category_id", default_cat)
+        if cat not in layouts:
+            if "keypoints" in ann:
+                raise InputError(f"category_id {cat!r} declares no keypoints", source, f"{path}.category_id")
+            continue  # an annotation of another kind (a box, a crowd region): not ours to change
+        if "keypoints" not in ann:
+            raise InputError("missing 'keypoints'", source, path)
+        rows_by_cat[cat].append(i)
+
+    tracks: list[Track] = []
+    notes: list[str] = []
+    for cat, rows in rows_by_cat.items():
+        layout = layouts[cat]
+        kps = parse_keypoints(annotations, rows, layout.num_keypoints, source, prefix)
+        img_rows = np.array([image_index[annotations[i]["image_id"]] for i in rows], dtype=np.int64)
+        video = [videos[j] for j in img_rows]
+        frame = frames[img_rows]
+        track_ids = [_first_key(annotations[i], conv.track_keys) for i in rows]
+        have = [t is not None for t in track_ids]
+        linked = not any(have)
+        if linked:
+            track_ids = link_poses(video, frame, kps)
+            notes.append(f"{len(rows)} annotations carry no track id: linked into {len(set(zip(video, track_ids)))} "
+                         "tracks by keypoint similarity (OKS) with Hungarian assignment")
+        elif not all(have):
+            i = rows[have.index(False)]
+            raise InputError(f"missing '{conv.track_keys[0]}' while other annotations have one", source,
+                             f"{prefix}[{i}]")
+        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, layout, linked, source, prefix))
+    return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes)
+
+
+def _group_tracks(rows, video, frame, track_ids, kps, layout, linked, source, prefix) -> list[Track]:
+    groups: dict[tuple, list[int]] = defaultdict(list)
+    for r, key in enumerate(zip(video, track_ids)):
+        groups[key].append(r)
+    out = []
+    for (vid, tid), members in groups.items():
+        members = np.asarray(members)
+        order = members[np.argsort(frame[members], kind="stable")]
+        f = frame[order]
+        dup = np.flatnonzero(np.diff(f) == 0)
+        if dup.size:
+            a, b = rows[order[dup[0]]], rows[order[dup[0] + 1]]
+            raise InputError(f"track {tid!r} has two annotations in one frame (also {prefix}[{a}])", source,
+                             f"{prefix}[{b}]")
+        out.append(Track(vid, tid, f, kps[order], np.asarray([rows[o] for o in order]), layout, linked))
+    return out
+
+
+def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = False) -> int:
+    """Write the tracks' coordinates into the annotations where they differ. Returns keypoints changed."""
+    changed_total = 0
+    for track in tracks:
+        if len(track) == 0:
+            continue
+        old = np.array([annotations[i]["keypoints"] for i in track.annotations], dtype=np.float64)
+        old = old.reshape(len(track), -1, 3)
+        new_xy = np.round(track.keypoints[..., :2], COORD_DECIMALS)
+        annotated = old[..., 2] > 0
+        moved = np.abs(track.keypoints[..., :2] - old[..., :2]) >= 0.5 * 10.0 ** -COORD_DECIMALS
+        changed = annotated & np.any(moved, axis=-1)
+        changed_total += int(changed.sum())
+        for r in np.flatnonzero(changed.any(axis=1)):
+            ann = annotations[track.annotations[r]]
+            kp = ann["keypoints"]
+            for k in np.flatnonzero(changed[r]):
+                kp[3 * k] = float(new_xy[r, k, 0])
+                kp[3 * k + 1] = float(new_xy[r, k, 1])
+            if recompute_bbox:
+                _rescale_box(ann, old[r, annotated[r], :2], new_xy[r, annotated[r]])
+    return changed_total
+
+
+def _rescale_box(ann: dict, old_xy: np.ndarray, new_xy: np.ndarray) -> None:
+    """Move and scale the box as the keypoints' extent moved, keeping the annotator's margin."""
+    box = ann.get("bbox")
+    if not (isinstance(box, list) and len(box) == 4 and all(_is_number(v) for v in box)) or len(old_xy) < 2:
+        return
+    lo0, hi0 = old_xy.min(0), old_xy.max(0)
+    lo1, hi1 = new_xy.min(0), new_xy.max(0)
+    scale = np.where(hi0 - lo0 > 0, (hi1 - lo1) / np.maximum(hi0 - lo0, 1e-9), 1.0)
+    x0 = lo1[0] + (box[0] - lo0[0]) * scale[0]
+    y0 = lo1[1] + (box[1] - lo0[1]) * scale[1]
+    w, h = box[2] * scale[0], box[3] * scale[1]
+    ann["bbox"] = [round(float(v), 2) for v in (x0, y0, w, h)]
+    if _is_number(ann.get("area")):
+        ann["area"] = round(float(ann["area"] * scale[0] * scale[1]), 2)
+
+
+def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bool = False) -> int:
+    """Write ``annset`` back with its tracks' keypoints; returns the number of keypoints changed."""
+    doc = annset.document
+    annotations = doc if isinstance(doc, list) else doc["annotations"]
+    changed = apply_tracks(annotations, annset.tracks, recompute_bbox)
+    dump_json(annset.document, path, annset.style)
+    return changed
+
