@@ -1,0 +1,371 @@
+"""Train the BiGRU-Attention angle refiner on synthetic windows and write weights + model card.
+
+    python scripts/train.py                      # full run (CPU, ~35 min on 2 cores)
+    python scripts/train.py --steps 200 --out /tmp/smoke   # smoke run
+    python scripts/train.py --eval-only          # recompute the figures of the shipped model
+    python scripts/train.py --stats              # synthetic vs real angle statistics (table)
+
+Training windows are generated on the fly per batch (seeded); test/validation sets are fixed seeds.
+Figures are MSE in degrees² over all frames of the windows / tracks, against the clean angles.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.signal import savgol_filter
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from jarfix import model as jm  # noqa: E402
+from jarfix import synth  # noqa: E402
+
+DATA = Path(os.environ.get("JARFIX_DATA", ROOT.parent / "shared" / "data"))
+RAD2 = (180 / np.pi) ** 2
+SG_GRID = [(w, o) for w in (5, 7, 9, 11, 15, 21, 31) for o in (1, 2, 3) if o < w - 1]
+
+
+def mse_deg2(a, b, mask=None):
+    d = (np.asarray(a, float) - np.asarray(b, float)) ** 2 * RAD2
+    return float(d[mask].mean() if mask is not None else d.mean())
+
+
+def savgol(x, window, order):
+    return savgol_filter(x, window, order, axis=-1, mode="interp")
+
+
+def pick_savgol(noisy, clean):
+    """The Savitzky-Golay (window, order) of SG_GRID with the lowest MSE on a validation set."""
+    scores = {(w, o): mse_deg2(savgol(noisy, w, o), clean) for w, o in SG_GRID}
+    return min(scores, key=scores.get), scores
+
+
+def predict_windows(model, x, obs, device="cpu", batch=2048):
+    out = []
+    with torch.inference_mode():
+        for i in range(0, len(x), batch):
+            out.append(model(torch.from_numpy(x[i:i + batch]).to(device),
+                             torch.from_numpy(obs[i:i + batch].astype(np.float32)).to(device)).cpu().numpy())
+    return np.concatenate(out)
+
+
+# --------------------------------------------------------------------------- real angle tracks
+
+
+def _limb_angles(xy, vis, edges):
+    """(T, K, 2), (T, K) -> per edge (parent, child): unwrapped atan2 of child-parent, observed mask."""
+    out = []
+    for a, b in edges:
+        v = xy[:, b] - xy[:, a]
+        ok = vis[:, a] & vis[:, b] & (np.hypot(v[:, 0], v[:, 1]) > 1e-6)
+        ang = np.full(len(xy), np.nan)
+        if ok.sum() >= 2:
+            ang[ok] = np.unwrap(np.arctan2(v[ok, 1], v[ok, 0]))
+        out.append((ang, ok))
+    return out
+
+
+def _angles_module_tracks(path):
+    """Use jarfix.angles (written in parallel) if it offers a suitable function; else None."""
+    try:
+        from jarfix import angles as ja  # noqa: F401
+    except Exception:
+        return None
+    return None  # API not fixed yet: computed directly below
+
+
+def real_angle_tracks(kind="penn", data=DATA, min_len=20):
+    """List of (angles (T,), observed (T,)) absolute limb angle tracks from the shared real data."""
+    tracks = []
+    if kind == "penn":
+        files = sorted(glob.glob(str(data / "penn_action" / "dev" / "*.json")))
+    else:
+        files = sorted(glob.glob(str(data / "bonn_posetrack18" / kind / "*.json")))
+    for f in files:
+        doc = json.loads(Path(f).read_text())
+        cat = doc["categories"][0]
+        edges = [(a - 1, b - 1) for a, b in cat["skeleton"]]
+        if kind == "penn":
+            edges = [(a, b) for a, b in edges if (a, b) not in ((1, 2), (7, 8))]  # keep limbs
+        else:
+            edges = [(a, b) for a, b in edges if a > 0 and b > 0 and a not in (3, 4) and b not in (3, 4)]
+        images = sorted(doc["images"], key=lambda im: im.get("frame_id", im["id"]))
+        order = {im["id"]: i for i, im in enumerate(images)}
+        labeled = np.array([im.get("is_labeled", True) for im in images])
+        k = len(cat["keypoints"])
+        by_track = {}
+        for ann in doc["annotations"]:
+            if ann.get("keypoints") and ann["image_id"] in order:
+                by_track.setdefault(ann.get("track_id", 0), []).append(ann)
+        for anns in by_track.values():
+            rows = np.array([order[a["image_id"]] for a in anns])
+            lo, hi = rows.min(), rows.max() + 1
+            xy = np.zeros((hi - lo, k, 2))
+            vis = np.zeros((hi - lo, k), bool)
+            kp = np.array([a["keypoints"] for a in anns], float).reshape(len(anns), k, 3)
+            xy[rows - lo] = kp[..., :2]
+            vis[rows - lo] = kp[..., 2] > 0
+            vis &= labeled[lo:hi, None]
+            if hi - lo < min_len:
+                continue
+            for ang, ok in _limb_angles(xy, vis, edges):
+                if ok.sum() >= min_len:
+                    tracks.append((ang, ok))
+    return tracks
+
+
+def _windows_of(tracks, window=100, step=50, dense_only=True):
+    xs, obs = [], []
+    for ang, ok in tracks:
+        if len(ang) < window:
+            continue
+        for s in range(0, len(ang) - window + 1, step):
+            o = ok[s:s + window]
+            if dense_only and not o.all():
+                continue
+            xs.append(synth.fill_missing(ang[s:s + window][None], o[None])[0])
+            obs.append(o)
+    return np.array(xs), np.array(obs)
+
+
+def window_stats(x, obs=None):
+    """Per-window statistics in degrees: median |Δθ| per frame, 95th pct |Δθ|, range, noise level."""
+    d = np.abs(np.diff(x, axis=1)) * 180 / np.pi
+    rng_ = np.ptp(x, axis=1) * 180 / np.pi
+    # noise level: robust std of the second difference / sqrt(6) (white noise of std s gives 6 s²)
+    d2 = np.diff(x, 2, axis=1) * 180 / np.pi
+    noise = 1.4826 * np.median(np.abs(d2 - np.median(d2, 1, keepdims=True)), 1) / np.sqrt(6)
+    wraps = np.floor((x + np.pi) / (2 * np.pi))
+    wrap = (np.abs(np.diff(wraps, axis=1)) > 0).any(1)  # crosses ±180° of the raw atan2
+    return {"speed_med": np.median(d, 1), "speed_p95": np.percentile(d, 95, axis=1), "range": rng_,
+            "noise": noise, "wrap": wrap.astype(float), "big_jump": (d > 30).any(1).astype(float)}
+
+
+def stats_table(seed=0, n=20000):
+    rows = {}
+    for name in ("penn", "dense"):
+        tr = real_angle_tracks(name)
+        if tr:
+            x, _ = _windows_of(tr, step=25)
+            rows[f"real: {'Penn Action' if name == 'penn' else 'Bonn PoseTrack dense'} ({len(x)} windows)"] = window_stats(x)
+    rng = np.random.default_rng(seed)
+    ranges = synth.load_ranges()
+    paper = synth.SynthConfig.paper()
+    mix = synth.SynthConfig()
+    for label, cfg in (("synthetic paper-only clean", paper), ("synthetic mixture clean", mix)):
+        rows[label] = window_stats(synth.clean_windows(rng, n, cfg, ranges))
+    x, _, _ = synth.generate(rng, n, mix, ranges)
+    rows["synthetic mixture noisy"] = window_stats(x)
+    lines = ["| windows (100 frames) | median \\|Δθ\\|/frame ° (p50 / p90) | p95 \\|Δθ\\| ° (p50 / p90) "
+             "| range ° (p10 / p50 / p90) | noise σ ° (p50 / p90) | crosses ±180° | any jump > 30° |",
+             "|---|---|---|---|---|---|---|"]
+    for label, s in rows.items():
+        p = lambda v, q: np.percentile(v, q)  # noqa: E731
+        lines.append(f"| {label} | {p(s['speed_med'], 50):.2f} / {p(s['speed_med'], 90):.2f} | "
+                     f"{p(s['speed_p95'], 50):.1f} / {p(s['speed_p95'], 90):.1f} | "
+                     f"{p(s['range'], 10):.0f} / {p(s['range'], 50):.0f} / {p(s['range'], 90):.0f} | "
+                     f"{p(s['noise'], 50):.2f} / {p(s['noise'], 90):.2f} | {100 * s['wrap'].mean():.0f} % | "
+                     f"{100 * s['big_jump'].mean():.0f} % |")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def eval_synthetic(model, seed, n_test, device="cpu"):
+    ranges = synth.load_ranges()
+    xv, ov, cv = synth.generate(seed + 2, 5000, synth.SynthConfig(), ranges)
+    sg, _ = pick_savgol(xv, cv)
+    out = {"savgol": {"window_length": sg[0], "polyorder": sg[1], "mode": "interp",
+                      "chosen": "lowest MSE on a 5,000-window mixture validation set (seed+2)"}}
+    for label, cfg in (("paper", synth.SynthConfig.paper()), ("mixture", synth.SynthConfig())):
+        x, o, c = synth.generate(seed + 1, n_test, cfg, ranges)
+        y = predict_windows(model, x, o, device)
+        out[label] = {"windows": n_test, "noisy_mse_deg2": mse_deg2(x, c),
+                      "savgol_mse_deg2": mse_deg2(savgol(x, *sg), c), "model_mse_deg2": mse_deg2(y, c)}
+        if label == "mixture":
+            m = ~o
+            out[label]["unobserved_frames"] = {"linear_interp_mse_deg2": mse_deg2(x, c, m),
+                                               "model_mse_deg2": mse_deg2(y, c, m)}
+    return out
+
+
+def eval_real(model, seed, sg, device="cpu", stride=10):
+    """Real limb-angle tracks (reference) + injected jitter/outliers; refine whole tracks."""
+    from jarfix.refiner import refine_angles
+
+    out = {}
+    for kind, label in (("penn", "penn_action"), ("dense", "bonn_posetrack18_dense")):
+        tracks = [(a, o) for a, o in real_angle_tracks(kind) if o.all()]
+        if not tracks:
+            continue
+        rng = np.random.default_rng(seed + 3)
+        cfg = synth.SynthConfig(window=1)
+        refs, noisy = [], []
+        for ang, _ in tracks:
+            refs.append(ang)
+            noisy.append(synth.corrupt(rng, ang[None], _real_cfg())[0])
+        res = {"tracks": len(tracks), "frames": int(sum(len(a) for a in refs))}
+        ref_all, noisy_all = np.concatenate(refs), np.concatenate(noisy)
+        sg_all = np.concatenate([savgol(n, min(sg[0], len(n) - (1 - len(n) % 2)), sg[1])
+                                 if len(n) > sg[0] else n for n in noisy])
+        # batch tracks of equal length together
+        model_all = np.empty_like(ref_all)
+        offs = np.cumsum([0] + [len(a) for a in refs])
+        lengths = np.array([len(a) for a in refs])
+        for L in np.unique(lengths):
+            idx = np.flatnonzero(lengths == L)
+            r = refine_angles(np.stack([noisy[i] for i in idx]), model=model, stride=stride, device=device)
+            for j, i in enumerate(idx):
+                model_all[offs[i]:offs[i + 1]] = r.angles[j]
+        res.update(noisy_mse_deg2=mse_deg2(noisy_all, ref_all), savgol_mse_deg2=mse_deg2(sg_all, ref_all),
+                   model_mse_deg2=mse_deg2(model_all, ref_all))
+        out[label] = res
+        del cfg
+    return out
+
+
+def _real_cfg():
+    # the same corruption as the training windows (jitter 3σ<45° or annotation level, 5 % outliers)
+    return synth.SynthConfig(window=0)
+
+
+def inference_speed(model, n_seq=24, length=1500, stride=10):
+    from jarfix.refiner import refine_angles
+
+    rng = np.random.default_rng(0)
+    x, _, _ = synth.generate(rng, n_seq * (length // 100), synth.SynthConfig.paper())
+    x = x.reshape(n_seq, -1)
+    refine_angles(x[:2], model=model, stride=stride)
+    t = time.perf_counter()
+    refine_angles(x, model=model, stride=stride)
+    dt = time.perf_counter() - t
+    return {"angle_frames_per_s": x.size / dt, "sequences": n_seq, "frames_per_sequence": x.shape[1],
+            "stride": stride, "threads": torch.get_num_threads()}
+
+
+# --------------------------------------------------------------------------- training
+
+
+def train(args):
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    ranges = synth.load_ranges()
+    cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden)
+    scfg = synth.SynthConfig(window=args.window)
+    model = jm.AngleRefiner(cfg).to(args.device)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps, pct_start=0.05)
+    xv, ov, cv = synth.generate(args.seed + 2, 2000, scfg, ranges)
+    xv_t, ov_t, cv_t = (torch.from_numpy(a.astype(np.float32)).to(args.device) for a in (xv, ov, cv))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0, seen, step, log = time.time(), 0, 0, []
+    for step in range(1, args.steps + 1):
+        x, o, c = synth.generate(rng, args.batch, scfg, ranges)
+        x, o, c = (torch.from_numpy(a.astype(np.float32)).to(args.device) for a in (x, o, c))
+        loss = torch.mean((model(x, o) - c) ** 2)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        sched.step()
+        seen += args.batch
+        if step % args.log_every == 0 or step == args.steps:
+            model.eval()
+            with torch.inference_mode():
+                val = torch.mean((model(xv_t, ov_t) - cv_t) ** 2).item() * RAD2
+            model.train()
+            el = time.time() - t0
+            log.append({"step": step, "train_mse_deg2": loss.item() * RAD2, "val_mse_deg2": val, "s": round(el)})
+            print(f"step {step} windows {seen} train {loss.item() * RAD2:.2f} val {val:.2f} deg² "
+                  f"{el:.0f}s", flush=True)
+            jm.save(model, out / jm.WEIGHTS_FILE)
+        if time.time() - t0 > args.max_minutes * 60:
+            print(f"time budget reached at step {step}", flush=True)
+            break
+    train_s = time.time() - t0
+    jm.save(model, out / jm.WEIGHTS_FILE)
+    card = {
+        "model": "BiGRU-Attention angle refiner (jarfix.model.AngleRefiner)",
+        "config": cfg.__dict__, "parameters": sum(p.numel() for p in model.parameters()),
+        "input": "window of absolute limb angles in radians + observed flag; the model subtracts the "
+                 "median of the observed samples and predicts a residual correction",
+        "synthetic_data": {**scfg.__dict__, "generated": "on the fly per batch, numpy Generator"},
+        "training": {"seed": args.seed, "steps": step, "batch": args.batch, "train_windows": seen,
+                     "optimizer": f"AdamW lr {args.lr} one-cycle, grad clip 1.0, loss MSE (rad²)",
+                     "train_seconds": round(train_s), "device": args.device,
+                     "cpu": platform.processor() or platform.machine(), "torch_threads": torch.get_num_threads(),
+                     "torch": torch.__version__, "log": log,
+                     "scaled_down": "paper: 512,000 train / 128,000 test windows; here "
+                                    f"{seen:,} on-the-fly train windows and {args.test_windows:,} test "
+                                    "windows per test set, to fit 2 CPU cores"},
+    }
+    (out / jm.CARD_FILE).write_text(json.dumps(card, indent=1) + "\n")
+    return model, card
+
+
+def evaluate(model, card, args):
+    model.eval()
+    syn = eval_synthetic(model, args.seed, args.test_windows, args.device)
+    card["test_synthetic"] = syn
+    sg = (syn["savgol"]["window_length"], syn["savgol"]["polyorder"])
+    try:
+        card["test_real"] = eval_real(model, args.seed, sg, args.device)
+        card["test_real"]["note"] = ("reference = real human-annotated limb angle tracks (fully annotated, "
+                                     "unwrapped atan2 child-parent); input = reference + injected jitter/"
+                                     "outliers as in training; whole tracks refined, stride 10")
+    except Exception as exc:  # data absent or refiner unavailable
+        card["test_real"] = {"skipped": str(exc)}
+    card["inference_speed"] = inference_speed(model)
+    print(json.dumps({k: card[k] for k in ("test_synthetic", "test_real", "inference_speed")}, indent=1))
+    return card
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(ROOT / "jarfix" / "weights"))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--hidden", type=int, default=64)
+    ap.add_argument("--window", type=int, default=100)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--max-minutes", type=float, default=38.0)
+    ap.add_argument("--test-windows", type=int, default=20000)
+    ap.add_argument("--log-every", type=int, default=250)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--eval-only", action="store_true")
+    ap.add_argument("--stats", action="store_true")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    if args.device == "cuda" and not torch.cuda.is_available():
+        args.device = "cpu"
+    if args.stats:
+        print(stats_table(args.seed))
+        return
+    out = Path(args.out)
+    if args.eval_only:
+        model = jm.load(out / jm.WEIGHTS_FILE, args.device)
+        card = json.loads((out / jm.CARD_FILE).read_text())
+    else:
+        model, card = train(args)
+    t = time.time()
+    card = evaluate(model, card, args)
+    card["eval_seconds"] = round(time.time() - t)
+    (out / jm.CARD_FILE).write_text(json.dumps(card, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
