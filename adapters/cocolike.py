@@ -152,7 +152,10 @@ def read_document(source: str, fmt: str, doc: Any, style: dict, conv: Convention
 
 def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conventions,
                   images: str | os.PathLike | None) -> AnnotationSet:
-    if not any(isinstance(r, dict) and "keypoints" in r for r in results):
+    bad = next((i for i, r in enumerate(results) if not isinstance(r, dict)), None)
+    if bad is not None:
+        raise InputError(f"a results list must hold objects, got {type(results[bad]).__name__}", source, f"[{bad}]")
+    if not any("keypoints" in r for r in results):
         # Box detections or an empty list: nothing to refine, so it is written back as it was.
         return AnnotationSet(source, fmt, results, Layout(()), [], style,
                              ["no keypoints in this results list: passed through unchanged"])
@@ -257,8 +260,7 @@ def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = 
     for track in tracks:
         if len(track) == 0:
             continue
-        old = np.array([annotations[i]["keypoints"] for i in track.annotations], dtype=np.float64)
-        old = old.reshape(len(track), -1, 3)
+        old = track.original
         new_xy = np.round(track.keypoints[..., :2], COORD_DECIMALS)
         annotated = old[..., 2] > 0
         moved = np.abs(track.keypoints[..., :2] - old[..., :2]) >= 0.5 * 10.0 ** -COORD_DECIMALS

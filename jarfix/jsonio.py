@@ -53,7 +53,7 @@ def detect_style(text: str) -> dict:
     return {
         "indent": indent,
         "separators": separators,
-        "ensure_ascii": not any(ord(c) > 127 for c in text),
+        "ensure_ascii": text.isascii(),
         "trailing_newline": text.endswith("\n"),
     }
 

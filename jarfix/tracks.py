@@ -63,7 +63,8 @@ class Track:
 
     ``keypoints`` is frames x K x 3 (x, y, visibility) in the order of ``frames`` (the frame index of
     each row within the video, increasing, with gaps where the person was not annotated).
-    ``annotations`` holds, for each row, the index of the source annotation in the document.
+    ``annotations`` holds, for each row, the index of the source annotation in the document;
+    ``original`` the keypoints as they were read (refinement changes ``keypoints`` only).
     Keypoints with visibility 0 were never annotated: they are masked and never invented.
     """
 
@@ -74,6 +75,11 @@ class Track:
     annotations: np.ndarray
     layout: Layout
     linked: bool = False  # track identity was inferred by jarfix, not read from the file
+    original: np.ndarray | None = field(default=None, repr=False)  # keypoints as read, for write-back
+
+    def __post_init__(self):
+        if self.original is None:
+            self.original = self.keypoints.copy()
 
     @property
     def mask(self) -> np.ndarray:

@@ -1,0 +1,152 @@
+"""The ``jarfix`` command: ``jarfix posetrack|coco IN OUT`` on files, folders and archives."""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from jarfix import files, pipeline
+from jarfix.errors import InputError
+
+EXIT_USER_ERROR = 2
+
+
+@dataclass
+class RunTotals:
+    files: int = 0
+    tracks: int = 0
+    poses: int = 0
+    keypoints_changed: int = 0
+    failed: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def _adapter(fmt: str):
+    if fmt == "posetrack":
+        from jarfix.adapters import posetrack as adapter
+    else:
+        from jarfix.adapters import coco as adapter
+    return adapter
+
+
+def _settings(args) -> pipeline.Settings:
+    return pipeline.Settings(method=args.method, mode=args.mode, fps=args.fps, window=args.window,
+                             stride=args.stride, device=args.device, seed=args.seed)
+
+
+def process_file(job: files.Job, args, totals: RunTotals) -> None:
+    adapter = _adapter(args.command)
+    annset = adapter.read(job.source, images=args.images)
+    pipeline.refine_set(annset, _settings(args))
+    changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox)
+    totals.files += 1
+    totals.tracks += len(annset.tracks)
+    totals.poses += annset.num_poses
+    totals.keypoints_changed += changed
+    totals.notes.extend(f"{job.name}: {n}" for n in annset.notes)
+
+
+def run_jobs(jobs: list[files.Job], args, totals: RunTotals) -> None:
+    bar = tqdm(jobs, desc="files", unit="file", disable=True if args.quiet or len(jobs) < 2 else None, file=sys.stderr)
+    for job in bar:
+        try:
+            process_file(job, args, totals)
+        except InputError as e:
+            if e.file is None:
+                e.file = str(job.source)
+            _fail(totals, str(e))
+        except OSError as e:
+            _fail(totals, f"{e.filename or job.source}: {e.strerror or e}")
+
+
+def _fail(totals: RunTotals, message: str) -> None:
+    totals.failed.append(message)
+    tqdm.write(f"jarfix: error: {message}", file=sys.stderr)
+
+
+def refine_command(args) -> int:
+    src = Path(args.input)
+    if args.output is None and not args.in_place:
+        raise InputError("give an output path, or --in-place to overwrite the input")
+    dst = Path(args.output) if args.output is not None else src
+    files.check_paths(src, dst, args.in_place)
+    totals = RunTotals()
+    if files.archive_kind(src) and not src.is_dir():
+        if not files.archive_kind(dst):
+            raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
+        with files.unpacked(src) as folder, tempfile.TemporaryDirectory(prefix="jarfix-out-") as staging:
+            out = Path(staging) / "out"
+            shutil.copytree(folder, out)  # members that are not annotations travel unchanged
+            run_jobs(files.plan_jobs(folder, out), args, totals)
+            if not totals.failed:
+                files.pack(out, dst)
+            else:
+                totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
+    else:
+        run_jobs(files.plan_jobs(src, dst), args, totals)
+    _print_summary(totals, args)
+    return EXIT_USER_ERROR if totals.failed else 0
+
+
+def _print_summary(totals: RunTotals, args) -> None:
+    if args.quiet:
+        return
+    print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
+          f"{totals.keypoints_changed} keypoint(s) changed (method {args.method}, mode {args.mode})")
+    for note in totals.notes:
+        print(f"note: {note}")
+    if totals.failed:
+        print(f"{len(totals.failed)} file(s) failed:", file=sys.stderr)
+        for f in totals.failed:
+            print(f"  {f}", file=sys.stderr)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own exit status is 2 already; keep its one-line usage
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USER_ERROR, f"jarfix: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="jarfix", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for fmt, what in (("posetrack", "PoseTrack18/21 files"), ("coco", "COCO-style keypoint files")):
+        p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.")
+        p.add_argument("input", help="a JSON file, a folder (every *.json below it) or an archive")
+        p.add_argument("output", nargs="?", help="where the corrected file, folder or archive goes")
+        p.add_argument("--method", default="none", choices=pipeline.METHODS)
+        p.add_argument("--mode", default="fix", choices=pipeline.MODES)
+        p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
+        p.add_argument("--fps", type=float, help="frame rate of the videos")
+        p.add_argument("--window", type=int, help="refiner window length in frames")
+        p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
+        p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
+        p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
+        p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return refine_command(args)
+    except InputError as e:
+        print(f"jarfix: error: {e}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except OSError as e:
+        print(f"jarfix: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("jarfix: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

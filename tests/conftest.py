@@ -1,0 +1,64 @@
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+def _load_make_example():
+    spec = importlib.util.spec_from_file_location("make_example", ROOT / "scripts" / "make_example.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+make_example = _load_make_example()
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    if not SHARED_DATA.is_dir():
+        pytest.skip("../shared/data is not present")
+    return SHARED_DATA
+
+
+@pytest.fixture
+def example_doc() -> dict:
+    return make_example.make_document(seed=1)
+
+
+@pytest.fixture
+def example_file(tmp_path, example_doc) -> Path:
+    path = tmp_path / "in" / "video.json"
+    path.parent.mkdir()
+    path.write_text(json.dumps(example_doc, indent=2))
+    return path
+
+
+def coco_video_doc(num_frames: int = 20, with_tracks: bool = True) -> dict:
+    """A small COCO-video document in Penn Action's layout (13 keypoints, 'head' first)."""
+    names = ["head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+             "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle"]
+    skeleton = [[1, 2], [1, 3], [2, 4], [4, 6], [3, 5], [5, 7], [2, 8], [3, 9], [8, 9], [8, 10], [10, 12],
+                [9, 11], [11, 13], [2, 3]]
+    doc = make_example.make_document(seed=2, num_frames=num_frames, sparse=False)
+    keep = [0, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]
+    images = [{"id": i + 1, "file_name": f"v/{i:06d}.jpg", "video_id": 7, "frame_id": i, "width": 640,
+               "height": 360, "extra": {"k": [1, 2]}} for i in range(num_frames)]
+    annotations = []
+    for n, a in enumerate(a for a in doc["annotations"] if a["track_id"] == 0):
+        kp = a["keypoints"]
+        new = []
+        for k in keep:
+            new += kp[3 * k: 3 * k + 2] + [2]
+        ann = {"id": n + 1, "image_id": a["image_id"] - 10000000000 + 1, "category_id": 1, "keypoints": new,
+               "num_keypoints": 13, "bbox": a["bbox"], "area": 100.5, "iscrowd": 0}
+        if with_tracks:
+            ann["track_id"] = 1
+        annotations.append(ann)
+    return {"info": {"description": "test"}, "videos": [{"id": 7}], "images": images, "annotations": annotations,
+            "categories": [{"id": 1, "name": "person", "supercategory": "person", "keypoints": names,
+                            "skeleton": skeleton}]}

@@ -1,0 +1,145 @@
+import json
+
+import numpy as np
+import pytest
+from conftest import coco_video_doc
+
+from jarfix.adapters import coco, posetrack
+from jarfix.errors import InputError
+
+
+def test_posetrack_read_builds_tracks(example_file):
+    s = posetrack.read(example_file)
+    assert s.format == "posetrack"
+    assert len(s.tracks) == 2
+    for t in s.tracks:
+        assert t.keypoints.shape == (len(t), 17, 3)
+        assert np.all(np.diff(t.frames) > 0)
+        assert not t.mask[:, 3:5].any()  # ears are never annotated
+        # PoseTrack labelling: a dense block and every 4th frame elsewhere; gaps are kept
+        assert set(np.diff(t.frames)) == {1, 4} or set(np.diff(t.frames)) <= {1, 2, 3, 4}
+    assert s.num_poses == len(json.loads(example_file.read_text())["annotations"])
+
+
+def test_roundtrip_is_lossless(example_file, tmp_path):
+    s = posetrack.read(example_file)
+    out = tmp_path / "out.json"
+    assert posetrack.write(s, out) == 0
+    assert json.loads(out.read_text()) == json.loads(example_file.read_text())
+    assert out.read_text() == example_file.read_text()  # layout (indent 2) kept too
+
+
+def test_write_changes_only_moved_keypoints(example_file, tmp_path):
+    before = json.loads(example_file.read_text())
+    s = posetrack.read(example_file)
+    t = s.tracks[0]
+    t.keypoints[5, 9, :2] += [10.0, -4.0]  # one wrist
+    t.keypoints[6, 3, :2] = [50.0, 50.0]  # an unannotated ear: must stay unannotated and untouched
+    t.keypoints[7, 0, :2] += 1e-9  # below write precision: no change
+    out = tmp_path / "out.json"
+    assert posetrack.write(s, out) == 1
+    after = json.loads(out.read_text())
+    i = int(t.annotations[5])
+    diffs = [(a, k) for a, (x, y) in enumerate(zip(before["annotations"], after["annotations"]))
+             for k in x if x[k] != y[k]]
+    assert diffs == [(i, "keypoints")]
+    kb, ka = before["annotations"][i]["keypoints"], after["annotations"][i]["keypoints"]
+    changed = [j for j in range(len(kb)) if kb[j] != ka[j]]
+    assert changed == [27, 28]
+    assert ka[27] == pytest.approx(kb[27] + 10, abs=1e-3)
+    assert {k: v for k, v in before.items() if k != "annotations"} == {k: v for k, v in after.items()
+                                                                        if k != "annotations"}
+
+
+def test_recompute_bbox_only_when_asked(example_file, tmp_path):
+    s = posetrack.read(example_file)
+    t = s.tracks[0]
+    t.keypoints[2, :, :2] += 5.0
+    i = int(t.annotations[2])
+    box = json.loads(example_file.read_text())["annotations"][i]["bbox"]
+    posetrack.write(s, tmp_path / "a.json")
+    assert json.loads((tmp_path / "a.json").read_text())["annotations"][i]["bbox"] == box
+    s = posetrack.read(example_file)
+    s.tracks[0].keypoints[2, :, :2] += 5.0
+    posetrack.write(s, tmp_path / "b.json", recompute_bbox=True)
+    new_box = json.loads((tmp_path / "b.json").read_text())["annotations"][i]["bbox"]
+    assert new_box == pytest.approx([box[0] + 5, box[1] + 5, box[2], box[3]], abs=0.02)
+
+
+def test_coco_video_layout_and_unknown_fields(tmp_path):
+    doc = coco_video_doc()
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(doc))
+    s = coco.read(path)
+    assert s.layout.names[0] == "head" and s.layout.num_keypoints == 13
+    assert (0, 1) in s.layout.skeleton  # 1-based skeleton read as 0-based
+    coco.write(s, tmp_path / "o.json")
+    assert json.loads((tmp_path / "o.json").read_text()) == doc
+
+
+def test_coco_frames_fall_back_to_file_name_order(tmp_path):
+    doc = coco_video_doc(num_frames=12)
+    for img in doc["images"]:
+        del img["frame_id"], img["video_id"]
+    doc["images"].reverse()  # list order is not frame order; file names are
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(doc))
+    (t,) = coco.read(path).tracks
+    assert t.frames.tolist() == list(range(len(t)))
+    assert t.keypoints[0, 0, 0] == doc["annotations"][0]["keypoints"][0]
+
+
+def test_tracks_linked_when_ids_are_missing(tmp_path, example_doc):
+    truth = {}
+    for a in example_doc["annotations"]:
+        truth[a["id"]] = a.pop("track_id")
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(example_doc))
+    s = posetrack.read(path)
+    assert len(s.tracks) == 2 and all(t.linked for t in s.tracks)
+    assert any("linked" in n for n in s.notes)
+    for t in s.tracks:  # every linked track is one true person
+        ids = {truth[example_doc["annotations"][i]["id"]] for i in t.annotations}
+        assert len(ids) == 1
+    posetrack.write(s, tmp_path / "o.json")
+    assert json.loads((tmp_path / "o.json").read_text()) == example_doc  # no track ids written
+
+
+def test_results_list_needs_images(tmp_path):
+    doc = coco_video_doc()
+    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
+               for a in doc["annotations"]]
+    (tmp_path / "gt.json").write_text(json.dumps(doc))
+    (tmp_path / "r.json").write_text(json.dumps(results))
+    with pytest.raises(InputError, match="--images"):
+        coco.read(tmp_path / "r.json")
+    s = coco.read(tmp_path / "r.json", images=tmp_path / "gt.json")
+    assert len(s.tracks) == 1 and len(s.tracks[0]) == len(results)
+    s.tracks[0].keypoints[3, 2, 0] += 7
+    assert coco.write(s, tmp_path / "o.json") == 1
+    out = json.loads((tmp_path / "o.json").read_text())
+    assert out[3]["keypoints"][6] == pytest.approx(results[3]["keypoints"][6] + 7, abs=1e-3)
+
+
+def _all_shared_json(root):
+    skip = {"gait_normative"}
+    return sorted(p for p in root.rglob("*.json") if not set(p.relative_to(root).parts) & skip)
+
+
+@pytest.mark.parametrize("adapter", [posetrack, coco])
+def test_roundtrip_on_shared_data(shared_data, tmp_path, adapter):
+    files = _all_shared_json(shared_data)
+    assert len(files) > 300
+    for f in files:
+        s = adapter.read(f)
+        out = tmp_path / "o.json"
+        adapter.write(s, out)
+        assert json.loads(out.read_text()) == json.loads(f.read_text()), f
+
+
+def test_shared_tracks_keep_every_annotation(shared_data):
+    for f in sorted((shared_data / "bonn_posetrack18" / "sparse").glob("*.json")):
+        s = posetrack.read(f)
+        doc = json.loads(f.read_text())
+        assert s.num_poses == len(doc["annotations"])
+        assert sorted(np.concatenate([t.annotations for t in s.tracks]).tolist()) == list(range(s.num_poses))
