@@ -18,6 +18,11 @@ COCO17 = (
 )
 
 
+# Why a keypoint was changed: Track.reason holds one of these codes per frame and keypoint.
+REASONS = ("unchanged", "smoothed", "outlier", "swap")
+UNCHANGED, SMOOTHED, OUTLIER, SWAP = range(len(REASONS))
+
+
 @dataclass(frozen=True)
 class Layout:
     """Keypoint names and skeleton edges (0-based index pairs) of one category."""
@@ -76,10 +81,13 @@ class Track:
     layout: Layout
     linked: bool = False  # track identity was inferred by jarfix, not read from the file
     original: np.ndarray | None = field(default=None, repr=False)  # keypoints as read, for write-back
+    reason: np.ndarray | None = field(default=None, repr=False)  # frames x K codes from REASONS
 
     def __post_init__(self):
         if self.original is None:
             self.original = self.keypoints.copy()
+        if self.reason is None:
+            self.reason = np.zeros(self.keypoints.shape[:2], dtype=np.int8)
 
     @property
     def mask(self) -> np.ndarray:

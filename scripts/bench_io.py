@@ -28,25 +28,25 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
     files = sorted(Path(args.folder).glob("*.json"))
-    out = Path(tempfile.mkdtemp()) / "out.json"
+    out_dir = Path(tempfile.mkdtemp())  # every file gets its own output path, as in a real run
     poses = sum(coco.read(f).num_poses for f in files)
 
     def plain():
         for f in files:
             with open(f) as fh:
                 doc = json.load(fh)
-            with open(out, "w") as fh:
+            with open(out_dir / f"plain-{f.name}", "w") as fh:
                 json.dump(doc, fh, separators=(",", ":"))
 
     def plain_dumps():  # json.dumps builds the text in C; json.dump streams it through Python
         for f in files:
             with open(f) as fh:
                 doc = json.load(fh)
-            out.write_text(json.dumps(doc, separators=(",", ":")))
+            (out_dir / f"dumps-{f.name}").write_text(json.dumps(doc, separators=(",", ":")))
 
     def jarfix_io():
         for f in files:
-            coco.write(coco.read(f), out)
+            coco.write(coco.read(f), out_dir / f"jarfix-{f.name}")
 
     floor = best_of(args.repeat, plain)
     floor_dumps = best_of(args.repeat, plain_dumps)
