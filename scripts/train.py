@@ -265,13 +265,19 @@ def train(args):
     scfg = synth.SynthConfig(window=args.window)
     model = jm.AngleRefiner(cfg).to(args.device)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps, pct_start=0.05)
+    budget = args.max_minutes * 60  # the LR schedule follows the elapsed share of the time budget,
+    # so a loaded machine trains fewer steps but still anneals (the card records the steps done)
     xv, ov, cv = synth.generate(args.seed + 2, 2000, scfg, ranges)
     xv_t, ov_t, cv_t = (torch.from_numpy(a.astype(np.float32)).to(args.device) for a in (xv, ov, cv))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0, seen, step, log = time.time(), 0, 0, []
     for step in range(1, args.steps + 1):
+        frac = max((time.time() - t0) / budget, step / args.steps)
+        if frac >= 1:
+            break
+        for g in opt.param_groups:  # linear warm-up (2 %), then cosine decay to 2 % of the peak
+            g["lr"] = args.lr * min(1.0, frac / 0.02) * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
         x, o, c = synth.generate(rng, args.batch, scfg, ranges)
         x, o, c = (torch.from_numpy(a.astype(np.float32)).to(args.device) for a in (x, o, c))
         loss = torch.mean((model(x, o) - c) ** 2)
@@ -279,7 +285,6 @@ def train(args):
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
-        sched.step()
         seen += args.batch
         if step % args.log_every == 0 or step == args.steps:
             model.eval()
@@ -291,9 +296,6 @@ def train(args):
             print(f"step {step} windows {seen} train {loss.item() * RAD2:.2f} val {val:.2f} deg² "
                   f"{el:.0f}s", flush=True)
             jm.save(model, out / jm.WEIGHTS_FILE)
-        if time.time() - t0 > args.max_minutes * 60:
-            print(f"time budget reached at step {step}", flush=True)
-            break
     train_s = time.time() - t0
     jm.save(model, out / jm.WEIGHTS_FILE)
     card = {
@@ -302,8 +304,8 @@ def train(args):
         "input": "window of absolute limb angles in radians + observed flag; the model subtracts the "
                  "median of the observed samples and predicts a residual correction",
         "synthetic_data": {**scfg.__dict__, "generated": "on the fly per batch, numpy Generator"},
-        "training": {"seed": args.seed, "steps": step, "batch": args.batch, "train_windows": seen,
-                     "optimizer": f"AdamW lr {args.lr} one-cycle, grad clip 1.0, loss MSE (rad²)",
+        "training": {"seed": args.seed, "steps": seen // args.batch, "batch": args.batch, "train_windows": seen,
+                     "optimizer": f"AdamW peak lr {args.lr}, warm-up + cosine over min(steps, time budget {args.max_minutes} min), grad clip 1.0, loss MSE (rad²)",
                      "train_seconds": round(train_s), "device": args.device,
                      "cpu": platform.processor() or platform.machine(), "torch_threads": torch.get_num_threads(),
                      "torch": torch.__version__, "log": log,
@@ -336,14 +338,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=str(ROOT / "jarfix" / "weights"))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--steps", type=int, default=100000)
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--hidden", type=int, default=64)
     ap.add_argument("--window", type=int, default=100)
     ap.add_argument("--lr", type=float, default=3e-3)
-    ap.add_argument("--max-minutes", type=float, default=38.0)
+    ap.add_argument("--max-minutes", type=float, default=35.0)
     ap.add_argument("--test-windows", type=int, default=20000)
-    ap.add_argument("--log-every", type=int, default=250)
+    ap.add_argument("--log-every", type=int, default=100)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--eval-only", action="store_true")
