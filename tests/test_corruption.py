@@ -11,7 +11,9 @@ def make_track(T=400, seed=0, frames=None, track_id=1):
     rng = np.random.default_rng(seed)
     frames = np.arange(T) if frames is None else frames
     T = len(frames)
-    base = rng.uniform(0, 300, (1, 17, 2)) + np.linspace(0, 100, T)[:, None, None]
+    t = np.arange(T)[:, None, None]
+    phase = rng.uniform(0, 2 * np.pi, (1, 17, 2))
+    base = rng.uniform(0, 300, (1, 17, 2)) + 0.3 * t + 40 * np.sin(0.3 * t + phase)
     vis = np.where(rng.random((T, 17)) < 0.15, 0.0, 2.0)
     xy = np.where(vis[..., None] > 0, base, 0.0)
     kp = np.concatenate([xy, vis[..., None]], axis=-1)
@@ -47,6 +49,23 @@ def test_only_annotated_keypoints_change_and_the_mask_says_which():
     np.testing.assert_array_equal(rec.frames, rec.corrupted.any(axis=1))
 
 
+def test_every_recorded_corruption_is_visible():
+    # left and right 100 px apart in even rows, 5 px apart in odd rows: a swap carried over to
+    # an odd neighbour row would change nothing visible, and must not be recorded there
+    track = make_track(T=300, seed=9)
+    mirror = COCO_LAYOUT.mirror()
+    left = np.flatnonzero(mirror != np.arange(17))
+    left = left[left < mirror[left]]
+    kp = track.keypoints
+    kp[:, left, 2] = kp[:, mirror[left], 2] = 2.0
+    kp[:, mirror[left], :2] = kp[:, left, :2] + np.where(np.arange(300) % 2, 5.0, 100.0)[:, None, None]
+    sizes = np.full(300, 300.0)
+    [out], [rec] = corrupt_tracks([track], seed=4, sizes=[sizes], kinds=("swap",), rate=0.2)
+    moved = np.linalg.norm(out.xy - track.xy, axis=-1).max(axis=1)
+    assert rec.frames.sum() > 20
+    assert (moved[rec.frames] >= 0.1 * sizes[rec.frames]).all()
+
+
 def test_rate_neighbours_and_kinds():
     tracks = [make_track(T=1000, seed=s, track_id=s) for s in range(4)]
     _, recs = corrupt_tracks(tracks, seed=1)
@@ -63,10 +82,10 @@ def test_rate_neighbours_and_kinds():
 
 def test_each_kind_does_what_it_says():
     track = make_track(T=600, seed=5)
-    sizes = box_sizes(track)
+    sizes = np.full(600, 250.0)
     mirror = COCO_LAYOUT.mirror()
     for kind in ("displace", "swap", "snap"):
-        [out], [rec] = corrupt_tracks([track], seed=2, kinds=(kind,))
+        [out], [rec] = corrupt_tracks([track], seed=2, kinds=(kind,), sizes=[sizes])
         rows = np.flatnonzero(rec.frames)
         assert len(rows) > 0
         for r in rows:

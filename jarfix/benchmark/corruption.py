@@ -12,8 +12,9 @@ The errors are the ones annotators and detectors make:
   counterpart when one is far enough, else any joint).
 
 Only annotated keypoints are corrupted (both sides annotated for a swap), and an error must move
-its keypoints by at least ``min_effect`` (10 % of size) in the frame it is drawn for, so that
-every recorded corruption is a visible one. Secondary frames stay within the contiguous run of
+a keypoint by at least ``min_effect`` (10 % of size) in every frame it is applied to (a
+secondary frame where it would not is left clean), so that every recorded corruption is a
+visible one. Secondary frames stay within the contiguous run of
 frames of the erroneous one. The person's size is max(w, h) of the annotation box where the
 document has one, else :meth:`Track.person_size`.
 """
@@ -188,7 +189,8 @@ def corrupt_track(track: Track, rng: np.random.Generator, sizes: np.ndarray | No
             continue
         for r in rows:
             new, changed = error(xy[r], mask[r])
-            if changed.any():
+            moved = np.linalg.norm(new - xy[r], axis=-1).max() if changed.any() else 0.0
+            if moved >= min_effect * sizes[r]:  # secondary frames too: only visible errors
                 xy[r] = new
                 corrupted[r] |= changed
                 kind[r] = str(name)

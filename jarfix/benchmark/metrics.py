@@ -110,8 +110,10 @@ def mean_acceleration(xy, mask, frames) -> float:
 
 
 def jitter_ratio(before, after, mask, frames) -> float:
-    """Mean acceleration after / before, on the same keypoints and frames (< 1: smoother)."""
-    return mean_acceleration(after, mask, frames) / mean_acceleration(before, mask, frames)
+    """Mean acceleration after / before, on the same keypoints and frames (< 1: smoother);
+    NaN when there is nothing to compare (no consecutive triple, or no motion before)."""
+    b = mean_acceleration(before, mask, frames)
+    return mean_acceleration(after, mask, frames) / b if b > 0 else float("nan")
 
 
 def mean_displacement(before, after, mask, size) -> float:
