@@ -42,7 +42,7 @@ def _settings(args) -> pipeline.Settings:
 def process_file(job: files.Job, args, totals: RunTotals) -> None:
     adapter = _adapter(args.command)
     annset = adapter.read(job.source, images=args.images)
-    pipeline.refine_set(annset, _settings(args))
+    pipeline.refine_tracks(annset.tracks, _settings(args))
     changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox)
     totals.files += 1
     totals.tracks += len(annset.tracks)
@@ -119,8 +119,11 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.")
         p.add_argument("input", help="a JSON file, a folder (every *.json below it) or an archive")
         p.add_argument("output", nargs="?", help="where the corrected file, folder or archive goes")
-        p.add_argument("--method", default="none", choices=pipeline.METHODS)
-        p.add_argument("--mode", default="fix", choices=pipeline.MODES)
+        p.add_argument("--method", default=pipeline.Settings.method, choices=pipeline.METHODS,
+                       help="refinement method (default: %(default)s)")
+        p.add_argument("--mode", default=pipeline.Settings.mode, choices=pipeline.MODES,
+                       help="fix: change only wrong keypoints and jitter; smooth: full reconstruction; "
+                            "flag: change nothing, report only (default: %(default)s)")
         p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
         p.add_argument("--fps", type=float, help="frame rate of the videos")
         p.add_argument("--window", type=int, help="refiner window length in frames")

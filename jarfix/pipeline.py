@@ -1,25 +1,38 @@
-"""The refinement pipeline: tracks -> method -> corrected tracks, with a record of what changed."""
+"""The refinement pipeline: tracks -> method -> corrected tracks, with a reason for every change.
+
+Every method goes through the same steps so that comparisons are like for like: tracks too short
+to judge are left alone, the method proposes new coordinates for the annotated keypoints only, and
+the track's ``keypoints`` and ``reason`` are updated (unannotated keypoints never move).
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
-from jarfix.tracks import AnnotationSet, Track
+from jarfix import filters
+from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Track
 
-METHODS = ("none",)
+CLASSIC = tuple(filters.FILTERS)
+METHODS = ("jar",) + CLASSIC
 MODES = ("fix", "smooth", "flag")
+DEFAULT_FPS = 30.0  # PoseTrack and Penn Action videos are about 25-30 fps
 
 
 @dataclass
 class Settings:
-    method: str = "none"
+    method: str = "jar"
     mode: str = "fix"
     fps: float | None = None
     window: int | None = None
     stride: int | None = None
     device: str = "cpu"
     seed: int = 0
+    min_poses: int = 8  # shorter tracks are left unchanged: too little motion to judge
+    outlier_threshold: float = 0.08  # fraction of person size (see docs/PIPELINE.md)
+    swap_margin: float = 0.04  # fraction of person size a swap must explain better
+    smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
 
 
 @dataclass
@@ -27,22 +40,70 @@ class TrackResult:
     video: object
     track_id: object
     poses: int
-    status: str  # "refined", "unchanged: <why>"
+    status: str  # "refined", or "unchanged: <why>"
     keypoints_changed: int = 0
-    swaps_fixed: int = 0
-    outliers_fixed: int = 0
-    reasons: np.ndarray | None = field(default=None, repr=False)  # frames x K reason codes
+    outliers: int = 0
+    swaps: int = 0
+
+    @property
+    def left_unchanged(self) -> bool:
+        return self.status.startswith("unchanged")
 
 
-def refine_set(annset: AnnotationSet, settings: Settings) -> list[TrackResult]:
-    """Refine every track of ``annset`` in place (its document is untouched until written)."""
-    results = []
-    for track in annset.tracks:
-        results.append(refine_track(track, settings))
+def track_size(track: Track) -> float:
+    """One size for the track: the median over frames of max(w, h) of its annotated keypoints."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        size = float(np.nanmedian(track.person_size()))
+    return size if np.isfinite(size) and size > 0 else 1.0
+
+
+def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
+    """Refine ``tracks`` in place: ``keypoints`` get the corrected coordinates, ``reason`` why."""
+    if settings.method not in METHODS:
+        raise ValueError(f"unknown method {settings.method!r}; choose from {', '.join(METHODS)}")
+    results: list[TrackResult | None] = [None] * len(tracks)
+    todo = []
+    for i, t in enumerate(tracks):
+        why = _why_unchanged(t, settings)
+        if why:
+            results[i] = TrackResult(t.video, t.track_id, len(t), f"unchanged: {why}")
+        else:
+            todo.append(i)
+    if settings.method == "jar":
+        from jarfix import jar
+
+        proposals = jar.propose([tracks[i] for i in todo], settings)
+    else:
+        proposals = [_classic(tracks[i], settings) for i in todo]
+    for i, (xy, reason) in zip(todo, proposals):
+        results[i] = _apply(tracks[i], xy, reason, settings)
     return results
 
 
-def refine_track(track: Track, settings: Settings) -> TrackResult:
+def _why_unchanged(track: Track, settings: Settings) -> str | None:
     if settings.method == "none":
-        return TrackResult(track.video, track.track_id, len(track), "unchanged: --method none")
-    raise ValueError(f"unknown method {settings.method!r}")
+        return "--method none"
+    annotated = int(track.mask.any(axis=1).sum())
+    if annotated < settings.min_poses:
+        return f"too short to judge ({annotated} annotated poses, fewer than {settings.min_poses})"
+    return None
+
+
+def _classic(track: Track, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
+    fn = filters.FILTERS[settings.method]
+    xy = fn(track.xy, track.mask, track.frames, track_size(track), settings.fps or DEFAULT_FPS)
+    return xy, np.full(track.mask.shape, SMOOTHED, dtype=np.int8)
+
+
+def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings) -> TrackResult:
+    mask = track.mask
+    moved = mask & np.any(np.abs(xy - track.xy) >= 5e-4, axis=-1)
+    reason = np.where(moved, reason, UNCHANGED).astype(np.int8)
+    if settings.mode != "flag":
+        track.keypoints[..., :2] = np.where(moved[..., None], xy, track.xy)
+    track.reason = reason
+    swaps = int((reason == SWAP).any(axis=1).sum())
+    return TrackResult(track.video, track.track_id, len(track), "refined" if settings.mode != "flag" else "flagged",
+                       keypoints_changed=int(moved.sum()) if settings.mode != "flag" else 0,
+                       outliers=int((reason == OUTLIER).sum()), swaps=swaps)

@@ -1,0 +1,271 @@
+"""The benchmark harness: every method through the same pipeline, on the same corrupted copies.
+
+Usage: python scripts/bench.py [--data ../shared/data] [--methods jar,savgol,...] [--seed 0]
+                               [--sets penn,bonn-dense,bonn-sparse,mocap] [--limit N]
+                               [--json out/bench.json] [--markdown out/bench.md] [--speed]
+
+Sections (see docs/BENCHMARKS.md for what each figure means):
+- outliers: real annotations, 5 % of each track's frames corrupted (jarfix.benchmark.corruption);
+  restored share, damage, mean errors, keypoints lost, OKS AP (pycocotools) against the original;
+- jitter: the uncorrupted real annotations; mean acceleration after/before, mean displacement;
+- mocap: CMU motion capture projected by seeded virtual cameras, detector-like noise; MPJPE,
+  PCK@0.05/0.1 and acceleration error against the true trajectories;
+- speed (--speed): the CLI end to end on a folder, poses per second and peak memory per method.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from jarfix import filters, pipeline
+from jarfix.adapters import cocolike, coco, posetrack
+from jarfix.benchmark import corruption, metrics, mocap
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_DATA = ROOT.parent / "shared" / "data"
+SETS = {  # name: (folder below data, adapter)
+    "penn": ("penn_action/dev", coco),
+    "bonn-dense": ("bonn_posetrack18/dense", posetrack),
+    "bonn-sparse": ("bonn_posetrack18/sparse", posetrack),
+}
+PEERS = ("none", "savgol", "median", "gaussian", "oneeuro", "hampel", "kalman", "dlc", "anipose",
+         "anipose_savgol")
+
+
+@dataclass
+class Loaded:
+    name: str
+    sets: list  # AnnotationSets
+    tracks: list  # all tracks, in order
+    sizes: list  # per track (T,) person size from the annotation boxes
+    doc_of: list  # per track, the index of its AnnotationSet
+
+    @property
+    def poses(self) -> int:
+        return sum(len(t) for t in self.tracks)
+
+
+def load_set(data: Path, name: str, limit: int | None) -> Loaded:
+    folder, adapter = SETS[name]
+    files = sorted((data / folder).glob("*.json"))[:limit]
+    sets, tracks, sizes, doc_of = [], [], [], []
+    for f in files:
+        s = adapter.read(f)
+        sets.append(s)
+        for t in s.tracks:
+            tracks.append(t)
+            sizes.append(corruption.box_sizes(t, s.document["annotations"]))
+            doc_of.append(len(sets) - 1)
+    return Loaded(name, sets, tracks, sizes, doc_of)
+
+
+def copies(tracks):
+    out = []
+    for t in tracks:
+        c = copy.copy(t)
+        c.keypoints = t.keypoints.copy()
+        c.original = t.keypoints.copy()
+        c.reason = np.zeros_like(t.reason)
+        out.append(c)
+    return out
+
+
+def run_method(method: str, tracks, settings: pipeline.Settings, corrupted=None):
+    """Outputs (per track (T, K, 2)) of one method, and the seconds it took."""
+    work = copies(tracks)
+    t0 = time.perf_counter()
+    if method == "oracle":
+        outs = [filters.oracle(t.xy, t.mask, t.frames, c.corrupted) for t, c in zip(work, corrupted)]
+    else:
+        pipeline.refine_tracks(work, _with(settings, method))
+        outs = [t.xy.copy() for t in work]
+    return outs, time.perf_counter() - t0
+
+
+def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
+    s = copy.copy(settings)
+    s.method = method
+    return s
+
+
+def _cat(per_track):
+    return np.concatenate([np.asarray(a).reshape(-1, *np.shape(a)[1:]) for a in per_track], axis=0)
+
+
+def outlier_rows(loaded: Loaded, methods, settings, seed: int) -> list[dict]:
+    clean = loaded.tracks
+    bad, records = corruption.corrupt_tracks(clean, seed=seed, sizes=loaded.sizes)
+    orig = _cat([t.xy for t in clean])
+    mask = _cat([t.mask for t in clean])
+    corrupted = _cat([r.corrupted for r in records])
+    size = np.concatenate(loaded.sizes)
+    good = mask & ~corrupted
+    rows = []
+    for m in methods + ["oracle"]:
+        outs, seconds = run_method(m, bad, settings, records)
+        out = _cat(outs)
+        err = metrics.relative_error(orig, out, size)
+        rows.append({
+            "set": loaded.name, "method": m,
+            "restored_%": 100 * metrics.restored_share(orig, out, corrupted, size),
+            "damage_%": 100 * metrics.damage(orig, out, good, size),
+            "err_good_%": 100 * float(err[good].mean()),
+            "err_corrupted_%": 100 * float(err[corrupted].mean()),
+            "lost": metrics.lost_keypoints(mask, mask & np.isfinite(out).all(-1)),
+            "AP": _oks_ap(loaded, outs),
+            "poses_per_s": loaded.poses / seconds,
+        })
+        print(_fmt(rows[-1]), flush=True)
+    return rows
+
+
+def _oks_ap(loaded: Loaded, outs) -> float:
+    """Mean OKS AP over the files: each output written into a copy of its document."""
+    aps = []
+    for d, s in enumerate(loaded.sets):
+        doc = copy.deepcopy(s.document)
+        tracks = []
+        for t, out, di in zip(loaded.tracks, outs, loaded.doc_of):
+            if di == d:
+                c = copy.copy(t)
+                c.keypoints = t.keypoints.copy()
+                c.keypoints[..., :2] = np.where(t.mask[..., None], out, t.xy)
+                tracks.append(c)
+        cocolike.apply_tracks(doc["annotations"], tracks)
+        aps.append(metrics.oks_ap(s.document, doc)["AP"])
+    return 100 * float(np.mean(aps))
+
+
+def jitter_rows(loaded: Loaded, methods, settings) -> list[dict]:
+    rows = []
+    size = np.concatenate(loaded.sizes)
+    for m in methods:
+        outs, seconds = run_method(m, loaded.tracks, settings)
+        acc_before, acc_after, n = 0.0, 0.0, 0
+        for t, out in zip(loaded.tracks, outs):
+            a0, v = metrics.accelerations(t.xy, t.mask, t.frames)
+            a1, _ = metrics.accelerations(out, t.mask, t.frames)
+            acc_before += np.linalg.norm(a0, axis=-1)[v].sum()
+            acc_after += np.linalg.norm(a1, axis=-1)[v].sum()
+            n += v.sum()
+        orig, out, mask = _cat([t.xy for t in loaded.tracks]), _cat(outs), _cat([t.mask for t in loaded.tracks])
+        rows.append({"set": loaded.name, "method": m, "accel_after/before": acc_after / max(acc_before, 1e-9),
+                     "moved_mean_%": metrics.mean_displacement(orig, out, mask, size),
+                     "moved>5%_%": 100 * metrics.damage(orig, out, mask, size)})
+        print(_fmt(rows[-1]), flush=True)
+    return rows
+
+
+def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None) -> list[dict]:
+    paths = mocap.bvh_files(data / "mocap_cmu_bvh")[:limit]
+    truth = mocap.mocap_tracks(paths, seed=seed, max_frames=1200)
+    noisy, records = mocap.detector_noise(truth, seed=seed)
+    s = copy.copy(settings)
+    s.fps = 60.0
+    gt, mask = _cat([t.xy for t in truth]), _cat([t.mask for t in truth])
+    size = np.concatenate([t.person_size() for t in truth])
+    rows = []
+    for m in methods + ["oracle"]:
+        outs, seconds = run_method(m, noisy, s, records)
+        out = _cat(outs)
+        acc = np.mean([metrics.acceleration_error(o, t.xy, t.frames, t.mask) for o, t in zip(outs, truth)])
+        rows.append({"set": "mocap", "method": m, "MPJPE_px": metrics.mpjpe(out, gt, mask),
+                     "PCK@0.05_%": 100 * metrics.pck(out, gt, size[:, None], 0.05, mask),
+                     "PCK@0.1_%": 100 * metrics.pck(out, gt, size[:, None], 0.1, mask),
+                     "accel_err_px": float(acc),
+                     "restored_%": 100 * metrics.restored_share(gt, out, _cat([r.corrupted for r in records]),
+                                                                size)})
+        print(_fmt(rows[-1]), flush=True)
+    return rows
+
+
+def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
+    """The CLI end to end (start-up included) on the Penn Action folder: poses/s and peak RSS."""
+    folder = data / SETS["penn"][0]
+    files = sorted(folder.glob("*.json"))[:limit]
+    poses = sum(coco.read(f).num_poses for f in files)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "in"
+        src.mkdir()
+        for f in files:
+            (src / f.name).symlink_to(f)
+        for m in methods:
+            cmd = [sys.executable, "-m", "jarfix.cli", "coco", str(src), str(Path(tmp) / m), "--method", m, "--quiet"]
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(cmd)
+            _, status, usage = os.wait4(proc.pid, 0)
+            seconds = time.perf_counter() - t0
+            rows.append({"set": f"penn ({len(files)} files)", "method": m, "poses": poses, "seconds": seconds,
+                         "poses_per_s": poses / seconds, "peak_MB": usage.ru_maxrss / 1024,
+                         "exit": os.waitstatus_to_exitcode(status)})
+            print(_fmt(rows[-1]), flush=True)
+    return rows
+
+
+def _fmt(row: dict) -> str:
+    return "  ".join(f"{k}={v:.2f}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items())
+
+
+def markdown(rows: list[dict]) -> str:
+    if not rows:
+        return ""
+    keys = list(rows[0])
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows:
+        lines.append("| " + " | ".join(f"{r[k]:.2f}" if isinstance(r[k], float) else str(r[k]) for k in keys) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    parser.add_argument("--methods", default="jar," + ",".join(PEERS))
+    parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse,mocap")
+    parser.add_argument("--sections", default="outliers,jitter,mocap")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--limit", type=int, help="at most this many files per set (quick runs)")
+    parser.add_argument("--speed", action="store_true", help="also time the CLI end to end per method")
+    parser.add_argument("--json", type=Path)
+    parser.add_argument("--markdown", type=Path)
+    args = parser.parse_args()
+    methods = args.methods.split(",")
+    sets = args.sets.split(",")
+    sections = args.sections.split(",")
+    settings = pipeline.Settings(seed=args.seed)
+    tables: dict[str, list[dict]] = {"outliers": [], "jitter": [], "mocap": [], "speed": []}
+    for name in sets:
+        if name == "mocap":
+            if "mocap" in sections:
+                tables["mocap"] += mocap_rows(args.data, methods, settings, args.seed, args.limit)
+            continue
+        loaded = load_set(args.data, name, args.limit)
+        print(f"# {name}: {len(loaded.sets)} files, {len(loaded.tracks)} tracks, {loaded.poses} poses", flush=True)
+        if "outliers" in sections:
+            tables["outliers"] += outlier_rows(loaded, methods, settings, args.seed)
+        if "jitter" in sections:
+            tables["jitter"] += jitter_rows(loaded, methods, settings)
+    if args.speed:
+        tables["speed"] = speed_rows(args.data, methods, args.limit)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(tables, indent=1))
+    text = "\n\n".join(f"### {k}\n\n{markdown(v)}" for k, v in tables.items() if v)
+    if args.markdown:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
