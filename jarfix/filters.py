@@ -150,8 +150,8 @@ def anipose(xy, mask, frames, size, fps, window: int = 13, offset_px: float = 25
     def smooth(g):
         bad = _anipose_bad(g, size, window, offset_px)
         return interpolate_columns(np.arange(len(g), dtype=float), g, ~bad)
-    # Only labelled points are judged: grid points filled in by interpolation are never "bad"
-    # for the output, since the output is sampled back at labelled rows only.
+    # Grid frames filled in between labels may be judged bad too; harmless, as the output is
+    # sampled back at labelled rows only.
     return _grid_filter(xy, mask, frames, smooth)
 
 
@@ -264,7 +264,8 @@ def kalman(xy, mask, frames, size, fps, measurement_std: float = 0.02,
     0.02 * size (about the human annotation noise measured between two PoseTrack annotations of
     the same Bonn video: 8 px median on a 360 px person), white-noise acceleration with spectral
     density (5 * size)^2 per second^3 (chosen on noisy 0.7-1 Hz sinusoids at 30 and 60 fps:
-    2 gave the lowest error there, 5 keeps faster sports motion). Predicts over gaps and missing points with the real frame times."""
+    2 gave the lowest error there, 5 keeps faster sports motion). Predicts over gaps and
+    missing points with the real frame times."""
     xy = np.asarray(xy, float)
     T, K, _ = xy.shape
     if T == 0:

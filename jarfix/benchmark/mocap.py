@@ -6,8 +6,8 @@ vectorised over frames in :func:`forward_kinematics`), mapped to the COCO-17 key
 (:func:`coco_keypoints`), and projected by seeded random pinhole cameras (:func:`random_camera`,
 :func:`project`) into 1920x1080 images with the person 300-600 px tall (less where the subject
 travels far: over the 32 clips the median person size is 170-580 px, 360 px typical).
-:func:`detector_noise` then adds what a detector does: Gaussian jitter per joint (COCO's OKS sigmas times the person
-size) plus the outliers and swaps of :mod:`jarfix.benchmark.corruption`.
+:func:`detector_noise` then adds what a detector does: Gaussian jitter per joint (COCO's OKS
+sigmas times the person size) plus the outliers and swaps of :mod:`jarfix.benchmark.corruption`.
 
 No BVH library is used: the PyPI ones are either object-per-frame (slow) or pull in plotting
 stacks, and a BVH file is a small text format.
@@ -216,9 +216,9 @@ def random_camera(keypoints: np.ndarray, rng: np.random.Generator,
     """A camera aimed at the subject's mean position (F, 17, 3 world keypoints) from a random yaw
     all around, a slight pitch (positive: looking down), a focal length drawn from
     ``focal_px``, at the distance that makes the subject's median head-to-foot extent
-    ``height_px`` tall (drawn uniformly; the extent runs from the ankles to the eyes). The camera then backs off, making the person smaller,
-    until the subject never comes closer than 3/4 of that distance and the whole clip stays in
-    the image."""
+    ``height_px`` tall (drawn uniformly; the extent runs from the ankles to the eyes). The
+    camera then backs off, making the person smaller, until the subject never comes closer
+    than 3/4 of that distance and the whole clip stays in the image."""
     up = up_axis(keypoints)
     stature = max(float(np.median(np.ptp(keypoints @ up, axis=1))), 1e-6)
     focal = rng.uniform(*focal_px)
