@@ -212,7 +212,7 @@ def _fourier_coefs(rng, ranges: dict, n: int) -> np.ndarray:
 
 def _paper_family(rng, ranges, n, w):
     # two cycles of 100 frames, a 100-frame window at one of the stride-1 offsets 0..100
-    offset = rng.integers(0, 2 * 100 - w + 1, n)
+    offset = rng.integers(0, max(2 * 100 - w, 0) + 1, n)  # (periodic: longer windows just continue)
     phase = (offset[:, None] + np.arange(w)[None]) / 100.0
     return fourier_eval(_fourier_coefs(rng, ranges, n), phase)
 

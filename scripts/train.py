@@ -35,6 +35,10 @@ RAD2 = (180 / np.pi) ** 2
 SG_GRID = [(w, o) for w in (5, 7, 9, 11, 15, 21, 31) for o in (1, 2, 3) if o < w - 1]
 
 
+def _odd_at_most(w, n):
+    return min(w, n if n % 2 else n - 1)
+
+
 def mse_deg2(a, b, mask=None):
     d = (np.asarray(a, float) - np.asarray(b, float)) ** 2 * RAD2
     return float(d[mask].mean() if mask is not None else d.mean())
@@ -75,16 +79,18 @@ def _limb_angles(xy, vis, edges):
     return out
 
 
-def _angles_module_tracks(path):
-    """Use jarfix.angles (written in parallel) if it offers a suitable function; else None."""
+def _angles_via_module(xy, vis, layout):
+    """Limb angles from jarfix.angles (absolute kind) if that module is importable, else None."""
     try:
-        from jarfix import angles as ja  # noqa: F401
+        from jarfix.angles import decompose
+        from jarfix.skeleton import build_tree
     except Exception:
         return None
-    return None  # API not fixed yet: computed directly below
+    dec = decompose(xy, vis, build_tree(layout), kind="absolute")
+    return [(dec.angles[:, i], dec.angle_mask[:, i]) for i in range(dec.angles.shape[1])]
 
 
-def real_angle_tracks(kind="penn", data=DATA, min_len=20):
+def real_angle_tracks(kind="penn", data=DATA, min_len=20, use_module=True):
     """List of (angles (T,), observed (T,)) absolute limb angle tracks from the shared real data."""
     tracks = []
     if kind == "penn":
@@ -94,6 +100,9 @@ def real_angle_tracks(kind="penn", data=DATA, min_len=20):
     for f in files:
         doc = json.loads(Path(f).read_text())
         cat = doc["categories"][0]
+        from jarfix.tracks import Layout
+
+        layout = Layout.from_category(cat)
         edges = [(a - 1, b - 1) for a, b in cat["skeleton"]]
         if kind == "penn":
             edges = [(a, b) for a, b in edges if (a, b) not in ((1, 2), (7, 8))]  # keep limbs
@@ -118,7 +127,8 @@ def real_angle_tracks(kind="penn", data=DATA, min_len=20):
             vis &= labeled[lo:hi, None]
             if hi - lo < min_len:
                 continue
-            for ang, ok in _limb_angles(xy, vis, edges):
+            limbs = _angles_via_module(xy, vis, layout) if use_module else None
+            for ang, ok in limbs if limbs is not None else _limb_angles(xy, vis, edges):
                 if ok.sum() >= min_len:
                     tracks.append((ang, ok))
     return tracks
@@ -210,34 +220,102 @@ def eval_real(model, seed, sg, device="cpu", stride=10):
         if not tracks:
             continue
         rng = np.random.default_rng(seed + 3)
-        cfg = synth.SynthConfig(window=1)
         refs, noisy = [], []
         for ang, _ in tracks:
             refs.append(ang)
             noisy.append(synth.corrupt(rng, ang[None], _real_cfg())[0])
         res = {"tracks": len(tracks), "frames": int(sum(len(a) for a in refs))}
         ref_all, noisy_all = np.concatenate(refs), np.concatenate(noisy)
-        sg_all = np.concatenate([savgol(n, min(sg[0], len(n) - (1 - len(n) % 2)), sg[1])
-                                 if len(n) > sg[0] else n for n in noisy])
-        # batch tracks of equal length together
-        model_all = np.empty_like(ref_all)
-        offs = np.cumsum([0] + [len(a) for a in refs])
-        lengths = np.array([len(a) for a in refs])
-        for L in np.unique(lengths):
-            idx = np.flatnonzero(lengths == L)
-            r = refine_angles(np.stack([noisy[i] for i in idx]), model=model, stride=stride, device=device)
-            for j, i in enumerate(idx):
-                model_all[offs[i]:offs[i + 1]] = r.angles[j]
+        sg_all = np.concatenate([savgol(n, _odd_at_most(sg[0], len(n)), sg[1]) for n in noisy])
+        model_all = np.concatenate(_refine_by_length(model, noisy, None, stride, device))
         res.update(noisy_mse_deg2=mse_deg2(noisy_all, ref_all), savgol_mse_deg2=mse_deg2(sg_all, ref_all),
                    model_mse_deg2=mse_deg2(model_all, ref_all))
         out[label] = res
-        del cfg
+    out["bonn_posetrack18_sparsified"] = eval_real_sparse(model, seed, sg, device, stride)
     return out
+
+
+def _refine_by_length(model, seqs, obs, stride, device):
+    """refine_angles on a list of 1-D tracks, batching tracks of equal length together."""
+    from jarfix.refiner import refine_angles
+
+    out = [None] * len(seqs)
+    lengths = np.array([len(a) for a in seqs])
+    for L in np.unique(lengths):
+        idx = np.flatnonzero(lengths == L)
+        r = refine_angles(np.stack([seqs[i] for i in idx]), None if obs is None else np.stack([obs[i] for i in idx]),
+                          model=model, stride=stride, device=device)
+        for j, i in enumerate(idx):
+            out[i] = r.angles[j]
+    return out
+
+
+def eval_real_sparse(model, seed, sg, device="cpu", stride=10):
+    """Dense Bonn tracks labelled PoseTrack-style (30-frame dense block in the middle, every 4th
+    frame elsewhere) + injected jitter/outliers; error against the dense reference on all frames and
+    on the unlabelled ones (which the model fills in, vs linear interpolation)."""
+    from jarfix.refiner import refine_angles
+
+    rng = np.random.default_rng(seed + 4)
+    refs, noisys, obss = [], [], []
+    for ang, ok in real_angle_tracks("dense"):
+        if not ok.all() or len(ang) < 40:
+            continue
+        t = np.arange(len(ang))
+        mid = len(ang) // 2
+        obs = (t % 4 == 0) | ((t >= mid - 15) & (t < mid + 15))
+        noisy = synth.corrupt(rng, ang[None], _real_cfg())[0]
+        noisy[~obs] = np.nan
+        refs.append(ang), noisys.append(noisy), obss.append(obs)
+    outs = _refine_by_length(model, noisys, obss, stride, device)
+    lins = [synth.fill_missing(n[None], o[None])[0] for n, o in zip(noisys, obss)]
+    sgs = [savgol(lin, _odd_at_most(sg[0], len(lin)), sg[1]) for lin in lins]
+    masks = [~o for o in obss]
+    ref, m = np.concatenate(refs), np.concatenate(masks)
+    res = {"tracks": len(refs), "frames": int(len(ref)), "unlabelled_share": float(m.mean())}
+    for name, arr in (("linear_interp", lins), ("savgol", sgs), ("model", outs)):
+        a = np.concatenate(arr)
+        res[f"{name}_mse_deg2"] = mse_deg2(a, ref)
+        res[f"{name}_unlabelled_mse_deg2"] = mse_deg2(a, ref, m)
+    return res
 
 
 def _real_cfg():
     # the same corruption as the training windows (jitter 3σ<45° or annotation level, 5 % outliers)
-    return synth.SynthConfig(window=0)
+    return synth.SynthConfig()
+
+
+def short_track_comparison(model, seed, n=2000, lengths=(10, 20, 40, 60, 80)):
+    """MSE (deg²) of refine_angles on tracks shorter than the window: shorter window vs reflection."""
+    from jarfix.refiner import refine_angles
+
+    ranges, out = synth.load_ranges(), {}
+    for L in lengths:
+        rng = np.random.default_rng(seed + 10 + L)
+        cfg = synth.SynthConfig(window=L, p_missing=0.0)
+        clean = synth.clean_windows(rng, n, cfg, ranges)
+        noisy = synth.corrupt(rng, clean, cfg)
+        out[str(L)] = {"noisy": mse_deg2(noisy, clean)}
+        for mode in ("shorter", "reflect"):
+            out[str(L)][mode] = mse_deg2(refine_angles(noisy, model=model, short=mode).angles, clean)
+    return out
+
+
+def stride_comparison(model, seed, strides=(5, 10, 25, 50), n=32, length=600):
+    """MSE (deg²) and angle-frames/s of whole-track refinement for several strides (synthetic)."""
+    from jarfix.refiner import refine_angles
+
+    rng = np.random.default_rng(seed + 20)
+    cfg = synth.SynthConfig(window=length, p_missing=0.0)
+    clean = synth.clean_windows(rng, n, cfg, synth.load_ranges())
+    noisy = synth.corrupt(rng, clean, cfg)
+    out = {"tracks": n, "frames": length, "noisy": mse_deg2(noisy, clean)}
+    for s in strides:
+        t = time.perf_counter()
+        y = refine_angles(noisy, model=model, stride=s).angles
+        dt = time.perf_counter() - t
+        out[str(s)] = {"mse_deg2": mse_deg2(y, clean), "angle_frames_per_s": round(noisy.size / dt)}
+    return out
 
 
 def inference_speed(model, n_seq=24, length=1500, stride=10):
@@ -278,6 +356,9 @@ def train(args):
             break
         for g in opt.param_groups:  # linear warm-up (2 %), then cosine decay to 2 % of the peak
             g["lr"] = args.lr * min(1.0, frac / 0.02) * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
+        # most batches use the full window; some a shorter one (real tracks are often shorter than
+        # the window: Penn Action median 57 frames), so the refiner can run short tracks as they are
+        scfg.window = args.window if rng.random() < 0.7 else int(rng.integers(16, args.window))
         x, o, c = synth.generate(rng, args.batch, scfg, ranges)
         x, o, c = (torch.from_numpy(a.astype(np.float32)).to(args.device) for a in (x, o, c))
         loss = torch.mean((model(x, o) - c) ** 2)
@@ -298,12 +379,14 @@ def train(args):
             jm.save(model, out / jm.WEIGHTS_FILE)
     train_s = time.time() - t0
     jm.save(model, out / jm.WEIGHTS_FILE)
+    scfg.window = args.window
     card = {
         "model": "BiGRU-Attention angle refiner (jarfix.model.AngleRefiner)",
         "config": cfg.__dict__, "parameters": sum(p.numel() for p in model.parameters()),
         "input": "window of absolute limb angles in radians + observed flag; the model subtracts the "
                  "median of the observed samples and predicts a residual correction",
-        "synthetic_data": {**scfg.__dict__, "generated": "on the fly per batch, numpy Generator"},
+        "synthetic_data": {**scfg.__dict__, "generated": "on the fly per batch, numpy Generator; 30 % of the batches use a window length "
+                                                  "drawn uniformly in [16, window)"},
         "training": {"seed": args.seed, "steps": seen // args.batch, "batch": args.batch, "train_windows": seen,
                      "optimizer": f"AdamW peak lr {args.lr}, warm-up + cosine over min(steps, time budget {args.max_minutes} min), grad clip 1.0, loss MSE (rad²)",
                      "train_seconds": round(train_s), "device": args.device,
@@ -330,7 +413,10 @@ def evaluate(model, card, args):
     except Exception as exc:  # data absent or refiner unavailable
         card["test_real"] = {"skipped": str(exc)}
     card["inference_speed"] = inference_speed(model)
-    print(json.dumps({k: card[k] for k in ("test_synthetic", "test_real", "inference_speed")}, indent=1))
+    card["short_tracks"] = short_track_comparison(model, args.seed)
+    card["strides"] = stride_comparison(model, args.seed)
+    print(json.dumps({k: card[k] for k in ("test_synthetic", "test_real", "inference_speed", "short_tracks",
+                                           "strides")}, indent=1))
     return card
 
 

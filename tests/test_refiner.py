@@ -88,16 +88,16 @@ def test_short_tracks(short):
             assert np.mean((r.angles - clean) ** 2) < np.mean((noisy - clean) ** 2)
 
 
-def _penn_tracks(limit=40):
+def _penn_tracks(length=60):
     out = []
-    for f in sorted(glob.glob(str(DATA / "penn_action" / "dev" / "*.json")))[:limit]:
+    for f in sorted(glob.glob(str(DATA / "penn_action" / "dev" / "*.json")))[::2]:
         doc = json.loads(Path(f).read_text())
         kp = np.array([a["keypoints"] for a in sorted(doc["annotations"], key=lambda a: a["image_id"])],
                       float).reshape(-1, 13, 3)
         for a, b in ((7, 9), (9, 11), (1, 3), (3, 5)):  # thigh, shank, upper arm, forearm (left)
             v = kp[:, b, :2] - kp[:, a, :2]
-            if (kp[:, [a, b], 2] > 0).all() and len(kp) >= 100:
-                out.append(np.unwrap(np.arctan2(v[:, 1], v[:, 0]))[:100])
+            if (kp[:, [a, b], 2] > 0).all() and len(kp) >= length:
+                out.append(np.unwrap(np.arctan2(v[:, 1], v[:, 0]))[:length])
     return np.array(out)
 
 
@@ -106,7 +106,7 @@ def test_real_penn_tracks_with_injected_outliers():
     from scipy.signal import savgol_filter
 
     ref = _penn_tracks()
-    assert len(ref) > 50
+    assert len(ref) > 100
     noisy = synth.corrupt(np.random.default_rng(0), ref, synth.SynthConfig())
     out = refine_angles(noisy).angles
     mse = lambda a: np.mean((a - ref) ** 2) * RAD2  # noqa: E731
