@@ -39,11 +39,15 @@ def _settings(args) -> pipeline.Settings:
                              stride=args.stride, device=args.device, seed=args.seed)
 
 
-def process_file(job: files.Job, args, totals: RunTotals) -> None:
+def process_file(job: files.Job, args, totals: RunTotals, builder=None) -> None:
     adapter = _adapter(args.command)
     annset = adapter.read(job.source, images=args.images)
-    pipeline.refine_tracks(annset.tracks, _settings(args))
+    results = pipeline.refine_tracks(annset.tracks, _settings(args))
     changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox)
+    if builder is not None:
+        from jarfix import report
+
+        builder.add(job.name, annset, report.excluded_from_results(results))
     totals.files += 1
     totals.tracks += len(annset.tracks)
     totals.poses += annset.num_poses
@@ -51,11 +55,11 @@ def process_file(job: files.Job, args, totals: RunTotals) -> None:
     totals.notes.extend(f"{job.name}: {n}" for n in annset.notes)
 
 
-def run_jobs(jobs: list[files.Job], args, totals: RunTotals) -> None:
+def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> None:
     bar = tqdm(jobs, desc="files", unit="file", disable=True if args.quiet or len(jobs) < 2 else None, file=sys.stderr)
     for job in bar:
         try:
-            process_file(job, args, totals)
+            process_file(job, args, totals, builder)
         except InputError as e:
             if e.file is None:
                 e.file = str(job.source)
@@ -76,19 +80,27 @@ def refine_command(args) -> int:
     dst = Path(args.output) if args.output is not None else src
     files.check_paths(src, dst, args.in_place)
     totals = RunTotals()
+    builder = None
+    if args.report:
+        from jarfix import report
+
+        builder = report.ReportBuilder()
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst):
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
         with files.unpacked(src) as folder, tempfile.TemporaryDirectory(prefix="jarfix-out-") as staging:
             out = Path(staging) / "out"
             shutil.copytree(folder, out)  # members that are not annotations travel unchanged
-            run_jobs(files.plan_jobs(folder, out), args, totals)
+            run_jobs(files.plan_jobs(folder, out), args, totals, builder)
             if not totals.failed:
                 files.pack(out, dst)
             else:
                 totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
     else:
-        run_jobs(files.plan_jobs(src, dst), args, totals)
+        run_jobs(files.plan_jobs(src, dst), args, totals, builder)
+    if builder is not None:
+        builder.write(args.report, images_root=args.images_root)
+        totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
     _print_summary(totals, args)
     return EXIT_USER_ERROR if totals.failed else 0
 
@@ -132,14 +144,36 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
+        p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "
+                       "changes.csv, report.html) into DIR")
+        p.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against: the "
+                       "report then shows crops of the changed frames")
         p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    r = sub.add_parser("report", help="compare two annotation files (or folders) and report what changed",
+                       description="Report what changed between BEFORE and AFTER (files, folders or archives).")
+    r.add_argument("before")
+    r.add_argument("after")
+    r.add_argument("--out", required=True, metavar="DIR", help="folder for the report")
+    r.add_argument("--format", default="posetrack", choices=("posetrack", "coco"))
+    r.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
+    r.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against")
+    r.add_argument("--max-plots", type=int, default=12, help="tracks plotted in report.html (default: %(default)s)")
     return parser
+
+
+def report_command(args) -> int:
+    from jarfix import report
+
+    summary = report.run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
+                                images=args.images, max_plotted_tracks=args.max_plots)
+    print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {Path(args.out) / 'report.html'}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return refine_command(args)
+        return report_command(args) if args.command == "report" else refine_command(args)
     except InputError as e:
         print(f"jarfix: error: {e}", file=sys.stderr)
         return EXIT_USER_ERROR
