@@ -18,9 +18,12 @@ Thresholds are fractions of the person's size; they were chosen with scripts/ben
 """
 from __future__ import annotations
 
+import warnings
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from scipy.ndimage import median_filter
 from scipy.signal import savgol_filter
 
 from jarfix.angles import decompose, reconstruct
@@ -68,32 +71,73 @@ def _grid(track: Track):
     return xy, mask, rows
 
 
-def _size(track: Track) -> float:
-    from jarfix.pipeline import track_size
+@dataclass
+class Analysis:
+    """A track in the joint-angle model on its frame grid (G frames), refined."""
 
-    return track_size(track)
+    tree: KinematicTree
+    refined: np.ndarray  # (G, L) refined absolute limb angles, radians
+    lengths: np.ndarray  # (G, L) estimated limb lengths, pixels
+    base: np.ndarray  # (G, 2) smoothed base point
+    rebuilt: np.ndarray  # (G, K, 2) full reconstruction (NaN where not annotated)
 
 
-def analyse(track: Track, settings) -> dict:
-    """Decompose and refine one track on its frame grid; the pieces every mode builds from."""
-    xy, mask, rows = _grid(track)
-    tree = build_tree(track.layout, annotated=track.mask)
+def analyse(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, settings, suspect: np.ndarray | None = None
+            ) -> Analysis:
+    """Decompose and refine keypoints on a frame grid; ``suspect`` (G, K) keypoints are left out as
+    evidence (their limbs' angles and lengths count as unobserved), so the refiner fills them in."""
     dec = decompose(xy, mask, tree, kind="absolute")
-    fps = settings.fps or 30.0
+    angle_ok, length_ok, base_ok = dec.angle_mask, dec.length_mask, dec.base_mask
+    if suspect is not None and suspect.any():
+        node_suspect = tree.node_mask(suspect) if not tree.virtual else np.concatenate(
+            [suspect, suspect[:, list(tree.virtual_members)].any(-1, keepdims=True)], axis=-1)
+        limb_suspect = node_suspect[:, tree.limbs[:, 0]] | node_suspect[:, tree.limbs[:, 1]]
+        angle_ok, length_ok = angle_ok & ~limb_suspect, length_ok & ~limb_suspect
+        base_ok = base_ok & ~node_suspect[:, tree.root]
     from jarfix.refiner import refine_angles
 
-    stride = settings.stride or 10
-    refined = refine_angles(dec.angles.T, dec.angle_mask.T, model=_model(settings.device), window=settings.window,
-                            stride=stride, device=settings.device).angles.T  # (G, L)
-    lengths = estimate_lengths(dec.lengths, dec.length_mask)
-    lengths = np.where(np.isfinite(lengths), lengths, np.nanmedian(dec.lengths, axis=0) if dec.length_mask.any()
-                       else 0.0)
-    base = smooth_base(dec.base, valid=dec.base_mask if dec.base_mask.any() else None, fps=fps)
-    rebuilt_dec = dec.replace(angles=np.where(np.isfinite(refined), refined, dec.angles), lengths=lengths, base=base,
-                              angle_mask=dec.angle_mask | np.isfinite(refined), length_mask=np.isfinite(lengths))
-    rebuilt, _ = reconstruct(rebuilt_dec, tree)
-    return {"xy": xy, "mask": mask, "rows": rows, "tree": tree, "refined": refined, "lengths": lengths,
-            "base": base, "rebuilt": rebuilt, "fps": fps}
+    refined = refine_angles(dec.angles.T, angle_ok.T, model=_model(settings.device), window=settings.window,
+                            stride=settings.stride or 10, device=settings.device).angles.T  # (G, L)
+    refined = np.where(np.isfinite(refined), refined, dec.angles)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # limbs never annotated in a track stay NaN
+        lengths = estimate_lengths(dec.lengths, length_ok)
+        lengths = np.where(np.isfinite(lengths), lengths, np.nanmedian(dec.lengths, axis=0))
+    fps = settings.fps or 30.0
+    base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
+    rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
+                                         angle_mask=dec.angle_mask | np.isfinite(refined),
+                                         length_mask=np.isfinite(lengths)), tree)
+    return Analysis(tree, refined, lengths, base, rebuilt)
+
+
+def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis, threshold: float | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Where each keypoint should be: its parent plus the refined angle times the estimated length,
+    walking the tree from the root (the root: the smoothed base point). With a ``threshold``, a keypoint
+    further than that from its prediction is replaced by it (in ``xy``) before its children are
+    predicted. Returns the predictions (G, K, 2) and the distances (G, K) of the keypoints from them."""
+    tree = a.tree
+    k = tree.num_keypoints
+    nodes, node_mask = tree.nodes(xy, mask)
+    nodes = nodes.copy()
+    pred = np.full(nodes.shape, np.nan)
+    pred[:, tree.root] = a.base
+    if tree.virtual:
+        nodes[:, tree.root] = a.base  # the torso centre is only known through its smoothed track
+    for l, (p, c) in enumerate(tree.limbs):
+        direction = np.stack([np.cos(a.refined[:, l]), np.sin(a.refined[:, l])], axis=-1)
+        pred[:, c] = nodes[:, p] + a.lengths[:, l, None] * direction
+        if threshold is not None and c < k:
+            far = node_mask[:, c] & (np.linalg.norm(nodes[:, c] - pred[:, c], axis=-1) > threshold)
+            nodes[far, c] = pred[far, c]
+    if threshold is not None and not tree.virtual:
+        far = node_mask[:, tree.root] & (np.linalg.norm(nodes[:, tree.root] - a.base, axis=-1) > threshold)
+        nodes[far, tree.root] = a.base[far]
+    dist = np.linalg.norm(xy - pred[:, :k], axis=-1)
+    if threshold is not None:
+        xy[:] = np.where(mask[..., None], nodes[:, :k], xy)
+    return pred[:, :k], np.where(mask, dist, np.nan)
 
 
 def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float) -> np.ndarray:
@@ -125,35 +169,6 @@ def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, m
     return swapped
 
 
-def fix_outliers(xy: np.ndarray, mask: np.ndarray, a: dict, threshold: float) -> np.ndarray:
-    """Replace keypoints far from their prediction (corrected parent + refined angle x length), walking
-    the tree from the root. Modifies ``xy``; returns the (G, K) outlier mask."""
-    tree: KinematicTree = a["tree"]
-    k = tree.num_keypoints
-    nodes, node_mask = tree.nodes(xy, mask)
-    nodes = nodes.copy()
-    flagged = np.zeros(node_mask.shape, bool)
-    root = tree.root
-    base = a["base"]
-    if tree.virtual:
-        nodes[:, root] = base  # the torso centre is only known through its smoothed track
-    else:
-        far = node_mask[:, root] & (np.linalg.norm(nodes[:, root] - base, axis=-1) > threshold)
-        nodes[far, root] = base[far]
-        flagged[:, root] = far
-    theta, lengths = a["refined"], a["lengths"]
-    for l, (p, c) in enumerate(tree.limbs):
-        if c >= k:
-            continue
-        direction = np.stack([np.cos(theta[:, l]), np.sin(theta[:, l])], axis=-1)
-        pred = nodes[:, p] + lengths[:, l, None] * direction
-        far = node_mask[:, c] & np.isfinite(pred[:, 0]) & (np.linalg.norm(nodes[:, c] - pred, axis=-1) > threshold)
-        nodes[far, c] = pred[far]
-        flagged[:, c] = far
-    xy[:] = np.where(flagged[:, :k, None], nodes[:, :k], xy)
-    return flagged[:, :k]
-
-
 def smooth_jitter(xy: np.ndarray, mask: np.ndarray, fps: float, cap: float) -> np.ndarray:
     """Light Savitzky-Golay smoothing on the grid (gaps interpolated), each move capped at ``cap`` px."""
     from jarfix.filters import interpolate_columns
@@ -172,22 +187,50 @@ def smooth_jitter(xy: np.ndarray, mask: np.ndarray, fps: float, cap: float) -> n
     return np.where(mask[..., None], xy + step * scale, xy)
 
 
+def temporal_deviation(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
+    """(G, K) distance of each keypoint from the running median of its own trajectory (gaps
+    interpolated): large for a keypoint that jumps away and back, small for smooth fast motion."""
+    from jarfix.filters import interpolate_columns
+
+    g, k, _ = xy.shape
+    filled = interpolate_columns(np.arange(g, dtype=float), np.nan_to_num(xy.reshape(g, 2 * k)),
+                                 np.repeat(mask, 2, axis=1))
+    med = median_filter(filled, size=(min(window, g), 1), mode="nearest").reshape(g, k, 2)
+    return np.where(mask, np.linalg.norm(xy - med, axis=-1), 0.0)
+
+
+def _aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The reconstruction moved, per frame, by the median offset to the keypoints (drift of the chain)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        offset = np.nanmedian(np.where(mask[..., None], xy - reference, np.nan), axis=1)
+    return reference + np.nan_to_num(offset)[:, None, :]
+
+
 def propose_track(track: Track, settings) -> tuple[np.ndarray, np.ndarray]:
-    a = analyse(track, settings)
-    size = _size(track)
-    rows = a["rows"]
-    xy, mask = a["xy"].copy(), a["mask"]
-    reason = np.full(mask.shape, UNCHANGED, dtype=np.int8)
+    from jarfix.pipeline import track_size
+
+    size = track_size(track)
+    xy, mask, rows = _grid(track)
+    tree = build_tree(track.layout, annotated=track.mask)
+    first = analyse(xy, mask, tree, settings)
+    reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)
     if settings.mode == "smooth":
-        out = np.where(mask[..., None] & np.isfinite(a["rebuilt"]), a["rebuilt"], xy)
-        far = np.linalg.norm(out - xy, axis=-1) > settings.outlier_threshold * size
-        reason[:] = np.where(far, OUTLIER, SMOOTHED)
+        out = np.where(mask[..., None] & np.isfinite(first.rebuilt), first.rebuilt, xy)
+        reason[np.linalg.norm(out - xy, axis=-1) > settings.outlier_threshold * size] = OUTLIER
         return out[rows], reason[rows]
-    swapped = fix_swaps(xy, mask, a["rebuilt"], swap_groups(track.layout), settings.swap_margin * size)
-    outliers = fix_outliers(xy, mask, a, settings.outlier_threshold * size)
-    out = smooth_jitter(xy, mask, a["fps"], settings.smooth_cap * size)
-    out = np.where((outliers | swapped)[..., None], xy, out)  # corrected points are not smoothed further
-    reason[:] = SMOOTHED
+    threshold = settings.outlier_threshold * size
+    fixed = xy.copy()
+    swapped = fix_swaps(fixed, mask, _aligned(first.rebuilt, xy, mask), swap_groups(track.layout),
+                        settings.swap_margin * size)
+    _, dist = local_predictions(fixed, mask, first)
+    jumpy = temporal_deviation(fixed, mask, settings.temporal_window) > settings.temporal_threshold * size
+    second = analyse(fixed, mask, tree, settings, suspect=mask & (dist > threshold) & jumpy)
+    pred, dist = local_predictions(fixed, mask, second)
+    outliers = mask & (dist > threshold) & jumpy
+    fixed = np.where(outliers[..., None], pred, fixed)
+    out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
+    out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
     reason[outliers] = OUTLIER
     reason[swapped] = SWAP
     return out[rows], reason[rows]

@@ -31,6 +31,8 @@ class Settings:
     seed: int = 0
     min_poses: int = 8  # shorter tracks are left unchanged: too little motion to judge
     outlier_threshold: float = 0.08  # fraction of person size (see docs/PIPELINE.md)
+    temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)
+    temporal_window: int = 13  # frames of that running median
     swap_margin: float = 0.04  # fraction of person size a swap must explain better
     smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
 
