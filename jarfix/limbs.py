@@ -1,0 +1,135 @@
+"""Limb lengths over a track (paper eq. 6-7): consistent proportions, slow change, robust to outliers.
+
+Eq. 6 asks for lengths whose ratios stay near the typical ratios R_ij and that change little from
+frame to frame. We solve it in log-length space, u = log L, where both terms become linear:
+
+* proportions: u[n, i] - s[n] - c[i], with c[i] the typical log length of limb i (median over the
+  track) and s[n] a free per-frame scale (the person's distance to the camera). Minimising over
+  s[n], the sum of squares is exactly (1 / L) * sum_{i<j} (u[n,i] - u[n,j] - log R_ij)^2, the
+  pairwise term of eq. 6 with log ratios, but each residual has two unknowns instead of L.
+* smoothness: (u[n, i] - u[n-1, i]) / sqrt(frame gap), so relative change is penalised the same
+  for a long and a short limb, and a gap of g frames allows g times the variance.
+* data: u[n, i] - log(observed length), where both ends were annotated. Eq. 6 has no such term
+  (its optimum is free in scale); without it nothing ties the lengths to the image.
+
+Foreshortening: 2D lengths really do change when a limb turns toward the camera, so the
+proportion term is weak (weight 0.1: at 0.3 it biased lengths toward the typical proportions by
+about 1 % more on generated foreshortening) and the smoothness term only asks for slow change; a
+limb follows a sustained change of its observed length.
+
+Outliers: a robust loss (soft_l1 by default) on the data and proportion residuals keeps one wrong
+keypoint from bending a track: its limbs' residuals are large in one frame, so they pull with a
+bounded force and the frame's lengths follow their neighbours. The smoothness residuals stay
+plain squares: made robust too, they let an outlier through as a cheap step (total variation),
+which doubled the error on generated tracks.
+
+The residuals are linear in (u, s), so the Jacobian is one constant sparse matrix; the solver is
+scipy.optimize.least_squares(method="trf") with an lsmr trust-region solver.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+from scipy.optimize import least_squares
+
+DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.1, "smooth": 4.0}
+
+
+def _rho(name: str, z: np.ndarray) -> np.ndarray:
+    """scipy's robust losses: rho(z), rho'(z), rho''(z) for z = (residual / f_scale)^2."""
+    if name == "soft_l1":
+        t = 1 + z
+        return np.stack([2 * (t ** 0.5 - 1), t ** -0.5, -0.5 * t ** -1.5])
+    if name == "huber":
+        big = z > 1
+        zz = np.where(big, z, 1.0)
+        return np.stack([np.where(big, 2 * zz ** 0.5 - 1, z), np.where(big, zz ** -0.5, 1.0),
+                         np.where(big, -0.5 * zz ** -1.5, 0.0)])
+    if name == "cauchy":
+        t = 1 + z
+        return np.stack([np.log1p(z), 1 / t, -1 / t ** 2])
+    if name == "linear":
+        return np.stack([z, np.ones_like(z), np.zeros_like(z)])
+    raise ValueError(f"loss must be soft_l1, huber, cauchy or linear, got {name!r}")
+
+
+def _partly_robust(name: str, robust_rows: np.ndarray):
+    """A least_squares loss that is ``name`` on ``robust_rows`` and plain squares elsewhere."""
+    def loss(z):
+        out = _rho("linear", z)
+        out[:, robust_rows] = _rho(name, z[robust_rows])
+        return out
+    return loss
+
+
+def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames: np.ndarray | None = None,
+                     weights: dict | None = None, loss: str = "soft_l1", f_scale: float = 0.05,
+                     max_nfev: int | None = None) -> np.ndarray:
+    """Smoothed limb lengths (T, L) from observed lengths (T, L) (NaN or ``mask`` False: not observed).
+
+    ``frames``: (T,) increasing frame index of each row (gaps loosen the smoothness term).
+    ``weights``: relative weights of the "data", "proportion" and "smooth" terms (see module doc).
+    ``f_scale``: residual size, in log units (0.05 = 5 %), beyond which ``loss`` stops being quadratic.
+    Returns lengths for every frame, interpolated where a limb was not observed; a limb never
+    observed in the track is NaN throughout.
+    """
+    lengths = np.asarray(lengths, dtype=float)
+    if lengths.ndim != 2:
+        raise ValueError(f"lengths must be (T, L), got {lengths.shape}")
+    t, num_limbs = lengths.shape
+    observed = np.isfinite(lengths) & (lengths > 0)
+    if mask is not None:
+        observed &= np.asarray(mask, dtype=bool)
+    frames = np.arange(t) if frames is None else np.asarray(frames)
+    if frames.shape != (t,) or (t > 1 and np.any(np.diff(frames) <= 0)):
+        raise ValueError(f"frames must be {t} increasing frame indices")
+    w = {**DEFAULT_WEIGHTS, **(weights or {})}
+
+    out = np.full((t, num_limbs), np.nan)
+    seen = observed.any(0)
+    if t == 0 or not seen.any():
+        return out
+    log_obs = np.log(np.where(observed, lengths, 1.0))[:, seen]
+    obs = observed[:, seen]
+    n_limbs = obs.shape[1]
+
+    # Typical log length of each limb and, as a first guess, the per-frame scale.
+    typical = np.array([np.median(log_obs[obs[:, i], i]) for i in range(n_limbs)])
+    with np.errstate(invalid="ignore"):
+        scale0 = np.nanmedian(np.where(obs, log_obs - typical, np.nan), axis=1)
+    has_scale = np.isfinite(scale0)
+    scale0 = np.interp(np.arange(t), np.flatnonzero(has_scale), scale0[has_scale])
+    u0 = np.where(obs, log_obs, typical + scale0[:, None])
+    if t == 1:
+        out[:, seen] = np.exp(u0)
+        return out
+
+    # Unknowns: u (t x n_limbs, row-major), then s (t). Each block of residuals is
+    # weight * (x[plus] - x[minus] - target): linear, so the Jacobian is a constant sparse matrix.
+    n_u = t * n_limbs
+    u_index = np.arange(n_u).reshape(t, n_limbs)
+    scale_index = np.repeat(n_u + np.arange(t), n_limbs).reshape(t, n_limbs)
+    gap = np.diff(frames).astype(float)[:, None]
+    blocks = [  # (plus, minus or None, weight, target)
+        (u_index[obs], None, w["data"], log_obs[obs]),
+        (u_index.ravel(), scale_index.ravel(), w["proportion"], np.tile(typical, t)),
+        (u_index[1:].ravel(), u_index[:-1].ravel(), np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).ravel(), 0.0),
+    ]
+    jacobians, targets = [], []
+    for plus, minus, weight, tgt in blocks:
+        m = len(plus)
+        weight = np.broadcast_to(weight, (m,))
+        rows, cols, vals = np.arange(m), plus, weight
+        if minus is not None:
+            rows, cols, vals = np.concatenate([rows, rows]), np.concatenate([plus, minus]), np.concatenate([weight, -weight])
+        jacobians.append(sparse.csr_matrix((vals, (rows, cols)), shape=(m, n_u + t)))
+        targets.append(weight * tgt)
+    jac = sparse.vstack(jacobians).tocsr()
+    target = np.concatenate(targets)
+    robust = np.arange(len(target)) < len(targets[0]) + len(targets[1])  # smoothness stays quadratic
+    x0 = np.concatenate([u0.ravel(), scale0])
+    result = least_squares(lambda x: jac @ x - target, x0, jac=lambda x: jac, method="trf",
+                           loss=_partly_robust(loss, robust), f_scale=f_scale, tr_solver="lsmr",
+                           max_nfev=max_nfev)
+    out[:, seen] = np.exp(result.x[:n_u].reshape(t, n_limbs))
+    return out
