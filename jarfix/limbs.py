@@ -28,6 +28,8 @@ scipy.optimize.least_squares(method="trf") with an lsmr trust-region solver.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy import sparse
 from scipy.optimize import least_squares
@@ -95,7 +97,8 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
 
     # Typical log length of each limb and, as a first guess, the per-frame scale.
     typical = np.array([np.median(log_obs[obs[:, i], i]) for i in range(n_limbs)])
-    with np.errstate(invalid="ignore"):
+    with warnings.catch_warnings():  # frames with no observed limb have no scale yet
+        warnings.simplefilter("ignore", RuntimeWarning)
         scale0 = np.nanmedian(np.where(obs, log_obs - typical, np.nan), axis=1)
     has_scale = np.isfinite(scale0)
     scale0 = np.interp(np.arange(t), np.flatnonzero(has_scale), scale0[has_scale])
