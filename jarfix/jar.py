@@ -33,6 +33,7 @@ from jarfix.skeleton import KinematicTree, build_tree
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Layout, Track
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
+LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 JITTER_WINDOW_S = 0.25  # Savitzky-Golay window of the jitter step, seconds (order 2)
 
 
@@ -71,6 +72,26 @@ def _grid(track: Track):
     return xy, mask, rows
 
 
+def track_lengths(lengths: np.ndarray, observed: np.ndarray, block: int = LENGTH_BLOCK) -> np.ndarray:
+    """Limb lengths (G, L) by eq. 6 (jarfix.limbs), solved on block medians of ``block`` frames and
+    interpolated back: lengths change slowly, and the solve costs a tenth (docs/PIPELINE.md)."""
+    g, num = lengths.shape
+    nb = -(-g // block)
+    padded = np.full((nb * block, num), np.nan)
+    padded[:g] = np.where(observed, lengths, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # blocks with nothing observed
+        pooled = np.nanmedian(padded.reshape(nb, block, num), axis=1)
+        centres = np.arange(nb) * block + (min(block, g) - 1) / 2.0
+        est = estimate_lengths(pooled, np.isfinite(pooled), frames=np.arange(nb) * block)
+        typical = np.nanmedian(padded, axis=0)
+    est = np.where(np.isfinite(est), est, typical)
+    if nb == 1:
+        return np.broadcast_to(est, (g, num)).copy()
+    t = np.arange(g, dtype=float)
+    return np.stack([np.interp(t, centres, est[:, l]) for l in range(num)], axis=1)
+
+
 @dataclass
 class Analysis:
     """A track in the joint-angle model on its frame grid (G frames), refined."""
@@ -99,10 +120,7 @@ def analyse(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, settings, sus
     refined = refine_angles(dec.angles.T, angle_ok.T, model=_model(settings.device), window=settings.window,
                             stride=settings.stride or 10, device=settings.device).angles.T  # (G, L)
     refined = np.where(np.isfinite(refined), refined, dec.angles)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # limbs never annotated in a track stay NaN
-        lengths = estimate_lengths(dec.lengths, length_ok)
-        lengths = np.where(np.isfinite(lengths), lengths, np.nanmedian(dec.lengths, axis=0))
+    lengths = track_lengths(dec.lengths, length_ok)
     fps = settings.fps or 30.0
     base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
     rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
