@@ -35,6 +35,8 @@ from scipy import sparse
 from scipy.optimize import least_squares
 
 DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.1, "smooth": 4.0}
+MAX_RESIDUALS = 9000  # per least-squares problem; see the chunking in estimate_lengths
+CHUNK_OVERLAP = 30    # frames
 
 
 def _rho(name: str, z: np.ndarray) -> np.ndarray:
@@ -103,20 +105,41 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     has_scale = np.isfinite(scale0)
     scale0 = np.interp(np.arange(t), np.flatnonzero(has_scale), scale0[has_scale])
     u0 = np.where(obs, log_obs, typical + scale0[:, None])
-    if t == 1:
-        out[:, seen] = np.exp(u0)
-        return out
 
+    # Long tracks are solved in overlapping chunks, keeping each chunk's middle: a frame's length
+    # depends on its neighbours' with a weight that falls by about 0.78 per frame (smooth weight 4),
+    # and 30 frames of overlap changed lengths by at most 0.14 % on a generated 1000-frame track.
+    # Chunks keep every vector below OpenBLAS's threading threshold (10,000 entries): threads on the
+    # solver's many small vector operations made it 10-30x slower on a busy 2-core machine.
+    chunk = max(2 * CHUNK_OVERLAP + 20, MAX_RESIDUALS // (3 * n_limbs + 1))
+    core = chunk - 2 * CHUNK_OVERLAP
+    spans = [(0, t, 0, t)] if t <= chunk else [  # (solve from, to, keep from, to)
+        (max(0, a - CHUNK_OVERLAP), min(t, a + core + CHUNK_OVERLAP), a, min(t, a + core)) for a in range(0, t, core)]
+    u = np.empty_like(u0)
+    for lo, hi, a, b in spans:
+        solved = _solve(log_obs[lo:hi], obs[lo:hi], typical, frames[lo:hi], u0[lo:hi], scale0[lo:hi],
+                        w, loss, f_scale, max_nfev)
+        u[a:b] = solved[a - lo:b - lo]
+    out[:, seen] = np.exp(u)
+    return out
+
+
+def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, max_nfev) -> np.ndarray:
+    """Log lengths (t, L) minimising the residuals of the module docstring for one stretch of frames."""
+    t, n_limbs = obs.shape
+    if t == 1:
+        return np.where(obs, log_obs, u0)
     # Unknowns: u (t x n_limbs, row-major), then s (t). Each block of residuals is
     # weight * (x[plus] - x[minus] - target): linear, so the Jacobian is a constant sparse matrix.
     n_u = t * n_limbs
     u_index = np.arange(n_u).reshape(t, n_limbs)
     scale_index = np.repeat(n_u + np.arange(t), n_limbs).reshape(t, n_limbs)
     gap = np.diff(frames).astype(float)[:, None]
+    smooth_weight = np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).ravel()
     blocks = [  # (plus, minus or None, weight, target)
         (u_index[obs], None, w["data"], log_obs[obs]),
         (u_index.ravel(), scale_index.ravel(), w["proportion"], np.tile(typical, t)),
-        (u_index[1:].ravel(), u_index[:-1].ravel(), np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).ravel(), 0.0),
+        (u_index[1:].ravel(), u_index[:-1].ravel(), smooth_weight, 0.0),
     ]
     jacobians, targets = [], []
     for plus, minus, weight, tgt in blocks:
@@ -134,5 +157,4 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     result = least_squares(lambda x: jac @ x - target, x0, jac=lambda x: jac, method="trf",
                            loss=_partly_robust(loss, robust), f_scale=f_scale, tr_solver="lsmr",
                            max_nfev=max_nfev)
-    out[:, seen] = np.exp(result.x[:n_u].reshape(t, n_limbs))
-    return out
+    return result.x[:n_u].reshape(t, n_limbs)
