@@ -158,32 +158,37 @@ def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis, threshold: 
     return pred[:, :k], np.where(mask, dist, np.nan)
 
 
-def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float) -> np.ndarray:
-    """Swap back, frame by frame, the left/right group whose swap brings the keypoints closest to
-    ``reference``, when it gains more than ``margin`` (pixels) per pair. Returns (T, K) swapped mask."""
+def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float,
+              rounds: int = 3) -> np.ndarray:
+    """Swap back, frame by frame, the left/right groups whose swap brings the keypoints closest to
+    ``reference``: in each round the group with the largest total gain, if it gains more than
+    ``margin`` (pixels) per pair. Modifies ``xy``; returns the (G, K) mask of swapped keypoints."""
     swapped = np.zeros(mask.shape, bool)
-    gains = []
-    for g in groups:
-        left, right = g[:, 0], g[:, 1]
-        ok = (mask[:, left] & mask[:, right] & np.isfinite(reference[:, left, 0])
-              & np.isfinite(reference[:, right, 0])).all(axis=1)
-        now = (np.linalg.norm(xy[:, left] - reference[:, left], axis=-1)
-               + np.linalg.norm(xy[:, right] - reference[:, right], axis=-1)).sum(1)
-        alt = (np.linalg.norm(xy[:, right] - reference[:, left], axis=-1)
-               + np.linalg.norm(xy[:, left] - reference[:, right], axis=-1)).sum(1)
-        gains.append(np.where(ok, (now - alt) / len(g), -np.inf))
     if not groups:
         return swapped
-    gains = np.stack(gains, axis=1)  # (T, groups)
-    best = np.argmax(gains, axis=1)
-    do = gains[np.arange(len(best)), best] > margin
-    for gi, g in enumerate(groups):
-        rows = np.flatnonzero(do & (best == gi))
-        if len(rows):
+    ref_ok = np.isfinite(reference[..., 0])
+    for _ in range(rounds):
+        gains = []
+        for g in groups:
             left, right = g[:, 0], g[:, 1]
-            xy[rows[:, None], left], xy[rows[:, None], right] = xy[rows[:, None], right].copy(), xy[rows[:, None], left].copy()
-            swapped[rows[:, None], left] = True
-            swapped[rows[:, None], right] = True
+            ok = (mask[:, left] & mask[:, right] & ref_ok[:, left] & ref_ok[:, right]
+                  & ~swapped[:, left] & ~swapped[:, right]).all(axis=1)
+            now = (np.linalg.norm(xy[:, left] - reference[:, left], axis=-1)
+                   + np.linalg.norm(xy[:, right] - reference[:, right], axis=-1)).sum(1)
+            alt = (np.linalg.norm(xy[:, right] - reference[:, left], axis=-1)
+                   + np.linalg.norm(xy[:, left] - reference[:, right], axis=-1)).sum(1)
+            gains.append(np.where(ok & (now - alt > margin * len(g)), now - alt, -np.inf))
+        gains = np.stack(gains, axis=1)  # (G, groups)
+        best = np.argmax(gains, axis=1)
+        do = np.isfinite(gains[np.arange(len(best)), best])
+        if not do.any():
+            break
+        for gi, g in enumerate(groups):
+            rows = np.flatnonzero(do & (best == gi))[:, None]
+            if len(rows):
+                left, right = g[:, 0], g[:, 1]
+                xy[rows, left], xy[rows, right] = xy[rows, right].copy(), xy[rows, left].copy()
+                swapped[rows, left] = swapped[rows, right] = True
     return swapped
 
 
@@ -238,14 +243,15 @@ def propose_track(track: Track, settings) -> tuple[np.ndarray, np.ndarray]:
         reason[np.linalg.norm(out - xy, axis=-1) > settings.outlier_threshold * size] = OUTLIER
         return out[rows], reason[rows]
     threshold = settings.outlier_threshold * size
+    _, dist = local_predictions(xy, mask, first)
+    jumpy = temporal_deviation(xy, mask, settings.temporal_window) > settings.temporal_threshold * size
+    second = analyse(xy, mask, tree, settings, suspect=mask & (dist > threshold) & jumpy)
     fixed = xy.copy()
-    swapped = fix_swaps(fixed, mask, _aligned(first.rebuilt, xy, mask), swap_groups(track.layout),
+    swapped = fix_swaps(fixed, mask, _aligned(second.rebuilt, xy, mask), swap_groups(track.layout),
                         settings.swap_margin * size)
-    _, dist = local_predictions(fixed, mask, first)
-    jumpy = temporal_deviation(fixed, mask, settings.temporal_window) > settings.temporal_threshold * size
-    second = analyse(fixed, mask, tree, settings, suspect=mask & (dist > threshold) & jumpy)
     pred, dist = local_predictions(fixed, mask, second)
-    outliers = mask & (dist > threshold) & jumpy
+    jumpy = temporal_deviation(fixed, mask, settings.temporal_window) > settings.temporal_threshold * size
+    outliers = mask & ~swapped & (dist > threshold) & jumpy
     fixed = np.where(outliers[..., None], pred, fixed)
     out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
     out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
