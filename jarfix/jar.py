@@ -222,6 +222,15 @@ def temporal_deviation(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndar
     return np.where(mask, np.linalg.norm(xy - med, axis=-1), 0.0)
 
 
+def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float) -> np.ndarray:
+    """dist > threshold, the threshold raised per keypoint to ``adaptive`` times the keypoint's median
+    distance over the track: a fast wrist misses its prediction by more than a slow hip does."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        typical = np.nanmedian(np.where(mask, dist, np.nan), axis=0)
+    return np.nan_to_num(dist) > np.maximum(threshold, adaptive * np.nan_to_num(typical))
+
+
 def _aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The reconstruction moved, per frame, by the median offset to the keypoints (drift of the chain)."""
     with warnings.catch_warnings():
@@ -250,8 +259,9 @@ def propose_track(track: Track, settings) -> tuple[np.ndarray, np.ndarray]:
     swapped = fix_swaps(fixed, mask, _aligned(second.rebuilt, xy, mask), swap_groups(track.layout),
                         settings.swap_margin * size)
     pred, dist = local_predictions(fixed, mask, second)
-    jumpy = temporal_deviation(fixed, mask, settings.temporal_window) > settings.temporal_threshold * size
-    outliers = mask & ~swapped & (dist > threshold) & jumpy
+    jumpy = _beyond(temporal_deviation(fixed, mask, settings.temporal_window), mask,
+                    settings.temporal_threshold * size, settings.adaptive)
+    outliers = mask & ~swapped & _beyond(dist, mask, threshold, settings.adaptive) & jumpy
     fixed = np.where(outliers[..., None], pred, fixed)
     out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
     out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
