@@ -34,7 +34,8 @@ from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Layout, Track
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
-JITTER_WINDOW_S = 0.25  # Savitzky-Golay window of the jitter step, seconds (order 2)
+JITTER_WINDOW_S = 0.25
+BUCKET_SLACK = 1.25  # sequences up to this much longer than the shortest of a batch are padded to it  # Savitzky-Golay window of the jitter step, seconds (order 2)
 
 
 @lru_cache(maxsize=4)
@@ -103,30 +104,69 @@ class Analysis:
     rebuilt: np.ndarray  # (G, K, 2) full reconstruction (NaN where not annotated)
 
 
-def analyse(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, settings, suspect: np.ndarray | None = None
-            ) -> Analysis:
-    """Decompose and refine keypoints on a frame grid; ``suspect`` (G, K) keypoints are left out as
-    evidence (their limbs' angles and lengths count as unobserved), so the refiner fills them in."""
-    dec = decompose(xy, mask, tree, kind="absolute")
-    angle_ok, length_ok, base_ok = dec.angle_mask, dec.length_mask, dec.base_mask
-    if suspect is not None and suspect.any():
-        node_suspect = tree.node_mask(suspect) if not tree.virtual else np.concatenate(
-            [suspect, suspect[:, list(tree.virtual_members)].any(-1, keepdims=True)], axis=-1)
-        limb_suspect = node_suspect[:, tree.limbs[:, 0]] | node_suspect[:, tree.limbs[:, 1]]
-        angle_ok, length_ok = angle_ok & ~limb_suspect, length_ok & ~limb_suspect
-        base_ok = base_ok & ~node_suspect[:, tree.root]
+def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) -> list[np.ndarray]:
+    """Refine the (N_i, G_i) angle sequences of many tracks: sequences of similar length are padded
+    (unobserved) to a common one and go through the refiner together, which is many times faster
+    than one small batch per track."""
     from jarfix.refiner import refine_angles
 
-    refined = refine_angles(dec.angles.T, angle_ok.T, model=_model(settings.device), window=settings.window,
-                            stride=settings.stride or 10, device=settings.device).angles.T  # (G, L)
-    refined = np.where(np.isfinite(refined), refined, dec.angles)
-    lengths = track_lengths(dec.lengths, length_ok)
+    rows = [(i, r) for i, a in enumerate(angles) for r in range(len(a))]
+    lengths = np.array([angles[i].shape[1] for i, _ in rows])
+    out = [np.empty_like(a) for a in angles]
+    order = np.argsort(lengths, kind="stable")
+    start = 0
+    while start < len(order):
+        stop = start + 1
+        while stop < len(order) and lengths[order[stop]] <= BUCKET_SLACK * lengths[order[start]] + 8:
+            stop += 1
+        members = [rows[o] for o in order[start:stop]]
+        t = int(lengths[order[stop - 1]])
+        x = np.full((len(members), t), np.nan)
+        ok = np.zeros((len(members), t), bool)
+        for m, (i, r) in enumerate(members):
+            g = angles[i].shape[1]
+            x[m, :g], ok[m, :g] = angles[i][r], observed[i][r]
+        refined = refine_angles(x, ok, model=_model(settings.device), window=settings.window,
+                                stride=settings.stride or 10, device=settings.device).angles
+        for m, (i, r) in enumerate(members):
+            out[i][r] = refined[m, :angles[i].shape[1]]
+        start = stop
+    return out
+
+
+def _limb_suspects(tree: KinematicTree, suspect: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G, L) limbs touching a suspect keypoint, and (G,) frames whose root is suspect."""
+    node = suspect
+    if tree.virtual:
+        node = np.concatenate([suspect, suspect[:, list(tree.virtual_members)].any(-1, keepdims=True)], axis=-1)
+    return node[:, tree.limbs[:, 0]] | node[:, tree.limbs[:, 1]], node[:, tree.root]
+
+
+def analyse_many(items: list[tuple], settings) -> list[Analysis]:
+    """Decompose and refine tracks given as (xy, mask, tree, suspect) on their frame grids. ``suspect``
+    (G, K) keypoints (or None) are left out as evidence: their limbs' angles and lengths count as
+    unobserved, so the refiner fills them in from the rest of the track."""
+    decs, oks = [], []
+    for xy, mask, tree, suspect in items:
+        dec = decompose(xy, mask, tree, kind="absolute")
+        angle_ok, length_ok, base_ok = dec.angle_mask, dec.length_mask, dec.base_mask
+        if suspect is not None and suspect.any():
+            limb_suspect, root_suspect = _limb_suspects(tree, suspect)
+            angle_ok, length_ok, base_ok = angle_ok & ~limb_suspect, length_ok & ~limb_suspect, base_ok & ~root_suspect
+        decs.append(dec)
+        oks.append((angle_ok, length_ok, base_ok))
+    refined_all = refine_many([d.angles.T for d in decs], [ok[0].T for ok in oks], settings)
     fps = settings.fps or 30.0
-    base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
-    rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
-                                         angle_mask=dec.angle_mask | np.isfinite(refined),
-                                         length_mask=np.isfinite(lengths)), tree)
-    return Analysis(tree, refined, lengths, base, rebuilt)
+    out = []
+    for (xy, mask, tree, _), dec, (_, length_ok, base_ok), refined in zip(items, decs, oks, refined_all):
+        refined = np.where(np.isfinite(refined.T), refined.T, dec.angles)  # (G, L)
+        lengths = track_lengths(dec.lengths, length_ok)
+        base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
+        rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
+                                             angle_mask=dec.angle_mask | np.isfinite(refined),
+                                             length_mask=np.isfinite(lengths)), tree)
+        out.append(Analysis(tree, refined, lengths, base, rebuilt))
+    return out
 
 
 def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis, threshold: float | None = None
@@ -239,36 +279,59 @@ def _aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndar
     return reference + np.nan_to_num(offset)[:, None, :]
 
 
-def propose_track(track: Track, settings) -> tuple[np.ndarray, np.ndarray]:
-    from jarfix.pipeline import track_size
-
-    size = track_size(track)
-    xy, mask, rows = _grid(track)
-    tree = build_tree(track.layout, annotated=track.mask)
-    first = analyse(xy, mask, tree, settings)
-    reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)
-    if settings.mode == "smooth":
-        out = np.where(mask[..., None] & np.isfinite(first.rebuilt), first.rebuilt, xy)
-        reason[np.linalg.norm(out - xy, axis=-1) > settings.outlier_threshold * size] = OUTLIER
-        return out[rows], reason[rows]
-    threshold = settings.outlier_threshold * size
-    _, dist = local_predictions(xy, mask, first)
-    jumpy = temporal_deviation(xy, mask, settings.temporal_window) > settings.temporal_threshold * size
-    second = analyse(xy, mask, tree, settings, suspect=mask & (dist > threshold) & jumpy)
-    fixed = xy.copy()
-    swapped = fix_swaps(fixed, mask, _aligned(second.rebuilt, xy, mask), swap_groups(track.layout),
-                        settings.swap_margin * size)
-    pred, dist = local_predictions(fixed, mask, second)
-    jumpy = _beyond(temporal_deviation(fixed, mask, settings.temporal_window), mask,
-                    settings.temporal_threshold * size, settings.adaptive)
-    outliers = mask & ~swapped & _beyond(dist, mask, threshold, settings.adaptive) & jumpy
-    fixed = np.where(outliers[..., None], pred, fixed)
-    out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
-    out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
-    reason[outliers] = OUTLIER
-    reason[swapped] = SWAP
-    return out[rows], reason[rows]
+@dataclass
+class _Job:
+    track: Track
+    size: float
+    xy: np.ndarray
+    mask: np.ndarray
+    rows: np.ndarray
+    tree: KinematicTree
 
 
 def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [propose_track(t, settings) for t in tracks]
+    """New coordinates (T, K, 2) and reason codes (T, K) for each track; see the module docstring."""
+    from jarfix.pipeline import track_size
+
+    jobs = []
+    for t in tracks:
+        xy, mask, rows = _grid(t)
+        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, annotated=t.mask)))
+    firsts = analyse_many([(j.xy, j.mask, j.tree, None) for j in jobs], settings)
+    if settings.mode == "smooth":
+        return [_smooth_output(j, a, settings) for j, a in zip(jobs, firsts)]
+    suspects = []
+    for j, a in zip(jobs, firsts):
+        _, dist = local_predictions(j.xy, j.mask, a)
+        jumpy = temporal_deviation(j.xy, j.mask, settings.temporal_window) > settings.temporal_threshold * j.size
+        suspects.append(j.mask & (dist > settings.outlier_threshold * j.size) & jumpy)
+    again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
+    seconds = list(firsts)
+    for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
+                                        settings)):
+        seconds[i] = a
+    return [_fix_output(j, a, settings) for j, a in zip(jobs, seconds)]
+
+
+def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
+    out = np.where(j.mask[..., None] & np.isfinite(a.rebuilt), a.rebuilt, j.xy)
+    reason = np.where(np.linalg.norm(out - j.xy, axis=-1) > settings.outlier_threshold * j.size, OUTLIER, SMOOTHED)
+    return out[j.rows], reason[j.rows].astype(np.int8)
+
+
+def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
+    mask, size = j.mask, j.size
+    fixed = j.xy.copy()
+    swapped = fix_swaps(fixed, mask, _aligned(a.rebuilt, j.xy, mask), swap_groups(j.track.layout),
+                        settings.swap_margin * size)
+    pred, dist = local_predictions(fixed, mask, a)
+    jumpy = _beyond(temporal_deviation(fixed, mask, settings.temporal_window), mask,
+                    settings.temporal_threshold * size, settings.adaptive)
+    outliers = mask & ~swapped & _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive) & jumpy
+    fixed = np.where(outliers[..., None], pred, fixed)
+    out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
+    out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
+    reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)
+    reason[outliers] = OUTLIER
+    reason[swapped] = SWAP
+    return out[j.rows], reason[j.rows]
