@@ -7,24 +7,30 @@ frame to frame. We solve it in log-length space, u = log L, where both terms bec
   track) and s[n] a free per-frame scale (the person's distance to the camera). Minimising over
   s[n], the sum of squares is exactly (1 / L) * sum_{i<j} (u[n,i] - u[n,j] - log R_ij)^2, the
   pairwise term of eq. 6 with log ratios, but each residual has two unknowns instead of L.
-* smoothness: (u[n, i] - u[n-1, i]) / sqrt(frame gap), so relative change is penalised the same
-  for a long and a short limb, and a gap of g frames allows g times the variance.
+* smoothness: (u[n, i] - u[n-1, i]) / sqrt(frame gap): relative change, penalised alike for long
+  and short limbs; a gap of g frames allows g times the variance.
 * data: u[n, i] - log(observed length), where both ends were annotated. Eq. 6 has no such term
   (its optimum is free in scale); without it nothing ties the lengths to the image.
 
-Foreshortening: 2D lengths really do change when a limb turns toward the camera, so the
-proportion term is weak (weight 0.1: at 0.3 it biased lengths toward the typical proportions by
-about 1 % more on generated foreshortening) and the smoothness term only asks for slow change; a
-limb follows a sustained change of its observed length.
+Foreshortening. 2D lengths do change when a limb turns toward the camera, sometimes fast (a
+pitcher's forearm triples in length within 3 frames in Penn Action). So the proportion term is
+weak (0.05), and the smoothness term is quadratic only for changes up to 2.5 % per frame and
+grows linearly beyond (``smooth_scale``): small jitter is smoothed, a real fast turn costs a
+bounded price and is followed when it lasts (8 frames x2.5 are followed within 7 % on generated
+tracks; plain squares never followed it).
 
-Outliers: a robust loss (soft_l1 by default) on the data and proportion residuals keeps one wrong
-keypoint from bending a track: its limbs' residuals are large in one frame, so they pull with a
-bounded force and the frame's lengths follow their neighbours. The smoothness residuals stay
-plain squares: made robust too, they let an outlier through as a cheap step (total variation),
-which doubled the error on generated tracks.
+Outliers. One wrong keypoint must not bend a track: its limbs' lengths jump in one frame.
+(1) Observations more than 0.2 (log; 22 %) from the running median of the 5 nearest observations
+of their limb are left out: a running median removes runs of 1-2 frames and keeps longer ones.
+(2) The data and proportion residuals have a robust loss (soft_l1, scale 5 %), for what (1)
+misses. With one wrong keypoint in 5 % of the frames of generated tracks, lengths moved at most
+3.5 % (12 tracks; 4.6 % without (1), 5-7 % with plain-square smoothness and no (1) at this
+responsiveness).
 
 The residuals are linear in (u, s), so the Jacobian is one constant sparse matrix; the solver is
-scipy.optimize.least_squares(method="trf") with an lsmr trust-region solver.
+scipy.optimize.least_squares(method="trf") with an lsmr trust-region solver, per-residual loss
+scales through a callable loss, and the track mirrored at its ends (the end frames' smoothness
+residuals weigh sqrt 2) so that a wrong first or last frame is not cheaper to follow.
 """
 from __future__ import annotations
 
@@ -34,7 +40,10 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import least_squares
 
-DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.1, "smooth": 4.0}
+DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.05, "smooth": 2.5}
+SMOOTH_SCALE = 0.025  # log change per frame beyond which the smoothness term turns robust
+SPIKE_THRESHOLD = 0.2  # log: observations this far from their running median are left out
+SPIKE_WINDOW = 5       # observations
 MAX_RESIDUALS = 9000  # per least-squares problem; see the chunking in estimate_lengths
 CHUNK_OVERLAP = 30    # frames
 
@@ -57,23 +66,53 @@ def _rho(name: str, z: np.ndarray) -> np.ndarray:
     raise ValueError(f"loss must be soft_l1, huber, cauchy or linear, got {name!r}")
 
 
-def _partly_robust(name: str, robust_rows: np.ndarray):
-    """A least_squares loss that is ``name`` on ``robust_rows`` and plain squares elsewhere."""
+def _per_row_loss(name: str, scale: np.ndarray):
+    """A least_squares loss: ``name`` with its own scale per residual, as a multiple of f_scale.
+
+    Row i gets rho_i(z) = q^2 rho(z / q^2) for q = scale[i]: the same as f_scale * q for that row.
+    An infinite scale means plain squares.
+    """
+    robust = np.isfinite(scale)
+    q2 = scale[robust] ** 2
+
     def loss(z):
         out = _rho("linear", z)
-        out[:, robust_rows] = _rho(name, z[robust_rows])
+        r = _rho(name, z[robust] / q2)
+        out[:, robust] = r * np.array([q2, np.ones_like(q2), 1 / q2])
         return out
     return loss
 
 
+def _spikes(log_obs: np.ndarray, obs: np.ndarray, threshold: float, window: int) -> np.ndarray:
+    """Observations more than ``threshold`` from the median of the ``window`` nearest observations of their limb.
+
+    A running median removes any run shorter than half its window and keeps longer ones, which
+    is the line between a wrong keypoint and a limb really turning (see the module docstring).
+    """
+    half = window // 2
+    spikes = np.zeros(obs.shape, dtype=bool)
+    for i in range(obs.shape[1]):
+        rows = np.flatnonzero(obs[:, i])
+        if len(rows) <= half + 1:
+            continue
+        values = log_obs[rows, i]
+        padded = np.pad(values, half, mode="reflect")
+        median = np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
+        spikes[rows, i] = np.abs(values - median) > threshold
+    return spikes
+
+
 def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames: np.ndarray | None = None,
                      weights: dict | None = None, loss: str = "soft_l1", f_scale: float = 0.05,
-                     max_nfev: int | None = None) -> np.ndarray:
+                     smooth_scale: float | None = SMOOTH_SCALE, spike_threshold: float | None = SPIKE_THRESHOLD,
+                     spike_window: int = SPIKE_WINDOW, max_nfev: int | None = None) -> np.ndarray:
     """Smoothed limb lengths (T, L) from observed lengths (T, L) (NaN or ``mask`` False: not observed).
 
     ``frames``: (T,) increasing frame index of each row (gaps loosen the smoothness term).
     ``weights``: relative weights of the "data", "proportion" and "smooth" terms (see module doc).
     ``f_scale``: residual size, in log units (0.05 = 5 %), beyond which ``loss`` stops being quadratic.
+    ``smooth_scale``: the same for the smoothness term, in log change per frame (None: plain squares).
+    ``spike_threshold``, ``spike_window``: the running-median screen (None: off).
     Returns lengths for every frame, interpolated where a limb was not observed; a limb never
     observed in the track is NaN throughout.
     """
@@ -95,6 +134,8 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
         return out
     log_obs = np.log(np.where(observed, lengths, 1.0))[:, seen]
     obs = observed[:, seen]
+    if spike_threshold is not None:
+        obs &= ~_spikes(log_obs, obs, spike_threshold, spike_window)
     n_limbs = obs.shape[1]
 
     # Typical log length of each limb and, as a first guess, the per-frame scale.
@@ -107,8 +148,8 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     u0 = np.where(obs, log_obs, typical + scale0[:, None])
 
     # Long tracks are solved in overlapping chunks, keeping each chunk's middle: a frame's length
-    # depends on its neighbours' with a weight that falls by about 0.78 per frame (smooth weight 4),
-    # and 30 frames of overlap changed lengths by at most 0.14 % on a generated 1000-frame track.
+    # depends on far neighbours' with a weight that falls geometrically, and 30 frames of overlap
+    # changed lengths by at most 0.004 % on a generated 1000-frame track.
     # Chunks keep every vector below OpenBLAS's threading threshold (10,000 entries): threads on the
     # solver's many small vector operations made it 10-30x slower on a busy 2-core machine.
     chunk = max(2 * CHUNK_OVERLAP + 20, MAX_RESIDUALS // (3 * n_limbs + 1))
@@ -118,13 +159,14 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     u = np.empty_like(u0)
     for lo, hi, a, b in spans:
         solved = _solve(log_obs[lo:hi], obs[lo:hi], typical, frames[lo:hi], u0[lo:hi], scale0[lo:hi],
-                        w, loss, f_scale, max_nfev)
+                        w, loss, f_scale, smooth_scale, max_nfev, ends=(lo == 0, hi == t))
         u[a:b] = solved[a - lo:b - lo]
     out[:, seen] = np.exp(u)
     return out
 
 
-def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, max_nfev) -> np.ndarray:
+def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_scale, max_nfev,
+           ends=(True, True)) -> np.ndarray:
     """Log lengths (t, L) minimising the residuals of the module docstring for one stretch of frames."""
     t, n_limbs = obs.shape
     if t == 1:
@@ -135,7 +177,12 @@ def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, max_nfev
     u_index = np.arange(n_u).reshape(t, n_limbs)
     scale_index = np.repeat(n_u + np.arange(t), n_limbs).reshape(t, n_limbs)
     gap = np.diff(frames).astype(float)[:, None]
-    smooth_weight = np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).ravel()
+    smooth_weight = np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).copy()
+    # The track mirrored beyond its ends: the end frame has two neighbours like every other one, so
+    # a wrong first or last frame is not cheaper to follow than a wrong frame inside.
+    smooth_weight[0] *= 2 ** 0.5 if ends[0] else 1
+    smooth_weight[-1] *= 2 ** 0.5 if ends[1] else 1
+    smooth_weight = smooth_weight.ravel()
     blocks = [  # (plus, minus or None, weight, target)
         (u_index[obs], None, w["data"], log_obs[obs]),
         (u_index.ravel(), scale_index.ravel(), w["proportion"], np.tile(typical, t)),
@@ -152,9 +199,11 @@ def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, max_nfev
         targets.append(weight * tgt)
     jac = sparse.vstack(jacobians).tocsr()
     target = np.concatenate(targets)
-    robust = np.arange(len(target)) < len(targets[0]) + len(targets[1])  # smoothness stays quadratic
+    # Data and proportions are robust at f_scale; smoothness at smooth_scale (None: plain squares).
+    q_smooth = np.inf if smooth_scale is None else w["smooth"] * smooth_scale / f_scale
+    row_scale = np.concatenate([np.ones(len(targets[0]) + len(targets[1])), np.full(len(targets[2]), q_smooth)])
     x0 = np.concatenate([u0.ravel(), scale0])
     result = least_squares(lambda x: jac @ x - target, x0, jac=lambda x: jac, method="trf",
-                           loss=_partly_robust(loss, robust), f_scale=f_scale, tr_solver="lsmr",
-                           max_nfev=max_nfev)
+                           loss=_per_row_loss(loss, row_scale), f_scale=f_scale, tr_solver="lsmr",
+                           tr_options={"maxiter": 20}, max_nfev=max_nfev)  # inexact steps: ~1.5x faster
     return result.x[:n_u].reshape(t, n_limbs)

@@ -144,3 +144,27 @@ def test_batches_missing_rows_and_short_tracks():
     np.testing.assert_allclose(out[2], smooth_base(moved, valid=valid[2], fps=25))
     short = rng.normal(0, 1, (3, 2))
     np.testing.assert_array_equal(smooth_base(short), short)
+
+
+def test_long_tracks_are_solved_in_chunks_without_seams(monkeypatch):
+    import jarfix.limbs as limbs
+    rng = np.random.default_rng(7)
+    xy, _ = generated_track(rng, t=400)
+    dec = decompose(corrupt(rng, xy), np.ones(xy.shape[:2], dtype=bool), TREE)
+    chunked = estimate_lengths(dec.lengths)  # 12 limbs: chunks of 243 frames
+    monkeypatch.setattr(limbs, "MAX_RESIDUALS", 10 ** 9)
+    whole = estimate_lengths(dec.lengths)
+    assert (np.abs(chunked - whole) / whole).max() < 0.005
+
+
+def test_a_limb_turning_fast_for_a_quarter_second_is_followed():
+    # A pitch: the forearm's 2D length goes x2.5 within 2 frames for 8 frames (0.27 s at 30 fps).
+    rng = np.random.default_rng(8)
+    xy, _ = generated_track(rng, t=120)
+    elbow, wrist = TREE.names.index("left_elbow"), TREE.names.index("left_wrist")
+    factor = np.ones(len(xy))
+    factor[60:62], factor[62:70], factor[70:72] = (1.5, 2.0), 2.5, (2.0, 1.5)
+    xy[:, wrist] = xy[:, elbow] + (xy[:, wrist] - xy[:, elbow]) * factor[:, None]
+    est, dec = lengths_of(xy)
+    fore = TREE.limb_of[wrist]
+    assert (np.abs(est[62:70, fore] - dec.lengths[62:70, fore]) / dec.lengths[62:70, fore]).max() < 0.15
