@@ -37,6 +37,19 @@ def poses(rng, tracks: int, frames: int, missing: float):
     return xy, rng.random((tracks, frames, 17)) >= missing
 
 
+def skeleton_track(rng, tree, frames: int) -> np.ndarray:
+    """One person-like track for the limb-length timing: smooth angles, foreshortening, 2 px noise."""
+    t = np.arange(frames)[:, None]
+    n = tree.num_limbs
+    lengths = rng.uniform(30, 70, n) * (0.8 + 0.2 * np.cos(2 * np.pi * t / rng.uniform(60, 150, n)))
+    angles = rng.uniform(-np.pi, np.pi, n) + 0.8 * np.sin(2 * np.pi * t / rng.uniform(30, 90, n))
+    pos = np.zeros((frames, tree.num_nodes, 2))
+    pos[:, tree.root] = 300 + np.cumsum(rng.normal(0, 1, (frames, 2)), axis=0)
+    for l, (p, c) in enumerate(tree.limbs):
+        pos[:, c] = pos[:, p] + lengths[:, l, None] * np.stack([np.cos(angles[:, l]), np.sin(angles[:, l])], -1)
+    return pos[:, :tree.num_keypoints] + rng.normal(0, 2, (frames, tree.num_keypoints, 2))
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=100_000)
@@ -63,9 +76,10 @@ def main(argv=None) -> None:
     tree = build_tree(Layout(COCO17))
     xy, mask = poses(rng, tracks, args.frames, 0.1)
     dec = decompose(xy, mask, tree)
-    t_len = best_of(min(args.repeat, 3), lambda: estimate_lengths(dec.lengths[0], dec.length_mask[0]))
     t_base = best_of(min(args.repeat, 3), lambda: smooth_base(dec.base))
-    print(f"limb lengths (eq. 6) of one {args.frames}-frame track: {t_len:.3f} s")
+    one = decompose(skeleton_track(rng, tree, args.frames), mask[0], tree)
+    t_len = best_of(min(args.repeat, 3), lambda: estimate_lengths(one.lengths, one.length_mask))
+    print(f"limb lengths (eq. 6) of one {args.frames}-frame track (16 limbs, 10 % missing): {t_len:.3f} s")
     print(f"base point smoothing of {tracks} tracks of {args.frames} frames: {t_base:.3f} s")
 
 
