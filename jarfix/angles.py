@@ -63,7 +63,8 @@ def unwrap(angle: np.ndarray, valid: np.ndarray | None = None, axis: int = -1) -
     a = np.moveaxis(np.asarray(angle, dtype=float), axis, -1)
     v = np.isfinite(a) if valid is None else np.moveaxis(np.asarray(valid, dtype=bool), axis, -1) & np.isfinite(a)
     shape = a.shape
-    a, v = a.reshape(-1, shape[-1]), v.reshape(-1, shape[-1])
+    series = (int(np.prod(shape[:-1])), shape[-1])
+    a, v = a.reshape(series), v.reshape(series)
     out = np.full(a.shape, np.nan)
     values = a[v]  # the valid entries, one series after the other
     if len(values):
@@ -165,8 +166,8 @@ def decompose(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, kind: str =
         pl = np.maximum(tree.parent_limb, 0)
         angle_mask = complete & (complete[pl] | ~has_parent_limb)
         angles = np.where(angle_mask, wrap(absolute - np.where(has_parent_limb, absolute[pl], 0.0)), np.nan)
-    t = shape[-1]
-    angles = unwrap(angles.reshape(num_limbs, -1, t), angle_mask.reshape(num_limbs, -1, t)).reshape(num_limbs, -1)
+    series = (num_limbs, int(np.prod(shape[:-1])), shape[-1])  # (L, tracks, T)
+    angles = unwrap(angles.reshape(series), angle_mask.reshape(series)).reshape(angle_mask.shape)
 
     # Nearest annotated ancestor of each node per pose; n stands for the base point.
     ancestor = np.empty(m.shape, dtype=np.intp)
@@ -203,13 +204,13 @@ def reconstruct(dec: Decomposition, tree: KinematicTree) -> tuple[np.ndarray, np
     """
     n, k = tree.num_nodes, tree.num_keypoints
     shape = dec.mask.shape[:-1]
-    axis = len(shape)
+    axis, poses = len(shape), int(np.prod(shape))
 
     def limb_major(a: np.ndarray) -> np.ndarray:  # (..., T, L, ...) -> (L, P, ...), no copy for our own views
         a = np.moveaxis(np.asarray(a), axis, 0)
-        return a.reshape((a.shape[0], -1) + a.shape[1 + axis:])
+        return a.reshape((a.shape[0], poses) + a.shape[1 + axis:])
 
-    m = np.empty((n, int(np.prod(shape))), dtype=bool)
+    m = np.empty((n, poses), dtype=bool)
     m[:k] = dec.mask.reshape(-1, k).T
     if tree.virtual:
         m[k] = m[list(tree.virtual_members)].all(0)

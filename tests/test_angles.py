@@ -203,3 +203,21 @@ def test_real_tracks_reconstruct_exactly(shared_data):
         assert stats["max_absolute"] < TOL and stats["max_relative"] < TOL, (name, stats)
     assert results["bonn_posetrack18/dense"]["roots"] == {"torso": results["bonn_posetrack18/dense"]["tracks"]}
     assert set(results["penn_action/dev"]["roots"]) == {"head"}
+
+
+@pytest.mark.parametrize("shape", [(0,), (1,), (3, 0), (0, 5)])
+def test_empty_and_tiny_inputs(shape):
+    tree = build_tree(Layout(COCO17))
+    rng = np.random.default_rng(10)
+    xy, mask = random_poses(rng, shape, 17, 0.5)
+    for kind in ("absolute", "relative"):
+        dec = decompose(xy, mask, tree, kind=kind)
+        assert dec.angles.shape == shape + (16,)
+        out, out_mask = reconstruct(dec, tree)
+        assert out.shape == xy.shape and np.array_equal(out_mask, mask)
+    nothing = decompose(xy, np.zeros_like(mask), tree)
+    assert np.isnan(nothing.base).all() and not reconstruct(nothing, tree)[1].any()
+    single = build_tree(Layout(("a",)))
+    dec = decompose(np.ones(shape + (1, 2)), np.ones(shape + (1,), bool), single)
+    assert dec.angles.shape == shape + (0,)
+    np.testing.assert_array_equal(reconstruct(dec, single)[0], np.ones(shape + (1, 2)))
