@@ -35,6 +35,7 @@ from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Layout, Track
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 JITTER_WINDOW_S = 0.25
+DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
 BUCKET_SLACK = 1.25  # sequences up to this much longer than the shortest of a batch are padded to it  # Savitzky-Golay window of the jitter step, seconds (order 2)
 
 
@@ -127,7 +128,7 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
             g = angles[i].shape[1]
             x[m, :g], ok[m, :g] = angles[i][r], observed[i][r]
         refined = refine_angles(x, ok, model=_model(settings.device), window=settings.window,
-                                stride=settings.stride or 10, device=settings.device).angles
+                                stride=settings.stride or DEFAULT_STRIDE, device=settings.device).angles
         for m, (i, r) in enumerate(members):
             out[i][r] = refined[m, :angles[i].shape[1]]
         start = stop
