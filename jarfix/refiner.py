@@ -47,7 +47,7 @@ def _run(model, x, obs, device, batch_size):
 
 
 def refine_angles(angles, observed=None, model: AngleRefiner | None = None, window: int | None = None,
-                  stride: int = 10, device: str = "cpu", batch_size: int = 1024,
+                  stride: int = 25, device: str = "cpu", batch_size: int = 1024,
                   short: str = "shorter") -> Refined:
     """Refine (N, T) angle sequences in radians; ``observed`` (N, T) bool (NaN angles = unobserved).
 
