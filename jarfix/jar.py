@@ -170,33 +170,40 @@ def analyse_many(items: list[tuple], settings) -> list[Analysis]:
     return out
 
 
-def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis, threshold: float | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Where each keypoint should be: its parent plus the refined angle times the estimated length,
-    walking the tree from the root (the root: the smoothed base point). With a ``threshold``, a keypoint
-    further than that from its prediction is replaced by it (in ``xy``) before its children are
-    predicted. Returns the predictions (G, K, 2) and the distances (G, K) of the keypoints from them."""
+def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis) -> tuple[np.ndarray, np.ndarray]:
+    """Where each keypoint should be: its parent plus the refined angle times the estimated length
+    (the root: back from its children). Returns the predictions (G, K, 2) and the distances (G, K) of
+    the keypoints from them (NaN where not annotated)."""
     tree = a.tree
     k = tree.num_keypoints
     nodes, node_mask = tree.nodes(xy, mask)
     nodes = nodes.copy()
     pred = np.full(nodes.shape, np.nan)
-    pred[:, tree.root] = a.base
+    pred[:, tree.root] = _root_prediction(nodes, node_mask, a)
     if tree.virtual:
         nodes[:, tree.root] = a.base  # the torso centre is only known through its smoothed track
     for l, (p, c) in enumerate(tree.limbs):
         direction = np.stack([np.cos(a.refined[:, l]), np.sin(a.refined[:, l])], axis=-1)
         pred[:, c] = nodes[:, p] + a.lengths[:, l, None] * direction
-        if threshold is not None and c < k:
-            far = node_mask[:, c] & (np.linalg.norm(nodes[:, c] - pred[:, c], axis=-1) > threshold)
-            nodes[far, c] = pred[far, c]
-    if threshold is not None and not tree.virtual:
-        far = node_mask[:, tree.root] & (np.linalg.norm(nodes[:, tree.root] - a.base, axis=-1) > threshold)
-        nodes[far, tree.root] = a.base[far]
     dist = np.linalg.norm(xy - pred[:, :k], axis=-1)
-    if threshold is not None:
-        xy[:] = np.where(mask[..., None], nodes[:, :k], xy)
     return pred[:, :k], np.where(mask, dist, np.nan)
+
+
+def _root_prediction(nodes: np.ndarray, node_mask: np.ndarray, a: Analysis) -> np.ndarray:
+    """Where the root should be: back from each of its children along the refined limb (the median
+    over the children), else the smoothed base point. The base point alone lags fast head motion."""
+    tree = a.tree
+    limbs = np.flatnonzero(tree.limbs[:, 0] == tree.root)
+    if tree.virtual or len(limbs) == 0:
+        return a.base
+    child = tree.limbs[limbs, 1]
+    back = nodes[:, child] - a.lengths[:, limbs, None] * np.stack(
+        [np.cos(a.refined[:, limbs]), np.sin(a.refined[:, limbs])], axis=-1)
+    back = np.where(node_mask[:, child, None], back, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        guess = np.nanmedian(back, axis=1)
+    return np.where(np.isfinite(guess), guess, a.base)
 
 
 def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float,
