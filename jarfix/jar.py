@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.ndimage import median_filter
+from scipy.ndimage import label, maximum, median_filter, minimum
 from scipy.signal import savgol_filter
 
 from jarfix.angles import decompose, reconstruct
@@ -34,7 +34,7 @@ from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Layout, Track
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
-JITTER_WINDOW_S = 0.25
+JITTER_WINDOW_S = 0.37
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
 BUCKET_SLACK = 1.25  # sequences up to this much longer than the shortest of a batch are padded to it  # Savitzky-Golay window of the jitter step, seconds (order 2)
 
@@ -270,6 +270,59 @@ def temporal_deviation(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndar
     return np.where(mask, np.linalg.norm(xy - med, axis=-1), 0.0)
 
 
+def _roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(G, K) |second difference| of each trajectory on the grid, gaps filled linearly (so a
+    sparsely labelled track is judged by its labelled frames)."""
+    from jarfix.filters import interpolate_columns
+
+    g, k, _ = xy.shape
+    filled = interpolate_columns(np.arange(g, dtype=float), np.nan_to_num(xy.reshape(g, 2 * k)),
+                                 np.repeat(mask, 2, axis=1)).reshape(g, k, 2)
+    acc = np.linalg.norm(filled[2:] - 2 * filled[1:-1] + filled[:-2], axis=-1)
+    return np.pad(acc, ((1, 1), (0, 0)))
+
+
+def _run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2) -> np.ndarray:
+    """(G,) for each selected frame: the sum of ``values`` over its run of consecutive selected frames,
+    widened by ``margin`` frames on each side; 0 elsewhere."""
+    runs, n = label(selected)
+    if n == 0:
+        return np.zeros(len(values))
+    idx = np.arange(len(values))
+    first = np.maximum(minimum(idx, runs, np.arange(1, n + 1)).astype(int) - margin, 0)
+    last = np.minimum(maximum(idx, runs, np.arange(1, n + 1)).astype(int) + margin, len(values) - 1)
+    csum = np.concatenate([[0.0], np.cumsum(values)])
+    totals = csum[last + 1] - csum[first]
+    return np.where(selected, totals[np.maximum(runs, 1) - 1], 0.0)
+
+
+def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, changed: np.ndarray,
+              ratio: float) -> np.ndarray:
+    """(G, K): the changed keypoints whose run of changes makes their trajectory at least ``ratio``
+    times less rough. A wrong keypoint's replacement removes jumps; a good one's in fast motion does not."""
+    new, old = _roughness(candidate, mask), _roughness(current, mask)
+    keep = np.zeros_like(changed)
+    for k in np.flatnonzero(changed.any(axis=0)):
+        keep[:, k] = changed[:, k] & (_run_totals(new[:, k], changed[:, k]) < ratio * _run_totals(old[:, k], changed[:, k]))
+    return keep
+
+
+def _keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swapped: np.ndarray, layout: Layout,
+                         ratio: float) -> np.ndarray:
+    """Undo, pair by pair, the runs of swaps that do not make the two trajectories ``ratio`` times less rough."""
+    new, old = _roughness(fixed, mask), _roughness(xy, mask)
+    keep = swapped.copy()
+    for left, right in (g[0] for g in swap_groups(layout) if len(g) == 1):
+        pair = swapped[:, left] & swapped[:, right]
+        if not pair.any():
+            continue
+        undo = pair & (_run_totals(new[:, left] + new[:, right], pair)
+                       >= ratio * _run_totals(old[:, left] + old[:, right], pair))
+        fixed[undo, left], fixed[undo, right] = xy[undo, left], xy[undo, right]
+        keep[undo, left] = keep[undo, right] = False
+    return keep
+
+
 def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float) -> np.ndarray:
     """dist > threshold, the threshold raised per keypoint to ``adaptive`` times the keypoint's median
     distance over the track: a fast wrist misses its prediction by more than a slow hip does."""
@@ -332,10 +385,13 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     fixed = j.xy.copy()
     swapped = fix_swaps(fixed, mask, _aligned(a.rebuilt, j.xy, mask), swap_groups(j.track.layout),
                         settings.swap_margin * size)
+    swapped = _keep_smoother_swaps(fixed, j.xy, mask, swapped, j.track.layout, settings.accept_ratio)
     pred, dist = local_predictions(fixed, mask, a)
     jumpy = _beyond(temporal_deviation(fixed, mask, settings.temporal_window), mask,
                     settings.temporal_threshold * size, settings.adaptive)
     outliers = mask & ~swapped & _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive) & jumpy
+    candidate = np.where(outliers[..., None], pred, fixed)
+    outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
     fixed = np.where(outliers[..., None], pred, fixed)
     out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
     out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
