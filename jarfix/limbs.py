@@ -27,17 +27,18 @@ misses. With one wrong keypoint in 5 % of the frames of generated tracks, length
 3.5 % (12 tracks; 4.6 % without (1), 5-7 % with plain-square smoothness and no (1) at this
 responsiveness).
 
-The residuals are linear in (u, s), so the Jacobian is one constant sparse matrix; the solver is
+The residuals are linear in (u, s), so the Jacobian is one constant sparse matrix. The default
+solver ("newton", ``_solve_newton``) takes Newton steps with banded Cholesky solves (~15x faster
+than trf on Penn Action tracks, same minimum); solver="trf" is
 scipy.optimize.least_squares(method="trf") with an lsmr trust-region solver, per-residual loss
 scales through a callable loss, and the track mirrored at its ends (the end frames' smoothness
 residuals weigh sqrt 2) so that a wrong first or last frame is not cheaper to follow.
 """
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 from scipy import sparse
+from scipy.linalg import LinAlgError, get_lapack_funcs
 from scipy.optimize import least_squares
 
 DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.05, "smooth": 2.5}
@@ -46,6 +47,8 @@ SPIKE_THRESHOLD = 0.2  # log: observations this far from their running median ar
 SPIKE_WINDOW = 5       # observations
 MAX_RESIDUALS = 9000  # per least-squares problem; see the chunking in estimate_lengths
 CHUNK_OVERLAP = 30    # frames
+SWITCH = 0.1          # log: Newton's steps (not IRLS') once a step moves no length more than this
+NEWTON_TOL = 1e-5     # log: the Newton solver stops once a step moves no length more than this
 
 
 def _rho(name: str, z: np.ndarray) -> np.ndarray:
@@ -83,6 +86,21 @@ def _per_row_loss(name: str, scale: np.ndarray):
     return loss
 
 
+def _nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
+    """np.nanmedian without its per-call overhead on small arrays (NaN where all are NaN)."""
+    n = np.sum(~np.isnan(a), axis=axis, keepdims=True)
+    ordered = np.sort(a, axis=axis)  # NaN last
+    lo = np.take_along_axis(ordered, np.maximum((n - 1) // 2, 0), axis=axis)
+    hi = np.take_along_axis(ordered, np.maximum(n // 2, 0), axis=axis)
+    return np.squeeze(np.where(n > 0, 0.5 * (lo + hi), np.nan), axis=axis)
+
+
+def _running_median(values: np.ndarray, half: int) -> np.ndarray:
+    """Median of each row's 2 * half + 1 nearest rows (reflected at the ends), per column."""
+    padded = np.pad(values, [(half, half)] + [(0, 0)] * (values.ndim - 1), mode="reflect")
+    return np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1, axis=0), axis=-1)
+
+
 def _spikes(log_obs: np.ndarray, obs: np.ndarray, threshold: float, window: int) -> np.ndarray:
     """Observations more than ``threshold`` from the median of the ``window`` nearest observations of their limb.
 
@@ -91,21 +109,24 @@ def _spikes(log_obs: np.ndarray, obs: np.ndarray, threshold: float, window: int)
     """
     half = window // 2
     spikes = np.zeros(obs.shape, dtype=bool)
-    for i in range(obs.shape[1]):
+    full = obs.all(0)
+    if full.any() and len(obs) > half + 1:  # limbs observed in every frame: all at once
+        values = log_obs[:, full]
+        spikes[:, full] = np.abs(values - _running_median(values, half)) > threshold
+    for i in np.flatnonzero(~full):
         rows = np.flatnonzero(obs[:, i])
         if len(rows) <= half + 1:
             continue
         values = log_obs[rows, i]
-        padded = np.pad(values, half, mode="reflect")
-        median = np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
-        spikes[rows, i] = np.abs(values - median) > threshold
+        spikes[rows, i] = np.abs(values - _running_median(values, half)) > threshold
     return spikes
 
 
 def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames: np.ndarray | None = None,
                      weights: dict | None = None, loss: str = "soft_l1", f_scale: float = 0.05,
                      smooth_scale: float | None = SMOOTH_SCALE, spike_threshold: float | None = SPIKE_THRESHOLD,
-                     spike_window: int = SPIKE_WINDOW, max_nfev: int | None = None) -> np.ndarray:
+                     spike_window: int = SPIKE_WINDOW, max_nfev: int | None = None,
+                     solver: str = "newton") -> np.ndarray:
     """Smoothed limb lengths (T, L) from observed lengths (T, L) (NaN or ``mask`` False: not observed).
 
     ``frames``: (T,) increasing frame index of each row (gaps loosen the smoothness term).
@@ -113,6 +134,9 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     ``f_scale``: residual size, in log units (0.05 = 5 %), beyond which ``loss`` stops being quadratic.
     ``smooth_scale``: the same for the smoothness term, in log change per frame (None: plain squares).
     ``spike_threshold``, ``spike_window``: the running-median screen (None: off).
+    ``solver``: "newton" (default: Newton steps with banded Cholesky solves, see ``_solve_newton``)
+    or "trf" (scipy.optimize.least_squares, the paper's method; same objective and minimum).
+    ``max_nfev``: most iterations (Newton) or function evaluations (trf); None: the solver's default.
     Returns lengths for every frame, interpolated where a limb was not observed; a limb never
     observed in the track is NaN throughout.
     """
@@ -127,6 +151,9 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     if frames.shape != (t,) or (t > 1 and np.any(np.diff(frames) <= 0)):
         raise ValueError(f"frames must be {t} increasing frame indices")
     w = {**DEFAULT_WEIGHTS, **(weights or {})}
+    if solver not in ("newton", "trf"):
+        raise ValueError(f"solver must be 'newton' or 'trf', got {solver!r}")
+    _rho(loss, np.zeros(1))  # an unknown loss fails here, before any solve
 
     out = np.full((t, num_limbs), np.nan)
     seen = observed.any(0)
@@ -139,10 +166,8 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     n_limbs = obs.shape[1]
 
     # Typical log length of each limb and, as a first guess, the per-frame scale.
-    typical = np.array([np.median(log_obs[obs[:, i], i]) for i in range(n_limbs)])
-    with warnings.catch_warnings():  # frames with no observed limb have no scale yet
-        warnings.simplefilter("ignore", RuntimeWarning)
-        scale0 = np.nanmedian(np.where(obs, log_obs - typical, np.nan), axis=1)
+    typical = _nanmedian(np.where(obs, log_obs, np.nan), axis=0)
+    scale0 = _nanmedian(np.where(obs, log_obs - typical, np.nan), axis=1)  # NaN: no limb observed
     has_scale = np.isfinite(scale0)
     scale0 = np.interp(np.arange(t), np.flatnonzero(has_scale), scale0[has_scale])
     u0 = np.where(obs, log_obs, typical + scale0[:, None])
@@ -152,25 +177,28 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     # changed lengths by at most 0.004 % on a generated 1000-frame track.
     # Chunks keep every vector below OpenBLAS's threading threshold (10,000 entries): threads on the
     # solver's many small vector operations made it 10-30x slower on a busy 2-core machine.
-    chunk = max(2 * CHUNK_OVERLAP + 20, MAX_RESIDUALS // (3 * n_limbs + 1))
+    # The Newton solver's cost is linear in the track length (banded solves), so it takes any
+    # track in one piece.
+    chunk = t if solver == "newton" else max(2 * CHUNK_OVERLAP + 20, MAX_RESIDUALS // (3 * n_limbs + 1))
     core = chunk - 2 * CHUNK_OVERLAP
     spans = [(0, t, 0, t)] if t <= chunk else [  # (solve from, to, keep from, to)
         (max(0, a - CHUNK_OVERLAP), min(t, a + core + CHUNK_OVERLAP), a, min(t, a + core)) for a in range(0, t, core)]
     u = np.empty_like(u0)
     for lo, hi, a, b in spans:
-        solved = _solve(log_obs[lo:hi], obs[lo:hi], typical, frames[lo:hi], u0[lo:hi], scale0[lo:hi],
+        solved = (_solve_newton if solver == "newton" else _solve)(log_obs[lo:hi], obs[lo:hi], typical, frames[lo:hi], u0[lo:hi], scale0[lo:hi],
                         w, loss, f_scale, smooth_scale, max_nfev, ends=(lo == 0, hi == t))
-        u[a:b] = solved[a - lo:b - lo]
+        u[a:b] = solved[0][a - lo:b - lo]
     out[:, seen] = np.exp(u)
     return out
 
 
 def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_scale, max_nfev,
            ends=(True, True)) -> np.ndarray:
-    """Log lengths (t, L) minimising the residuals of the module docstring for one stretch of frames."""
+    """Log lengths (t, L) minimising the residuals of the module docstring for one stretch of frames,
+    and the objective there (least_squares' cost)."""
     t, n_limbs = obs.shape
     if t == 1:
-        return np.where(obs, log_obs, u0)
+        return np.where(obs, log_obs, u0), np.nan
     # Unknowns: u (t x n_limbs, row-major), then s (t). Each block of residuals is
     # weight * (x[plus] - x[minus] - target): linear, so the Jacobian is a constant sparse matrix.
     n_u = t * n_limbs
@@ -206,4 +234,116 @@ def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_s
     result = least_squares(lambda x: jac @ x - target, x0, jac=lambda x: jac, method="trf",
                            loss=_per_row_loss(loss, row_scale), f_scale=f_scale, tr_solver="lsmr",
                            tr_options={"maxiter": 20}, max_nfev=max_nfev)  # inexact steps: ~1.5x faster
-    return result.x[:n_u].reshape(t, n_limbs)
+    return result.x[:n_u].reshape(t, n_limbs), result.cost
+
+
+
+def _loss_terms(name: str, z: np.ndarray):
+    """rho(z), rho'(z) and rho'(z) + 2 z rho''(z) (the second derivative of rho(r^2) / 2 in r)."""
+    if name == "soft_l1":  # the default, in fewer operations
+        t = 1 + z
+        a = 1 / np.sqrt(t)
+        return 2 * (t * a - 1), a, a / t
+    rho, d1, d2 = _rho(name, z)
+    return rho, d1, d1 + 2 * z * d2
+
+
+_pbsv = get_lapack_funcs("pbsv", (np.zeros(1),))
+
+
+def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_scale, max_nfev,
+                  ends=(True, True), tol: float | None = None) -> np.ndarray:
+    """The minimum of ``_solve``'s objective by Newton's method with banded Cholesky solves.
+
+    Unknowns frame-major, x[n] = (u[n, 0..L-1], s[n]) for each frame n: the Hessian is banded with
+    L + 1 sub-diagonals (proportions couple u[n, i] with s[n], smoothness u[n, i] with
+    u[n + 1, i]), so a step costs O(T L^2) in one LAPACK call (dpbsv). Each residual's loss
+    has the second derivative rho' + 2 z rho'' (soft_l1: (1 + z)^-1.5 > 0, convex); where that
+    is below rho' / 100 (huber's and cauchy's tails), rho' / 100 is used. The first steps use
+    rho' instead (iteratively reweighted least squares: a majoriser, so always downhill, and
+    safe far from the minimum where Newton's steps on soft_l1 overshoot); Newton's from when
+    a step moves no log length more than ``SWITCH``. A backtracking line search keeps every
+    step downhill; stops when no log length moves more than ``tol`` in a step.
+    """
+    t, n_limbs = obs.shape
+    if t == 1:
+        return np.where(obs, log_obs, u0), np.nan
+    tol = NEWTON_TOL if tol is None else tol
+    w_d, w_p = w["data"], w["proportion"]
+    gap = np.diff(frames).astype(float)[:, None]
+    w_s = np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).copy()
+    w_s[0] *= 2 ** 0.5 if ends[0] else 1  # mirrored ends, as in _solve
+    w_s[-1] *= 2 ** 0.5 if ends[1] else 1
+    w_s = w_s.ravel()
+    fq_smooth = None if smooth_scale is None else w["smooth"] * smooth_scale  # = f_scale * q_smooth
+    width = n_limbs + 1
+    n_x = t * width
+    # Residuals, flat: data (observed u[n, i]), proportions (every u[n, i]), smoothness.
+    # Each is wt * (x[plus] - x[minus] - tgt); x has a trailing 0 for the data rows' minus.
+    cell = (np.arange(t)[:, None] * width + np.arange(n_limbs)).ravel()  # x index of u[n, i]
+    obs_flat = obs.ravel()
+    n_d, n_p = int(obs_flat.sum()), t * n_limbs
+    plus = np.concatenate([cell[obs_flat], cell, cell[n_limbs:]])
+    minus = np.concatenate([np.full(n_d, n_x), np.repeat(np.arange(t) * width + n_limbs, n_limbs), cell[:-n_limbs]])
+    wt = np.concatenate([np.full(n_d, float(w_d)), np.full(n_p, float(w_p)), w_s])
+    tgt = wt * np.concatenate([log_obs.ravel()[obs_flat], np.tile(typical, t), np.zeros(len(w_s))])
+    fq = np.concatenate([np.full(n_d + n_p, float(f_scale)), np.full(len(w_s), fq_smooth or np.inf)])
+    inv_fq2 = 1 / fq ** 2
+    half_fq2 = 0.5 * fq[:n_d + n_p] ** 2 if fq_smooth is None else 0.5 * fq ** 2
+    # Lower band storage, band[k, j] = H[j + k, j]: u[n, i]'s s[n] lies n_limbs - i below its
+    # diagonal, u[n + 1, i] width below.
+    prop_band = np.tile(n_limbs - np.arange(n_limbs), t)
+
+    def evaluate(x):
+        r = wt * (x[plus] - x[minus]) - tgt
+        z = r * r * inv_fq2
+        if fq_smooth is None:
+            rho, a, h = _loss_terms(loss, z[:n_d + n_p])
+            cost = half_fq2 @ rho + 0.5 * (r[n_d + n_p:] @ r[n_d + n_p:])
+            ones = np.ones(len(w_s))
+            a, h = np.concatenate([a, ones]), np.concatenate([h, ones])
+        else:
+            rho, a, h = _loss_terms(loss, z)
+            cost = half_fq2 @ rho
+        return cost, r, a, h
+
+    def step(r, a, h, newton):
+        g = wt * a * r  # d cost / d (x[plus] - x[minus])
+        hw = wt * wt * (np.maximum(h, 0.01 * a) if newton else a)
+        grad = np.bincount(plus, g, n_x + 1) - np.bincount(minus, g, n_x + 1)
+        band = np.zeros((width + 1, n_x))
+        band[0] = np.bincount(plus, hw, n_x + 1)[:n_x] + np.bincount(minus, hw, n_x + 1)[:n_x]
+        h_p = hw[n_d:n_d + n_p]
+        band[prop_band, cell] = -h_p
+        band[width, cell[:-n_limbs]] = -hw[n_d + n_p:]
+        band[0] += 1e-12 * band[0].max()  # a stretch without observations is free in scale
+        _, dx, info = _pbsv(band, -grad[:n_x], lower=1)
+        if info != 0:
+            raise LinAlgError(f"dpbsv failed: {info}")
+        return np.append(dx, 0.0), grad[:n_x] @ dx
+
+    x = np.zeros(n_x + 1)
+    x[cell] = u0.ravel()
+    x[np.arange(t) * width + n_limbs] = scale0
+    cost, r, a, h = evaluate(x)
+    newton = False
+    for _ in range(max_nfev or 50):
+        dx, slope = step(r, a, h, newton)
+        if slope >= 0:  # at the minimum to rounding
+            break
+        alpha = 1.0
+        while True:
+            new = evaluate(x + alpha * dx)
+            if new[0] <= cost + 1e-4 * alpha * slope or alpha < 1e-3:
+                break
+            alpha *= 0.5
+        if new[0] > cost:
+            break
+        x = x + alpha * dx
+        cost, r, a, h = new
+        move = alpha * np.abs(dx).max()
+        if move < tol:
+            break
+        newton = newton or move < SWITCH
+    return x[cell].reshape(t, n_limbs), cost
+

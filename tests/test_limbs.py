@@ -151,10 +151,12 @@ def test_long_tracks_are_solved_in_chunks_without_seams(monkeypatch):
     rng = np.random.default_rng(7)
     xy, _ = generated_track(rng, t=400)
     dec = decompose(corrupt(rng, xy), np.ones(xy.shape[:2], dtype=bool), TREE)
-    chunked = estimate_lengths(dec.lengths)  # 12 limbs: chunks of 243 frames
+    chunked = estimate_lengths(dec.lengths, solver="trf")  # 12 limbs: chunks of 243 frames
+    newton = estimate_lengths(dec.lengths)  # banded solves: always in one piece
     monkeypatch.setattr(limbs, "MAX_RESIDUALS", 10 ** 9)
-    whole = estimate_lengths(dec.lengths)
+    whole = estimate_lengths(dec.lengths, solver="trf")
     assert (np.abs(chunked - whole) / whole).max() < 0.005
+    assert (np.abs(newton - whole) / whole).max() < 0.005
 
 
 def test_a_limb_turning_fast_for_a_quarter_second_is_followed():
@@ -168,3 +170,37 @@ def test_a_limb_turning_fast_for_a_quarter_second_is_followed():
     est, dec = lengths_of(xy)
     fore = TREE.limb_of[wrist]
     assert (np.abs(est[62:70, fore] - dec.lengths[62:70, fore]) / dec.lengths[62:70, fore]).max() < 0.15
+
+
+@pytest.mark.parametrize("case", ["default", "gaps", "plain_smooth", "no_spikes"])  # huber, cauchy: trf takes 10 s
+def test_the_newton_solver_reaches_the_trust_region_minimum(case, monkeypatch):
+    import jarfix.limbs as limbs
+    rng = np.random.default_rng(11)
+    xy, _ = generated_track(rng, t=80)
+    mask = np.ones(xy.shape[:2], dtype=bool)
+    mask[rng.random(mask.shape) < 0.1] = False
+    dec = decompose(corrupt(rng, xy, 0.1), mask, TREE)
+    kwargs = {"gaps": {"frames": np.r_[np.arange(0, 120, 4), np.arange(120, 170)]},
+              "huber": {"loss": "huber"}, "cauchy": {"loss": "cauchy"},
+              "plain_smooth": {"smooth_scale": None}, "no_spikes": {"spike_threshold": None}}.get(case, {})
+    lengths = dec.lengths[:len(kwargs["frames"])] if "frames" in kwargs else dec.lengths
+    length_mask = dec.length_mask[:len(lengths)]
+    calls = []
+    solve_newton = limbs._solve_newton
+    monkeypatch.setattr(limbs, "_solve_newton", lambda *a, **k: calls.append((a, k)) or solve_newton(*a, **k))
+    newton = estimate_lengths(lengths, length_mask, **kwargs)
+    trf = estimate_lengths(lengths, length_mask, solver="trf", **kwargs)
+    assert len(calls) == 1  # default solver
+    (u_newton, cost_newton), (u_trf, cost_trf) = solve_newton(*calls[0][0], **calls[0][1]), limbs._solve(*calls[0][0], **calls[0][1])
+    assert cost_newton <= cost_trf * 1.001  # the same minimum (or lower)
+    change = np.abs(newton - trf) / trf
+    assert np.nanmedian(change) < 0.001
+    if case != "cauchy":  # cauchy is not convex: two local minima may differ in places
+        assert np.nanmax(change) < 0.01
+
+
+def test_unknown_solver_or_loss():
+    with pytest.raises(ValueError):
+        estimate_lengths(np.ones((5, 3)), solver="lsmr")
+    with pytest.raises(ValueError):
+        estimate_lengths(np.ones((5, 3)), loss="l2")
