@@ -93,8 +93,10 @@ def run_method(method: str, tracks, settings: pipeline.Settings, corrupted=None)
 
 
 def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
+    """Settings for a method name, optionally with a mode: "jar:smooth" is JAR's smooth mode."""
     s = copy.copy(settings)
-    s.method = method
+    s.method, _, mode = method.partition(":")
+    s.mode = mode or s.mode
     return s
 
 
@@ -201,7 +203,9 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
         for f in files:
             (src / f.name).symlink_to(f)
         for m in methods:
-            cmd = [sys.executable, "-m", "jarfix.cli", "coco", str(src), str(Path(tmp) / m), "--method", m, "--quiet"]
+            method, _, mode = m.partition(":")
+            cmd = [sys.executable, "-m", "jarfix.cli", "coco", str(src), str(Path(tmp) / m), "--method", method,
+                   "--mode", mode or "fix", "--quiet"]
             t0 = time.perf_counter()
             proc = subprocess.Popen(cmd)
             _, status, usage = os.wait4(proc.pid, 0)
