@@ -357,7 +357,7 @@ def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]
     jobs = []
     for t in tracks:
         xy, mask, rows = _grid(t)
-        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, annotated=t.mask)))
+        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask)))
     firsts = analyse_many([(j.xy, j.mask, j.tree, None) for j in jobs], settings)
     if settings.mode == "smooth":
         return [_smooth_output(j, a, settings) for j, a in zip(jobs, firsts)]

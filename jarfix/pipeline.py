@@ -29,6 +29,7 @@ class Settings:
     stride: int | None = None
     device: str = "cpu"
     seed: int = 0
+    root: str | None = None  # base point of the kinematic tree; None: the nose where annotated, else the torso
     min_poses: int = 8  # shorter tracks are left unchanged: too little motion to judge
     outlier_threshold: float = 0.08  # fraction of person size (see docs/PIPELINE.md)
     temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)
