@@ -132,20 +132,23 @@ def outlier_rows(loaded: Loaded, methods, settings, seed: int) -> list[dict]:
 
 
 def _oks_ap(loaded: Loaded, outs) -> float:
-    """Mean OKS AP over the files: each output written into a copy of its document."""
-    aps = []
+    """OKS AP of the outputs against the original annotations, all files of the set in one COCOeval
+    (image ids are unique across the files of each set)."""
+    outputs = []
+    for t, out in zip(loaded.tracks, outs):
+        c = copy.copy(t)
+        c.keypoints = t.keypoints.copy()
+        c.keypoints[..., :2] = np.where(t.mask[..., None], out, t.xy)
+        outputs.append(c)
+    gt = {"images": [], "annotations": [], "categories": loaded.sets[0].document["categories"]}
+    result = []
     for d, s in enumerate(loaded.sets):
-        doc = copy.deepcopy(s.document)
-        tracks = []
-        for t, out, di in zip(loaded.tracks, outs, loaded.doc_of):
-            if di == d:
-                c = copy.copy(t)
-                c.keypoints = t.keypoints.copy()
-                c.keypoints[..., :2] = np.where(t.mask[..., None], out, t.xy)
-                tracks.append(c)
-        cocolike.apply_tracks(doc["annotations"], tracks)
-        aps.append(metrics.oks_ap(s.document, doc)["AP"])
-    return 100 * float(np.mean(aps))
+        anns = [dict(a, keypoints=list(a["keypoints"])) if "keypoints" in a else a for a in s.document["annotations"]]
+        cocolike.apply_tracks(anns, [c for c, di in zip(outputs, loaded.doc_of) if di == d])
+        gt["images"] += s.document["images"]
+        gt["annotations"] += s.document["annotations"]
+        result += anns
+    return 100 * metrics.oks_ap(gt, result)["AP"]
 
 
 def jitter_rows(loaded: Loaded, methods, settings) -> list[dict]:
