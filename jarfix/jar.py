@@ -127,8 +127,13 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
         for m, (i, r) in enumerate(members):
             g = angles[i].shape[1]
             x[m, :g], ok[m, :g] = angles[i][r], observed[i][r]
-        refined = refine_angles(x, ok, model=_model(settings.device), window=settings.window,
-                                stride=settings.stride or DEFAULT_STRIDE, device=settings.device).angles
+        if settings.refiner == "smoothnet":  # the SmoothNet-architecture baseline, for comparisons
+            from jarfix.baselines_nn import smoothnet_refine_angles
+
+            refined = smoothnet_refine_angles(x, ok)
+        else:
+            refined = refine_angles(x, ok, model=_model(settings.device), window=settings.window,
+                                    stride=settings.stride or DEFAULT_STRIDE, device=settings.device).angles
         for m, (i, r) in enumerate(members):
             out[i][r] = refined[m, :angles[i].shape[1]]
         start = stop

@@ -97,6 +97,8 @@ def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
     s = copy.copy(settings)
     s.method, _, mode = method.partition(":")
     s.mode = mode or s.mode
+    if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
+        s.method, s.refiner = "jar", "smoothnet"
     return s
 
 
