@@ -22,6 +22,7 @@ import numpy as np
 
 from jarfix.angles import decompose, reconstruct
 from jarfix.basepoint import smooth_base
+from jarfix.pipeline import track_size
 from jarfix.skeleton import build_tree
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -39,6 +40,16 @@ def read_tracks(path: str, adapter: str) -> list:
     module = importlib.import_module(f"jarfix.adapters.{adapter}")
     return module.read(path).tracks
 
+
+
+
+def sized_tracks(data: Path, name: str, adapter):
+    """(track, person size) for every track of a set whose size is known."""
+    for path in files_of(data, name):
+        for track in read_tracks(path, adapter):
+            size = track_size(track)
+            if size > 1.0:
+                yield track, size
 
 def files_of(data: Path, name: str) -> list[str]:
     pattern, _ = SETS[name]
@@ -111,24 +122,18 @@ def compare_roots(data: Path, fps: float = 30.0) -> None:
         _, adapter = SETS[name]
         residuals: dict[str, list] = {}
         present: dict[str, list] = {}
-        for path in files_of(data, name):
-            for track in read_tracks(path, adapter):
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    size = np.nanmedian(track.person_size())
-                if not np.isfinite(size) or size <= 0:
-                    continue
-                consecutive = np.r_[False, np.diff(track.frames) == 1]
-                for cand, (xy, ok) in base_candidates(track).items():
-                    present.setdefault(cand, []).append(ok)
-                    # Only runs of consecutive frames: sparse frames would mix in interpolation.
-                    run_id = np.cumsum(~(ok & consecutive))
-                    for rid in np.unique(run_id[ok]):
-                        rows = np.flatnonzero((run_id == rid) & ok)
-                        if len(rows) < 9:
-                            continue
-                        smooth = smooth_base(xy[rows], fps=fps)
-                        residuals.setdefault(cand, []).append(np.linalg.norm(xy[rows] - smooth, axis=1) / size)
+        for track, size in sized_tracks(data, name, adapter):
+            consecutive = np.r_[False, np.diff(track.frames) == 1]
+            for cand, (xy, ok) in base_candidates(track).items():
+                present.setdefault(cand, []).append(ok)
+                # Only runs of consecutive frames: sparse frames would mix in interpolation.
+                run_id = np.cumsum(~(ok & consecutive))
+                for rid in np.unique(run_id[ok]):
+                    rows = np.flatnonzero((run_id == rid) & ok)
+                    if len(rows) < 9:
+                        continue
+                    smooth = smooth_base(xy[rows], fps=fps)
+                    residuals.setdefault(cand, []).append(np.linalg.norm(xy[rows] - smooth, axis=1) / size)
         for cand in present:
             exists = np.concatenate(present[cand]).mean()
             r = np.concatenate(residuals.get(cand, [np.array([])])) * 100
@@ -152,29 +157,23 @@ def hidden_root_error(data: Path, seed: int = 0) -> None:
     for name in SETS:
         _, adapter = SETS[name]
         errors: dict[str, list] = {}
-        for path in files_of(data, name):
-            for track in read_tracks(path, adapter):
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    size = np.nanmedian(track.person_size())
-                if not np.isfinite(size) or size <= 0:
+        for track, size in sized_tracks(data, name, adapter):
+            for root in ("nose", "head", "head_bottom", "mid_shoulder", "torso"):
+                if root not in track.layout.names and root not in ("mid_shoulder", "torso"):
                     continue
-                for root in ("nose", "head", "head_bottom", "mid_shoulder", "torso"):
-                    if root not in track.layout.names and root not in ("mid_shoulder", "torso"):
-                        continue
-                    tree = build_tree(track.layout, root=root)
-                    node_xy, node_mask = tree.nodes(track.xy, track.mask)
-                    rows = np.flatnonzero(node_mask[:, tree.root])
-                    hide = rows[rng.random(len(rows)) < 0.1]
-                    if not len(hide):
-                        continue
-                    mask = track.mask.copy()
-                    if tree.virtual:
-                        mask[hide, rng.choice(tree.virtual_members, len(hide))] = False
-                    else:
-                        mask[hide, tree.root] = False
-                    base = decompose(track.xy, mask, tree).base[hide]
-                    errors.setdefault(root, []).append(np.linalg.norm(base - node_xy[hide, tree.root], axis=1) / size)
+                tree = build_tree(track.layout, root=root)
+                node_xy, node_mask = tree.nodes(track.xy, track.mask)
+                rows = np.flatnonzero(node_mask[:, tree.root])
+                hide = rows[rng.random(len(rows)) < 0.1]
+                if not len(hide):
+                    continue
+                mask = track.mask.copy()
+                if tree.virtual:
+                    mask[hide, rng.choice(tree.virtual_members, len(hide))] = False
+                else:
+                    mask[hide, tree.root] = False
+                base = decompose(track.xy, mask, tree).base[hide]
+                errors.setdefault(root, []).append(np.linalg.norm(base - node_xy[hide, tree.root], axis=1) / size)
         for root, e in errors.items():
             e = np.concatenate(e) * 100
             print(f"{name:26s}{root:14s}{np.median(e):8.2f}{np.percentile(e, 90):8.2f}{e.size:8d}")
