@@ -222,6 +222,37 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
     return rows
 
 
+def big_file_row(path: Path, poses: int = 100_000, method: str = "jar") -> dict:
+    """A PoseTrack file of ``poses`` poses (the shipped example's generator: people walking, 2,000
+    frames each, densely labelled) through the CLI: seconds and peak memory (RSS)."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from make_example import make_document
+
+    doc = None
+    people = 0
+    while doc is None or len(doc["annotations"]) < poses:
+        part = make_document(seed=people, num_frames=2000, sparse=False)
+        for a in part["annotations"]:
+            a["track_id"] += people
+            a["id"] = a["id"] * 1000 + people
+        if doc is None:
+            doc = part
+        else:
+            doc["annotations"] += part["annotations"]
+        people += 2
+    doc["annotations"] = doc["annotations"][:poses]
+    path.write_text(json.dumps(doc))
+    cmd = [sys.executable, "-m", "jarfix.cli", "posetrack", str(path), str(path.with_suffix(".out.json")),
+           "--method", method, "--quiet"]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd)
+    _, status, usage = os.wait4(proc.pid, 0)
+    seconds = time.perf_counter() - t0
+    return {"set": f"one file, {poses} poses ({people} people x 2000 frames)", "method": method, "poses": poses,
+            "seconds": seconds, "poses_per_s": poses / seconds, "peak_MB": usage.ru_maxrss / 1024,
+            "exit": os.waitstatus_to_exitcode(status)}
+
+
 def _fmt(row: dict) -> str:
     return "  ".join(f"{k}={v:.2f}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items())
 
@@ -266,6 +297,9 @@ def main() -> None:
             tables["jitter"] += jitter_rows(loaded, methods, settings)
     if args.speed:
         tables["speed"] = speed_rows(args.data, methods, args.limit)
+        with tempfile.TemporaryDirectory() as tmp:
+            tables["speed"].append(big_file_row(Path(tmp) / "big.json"))
+            print(_fmt(tables["speed"][-1]), flush=True)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(tables, indent=1))
