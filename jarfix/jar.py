@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.ndimage import label, maximum, median_filter, minimum
+from scipy.ndimage import binary_dilation, label, maximum, median_filter, minimum
 from scipy.signal import savgol_filter
 
 from jarfix.angles import decompose, reconstruct
@@ -45,9 +45,22 @@ def _model(device: str):
 
     from jarfix.model import load_default
 
-    # The refiner's GRUs are small: one thread is faster than two fighting over a busy machine.
-    torch.set_num_threads(1)
+    torch.set_num_threads(_idle_cores())
+
     return load_default(device)
+
+
+def _idle_cores() -> int:
+    """Threads for the refiner: the cores not already busy. Its GRUs take many small steps, and
+    threads that wait on a loaded core made it 10x slower on a busy 2-core machine (docs/MODEL.md)."""
+    import os
+
+    cores = os.cpu_count() or 1
+    try:
+        busy = os.getloadavg()[0]
+    except OSError:
+        busy = cores - 1
+    return max(1, min(cores, int(cores - busy + 0.5)))
 
 
 def swap_groups(layout: Layout) -> list[np.ndarray]:
@@ -148,10 +161,11 @@ def _limb_suspects(tree: KinematicTree, suspect: np.ndarray) -> tuple[np.ndarray
     return node[:, tree.limbs[:, 0]] | node[:, tree.limbs[:, 1]], node[:, tree.root]
 
 
-def analyse_many(items: list[tuple], settings) -> list[Analysis]:
+def analyse_many(items: list[tuple], settings, previous: list[Analysis] | None = None) -> list[Analysis]:
     """Decompose and refine tracks given as (xy, mask, tree, suspect) on their frame grids. ``suspect``
     (G, K) keypoints (or None) are left out as evidence: their limbs' angles and lengths count as
-    unobserved, so the refiner fills them in from the rest of the track."""
+    unobserved, so the refiner fills them in from the rest of the track. With ``previous`` analyses
+    of the same tracks, only the stretches of limb angles around suspects are refined again."""
     decs, oks = [], []
     for xy, mask, tree, suspect in items:
         dec = decompose(xy, mask, tree, kind="absolute")
@@ -161,17 +175,42 @@ def analyse_many(items: list[tuple], settings) -> list[Analysis]:
             angle_ok, length_ok, base_ok = angle_ok & ~limb_suspect, length_ok & ~limb_suspect, base_ok & ~root_suspect
         decs.append(dec)
         oks.append((angle_ok, length_ok, base_ok))
-    refined_all = refine_many([d.angles.T for d in decs], [ok[0].T for ok in oks], settings)
+    if previous is None:
+        refined_all = [r.T for r in refine_many([d.angles.T for d in decs], [ok[0].T for ok in oks], settings)]
+    else:
+        refined_all = _refine_around(decs, [ok[0] for ok in oks], [item[3] for item in items], previous, settings)
     fps = settings.fps or 30.0
     out = []
     for (xy, mask, tree, _), dec, (_, length_ok, base_ok), refined in zip(items, decs, oks, refined_all):
-        refined = np.where(np.isfinite(refined.T), refined.T, dec.angles)  # (G, L)
+        refined = np.where(np.isfinite(refined), refined, dec.angles)  # (G, L)
         lengths = track_lengths(dec.lengths, length_ok)
         base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
         rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
                                              angle_mask=dec.angle_mask | np.isfinite(refined),
                                              length_mask=np.isfinite(lengths)), tree)
         out.append(Analysis(tree, refined, lengths, base, rebuilt))
+    return out
+
+
+def _refine_around(decs, angle_oks, suspects, previous: list[Analysis], settings) -> list[np.ndarray]:
+    """Refined angles (G, L) per track: the previous ones, except within half a window of a suspect,
+    where a stretch reaching a whole window further on each side is refined again."""
+    window = settings.window or 100
+    near_kernel, context_kernel = np.ones((window // 2 * 2 + 1, 1), bool), np.ones((2 * window + 1, 1), bool)
+    pieces, places, out = [], [], []
+    for i, (dec, ok, suspect, prev) in enumerate(zip(decs, angle_oks, suspects, previous)):
+        out.append(prev.refined.copy())
+        limb_suspect, _ = _limb_suspects(prev.tree, suspect)
+        context, n = label(binary_dilation(limb_suspect, context_kernel), structure=[[0, 1, 0]] * 3)
+        for region in range(1, n + 1):
+            rows, cols = np.nonzero(context == region)
+            l, start, stop = cols[0], rows.min(), rows.max() + 1
+            pieces.append((dec.angles[start:stop, l][None], ok[start:stop, l][None]))
+            places.append((i, l, start, stop))
+    refined = refine_many([p[0] for p in pieces], [p[1] for p in pieces], settings)
+    for (i, l, start, stop), r in zip(places, refined):
+        keep = binary_dilation(_limb_suspects(previous[i].tree, suspects[i])[0][:, l], near_kernel[:, 0])[start:stop]
+        out[i][start:stop, l] = np.where(keep, r[0], out[i][start:stop, l])
     return out
 
 
@@ -374,7 +413,7 @@ def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
     for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
-                                        settings)):
+                                        settings, previous=[firsts[i] for i in again])):
         seconds[i] = a
     return [_fix_output(j, a, settings) for j, a in zip(jobs, seconds)]
 
