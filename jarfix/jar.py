@@ -35,6 +35,7 @@ from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Layout, Track
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 JITTER_WINDOW_S = 0.37
+REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (4 heads x 100 x 100 each)
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
 BUCKET_SLACK = 1.25  # sequences up to this much longer than the shortest of a batch are padded to it  # Savitzky-Golay window of the jitter step, seconds (order 2)
 
@@ -146,7 +147,8 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
             refined = smoothnet_refine_angles(x, ok)
         else:
             refined = refine_angles(x, ok, model=_model(settings.device), window=settings.window,
-                                    stride=settings.stride or DEFAULT_STRIDE, device=settings.device).angles
+                                    stride=settings.stride or DEFAULT_STRIDE, device=settings.device,
+                                    batch_size=REFINER_BATCH).angles
         for m, (i, r) in enumerate(members):
             out[i][r] = refined[m, :angles[i].shape[1]]
         start = stop

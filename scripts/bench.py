@@ -196,6 +196,20 @@ def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None) -> l
     return rows
 
 
+MEASURED_CLI = ("import resource, sys; from jarfix.cli import main; code = main(sys.argv[1:]); "
+                "print('peak_kB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); sys.exit(code)")
+
+
+def run_cli(args: list[str]) -> dict:
+    """The CLI in a fresh interpreter (start-up included): seconds, peak memory of that process, exit code.
+    The peak is read inside the child: a forked child's own counter starts at the parent's size."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", MEASURED_CLI, *args], capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    peak = [line.split()[1] for line in proc.stderr.splitlines() if line.startswith("peak_kB")]
+    return {"seconds": seconds, "peak_MB": int(peak[-1]) / 1024 if peak else float("nan"), "exit": proc.returncode}
+
+
 def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
     """The CLI end to end (start-up included) on the Penn Action folder: poses/s and peak RSS."""
     folder = data / SETS["penn"][0]
@@ -209,15 +223,9 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
             (src / f.name).symlink_to(f)
         for m in methods:
             method, _, mode = m.partition(":")
-            cmd = [sys.executable, "-m", "jarfix.cli", "coco", str(src), str(Path(tmp) / m), "--method", method,
-                   "--mode", mode or "fix", "--quiet"]
-            t0 = time.perf_counter()
-            proc = subprocess.Popen(cmd)
-            _, status, usage = os.wait4(proc.pid, 0)
-            seconds = time.perf_counter() - t0
-            rows.append({"set": f"penn ({len(files)} files)", "method": m, "poses": poses, "seconds": seconds,
-                         "poses_per_s": poses / seconds, "peak_MB": usage.ru_maxrss / 1024,
-                         "exit": os.waitstatus_to_exitcode(status)})
+            run = run_cli(["coco", str(src), str(Path(tmp) / m), "--method", method, "--mode", mode or "fix", "--quiet"])
+            rows.append({"set": f"penn ({len(files)} files)", "method": m, "poses": poses, **run,
+                         "poses_per_s": poses / run["seconds"]})
             print(_fmt(rows[-1]), flush=True)
     return rows
 
@@ -242,15 +250,9 @@ def big_file_row(path: Path, poses: int = 100_000, method: str = "jar") -> dict:
         people += 2
     doc["annotations"] = doc["annotations"][:poses]
     path.write_text(json.dumps(doc))
-    cmd = [sys.executable, "-m", "jarfix.cli", "posetrack", str(path), str(path.with_suffix(".out.json")),
-           "--method", method, "--quiet"]
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd)
-    _, status, usage = os.wait4(proc.pid, 0)
-    seconds = time.perf_counter() - t0
+    run = run_cli(["posetrack", str(path), str(path.with_suffix(".out.json")), "--method", method, "--quiet"])
     return {"set": f"one file, {poses} poses ({people} people x 2000 frames)", "method": method, "poses": poses,
-            "seconds": seconds, "poses_per_s": poses / seconds, "peak_MB": usage.ru_maxrss / 1024,
-            "exit": os.waitstatus_to_exitcode(status)}
+            **run, "poses_per_s": poses / run["seconds"]}
 
 
 def _fmt(row: dict) -> str:
