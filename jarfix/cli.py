@@ -34,15 +34,32 @@ def _adapter(fmt: str):
     return adapter
 
 
+FIX_OPTIONS = {  # Settings field: help
+    "min_poses": "tracks with fewer annotated poses are left unchanged",
+    "outlier_threshold": "a keypoint this far (fraction of the person's size) from its joint-angle prediction...",
+    "temporal_threshold": "...and this far from its own running median is a candidate outlier",
+    "swap_margin": "a left/right swap must explain the pose better by this fraction of the size per pair",
+    "accept_ratio": "a correction is kept only if its trajectory's roughness falls below this fraction",
+    "adaptive": "thresholds rise to this many times a keypoint's median distance in its track (0: off)",
+    "smooth_cap": "fix mode moves other keypoints by at most this fraction of the size",
+}
+
+
 def _settings(args) -> pipeline.Settings:
+    if args.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise InputError(f"--device {args.device}: CUDA is not available on this machine")
+    fixed = {name: getattr(args, name) for name in FIX_OPTIONS}
     return pipeline.Settings(method=args.method, mode=args.mode, fps=args.fps, window=args.window,
-                             stride=args.stride, device=args.device, seed=args.seed)
+                             stride=args.stride, device=args.device, seed=args.seed, **fixed)
 
 
 def process_file(job: files.Job, args, totals: RunTotals, builder=None) -> None:
     adapter = _adapter(args.command)
     annset = adapter.read(job.source, images=args.images)
-    results = pipeline.refine_tracks(annset.tracks, _settings(args))
+    results = pipeline.refine_tracks(annset.tracks, args.settings)
     changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox)
     if builder is not None:
         from jarfix import report
@@ -79,6 +96,7 @@ def refine_command(args) -> int:
         raise InputError("give an output path, or --in-place to overwrite the input")
     dst = Path(args.output) if args.output is not None else src
     files.check_paths(src, dst, args.in_place)
+    args.settings = _settings(args)
     totals = RunTotals()
     builder = None
     if args.report:
@@ -142,6 +160,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
         p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         p.add_argument("--seed", type=int, default=0)
+        for name, text in FIX_OPTIONS.items():
+            default = getattr(pipeline.Settings, name)
+            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
+                           help=f"{text} (default: %(default)s)")
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "

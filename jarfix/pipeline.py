@@ -34,9 +34,9 @@ class Settings:
     min_poses: int = 8  # shorter tracks are left unchanged: too little motion to judge
     outlier_threshold: float = 0.08  # fraction of person size (see docs/PIPELINE.md)
     temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)
-    temporal_window: int = 13
-    accept_ratio: float = 0.6  # a replacement must make the trajectory this much less rough
-    adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track  # frames of that running median
+    temporal_window: int = 13  # frames of that running median
+    accept_ratio: float = 0.6  # a correction must make the trajectory this much less rough
+    adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track
     swap_margin: float = 0.04  # fraction of person size a swap must explain better
     smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
 
