@@ -94,12 +94,12 @@ def run_method(method: str, tracks, settings: pipeline.Settings, corrupted=None)
 
 def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
     """Settings for a method name with an optional mode and settings: "jar:smooth" is JAR's smooth
-    mode, "jar@accept_ratio=0.9,adaptive=0" JAR's fix mode with those two settings changed."""
+    mode, "jar@accept_ratio=0.9+adaptive=0" JAR's fix mode with those two settings changed."""
     s = copy.copy(settings)
     method, _, changes = method.partition("@")
     s.method, _, mode = method.partition(":")
     s.mode = mode or s.mode
-    for change in filter(None, changes.split(",")):
+    for change in filter(None, changes.split("+")):
         key, value = change.split("=")
         setattr(s, key, type(getattr(pipeline.Settings, key))(value))
     if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
