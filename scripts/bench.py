@@ -274,6 +274,27 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+BEGIN, END = "<!-- bench.py tables: begin -->", "<!-- bench.py tables: end -->"
+
+
+def machine() -> str:
+    import platform
+
+    import torch
+
+    return (f"{platform.machine()}, {os.cpu_count()} cores ({platform.processor() or 'cpu'}), Python "
+            f"{platform.python_version()}, numpy {np.__version__}, torch {torch.__version__}, "
+            f"load average at the end {os.getloadavg()[0]:.1f}")
+
+
+def update_docs(path: Path, text: str) -> None:
+    """Put the tables between the markers of ``path`` (the rest of the document is kept)."""
+    doc = path.read_text() if path.exists() else f"{BEGIN}\n{END}\n"
+    head, _, rest = doc.partition(BEGIN)
+    _, _, tail = rest.partition(END)
+    path.write_text(f"{head}{BEGIN}\n{text}\n{END}{tail}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
@@ -285,6 +306,7 @@ def main() -> None:
     parser.add_argument("--speed", action="store_true", help="also time the CLI end to end per method")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--markdown", type=Path)
+    parser.add_argument("--docs", type=Path, help="rewrite the tables section of this file (docs/BENCHMARKS.md)")
     args = parser.parse_args()
     methods = args.methods.split(",")
     sets = args.sets.split(",")
@@ -314,6 +336,9 @@ def main() -> None:
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(text + "\n")
+    if args.docs:
+        command = "python scripts/bench.py " + " ".join(sys.argv[1:])
+        update_docs(args.docs, f"Command: `{command}`\n\nMachine: {machine()}\n\n{text}")
     print(text)
 
 
