@@ -8,9 +8,10 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
    keeps each keypoint unless it is judged wrong:
    - swaps: a left/right group (a single joint, forearm, lower leg, whole limb) is swapped back in a
      frame where the swapped assignment is closer to the reconstruction by ``swap_margin`` per pair;
-   - outliers: walking the tree from the root, a keypoint further than ``outlier_threshold`` from
-     its prediction (its corrected parent plus the refined angle and the estimated length) is
-     replaced by that prediction;
+   - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
+     the refined angle and the estimated length) and ``temporal_threshold`` from its own running
+     median, or further than ``outlier_threshold_alone`` from its prediction, is replaced by it;
+   - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
      track, by at most ``smooth_cap`` of the person's size.
 Thresholds are fractions of the person's size; they were chosen with scripts/bench.py
@@ -435,7 +436,9 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     pred, dist = local_predictions(fixed, mask, a)
     jumpy = _beyond(temporal_deviation(fixed, mask, settings.temporal_window), mask,
                     settings.temporal_threshold * size, settings.adaptive)
-    outliers = mask & ~swapped & _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive) & jumpy
+    far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
+    very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
+    outliers = mask & ~swapped & ((far & jumpy) | very_far)
     candidate = np.where(outliers[..., None], pred, fixed)
     outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
     fixed = np.where(outliers[..., None], pred, fixed)
