@@ -51,7 +51,7 @@ def walking_person(frames: np.ndarray, x0: float, speed: float, height: float, p
     return pts
 
 
-def make_document(seed: int = 0, num_frames: int = 90, sparse: bool = True) -> dict:
+def make_document(seed: int = 0, num_frames: int = 90, sparse: bool = True, errors: bool = True) -> dict:
     rng = np.random.default_rng(seed)
     frames = np.arange(num_frames)
     labelled = (frames % 4 == 0) | ((frames >= 30) & (frames < 60)) if sparse else frames >= 0
@@ -66,10 +66,11 @@ def make_document(seed: int = 0, num_frames: int = 90, sparse: bool = True) -> d
         vis = np.ones(pts.shape[:2], dtype=int)
         vis[:, 3:5] = 0  # PoseTrack18 never annotates the ears
         bad = rng.choice(frames[labelled], size=min(3, int(labelled.sum())), replace=False)
-        for f in bad.tolist():  # a wrong keypoint: a wrist far off
-            pts[f, 9] += rng.normal(0, 1, 2) / np.sqrt(2) * 60
         f = int(frames[labelled][len(frames[labelled]) // 2])
-        pts[f, [13, 14, 15, 16]] = pts[f, [14, 13, 16, 15]]  # left/right leg swap
+        if errors:
+            for b in bad.tolist():  # a wrong keypoint: a wrist far off
+                pts[b, 9] += rng.normal(0, 1, 2) / np.sqrt(2) * 60
+            pts[f, [13, 14, 15, 16]] = pts[f, [14, 13, 16, 15]]  # left/right leg swap
         for f in frames[labelled].tolist():
             kp = np.concatenate([np.round(pts[f], 3), vis[f, :, None]], -1)
             kp[vis[f] == 0] = 0

@@ -1,0 +1,109 @@
+import copy
+import json
+
+import numpy as np
+import pytest
+from conftest import make_example
+
+from jarfix import pipeline
+from jarfix.adapters import posetrack
+from jarfix.cli import main
+from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED
+
+
+@pytest.fixture
+def clean_and_corrupted(tmp_path):
+    """A dense walking track without injected errors, and a copy with one displaced wrist run and
+    one left/right knee+ankle swap run."""
+    doc = make_example.make_document(seed=3, num_frames=80, sparse=False, errors=False)
+    path = tmp_path / "clean.json"
+    path.write_text(json.dumps(doc))
+    clean = posetrack.read(path)
+    bad = posetrack.read(path)
+    t = bad.tracks[0]
+    size = pipeline.track_size(t)
+    t.keypoints[30:33, 9, :2] += [0.3 * size, 0.0]  # left wrist, 3 frames
+    t.keypoints[50:53, [13, 14, 15, 16]] = t.keypoints[50:53, [14, 13, 16, 15]]  # leg swap, 3 frames
+    for tr in bad.tracks:
+        tr.original = tr.keypoints.copy()
+    return clean, bad, size
+
+
+def test_fix_mode_repairs_outliers_and_swaps_without_harm(clean_and_corrupted):
+    clean, bad, size = clean_and_corrupted
+    results = pipeline.refine_tracks(bad.tracks, pipeline.Settings())
+    t, c = bad.tracks[0], clean.tracks[0]
+    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    assert (err[30:33, 9] < 0.1).all()  # the displaced wrist is back
+    assert (err[50:53, 13:17] < 0.1).all()  # the swapped legs are back
+    assert (t.reason[50:53, 15:17] == SWAP).all()  # the ankles; the knees are close together in this walk
+    assert (t.reason[30:33, 9] == OUTLIER).all()
+    good = c.mask.copy()
+    good[30:33, 9] = False
+    good[50:53, 13:17] = False
+    assert (err[good] <= 0.05).mean() > 0.99  # good keypoints barely move
+    assert results[0].swaps == 3 and results[0].outliers >= 3  # swaps: frames with a swap
+    assert results[0].status == "refined"
+
+
+def test_unannotated_keypoints_never_move_and_nothing_is_added(clean_and_corrupted):
+    _, bad, _ = clean_and_corrupted
+    before = [t.keypoints.copy() for t in bad.tracks]
+    pipeline.refine_tracks(bad.tracks, pipeline.Settings())
+    for t, b in zip(bad.tracks, before):
+        hidden = b[..., 2] == 0
+        assert np.array_equal(t.keypoints[hidden], b[hidden])
+        assert np.array_equal(t.keypoints[..., 2], b[..., 2])
+        assert (t.reason[hidden] == UNCHANGED).all()
+
+
+def test_flag_mode_changes_nothing_but_says_what_fix_would(clean_and_corrupted):
+    _, bad, _ = clean_and_corrupted
+    before = bad.tracks[0].keypoints.copy()
+    results = pipeline.refine_tracks(bad.tracks, pipeline.Settings(mode="flag"))
+    assert np.array_equal(bad.tracks[0].keypoints, before)
+    assert (bad.tracks[0].reason[50:53, 15:17] == SWAP).all()
+    assert results[0].keypoints_changed == 0 and results[0].swaps == 3
+
+
+def test_smooth_mode_rebuilds_every_annotated_keypoint(clean_and_corrupted):
+    _, bad, _ = clean_and_corrupted
+    pipeline.refine_tracks(bad.tracks, pipeline.Settings(mode="smooth"))
+    t = bad.tracks[0]
+    assert np.isin(t.reason[t.mask], (SMOOTHED, OUTLIER)).all()
+    assert np.isfinite(t.xy[t.mask]).all()
+
+
+def test_short_tracks_are_left_unchanged_and_say_why(clean_and_corrupted):
+    _, bad, _ = clean_and_corrupted
+    short = copy.deepcopy(bad.tracks[0])
+    for name in ("frames", "keypoints", "annotations", "original", "reason"):
+        setattr(short, name, getattr(short, name)[:5].copy())
+    before = short.keypoints.copy()
+    (result,) = pipeline.refine_tracks([short], pipeline.Settings())
+    assert result.left_unchanged and "too short" in result.status
+    assert np.array_equal(short.keypoints, before)
+
+
+@pytest.mark.parametrize("method", pipeline.CLASSIC)
+def test_classic_methods_share_the_pipeline(clean_and_corrupted, method):
+    _, bad, _ = clean_and_corrupted
+    results = pipeline.refine_tracks(bad.tracks, pipeline.Settings(method=method))
+    assert len(results) == len(bad.tracks)
+    for t in bad.tracks:
+        assert np.isfinite(t.xy[t.mask]).all()
+
+
+def test_sparse_labelling_keeps_every_annotation(tmp_path, capsys):
+    doc = make_example.make_document(seed=4)  # PoseTrack-style: dense block + every 4th frame
+    src = tmp_path / "in.json"
+    src.write_text(json.dumps(doc))
+    out = tmp_path / "out.json"
+    assert main(["posetrack", str(src), str(out), "--quiet"]) == 0
+    after = json.loads(out.read_text())
+    assert len(after["annotations"]) == len(doc["annotations"])
+    for a, b in zip(doc["annotations"], after["annotations"]):
+        assert {k: v for k, v in a.items() if k != "keypoints"} == {k: v for k, v in b.items() if k != "keypoints"}
+        ka, kb = np.reshape(a["keypoints"], (-1, 3)), np.reshape(b["keypoints"], (-1, 3))
+        assert np.array_equal(ka[:, 2], kb[:, 2])
+        assert np.array_equal(ka[ka[:, 2] == 0], kb[ka[:, 2] == 0])
