@@ -354,6 +354,24 @@ def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, chan
     return keep
 
 
+def _crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers: np.ndarray, swapped: np.ndarray,
+                   layout: Layout) -> np.ndarray:
+    """(G, K): left/right pairs with an outlier on either side whose predictions each lie within half
+    their distance of the other side's keypoint (or one of them within a quarter): the annotator
+    swapped them. The swap must still pass the roughness test."""
+    crossed = np.zeros(mask.shape, bool)
+    for left, right in (g[0] for g in swap_groups(layout) if len(g) == 1):
+        apart = np.linalg.norm(xy[:, left] - xy[:, right], axis=-1)
+        to_right = np.linalg.norm(pred[:, left] - xy[:, right], axis=-1)
+        to_left = np.linalg.norm(pred[:, right] - xy[:, left], axis=-1)
+        near = ((to_right < apart / 2) & (to_left < apart / 2)) | (np.minimum(to_right, to_left) < apart / 4)
+        pair = (mask[:, left] & mask[:, right] & (outliers[:, left] | outliers[:, right])
+                & ~swapped[:, left] & ~swapped[:, right] & near)
+        crossed[:, left] |= pair
+        crossed[:, right] |= pair
+    return crossed
+
+
 def _keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swapped: np.ndarray, layout: Layout,
                          ratio: float) -> np.ndarray:
     """Undo, pair by pair, the runs of swaps that do not make the two trajectories ``ratio`` times less rough."""
@@ -439,6 +457,14 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
     very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
     outliers = mask & ~swapped & ((far & jumpy) | very_far)
+    crossed = _crossed_pairs(fixed, mask, pred, outliers, swapped, j.track.layout)
+    if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
+        before = fixed.copy()
+        mirror = j.track.layout.mirror()
+        fixed = np.where(crossed[..., None], before[:, mirror], fixed)
+        kept = _keep_smoother_swaps(fixed, before, mask, crossed, j.track.layout, settings.accept_ratio)
+        swapped |= kept
+        outliers &= ~kept
     candidate = np.where(outliers[..., None], pred, fixed)
     outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
     fixed = np.where(outliers[..., None], pred, fixed)
