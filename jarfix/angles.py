@@ -20,7 +20,6 @@ track, so the base track stays continuous for smoothing; ``base_mask`` says whic
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np

@@ -31,14 +31,14 @@ from jarfix.angles import decompose, reconstruct
 from jarfix.basepoint import smooth_base
 from jarfix.limbs import estimate_lengths
 from jarfix.skeleton import KinematicTree, build_tree
-from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Layout, Track
+from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Layout, Track
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
-JITTER_WINDOW_S = 0.37
+JITTER_WINDOW_S = 0.37  # Savitzky-Golay window of the jitter step, seconds (order 2): 11 frames at 30 fps
 REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (4 heads x 100 x 100 each)
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
-BUCKET_SLACK = 1.25  # sequences up to this much longer than the shortest of a batch are padded to it  # Savitzky-Golay window of the jitter step, seconds (order 2)
+BUCKET_SLACK = 1.25  # sequences up to this much longer than the shortest of a batch are padded to it
 
 
 @lru_cache(maxsize=4)
@@ -48,7 +48,6 @@ def _model(device: str):
     from jarfix.model import load_default
 
     torch.set_num_threads(_idle_cores())
-
     return load_default(device)
 
 

@@ -15,7 +15,6 @@ import glob
 import os
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np

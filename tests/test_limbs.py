@@ -191,7 +191,7 @@ def test_the_newton_solver_reaches_the_trust_region_minimum(case, monkeypatch):
     newton = estimate_lengths(lengths, length_mask, **kwargs)
     trf = estimate_lengths(lengths, length_mask, solver="trf", **kwargs)
     assert len(calls) == 1  # default solver
-    (u_newton, cost_newton), (u_trf, cost_trf) = solve_newton(*calls[0][0], **calls[0][1]), limbs._solve(*calls[0][0], **calls[0][1])
+    (_, cost_newton), (_, cost_trf) = solve_newton(*calls[0][0], **calls[0][1]), limbs._solve(*calls[0][0], **calls[0][1])
     assert cost_newton <= cost_trf * 1.001  # the same minimum (or lower)
     change = np.abs(newton - trf) / trf
     assert np.nanmedian(change) < 0.001
