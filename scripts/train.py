@@ -212,7 +212,6 @@ def eval_synthetic(model, seed, n_test, device="cpu"):
 
 def eval_real(model, seed, sg, device="cpu", stride=10):
     """Real limb-angle tracks (reference) + injected jitter/outliers; refine whole tracks."""
-
     out = {}
     for kind, label in (("penn", "penn_action"), ("dense", "bonn_posetrack18_dense")):
         tracks = [(a, o) for a, o in real_angle_tracks(kind) if o.all()]
@@ -253,7 +252,6 @@ def eval_real_sparse(model, seed, sg, device="cpu", stride=10):
     """Dense Bonn tracks labelled PoseTrack-style (30-frame dense block in the middle, every 4th
     frame elsewhere) + injected jitter/outliers; error against the dense reference on all frames and
     on the unlabelled ones (which the model fills in, vs linear interpolation)."""
-
     rng = np.random.default_rng(seed + 4)
     refs, noisys, obss = [], [], []
     for ang, ok in real_angle_tracks("dense"):
