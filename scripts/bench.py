@@ -201,13 +201,15 @@ def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None) -> l
     return rows
 
 
-MEASURED_CLI = ("import resource, sys; from jarfix.cli import main; code = main(sys.argv[1:]); "
-                "print('peak_kB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); sys.exit(code)")
+MEASURED_CLI = ("import sys; from jarfix.cli import main; code = main(sys.argv[1:]); "
+                "peak = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
+                "print('peak_kB', *peak, file=sys.stderr); sys.exit(code)")
 
 
 def run_cli(args: list[str]) -> dict:
     """The CLI in a fresh interpreter (start-up included): seconds, peak memory of that process, exit code.
-    The peak is read inside the child: a forked child's own counter starts at the parent's size."""
+    The peak is the child's own high-water mark (VmHWM): ru_maxrss would carry the parent's size over
+    the fork and exec."""
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", MEASURED_CLI, *args], capture_output=True, text=True)
     seconds = time.perf_counter() - t0
