@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 import numpy as np
 
@@ -19,15 +18,7 @@ from jarfix.basepoint import smooth_base
 from jarfix.limbs import estimate_lengths
 from jarfix.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
-
-
-def best_of(repeat: int, fn) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+from timing import best_of  # scripts/timing.py
 
 
 def poses(rng, tracks: int, frames: int, missing: float):
