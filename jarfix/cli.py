@@ -56,33 +56,50 @@ def _settings(args) -> pipeline.Settings:
                              stride=args.stride, device=args.device, seed=args.seed, **fixed)
 
 
-def process_file(job: files.Job, args, totals: RunTotals, builder=None) -> None:
-    adapter = _adapter(args.command)
-    annset = adapter.read(job.source, images=args.images)
-    results = pipeline.refine_tracks(annset.tracks, args.settings)
-    changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox)
-    if builder is not None:
-        from jarfix import report
+FILES_PER_BATCH = 32  # files whose tracks go through the refiner together (small files: many small batches otherwise)
 
-        builder.add(job.name, annset, report.excluded_from_results(results))
-    totals.files += 1
-    totals.tracks += len(annset.tracks)
-    totals.poses += annset.num_poses
-    totals.keypoints_changed += changed
-    totals.notes.extend(f"{job.name}: {n}" for n in annset.notes)
+
+def _user_error(job: files.Job, e: Exception) -> str:
+    if isinstance(e, InputError):
+        if e.file is None:
+            e.file = str(job.source)
+        return str(e)
+    return f"{e.filename or job.source}: {e.strerror or e}"
 
 
 def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> None:
-    bar = tqdm(jobs, desc="files", unit="file", disable=True if args.quiet or len(jobs) < 2 else None, file=sys.stderr)
-    for job in bar:
-        try:
-            process_file(job, args, totals, builder)
-        except InputError as e:
-            if e.file is None:
-                e.file = str(job.source)
-            _fail(totals, str(e))
-        except OSError as e:
-            _fail(totals, f"{e.filename or job.source}: {e.strerror or e}")
+    """Read, refine and write the jobs, a batch of files at a time: a file that fails is reported
+    and skipped (nothing written for it); the others go on."""
+    adapter = _adapter(args.command)
+    bar = tqdm(total=len(jobs), desc="files", unit="file", disable=True if args.quiet or len(jobs) < 2 else None,
+               file=sys.stderr)
+    for start in range(0, len(jobs), FILES_PER_BATCH):
+        batch = jobs[start:start + FILES_PER_BATCH]
+        loaded = []
+        for job in batch:
+            try:
+                loaded.append((job, adapter.read(job.source, images=args.images)))
+            except (InputError, OSError) as e:
+                _fail(totals, _user_error(job, e))
+        results = pipeline.refine_tracks([t for _, annset in loaded for t in annset.tracks], args.settings)
+        for job, annset in loaded:
+            mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
+            try:
+                changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox)
+            except (InputError, OSError) as e:
+                _fail(totals, _user_error(job, e))
+                continue
+            if builder is not None:
+                from jarfix import report
+
+                builder.add(job.name, annset, report.excluded_from_results(mine))
+            totals.files += 1
+            totals.tracks += len(annset.tracks)
+            totals.poses += annset.num_poses
+            totals.keypoints_changed += changed
+            totals.notes.extend(f"{job.name}: {n}" for n in annset.notes)
+        bar.update(len(batch))
+    bar.close()
 
 
 def _fail(totals: RunTotals, message: str) -> None:
