@@ -88,6 +88,16 @@ def _grid(track: Track):
     return xy, mask, rows
 
 
+def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
+    """np.nanmedian by one sort (NaNs sort last): numpy's own takes a slow masked-array path along
+    short axes, which made it a fifth of the pipeline's time. All-NaN slices give NaN, silently."""
+    a = np.sort(a, axis=axis)
+    n = np.sum(~np.isnan(a), axis=axis, keepdims=True)
+    lo = np.take_along_axis(a, np.maximum((n - 1) // 2, 0), axis=axis)
+    hi = np.take_along_axis(a, np.maximum(n // 2, 0), axis=axis)
+    return np.squeeze(np.where(n > 0, (lo + hi) / 2, np.nan), axis=axis)
+
+
 def track_lengths(lengths: np.ndarray, observed: np.ndarray, block: int = LENGTH_BLOCK) -> np.ndarray:
     """Limb lengths (G, L) by eq. 6 (jarfix.limbs), solved on block medians of ``block`` frames and
     interpolated back: lengths change slowly, and the solve costs a tenth (docs/PIPELINE.md)."""
@@ -97,10 +107,10 @@ def track_lengths(lengths: np.ndarray, observed: np.ndarray, block: int = LENGTH
     padded[:g] = np.where(observed, lengths, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # blocks with nothing observed
-        pooled = np.nanmedian(padded.reshape(nb, block, num), axis=1)
+        pooled = nanmedian(padded.reshape(nb, block, num), axis=1)
         centres = np.arange(nb) * block + (min(block, g) - 1) / 2.0
         est = estimate_lengths(pooled, np.isfinite(pooled), frames=np.arange(nb) * block)
-        typical = np.nanmedian(padded, axis=0)
+        typical = nanmedian(padded, axis=0)
     est = np.where(np.isfinite(est), est, typical)
     if nb == 1:
         return np.broadcast_to(est, (g, num)).copy()
@@ -248,7 +258,7 @@ def _root_prediction(nodes: np.ndarray, node_mask: np.ndarray, a: Analysis) -> n
     back = np.where(node_mask[:, child, None], back, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        guess = np.nanmedian(back, axis=1)
+        guess = nanmedian(back, axis=1)
     return np.where(np.isfinite(guess), guess, a.base)
 
 
@@ -392,7 +402,7 @@ def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: floa
     distance over the track: a fast wrist misses its prediction by more than a slow hip does."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        typical = np.nanmedian(np.where(mask, dist, np.nan), axis=0)
+        typical = nanmedian(np.where(mask, dist, np.nan), axis=0)
     return np.nan_to_num(dist) > np.maximum(threshold, adaptive * np.nan_to_num(typical))
 
 
@@ -400,7 +410,7 @@ def _aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndar
     """The reconstruction moved, per frame, by the median offset to the keypoints (drift of the chain)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        offset = np.nanmedian(np.where(mask[..., None], xy - reference, np.nan), axis=1)
+        offset = nanmedian(np.where(mask[..., None], xy - reference, np.nan), axis=1)
     return reference + np.nan_to_num(offset)[:, None, :]
 
 
