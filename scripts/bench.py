@@ -300,7 +300,7 @@ def update_docs(path: Path, text: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    parser.add_argument("--methods", default="jar," + ",".join(PEERS))
+    parser.add_argument("--methods", default="jar,jar:smooth,jar-smoothnet," + ",".join(PEERS))
     parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse,mocap")
     parser.add_argument("--sections", default="outliers,jitter,mocap")
     parser.add_argument("--seed", type=int, default=0)

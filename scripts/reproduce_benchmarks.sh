@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Reproduce every table of docs/BENCHMARKS.md on ../shared/data (about 1.5 hours on 2 cores):
+# the harness tables are rewritten in docs/BENCHMARKS.md, the others are printed (and kept in the
+# docs and model cards they come from).
+#   bash scripts/reproduce_benchmarks.sh            # everything but retraining the shipped refiner
+#   RETRAIN=1 bash scripts/reproduce_benchmarks.sh  # also retrain it (35 min; rewrites jarfix/weights)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python}
+echo "## reading and writing"; $PY scripts/bench_io.py
+echo "## joint-angle model"; OMP_NUM_THREADS=1 $PY scripts/bench_angles.py
+if [ "${RETRAIN:-0}" = 1 ]; then
+  echo "## refiner training and its figures"; $PY scripts/train.py --max-minutes 35 --threads 1 --hidden 48
+fi
+echo "## ten-model comparison"; $PY scripts/compare_models.py --seconds 120 --smoothnet-out jarfix/weights
+echo "## harness"; $PY scripts/bench.py --speed --docs docs/BENCHMARKS.md \
+  --methods "jar,jar@accept_ratio=0.9+adaptive=0,jar:smooth,jar-smoothnet,none,savgol,median,gaussian,oneeuro,hampel,kalman,dlc,anipose,anipose_savgol"
