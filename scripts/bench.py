@@ -228,7 +228,7 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
         src.mkdir()
         for f in files:
             (src / f.name).symlink_to(f)
-        for m in (m for m in methods if "@" not in m):
+        for m in (m for m in methods if m.partition(":")[0] in pipeline.METHODS and "@" not in m):  # CLI names only
             method, _, mode = m.partition(":")
             run = run_cli(["coco", str(src), str(Path(tmp) / m), "--method", method, "--mode", mode or "fix", "--quiet"])
             rows.append({"set": f"penn ({len(files)} files)", "method": m, "poses": poses, **run,
