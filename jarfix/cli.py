@@ -40,6 +40,7 @@ FIX_OPTIONS = {  # Settings field: help
     "temporal_threshold": "...and this far from its own running median is a candidate outlier",
     "swap_margin": "a left/right swap must explain the pose better by this fraction of the size per pair",
     "accept_ratio": "a correction is kept only if its trajectory's roughness falls below this fraction",
+    "swap_accept_ratio": "a swap back is kept only if the pair's roughness falls below this fraction",
     "adaptive": "thresholds rise to this many times a keypoint's median distance in its track (0: off)",
     "smooth_cap": "fix mode moves other keypoints by at most this fraction of the size",
 }

@@ -37,6 +37,7 @@ class Settings:
     temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)
     temporal_window: int = 13  # frames of that running median
     accept_ratio: float = 0.6  # a correction must make the trajectory this much less rough
+    swap_accept_ratio: float = 1.0  # a swap back must not make the two trajectories rougher
     adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track
     swap_margin: float = 0.04  # fraction of person size a swap must explain better
     smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
