@@ -180,7 +180,7 @@ def analyse_many(items: list[tuple], settings, previous: list[Analysis] | None =
     of the same tracks, only the stretches of limb angles around suspects are refined again."""
     decs, oks = [], []
     for xy, mask, tree, suspect in items:
-        dec = decompose(xy, mask, tree, kind="absolute")
+        dec = decompose(xy, mask, tree, kind=settings.angle_kind)
         angle_ok, length_ok, base_ok = dec.angle_mask, dec.length_mask, dec.base_mask
         if suspect is not None and suspect.any():
             limb_suspect, root_suspect = _limb_suspects(tree, suspect)
@@ -200,7 +200,16 @@ def analyse_many(items: list[tuple], settings, previous: list[Analysis] | None =
         rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
                                              angle_mask=dec.angle_mask | np.isfinite(refined),
                                              length_mask=np.isfinite(lengths)), tree)
-        out.append(Analysis(tree, refined, lengths, base, rebuilt))
+        out.append(Analysis(tree, _absolute(refined, tree) if dec.kind == "relative" else refined, lengths, base,
+                            rebuilt))
+    return out
+
+
+def _absolute(relative: np.ndarray, tree: KinematicTree) -> np.ndarray:
+    """(G, L) relative limb angles -> absolute ones, adding each parent limb's, from the root down."""
+    out = np.empty_like(relative)
+    for l, parent in enumerate(tree.parent_limb):
+        out[:, l] = relative[:, l] + (out[:, parent] if parent >= 0 else 0.0)
     return out
 
 
@@ -459,7 +468,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     fixed = j.xy.copy()
     swapped = fix_swaps(fixed, mask, _aligned(a.rebuilt, j.xy, mask), swap_groups(j.track.layout),
                         settings.swap_margin * size)
-    swapped = _keep_smoother_swaps(fixed, j.xy, mask, swapped, j.track.layout, settings.accept_ratio)
+    swapped = _keep_smoother_swaps(fixed, j.xy, mask, swapped, j.track.layout, settings.swap_accept_ratio)
     pred, dist = local_predictions(fixed, mask, a)
     jumpy = _beyond(temporal_deviation(fixed, mask, settings.temporal_window), mask,
                     settings.temporal_threshold * size, settings.adaptive)

@@ -29,6 +29,7 @@ class Settings:
     stride: int | None = None
     device: str = "cpu"
     seed: int = 0
+    angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/PIPELINE.md
     refiner: str = "bigru-attention"  # or "smoothnet": the SmoothNet-architecture baseline (benchmarks)
     root: str | None = None  # base point of the kinematic tree; None: the nose where annotated, else the torso
     min_poses: int = 8  # shorter tracks are left unchanged: too little motion to judge

@@ -107,3 +107,13 @@ def test_sparse_labelling_keeps_every_annotation(tmp_path, capsys):
         ka, kb = np.reshape(a["keypoints"], (-1, 3)), np.reshape(b["keypoints"], (-1, 3))
         assert np.array_equal(ka[:, 2], kb[:, 2])
         assert np.array_equal(ka[ka[:, 2] == 0], kb[ka[:, 2] == 0])
+
+
+def test_relative_angles_refine_too(clean_and_corrupted):
+    _, bad, size = clean_and_corrupted
+    before = bad.tracks[0].keypoints.copy()
+    pipeline.refine_tracks(bad.tracks, pipeline.Settings(angle_kind="relative"))
+    t = bad.tracks[0]
+    assert np.isfinite(t.xy[t.mask]).all()
+    moved = np.linalg.norm(t.xy - before[..., :2], axis=-1)[t.mask] / size
+    assert 0 < moved.mean() < 0.03  # it smooths, and moves keypoints only a little on average
