@@ -54,7 +54,7 @@ def _settings(args) -> pipeline.Settings:
             raise InputError(f"--device {args.device}: CUDA is not available on this machine")
     fixed = {name: getattr(args, name) for name in FIX_OPTIONS}
     return pipeline.Settings(method=args.method, mode=args.mode, fps=args.fps, window=args.window,
-                             stride=args.stride, device=args.device, seed=args.seed, **fixed)
+                             stride=args.stride, device=args.device, **fixed)
 
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together (small files: many small batches otherwise)
@@ -177,7 +177,6 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--window", type=int, help="refiner window length in frames")
         p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
         p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-        p.add_argument("--seed", type=int, default=0)
         for name, text in FIX_OPTIONS.items():
             default = getattr(pipeline.Settings, name)
             p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,

@@ -313,7 +313,7 @@ def main() -> None:
     methods = args.methods.split(",")
     sets = args.sets.split(",")
     sections = args.sections.split(",")
-    settings = pipeline.Settings(seed=args.seed)
+    settings = pipeline.Settings()
     tables: dict[str, list[dict]] = {"outliers": [], "jitter": [], "mocap": [], "speed": []}
     for name in sets:
         if name == "mocap":
