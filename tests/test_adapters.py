@@ -143,3 +143,19 @@ def test_shared_tracks_keep_every_annotation(shared_data):
         doc = json.loads(f.read_text())
         assert s.num_poses == len(doc["annotations"])
         assert sorted(np.concatenate([t.annotations for t in s.tracks]).tolist()) == list(range(s.num_poses))
+
+
+def test_posetrack21_person_ids_roundtrip(tmp_path, example_doc):
+    doc = example_doc
+    for a in doc["annotations"]:
+        a["person_id"] = 1000 + a["track_id"]  # PoseTrack21: identity across videos, kept as it is
+    doc["images"][0]["mot_id"] = "x"
+    path = tmp_path / "pt21.json"
+    path.write_text(json.dumps(doc))
+    s = posetrack.read(path)
+    assert {t.track_id for t in s.tracks} == {0, 1}
+    s.tracks[0].keypoints[4, 5, :2] += 3.0
+    posetrack.write(s, tmp_path / "o.json")
+    out = json.loads((tmp_path / "o.json").read_text())
+    assert [a["person_id"] for a in out["annotations"]] == [a["person_id"] for a in doc["annotations"]]
+    assert out["images"] == doc["images"]
