@@ -293,11 +293,17 @@ def _rescale_box(ann: dict, old_xy: np.ndarray, new_xy: np.ndarray) -> None:
         ann["area"] = round(float(ann["area"] * scale[0] * scale[1]), 2)
 
 
-def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bool = False) -> int:
-    """Write ``annset`` back with its tracks' keypoints; returns the number of keypoints changed."""
+def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bool = False,
+              apply: bool = True) -> int:
+    """Write ``annset`` back with its tracks' keypoints; returns the number of keypoints changed.
+    With ``apply=False`` the document is written as it was read (the count says what would change)."""
     doc = annset.document
     annotations = doc if isinstance(doc, list) else doc["annotations"]
-    changed = apply_tracks(annotations, annset.tracks, recompute_bbox)
+    if apply:
+        changed = apply_tracks(annotations, annset.tracks, recompute_bbox)
+    else:
+        changed = sum(int((t.mask & np.any(np.abs(t.keypoints[..., :2] - t.original[..., :2])
+                                           >= 0.5 * 10.0 ** -COORD_DECIMALS, axis=-1)).sum()) for t in annset.tracks)
     dump_json(annset.document, path, annset.style)
     return changed
 

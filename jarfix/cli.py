@@ -53,7 +53,9 @@ def _settings(args) -> pipeline.Settings:
         if not torch.cuda.is_available():
             raise InputError(f"--device {args.device}: CUDA is not available on this machine")
     fixed = {name: getattr(args, name) for name in FIX_OPTIONS}
-    return pipeline.Settings(method=args.method, mode=args.mode, fps=args.fps, window=args.window,
+    # flag: refine as fix does, so that the report lists every proposed change, but write nothing changed
+    mode = "fix" if args.mode == "flag" else args.mode
+    return pipeline.Settings(method=args.method, mode=mode, fps=args.fps, window=args.window,
                              stride=args.stride, device=args.device, **fixed)
 
 
@@ -86,7 +88,8 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> No
         for job, annset in loaded:
             mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
             try:
-                changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox)
+                changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox,
+                                        apply=args.mode != "flag")
             except (InputError, OSError) as e:
                 _fail(totals, _user_error(job, e))
                 continue
@@ -144,8 +147,9 @@ def refine_command(args) -> int:
 def _print_summary(totals: RunTotals, args) -> None:
     if args.quiet:
         return
+    what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
-          f"{totals.keypoints_changed} keypoint(s) changed (method {args.method}, mode {args.mode})")
+          f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
     for note in totals.notes:
         print(f"note: {note}")
     if totals.failed:

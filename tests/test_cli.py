@@ -156,3 +156,15 @@ def test_cli_roundtrip_on_shared_data(shared_data, tmp_path, capsys):
         assert code == 0
         for f in src.rglob("*.json"):
             assert json.loads((out / f.relative_to(src)).read_text()) == json.loads(f.read_text())
+
+
+def test_flag_mode_writes_the_input_and_reports_what_fix_would_change(tmp_path, capsys, example_file):
+    out, rep = tmp_path / "out.json", tmp_path / "report"
+    code, stdout, _ = run(["posetrack", example_file, out, "--mode", "flag", "--report", rep], capsys)
+    assert code == 0 and "flagged (nothing changed in the output)" in stdout
+    assert json.loads(out.read_text()) == json.loads(example_file.read_text())
+    summary = json.loads((rep / "summary.json").read_text())["run"]
+    fixed, fix_rep = tmp_path / "fixed.json", tmp_path / "fix_report"
+    run(["posetrack", example_file, fixed, "--report", fix_rep], capsys)
+    assert summary["keypoints_changed"] == json.loads((fix_rep / "summary.json").read_text())["run"]["keypoints_changed"] > 0
+    assert summary["outliers_fixed"] > 0
