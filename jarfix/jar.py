@@ -11,6 +11,7 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
    - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
      the refined angle and the estimated length) and ``temporal_threshold`` from its own running
      median, or further than ``outlier_threshold_alone`` from its prediction, is replaced by it;
+   - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
      track, by at most ``smooth_cap`` of the person's size.
