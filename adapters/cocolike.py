@@ -16,9 +16,8 @@ import numpy as np
 from jarfix.errors import InputError
 from jarfix.jsonio import dump_json, load_json
 from jarfix.linking import link_poses
-from jarfix.tracks import AnnotationSet, Layout, Track
+from jarfix.tracks import COORD_DECIMALS, AnnotationSet, Layout, Track
 
-COORD_DECIMALS = 3  # changed coordinates are written with this many decimals
 
 
 @dataclass(frozen=True)
@@ -263,8 +262,7 @@ def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = 
         old = track.original
         new_xy = np.round(track.keypoints[..., :2], COORD_DECIMALS)
         annotated = old[..., 2] > 0
-        moved = np.abs(track.keypoints[..., :2] - old[..., :2]) >= 0.5 * 10.0 ** -COORD_DECIMALS
-        changed = annotated & np.any(moved, axis=-1)
+        changed = track.moved()
         changed_total += int(changed.sum())
         for r in np.flatnonzero(changed.any(axis=1)):
             ann = annotations[track.annotations[r]]
@@ -302,8 +300,7 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
     if apply:
         changed = apply_tracks(annotations, annset.tracks, recompute_bbox)
     else:
-        changed = sum(int((t.mask & np.any(np.abs(t.keypoints[..., :2] - t.original[..., :2])
-                                           >= 0.5 * 10.0 ** -COORD_DECIMALS, axis=-1)).sum()) for t in annset.tracks)
+        changed = sum(int(t.moved().sum()) for t in annset.tracks)
     dump_json(annset.document, path, annset.style)
     return changed
 

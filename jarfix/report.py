@@ -37,11 +37,10 @@ import numpy as np
 import pandas as pd
 
 from jarfix import files, plots
-from jarfix.adapters.cocolike import COORD_DECIMALS
 from jarfix.errors import InputError
-from jarfix.tracks import OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Track
+from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Track
 
-WRITE_TOLERANCE = 0.5 * 10.0 ** -COORD_DECIMALS  # what cocolike.apply_tracks writes back as moved
+WRITE_TOLERANCE = MOVE_TOLERANCE  # what cocolike.apply_tracks writes back as moved
 COMPARED = "changed (compared files)"
 NO_REASON = "changed (no reason recorded)"
 TABLE_ROWS = 40  # rows of each table in report.html (the CSVs hold everything)

@@ -18,6 +18,9 @@ COCO17 = (
 )
 
 
+COORD_DECIMALS = 3  # changed coordinates are written back with this many decimals
+MOVE_TOLERANCE = 0.5 * 10.0 ** -COORD_DECIMALS  # px: a smaller move would not show in the file: unchanged
+
 # Why a keypoint was changed: Track.reason holds one of these codes per frame and keypoint.
 REASONS = ("unchanged", "smoothed", "outlier", "swap")
 UNCHANGED, SMOOTHED, OUTLIER, SWAP = range(len(REASONS))
@@ -100,6 +103,12 @@ class Track:
 
     def __len__(self) -> int:
         return len(self.frames)
+
+    def moved(self, xy: np.ndarray | None = None) -> np.ndarray:
+        """frames x K: annotated keypoints whose coordinates differ from ``original`` (or from ``xy``)
+        by enough to show in the written file."""
+        reference = self.original[..., :2] if xy is None else xy
+        return self.mask & np.any(np.abs(self.keypoints[..., :2] - reference) >= MOVE_TOLERANCE, axis=-1)
 
     def person_size(self) -> np.ndarray:
         """Per frame, max(width, height) of the box around the annotated keypoints (NaN if none)."""
