@@ -30,6 +30,7 @@ from scipy.signal import savgol_filter
 
 from jarfix.angles import decompose, reconstruct
 from jarfix.basepoint import smooth_base
+from jarfix.filters import interpolate_columns
 from jarfix.limbs import estimate_lengths
 from jarfix.skeleton import KinematicTree, build_tree
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Layout, Track
@@ -306,18 +307,26 @@ def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, m
     return swapped
 
 
+def filled_grid(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(G, K, 2) trajectories on the frame grid with unannotated samples filled linearly."""
+    g, k, _ = xy.shape
+    return interpolate_columns(np.arange(g, dtype=float), np.nan_to_num(xy.reshape(g, 2 * k)),
+                               np.repeat(mask, 2, axis=1)).reshape(g, k, 2)
+
+
+def mirror_pairs(layout: Layout) -> list[tuple[int, int]]:
+    """The (left, right) keypoint pairs of a layout."""
+    return [tuple(g[0]) for g in swap_groups(layout) if len(g) == 1]
+
+
 def smooth_jitter(xy: np.ndarray, mask: np.ndarray, fps: float, cap: float) -> np.ndarray:
     """Light Savitzky-Golay smoothing on the grid (gaps interpolated), each move capped at ``cap`` px."""
-    from jarfix.filters import interpolate_columns
-
-    g, k, _ = xy.shape
+    g = len(xy)
     window = int(round(JITTER_WINDOW_S * fps)) | 1
     window = min(window, g if g % 2 else g - 1)
     if window < 5:
         return xy.copy()
-    valid = np.repeat(mask, 2, axis=1)
-    filled = interpolate_columns(np.arange(g, dtype=float), np.nan_to_num(xy.reshape(g, 2 * k)), valid)
-    smooth = savgol_filter(filled, window, 2, axis=0).reshape(g, k, 2)
+    smooth = savgol_filter(filled_grid(xy, mask), window, 2, axis=0)
     step = smooth - xy
     dist = np.linalg.norm(step, axis=-1, keepdims=True)
     scale = np.minimum(1.0, cap / np.maximum(dist, 1e-12))
@@ -327,23 +336,14 @@ def smooth_jitter(xy: np.ndarray, mask: np.ndarray, fps: float, cap: float) -> n
 def temporal_deviation(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
     """(G, K) distance of each keypoint from the running median of its own trajectory (gaps
     interpolated): large for a keypoint that jumps away and back, small for smooth fast motion."""
-    from jarfix.filters import interpolate_columns
-
-    g, k, _ = xy.shape
-    filled = interpolate_columns(np.arange(g, dtype=float), np.nan_to_num(xy.reshape(g, 2 * k)),
-                                 np.repeat(mask, 2, axis=1))
-    med = median_filter(filled, size=(min(window, g), 1), mode="nearest").reshape(g, k, 2)
+    med = median_filter(filled_grid(xy, mask), size=(min(window, len(xy)), 1, 1), mode="nearest")
     return np.where(mask, np.linalg.norm(xy - med, axis=-1), 0.0)
 
 
 def _roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(G, K) |second difference| of each trajectory on the grid, gaps filled linearly (so a
     sparsely labelled track is judged by its labelled frames)."""
-    from jarfix.filters import interpolate_columns
-
-    g, k, _ = xy.shape
-    filled = interpolate_columns(np.arange(g, dtype=float), np.nan_to_num(xy.reshape(g, 2 * k)),
-                                 np.repeat(mask, 2, axis=1)).reshape(g, k, 2)
+    filled = filled_grid(xy, mask)
     acc = np.linalg.norm(filled[2:] - 2 * filled[1:-1] + filled[:-2], axis=-1)
     return np.pad(acc, ((1, 1), (0, 0)))
 
@@ -379,7 +379,7 @@ def _crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers:
     their distance of the other side's keypoint (or one of them within a quarter): the annotator
     swapped them. The swap must still pass the roughness test."""
     crossed = np.zeros(mask.shape, bool)
-    for left, right in (g[0] for g in swap_groups(layout) if len(g) == 1):
+    for left, right in mirror_pairs(layout):
         apart = np.linalg.norm(xy[:, left] - xy[:, right], axis=-1)
         to_right = np.linalg.norm(pred[:, left] - xy[:, right], axis=-1)
         to_left = np.linalg.norm(pred[:, right] - xy[:, left], axis=-1)
@@ -396,7 +396,7 @@ def _keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, sw
     """Undo, pair by pair, the runs of swaps that do not make the two trajectories ``ratio`` times less rough."""
     new, old = _roughness(fixed, mask), _roughness(xy, mask)
     keep = swapped.copy()
-    for left, right in (g[0] for g in swap_groups(layout) if len(g) == 1):
+    for left, right in mirror_pairs(layout):
         pair = swapped[:, left] & swapped[:, right]
         if not pair.any():
             continue

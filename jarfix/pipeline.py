@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jarfix import filters
-from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, UNCHANGED, Track
+from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Track
 
 CLASSIC = tuple(filters.FILTERS)
 METHODS = ("jar",) + CLASSIC
@@ -105,8 +105,7 @@ def _classic(track: Track, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings) -> TrackResult:
-    mask = track.mask
-    moved = mask & np.any(np.abs(xy - track.xy) >= MOVE_TOLERANCE, axis=-1)
+    moved = track.moved(xy)
     reason = np.where(moved, reason, UNCHANGED).astype(np.int8)
     if settings.mode != "flag":
         track.keypoints[..., :2] = np.where(moved[..., None], xy, track.xy)
