@@ -5,7 +5,7 @@ is ``PAPER_WINDOW_S`` = 50/30 s and scales with the video's frame rate.
 
 Gaps. The frames of a track need not be consecutive (PoseTrack val-style files are labelled every
 4th frame; people leave the picture). The valid samples are linearly interpolated onto the full
-frame grid, smoothed there with scipy.signal.savgol_filter and read back at the track's frames, so
+frame grid, smoothed there (Savitzky-Golay, jarfix.savgol) and read back at the track's frames, so
 that the polynomial is fitted over the same span of time as in a dense track. A gap longer than
 ``max_gap_s`` splits the track into segments that are smoothed separately: a straight line across
 a long absence is not evidence of motion. A segment shorter than the shortest usable window
@@ -14,7 +14,8 @@ a long absence is not evidence of motion. A segment shorter than the shortest us
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import savgol_filter
+
+from jarfix.savgol import savgol_filter
 
 PAPER_WINDOW_FRAMES = 50
 ASSUMED_PAPER_FPS = 30.0
@@ -77,7 +78,7 @@ def smooth_base(values: np.ndarray, frames: np.ndarray | None = None, valid: np.
             if w == 0:
                 continue
             dense = np.stack([np.interp(grid, frames[rows[seg]], track_in[rows[seg], j]) for j in range(d)], -1)
-            smooth = savgol_filter(dense, w, polyorder, axis=0)
+            smooth = savgol_filter(dense, w, polyorder)
             inside = np.flatnonzero((frames >= first) & (frames <= last))
             track_out[inside] = smooth[frames[inside] - first]
     return out

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import files, pipeline
+from jarfix import files, pipeline, runner
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
@@ -24,14 +24,6 @@ class RunTotals:
     keypoints_changed: int = 0
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
-
-
-def _adapter(fmt: str):
-    if fmt == "posetrack":
-        from jarfix.adapters import posetrack as adapter
-    else:
-        from jarfix.adapters import coco as adapter
-    return adapter
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -59,51 +51,22 @@ def _settings(args) -> pipeline.Settings:
                              stride=args.stride, device=args.device, **fixed)
 
 
-FILES_PER_BATCH = 32  # files whose tracks go through the refiner together (small files: many small batches otherwise)
-
-
-def _user_error(job: files.Job, e: Exception) -> str:
-    if isinstance(e, InputError):
-        if e.file is None:
-            e.file = str(job.source)
-        return str(e)
-    return f"{e.filename or job.source}: {e.strerror or e}"
-
-
 def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> None:
-    """Read, refine and write the jobs, a batch of files at a time: a file that fails is reported
-    and skipped (nothing written for it); the others go on."""
-    adapter = _adapter(args.command)
-    bar = tqdm(total=len(jobs), desc="files", unit="file", disable=True if args.quiet or len(jobs) < 2 else None,
-               file=sys.stderr)
-    for start in range(0, len(jobs), FILES_PER_BATCH):
-        batch = jobs[start:start + FILES_PER_BATCH]
-        loaded = []
-        for job in batch:
-            try:
-                loaded.append((job, adapter.read(job.source, images=args.images)))
-            except (InputError, OSError) as e:
-                _fail(totals, _user_error(job, e))
-        results = pipeline.refine_tracks([t for _, annset in loaded for t in annset.tracks], args.settings)
-        for job, annset in loaded:
-            mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
-            try:
-                changed = adapter.write(annset, job.target, recompute_bbox=args.recompute_bbox,
-                                        apply=args.mode != "flag")
-            except (InputError, OSError) as e:
-                _fail(totals, _user_error(job, e))
-                continue
-            if builder is not None:
-                from jarfix import report
-
-                builder.add(job.name, annset, report.excluded_from_results(mine))
-            totals.files += 1
-            totals.tracks += len(annset.tracks)
-            totals.poses += annset.num_poses
-            totals.keypoints_changed += changed
-            totals.notes.extend(f"{job.name}: {n}" for n in annset.notes)
-        bar.update(len(batch))
-    bar.close()
+    """Read, refine and write the jobs (jarfix.runner): a file that fails is reported and skipped
+    (nothing written for it); the others go on."""
+    options = runner.RunOptions(args.command, args.settings, images=args.images, recompute_bbox=args.recompute_bbox,
+                                apply=args.mode != "flag", report=builder is not None)
+    for outcome in runner.run(jobs, options, workers=args.jobs, progress=not args.quiet):
+        if outcome.error is not None:
+            _fail(totals, outcome.error)
+            continue
+        if builder is not None:
+            builder.add(*outcome.report_entry)
+        totals.files += 1
+        totals.tracks += outcome.tracks
+        totals.poses += outcome.poses
+        totals.keypoints_changed += outcome.keypoints_changed
+        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes)
 
 
 def _fail(totals: RunTotals, message: str) -> None:
@@ -181,6 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--window", type=int, help="refiner window length in frames")
         p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
         p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+        p.add_argument("--jobs", type=int, default=None, metavar="N",
+                       help="worker processes for folders and archives (default: one per core; 1: none)")
         for name, text in FIX_OPTIONS.items():
             default = getattr(pipeline.Settings, name)
             p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,

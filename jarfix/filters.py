@@ -19,9 +19,9 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 from scipy.ndimage import gaussian_filter1d, median_filter
-from scipy.signal import savgol_filter
+
+from jarfix.savgol import savgol_filter
 
 REFERENCE_SIZE = 400.0  # px: person size at which pixel thresholds of the source tools apply
 
@@ -81,7 +81,7 @@ def _savgol(grid: np.ndarray, window: int, polyorder: int) -> np.ndarray:
     w = _odd_window(window, len(grid))
     if w <= polyorder:
         return grid
-    return savgol_filter(grid, w, polyorder, axis=0)
+    return savgol_filter(grid, w, polyorder)
 
 
 def _median(grid: np.ndarray, window: int) -> np.ndarray:
@@ -198,6 +198,8 @@ def dlc(xy, mask, frames, size, fps, epsilon: float = 0.1, max_run: int = 6):
     spline through the good points of the keypoint over frame time, as DeepLabCut's
     ``filterpredictions(filtertype="spline")`` does (``columnwise_spline_interp``, scipy
     CubicSpline). Outside the first/last good point the nearest good value is held."""
+    from scipy import interpolate  # here: a third of a second to import, only this peer needs it
+
     xy = np.asarray(xy, float)
     out = xy.copy()
     bad = jump_outliers(xy, mask, frames, size, epsilon, max_run)
@@ -212,7 +214,7 @@ def dlc(xy, mask, frames, size, fps, epsilon: float = 0.1, max_run: int = 6):
             out[b, k] = xy[g[0], k]
             continue
         tb = np.clip(t[b], t[g[0]], t[g[-1]])
-        out[b, k] = CubicSpline(t[g], xy[g, k], axis=0)(tb)
+        out[b, k] = interpolate.CubicSpline(t[g], xy[g, k], axis=0)(tb)
     return out
 
 

@@ -22,16 +22,15 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from scipy.ndimage import binary_dilation, label, maximum, median_filter, minimum
-from scipy.signal import savgol_filter
 
 from jarfix.angles import decompose, reconstruct
 from jarfix.basepoint import smooth_base
 from jarfix.filters import interpolate_columns
 from jarfix.limbs import estimate_lengths
+from jarfix.savgol import savgol_filter
 from jarfix.skeleton import KinematicTree, build_tree
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Layout, Track
 
@@ -40,16 +39,16 @@ LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 JITTER_WINDOW_S = 0.37  # Savitzky-Golay window of the jitter step, seconds (order 2): 11 frames at 30 fps
 REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (4 heads x 100 x 100 each)
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
-BUCKET_SLACK = 1.25  # sequences up to this much longer than the shortest of a batch are padded to it
 
 
-@lru_cache(maxsize=4)
-def _model(device: str):
+def _model(device: str, threads: int | None):
     import torch
 
     from jarfix.model import load_default
 
-    torch.set_num_threads(_idle_cores())
+    threads = threads or _idle_cores()
+    if torch.get_num_threads() != threads:
+        torch.set_num_threads(threads)
     return load_default(device)
 
 
@@ -131,23 +130,37 @@ class Analysis:
     rebuilt: np.ndarray  # (G, K, 2) full reconstruction (NaN where not annotated)
 
 
+def _refiner_window(settings) -> int:
+    if settings.refiner == "smoothnet":
+        from jarfix.baselines_nn import SmoothNetConfig
+
+        return SmoothNetConfig.window
+    return _model(settings.device, settings.threads).config.window
+
+
+def padded_length(length: np.ndarray, window: int) -> np.ndarray:
+    """The length a sequence is padded to for the refiner: rounded up to a multiple of an eighth of
+    its power of two (at most 12.5 % longer), but not beyond the window if it fits in one. It
+    depends on the sequence alone, so a track's result does not depend on which other tracks share
+    its batch (or on the number of worker processes)."""
+    length = np.asarray(length)
+    step = 2 ** np.maximum(np.floor(np.log2(np.maximum(length, 1))).astype(int) - 3, 0)
+    padded = -(-length // step) * step
+    return np.where(length <= window, np.minimum(padded, window), padded)
+
+
 def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) -> list[np.ndarray]:
-    """Refine the (N_i, G_i) angle sequences of many tracks: sequences of similar length are padded
-    (unobserved) to a common one and go through the refiner together, which is many times faster
-    than one small batch per track."""
+    """Refine the (N_i, G_i) angle sequences of many tracks: sequences are padded (unobserved) to
+    :func:`padded_length` and those of one padded length go through the refiner together, which is
+    many times faster than one small batch per track."""
     from jarfix.refiner import refine_angles
 
     rows = [(i, r) for i, a in enumerate(angles) for r in range(len(a))]
-    lengths = np.array([angles[i].shape[1] for i, _ in rows])
+    window = settings.window or _refiner_window(settings)
+    padded = padded_length(np.array([angles[i].shape[1] for i, _ in rows], dtype=int), window)
     out = [np.empty_like(a) for a in angles]
-    order = np.argsort(lengths, kind="stable")
-    start = 0
-    while start < len(order):
-        stop = start + 1
-        while stop < len(order) and lengths[order[stop]] <= BUCKET_SLACK * lengths[order[start]] + 8:
-            stop += 1
-        members = [rows[o] for o in order[start:stop]]
-        t = int(lengths[order[stop - 1]])
+    for t in np.unique(padded):
+        members = [rows[o] for o in np.flatnonzero(padded == t)]
         x = np.full((len(members), t), np.nan)
         ok = np.zeros((len(members), t), bool)
         for m, (i, r) in enumerate(members):
@@ -158,12 +171,11 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
 
             refined = smoothnet_refine_angles(x, ok)
         else:
-            refined = refine_angles(x, ok, model=_model(settings.device), window=settings.window,
+            refined = refine_angles(x, ok, model=_model(settings.device, settings.threads), window=settings.window,
                                     stride=settings.stride or DEFAULT_STRIDE, device=settings.device,
                                     batch_size=REFINER_BATCH).angles
         for m, (i, r) in enumerate(members):
             out[i][r] = refined[m, :angles[i].shape[1]]
-        start = stop
     return out
 
 
@@ -326,7 +338,7 @@ def smooth_jitter(xy: np.ndarray, mask: np.ndarray, fps: float, cap: float) -> n
     window = min(window, g if g % 2 else g - 1)
     if window < 5:
         return xy.copy()
-    smooth = savgol_filter(filled_grid(xy, mask), window, 2, axis=0)
+    smooth = savgol_filter(filled_grid(xy, mask), window, 2)
     step = smooth - xy
     dist = np.linalg.norm(step, axis=-1, keepdims=True)
     scale = np.minimum(1.0, cap / np.maximum(dist, 1e-12))
@@ -366,8 +378,10 @@ def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, chan
               ratio: float) -> np.ndarray:
     """(G, K): the changed keypoints whose run of changes makes their trajectory at least ``ratio``
     times less rough. A wrong keypoint's replacement removes jumps; a good one's in fast motion does not."""
-    new, old = _roughness(candidate, mask), _roughness(current, mask)
     keep = np.zeros_like(changed)
+    if not changed.any():
+        return keep
+    new, old = _roughness(candidate, mask), _roughness(current, mask)
     for k in np.flatnonzero(changed.any(axis=0)):
         keep[:, k] = changed[:, k] & (_run_totals(new[:, k], changed[:, k]) < ratio * _run_totals(old[:, k], changed[:, k]))
     return keep
@@ -379,6 +393,8 @@ def _crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers:
     their distance of the other side's keypoint (or one of them within a quarter): the annotator
     swapped them. The swap must still pass the roughness test."""
     crossed = np.zeros(mask.shape, bool)
+    if not outliers.any():
+        return crossed
     for left, right in mirror_pairs(layout):
         apart = np.linalg.norm(xy[:, left] - xy[:, right], axis=-1)
         to_right = np.linalg.norm(pred[:, left] - xy[:, right], axis=-1)
@@ -394,8 +410,10 @@ def _crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers:
 def _keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swapped: np.ndarray, layout: Layout,
                          ratio: float) -> np.ndarray:
     """Undo, pair by pair, the runs of swaps that do not make the two trajectories ``ratio`` times less rough."""
-    new, old = _roughness(fixed, mask), _roughness(xy, mask)
     keep = swapped.copy()
+    if not swapped.any():
+        return keep
+    new, old = _roughness(fixed, mask), _roughness(xy, mask)
     for left, right in mirror_pairs(layout):
         pair = swapped[:, left] & swapped[:, right]
         if not pair.any():

@@ -37,9 +37,7 @@ residuals weigh sqrt 2) so that a wrong first or last frame is not cheaper to fo
 from __future__ import annotations
 
 import numpy as np
-from scipy import sparse
 from scipy.linalg import LinAlgError, get_lapack_funcs
-from scipy.optimize import least_squares
 
 DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.05, "smooth": 2.5}
 SMOOTH_SCALE = 0.025  # log change per frame beyond which the smoothness term turns robust
@@ -196,6 +194,9 @@ def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_s
            ends=(True, True)) -> np.ndarray:
     """Log lengths (t, L) minimising the residuals of the module docstring for one stretch of frames,
     and the objective there (least_squares' cost)."""
+    from scipy import sparse  # here: only the "trf" solver needs scipy.optimize (slow to import)
+    from scipy.optimize import least_squares
+
     t, n_limbs = obs.shape
     if t == 1:
         return np.where(obs, log_obs, u0), np.nan

@@ -5,7 +5,6 @@ from collections import defaultdict
 from typing import Hashable, Sequence
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 MIN_SIMILARITY = 0.3  # below this OKS-like similarity two poses are not the same person
 MAX_GAP = 10  # frames a track may go unseen before a new detection starts a new track
@@ -34,6 +33,8 @@ def _size(p: np.ndarray) -> np.ndarray:
 
 def link_poses(videos: Sequence[Hashable], frames: np.ndarray, poses: np.ndarray) -> list[int]:
     """Track id for each pose: Hungarian assignment on pose similarity between frames of each video."""
+    from scipy.optimize import linear_sum_assignment  # here: scipy.optimize is slow to import
+
     ids = np.full(len(frames), -1, dtype=np.int64)
     next_id = 0
     by_video: dict[Hashable, list[int]] = defaultdict(list)

@@ -28,6 +28,7 @@ class Settings:
     window: int | None = None
     stride: int | None = None
     device: str = "cpu"
+    threads: int | None = None  # torch threads of the refiner; None: the cores not already busy
     angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/PIPELINE.md
     refiner: str = "bigru-attention"  # or "smoothnet": the SmoothNet-architecture baseline (benchmarks)
     root: str | None = None  # base point of the kinematic tree; None: the nose where annotated, else the torso

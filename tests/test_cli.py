@@ -6,7 +6,7 @@ import tarfile
 import zipfile
 
 import pytest
-from conftest import coco_video_doc
+from conftest import coco_video_doc, make_example
 
 from jarfix.cli import main
 
@@ -168,3 +168,21 @@ def test_flag_mode_writes_the_input_and_reports_what_fix_would_change(tmp_path, 
     run(["posetrack", example_file, fixed, "--report", fix_rep], capsys)
     assert summary["keypoints_changed"] == json.loads((fix_rep / "summary.json").read_text())["run"]["keypoints_changed"] > 0
     assert summary["outliers_fixed"] > 0
+
+
+def test_worker_processes_write_what_one_process_writes(tmp_path, capsys):
+    src = tmp_path / "in"
+    src.mkdir()
+    for seed in range(5):
+        (src / f"video{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed)))
+    (src / "broken.json").write_text("{")
+    outputs = {}
+    for jobs in (1, 2):
+        out, rep = tmp_path / f"out{jobs}", tmp_path / f"report{jobs}"
+        code, stdout, stderr = run(["posetrack", src, out, "--jobs", jobs, "--report", rep], capsys)
+        assert code == 2 and "broken.json" in stderr and "Traceback" not in stderr
+        outputs[jobs] = ({p.name: p.read_text() for p in out.iterdir()}, stdout.replace(str(rep), "REPORT"),
+                         (rep / "changes.csv").read_text(), json.loads((rep / "summary.json").read_text())["run"])
+    assert sorted(outputs[1][0]) == [f"video{seed}.json" for seed in range(5)]
+    assert outputs[1] == outputs[2]
+    assert outputs[1][3]["keypoints_changed"] > 0

@@ -1,0 +1,131 @@
+"""Running a command's jobs: read, refine and write a batch of files at a time, in worker processes
+when there are several batches and several cores.
+
+Files are batched because the refiner is many times faster on one large batch of tracks than on
+many small ones. Workers take whole batches (reading, refining and writing their files), so the
+cores share all of the work, not only the refiner's; each worker's refiner uses one thread.
+"""
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import signal
+import sys
+from dataclasses import dataclass, field, replace
+from functools import partial
+from typing import Iterator
+
+from tqdm import tqdm
+
+from jarfix import files, pipeline
+from jarfix.errors import InputError
+
+FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What a worker needs to process a batch (picklable)."""
+
+    fmt: str  # "posetrack" or "coco"
+    settings: pipeline.Settings
+    images: str | None = None  # ground-truth file giving the frames of a results list
+    recompute_bbox: bool = False
+    apply: bool = True  # False (flag mode): write the input unchanged
+    report: bool = False  # send each file's AnnotationSet back for the report
+
+
+@dataclass
+class FileOutcome:
+    name: str
+    error: str | None = None  # one line for the user: the file was not written
+    tracks: int = 0
+    poses: int = 0
+    keypoints_changed: int = 0
+    notes: list[str] = field(default_factory=list)
+    report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
+
+
+def _adapter(fmt: str):
+    if fmt == "posetrack":
+        from jarfix.adapters import posetrack as adapter
+    else:
+        from jarfix.adapters import coco as adapter
+    return adapter
+
+
+def _user_error(job: files.Job, e: Exception) -> str:
+    if isinstance(e, InputError):
+        if e.file is None:
+            e.file = str(job.source)
+        return str(e)
+    return f"{e.filename or job.source}: {e.strerror or e}"
+
+
+def process_batch(batch: list[files.Job], options: RunOptions) -> list[FileOutcome]:
+    """Read the batch's files, refine all their tracks together, write each file back. A file that
+    cannot be read or written gets an error and is not written; the others go on."""
+    adapter = _adapter(options.fmt)
+    outcomes, loaded = [], []
+    for job in batch:
+        try:
+            loaded.append((job, adapter.read(job.source, images=options.images)))
+        except (InputError, OSError) as e:
+            outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
+    results = pipeline.refine_tracks([t for _, annset in loaded for t in annset.tracks], options.settings)
+    for job, annset in loaded:
+        mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
+        try:
+            changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
+        except (InputError, OSError) as e:
+            outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
+            continue
+        entry = None
+        if options.report:
+            from jarfix import report
+
+            entry = (job.name, annset, report.excluded_from_results(mine))
+        outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
+                                    list(annset.notes), entry))
+    return outcomes
+
+
+def default_workers() -> int:
+    return os.cpu_count() or 1
+
+
+def _worker_init() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the main process stops the pool
+
+
+def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
+        progress: bool = True) -> Iterator[FileOutcome]:
+    """Process ``jobs`` and yield one outcome per file, in batch order, with a progress bar over the
+    files. ``workers``: processes (default: one per core; 1: all in this process). Workers are only
+    used with several batches, on CPU (a GPU refiner does not share) and where fork is available."""
+    workers = default_workers() if workers is None else max(1, workers)
+    if (options.settings.device != "cpu" or "fork" not in multiprocessing.get_all_start_methods()
+            or len(jobs) <= 1):
+        workers = 1
+    per_batch = FILES_PER_BATCH if workers == 1 else max(1, min(FILES_PER_BATCH, math.ceil(len(jobs) / (2 * workers))))
+    batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
+    workers = min(workers, len(batches))
+    pool = None
+    if workers > 1:  # before the progress bar: fork no process that runs threads
+        pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init)
+        single = replace(options, settings=replace(options.settings, threads=1))
+        done = pool.imap(partial(process_batch, options=single), batches)
+    else:
+        done = (process_batch(b, options) for b in batches)
+    bar = tqdm(total=len(jobs), desc="files", unit="file", disable=True if not progress or len(jobs) < 2 else None,
+               file=sys.stderr)
+    try:
+        for outcomes in done:
+            yield from outcomes
+            bar.update(len(outcomes))
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
