@@ -294,17 +294,19 @@ def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, m
     if not groups:
         return swapped
     ref_ok = np.isfinite(reference[..., 0])
+    mirror = np.arange(mask.shape[1])
+    for g in groups:
+        mirror[g[:, 0]], mirror[g[:, 1]] = g[:, 1], g[:, 0]
     for _ in range(rounds):
+        now = np.linalg.norm(xy - reference, axis=-1)  # (G, K): each keypoint from its reference
+        alt = np.linalg.norm(xy[:, mirror] - reference, axis=-1)  # ... its counterpart from it
+        free = mask & ref_ok & ~swapped
         gains = []
         for g in groups:
             left, right = g[:, 0], g[:, 1]
-            ok = (mask[:, left] & mask[:, right] & ref_ok[:, left] & ref_ok[:, right]
-                  & ~swapped[:, left] & ~swapped[:, right]).all(axis=1)
-            now = (np.linalg.norm(xy[:, left] - reference[:, left], axis=-1)
-                   + np.linalg.norm(xy[:, right] - reference[:, right], axis=-1)).sum(1)
-            alt = (np.linalg.norm(xy[:, right] - reference[:, left], axis=-1)
-                   + np.linalg.norm(xy[:, left] - reference[:, right], axis=-1)).sum(1)
-            gains.append(np.where(ok & (now - alt > margin * len(g)), now - alt, -np.inf))
+            ok = (free[:, left] & free[:, right]).all(axis=1)
+            gain = (now[:, left] + now[:, right] - alt[:, left] - alt[:, right]).sum(1)
+            gains.append(np.where(ok & (gain > margin * len(g)), gain, -np.inf))
         gains = np.stack(gains, axis=1)  # (G, groups)
         best = np.argmax(gains, axis=1)
         do = np.isfinite(gains[np.arange(len(best)), best])
@@ -450,6 +452,7 @@ class _Job:
     mask: np.ndarray
     rows: np.ndarray
     tree: KinematicTree
+    deviation: np.ndarray | None = None  # temporal_deviation of xy, once computed
 
 
 def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -466,7 +469,8 @@ def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]
     suspects = []
     for j, a in zip(jobs, firsts):
         _, dist = local_predictions(j.xy, j.mask, a)
-        jumpy = temporal_deviation(j.xy, j.mask, settings.temporal_window) > settings.temporal_threshold * j.size
+        j.deviation = temporal_deviation(j.xy, j.mask, settings.temporal_window)
+        jumpy = j.deviation > settings.temporal_threshold * j.size
         suspects.append(j.mask & (dist > settings.outlier_threshold * j.size) & jumpy)
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
@@ -489,8 +493,8 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
                         settings.swap_margin * size)
     swapped = _keep_smoother_swaps(fixed, j.xy, mask, swapped, j.track.layout, settings.swap_accept_ratio)
     pred, dist = local_predictions(fixed, mask, a)
-    jumpy = _beyond(temporal_deviation(fixed, mask, settings.temporal_window), mask,
-                    settings.temporal_threshold * size, settings.adaptive)
+    deviation = j.deviation if not swapped.any() else temporal_deviation(fixed, mask, settings.temporal_window)
+    jumpy = _beyond(deviation, mask, settings.temporal_threshold * size, settings.adaptive)
     far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
     very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
     outliers = mask & ~swapped & ((far & jumpy) | very_far)
