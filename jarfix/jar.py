@@ -41,15 +41,20 @@ REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
 
 
-def _model(device: str, threads: int | None):
+def _model(settings):
+    """The refiner: numpy on CPU (``settings.backend``), else torch with ``settings.threads`` threads."""
+    if settings.device == "cpu" and settings.backend == "numpy":
+        from jarfix.npmodel import load_default
+
+        return load_default()
     import torch
 
     from jarfix.model import load_default
 
-    threads = threads or _idle_cores()
+    threads = settings.threads or _idle_cores()
     if torch.get_num_threads() != threads:
         torch.set_num_threads(threads)
-    return load_default(device)
+    return load_default(settings.device)
 
 
 def _idle_cores() -> int:
@@ -135,7 +140,7 @@ def _refiner_window(settings) -> int:
         from jarfix.baselines_nn import SmoothNetConfig
 
         return SmoothNetConfig.window
-    return _model(settings.device, settings.threads).config.window
+    return _model(settings).config.window
 
 
 def padded_length(length: np.ndarray, window: int) -> np.ndarray:
@@ -171,7 +176,7 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
 
             refined = smoothnet_refine_angles(x, ok)
         else:
-            refined = refine_angles(x, ok, model=_model(settings.device, settings.threads), window=settings.window,
+            refined = refine_angles(x, ok, model=_model(settings), window=settings.window,
                                     stride=settings.stride or DEFAULT_STRIDE, device=settings.device,
                                     batch_size=REFINER_BATCH).angles
         for m, (i, r) in enumerate(members):
@@ -457,6 +462,15 @@ class _Job:
 
 def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
     """New coordinates (T, K, 2) and reason codes (T, K) for each track; see the module docstring."""
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the refiner's and the solvers' matrices are small, and BLAS threads waiting
+    # on a busy core made the numpy refiner 30x slower on a 2-core machine (docs/BENCHMARKS.md)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _propose(tracks, settings)
+
+
+def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
     from jarfix.pipeline import track_size
 
     jobs = []

@@ -28,6 +28,7 @@ class Settings:
     window: int | None = None
     stride: int | None = None
     device: str = "cpu"
+    backend: str = "numpy"  # the refiner on CPU: "numpy" (jarfix.npmodel, no torch import) or "torch"
     threads: int | None = None  # torch threads of the refiner; None: the cores not already busy
     angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/PIPELINE.md
     refiner: str = "bigru-attention"  # or "smoothnet": the SmoothNet-architecture baseline (benchmarks)

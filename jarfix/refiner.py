@@ -10,10 +10,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
-from jarfix.model import AngleRefiner, load_default
+from jarfix import npmodel
 from jarfix.synth import fill_missing
 
 EPS = 1e-3
@@ -38,6 +37,12 @@ def window_weights(window: int, eps: float = EPS) -> np.ndarray:
 
 def _run(model, x, obs, device, batch_size):
     out = np.empty_like(x)
+    if isinstance(model, npmodel.NumpyRefiner):
+        for i in range(0, len(x), batch_size):
+            out[i:i + batch_size] = model(x[i:i + batch_size], obs[i:i + batch_size])
+        return out
+    import torch
+
     with torch.inference_mode():
         for i in range(0, len(x), batch_size):
             xb = torch.from_numpy(x[i:i + batch_size]).to(device)
@@ -46,10 +51,20 @@ def _run(model, x, obs, device, batch_size):
     return out
 
 
-def refine_angles(angles, observed=None, model: AngleRefiner | None = None, window: int | None = None,
+def default_model(device: str = "cpu"):
+    """The shipped refiner: jarfix.npmodel on CPU (no torch import), the torch module elsewhere."""
+    if device == "cpu":
+        return npmodel.load_default()
+    from jarfix.model import load_default
+
+    return load_default(device)
+
+
+def refine_angles(angles, observed=None, model=None, window: int | None = None,
                   stride: int = 25, device: str = "cpu", batch_size: int = 1024,
                   short: str = "shorter") -> Refined:
     """Refine (N, T) angle sequences in radians; ``observed`` (N, T) bool (NaN angles = unobserved).
+    ``model``: a jarfix.model.AngleRefiner (torch) or jarfix.npmodel.NumpyRefiner; default: the shipped one.
 
     Unobserved samples are filled by linear interpolation and flagged 0 for the model; their refined
     value is returned too (the caller decides whether to use it).  Sequences shorter than the window
@@ -65,7 +80,7 @@ def refine_angles(angles, observed=None, model: AngleRefiner | None = None, wind
     n, t = x.shape
     if n == 0 or t == 0:
         return Refined(x.copy(), np.full_like(x, np.nan))
-    model = model or load_default(device)
+    model = model or default_model(device)
     window = window or model.config.window
     stride = max(1, int(stride))
     filled = fill_missing(x, obs).astype(np.float32)
