@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Iterator
 
+import numpy as np
 from tqdm import tqdm
 
 from jarfix import files, pipeline
@@ -63,9 +64,33 @@ def _user_error(job: files.Job, e: Exception) -> str:
     return f"{e.filename or job.source}: {e.strerror or e}"
 
 
-def process_batch(batch: list[files.Job], options: RunOptions) -> list[FileOutcome]:
-    """Read the batch's files, refine all their tracks together, write each file back. A file that
-    cannot be read or written gets an error and is not written; the others go on."""
+def _refine_chunk(tracks: list, settings: pipeline.Settings):
+    results = pipeline.refine_tracks(tracks, settings)
+    return results, [(t.keypoints, t.reason) for t in tracks]
+
+
+def refine_in_pool(tracks: list, settings: pipeline.Settings, pool, workers: int) -> list[pipeline.TrackResult]:
+    """pipeline.refine_tracks with the tracks shared out to the pool's workers, in chunks of about
+    equal numbers of poses; the refined keypoints come back into ``tracks``."""
+    poses = np.cumsum([len(t) for t in tracks])
+    bounds = np.searchsorted(poses, np.linspace(0, poses[-1], 4 * workers + 1)[1:-1], side="right")
+    chunks = [c for c in np.split(np.arange(len(tracks)), bounds) if len(c)]
+    results = []
+    done = pool.imap(partial(_refine_chunk, settings=settings), [[tracks[i] for i in c] for c in chunks])
+    for chunk, (chunk_results, arrays) in zip(chunks, done):
+        for i, (keypoints, reason) in zip(chunk, arrays):
+            tracks[i].keypoints, tracks[i].reason = keypoints, reason
+        results.extend(chunk_results)
+    return results
+
+
+SHARED_MIN_POSES = 4000  # a batch with fewer poses is refined in one process even when a pool is at hand
+
+
+def process_batch(batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1) -> list[FileOutcome]:
+    """Read the batch's files, refine all their tracks together (shared out to ``pool`` if given and
+    the batch is large), write each file back. A file that cannot be read or written gets an error
+    and is not written; the others go on."""
     adapter = _adapter(options.fmt)
     outcomes, loaded = [], []
     for job in batch:
@@ -73,7 +98,11 @@ def process_batch(batch: list[files.Job], options: RunOptions) -> list[FileOutco
             loaded.append((job, adapter.read(job.source, images=options.images)))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
-    results = pipeline.refine_tracks([t for _, annset in loaded for t in annset.tracks], options.settings)
+    tracks = [t for _, annset in loaded for t in annset.tracks]
+    if pool is not None and len(tracks) >= 2 * workers and sum(len(t) for t in tracks) >= SHARED_MIN_POSES:
+        results = refine_in_pool(tracks, replace(options.settings, threads=1), pool, workers)
+    else:
+        results = pipeline.refine_tracks(tracks, options.settings)
     for job, annset in loaded:
         mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
         try:
@@ -102,22 +131,23 @@ def _worker_init() -> None:
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
         progress: bool = True) -> Iterator[FileOutcome]:
     """Process ``jobs`` and yield one outcome per file, in batch order, with a progress bar over the
-    files. ``workers``: processes (default: one per core; 1: all in this process). Workers are only
-    used with several batches, on CPU (a GPU refiner does not share) and where fork is available."""
+    files. ``workers``: processes (default: one per core; 1: all in this process). With at least as
+    many batches as workers, each worker takes whole batches; with fewer (one large file, say),
+    this process reads and writes and the workers share out the tracks. Workers are only used on
+    CPU (a GPU refiner does not share) and where fork is available."""
     workers = default_workers() if workers is None else max(1, workers)
-    if (options.settings.device != "cpu" or "fork" not in multiprocessing.get_all_start_methods()
-            or len(jobs) <= 1):
+    if options.settings.device != "cpu" or "fork" not in multiprocessing.get_all_start_methods():
         workers = 1
     per_batch = FILES_PER_BATCH if workers == 1 else max(1, min(FILES_PER_BATCH, math.ceil(len(jobs) / (2 * workers))))
     batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
-    workers = min(workers, len(batches))
     pool = None
     if workers > 1:  # before the progress bar: fork no process that runs threads
         pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init)
+    if pool is not None and len(batches) >= workers:
         single = replace(options, settings=replace(options.settings, threads=1))
         done = pool.imap(partial(process_batch, options=single), batches)
     else:
-        done = (process_batch(b, options) for b in batches)
+        done = (process_batch(b, options, pool, workers) for b in batches)
     bar = tqdm(total=len(jobs), desc="files", unit="file", disable=True if not progress or len(jobs) < 2 else None,
                file=sys.stderr)
     try:
