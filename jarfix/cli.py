@@ -30,6 +30,8 @@ FIX_OPTIONS = {  # Settings field: help
     "min_poses": "tracks with fewer annotated poses are left unchanged",
     "outlier_threshold": "a keypoint this far (fraction of the person's size) from its joint-angle prediction...",
     "temporal_threshold": "...and this far from its own running median is a candidate outlier",
+    "outlier_threshold_alone": "this far from its joint-angle prediction alone is a candidate outlier",
+    "temporal_threshold_alone": "this far from its own running median alone is a candidate outlier",
     "swap_margin": "a left/right swap must explain the pose better by this fraction of the size per pair",
     "accept_ratio": "a correction is kept only if its trajectory's roughness falls below this fraction",
     "swap_accept_ratio": "a swap back is kept only if the pair's roughness falls below this fraction",

@@ -10,7 +10,11 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      frame where the swapped assignment is closer to the reconstruction by ``swap_margin`` per pair;
    - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
      the refined angle and the estimated length) and ``temporal_threshold`` from its own running
-     median, or further than ``outlier_threshold_alone`` from its prediction, is replaced by it;
+     median, or further than ``outlier_threshold_alone`` from its prediction, or further than
+     ``temporal_threshold_alone`` from its running median, or (in its first or last ``END_FRAMES``
+     annotated frames, where a running median cannot tell) further than ``END_THRESHOLD`` from its
+     prediction, is replaced by the linear interpolation of its own trajectory over the outliers,
+     unless that is within ``outlier_threshold`` of where it is;
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
@@ -39,6 +43,8 @@ LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 JITTER_WINDOW_S = 0.37  # Savitzky-Golay window of the jitter step, seconds (order 2): 11 frames at 30 fps
 REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (4 heads x 100 x 100 each)
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
+END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
+END_THRESHOLD = 0.12  # ... at this fraction of the person's size
 
 
 def _model(settings):
@@ -352,6 +358,19 @@ def smooth_jitter(xy: np.ndarray, mask: np.ndarray, fps: float, cap: float) -> n
     return np.where(mask[..., None], xy + step * scale, xy)
 
 
+def near_ends(mask: np.ndarray, n: int) -> np.ndarray:
+    """(G, K): the first and last ``n`` annotated samples of each keypoint."""
+    count = np.cumsum(mask, axis=0)
+    return mask & ((count <= n) | (count > count[-1] - n))
+
+
+def bridged(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """(G, K, 2): each trajectory interpolated linearly over its ``gaps`` from its other annotated
+    samples (constant beyond the first/last); ``fallback`` for keypoints with no other sample."""
+    keep = mask & ~gaps
+    return np.where(keep.any(axis=0)[:, None], filled_grid(xy, keep), fallback)
+
+
 def temporal_deviation(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
     """(G, K) distance of each keypoint from the running median of its own trajectory (gaps
     interpolated): large for a keypoint that jumps away and back, small for smooth fast motion."""
@@ -509,9 +528,11 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     pred, dist = local_predictions(fixed, mask, a)
     deviation = j.deviation if not swapped.any() else temporal_deviation(fixed, mask, settings.temporal_window)
     jumpy = _beyond(deviation, mask, settings.temporal_threshold * size, settings.adaptive)
+    very_jumpy = _beyond(deviation, mask, settings.temporal_threshold_alone * size, settings.adaptive)
     far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
     very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
-    outliers = mask & ~swapped & ((far & jumpy) | very_far)
+    far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
+    outliers = mask & ~swapped & ((far & jumpy) | very_far | very_jumpy | far_at_end)
     crossed = _crossed_pairs(fixed, mask, pred, outliers, swapped, j.track.layout)
     if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
         before = fixed.copy()
@@ -520,9 +541,13 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         kept = _keep_smoother_swaps(fixed, before, mask, crossed, j.track.layout, settings.accept_ratio)
         swapped |= kept
         outliers &= ~kept
-    candidate = np.where(outliers[..., None], pred, fixed)
+    # the keypoint's own trajectory bridges the outliers: more precise than the prediction on short
+    # runs, and a keypoint that the bridge leaves where it is was not wrong
+    replacement = bridged(fixed, mask, outliers, pred)
+    outliers &= np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size
+    candidate = np.where(outliers[..., None], replacement, fixed)
     outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
-    fixed = np.where(outliers[..., None], pred, fixed)
+    fixed = np.where(outliers[..., None], replacement, fixed)
     out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
     out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
     reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)

@@ -38,7 +38,8 @@ class Settings:
     outlier_threshold_alone: float = 0.2  # this far from its prediction, trajectory evidence is not needed
     temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)
     temporal_window: int = 13  # frames of that running median
-    accept_ratio: float = 0.6  # a correction must make the trajectory this much less rough
+    temporal_threshold_alone: float = 0.12  # this far from its running median, the joint-angle model is not needed
+    accept_ratio: float = 0.3  # a correction must make the trajectory this much less rough
     swap_accept_ratio: float = 1.0  # a swap back must not make the two trajectories rougher
     adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track
     swap_margin: float = 0.04  # fraction of person size a swap must explain better

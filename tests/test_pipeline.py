@@ -117,3 +117,34 @@ def test_relative_angles_refine_too(clean_and_corrupted):
     assert np.isfinite(t.xy[t.mask]).all()
     moved = np.linalg.norm(t.xy - before[..., :2], axis=-1)[t.mask] / size
     assert 0 < moved.mean() < 0.03  # it smooths, and moves keypoints only a little on average
+
+
+def test_a_wrong_keypoint_in_the_first_frame_is_fixed(clean_and_corrupted):
+    clean, bad, size = clean_and_corrupted
+    t, c = bad.tracks[0], clean.tracks[0]
+    t.keypoints[0, 9, :2] += [0.0, 0.16 * size]  # left wrist, first frame only: no running median can tell
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks(bad.tracks, pipeline.Settings())
+    assert np.linalg.norm(t.xy[0, 9] - c.xy[0, 9]) < 0.1 * size
+    assert t.reason[0, 9] == OUTLIER
+
+
+def test_near_ends_and_bridged():
+    from jarfix.jar import bridged, near_ends
+
+    mask = np.ones((8, 2), bool)
+    mask[:3, 1] = False  # the second keypoint starts at row 3
+    ends = near_ends(mask, 2)
+    assert ends[:, 0].tolist() == [True, True, False, False, False, False, True, True]
+    assert ends[:, 1].tolist() == [False, False, False, True, True, False, True, True]
+    xy = np.stack([np.arange(8.0), np.zeros(8)], axis=-1)[:, None].repeat(2, axis=1)  # x = frame
+    gaps = np.zeros((8, 2), bool)
+    gaps[4:6, 0] = True
+    xy_bad = xy.copy()
+    xy_bad[4:6, 0] = 100.0
+    fallback = np.full_like(xy, -1.0)
+    out = bridged(xy_bad, mask, gaps, fallback)
+    np.testing.assert_allclose(out[4:6, 0], xy[4:6, 0])  # the line through frames 3 and 6
+    lonely = np.zeros((8, 2), bool)
+    lonely[5, 1] = True
+    assert (bridged(xy, lonely, lonely, fallback)[:, 1] == -1).all()  # no other sample: the fallback
