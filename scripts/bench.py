@@ -201,20 +201,30 @@ def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None) -> l
     return rows
 
 
-MEASURED_CLI = ("import sys; from jarfix.cli import main; code = main(sys.argv[1:]); "
+MEASURED_CLI = ("import sys, resource; from jarfix.cli import main; code = main(sys.argv[1:]); "
                 "peak = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
-                "print('peak_kB', *peak, file=sys.stderr); sys.exit(code)")
+                "print('peak_kB', *peak, file=sys.stderr); "
+                "print('worker_peak_kB', resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, file=sys.stderr); "
+                "sys.exit(code)")
 
 
 def run_cli(args: list[str]) -> dict:
-    """The CLI in a fresh interpreter (start-up included): seconds, peak memory of that process, exit code.
-    The peak is the child's own high-water mark (VmHWM): ru_maxrss would carry the parent's size over
-    the fork and exec."""
+    """The CLI in a fresh interpreter (start-up included): seconds, exit code and peak memory: of the
+    command's own process (its high-water mark, VmHWM: ru_maxrss would carry this script's size over
+    the fork and exec), of its largest worker process (ru_maxrss of its children, pages shared with
+    the main process included), and a bound on all of them together (main + one per core x largest)."""
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", MEASURED_CLI, *args], capture_output=True, text=True)
     seconds = time.perf_counter() - t0
-    peak = [line.split()[1] for line in proc.stderr.splitlines() if line.startswith("peak_kB")]
-    return {"seconds": seconds, "peak_MB": int(peak[-1]) / 1024 if peak else float("nan"), "exit": proc.returncode}
+
+    def kb(key):
+        found = [line.split()[1] for line in proc.stderr.splitlines() if line.startswith(key + " ")]
+        return int(found[-1]) if found else float("nan")
+
+    main_mb, worker_mb = kb("peak_kB") / 1024, kb("worker_peak_kB") / 1024
+    workers = (os.cpu_count() or 1) if worker_mb > 0 else 0
+    return {"seconds": seconds, "peak_MB": main_mb, "worker_peak_MB": worker_mb,
+            "all_processes_MB_at_most": main_mb + workers * worker_mb, "exit": proc.returncode}
 
 
 def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
@@ -228,10 +238,14 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
         src.mkdir()
         for f in files:
             (src / f.name).symlink_to(f)
-        for m in (m for m in methods if m.partition(":")[0] in pipeline.METHODS and "@" not in m):  # CLI names only
+        runs = [(m, []) for m in methods if m.partition(":")[0] in pipeline.METHODS and "@" not in m]  # CLI names only
+        if any(m == "jar" for m, _ in runs):
+            runs.insert(1, ("jar", ["--jobs", "1"]))  # the same in one process, for comparison
+        for m, extra in runs:
             method, _, mode = m.partition(":")
-            run = run_cli(["coco", str(src), str(Path(tmp) / m), "--method", method, "--mode", mode or "fix", "--quiet"])
-            rows.append({"set": f"penn ({len(files)} files)", "method": m, "poses": poses, **run,
+            run = run_cli(["coco", str(src), str(Path(tmp) / (m + "".join(extra))), "--method", method,
+                           "--mode", mode or "fix", "--quiet", *extra])
+            rows.append({"set": f"penn ({len(files)} files)", "method": " ".join([m, *extra]), "poses": poses, **run,
                          "poses_per_s": poses / run["seconds"]})
             print(_fmt(rows[-1]), flush=True)
     return rows
