@@ -77,6 +77,8 @@ def _fail(totals: RunTotals, message: str) -> None:
 
 
 def refine_command(args) -> int:
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs {args.jobs}: give at least 1 worker process")
     src = Path(args.input)
     if args.output is None and not args.in_place:
         raise InputError("give an output path, or --in-place to overwrite the input")
@@ -147,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
         p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
-                       help="worker processes for folders and archives (default: one per core; 1: none)")
+                       help="worker processes (default: one per core, at most 8; 1: none)")
         for name, text in FIX_OPTIONS.items():
             default = getattr(pipeline.Settings, name)
             p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,

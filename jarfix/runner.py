@@ -120,8 +120,16 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     return outcomes
 
 
+MAX_DEFAULT_WORKERS = 8  # each worker holds its batch and ~150 MB of libraries: bound the default on big machines
+
+
 def default_workers() -> int:
-    return os.cpu_count() or 1
+    """One worker per core this process may use (its CPU affinity), at most MAX_DEFAULT_WORKERS."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_DEFAULT_WORKERS))
 
 
 def _worker_init() -> None:
