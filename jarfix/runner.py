@@ -69,28 +69,40 @@ def _refine_chunk(tracks: list, settings: pipeline.Settings):
     return results, [(t.keypoints, t.reason) for t in tracks]
 
 
-def refine_in_pool(tracks: list, settings: pipeline.Settings, pool, workers: int) -> list[pipeline.TrackResult]:
-    """pipeline.refine_tracks with the tracks shared out to the pool's workers, in chunks of about
-    equal numbers of poses; the refined keypoints come back into ``tracks``."""
+def refine_in_chunks(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1,
+                     progress: bool = False) -> list[pipeline.TrackResult]:
+    """pipeline.refine_tracks on chunks of tracks of about equal numbers of poses: shared out to the
+    pool's workers (their results come back into ``tracks``) or one after the other, with a progress
+    bar over the poses. A track's result does not depend on its chunk (jarfix.jar.padded_length)."""
     poses = np.cumsum([len(t) for t in tracks])
-    bounds = np.searchsorted(poses, np.linspace(0, poses[-1], 4 * workers + 1)[1:-1], side="right")
+    parts = 4 * workers if pool is not None else max(1, int(poses[-1]) // CHUNK_POSES)
+    bounds = np.searchsorted(poses, np.linspace(0, poses[-1], parts + 1)[1:-1], side="right")
     chunks = [c for c in np.split(np.arange(len(tracks)), bounds) if len(c)]
+    if pool is not None:
+        done = pool.imap(partial(_refine_chunk, settings=replace(settings, threads=1)),
+                         [[tracks[i] for i in c] for c in chunks])
+    else:
+        done = (_refine_chunk([tracks[i] for i in c], settings) for c in chunks)
     results = []
-    done = pool.imap(partial(_refine_chunk, settings=settings), [[tracks[i] for i in c] for c in chunks])
-    for chunk, (chunk_results, arrays) in zip(chunks, done):
-        for i, (keypoints, reason) in zip(chunk, arrays):
-            tracks[i].keypoints, tracks[i].reason = keypoints, reason
-        results.extend(chunk_results)
+    with tqdm(total=int(poses[-1]), desc="poses", unit="pose", disable=True if not progress else None,
+              file=sys.stderr) as bar:
+        for chunk, (chunk_results, arrays) in zip(chunks, done):
+            for i, (keypoints, reason) in zip(chunk, arrays):
+                tracks[i].keypoints, tracks[i].reason = keypoints, reason
+            results.extend(chunk_results)
+            bar.update(sum(len(tracks[i]) for i in chunk))
     return results
 
 
-SHARED_MIN_POSES = 4000  # a batch with fewer poses is refined in one process even when a pool is at hand
+CHUNK_MIN_POSES = 4000  # a batch with fewer poses is refined in one go (no sharing out, no progress bar)
+CHUNK_POSES = 10_000  # poses per chunk in one process: a progress step every few seconds
 
 
-def process_batch(batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1) -> list[FileOutcome]:
-    """Read the batch's files, refine all their tracks together (shared out to ``pool`` if given and
-    the batch is large), write each file back. A file that cannot be read or written gets an error
-    and is not written; the others go on."""
+def process_batch(batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1,
+                  progress: bool = False) -> list[FileOutcome]:
+    """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
+    to ``pool`` if given, with a progress bar over the poses if ``progress``), write each file back.
+    A file that cannot be read or written gets an error and is not written; the others go on."""
     adapter = _adapter(options.fmt)
     outcomes, loaded = [], []
     for job in batch:
@@ -99,8 +111,8 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
     tracks = [t for _, annset in loaded for t in annset.tracks]
-    if pool is not None and len(tracks) >= 2 * workers and sum(len(t) for t in tracks) >= SHARED_MIN_POSES:
-        results = refine_in_pool(tracks, replace(options.settings, threads=1), pool, workers)
+    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
+        results = refine_in_chunks(tracks, options.settings, pool, workers, progress)
     else:
         results = pipeline.refine_tracks(tracks, options.settings)
     for job, annset in loaded:
@@ -154,8 +166,8 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
     if pool is not None and len(batches) >= workers:
         single = replace(options, settings=replace(options.settings, threads=1))
         done = pool.imap(partial(process_batch, options=single), batches)
-    else:
-        done = (process_batch(b, options, pool, workers) for b in batches)
+    else:  # this process does the files; a single file gets a progress bar over its poses
+        done = (process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches)
     bar = tqdm(total=len(jobs), desc="files", unit="file", disable=True if not progress or len(jobs) < 2 else None,
                file=sys.stderr)
     try:

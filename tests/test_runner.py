@@ -1,0 +1,47 @@
+import json
+import multiprocessing
+
+import numpy as np
+import pytest
+from conftest import make_example
+
+from jarfix import pipeline, runner
+from jarfix.adapters import posetrack
+
+
+@pytest.fixture
+def tracks_file(tmp_path):
+    doc = None
+    for people in range(0, 6, 2):  # 6 people, 150 frames each
+        part = make_example.make_document(seed=people, num_frames=150, sparse=False)
+        for a in part["annotations"]:
+            a["track_id"] += people
+            a["id"] = a["id"] * 1000 + people
+        doc = part if doc is None else {**doc, "annotations": doc["annotations"] + part["annotations"]}
+    path = tmp_path / "people.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_chunks_give_what_one_go_gives(tracks_file, monkeypatch):
+    whole, chunked = posetrack.read(tracks_file).tracks, posetrack.read(tracks_file).tracks
+    assert len(whole) == 6
+    want = pipeline.refine_tracks(whole, pipeline.Settings())
+    monkeypatch.setattr(runner, "CHUNK_POSES", 200)  # about one track per chunk
+    got = runner.refine_in_chunks(chunked, pipeline.Settings(), progress=True)
+    assert [r.keypoints_changed for r in got] == [r.keypoints_changed for r in want]
+    for a, b in zip(whole, chunked):
+        np.testing.assert_allclose(a.keypoints, b.keypoints, atol=1e-3)
+        assert (a.reason == b.reason).all()
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="needs fork")
+def test_tracks_shared_out_to_workers_come_back(tracks_file):
+    whole, shared = posetrack.read(tracks_file).tracks, posetrack.read(tracks_file).tracks
+    want = pipeline.refine_tracks(whole, pipeline.Settings())
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        got = runner.refine_in_chunks(shared, pipeline.Settings(), pool=pool, workers=2)
+    assert [(r.track_id, r.keypoints_changed) for r in got] == [(r.track_id, r.keypoints_changed) for r in want]
+    for a, b in zip(whole, shared):
+        np.testing.assert_allclose(a.keypoints, b.keypoints, atol=1e-3)
+        assert (a.reason == b.reason).all()
