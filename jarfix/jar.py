@@ -13,7 +13,9 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      median, or further than ``outlier_threshold_alone`` from its prediction, or further than
      ``temporal_threshold_alone`` from its running median, or (in its first or last ``END_FRAMES``
      annotated frames, where a running median cannot tell) further than ``END_THRESHOLD`` from its
-     prediction, is replaced by the linear interpolation of its own trajectory over the outliers,
+     prediction, or on another keypoint (within ``COINCIDENT``) that is usually further away than
+     ``outlier_threshold`` (one joint clicked twice), is replaced by the linear interpolation of its
+     own trajectory over the outliers,
      unless that is within ``outlier_threshold`` of where it is;
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
@@ -45,6 +47,7 @@ REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
+COINCIDENT = 0.02  # a keypoint this close (fraction of size) to another, usually apart, is a candidate outlier
 
 
 def _model(settings):
@@ -371,6 +374,18 @@ def bridged(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, fallback: np.nda
     return np.where(keep.any(axis=0)[:, None], filled_grid(xy, keep), fallback)
 
 
+def coincident(xy: np.ndarray, mask: np.ndarray, close: float, apart: float) -> np.ndarray:
+    """(G, K): keypoints within ``close`` (pixels) of another keypoint of the same pose that is
+    usually (the track's median) more than ``apart`` away: one joint clicked twice."""
+    k = mask.shape[1]
+    dist = np.linalg.norm(xy[:, :, None] - xy[:, None, :], axis=-1)  # (G, K, K)
+    dist = np.where(mask[:, :, None] & mask[:, None, :] & ~np.eye(k, dtype=bool), dist, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        typical = nanmedian(dist, axis=0)  # (K, K)
+    return ((dist < close) & (typical > apart)).any(axis=2)
+
+
 def temporal_deviation(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
     """(G, K) distance of each keypoint from the running median of its own trajectory (gaps
     interpolated): large for a keypoint that jumps away and back, small for smooth fast motion."""
@@ -519,20 +534,39 @@ def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarr
     return out[j.rows], reason[j.rows].astype(np.int8)
 
 
+def _candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, deviation: np.ndarray, size: float,
+                settings) -> tuple[np.ndarray, np.ndarray]:
+    """(G, K) candidate outliers (see the module docstring) and the (G, K, 2) predictions."""
+    pred, dist = local_predictions(fixed, mask, a)
+    jumpy = _beyond(deviation, mask, settings.temporal_threshold * size, settings.adaptive)
+    very_jumpy = _beyond(deviation, mask, settings.temporal_threshold_alone * size, settings.adaptive)
+    far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
+    very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
+    far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
+    on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
+    return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another), pred
+
+
+def _replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
+             settings) -> tuple[np.ndarray, np.ndarray]:
+    """Replace the outliers by their own trajectory bridged across them (the prediction where a
+    keypoint has nothing else), where that moves them and makes the trajectory less rough."""
+    replacement = bridged(fixed, mask, outliers, pred)
+    outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
+    candidate = np.where(outliers[..., None], replacement, fixed)
+    outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
+    return np.where(outliers[..., None], replacement, fixed), outliers
+
+
 def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
     mask, size = j.mask, j.size
     fixed = j.xy.copy()
     swapped = fix_swaps(fixed, mask, _aligned(a.rebuilt, j.xy, mask), swap_groups(j.track.layout),
                         settings.swap_margin * size)
     swapped = _keep_smoother_swaps(fixed, j.xy, mask, swapped, j.track.layout, settings.swap_accept_ratio)
-    pred, dist = local_predictions(fixed, mask, a)
     deviation = j.deviation if not swapped.any() else temporal_deviation(fixed, mask, settings.temporal_window)
-    jumpy = _beyond(deviation, mask, settings.temporal_threshold * size, settings.adaptive)
-    very_jumpy = _beyond(deviation, mask, settings.temporal_threshold_alone * size, settings.adaptive)
-    far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
-    very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
-    far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
-    outliers = mask & ~swapped & ((far & jumpy) | very_far | very_jumpy | far_at_end)
+    outliers, pred = _candidates(fixed, mask, a, deviation, size, settings)
+    outliers &= ~swapped
     crossed = _crossed_pairs(fixed, mask, pred, outliers, swapped, j.track.layout)
     if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
         before = fixed.copy()
@@ -541,13 +575,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         kept = _keep_smoother_swaps(fixed, before, mask, crossed, j.track.layout, settings.accept_ratio)
         swapped |= kept
         outliers &= ~kept
-    # the keypoint's own trajectory bridges the outliers: more precise than the prediction on short
-    # runs, and a keypoint that the bridge leaves where it is was not wrong
-    replacement = bridged(fixed, mask, outliers, pred)
-    outliers &= np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size
-    candidate = np.where(outliers[..., None], replacement, fixed)
-    outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
-    fixed = np.where(outliers[..., None], replacement, fixed)
+    fixed, outliers = _replace(fixed, mask, outliers, pred, size, settings)
     out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
     out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
     reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)

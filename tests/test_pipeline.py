@@ -148,3 +148,30 @@ def test_near_ends_and_bridged():
     lonely = np.zeros((8, 2), bool)
     lonely[5, 1] = True
     assert (bridged(xy, lonely, lonely, fallback)[:, 1] == -1).all()  # no other sample: the fallback
+
+
+def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
+    clean, bad, size = clean_and_corrupted
+    t, c = bad.tracks[0], clean.tracks[0]
+    names = t.layout.names
+    knee, other = names.index("left_knee"), names.index("right_knee")
+    rows = [62, 63]  # the knees are 0.11-0.15 of the size apart here: too close for the other rules
+    t.keypoints[rows, knee, :2] = t.keypoints[rows, other, :2]  # the left knee clicked on the right one
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks(bad.tracks, pipeline.Settings())
+    assert (np.linalg.norm(t.xy[rows, knee] - c.xy[rows, knee], axis=-1) < 0.1 * size).all()
+    assert (np.linalg.norm(t.xy[rows, other] - c.xy[rows, other], axis=-1) < 0.05 * size).all()  # not the other
+
+
+def test_coincident_keypoints():
+    from jarfix.jar import coincident
+
+    xy = np.zeros((5, 3, 2))
+    xy[:, 1] = [10.0, 0.0]
+    xy[:, 2] = [20.0, 0.0]
+    xy[2, 2] = [10.0, 0.5]  # keypoint 2 on keypoint 1 in frame 2
+    mask = np.ones((5, 3), bool)
+    hit = coincident(xy, mask, close=1.0, apart=5.0)
+    assert hit[2].tolist() == [False, True, True] and not hit[[0, 1, 3, 4]].any()
+    mask[2, 1] = False  # one of them not annotated: nothing to say
+    assert not coincident(xy, mask, close=1.0, apart=5.0).any()
