@@ -15,3 +15,8 @@ fi
 echo "## ten-model comparison"; $PY scripts/compare_models.py --seconds 120 --smoothnet-out jarfix/weights
 echo "## harness"; $PY scripts/bench.py --speed --docs docs/BENCHMARKS.md \
   --methods "jar,jar@accept_ratio=0.9+adaptive=0,jar:smooth,jar-smoothnet,none,savgol,median,gaussian,oneeuro,hampel,kalman,dlc,anipose,anipose_savgol"
+echo "## other corruption seeds (the seeds table)"
+for seed in 1 2 3 4; do
+  $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
+    --methods "jar,anipose_savgol" | grep -E "^set=.*method=(jar|anipose_savgol|oracle) "
+done
