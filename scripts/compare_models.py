@@ -153,6 +153,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--models", nargs="*", default=list(B.ARCHITECTURES) + ["SmoothNet"])
     ap.add_argument("--seconds", type=float, default=150.0, help="training wall time per model")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="train every model for this many steps instead (equal steps, not equal time)")
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--lr", type=float, default=3e-3)
@@ -164,10 +166,12 @@ def main(argv=None):
     ap.add_argument("--no-shipped", action="store_true")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
+    seconds, max_steps = (math.inf, args.steps) if args.steps else (args.seconds, 10**9)
     path = Path(args.results)
     res = json.loads(path.read_text()) if path.is_file() else {}
     res.setdefault("models", {})
-    res["setup"] = {"budget": "same wall time per model", "seconds": args.seconds, "batch": args.batch,
+    res["setup"] = {"budget": f"same number of steps ({args.steps})" if args.steps else "same wall time per model",
+                    "seconds": None if args.steps else args.seconds, "steps": args.steps, "batch": args.batch,
                     "seed": args.seed, "lr": args.lr, "test_windows": args.test_windows,
                     "cpu": platform.processor() or platform.machine(), "threads": torch.get_num_threads(),
                     "torch": torch.__version__, "real_stride": 25}
@@ -185,7 +189,8 @@ def main(argv=None):
         torch.manual_seed(args.seed)
         if name == "SmoothNet":
             model = B.SmoothNet()
-            tr = train_model(model, args.seconds, args.batch, args.seed, args.lr, window=model.config.window)
+            tr = train_model(model, seconds, args.batch, args.seed, args.lr, window=model.config.window,
+                             max_steps=max_steps)
             test = sets.evaluate(model, smoothnet=True)
             if args.smoothnet_out:
                 out = Path(args.smoothnet_out)
@@ -204,7 +209,7 @@ def main(argv=None):
                 (out / B.SMOOTHNET_CARD).write_text(json.dumps(card, indent=1) + "\n")
         else:
             model = B.build(name)
-            tr = train_model(model, args.seconds, args.batch, args.seed, args.lr)
+            tr = train_model(model, seconds, args.batch, args.seed, args.lr, max_steps=max_steps)
             test = sets.evaluate(model)
         res["models"][name] = {"parameters": B.n_params(model), "train": tr, "test": test}
         print(name, json.dumps(res["models"][name]), flush=True)
