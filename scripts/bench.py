@@ -276,6 +276,52 @@ def big_file_row(path: Path, poses: int = 100_000, method: str = "jar") -> dict:
             **run, "poses_per_s": poses / run["seconds"]}
 
 
+SHORT_NAMES = {"jar@accept_ratio=0.9+adaptive=0": "jar loose", "anipose_savgol": "anipose+sg"}
+
+
+def plot_outliers(rows: list[dict], path: Path) -> None:
+    """Restored share against damage, one column per annotation set, one point per method (top:
+    all of them; bottom: the upper part enlarged). The goal is the shaded corner: restored >= 95 %,
+    damage <= 1 %. Damage 0 is drawn at 0.01 % (log axis)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sets = list(dict.fromkeys(r["set"] for r in rows))
+    fig, axes = plt.subplots(2, len(sets), figsize=(4.4 * len(sets), 7.6), squeeze=False,
+                             gridspec_kw={"height_ratios": [1, 1.3]})
+    for col, name in enumerate(sets):
+        mine = [r for r in rows if r["set"] == name and r["method"] != "none"]
+        for row, (low, labels) in enumerate(((0, False), (80, True))):
+            ax = axes[row][col]
+            ax.fill_between([0.008, 1.0], 95, 100.5, color="0.9", zorder=0)
+            for r in mine:
+                x, y = max(r["damage_%"], 0.01), r["restored_%"]
+                if y < low:
+                    continue
+                jar = r["method"].startswith("jar")
+                ax.scatter(x, y, s=40 if r["method"] == "jar" else 24, zorder=3,
+                           color="tab:red" if r["method"] == "jar" else ("tab:orange" if jar else "tab:blue"))
+                if labels or y < 80:
+                    ax.annotate(SHORT_NAMES.get(r["method"], r["method"]), (x, y), fontsize=7, xytext=(4, 2),
+                                textcoords="offset points")
+            ax.set_xscale("log")
+            ax.set_xlim(0.008, 40)
+            ax.set_ylim(low, 100.5)
+            ax.grid(True, which="major", lw=0.3)
+            if row == 0:
+                ax.set_title(name)
+            else:
+                ax.set_xlabel("damage (% of good keypoints moved > 5 % of size)")
+            if col == 0:
+                ax.set_ylabel("restored (% of corrupted frames)" + (", enlarged" if row else ""))
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def _fmt(row: dict) -> str:
     return "  ".join(f"{k}={v:.2f}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items())
 
@@ -323,7 +369,12 @@ def main() -> None:
     parser.add_argument("--json", type=Path)
     parser.add_argument("--markdown", type=Path)
     parser.add_argument("--docs", type=Path, help="rewrite the tables section of this file (docs/BENCHMARKS.md)")
+    parser.add_argument("--plot", type=Path, help="draw restored against damage per set into this PNG")
+    parser.add_argument("--plot-from", type=Path, help="only draw --plot from an earlier --json output")
     args = parser.parse_args()
+    if args.plot_from:
+        plot_outliers(json.loads(args.plot_from.read_text())["outliers"], args.plot)
+        return
     methods = args.methods.split(",")
     sets = args.sets.split(",")
     sections = args.sections.split(",")
@@ -345,6 +396,8 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             tables["speed"].append(big_file_row(Path(tmp) / "big.json"))
             print(_fmt(tables["speed"][-1]), flush=True)
+    if args.plot and tables["outliers"]:
+        plot_outliers(tables["outliers"], args.plot)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(tables, indent=1))

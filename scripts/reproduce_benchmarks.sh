@@ -13,7 +13,7 @@ if [ "${RETRAIN:-0}" = 1 ]; then
   echo "## refiner training and its figures"; $PY scripts/train.py --max-minutes 35 --threads 1 --hidden 48
 fi
 echo "## ten-model comparison"; $PY scripts/compare_models.py --seconds 120 --smoothnet-out jarfix/weights
-echo "## harness"; $PY scripts/bench.py --speed --docs docs/BENCHMARKS.md \
+echo "## harness"; $PY scripts/bench.py --speed --docs docs/BENCHMARKS.md --plot docs/figures/restore_vs_damage.png \
   --methods "jar,jar@accept_ratio=0.9+adaptive=0,jar:smooth,jar-smoothnet,none,savgol,median,gaussian,oneeuro,hampel,kalman,dlc,anipose,anipose_savgol"
 echo "## other corruption seeds (the seeds table)"
 for seed in 1 2 3 4; do
