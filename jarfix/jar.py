@@ -8,6 +8,8 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
    keeps each keypoint unless it is judged wrong:
    - swaps: a left/right group (a single joint, forearm, lower leg, whole limb) is swapped back in a
      frame where the swapped assignment is closer to the reconstruction by ``swap_margin`` per pair;
+     then where it is closer to the keypoints' own running medians (a reconstruction can follow a
+     short swap), if that does not make the pair's trajectories rougher;
    - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
      the refined angle and the estimated length) and ``temporal_threshold`` from its own running
      median, or further than ``outlier_threshold_alone`` from its prediction, or further than
@@ -300,11 +302,12 @@ def _root_prediction(nodes: np.ndarray, node_mask: np.ndarray, a: Analysis) -> n
 
 
 def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float,
-              rounds: int = 3) -> np.ndarray:
+              rounds: int = 3, exclude: np.ndarray | None = None) -> np.ndarray:
     """Swap back, frame by frame, the left/right groups whose swap brings the keypoints closest to
     ``reference``: in each round the group with the largest total gain, if it gains more than
-    ``margin`` (pixels) per pair. Modifies ``xy``; returns the (G, K) mask of swapped keypoints."""
-    swapped = np.zeros(mask.shape, bool)
+    ``margin`` (pixels) per pair; keypoints in ``exclude`` are not touched. Modifies ``xy``; returns
+    the (G, K) mask of swapped keypoints."""
+    swapped = np.zeros(mask.shape, bool) if exclude is None else exclude.copy()
     if not groups:
         return swapped
     ref_ok = np.isfinite(reference[..., 0])
@@ -332,7 +335,7 @@ def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, m
                 left, right = g[:, 0], g[:, 1]
                 xy[rows, left], xy[rows, right] = xy[rows, right].copy(), xy[rows, left].copy()
                 swapped[rows, left] = swapped[rows, right] = True
-    return swapped
+    return swapped if exclude is None else swapped & ~exclude
 
 
 def filled_grid(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -386,11 +389,15 @@ def coincident(xy: np.ndarray, mask: np.ndarray, close: float, apart: float) -> 
     return ((dist < close) & (typical > apart)).any(axis=2)
 
 
+def running_median(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
+    """(G, K, 2) running median of each keypoint's trajectory over ``window`` frames (gaps interpolated)."""
+    return median_filter(filled_grid(xy, mask), size=(min(window, len(xy)), 1, 1), mode="nearest")
+
+
 def temporal_deviation(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
     """(G, K) distance of each keypoint from the running median of its own trajectory (gaps
     interpolated): large for a keypoint that jumps away and back, small for smooth fast motion."""
-    med = median_filter(filled_grid(xy, mask), size=(min(window, len(xy)), 1, 1), mode="nearest")
-    return np.where(mask, np.linalg.norm(xy - med, axis=-1), 0.0)
+    return np.where(mask, np.linalg.norm(xy - running_median(xy, mask, window), axis=-1), 0.0)
 
 
 def _roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -491,6 +498,7 @@ class _Job:
     mask: np.ndarray
     rows: np.ndarray
     tree: KinematicTree
+    median: np.ndarray | None = None  # running_median of xy, once computed
     deviation: np.ndarray | None = None  # temporal_deviation of xy, once computed
 
 
@@ -517,7 +525,8 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
     suspects = []
     for j, a in zip(jobs, firsts):
         _, dist = local_predictions(j.xy, j.mask, a)
-        j.deviation = temporal_deviation(j.xy, j.mask, settings.temporal_window)
+        j.median = running_median(j.xy, j.mask, settings.temporal_window)
+        j.deviation = np.where(j.mask, np.linalg.norm(j.xy - j.median, axis=-1), 0.0)
         jumpy = j.deviation > settings.temporal_threshold * j.size
         suspects.append(j.mask & (dist > settings.outlier_threshold * j.size) & jumpy)
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
@@ -564,6 +573,15 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     swapped = fix_swaps(fixed, mask, _aligned(a.rebuilt, j.xy, mask), swap_groups(j.track.layout),
                         settings.swap_margin * size)
     swapped = _keep_smoother_swaps(fixed, j.xy, mask, swapped, j.track.layout, settings.swap_accept_ratio)
+    # swaps the reconstruction missed (it can follow a short swap): against each keypoint's own
+    # running median, kept only if they make the pair's trajectories much less rough
+    trial = fixed.copy()
+    median = j.median if not swapped.any() else running_median(fixed, mask, settings.temporal_window)
+    more = fix_swaps(trial, mask, median, swap_groups(j.track.layout), settings.swap_margin * size,
+                     exclude=swapped | ~mask)
+    if more.any():
+        more = _keep_smoother_swaps(trial, fixed, mask, more, j.track.layout, settings.swap_accept_ratio)
+        fixed, swapped = trial, swapped | more
     deviation = j.deviation if not swapped.any() else temporal_deviation(fixed, mask, settings.temporal_window)
     outliers, pred = _candidates(fixed, mask, a, deviation, size, settings)
     outliers &= ~swapped
