@@ -154,10 +154,10 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
     files. ``workers``: processes (default: one per core; 1: all in this process). With at least as
     many batches as workers, each worker takes whole batches; with fewer (one large file, say),
     this process reads and writes and the workers share out the tracks. Workers are only used on
-    CPU (a GPU refiner does not share) and where fork is available."""
+    CPU (a GPU refiner does not share) and on Linux (they are forked)."""
     workers = default_workers() if workers is None else max(1, workers)
-    if options.settings.device != "cpu" or "fork" not in multiprocessing.get_all_start_methods():
-        workers = 1
+    if options.settings.device != "cpu" or not sys.platform.startswith("linux"):
+        workers = 1  # fork is safe on Linux only (macOS system libraries are not fork-safe)
     per_batch = FILES_PER_BATCH if workers == 1 else max(1, min(FILES_PER_BATCH, math.ceil(len(jobs) / (2 * workers))))
     batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
     pool = None
