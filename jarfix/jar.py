@@ -394,10 +394,10 @@ def running_median(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
     return median_filter(filled_grid(xy, mask), size=(min(window, len(xy)), 1, 1), mode="nearest")
 
 
-def temporal_deviation(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
-    """(G, K) distance of each keypoint from the running median of its own trajectory (gaps
-    interpolated): large for a keypoint that jumps away and back, small for smooth fast motion."""
-    return np.where(mask, np.linalg.norm(xy - running_median(xy, mask, window), axis=-1), 0.0)
+def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarray:
+    """(G, K) distance of each keypoint from its running median (:func:`running_median`): large for
+    a keypoint that jumps away and back, small for smooth fast motion; 0 where not annotated."""
+    return np.where(mask, np.linalg.norm(xy - median, axis=-1), 0.0)
 
 
 def _roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -499,7 +499,6 @@ class _Job:
     rows: np.ndarray
     tree: KinematicTree
     median: np.ndarray | None = None  # running_median of xy, once computed
-    deviation: np.ndarray | None = None  # temporal_deviation of xy, once computed
 
 
 def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -526,8 +525,7 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
     for j, a in zip(jobs, firsts):
         _, dist = local_predictions(j.xy, j.mask, a)
         j.median = running_median(j.xy, j.mask, settings.temporal_window)
-        j.deviation = np.where(j.mask, np.linalg.norm(j.xy - j.median, axis=-1), 0.0)
-        jumpy = j.deviation > settings.temporal_threshold * j.size
+        jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
         suspects.append(j.mask & (dist > settings.outlier_threshold * j.size) & jumpy)
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
@@ -543,12 +541,12 @@ def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarr
     return out[j.rows], reason[j.rows].astype(np.int8)
 
 
-def _candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, deviation: np.ndarray, size: float,
+def _candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.ndarray, size: float,
                 settings) -> tuple[np.ndarray, np.ndarray]:
     """(G, K) candidate outliers (see the module docstring) and the (G, K, 2) predictions."""
     pred, dist = local_predictions(fixed, mask, a)
-    jumpy = _beyond(deviation, mask, settings.temporal_threshold * size, settings.adaptive)
-    very_jumpy = _beyond(deviation, mask, settings.temporal_threshold_alone * size, settings.adaptive)
+    jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive)
+    very_jumpy = _beyond(off_median, mask, settings.temporal_threshold_alone * size, settings.adaptive)
     far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
     very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
     far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
@@ -570,27 +568,27 @@ def _replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np
 def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
     mask, size = j.mask, j.size
     fixed = j.xy.copy()
-    swapped = fix_swaps(fixed, mask, _aligned(a.rebuilt, j.xy, mask), swap_groups(j.track.layout),
-                        settings.swap_margin * size)
-    swapped = _keep_smoother_swaps(fixed, j.xy, mask, swapped, j.track.layout, settings.swap_accept_ratio)
+    layout, window, margin = j.track.layout, settings.temporal_window, settings.swap_margin * size
+    groups = swap_groups(layout)
+    swapped = fix_swaps(fixed, mask, _aligned(a.rebuilt, j.xy, mask), groups, margin)
+    swapped = _keep_smoother_swaps(fixed, j.xy, mask, swapped, layout, settings.swap_accept_ratio)
     # swaps the reconstruction missed (it can follow a short swap): against each keypoint's own
-    # running median, kept only if they make the pair's trajectories much less rough
+    # running median, kept if they do not make the pair's trajectories rougher
+    median = j.median if not swapped.any() else running_median(fixed, mask, window)
     trial = fixed.copy()
-    median = j.median if not swapped.any() else running_median(fixed, mask, settings.temporal_window)
-    more = fix_swaps(trial, mask, median, swap_groups(j.track.layout), settings.swap_margin * size,
-                     exclude=swapped | ~mask)
+    more = fix_swaps(trial, mask, median, groups, margin, exclude=swapped | ~mask)
     if more.any():
-        more = _keep_smoother_swaps(trial, fixed, mask, more, j.track.layout, settings.swap_accept_ratio)
-        fixed, swapped = trial, swapped | more
-    deviation = j.deviation if not swapped.any() else temporal_deviation(fixed, mask, settings.temporal_window)
-    outliers, pred = _candidates(fixed, mask, a, deviation, size, settings)
+        more = _keep_smoother_swaps(trial, fixed, mask, more, layout, settings.swap_accept_ratio)
+        if more.any():
+            fixed, swapped = trial, swapped | more
+            median = running_median(fixed, mask, window)
+    outliers, pred = _candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings)
     outliers &= ~swapped
-    crossed = _crossed_pairs(fixed, mask, pred, outliers, swapped, j.track.layout)
+    crossed = _crossed_pairs(fixed, mask, pred, outliers, swapped, layout)
     if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
         before = fixed.copy()
-        mirror = j.track.layout.mirror()
-        fixed = np.where(crossed[..., None], before[:, mirror], fixed)
-        kept = _keep_smoother_swaps(fixed, before, mask, crossed, j.track.layout, settings.accept_ratio)
+        fixed = np.where(crossed[..., None], before[:, layout.mirror()], fixed)
+        kept = _keep_smoother_swaps(fixed, before, mask, crossed, layout, settings.accept_ratio)
         swapped |= kept
         outliers &= ~kept
     fixed, outliers = _replace(fixed, mask, outliers, pred, size, settings)
