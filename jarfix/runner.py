@@ -1,9 +1,11 @@
 """Running a command's jobs: read, refine and write a batch of files at a time, in worker processes
-when there are several batches and several cores.
+(one per core, forked, Linux).
 
 Files are batched because the refiner is many times faster on one large batch of tracks than on
-many small ones. Workers take whole batches (reading, refining and writing their files), so the
-cores share all of the work, not only the refiner's; each worker's refiner uses one thread.
+many small ones. With enough batches, workers take whole batches (reading, refining and writing
+their files), so the cores share all of the work, not only the refiner's; with fewer (one large
+file), the main process reads and writes and the workers share out the tracks. Either way a
+track's result does not depend on how the work was split (jarfix.jar.padded_length).
 """
 from __future__ import annotations
 
