@@ -378,6 +378,7 @@ def train(args):
     scfg.window = args.window
     card = {
         "model": "BiGRU-Attention angle refiner (jarfix.model.AngleRefiner)",
+        "weights": "refiner.pt (torch) and the same weights in refiner.npz for jarfix.npmodel (CPU inference without torch)",
         "config": cfg.__dict__, "parameters": sum(p.numel() for p in model.parameters()),
         "input": "window of absolute limb angles in radians + observed flag; the model subtracts the "
                  "median of the observed samples and predicts a residual correction",
