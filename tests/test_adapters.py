@@ -123,7 +123,10 @@ def test_results_list_needs_images(tmp_path):
 
 def _all_shared_json(root):
     skip = {"gait_normative"}
-    return sorted(p for p in root.rglob("*.json") if not set(p.relative_to(root).parts) & skip)
+    files = (p for p in root.rglob("*.json") if not set(p.relative_to(root).parts) & skip)
+    # NAME_images.json beside a results list NAME.json holds only its frames: not an annotation file
+    return sorted(p for p in files if not (p.stem.endswith("_images")
+                                           and p.with_name(p.stem[:-len("_images")] + ".json").exists()))
 
 
 @pytest.mark.parametrize("adapter", [posetrack, coco])
@@ -131,7 +134,9 @@ def test_roundtrip_on_shared_data(shared_data, tmp_path, adapter):
     files = _all_shared_json(shared_data)
     assert len(files) > 300
     for f in files:
-        s = adapter.read(f)
+        # A COCO results list (pose2sim_multi/detections) gets its frames from the images file beside it.
+        images = f.with_name(f.stem + "_images.json")
+        s = adapter.read(f, images=images if images.exists() else None)
         out = tmp_path / "o.json"
         adapter.write(s, out)
         assert json.loads(out.read_text()) == json.loads(f.read_text()), f
