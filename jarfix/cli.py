@@ -2,15 +2,13 @@
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import files, pipeline, runner
+from jarfix import files, pipeline, resume, runner
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
@@ -24,6 +22,14 @@ class RunTotals:
     keypoints_changed: int = 0
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    skipped: int = 0  # --resume: finished by an earlier run
+    redone: int = 0  # --resume: done again, since the input, the settings or the output changed
+
+    def add(self, outcome: runner.FileOutcome) -> None:
+        self.files += 1
+        self.tracks += outcome.tracks
+        self.poses += outcome.poses
+        self.keypoints_changed += outcome.keypoints_changed
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -53,22 +59,52 @@ def _settings(args) -> pipeline.Settings:
                              stride=args.stride, device=args.device, **fixed)
 
 
-def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> None:
-    """Read, refine and write the jobs (jarfix.runner): a file that fails is reported and skipped
-    (nothing written for it); the others go on."""
-    options = runner.RunOptions(args.command, args.settings, images=args.images, recompute_bbox=args.recompute_bbox,
-                                apply=args.mode != "flag", report=builder is not None)
-    for outcome in runner.run(jobs, options, workers=args.jobs, progress=not args.quiet):
-        if outcome.error is not None:
-            _fail(totals, outcome.error)
-            continue
-        if builder is not None:
-            builder.add(*outcome.report_entry)
-        totals.files += 1
-        totals.tracks += outcome.tracks
-        totals.poses += outcome.poses
-        totals.keypoints_changed += outcome.keypoints_changed
-        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes)
+def _run_options(args, report: bool = False) -> runner.RunOptions:
+    return runner.RunOptions(args.command, args.settings, images=args.images, recompute_bbox=args.recompute_bbox,
+                             apply=args.mode != "flag", report=report)
+
+
+def _engine(jobs: list[files.Job], options: runner.RunOptions, args):
+    if not jobs:
+        return iter(())
+    if args.dask:
+        from jarfix import dask_engine
+
+        return dask_engine.run(jobs, options, args.dask, workers=args.jobs, progress=not args.quiet)
+    return runner.run(jobs, options, workers=args.jobs, progress=not args.quiet)
+
+
+def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
+             manifest: resume.Manifest | None = None) -> None:
+    """Read, refine and write the jobs (jarfix.runner, or jarfix.dask_engine): a file that fails is
+    reported and skipped (nothing written for it); the others go on. With a manifest, the files an
+    earlier run finished are skipped (under --resume) and each file done is recorded."""
+    order = {job.name: i for i, job in enumerate(jobs)}
+    notes = {}  # job index: the file's notes, listed in job order whichever files were skipped
+    todo = {job.name: job for job in jobs}
+    if manifest is not None:
+        plan = manifest.plan(jobs)
+        todo = {job.name: job for job in plan.todo}
+        totals.skipped += len(plan.skipped)
+        totals.redone += plan.redone
+        for job, entry in plan.skipped:
+            totals.add(resume.outcome_of(job, entry))
+            notes[order[job.name]] = entry.notes
+    try:
+        for outcome in _engine(list(todo.values()), _run_options(args, report=builder is not None), args):
+            if outcome.error is not None:
+                _fail(totals, outcome.error)
+                continue
+            if manifest is not None:
+                manifest.record(todo[outcome.name], outcome)
+            if builder is not None:
+                builder.add(*outcome.report_entry)
+            totals.add(outcome)
+            notes[order[outcome.name]] = outcome.notes
+    finally:
+        if manifest is not None:
+            manifest.close()
+    totals.notes.extend(f"{jobs[i].name}: {n}" for i in sorted(notes) for n in notes[i])
 
 
 def _fail(totals: RunTotals, message: str) -> None:
@@ -84,6 +120,7 @@ def refine_command(args) -> int:
         raise InputError("give an output path, or --in-place to overwrite the input")
     dst = Path(args.output) if args.output is not None else src
     files.check_paths(src, dst, args.in_place)
+    _check_bulk_options(args, in_place=args.output is None or files.same_path(src, dst))
     args.settings = _settings(args)
     totals = RunTotals()
     builder = None
@@ -94,21 +131,64 @@ def refine_command(args) -> int:
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst):
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
-        with files.unpacked(src) as folder, tempfile.TemporaryDirectory(prefix="jarfix-out-") as staging:
-            out = Path(staging) / "out"
-            shutil.copytree(folder, out)  # members that are not annotations travel unchanged
-            run_jobs(files.plan_jobs(folder, out), args, totals, builder)
-            if not totals.failed:
-                files.pack(out, dst)
-            else:
-                totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
+        refine_archive(src, dst, args, totals, builder)
     else:
-        run_jobs(files.plan_jobs(src, dst), args, totals, builder)
+        jobs = files.plan_jobs(src, dst)
+        manifest = None
+        if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
+            output = dst if src.is_dir() else jobs[0].target
+            manifest = resume.Manifest(resume.sidecar_path(output), dst if src.is_dir() else output.parent,
+                                       resume.output_settings(_run_options(args)), args.resume)
+        run_jobs(jobs, args, totals, builder, manifest)
     if builder is not None:
         builder.write(args.report, images_root=args.images_root)
         totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
     _print_summary(totals, args)
     return EXIT_USER_ERROR if totals.failed else 0
+
+
+def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) -> None:
+    """An archive: its members are refined into the work folder OUT.partial/ (kept, with their
+    manifest, until the archive is written), then packed. Written only when every member succeeded."""
+    settings = resume.output_settings(_run_options(args))
+    whole = files.Job(src, dst, str(src))
+    sidecar = resume.Manifest(resume.sidecar_path(dst), dst.parent, settings, args.resume)
+    try:
+        plan = sidecar.plan([whole])
+        if plan.skipped:  # the archive itself was finished with this input and these settings
+            entry = plan.skipped[0][1]
+            totals.files, totals.skipped = entry.files, entry.files
+            totals.tracks, totals.poses, totals.keypoints_changed = entry.tracks, entry.poses, entry.keypoints_changed
+            totals.notes.extend(entry.notes)
+            return
+        digest = resume.file_sha256(src)
+        work = resume.ArchiveWork(dst)
+        with files.unpacked(src, parent=work.input_folder()) as folder:
+            jobs = files.plan_jobs(folder, work.members)
+            work.prepare(folder, jobs, args.resume)
+            run_jobs(jobs, args, totals, builder, resume.Manifest(work.manifest, work.members, settings, args.resume))
+            if totals.failed:
+                totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
+                return
+            files.pack(work.members, dst)
+        sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,
+                                                 list(totals.notes), input_sha256=digest,
+                                                 output_sha256=resume.file_sha256(dst)), files=totals.files)
+        work.remove()
+    finally:
+        sidecar.close()
+
+
+def _check_bulk_options(args, in_place: bool) -> None:
+    if args.resume and in_place:
+        raise InputError("--resume needs an output apart from the input: a file refined in place cannot tell "
+                         "whether it was refined already")
+    if args.resume and args.report:
+        raise InputError("--resume cannot write --report (the skipped files were refined by an earlier run): "
+                         "after the run, compare with: jarfix report IN OUT --out DIR")
+    if args.dask and args.dask != "local" and args.jobs is not None:
+        raise InputError(f"--jobs with --dask {args.dask}: a cluster has the workers it was started with "
+                         "(--jobs sets them for --dask local only)")
 
 
 def _print_summary(totals: RunTotals, args) -> None:
@@ -117,6 +197,10 @@ def _print_summary(totals: RunTotals, args) -> None:
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
+    if args.resume:
+        print(f"resume: {totals.skipped} file(s) skipped (finished by an earlier run with the same input and "
+              f"settings), {totals.files - totals.skipped} done now ({totals.redone} of them redone: the input, "
+              f"the settings or the output had changed)")
     for note in totals.notes:
         print(f"note: {note}")
     if totals.failed:
@@ -149,7 +233,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
         p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
-                       help="worker processes (default: one per core, at most 8; 1: none)")
+                       help="worker processes (default: one per core, at most 8; 1: none); with --dask local, "
+                            "the local cluster's workers")
+        p.add_argument("--resume", action="store_true", help="skip the files an earlier run into the same OUT "
+                       "finished with the same input and settings (recorded in a manifest beside the output)")
+        p.add_argument("--dask", metavar="SCHEDULER", help="run the tasks on a Dask cluster: tcp://HOST:PORT, or "
+                       "'local' for a cluster of --jobs worker processes on this machine (needs jarfix[dask])")
         for name, text in FIX_OPTIONS.items():
             default = getattr(pipeline.Settings, name)
             p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,

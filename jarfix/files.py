@@ -44,8 +44,13 @@ def plan_jobs(src: Path, dst: Path) -> list[Job]:
     return [Job(src, dst, str(src))]
 
 
+def same_path(src: Path, dst: Path) -> bool:
+    """Whether ``dst`` is ``src`` (the same file or folder, or the same path if it does not exist yet)."""
+    return os.path.samefile(src, dst) if dst.exists() else src.resolve() == dst.resolve()
+
+
 def check_paths(src: Path, dst: Path, in_place: bool) -> None:
-    same = dst.exists() and os.path.samefile(src, dst) if dst.exists() else src.resolve() == dst.resolve()
+    same = same_path(src, dst)
     if same and not in_place:
         raise InputError("output is the input: pass --in-place to overwrite it", str(dst))
     if src.is_dir() and not same and dst.resolve().is_relative_to(src.resolve()):
@@ -53,11 +58,12 @@ def check_paths(src: Path, dst: Path, in_place: bool) -> None:
 
 
 @contextmanager
-def unpacked(archive: Path) -> Iterator[Path]:
-    """Extract an archive into a temporary folder (safely: no member may leave it)."""
+def unpacked(archive: Path, parent: Path | None = None) -> Iterator[Path]:
+    """Extract an archive into a temporary folder (in ``parent``, default the system's temporary
+    folder; safely: no member may leave it)."""
     if not archive.is_file():
         raise InputError("no such file", str(archive))
-    tmp = Path(tempfile.mkdtemp(prefix="jarfix-"))
+    tmp = Path(tempfile.mkdtemp(prefix="jarfix-", dir=parent))
     try:
         try:
             if archive_kind(archive) == ".zip":

@@ -21,7 +21,8 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
-from jarfix import files, pipeline
+from jarfix import files, pipeline, progress as progress_bar
+from jarfix.resume import file_sha256
 from jarfix.errors import InputError
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
@@ -48,6 +49,8 @@ class FileOutcome:
     keypoints_changed: int = 0
     notes: list[str] = field(default_factory=list)
     report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
+    input_sha256: str | None = None  # of the input as read and the output as written (jarfix.resume)
+    output_sha256: str | None = None
 
 
 def _adapter(fmt: str):
@@ -109,18 +112,20 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     outcomes, loaded = [], []
     for job in batch:
         try:
-            loaded.append((job, adapter.read(job.source, images=options.images)))
+            digest = file_sha256(job.source)  # before reading: an input changed meanwhile is redone on resume
+            loaded.append((job, adapter.read(job.source, images=options.images), digest))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
-    tracks = [t for _, annset in loaded for t in annset.tracks]
+    tracks = [t for _, annset, _ in loaded for t in annset.tracks]
     if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
         results = refine_in_chunks(tracks, options.settings, pool, workers, progress)
     else:
         results = pipeline.refine_tracks(tracks, options.settings)
-    for job, annset in loaded:
+    for job, annset, digest in loaded:
         mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
         try:
             changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
+            written = file_sha256(job.target)
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
             continue
@@ -130,7 +135,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
 
             entry = (job.name, annset, report.excluded_from_results(mine))
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
-                                    list(annset.notes), entry))
+                                    list(annset.notes), entry, digest, written))
     return outcomes
 
 
@@ -151,33 +156,36 @@ def _worker_init() -> None:
 
 
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
-        progress: bool = True) -> Iterator[FileOutcome]:
+        progress: bool = True, pool=None) -> Iterator[FileOutcome]:
     """Process ``jobs`` and yield one outcome per file, in batch order, with a progress bar over the
     files. ``workers``: processes (default: one per core; 1: all in this process). With at least as
     many batches as workers, each worker takes whole batches; with fewer (one large file, say),
     this process reads and writes and the workers share out the tracks. Workers are only used on
-    CPU (a GPU refiner does not share) and on Linux (they are forked)."""
-    workers = default_workers() if workers is None else max(1, workers)
-    if options.settings.device != "cpu" or not sys.platform.startswith("linux"):
-        workers = 1  # fork is safe on Linux only (macOS system libraries are not fork-safe)
+    CPU (a GPU refiner does not share) and on Linux (they are forked). ``pool``: an engine's pool
+    instead (``imap`` and ``workers``, as jarfix.dask_engine's)."""
+    if pool is not None:
+        workers = pool.workers
+    else:
+        workers = default_workers() if workers is None else max(1, workers)
+        if options.settings.device != "cpu" or not sys.platform.startswith("linux"):
+            workers = 1  # fork is safe on Linux only (macOS system libraries are not fork-safe)
     per_batch = FILES_PER_BATCH if workers == 1 else max(1, min(FILES_PER_BATCH, math.ceil(len(jobs) / (2 * workers))))
     batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
-    pool = None
-    if workers > 1:  # before the progress bar: fork no process that runs threads
-        pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init)
+    own_pool = None
+    if pool is None and workers > 1:  # before the progress bar: fork no process that runs threads
+        pool = own_pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init)
     if pool is not None and len(batches) >= workers:
         single = replace(options, settings=replace(options.settings, threads=1))
         done = pool.imap(partial(process_batch, options=single), batches)
     else:  # this process does the files; a single file gets a progress bar over its poses
         done = (process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches)
-    bar = tqdm(total=len(jobs), desc="files", unit="file", disable=True if not progress or len(jobs) < 2 else None,
-               file=sys.stderr)
+    bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
     try:
-        for outcomes in done:
+        for batch, outcomes in zip(batches, done):
             yield from outcomes
-            bar.update(len(outcomes))
+            bar.update([j.source for j in batch], sum(o.poses for o in outcomes))
     finally:
         bar.close()
-        if pool is not None:
-            pool.terminate()
-            pool.join()
+        if own_pool is not None:
+            own_pool.terminate()
+            own_pool.join()

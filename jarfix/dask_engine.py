@@ -1,0 +1,81 @@
+"""``--dask SCHEDULER``: the run's tasks on a Dask distributed cluster instead of local processes.
+
+The tasks are those of a local run (jarfix.runner): batches of files, each read, refined and
+written by a worker, or, for fewer batches than workers (one very large file), chunks of its
+tracks. The same functions run them, so the output is the one of ``--jobs 1``, and a bad file
+gives the same one-line error while the others are done. Workers read and write the files
+themselves: every worker must see the input and output paths (one machine, or a shared
+filesystem). The refiner's weights are loaded once per worker process (jarfix.npmodel keeps them),
+not once per task. dask is imported only here, on ``--dask``.
+"""
+from __future__ import annotations
+
+import logging
+from contextlib import contextmanager
+from typing import Callable, Iterable, Iterator
+
+from jarfix import runner
+from jarfix.errors import InputError
+
+LOCAL = "local"
+
+
+class DaskPool:
+    """What jarfix.runner needs of a pool (``imap`` in order, ``workers``), on a distributed Client."""
+
+    def __init__(self, client):
+        self.client = client
+        self.workers = max(1, sum(client.nthreads().values()))
+
+    def imap(self, fn: Callable, items: Iterable) -> Iterator:
+        futures = self.client.map(fn, list(items), pure=False)
+        try:
+            for i, future in enumerate(futures):
+                result = future.result()
+                futures[i] = None  # its result is no longer held on the cluster
+                future.release()
+                yield result
+        finally:
+            self.client.cancel([f for f in futures if f is not None])
+
+
+def _distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise InputError("--dask needs dask's distributed scheduler: pip install 'jarfix[dask]'") from None
+    return distributed
+
+
+@contextmanager
+def connected(scheduler: str, workers: int | None) -> Iterator[DaskPool]:
+    """A pool on the scheduler at ``scheduler`` (tcp://host:port), or on a local cluster of ``workers``
+    single-threaded worker processes (``local``; default: one per core, as --jobs)."""
+    distributed = _distributed()
+    if scheduler == LOCAL:
+        cluster = distributed.LocalCluster(n_workers=workers or runner.default_workers(), threads_per_worker=1,
+                                           processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+        try:
+            with distributed.Client(cluster) as client:
+                yield DaskPool(client)
+        finally:
+            cluster.close()
+        return
+    try:
+        client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise InputError(f"cannot reach the Dask scheduler ({e})", scheduler) from None
+    with client:
+        if not client.nthreads():
+            raise InputError("the Dask scheduler has no workers (start some: dask worker SCHEDULER)", scheduler)
+        yield DaskPool(client)
+
+
+CONNECT_TIMEOUT_S = 30
+
+
+def run(jobs, options: runner.RunOptions, scheduler: str, workers: int | None = None,
+        progress: bool = True) -> Iterator[runner.FileOutcome]:
+    """jarfix.runner.run on a Dask cluster: the same outcomes, in the same order."""
+    with connected(scheduler, workers) as pool:
+        yield from runner.run(jobs, options, progress=progress, pool=pool)

@@ -1,0 +1,226 @@
+"""Resumable runs: a manifest beside the output records, for every file written, the input's and the
+output's sha256, the settings that shape the output and the jarfix version, so that ``--resume``
+skips the files an earlier run finished and redoes the rest.
+
+Why it is consistent whatever moment a run is killed: an entry is appended only after its output
+was renamed into place (jarfix.jsonio writes atomically), one ``os.write`` per entry (a SIGKILL
+keeps what was written; a torn last line is ignored), fsync'd at least every second and at the end
+(for a crash of the machine). A file is skipped only if its entry's settings and version are this
+run's and both hashes still match the files on disk, so a missing, modified or half-written output
+is redone, never trusted. Files are refined independently (jarfix.jar.padded_length), so the
+files a resumed run redoes come out as they would have in one clean run.
+
+Where the manifest lives: a hidden sidecar ``.NAME.jarfix-manifest.jsonl`` beside the output
+folder, file or archive NAME (the output itself holds nothing but the output); the members of an
+archive are finished in ``NAME.partial/`` (members/, manifest.jsonl) until the archive is written.
+A manifest is written only once a file is done, and rewritten at the start of a run into the same
+output with the entries still valid.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import jarfix
+from jarfix.errors import InputError
+
+if TYPE_CHECKING:
+    from jarfix.files import Job
+    from jarfix.runner import FileOutcome, RunOptions
+
+SIDECAR_SUFFIX = ".jarfix-manifest.jsonl"
+WORK_SUFFIX = ".partial"  # OUT.partial/: an archive's finished members until the archive is written
+FSYNC_EVERY_S = 1.0
+HASH_THREADS = 4  # hashlib releases the GIL: checking the outputs of an earlier run reads files in parallel
+NOT_OUTPUT_SETTINGS = ("threads",)  # Settings fields that change the speed but not the output
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def output_settings(options: RunOptions) -> dict:
+    """What shapes a file's output: the format, the refinement settings, the write options and the
+    frames file of a results list (by content)."""
+    settings = {k: v for k, v in asdict(options.settings).items() if k not in NOT_OUTPUT_SETTINGS}
+    return {"format": options.fmt, **settings, "recompute_bbox": options.recompute_bbox, "apply": options.apply,
+            "images_sha256": file_sha256(options.images) if options.images else None}
+
+
+def sidecar_path(output: Path) -> Path:
+    """The manifest of an output folder, file or archive: hidden, beside it."""
+    return output.parent / f".{output.name}{SIDECAR_SUFFIX}"
+
+
+@dataclass
+class Entry:
+    file: str  # the output's path relative to the manifest's root
+    input_sha256: str
+    output_sha256: str
+    settings: dict
+    jarfix: str
+    tracks: int = 0
+    poses: int = 0
+    keypoints_changed: int = 0
+    notes: list[str] = field(default_factory=list)
+    files: int = 1  # an archive's entry: its annotation files
+
+
+@dataclass
+class Plan:
+    todo: list[Job]  # to run now
+    skipped: list[tuple[Job, Entry]]  # finished by an earlier run with this input and these settings
+    redone: int = 0  # of todo: had an entry, but the input, the settings or the output changed since
+
+
+class Manifest:
+    """The append-only record of the files a run into one output finished (see the module docstring).
+    ``root``: the folder the entries' file names are relative to."""
+
+    def __init__(self, path: Path, root: Path, settings: dict, resume: bool):
+        self.path, self.root, self.settings = path, root, settings
+        self.previous = _load(path) if resume else {}
+        self._fd: int | None = None
+        self._last_sync = 0.0
+
+    def key(self, job: Job) -> str:
+        return Path(os.path.relpath(job.target, self.root)).as_posix()
+
+    def plan(self, jobs: list[Job]) -> Plan:
+        """Which jobs an earlier run finished (entry, settings, version and both hashes match), and
+        starts this run's manifest with their entries (the others are recorded as they finish)."""
+        candidates = [(job, self.previous.get(self.key(job))) for job in jobs]
+        with ThreadPoolExecutor(HASH_THREADS) as pool:
+            finished = list(pool.map(lambda je: je[1] is not None and self._still_valid(*je), candidates))
+        plan = Plan([], [])
+        for (job, entry), ok in zip(candidates, finished):
+            if ok:
+                plan.skipped.append((job, entry))
+            else:
+                plan.todo.append(job)
+                plan.redone += entry is not None
+        self._restart([entry for _, entry in plan.skipped])
+        return plan
+
+    def _still_valid(self, job: Job, entry: Entry) -> bool:
+        if entry.settings != self.settings or entry.jarfix != jarfix.__version__:
+            return False
+        try:
+            return file_sha256(job.target) == entry.output_sha256 and file_sha256(job.source) == entry.input_sha256
+        except OSError:  # output or input gone
+            return False
+
+    def _restart(self, kept: list[Entry]) -> None:
+        """Rewrite an existing manifest with ``kept`` alone (a temporary file, then a rename), so that it
+        does not grow run after run; none kept: remove it."""
+        if not kept:
+            self.path.unlink(missing_ok=True)
+            return
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.writelines(_line(e) for e in kept)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
+
+    def record(self, job: Job, outcome: FileOutcome, files: int = 1) -> None:
+        """Append the entry of a file whose output is in place (one write: a kill leaves whole lines)."""
+        entry = Entry(self.key(job), outcome.input_sha256, outcome.output_sha256, self.settings, jarfix.__version__,
+                      outcome.tracks, outcome.poses, outcome.keypoints_changed, list(outcome.notes), files)
+        if self._fd is None:  # the first file done: a run that writes nothing leaves no manifest
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        os.write(self._fd, _line(entry).encode("utf-8"))
+        if time.monotonic() - self._last_sync >= FSYNC_EVERY_S:
+            os.fsync(self._fd)
+            self._last_sync = time.monotonic()
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.fsync(self._fd)
+            os.close(self._fd)
+            self._fd = None
+
+
+def _line(entry: Entry) -> str:
+    return json.dumps(asdict(entry), separators=(",", ":")) + "\n"
+
+
+def _load(path: Path) -> dict[str, Entry]:
+    """The entries of a manifest by file, the last one of a file winning; lines that do not parse
+    (the torn last line of a killed run) are left out."""
+    entries = {}
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return entries
+    for line in text.splitlines():
+        try:
+            entry = Entry(**json.loads(line))
+        except (ValueError, TypeError):
+            continue
+        entries[entry.file] = entry
+    return entries
+
+
+def outcome_of(job: Job, entry: Entry) -> FileOutcome:
+    """A skipped file's outcome, as the run that finished it reported it (for the summary)."""
+    from jarfix.runner import FileOutcome
+
+    return FileOutcome(job.name, None, entry.tracks, entry.poses, entry.keypoints_changed, list(entry.notes),
+                       input_sha256=entry.input_sha256, output_sha256=entry.output_sha256)
+
+
+class ArchiveWork:
+    """The work folder of an archive output, ``OUT.partial/``: ``members/`` (the archive's members,
+    annotations refined as they finish), ``manifest.jsonl`` (theirs) and ``input/`` (the input
+    unpacked, next to the output rather than in /tmp, so that the workers of a cluster see it too)."""
+
+    def __init__(self, archive: Path):
+        self.folder = archive.with_name(archive.name + WORK_SUFFIX)
+        self.members = self.folder / "members"
+        self.manifest = self.folder / "manifest.jsonl"
+
+    def input_folder(self) -> Path:
+        """An empty folder to unpack the input into (what a killed run left there is removed)."""
+        if self.folder.exists() and not self.folder.is_dir():
+            raise InputError("is in the way of the archive's work folder", str(self.folder))
+        folder = self.folder / "input"
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir(parents=True)
+        return folder
+
+    def prepare(self, unpacked: Path, jobs: list[Job], resume: bool) -> None:
+        """Start members/ afresh (or, resuming, keep what it holds that the input still has), then bring
+        every member that is not one of the jobs' annotation files into it unchanged."""
+        if not resume and self.members.exists():
+            shutil.rmtree(self.members)
+        self.members.mkdir(parents=True, exist_ok=True)
+        inputs = {p.relative_to(unpacked) for p in unpacked.rglob("*") if not p.is_dir()}
+        for old in [p for p in self.members.rglob("*") if not p.is_dir()]:
+            if old.relative_to(self.members) not in inputs:
+                old.unlink()  # not in this input: the archive changed since the run being resumed
+        annotations = {job.source for job in jobs}
+        for rel in sorted(inputs):
+            src, dst = unpacked / rel, self.members / rel
+            if src in annotations:
+                continue  # written by its job
+            if dst.exists() and (dst.stat().st_size, dst.stat().st_mtime_ns) == (src.stat().st_size,
+                                                                                   src.stat().st_mtime_ns):
+                continue  # brought over by the run being resumed
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst)
+
+    def remove(self) -> None:
+        shutil.rmtree(self.folder, ignore_errors=True)
