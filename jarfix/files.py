@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Iterator
 
 from jarfix.errors import InputError
+from jarfix.jsonio import temp_file_for
 
 ARCHIVE_SUFFIXES = (".zip", ".tar", ".tar.gz", ".tgz", ".tar.bz2", ".tar.xz")
 
@@ -90,7 +91,7 @@ def pack(folder: Path, archive: Path) -> None:
     """Write ``folder`` as an archive of the kind its name says, atomically."""
     kind = archive_kind(archive)
     archive.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{archive.name}.", dir=archive.parent)
+    fd, tmp = temp_file_for(archive)
     os.close(fd)
     try:
         members = sorted(p for p in folder.rglob("*") if p.is_file())

@@ -1,6 +1,7 @@
 """Strict JSON reading and atomic, style-preserving JSON writing."""
 from __future__ import annotations
 
+import glob
 import json
 import os
 import re
@@ -79,10 +80,24 @@ def _umask() -> int:
     return mask
 
 
+TEMP_SUFFIX = ".tmp"
+
+
+def temp_file_for(path: Path) -> tuple[int, str]:
+    """A new temporary file beside ``path`` (hidden; ``os.replace`` it onto ``path``): (fd, name)."""
+    return tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
+
+
+def remove_stale_temp_files(path: Path) -> None:
+    """Remove what a killed run left of its temporary files for ``path`` (see temp_file_for)."""
+    for tmp in path.parent.glob(f"{glob.escape('.' + path.name)}.*{TEMP_SUFFIX}"):
+        tmp.unlink(missing_ok=True)
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = temp_file_for(path)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)

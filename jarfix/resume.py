@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 
 import jarfix
 from jarfix.errors import InputError
+from jarfix.jsonio import remove_stale_temp_files
 
 if TYPE_CHECKING:
     from jarfix.files import Job
@@ -110,6 +111,8 @@ class Manifest:
             else:
                 plan.todo.append(job)
                 plan.redone += entry is not None
+                if job.target.parent.is_dir():
+                    remove_stale_temp_files(job.target)
         self._restart([entry for _, entry in plan.skipped])
         return plan
 
