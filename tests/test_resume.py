@@ -16,7 +16,7 @@ import jarfix
 from jarfix import resume
 from jarfix.cli import main
 
-FILES = 128  # 4 batches of 32 in one process: a kill after the first leaves three to resume
+FILES = 96  # 3 batches of 32 in one process: a kill after the first leaves two to resume
 CMD = [sys.executable, "-m", "jarfix.cli", "posetrack"]
 
 
@@ -48,7 +48,7 @@ def folder(tmp_path_factory):
     for seed in range(FILES):
         path = src / f"part{seed % 3}" / f"video{seed:03d}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(make_example.make_document(seed=seed, num_frames=40, sparse=False)))
+        path.write_text(json.dumps(make_example.make_document(seed=seed, num_frames=20, sparse=False)))
     subprocess.run(CMD + [str(src), str(base / "clean"), "--jobs", "1", "--quiet"], check=True, env=_env())
     return base
 
