@@ -198,9 +198,9 @@ def _print_summary(totals: RunTotals, args) -> None:
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
     if args.resume:
-        print(f"resume: {totals.skipped} file(s) skipped (finished by an earlier run with the same input and "
-              f"settings), {totals.files - totals.skipped} done now ({totals.redone} of them redone: the input, "
-              f"the settings or the output had changed)")
+        print(f"resume: {totals.skipped} file(s) skipped (finished earlier, same input and settings), "
+              f"{totals.files - totals.skipped} done now ({totals.redone} of them redone: input, settings or output "
+              "changed)")
     for note in totals.notes:
         print(f"note: {note}")
     if totals.failed:
