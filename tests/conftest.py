@@ -62,3 +62,37 @@ def coco_video_doc(num_frames: int = 20, with_tracks: bool = True) -> dict:
     return {"info": {"description": "test"}, "videos": [{"id": 7}], "images": images, "annotations": annotations,
             "categories": [{"id": 1, "name": "person", "supercategory": "person", "keypoints": names,
                             "skeleton": skeleton}]}
+
+
+def run_cli(args, capsys):
+    """The ``jarfix`` command in this process: (exit code, stdout, stderr)."""
+    from jarfix.cli import main
+
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def file_tree(folder: Path) -> dict[str, bytes]:
+    """Every file below ``folder`` (hidden ones included) by relative path, with its bytes."""
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def write_videos(folder: Path, count: int, num_frames: int = 30) -> Path:
+    """``count`` synthetic PoseTrack files (the example's generator, seeds 0..count-1) in ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for seed in range(count):
+        (folder / f"v{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed, num_frames=num_frames)))
+    return folder
+
+
+def people_document(people: int = 6, num_frames: int = 150) -> dict:
+    """One PoseTrack document of ``people`` people (pairs of the example's), densely labelled."""
+    doc = None
+    for first in range(0, people, 2):
+        part = make_example.make_document(seed=first, num_frames=num_frames, sparse=False)
+        for a in part["annotations"]:
+            a["track_id"] += first
+            a["id"] = a["id"] * 1000 + first
+        doc = part if doc is None else {**doc, "annotations": doc["annotations"] + part["annotations"]}
+    return doc

@@ -3,23 +3,12 @@ import json
 import sys
 
 import pytest
-from conftest import make_example
+from conftest import file_tree, people_document, run_cli, write_videos
 
 from jarfix import dask_engine, runner
-from jarfix.cli import main
 
 distributed = pytest.importorskip("distributed", reason="dask's distributed scheduler is not installed "
                                                         "(pip install 'jarfix[dask]')")
-
-
-def run(args, capsys):
-    code = main([str(a) for a in args])
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def outputs(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
 @pytest.fixture(scope="module")
@@ -30,44 +19,35 @@ def cluster():
 
 def test_local_cluster_writes_what_one_process_writes(tmp_path, capsys):
     src = tmp_path / "in"
-    (src / "sub").mkdir(parents=True)
-    for seed in range(6):
-        (src / "sub" / f"video{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed)))
+    write_videos(src / "sub", 6, num_frames=90)
     (src / "broken.json").write_text("{")
     got = {}
     for engine in (["--jobs", "1"], ["--dask", "local", "--jobs", "2"]):
         out = tmp_path / f"out{len(engine)}"
-        code, stdout, stderr = run(["posetrack", src, out, *engine], capsys)
+        code, stdout, stderr = run_cli(["posetrack", src, out, *engine], capsys)
         errors = [line for line in stderr.splitlines() if line.startswith("jarfix: error:")]
-        got[len(engine)] = (code, stdout, errors, outputs(out))
+        got[len(engine)] = (code, stdout, errors, file_tree(out))
     assert got[2] == got[4]
     code, stdout, errors, written = got[4]
     assert code == 2 and len(errors) == 1 and "broken.json: invalid JSON" in errors[0]
-    assert sorted(written) == [f"sub/video{seed}.json" for seed in range(6)] and "6 file(s)" in stdout
+    assert sorted(written) == [f"sub/v{seed}.json" for seed in range(6)] and "6 file(s)" in stdout
 
 
 def test_cluster_shares_out_the_tracks_of_one_file_and_keeps_the_weights(cluster, tmp_path, capsys, monkeypatch):
-    doc = None
-    for people in range(0, 6, 2):  # one file of 6 people
-        part = make_example.make_document(seed=people, num_frames=150, sparse=False)
-        for a in part["annotations"]:
-            a["track_id"] += people
-            a["id"] = a["id"] * 1000 + people
-        doc = part if doc is None else {**doc, "annotations": doc["annotations"] + part["annotations"]}
     src = tmp_path / "people.json"
-    src.write_text(json.dumps(doc))
+    src.write_text(json.dumps(people_document(6, num_frames=150)))
     monkeypatch.setattr(runner, "CHUNK_MIN_POSES", 100)  # this file is large enough to share out
-    code, _, _ = run(["posetrack", src, tmp_path / "one.json", "--jobs", "1"], capsys)
+    code, _, _ = run_cli(["posetrack", src, tmp_path / "one.json", "--jobs", "1"], capsys)
     assert code == 0
     address = cluster.scheduler_address
     with distributed.Client(address) as client:
         client.run(_forget_weights)
-        code, _, stderr = run(["posetrack", src, tmp_path / "dask.json", "--dask", address], capsys)
+        code, _, stderr = run_cli(["posetrack", src, tmp_path / "dask.json", "--dask", address], capsys)
         assert code == 0, stderr
         assert (tmp_path / "dask.json").read_bytes() == (tmp_path / "one.json").read_bytes()
         first = client.run(_weights_id)
         assert any(v is not None for v in first.values())  # the workers ran the refiner
-        run(["posetrack", src, tmp_path / "again.json", "--dask", address], capsys)
+        run_cli(["posetrack", src, tmp_path / "again.json", "--dask", address], capsys)
         assert client.run(_weights_id) == first  # loaded once per worker, not once per task or run
 
 
@@ -84,14 +64,14 @@ def _weights_id():
 
 
 def test_jobs_is_refused_for_a_remote_cluster(example_file, tmp_path, capsys):
-    code, _, stderr = run(["posetrack", example_file, tmp_path / "o.json", "--dask", "tcp://127.0.0.1:1",
+    code, _, stderr = run_cli(["posetrack", example_file, tmp_path / "o.json", "--dask", "tcp://127.0.0.1:1",
                            "--jobs", "2"], capsys)
     assert code == 2 and "--jobs with --dask tcp://127.0.0.1:1" in stderr
 
 
 def test_unreachable_scheduler_is_one_line(example_file, tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(dask_engine, "CONNECT_TIMEOUT_S", 1)
-    code, _, stderr = run(["posetrack", example_file, tmp_path / "o.json", "--dask", "tcp://127.0.0.1:1"], capsys)
+    code, _, stderr = run_cli(["posetrack", example_file, tmp_path / "o.json", "--dask", "tcp://127.0.0.1:1"], capsys)
     assert code == 2 and "Traceback" not in stderr
     assert stderr.strip().startswith("jarfix: error: tcp://127.0.0.1:1: cannot reach the Dask scheduler")
     assert not (tmp_path / "o.json").exists()
@@ -99,5 +79,5 @@ def test_unreachable_scheduler_is_one_line(example_file, tmp_path, capsys, monke
 
 def test_missing_extra_is_one_line(example_file, tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)
-    code, _, stderr = run(["posetrack", example_file, tmp_path / "o.json", "--dask", "local"], capsys)
+    code, _, stderr = run_cli(["posetrack", example_file, tmp_path / "o.json", "--dask", "local"], capsys)
     assert code == 2 and "pip install 'jarfix[dask]'" in stderr

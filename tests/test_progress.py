@@ -1,10 +1,9 @@
 """The progress bar of a run over many files: files, poses, rate and time left, on a terminal only."""
 import io
-import json
 import sys
 
 import pytest
-from conftest import make_example
+from conftest import write_videos
 
 from jarfix import files, pipeline, runner
 from jarfix.cli import main
@@ -17,11 +16,7 @@ class Terminal(io.StringIO):
 
 @pytest.fixture
 def folder(tmp_path):
-    src = tmp_path / "in"
-    src.mkdir()
-    for seed in range(3):
-        (src / f"v{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed, num_frames=20)))
-    return src
+    return write_videos(tmp_path / "in", 3, num_frames=20)
 
 
 def test_bar_shows_files_poses_and_time_left(folder, tmp_path, monkeypatch):

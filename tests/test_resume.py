@@ -10,24 +10,13 @@ import time
 import zipfile
 
 import pytest
-from conftest import ROOT, make_example
+from conftest import ROOT, file_tree, make_example, run_cli, write_videos
 
 import jarfix
 from jarfix import resume
-from jarfix.cli import main
 
 FILES = 96  # 3 batches of 32 in one process: a kill after the first leaves two to resume
 CMD = [sys.executable, "-m", "jarfix.cli", "posetrack"]
-
-
-def run(args, capsys):
-    code = main([str(a) for a in args])
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def tree(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
 def entries(manifest):
@@ -80,82 +69,78 @@ def test_interrupted_run_resumed_gives_the_clean_output(folder, capsys, sig, job
     out = folder / f"out_{sig.name}"
     finished = _interrupt(folder / "in", out, sig, jobs)
     assert 0 < finished < FILES, "the run should have been stopped part-way"
-    code, stdout, _ = run(["posetrack", folder / "in", out, "--resume", "--jobs", jobs], capsys)
+    code, stdout, _ = run_cli(["posetrack", folder / "in", out, "--resume", "--jobs", jobs], capsys)
     assert code == 0
     assert resume_counts(stdout) == (finished, FILES - finished, 0)
     assert f"{FILES} file(s)" in stdout
-    assert tree(out) == tree(folder / "clean")  # byte for byte, and no temporary file left behind
+    assert file_tree(out) == file_tree(folder / "clean")  # byte for byte, and no temporary file left behind
     # and once more: everything is skipped
-    code, stdout, _ = run(["posetrack", folder / "in", out, "--resume"], capsys)
+    code, stdout, _ = run_cli(["posetrack", folder / "in", out, "--resume"], capsys)
     assert resume_counts(stdout) == (FILES, 0, 0)
 
 
 @pytest.fixture
 def small(tmp_path):
-    src = tmp_path / "in"
-    src.mkdir()
-    for seed in range(3):
-        (src / f"v{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed, num_frames=30)))
-    return src
+    return write_videos(tmp_path / "in", 3)
 
 
 def test_changed_input_setting_output_or_version_redo_their_files(small, tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
-    assert run(["posetrack", small, out, "--jobs", "1"], capsys)[0] == 0
+    assert run_cli(["posetrack", small, out, "--jobs", "1"], capsys)[0] == 0
 
     doc = json.loads((small / "v1.json").read_text())
     doc["annotations"][3]["keypoints"][0] += 40.0  # a new wrong keypoint
     (small / "v1.json").write_text(json.dumps(doc))
-    code, stdout, _ = run(["posetrack", small, out, "--jobs", "1", "--resume"], capsys)
+    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume"], capsys)
     assert resume_counts(stdout) == (2, 1, 1)
     clean = tmp_path / "clean"
-    run(["posetrack", small, clean, "--jobs", "1"], capsys)
-    assert tree(out) == tree(clean)
+    run_cli(["posetrack", small, clean, "--jobs", "1"], capsys)
+    assert file_tree(out) == file_tree(clean)
 
     (out / "v0.json").write_text("{}")  # an output modified since
     (out / "v2.json").unlink()  # and one gone
-    code, stdout, _ = run(["posetrack", small, out, "--jobs", "1", "--resume"], capsys)
-    assert resume_counts(stdout) == (1, 2, 2) and tree(out) == tree(clean)
+    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume"], capsys)
+    assert resume_counts(stdout) == (1, 2, 2) and file_tree(out) == file_tree(clean)
 
-    code, stdout, _ = run(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
+    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
     assert resume_counts(stdout) == (0, 3, 3)
-    code, stdout, _ = run(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
+    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
     assert resume_counts(stdout) == (3, 0, 0)
 
     monkeypatch.setattr(jarfix, "__version__", "99.0")
-    code, stdout, _ = run(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
+    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
     assert resume_counts(stdout) == (0, 3, 3)
 
 
 def test_summary_of_a_resumed_run_is_the_clean_one(small, tmp_path, capsys):
     out = tmp_path / "out"
-    _, clean, _ = run(["posetrack", small, out, "--jobs", "1"], capsys)
+    _, clean, _ = run_cli(["posetrack", small, out, "--jobs", "1"], capsys)
     (out / "v1.json").unlink()
-    _, resumed, _ = run(["posetrack", small, out, "--jobs", "1", "--resume"], capsys)
+    _, resumed, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume"], capsys)
     assert [line for line in resumed.splitlines() if not line.startswith("resume:")] == clean.splitlines()
 
 
 def test_torn_manifest_line_is_ignored_and_that_file_redone(small, tmp_path, capsys):
     out = tmp_path / "out"
-    run(["posetrack", small, out, "--jobs", "1"], capsys)
+    run_cli(["posetrack", small, out, "--jobs", "1"], capsys)
     manifest = resume.sidecar_path(out)
     lines = manifest.read_text().splitlines(keepends=True)
     manifest.write_text("".join(lines[:2]) + lines[2][:40])  # killed while writing the third entry
-    code, stdout, _ = run(["posetrack", small, out, "--jobs", "1", "--resume"], capsys)
+    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume"], capsys)
     assert resume_counts(stdout) == (2, 1, 0)
     assert len(manifest.read_text().splitlines()) == 3  # rewritten whole, no torn line kept
 
 
 def test_single_file_resumes_with_a_sidecar_and_failures_leave_nothing(example_file, tmp_path, capsys):
     out = tmp_path / "o" / "video.json"
-    run(["posetrack", example_file, out], capsys)
+    run_cli(["posetrack", example_file, out], capsys)
     sidecar = out.parent / ".video.json.jarfix-manifest.jsonl"
     assert sorted(p.name for p in out.parent.iterdir()) == [sidecar.name, "video.json"]
-    code, stdout, _ = run(["posetrack", example_file, out, "--resume"], capsys)
+    code, stdout, _ = run_cli(["posetrack", example_file, out, "--resume"], capsys)
     assert code == 0 and resume_counts(stdout) == (1, 0, 0)
     bad = tmp_path / "bad.json"
     bad.write_text("{")
-    code, _, _ = run(["posetrack", bad, tmp_path / "b" / "bad.json", "--resume"], capsys)
+    code, _, _ = run_cli(["posetrack", bad, tmp_path / "b" / "bad.json", "--resume"], capsys)
     assert code == 2 and not (tmp_path / "b").exists()
 
 
@@ -170,23 +155,23 @@ def test_archive_keeps_finished_members_until_it_is_written(tmp_path, capsys, ex
 
     src, out = tmp_path / "in.zip", tmp_path / "out.zip"
     archive(src, broken="v/m2.json")
-    code, _, stderr = run(["posetrack", src, out], capsys)
+    code, _, stderr = run_cli(["posetrack", src, out], capsys)
     assert code == 2 and "m2.json" in stderr and not out.exists()
     work = tmp_path / "out.zip.partial"
     assert sorted(p.relative_to(work / "members").as_posix() for p in (work / "members").rglob("*.json")) == \
         ["v/m0.json", "v/m1.json", "v/m3.json"]
 
     archive(src, broken=None)  # the member fixed
-    code, stdout, _ = run(["posetrack", src, out, "--resume"], capsys)
+    code, stdout, _ = run_cli(["posetrack", src, out, "--resume"], capsys)
     assert code == 0 and resume_counts(stdout) == (3, 1, 0)
     assert not work.exists()
     clean = tmp_path / "clean.zip"
-    run(["posetrack", src, clean], capsys)
+    run_cli(["posetrack", src, clean], capsys)
     with zipfile.ZipFile(out) as a, zipfile.ZipFile(clean) as b:
         assert sorted(a.namelist()) == sorted(b.namelist()) == sorted(members)
         assert all(a.read(n) == b.read(n) for n in a.namelist())
 
-    code, stdout, _ = run(["posetrack", src, out, "--resume"], capsys)  # the archive itself is done
+    code, stdout, _ = run_cli(["posetrack", src, out, "--resume"], capsys)  # the archive itself is done
     assert code == 0 and resume_counts(stdout) == (4, 0, 0) and not work.exists()
 
 
@@ -194,5 +179,5 @@ def test_archive_keeps_finished_members_until_it_is_written(tmp_path, capsys, ex
                                               (["--report", "rep"], "--resume cannot write --report")])
 def test_resume_refuses_what_it_cannot_keep(small, tmp_path, capsys, extra, expected):
     out = [] if "--in-place" in extra else [tmp_path / "out"]
-    code, _, stderr = run(["posetrack", small, *out, "--resume", *extra], capsys)
+    code, _, stderr = run_cli(["posetrack", small, *out, "--resume", *extra], capsys)
     assert code == 2 and expected in stderr and "Traceback" not in stderr

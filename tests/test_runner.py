@@ -3,7 +3,7 @@ import multiprocessing
 
 import numpy as np
 import pytest
-from conftest import make_example
+from conftest import people_document
 
 from jarfix import pipeline, runner
 from jarfix.adapters import posetrack
@@ -11,15 +11,8 @@ from jarfix.adapters import posetrack
 
 @pytest.fixture
 def tracks_file(tmp_path):
-    doc = None
-    for people in range(0, 6, 2):  # 6 people, 150 frames each
-        part = make_example.make_document(seed=people, num_frames=150, sparse=False)
-        for a in part["annotations"]:
-            a["track_id"] += people
-            a["id"] = a["id"] * 1000 + people
-        doc = part if doc is None else {**doc, "annotations": doc["annotations"] + part["annotations"]}
     path = tmp_path / "people.json"
-    path.write_text(json.dumps(doc))
+    path.write_text(json.dumps(people_document(6, num_frames=150)))
     return path
 
 
