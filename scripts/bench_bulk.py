@@ -1,8 +1,8 @@
 """Bulk runs of the CLI on a real folder (docs/BENCHMARKS.md, "Bulk runs"):
 
-- ``resume``: one clean run; then, for SIGINT and SIGKILL, a run stopped in the middle (once the
-  manifest records --stop-at files) and resumed with --resume: byte-identical to the clean run?
-  how many files did it skip and redo?
+- ``resume``: one clean run; then, for SIGINT and SIGKILL, a run stopped in the middle (once
+  --stop-at output files exist, so mostly while a batch is being written) and resumed with
+  --resume: byte-identical to the clean run? how many files did it skip and redo?
 - ``speed``: --jobs 1, --jobs 2 and --dask local with 1, 2 and 4 workers on the same folder, in
   rounds whose order rotates (the machine is shared: compare within a round), each output checked
   byte for byte against --jobs 1.
@@ -94,18 +94,22 @@ def recorded(out: Path) -> int:
     return len(resume._load(path)) if path.exists() else 0
 
 
+def outputs_present(out: Path) -> int:
+    return sum(1 for _ in out.rglob("*.json")) if out.exists() else 0
+
+
 def stopped_run(src: Path, out: Path, sig: signal.Signals, stop_at: int, extra: list[str]) -> dict:
-    """A run sent ``sig`` once its manifest records ``stop_at`` files (SIGKILL: to its whole process
+    """A run sent ``sig`` once ``stop_at`` of its output files exist (SIGKILL: to its whole process
     group, as a batch system kills a job)."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(CLI + [str(src), str(out), "--quiet", *extra], env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, start_new_session=True)
-    while recorded(out) < stop_at and proc.poll() is None:
-        time.sleep(0.01)
+    while outputs_present(out) < stop_at and proc.poll() is None:
+        time.sleep(0.005)
     os.killpg(proc.pid, sig) if sig == signal.SIGKILL else proc.send_signal(sig)
     proc.communicate()
     return {"exit": proc.returncode, "seconds_before_stop": time.perf_counter() - t0, "recorded": recorded(out),
-            "outputs_present": sum(1 for p in out.rglob("*.json")) if out.exists() else 0}
+            "outputs_present": outputs_present(out)}
 
 
 def resume_bench(args) -> list[dict]:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduce every table of docs/BENCHMARKS.md on ../shared/data (about 1.5 hours on 2 cores):
+# Reproduce every table of docs/BENCHMARKS.md on ../shared/data (about 2 hours on 2 cores):
 # the harness tables are rewritten in docs/BENCHMARKS.md, the others are printed (and kept in the
 # docs and model cards they come from).
 #   bash scripts/reproduce_benchmarks.sh            # everything but retraining the shipped refiner
@@ -20,3 +20,7 @@ for seed in 1 2 3 4; do
   $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
     --methods "jar,anipose_savgol" | grep -E "^set=.*method=(jar|anipose_savgol|oracle) "
 done
+echo "## bulk runs (resume, Dask engines, 1,000,000 poses)"
+$PY scripts/bench_bulk.py resume
+$PY scripts/bench_bulk.py speed --rounds 3
+$PY scripts/make_bulk_folder.py /tmp/jarfix-1M && nice -n 5 $PY scripts/bench_bulk.py million --folder /tmp/jarfix-1M
