@@ -120,7 +120,7 @@ def refine_command(args) -> int:
         raise InputError("give an output path, or --in-place to overwrite the input")
     dst = Path(args.output) if args.output is not None else src
     files.check_paths(src, dst, args.in_place)
-    _check_bulk_options(args, in_place=args.output is None or files.same_path(src, dst))
+    _check_bulk_options(args, in_place=files.same_path(src, dst))
     args.settings = _settings(args)
     totals = RunTotals()
     builder = None

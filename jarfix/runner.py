@@ -22,8 +22,8 @@ import numpy as np
 from tqdm import tqdm
 
 from jarfix import files, pipeline, progress as progress_bar
-from jarfix.resume import file_sha256
 from jarfix.errors import InputError
+from jarfix.resume import file_sha256
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
 
@@ -113,6 +113,9 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     for job in batch:
         try:
             digest = file_sha256(job.source)  # before reading: an input changed meanwhile is redone on resume
+        except OSError:
+            digest = None  # unreadable: the read says so
+        try:
             loaded.append((job, adapter.read(job.source, images=options.images), digest))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))

@@ -98,12 +98,17 @@ def outputs_present(out: Path) -> int:
     return sum(1 for _ in out.rglob("*.json")) if out.exists() else 0
 
 
+def _default_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # a job started in the background inherits SIGINT ignored
+
+
 def stopped_run(src: Path, out: Path, sig: signal.Signals, stop_at: int, extra: list[str]) -> dict:
     """A run sent ``sig`` once ``stop_at`` of its output files exist (SIGKILL: to its whole process
     group, as a batch system kills a job)."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(CLI + [str(src), str(out), "--quiet", *extra], env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, start_new_session=True)
+                            stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=_default_sigint)
     while outputs_present(out) < stop_at and proc.poll() is None:
         time.sleep(0.005)
     os.killpg(proc.pid, sig) if sig == signal.SIGKILL else proc.send_signal(sig)

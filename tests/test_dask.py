@@ -1,5 +1,6 @@
 """--dask: the run's tasks on a Dask cluster write what --jobs 1 writes, and report as a local run."""
 import json
+import subprocess
 import sys
 
 import pytest
@@ -81,3 +82,11 @@ def test_missing_extra_is_one_line(example_file, tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)
     code, _, stderr = run_cli(["posetrack", example_file, tmp_path / "o.json", "--dask", "local"], capsys)
     assert code == 2 and "pip install 'jarfix[dask]'" in stderr
+
+
+def test_dask_is_imported_only_with_the_option(example_file, tmp_path):
+    code = ("import sys; from jarfix.cli import main; "
+            f"main(['posetrack', {str(example_file)!r}, {str(tmp_path / 'o.json')!r}, '--jobs', '1', '--quiet']); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

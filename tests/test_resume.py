@@ -46,12 +46,17 @@ def _env():
     return {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
 
 
+def _default_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # a job started in the background inherits SIGINT ignored
+
+
 def _interrupt(src, out, sig, jobs):
     """Start a run, and send ``sig`` once the manifest records a first finished file; return how many
     files it had recorded when it ended."""
     manifest = resume.sidecar_path(out)
     proc = subprocess.Popen(CMD + [str(src), str(out), "--jobs", str(jobs), "--quiet"], env=_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=_default_sigint)
     deadline = time.monotonic() + 300
     while entries(manifest) == 0 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
