@@ -4,8 +4,8 @@ skips the files an earlier run finished and redoes the rest.
 
 Why it is consistent whatever moment a run is killed: an entry is appended only after its output
 was renamed into place (jarfix.jsonio writes atomically), one ``os.write`` per entry (a SIGKILL
-keeps what was written; a torn last line is ignored), fsync'd at least every second and at the end
-(for a crash of the machine). A file is skipped only if its entry's settings and version are this
+keeps what was written; a torn last line is ignored), fsync'd once a second has passed since the
+last time and at the end (for a crash of the machine). A file is skipped only if its entry's settings and version are this
 run's and both hashes still match the files on disk, so a missing, modified or half-written output
 is redone, never trusted. Files are refined independently (jarfix.jar.padded_length), so the
 files a resumed run redoes come out as they would have in one clean run.
