@@ -90,3 +90,12 @@ def test_dask_is_imported_only_with_the_option(example_file, tmp_path):
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_cluster_run_is_recorded_for_resume(cluster, tmp_path, capsys):
+    src = write_videos(tmp_path / "in", 3)
+    out = tmp_path / "out"
+    assert run_cli(["posetrack", src, out, "--dask", cluster.scheduler_address], capsys)[0] == 0
+    (out / "v1.json").unlink()
+    code, stdout, _ = run_cli(["posetrack", src, out, "--resume", "--jobs", "1"], capsys)
+    assert code == 0 and "resume: 2 file(s) skipped" in stdout and "1 done now (1 of them redone" in stdout
