@@ -91,7 +91,7 @@ class Manifest:
 
     def __init__(self, path: Path, root: Path, settings: dict, resume: bool):
         self.path, self.root, self.settings = path, root, settings
-        self.previous = _load(path) if resume else {}
+        self.previous = read_entries(path, settings) if resume else {}
         self._fd: int | None = None
         self._last_sync = 0.0
 
@@ -160,9 +160,10 @@ def _line(entry: Entry) -> str:
     return json.dumps(asdict(entry), separators=(",", ":")) + "\n"
 
 
-def _load(path: Path) -> dict[str, Entry]:
+def read_entries(path: Path, settings: dict | None = None) -> dict[str, Entry]:
     """The entries of a manifest by file, the last one of a file winning; lines that do not parse
-    (the torn last line of a killed run) are left out."""
+    (the torn last line of a killed run) are left out. Entries with ``settings`` share that one dict
+    (a manifest of a million files would otherwise hold a million copies)."""
     entries = {}
     try:
         text = path.read_text(encoding="utf-8")
@@ -173,6 +174,8 @@ def _load(path: Path) -> dict[str, Entry]:
             entry = Entry(**json.loads(line))
         except (ValueError, TypeError):
             continue
+        if entry.settings == settings:
+            entry.settings = settings
         entries[entry.file] = entry
     return entries
 

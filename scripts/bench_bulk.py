@@ -91,7 +91,7 @@ def tree(folder: Path) -> dict[str, bytes]:
 
 def recorded(out: Path) -> int:
     path = resume.sidecar_path(out)
-    return len(resume._load(path)) if path.exists() else 0
+    return len(resume.read_entries(path)) if path.exists() else 0
 
 
 def outputs_present(out: Path) -> int:

@@ -20,7 +20,7 @@ CMD = [sys.executable, "-m", "jarfix.cli", "posetrack"]
 
 
 def entries(manifest):
-    return len(resume._load(manifest)) if manifest.exists() else 0
+    return len(resume.read_entries(manifest)) if manifest.exists() else 0
 
 
 def resume_counts(stdout):
