@@ -88,7 +88,7 @@ def refine_command(args) -> int:
     totals = RunTotals()
     builder = None
     if args.report:
-        from jarfix import report
+        from jarfix.report import builder as report
 
         builder = report.ReportBuilder()
     if files.archive_kind(src) and not src.is_dir():
@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def report_command(args) -> int:
-    from jarfix import report
+    from jarfix.report import builder as report
 
     summary = report.run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jarfix import filters
+from jarfix.baselines import filters
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Track
 
 CLASSIC = tuple(filters.FILTERS)
@@ -28,7 +28,7 @@ class Settings:
     window: int | None = None
     stride: int | None = None
     device: str = "cpu"
-    backend: str = "numpy"  # the refiner on CPU: "numpy" (jarfix.npmodel, no torch import) or "torch"
+    backend: str = "numpy"  # the refiner on CPU: "numpy" (jarfix.refine.npmodel, no torch import) or "torch"
     threads: int | None = None  # torch threads of the refiner; None: the cores not already busy
     angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/PIPELINE.md
     refiner: str = "bigru-attention"  # or "smoothnet": the SmoothNet-architecture baseline (benchmarks)
@@ -82,7 +82,7 @@ def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
         else:
             todo.append(i)
     if settings.method == "jar":
-        from jarfix import jar
+        from jarfix.decide import fix as jar
 
         proposals = jar.propose([tracks[i] for i in todo], settings)
     else:

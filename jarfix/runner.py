@@ -5,7 +5,7 @@ Files are batched because the refiner is many times faster on one large batch of
 many small ones. With enough batches, workers take whole batches (reading, refining and writing
 their files), so the cores share all of the work, not only the refiner's; with fewer (one large
 file), the main process reads and writes and the workers share out the tracks. Either way a
-track's result does not depend on how the work was split (jarfix.jar.padded_length).
+track's result does not depend on how the work was split (jarfix.decide.fix.padded_length).
 """
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ def refine_in_chunks(tracks: list, settings: pipeline.Settings, pool=None, worke
                      progress: bool = False) -> list[pipeline.TrackResult]:
     """pipeline.refine_tracks on chunks of tracks of about equal numbers of poses: shared out to the
     pool's workers (their results come back into ``tracks``) or one after the other, with a progress
-    bar over the poses. A track's result does not depend on its chunk (jarfix.jar.padded_length)."""
+    bar over the poses. A track's result does not depend on its chunk (jarfix.decide.fix.padded_length)."""
     poses = np.cumsum([len(t) for t in tracks])
     parts = 4 * workers if pool is not None else max(1, int(poses[-1]) // CHUNK_POSES)
     bounds = np.searchsorted(poses, np.linspace(0, poses[-1], parts + 1)[1:-1], side="right")
@@ -126,7 +126,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
             continue
         entry = None
         if options.report:
-            from jarfix import report
+            from jarfix.report import builder as report
 
             entry = (job.name, annset, report.excluded_from_results(mine))
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,

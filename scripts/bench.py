@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix import filters, pipeline
+from jarfix import pipeline
+from jarfix.baselines import filters
 from jarfix.adapters import cocolike, coco, posetrack
 from jarfix.benchmark import corruption, metrics, mocap
 

@@ -13,10 +13,10 @@ import os
 
 import numpy as np
 
-from jarfix.angles import decompose, reconstruct
-from jarfix.basepoint import smooth_base
-from jarfix.limbs import estimate_lengths
-from jarfix.skeleton import build_tree
+from jarfix.angles.decomposition import decompose, reconstruct
+from jarfix.angles.basepoint import smooth_base
+from jarfix.angles.limbs import estimate_lengths
+from jarfix.angles.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
 from timing import best_of  # scripts/timing.py
 

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix.angles import decompose, reconstruct
-from jarfix.basepoint import smooth_base
+from jarfix.angles.decomposition import decompose, reconstruct
+from jarfix.angles.basepoint import smooth_base
 from jarfix.pipeline import track_size
-from jarfix.skeleton import build_tree
+from jarfix.angles.skeleton import build_tree
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 SETS = {  # name: (glob under the data folder, adapter module)
@@ -180,7 +180,7 @@ def hidden_root_error(data: Path, seed: int = 0) -> None:
 
 def compare_limbs(data: Path) -> None:
     """How far the estimated limb lengths move from the observed ones, and how long it takes."""
-    from jarfix.limbs import estimate_lengths
+    from jarfix.angles.limbs import estimate_lengths
     print("\nlimb lengths: |estimated - observed| / observed, where observed, %")
     print(f"{'set':26s}{'median':>8s}{'p90':>8s}{'p99':>8s}{'s/track':>9s}{'max s':>8s}")
     for name in SETS:

@@ -4,7 +4,7 @@
     python scripts/compare_models.py --seconds 20 --models TCN GRU --test-windows 500   # smoke
     python scripts/compare_models.py --smoothnet-out jarfix/weights   # also (re)write smoothnet.pt
 
-Every model (jarfix.baselines_nn) gets the same input (median-centred angle window + observed flag),
+Every model (jarfix.baselines.smoothnet) gets the same input (median-centred angle window + observed flag),
 the same synthetic training stream (synth.generate, mixture config, window 100, numpy seed --seed:
 batch k is identical for every model), the same torch seed for initialisation, the same optimiser
 and schedule as scripts/train.py (AdamW, peak lr 3e-3, 2 % warm-up + cosine, grad clip 1, MSE loss)
@@ -31,9 +31,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
 import train as T  # noqa: E402  (scripts/train.py: metrics, real-data tracks, refinement helpers)
-from jarfix import baselines_nn as B  # noqa: E402
-from jarfix import model as jm  # noqa: E402
-from jarfix import synth  # noqa: E402
+from jarfix.baselines import smoothnet as B  # noqa: E402
+from jarfix.refine import model as jm  # noqa: E402
+from jarfix.training import synth  # noqa: E402
 
 
 def train_model(model, seconds, batch, seed, lr, window=100, max_steps=10**9):
@@ -111,7 +111,7 @@ class _Sets:
                 else:
                     ys = T._refine_by_length(model, noisy, None, self.stride, "cpu")
                 out[label] = T.mse_deg2(np.concatenate(ys), np.concatenate(ref))
-            except Exception as exc:  # jarfix.refiner unavailable / changed
+            except Exception as exc:  # jarfix.refine.windows unavailable / changed
                 out[label] = None
                 out[f"{label}_error"] = repr(exc)
         out["eval_seconds"] = round(time.time() - t0, 1)
@@ -195,7 +195,7 @@ def main(argv=None):
             if args.smoothnet_out:
                 out = Path(args.smoothnet_out)
                 B.save_smoothnet(model, out / B.SMOOTHNET_FILE)
-                card = {"model": "SmoothNet architecture (Zeng et al. 2022) per angle sequence, jarfix.baselines_nn.SmoothNet",
+                card = {"model": "SmoothNet architecture (Zeng et al. 2022) per angle sequence, jarfix.baselines.smoothnet.SmoothNet",
                         "config": model.config.__dict__, "parameters": B.n_params(model),
                         "published_structure": "window 32, hidden 512, residual hidden 512, 3 blocks, dropout 0.5; here smaller (config)",
                         "input": "32-frame window of angles (radians), median of observed samples subtracted; no observed flag",

@@ -27,8 +27,8 @@ from scipy.signal import savgol_filter
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from jarfix import model as jm  # noqa: E402
-from jarfix import synth  # noqa: E402
+from jarfix.refine import model as jm  # noqa: E402
+from jarfix.training import synth  # noqa: E402
 
 DATA = Path(os.environ.get("JARFIX_DATA", ROOT.parent / "shared" / "data"))
 RAD2 = (180 / np.pi) ** 2
@@ -82,8 +82,8 @@ def _limb_angles(xy, vis, edges):
 def _angles_via_module(xy, vis, layout):
     """Limb angles from jarfix.angles (absolute kind) if that module is importable, else None."""
     try:
-        from jarfix.angles import decompose
-        from jarfix.skeleton import build_tree
+        from jarfix.angles.decomposition import decompose
+        from jarfix.angles.skeleton import build_tree
     except Exception:
         return None
     dec = decompose(xy, vis, build_tree(layout), kind="absolute")
@@ -235,7 +235,7 @@ def eval_real(model, seed, sg, device="cpu", stride=10):
 
 def _refine_by_length(model, seqs, obs, stride, device):
     """refine_angles on a list of 1-D tracks, batching tracks of equal length together."""
-    from jarfix.refiner import refine_angles
+    from jarfix.refine.windows import refine_angles
 
     out = [None] * len(seqs)
     lengths = np.array([len(a) for a in seqs])
@@ -283,7 +283,7 @@ def _real_cfg():
 
 def short_track_comparison(model, seed, n=2000, lengths=(10, 20, 40, 60, 80)):
     """MSE (deg²) of refine_angles on tracks shorter than the window: shorter window vs reflection."""
-    from jarfix.refiner import refine_angles
+    from jarfix.refine.windows import refine_angles
 
     ranges, out = synth.load_ranges(), {}
     for L in lengths:
@@ -299,7 +299,7 @@ def short_track_comparison(model, seed, n=2000, lengths=(10, 20, 40, 60, 80)):
 
 def stride_comparison(model, seed, strides=(5, 10, 25, 50), n=32, length=600):
     """MSE (deg²) and angle-frames/s of whole-track refinement for several strides (synthetic)."""
-    from jarfix.refiner import refine_angles
+    from jarfix.refine.windows import refine_angles
 
     rng = np.random.default_rng(seed + 20)
     cfg = synth.SynthConfig(window=length, p_missing=0.0)
@@ -315,7 +315,7 @@ def stride_comparison(model, seed, strides=(5, 10, 25, 50), n=32, length=600):
 
 
 def inference_speed(model, n_seq=24, length=1500, stride=10):
-    from jarfix.refiner import refine_angles
+    from jarfix.refine.windows import refine_angles
 
     rng = np.random.default_rng(0)
     x, _, _ = synth.generate(rng, n_seq * (length // 100), synth.SynthConfig.paper())
@@ -377,8 +377,8 @@ def train(args):
     jm.save(model, out / jm.WEIGHTS_FILE)
     scfg.window = args.window
     card = {
-        "model": "BiGRU-Attention angle refiner (jarfix.model.AngleRefiner)",
-        "weights": "refiner.pt (torch) and the same weights in refiner.npz for jarfix.npmodel (CPU inference without torch)",
+        "model": "BiGRU-Attention angle refiner (jarfix.refine.model.AngleRefiner)",
+        "weights": "refiner.pt (torch) and the same weights in refiner.npz for jarfix.refine.npmodel (CPU inference without torch)",
         "config": cfg.__dict__, "parameters": sum(p.numel() for p in model.parameters()),
         "input": "window of absolute limb angles in radians + observed flag; the model subtracts the "
                  "median of the observed samples and predicts a residual correction",

@@ -130,7 +130,7 @@ def test_a_wrong_keypoint_in_the_first_frame_is_fixed(clean_and_corrupted):
 
 
 def test_near_ends_and_bridged():
-    from jarfix.jar import bridged, near_ends
+    from jarfix.decide.fix import bridged, near_ends
 
     mask = np.ones((8, 2), bool)
     mask[:3, 1] = False  # the second keypoint starts at row 3
@@ -164,7 +164,7 @@ def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
 
 
 def test_coincident_keypoints():
-    from jarfix.jar import coincident
+    from jarfix.decide.fix import coincident
 
     xy = np.zeros((5, 3, 2))
     xy[:, 1] = [10.0, 0.0]
@@ -178,7 +178,7 @@ def test_coincident_keypoints():
 
 
 def test_fix_swaps_swaps_back_against_a_reference_and_leaves_excluded_keypoints():
-    from jarfix.jar import fix_swaps
+    from jarfix.decide.fix import fix_swaps
 
     reference = np.zeros((4, 2, 2))
     reference[:, 1] = [10.0, 0.0]  # keypoint 0 at x=0, its mirror 1 at x=10

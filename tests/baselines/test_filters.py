@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from jarfix.filters import FILTERS, interpolate_columns, jump_outliers, oracle
+from jarfix.baselines.filters import FILTERS, interpolate_columns, jump_outliers, oracle
 
 SIZE = 400.0
 FPS = 30.0

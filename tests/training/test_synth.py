@@ -4,9 +4,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jarfix import synth
+from jarfix.training import synth
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 NORMATIVE = DATA / "gait_normative"
 
 

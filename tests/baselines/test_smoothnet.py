@@ -1,11 +1,11 @@
-"""Fast checks of the compared architectures (jarfix.baselines_nn) and the shipped SmoothNet weights."""
+"""Fast checks of the compared architectures (jarfix.baselines.smoothnet) and the shipped SmoothNet weights."""
 from importlib import resources
 
 import numpy as np
 import pytest
 import torch
 
-from jarfix import baselines_nn as B
+from jarfix.baselines import smoothnet as B
 
 
 @pytest.fixture(autouse=True)

@@ -82,14 +82,14 @@ class AngleRefiner(nn.Module):
 
 
 def save(model: AngleRefiner, path: str | Path, extra: dict | None = None) -> None:
-    """Write the weights to ``path`` (torch) and the same weights for jarfix.npmodel next to it (.npz)."""
+    """Write the weights to ``path`` (torch) and the same weights for jarfix.refine.npmodel next to it (.npz)."""
     torch.save({"config": asdict(model.config), "state_dict": model.state_dict(),
                 "extra": extra or {}}, path)
     export_numpy(model, Path(path).with_suffix(".npz"))
 
 
 def export_numpy(model: AngleRefiner, path: str | Path) -> None:
-    """The weights as float32 arrays plus the config (JSON), for jarfix.npmodel (inference without torch)."""
+    """The weights as float32 arrays plus the config (JSON), for jarfix.refine.npmodel (inference without torch)."""
     import numpy as np
 
     arrays = {k: v.detach().cpu().float().numpy() for k, v in model.state_dict().items()}

@@ -5,8 +5,8 @@ import pytest
 import torch
 from scipy.signal import savgol_filter
 
-from jarfix import model as jm
-from jarfix import synth
+from jarfix.refine import model as jm
+from jarfix.training import synth
 
 RAD2 = (180 / np.pi) ** 2
 

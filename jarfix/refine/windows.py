@@ -12,8 +12,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from jarfix import npmodel
-from jarfix.synth import fill_missing
+from jarfix.refine import npmodel
+from jarfix.training.synth import fill_missing
 
 EPS = 1e-3
 
@@ -52,10 +52,10 @@ def _run(model, x, obs, device, batch_size):
 
 
 def default_model(device: str = "cpu"):
-    """The shipped refiner: jarfix.npmodel on CPU (no torch import), the torch module elsewhere."""
+    """The shipped refiner: jarfix.refine.npmodel on CPU (no torch import), the torch module elsewhere."""
     if device == "cpu":
         return npmodel.load_default()
-    from jarfix.model import load_default
+    from jarfix.refine.model import load_default
 
     return load_default(device)
 
@@ -64,7 +64,7 @@ def refine_angles(angles, observed=None, model=None, window: int | None = None,
                   stride: int = 25, device: str = "cpu", batch_size: int = 1024,
                   short: str = "shorter") -> Refined:
     """Refine (N, T) angle sequences in radians; ``observed`` (N, T) bool (NaN angles = unobserved).
-    ``model``: a jarfix.model.AngleRefiner (torch) or jarfix.npmodel.NumpyRefiner; default: the shipped one.
+    ``model``: a jarfix.refine.model.AngleRefiner (torch) or jarfix.refine.npmodel.NumpyRefiner; default: the shipped one.
 
     Unobserved samples are filled by linear interpolation and flagged 0 for the model; their refined
     value is returned too (the caller decides whether to use it).  Sequences shorter than the window

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from jarfix import model as jm
-from jarfix import synth
-from jarfix.refiner import refine_angles, window_starts, window_weights
+from jarfix.refine import model as jm
+from jarfix.training import synth
+from jarfix.refine.windows import refine_angles, window_starts, window_weights
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 RAD2 = (180 / np.pi) ** 2
 
 

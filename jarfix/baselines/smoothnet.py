@@ -1,6 +1,6 @@
 """Compared sequence-to-sequence refiners (paper Section V-B, Fig. 8) and a SmoothNet baseline.
 
-Every model here has the interface of :class:`jarfix.model.AngleRefiner`:
+Every model here has the interface of :class:`jarfix.refine.model.AngleRefiner`:
 ``model(angles (B, W) radians, observed (B, W) 0/1) -> refined (B, W) radians``; unobserved samples
 are expected filled (``synth.fill_missing``).  All of them normalise the input the same way as
 ``model.py`` (subtract the median of the observed samples of each window), see the same three input
@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from jarfix.model import AngleRefiner, RefinerConfig
+from jarfix.refine.model import AngleRefiner, RefinerConfig
 
 SMOOTHNET_FILE = "smoothnet.pt"
 SMOOTHNET_CARD = "smoothnet_card.json"
@@ -45,7 +45,7 @@ class _Residual(nn.Module):
 
     def __init__(self, body: nn.Module, d: int, attention: bool, heads: int = 4, head_hidden: int = 48):
         super().__init__()
-        self.config = RefinerConfig()  # only .window (100) is read, by jarfix.refiner.refine_angles
+        self.config = RefinerConfig()  # only .window (100) is read, by jarfix.refine.windows.refine_angles
         self.body = body
         self.attn = nn.MultiheadAttention(d, heads, batch_first=True) if attention else None
         self.norm = nn.LayerNorm(d) if attention else None
@@ -290,7 +290,7 @@ def smoothnet_refine_angles(angles, observed=None, model: SmoothNet | None = Non
     frames at stride 16 (plus one flush with the end) are refined and averaged with equal weights.
     Tracks shorter than 32 frames are reflection-padded.  Rows with nothing observed come back NaN.
     """
-    from jarfix import synth
+    from jarfix.training import synth
 
     if model is None:
         if "cpu" not in _SMOOTHNET:

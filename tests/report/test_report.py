@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from conftest import coco_video_doc, make_example
 
-from jarfix import report
+from jarfix.report import builder as report
 from jarfix.adapters import coco, posetrack
 from jarfix.errors import InputError
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP

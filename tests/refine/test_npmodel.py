@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from jarfix import npmodel
-from jarfix.model import AngleRefiner, RefinerConfig, export_numpy, load_default
+from jarfix.refine import npmodel
+from jarfix.refine.model import AngleRefiner, RefinerConfig, export_numpy, load_default
 
 
 def _inputs(batch, length, seed=0):

@@ -4,7 +4,7 @@ Everything here works on plain numpy arrays, in **radians**, shaped (batch, wind
 
 * :func:`fit_fourier` / :func:`fit_normative` fit the 8th-order Fourier series of eq. (8) by least
   squares to normative gait curves and give per-joint coefficient ranges.  The ranges are stored in
-  ``jarfix/weights/fourier_ranges.json`` (``python -m jarfix.synth --fit DIR`` recomputes them), so
+  ``jarfix/weights/fourier_ranges.json`` (``python -m jarfix.training.synth --fit DIR`` recomputes them), so
   the generator needs no external data.
 * :func:`generate` draws clean windows (a mixture of Fourier gait curves as in the paper and of the
   extensions listed in docs/MODEL.md), corrupts them with jitter and outliers as in Section III-C,

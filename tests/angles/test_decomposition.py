@@ -4,8 +4,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jarfix.angles import decompose, reconstruct, unwrap, wrap
-from jarfix.skeleton import build_tree
+from jarfix.angles.decomposition import decompose, reconstruct, unwrap, wrap
+from jarfix.angles.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
 
 TOL = 1e-6  # px
@@ -188,7 +188,7 @@ def test_bad_input_is_refused():
 
 
 def _check_script():
-    path = Path(__file__).resolve().parents[1] / "scripts" / "check_angles_real.py"
+    path = Path(__file__).resolve().parents[2] / "scripts" / "check_angles_real.py"
     spec = importlib.util.spec_from_file_location("check_angles_real", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -34,12 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import binary_dilation, label, maximum, median_filter, minimum
 
-from jarfix.angles import decompose, reconstruct
-from jarfix.basepoint import smooth_base
-from jarfix.filters import interpolate_columns
-from jarfix.limbs import estimate_lengths
+from jarfix.angles.decomposition import decompose, reconstruct
+from jarfix.angles.basepoint import smooth_base
+from jarfix.baselines.filters import interpolate_columns
+from jarfix.angles.limbs import estimate_lengths
 from jarfix.savgol import savgol_filter
-from jarfix.skeleton import KinematicTree, build_tree
+from jarfix.angles.skeleton import KinematicTree, build_tree
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Layout, Track
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
@@ -55,12 +55,12 @@ COINCIDENT = 0.02  # a keypoint this close (fraction of size) to another, usuall
 def _model(settings):
     """The refiner: numpy on CPU (``settings.backend``), else torch with ``settings.threads`` threads."""
     if settings.device == "cpu" and settings.backend == "numpy":
-        from jarfix.npmodel import load_default
+        from jarfix.refine.npmodel import load_default
 
         return load_default()
     import torch
 
-    from jarfix.model import load_default
+    from jarfix.refine.model import load_default
 
     threads = settings.threads or _idle_cores()
     if torch.get_num_threads() != threads:
@@ -116,7 +116,7 @@ def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
 
 
 def track_lengths(lengths: np.ndarray, observed: np.ndarray, block: int = LENGTH_BLOCK) -> np.ndarray:
-    """Limb lengths (G, L) by eq. 6 (jarfix.limbs), solved on block medians of ``block`` frames and
+    """Limb lengths (G, L) by eq. 6 (jarfix.angles.limbs), solved on block medians of ``block`` frames and
     interpolated back: lengths change slowly, and the solve costs a tenth (docs/PIPELINE.md)."""
     g, num = lengths.shape
     nb = -(-g // block)
@@ -148,7 +148,7 @@ class Analysis:
 
 def _refiner_window(settings) -> int:
     if settings.refiner == "smoothnet":
-        from jarfix.baselines_nn import SmoothNetConfig
+        from jarfix.baselines.smoothnet import SmoothNetConfig
 
         return SmoothNetConfig.window
     return _model(settings).config.window
@@ -169,7 +169,7 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
     """Refine the (N_i, G_i) angle sequences of many tracks: sequences are padded (unobserved) to
     :func:`padded_length` and those of one padded length go through the refiner together, which is
     many times faster than one small batch per track."""
-    from jarfix.refiner import refine_angles
+    from jarfix.refine.windows import refine_angles
 
     rows = [(i, r) for i, a in enumerate(angles) for r in range(len(a))]
     window = settings.window or _refiner_window(settings)
@@ -183,7 +183,7 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
             g = angles[i].shape[1]
             x[m, :g], ok[m, :g] = angles[i][r], observed[i][r]
         if settings.refiner == "smoothnet":  # the SmoothNet-architecture baseline, for comparisons
-            from jarfix.baselines_nn import smoothnet_refine_angles
+            from jarfix.baselines.smoothnet import smoothnet_refine_angles
 
             refined = smoothnet_refine_angles(x, ok)
         else:

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from jarfix.skeleton import build_tree
+from jarfix.angles.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
 
 PAPER13 = Layout(("nose",) + COCO17[5:])

@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from jarfix.skeleton import KinematicTree
+from jarfix.angles.skeleton import KinematicTree
 
 KINDS = ("absolute", "relative")
 

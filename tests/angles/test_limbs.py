@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from jarfix.angles import decompose
-from jarfix.basepoint import smooth_base, window_length
-from jarfix.limbs import estimate_lengths
-from jarfix.skeleton import build_tree
+from jarfix.angles.decomposition import decompose
+from jarfix.angles.basepoint import smooth_base, window_length
+from jarfix.angles.limbs import estimate_lengths
+from jarfix.angles.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
 
 TREE = build_tree(Layout(("nose",) + COCO17[5:]))
@@ -147,7 +147,7 @@ def test_batches_missing_rows_and_short_tracks():
 
 
 def test_long_tracks_are_solved_in_chunks_without_seams(monkeypatch):
-    import jarfix.limbs as limbs
+    import jarfix.angles.limbs as limbs
     rng = np.random.default_rng(7)
     xy, _ = generated_track(rng, t=400)
     dec = decompose(corrupt(rng, xy), np.ones(xy.shape[:2], dtype=bool), TREE)
@@ -174,7 +174,7 @@ def test_a_limb_turning_fast_for_a_quarter_second_is_followed():
 
 @pytest.mark.parametrize("case", ["default", "gaps", "plain_smooth", "no_spikes"])  # huber, cauchy: trf takes 10 s
 def test_the_newton_solver_reaches_the_trust_region_minimum(case, monkeypatch):
-    import jarfix.limbs as limbs
+    import jarfix.angles.limbs as limbs
     rng = np.random.default_rng(11)
     xy, _ = generated_track(rng, t=80)
     mask = np.ones(xy.shape[:2], dtype=bool)

@@ -1,7 +1,7 @@
 """The BiGRU-Attention refiner's forward pass in numpy, for inference on CPU.
 
-jarfix.model (torch) defines, trains and saves the refiner; this module runs the same network on
-the weights exported next to it (``weights/refiner.npz``, written by :func:`jarfix.model.save`).
+jarfix.refine.model (torch) defines, trains and saves the refiner; this module runs the same network on
+the weights exported next to it (``weights/refiner.npz``, written by :func:`jarfix.refine.model.save`).
 Why a second implementation: importing torch takes about 1.2 s, a quarter of a typical run of the
 command, and on this network's shapes (hidden 48, windows of 100) torch's CPU GRU is slower than
 this one, which keeps the hidden state features-major so that every gate is one contiguous block
@@ -31,7 +31,7 @@ class NumpyConfig:
 
 
 class NumpyRefiner:
-    """Same call as jarfix.model.AngleRefiner, on numpy arrays: (B, W) angles in radians (unobserved
+    """Same call as jarfix.refine.model.AngleRefiner, on numpy arrays: (B, W) angles in radians (unobserved
     samples filled) and (B, W) observed flags -> (B, W) refined angles, float32."""
 
     def __init__(self, weights: dict[str, np.ndarray], config: dict):

@@ -36,7 +36,8 @@ from typing import Iterable, Iterator
 import numpy as np
 import pandas as pd
 
-from jarfix import files, plots
+from jarfix import files
+from jarfix.report import plots
 from jarfix.errors import InputError
 from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Track
 
