@@ -88,9 +88,9 @@ def refine_command(args) -> int:
     totals = RunTotals()
     builder = None
     if args.report:
-        from jarfix.report import builder as report
+        from jarfix.report.builder import ReportBuilder
 
-        builder = report.ReportBuilder()
+        builder = ReportBuilder()
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst):
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
@@ -174,9 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def report_command(args) -> int:
-    from jarfix.report import builder as report
+    from jarfix.report.compare import run_report
 
-    summary = report.run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
+    summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)
     print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {Path(args.out) / 'report.html'}")
     return 0

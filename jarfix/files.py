@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Iterator
 
 from jarfix.errors import InputError
+from jarfix.jsonio import atomic_target
 
 ARCHIVE_SUFFIXES = (".zip", ".tar", ".tar.gz", ".tgz", ".tar.bz2", ".tar.xz")
 
@@ -83,10 +84,7 @@ def _check_member(root: Path, member: str, archive: Path) -> None:
 def pack(folder: Path, archive: Path) -> None:
     """Write ``folder`` as an archive of the kind its name says, atomically."""
     kind = archive_kind(archive)
-    archive.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{archive.name}.", dir=archive.parent)
-    os.close(fd)
-    try:
+    with atomic_target(archive) as tmp:
         members = sorted(p for p in folder.rglob("*") if p.is_file())
         if kind == ".zip":
             with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -97,8 +95,3 @@ def pack(folder: Path, archive: Path) -> None:
             with tarfile.open(tmp, mode) as t:
                 for p in members:
                     t.add(p, p.relative_to(folder).as_posix())
-        os.replace(tmp, archive)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

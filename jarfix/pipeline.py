@@ -6,44 +6,18 @@ the track's ``keypoints`` and ``reason`` are updated (unannotated keypoints neve
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from jarfix.baselines import filters
-from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Track
+from jarfix.decide import fix
+from jarfix.settings import Settings
+from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Outcome, Track, TrackStatus, track_size
 
 CLASSIC = tuple(filters.FILTERS)
 METHODS = ("jar",) + CLASSIC
 MODES = ("fix", "smooth", "flag")
-DEFAULT_FPS = 30.0  # PoseTrack and Penn Action videos are about 25-30 fps
-
-
-@dataclass
-class Settings:
-    method: str = "jar"
-    mode: str = "fix"
-    fps: float | None = None
-    window: int | None = None
-    stride: int | None = None
-    device: str = "cpu"
-    backend: str = "numpy"  # the refiner on CPU: "numpy" (jarfix.refine.npmodel, no torch import) or "torch"
-    threads: int | None = None  # torch threads of the refiner; None: the cores not already busy
-    angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/PIPELINE.md
-    refiner: str = "bigru-attention"  # or "smoothnet": the SmoothNet-architecture baseline (benchmarks)
-    root: str | None = None  # base point of the kinematic tree; None: the nose where annotated, else the torso
-    min_poses: int = 8  # shorter tracks are left unchanged: too little motion to judge
-    outlier_threshold: float = 0.08  # fraction of person size (see docs/PIPELINE.md)
-    outlier_threshold_alone: float = 0.2  # this far from its prediction, trajectory evidence is not needed
-    temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)
-    temporal_window: int = 13  # frames of that running median
-    temporal_threshold_alone: float = 0.12  # this far from its running median, the joint-angle model is not needed
-    accept_ratio: float = 0.3  # a correction must make the trajectory this much less rough
-    swap_accept_ratio: float = 1.0  # a swap back must not make the two trajectories rougher
-    adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track
-    swap_margin: float = 0.04  # fraction of person size a swap must explain better
-    smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
 
 
 @dataclass
@@ -51,22 +25,14 @@ class TrackResult:
     video: object
     track_id: object
     poses: int
-    status: str  # "refined", or "unchanged: <why>"
+    status: TrackStatus
     keypoints_changed: int = 0
     outliers: int = 0
     swaps: int = 0
 
     @property
     def left_unchanged(self) -> bool:
-        return self.status.startswith("unchanged")
-
-
-def track_size(track: Track) -> float:
-    """One size for the track: the median over frames of max(w, h) of its annotated keypoints."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        size = float(np.nanmedian(track.person_size()))
-    return size if np.isfinite(size) and size > 0 else 1.0
+        return self.status.outcome is Outcome.UNCHANGED
 
 
 def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
@@ -78,13 +44,11 @@ def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
     for i, t in enumerate(tracks):
         why = _why_unchanged(t, settings)
         if why:
-            results[i] = TrackResult(t.video, t.track_id, len(t), f"unchanged: {why}")
+            results[i] = TrackResult(t.video, t.track_id, len(t), TrackStatus(Outcome.UNCHANGED, why))
         else:
             todo.append(i)
     if settings.method == "jar":
-        from jarfix.decide import fix as jar
-
-        proposals = jar.propose([tracks[i] for i in todo], settings)
+        proposals = fix.propose([tracks[i] for i in todo], settings)
     else:
         proposals = [_classic(tracks[i], settings) for i in todo]
     for i, (xy, reason) in zip(todo, proposals):
@@ -103,7 +67,7 @@ def _why_unchanged(track: Track, settings: Settings) -> str | None:
 
 def _classic(track: Track, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
     fn = filters.FILTERS[settings.method]
-    xy = fn(track.xy, track.mask, track.frames, track_size(track), settings.fps or DEFAULT_FPS)
+    xy = fn(track.xy, track.mask, track.frames, track_size(track), settings.frame_rate)
     return xy, np.full(track.mask.shape, SMOOTHED, dtype=np.int8)
 
 
@@ -114,6 +78,6 @@ def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings)
         track.keypoints[..., :2] = np.where(moved[..., None], xy, track.xy)
     track.reason = reason
     swaps = int((reason == SWAP).any(axis=1).sum())
-    return TrackResult(track.video, track.track_id, len(track), "refined" if settings.mode != "flag" else "flagged",
+    return TrackResult(track.video, track.track_id, len(track), TrackStatus(Outcome.REFINED if settings.mode != "flag" else Outcome.FLAGGED),
                        keypoints_changed=int(moved.sum()) if settings.mode != "flag" else 0,
                        outliers=int((reason == OUTLIER).sum()), swaps=swaps)

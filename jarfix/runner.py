@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from jarfix import files, pipeline
+from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
@@ -48,14 +49,6 @@ class FileOutcome:
     keypoints_changed: int = 0
     notes: list[str] = field(default_factory=list)
     report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
-
-
-def _adapter(fmt: str):
-    if fmt == "posetrack":
-        from jarfix.adapters import posetrack as adapter
-    else:
-        from jarfix.adapters import coco as adapter
-    return adapter
 
 
 def _user_error(job: files.Job, e: Exception) -> str:
@@ -105,7 +98,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
     to ``pool`` if given, with a progress bar over the poses if ``progress``), write each file back.
     A file that cannot be read or written gets an error and is not written; the others go on."""
-    adapter = _adapter(options.fmt)
+    adapter = adapter_for(options.fmt)
     outcomes, loaded = [], []
     for job in batch:
         try:
@@ -126,9 +119,9 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
             continue
         entry = None
         if options.report:
-            from jarfix.report import builder as report
+            from jarfix.report.builder import excluded_from_results
 
-            entry = (job.name, annset, report.excluded_from_results(mine))
+            entry = (job.name, annset, excluded_from_results(mine))
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
                                     list(annset.notes), entry))
     return outcomes

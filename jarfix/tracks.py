@@ -5,6 +5,7 @@ and writes one back; everything between reading and writing works on :class:`Tra
 """
 from __future__ import annotations
 
+import enum
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Hashable
@@ -134,3 +135,28 @@ class AnnotationSet:
     @property
     def num_poses(self) -> int:
         return sum(len(t) for t in self.tracks)
+
+
+def track_size(track: Track) -> float:
+    """One size for the track: the median over frames of max(w, h) of its annotated keypoints."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        size = float(np.nanmedian(track.person_size()))
+    return size if np.isfinite(size) and size > 0 else 1.0
+
+
+class Outcome(enum.Enum):
+    """What the pipeline did with a track."""
+
+    REFINED = "refined"
+    FLAGGED = "flagged"  # --mode flag: judged, nothing changed
+    UNCHANGED = "unchanged"  # left alone (too short, --method none)
+
+
+@dataclass(frozen=True)
+class TrackStatus:
+    outcome: Outcome
+    why: str = ""  # why a track was left unchanged
+
+    def __str__(self) -> str:  # as the report's tables show it
+        return f"{self.outcome.value}: {self.why}" if self.outcome is Outcome.UNCHANGED else self.outcome.value

@@ -104,7 +104,9 @@ def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
         key, value = change.split("=")
         setattr(s, key, type(getattr(pipeline.Settings, key))(value))
     if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
-        s.method, s.refiner = "jar", "smoothnet"
+        from jarfix.baselines.smoothnet import SmoothNetRefiner
+
+        s.method, s.refiner = "jar", SmoothNetRefiner()
     return s
 
 

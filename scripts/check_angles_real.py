@@ -21,7 +21,7 @@ import numpy as np
 
 from jarfix.angles.decomposition import decompose, reconstruct
 from jarfix.angles.basepoint import smooth_base
-from jarfix.pipeline import track_size
+from jarfix.tracks import track_size
 from jarfix.angles.skeleton import build_tree
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"

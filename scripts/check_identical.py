@@ -6,7 +6,7 @@ OLD_REF (and NEW_REF, default: this working tree as it is) is checked out into a
 worktree and run from there with its own import path (the installed jarfix is not used, so both
 versions share only the venv's third-party packages). Both commands run on the whole data folder
 (every ``*.json`` below it; files of the other format fail in both, and their error lines are
-compared too), once per method (``jar`` is the default settings), ``jar`` also with ``--report``;
+compared too), once per method (``jar``: the default settings, with ``--report``);
 COCO results lists (``*/detections/camNN.json``) run one by one with their ``camNN_images.json``.
 Compared: exit status, stdout (the summary), stderr (its error lines; the progress bars are left out) and every output file, byte for byte. Exit status 0 when all
 are identical, 1 otherwise (the differences are listed).
@@ -41,10 +41,9 @@ def runs(data: Path, methods: list[str]) -> list[tuple[str, list[str]]]:
     """(name, arguments after the output path's placeholder {out}) of every run."""
     out = []
     for command in ("posetrack", "coco"):
-        for method in methods:
-            extra = [] if method == "jar" else ["--method", method]
+        for method in methods:  # the default settings (jar) with --report: the same output, and the report
+            extra = ["--report", "{out}.report"] if method == "jar" else ["--method", method]
             out.append((f"{command}-{method}", [command, str(data), "{out}", *extra]))
-        out.append((f"{command}-jar-report", [command, str(data), "{out}", "--report", "{out}.report"]))
     for results in sorted(data.glob("*/detections/*.json")):
         if results.name.endswith("_images.json"):
             continue

@@ -49,7 +49,7 @@ def screenshot(html_path: str | Path, png_path: str | Path, size: str = "1280,20
 def demo_report(src: Path, out_dir: Path, images_root: str | None = None, seed: int = 0) -> Path:
     """Move a few keypoints of ``src`` (outliers, a leg swap, small jitter), write it, report before vs after."""
     from jarfix.adapters import posetrack
-    from jarfix.report import run_report
+    from jarfix.report.compare import run_report
 
     rng = np.random.default_rng(seed)
     annset = posetrack.read(src)

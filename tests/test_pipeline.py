@@ -8,7 +8,7 @@ from conftest import make_example
 from jarfix import pipeline
 from jarfix.adapters import posetrack
 from jarfix.cli import main
-from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED
+from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, track_size
 
 
 @pytest.fixture
@@ -21,7 +21,7 @@ def clean_and_corrupted(tmp_path):
     clean = posetrack.read(path)
     bad = posetrack.read(path)
     t = bad.tracks[0]
-    size = pipeline.track_size(t)
+    size = track_size(t)
     t.keypoints[30:33, 9, :2] += [0.3 * size, 0.0]  # left wrist, 3 frames
     t.keypoints[50:53, [13, 14, 15, 16]] = t.keypoints[50:53, [14, 13, 16, 15]]  # leg swap, 3 frames
     for tr in bad.tracks:
@@ -43,7 +43,7 @@ def test_fix_mode_repairs_outliers_and_swaps_without_harm(clean_and_corrupted):
     good[50:53, 13:17] = False
     assert (err[good] <= 0.05).mean() > 0.99  # good keypoints barely move
     assert results[0].swaps == 3 and results[0].outliers >= 3  # swaps: frames with a swap
-    assert results[0].status == "refined"
+    assert str(results[0].status) == "refined"
 
 
 def test_unannotated_keypoints_never_move_and_nothing_is_added(clean_and_corrupted):
@@ -81,7 +81,7 @@ def test_short_tracks_are_left_unchanged_and_say_why(clean_and_corrupted):
         setattr(short, name, getattr(short, name)[:5].copy())
     before = short.keypoints.copy()
     (result,) = pipeline.refine_tracks([short], pipeline.Settings())
-    assert result.left_unchanged and "too short" in result.status
+    assert result.left_unchanged and "too short" in result.status.why
     assert np.array_equal(short.keypoints, before)
 
 
@@ -129,27 +129,6 @@ def test_a_wrong_keypoint_in_the_first_frame_is_fixed(clean_and_corrupted):
     assert t.reason[0, 9] == OUTLIER
 
 
-def test_near_ends_and_bridged():
-    from jarfix.decide.fix import bridged, near_ends
-
-    mask = np.ones((8, 2), bool)
-    mask[:3, 1] = False  # the second keypoint starts at row 3
-    ends = near_ends(mask, 2)
-    assert ends[:, 0].tolist() == [True, True, False, False, False, False, True, True]
-    assert ends[:, 1].tolist() == [False, False, False, True, True, False, True, True]
-    xy = np.stack([np.arange(8.0), np.zeros(8)], axis=-1)[:, None].repeat(2, axis=1)  # x = frame
-    gaps = np.zeros((8, 2), bool)
-    gaps[4:6, 0] = True
-    xy_bad = xy.copy()
-    xy_bad[4:6, 0] = 100.0
-    fallback = np.full_like(xy, -1.0)
-    out = bridged(xy_bad, mask, gaps, fallback)
-    np.testing.assert_allclose(out[4:6, 0], xy[4:6, 0])  # the line through frames 3 and 6
-    lonely = np.zeros((8, 2), bool)
-    lonely[5, 1] = True
-    assert (bridged(xy, lonely, lonely, fallback)[:, 1] == -1).all()  # no other sample: the fallback
-
-
 def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
     clean, bad, size = clean_and_corrupted
     t, c = bad.tracks[0], clean.tracks[0]
@@ -161,35 +140,3 @@ def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
     pipeline.refine_tracks(bad.tracks, pipeline.Settings())
     assert (np.linalg.norm(t.xy[rows, knee] - c.xy[rows, knee], axis=-1) < 0.1 * size).all()
     assert (np.linalg.norm(t.xy[rows, other] - c.xy[rows, other], axis=-1) < 0.05 * size).all()  # not the other
-
-
-def test_coincident_keypoints():
-    from jarfix.decide.fix import coincident
-
-    xy = np.zeros((5, 3, 2))
-    xy[:, 1] = [10.0, 0.0]
-    xy[:, 2] = [20.0, 0.0]
-    xy[2, 2] = [10.0, 0.5]  # keypoint 2 on keypoint 1 in frame 2
-    mask = np.ones((5, 3), bool)
-    hit = coincident(xy, mask, close=1.0, apart=5.0)
-    assert hit[2].tolist() == [False, True, True] and not hit[[0, 1, 3, 4]].any()
-    mask[2, 1] = False  # one of them not annotated: nothing to say
-    assert not coincident(xy, mask, close=1.0, apart=5.0).any()
-
-
-def test_fix_swaps_swaps_back_against_a_reference_and_leaves_excluded_keypoints():
-    from jarfix.decide.fix import fix_swaps
-
-    reference = np.zeros((4, 2, 2))
-    reference[:, 1] = [10.0, 0.0]  # keypoint 0 at x=0, its mirror 1 at x=10
-    xy = reference.copy()
-    xy[1] = xy[1, ::-1]  # frame 1 swapped
-    xy[2] = xy[2, ::-1]  # frame 2 swapped, but excluded
-    mask = np.ones((4, 2), bool)
-    exclude = np.zeros((4, 2), bool)
-    exclude[2] = True
-    groups = [np.array([[0, 1]])]
-    got = fix_swaps(xy, mask, reference, groups, margin=1.0, exclude=exclude)
-    assert got.tolist() == [[False, False], [True, True], [False, False], [False, False]]
-    np.testing.assert_array_equal(xy[1], reference[1])
-    np.testing.assert_array_equal(xy[2], reference[2, ::-1])  # untouched

@@ -7,7 +7,7 @@ Gaps. The frames of a track need not be consecutive (PoseTrack val-style files a
 4th frame; people leave the picture). The valid samples are linearly interpolated onto the full
 frame grid, smoothed there (Savitzky-Golay, jarfix.savgol) and read back at the track's frames, so
 that the polynomial is fitted over the same span of time as in a dense track. A gap longer than
-``max_gap_s`` splits the track into segments that are smoothed separately: a straight line across
+half the window splits the track into segments that are smoothed separately: a straight line across
 a long absence is not evidence of motion. A segment shorter than the shortest usable window
 (polyorder + 2, made odd) is left as it is.
 """
@@ -46,14 +46,12 @@ def _segments(frames: np.ndarray, max_gap: int) -> list[np.ndarray]:
 
 
 def smooth_base(values: np.ndarray, frames: np.ndarray | None = None, valid: np.ndarray | None = None,
-                 fps: float = ASSUMED_PAPER_FPS, window_s: float = PAPER_WINDOW_S, polyorder: int = 2,
-                 max_gap_s: float | None = None) -> np.ndarray:
+                 fps: float = ASSUMED_PAPER_FPS, window_s: float = PAPER_WINDOW_S, polyorder: int = 2) -> np.ndarray:
     """The paper's smoothed base point track S_B: Savitzky-Golay over time of (..., T, D) values (D = 2).
 
     ``frames``: (T,) increasing frame index of each row (default 0..T-1), shared by the batch.
     ``valid``: (..., T) rows to fit (default: the finite ones). Rows inside a smoothed segment's
     span get the smoothed value, valid or not; other rows are returned unchanged.
-    ``max_gap_s``: longest gap bridged by interpolation (default: half the window).
     """
     values = np.asarray(values, dtype=float)
     t, d = values.shape[-2:]
@@ -63,7 +61,7 @@ def smooth_base(values: np.ndarray, frames: np.ndarray | None = None, valid: np.
     finite = np.isfinite(values).all(-1)
     valid = finite if valid is None else np.asarray(valid, dtype=bool) & finite
     window = window_length(fps, window_s, polyorder)
-    max_gap = max(1, int(round(max_gap_s * fps)) if max_gap_s is not None else window // 2)
+    max_gap = max(1, window // 2)  # longest gap bridged by interpolation
 
     out = values.copy()
     flat_in, flat_out, flat_valid = values.reshape(-1, t, d), out.reshape(-1, t, d), valid.reshape(-1, t)

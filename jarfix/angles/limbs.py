@@ -39,6 +39,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import LinAlgError, get_lapack_funcs
 
+from jarfix.trajectory import nanmedian, running_median
+
 DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.05, "smooth": 2.5}
 SMOOTH_SCALE = 0.025  # log change per frame beyond which the smoothness term turns robust
 SPIKE_THRESHOLD = 0.2  # log: observations this far from their running median are left out
@@ -84,21 +86,6 @@ def _per_row_loss(name: str, scale: np.ndarray):
     return loss
 
 
-def _nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
-    """np.nanmedian without its per-call overhead on small arrays (NaN where all are NaN)."""
-    n = np.sum(~np.isnan(a), axis=axis, keepdims=True)
-    ordered = np.sort(a, axis=axis)  # NaN last
-    lo = np.take_along_axis(ordered, np.maximum((n - 1) // 2, 0), axis=axis)
-    hi = np.take_along_axis(ordered, np.maximum(n // 2, 0), axis=axis)
-    return np.squeeze(np.where(n > 0, 0.5 * (lo + hi), np.nan), axis=axis)
-
-
-def _running_median(values: np.ndarray, half: int) -> np.ndarray:
-    """Median of each row's 2 * half + 1 nearest rows (reflected at the ends), per column."""
-    padded = np.pad(values, [(half, half)] + [(0, 0)] * (values.ndim - 1), mode="reflect")
-    return np.median(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1, axis=0), axis=-1)
-
-
 def _spikes(log_obs: np.ndarray, obs: np.ndarray, threshold: float, window: int) -> np.ndarray:
     """Observations more than ``threshold`` from the median of the ``window`` nearest observations of their limb.
 
@@ -110,13 +97,13 @@ def _spikes(log_obs: np.ndarray, obs: np.ndarray, threshold: float, window: int)
     full = obs.all(0)
     if full.any() and len(obs) > half + 1:  # limbs observed in every frame: all at once
         values = log_obs[:, full]
-        spikes[:, full] = np.abs(values - _running_median(values, half)) > threshold
+        spikes[:, full] = np.abs(values - running_median(values, 2 * half + 1, mode="mirror")) > threshold
     for i in np.flatnonzero(~full):
         rows = np.flatnonzero(obs[:, i])
         if len(rows) <= half + 1:
             continue
         values = log_obs[rows, i]
-        spikes[rows, i] = np.abs(values - _running_median(values, half)) > threshold
+        spikes[rows, i] = np.abs(values - running_median(values, 2 * half + 1, mode="mirror")) > threshold
     return spikes
 
 
@@ -164,8 +151,8 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     n_limbs = obs.shape[1]
 
     # Typical log length of each limb and, as a first guess, the per-frame scale.
-    typical = _nanmedian(np.where(obs, log_obs, np.nan), axis=0)
-    scale0 = _nanmedian(np.where(obs, log_obs - typical, np.nan), axis=1)  # NaN: no limb observed
+    typical = nanmedian(np.where(obs, log_obs, np.nan), axis=0)
+    scale0 = nanmedian(np.where(obs, log_obs - typical, np.nan), axis=1)  # NaN: no limb observed
     has_scale = np.isfinite(scale0)
     scale0 = np.interp(np.arange(t), np.flatnonzero(has_scale), scale0[has_scale])
     u0 = np.where(obs, log_obs, typical + scale0[:, None])

@@ -19,9 +19,10 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d, median_filter
+from scipy.ndimage import gaussian_filter1d
 
 from jarfix.savgol import savgol_filter
+from jarfix.trajectory import filled_grid, frame_grid, interpolate_columns, running_median
 
 REFERENCE_SIZE = 400.0  # px: person size at which pixel thresholds of the source tools apply
 
@@ -30,44 +31,16 @@ Filter = Callable[[np.ndarray, np.ndarray, np.ndarray, float, float], np.ndarray
 
 # --------------------------------------------------------------------------- helpers
 
-def interpolate_columns(t: np.ndarray, values: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Linear interpolation in ``t`` (T,) of every column of ``values`` (T, C) over its invalid
-    entries; constant beyond the first/last valid entry. Columns without a valid entry are
-    returned unchanged. Vectorised over columns."""
-    T = len(t)
-    rows = np.arange(T)[:, None]
-    prev = np.maximum.accumulate(np.where(valid, rows, -1), axis=0)
-    nxt = np.minimum.accumulate(np.where(valid, rows, T)[::-1], axis=0)[::-1]
-    has_prev, has_next = prev >= 0, nxt < T
-    p, n = np.clip(prev, 0, T - 1), np.clip(nxt, 0, T - 1)
-    vp, vn = np.take_along_axis(values, p, 0), np.take_along_axis(values, n, 0)
-    tp, tn = t[p], t[n]
-    span = np.where(tn > tp, tn - tp, 1.0)
-    w = np.clip((t[:, None] - tp) / span, 0.0, 1.0)
-    out = np.where(has_prev & has_next, vp + w * (vn - vp), np.where(has_prev, vp, vn))
-    out = np.where(valid | ~valid.any(axis=0), values, out)
-    return out
-
-
-def _to_grid(xy: np.ndarray, mask: np.ndarray, frames: np.ndarray):
-    """Keypoints on the dense frame grid, (G, K*2), gaps filled linearly; plus the row positions."""
-    T, K, _ = xy.shape
-    rows = np.asarray(frames) - frames[0]
-    G = int(rows[-1]) + 1
-    values = np.zeros((G, K * 2))
-    valid = np.zeros((G, K * 2), bool)
-    valid[rows] = np.repeat(mask, 2, axis=1)
-    values[rows] = np.where(valid[rows], xy.reshape(T, K * 2), 0.0)  # NaNs at masked points stay out
-    return interpolate_columns(np.arange(G, dtype=float), values, valid), valid, rows
-
+# running medians: mode 'nearest' instead of the zero padding of scipy.signal.medfilt (used by MMPose
+# and Anipose), which drags the first and last window/2 frames towards the image origin.
 
 def _grid_filter(xy, mask, frames, smooth: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
     """Run ``smooth`` (acting along axis 0 of a (G, C) array) on the frame grid, sample back."""
     xy = np.asarray(xy, float)
     if len(xy) == 0 or not mask.any():
         return xy.copy()
-    grid, _, rows = _to_grid(xy, mask, frames)
-    out = smooth(grid)[rows].reshape(xy.shape)
+    grid, grid_mask, rows = frame_grid(xy, mask, frames)
+    out = smooth(filled_grid(grid, grid_mask).reshape(len(grid), -1))[rows].reshape(xy.shape)
     return np.where(mask[..., None], out, xy)
 
 
@@ -82,12 +55,6 @@ def _savgol(grid: np.ndarray, window: int, polyorder: int) -> np.ndarray:
     if w <= polyorder:
         return grid
     return savgol_filter(grid, w, polyorder)
-
-
-def _median(grid: np.ndarray, window: int) -> np.ndarray:
-    # mode='nearest' instead of the zero padding of scipy.signal.medfilt (used by MMPose and
-    # Anipose), which drags the first and last window/2 frames towards the image origin.
-    return median_filter(grid, size=(window, 1), mode="nearest")
 
 
 # --------------------------------------------------------------------------- filters
@@ -115,7 +82,7 @@ def median(xy, mask, frames, size, fps, window: int = 11, sigma: float = 4.0):
     gaussian_filter.py, after akanazawa/human_dynamics smooth_bbox.py): a median filter over
     ``window`` frames, then gaussian_filter1d(sigma). Edges are padded with the nearest value."""
     return _grid_filter(xy, mask, frames,
-                        lambda g: gaussian_filter1d(_median(g, window), sigma, axis=0))
+                        lambda g: gaussian_filter1d(running_median(g, window), sigma, axis=0))
 
 
 def hampel(xy, mask, frames, size, fps, window: int = 7, n_sigmas: float = 3.0,
@@ -125,9 +92,9 @@ def hampel(xy, mask, frames, size, fps, window: int = 7, n_sigmas: float = 3.0,
     median). Threshold: 3 scaled MADs (1.4826 * MAD), the classic Hampel identifier (Pose2Sim
     uses 2). The Savitzky–Golay step uses MMPose's defaults (11, 2)."""
     def smooth(g):
-        med = _median(g, window)
+        med = running_median(g, window)
         dev = np.abs(g - med)
-        mad = 1.4826 * _median(dev, window)
+        mad = 1.4826 * running_median(dev, window)
         g = np.where((mad > 0) & (dev > n_sigmas * mad), med, g)
         return _savgol(g, sg_window, sg_polyorder)
     return _grid_filter(xy, mask, frames, smooth)
@@ -136,7 +103,7 @@ def hampel(xy, mask, frames, size, fps, window: int = 7, n_sigmas: float = 3.0,
 def _anipose_bad(grid: np.ndarray, size: float, window: int, offset_px: float) -> np.ndarray:
     """Anipose ``filter_pose_medfilt``: a point is bad when |dx| + |dy| from the running median
     reaches the offset. (G, K*2) -> (G, K*2) bool (the same for x and y)."""
-    err = np.abs(grid - _median(grid, window))
+    err = np.abs(grid - running_median(grid, window))
     err = err[:, 0::2] + err[:, 1::2]
     return np.repeat(err >= offset_px * size / REFERENCE_SIZE, 2, axis=1)
 

@@ -2,7 +2,7 @@
 
 Every model here has the interface of :class:`jarfix.refine.model.AngleRefiner`:
 ``model(angles (B, W) radians, observed (B, W) 0/1) -> refined (B, W) radians``; unobserved samples
-are expected filled (``synth.fill_missing``).  All of them normalise the input the same way as
+are expected filled (``jarfix.trajectory.fill_missing``).  All of them normalise the input the same way as
 ``model.py`` (subtract the median of the observed samples of each window), see the same three input
 features ``[x, observed, x * observed]`` per frame and predict a residual correction, so only the
 architecture differs.  Plain PyTorch, CPU friendly (the Mamba blocks are small re-implementations:
@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from jarfix.refine.model import AngleRefiner, RefinerConfig
+from jarfix.trajectory import fill_missing
 
 SMOOTHNET_FILE = "smoothnet.pt"
 SMOOTHNET_CARD = "smoothnet_card.json"
@@ -286,12 +287,10 @@ def smoothnet_refine_angles(angles, observed=None, model: SmoothNet | None = Non
                             batch_size: int = 4096) -> np.ndarray:
     """Refine whole angle tracks with SmoothNet: (N, T) radians [+ (N, T) observed] -> (N, T) radians.
 
-    Unobserved / NaN samples are linearly interpolated first (``synth.fill_missing``); windows of 32
+    Unobserved / NaN samples are linearly interpolated first (``jarfix.trajectory.fill_missing``); windows of 32
     frames at stride 16 (plus one flush with the end) are refined and averaged with equal weights.
     Tracks shorter than 32 frames are reflection-padded.  Rows with nothing observed come back NaN.
     """
-    from jarfix.training import synth
-
     if model is None:
         if "cpu" not in _SMOOTHNET:
             _SMOOTHNET["cpu"] = load_smoothnet()
@@ -306,7 +305,7 @@ def smoothnet_refine_angles(angles, observed=None, model: SmoothNet | None = Non
         return out[0] if one_d else out
     good = obs.sum(1) > 0
     W = model.config.window
-    x = synth.fill_missing(np.where(obs, a, np.nan)[good], obs[good]).astype(np.float64)
+    x = fill_missing(np.where(obs, a, np.nan)[good], obs[good]).astype(np.float64)
     o = obs[good]
     if T < W:  # reflection pad at the end (edge for single frames)
         mode = "reflect" if T > 1 else "edge"
@@ -338,3 +337,14 @@ def smoothnet_refine_angles(angles, observed=None, model: SmoothNet | None = Non
         res = res[:, :T]  # the first T padded samples are the original frames
     out[good] = res
     return out[0] if one_d else out
+
+
+@dataclass(frozen=True)
+class SmoothNetRefiner:
+    """The SmoothNet baseline as the refiner of ``--method jar`` (``Settings(refiner=SmoothNetRefiner())``):
+    the pipeline calls it on (N, T) angle sequences and their observed flags."""
+
+    window: int = SmoothNetConfig.window
+
+    def __call__(self, angles: np.ndarray, observed: np.ndarray) -> np.ndarray:
+        return smoothnet_refine_angles(angles, observed)

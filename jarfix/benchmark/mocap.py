@@ -20,11 +20,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.ndimage import median_filter
 
 from jarfix.benchmark.corruption import Corruption, corrupt_tracks
 from jarfix.benchmark.metrics import COCO_SIGMAS
 from jarfix.tracks import COCO17, Layout, Track
+from jarfix.trajectory import running_median
 
 # COCO's keypoint skeleton (person_keypoints category), 0-based
 COCO_SKELETON = ((15, 13), (13, 11), (16, 14), (14, 12), (11, 12), (5, 11), (6, 12), (5, 6),
@@ -267,7 +267,7 @@ def glitches(world: np.ndarray, window: int = 9, threshold: float = 0.08) -> np.
     well below (none flagged in the walk, run, jump and swordplay clips)."""
     up = up_axis(world)
     stature = max(float(np.median(np.ptp(world @ up, axis=1))), 1e-6)
-    med = median_filter(world, size=(window, 1, 1), mode="nearest")
+    med = running_median(world, window)
     return np.linalg.norm(world - med, axis=-1) > threshold * stature
 
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jarfix.trajectory import fill_missing
+
 ORDER = 8
 DEG = np.pi / 180.0
 RANGES_FILE = "fourier_ranges.json"
@@ -321,28 +323,6 @@ def missing_mask(rng: np.random.Generator, n: int, cfg: SynthConfig) -> np.ndarr
     few = obs.sum(1) < 2
     obs[few, 0] = obs[few, -1] = True
     return obs
-
-
-def fill_missing(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
-    """Linear interpolation over unobserved samples along the last axis (held flat at the ends).
-
-    Rows with no observed sample become 0. Vectorised: no loop over rows or frames.
-    """
-    x = np.asarray(x, float)
-    obs = np.asarray(observed, bool) & np.isfinite(x)
-    n, w = x.reshape(-1, x.shape[-1]).shape
-    xs, ob = x.reshape(n, w), obs.reshape(n, w)
-    idx = np.broadcast_to(np.arange(w), (n, w))
-    prev = np.maximum.accumulate(np.where(ob, idx, -1), axis=1)
-    nxt = np.minimum.accumulate(np.where(ob, idx, w)[:, ::-1], axis=1)[:, ::-1]
-    has = ob.any(1, keepdims=True)
-    p = np.where(prev < 0, nxt, prev).clip(0, w - 1)
-    q = np.where(nxt >= w, prev, nxt).clip(0, w - 1)
-    xp, xq = np.take_along_axis(xs, p, 1), np.take_along_axis(xs, q, 1)
-    frac = np.where(q > p, (idx - p) / np.maximum(q - p, 1), 0.0)
-    out = np.where(ob, xs, xp + frac * (xq - xp))
-    out = np.where(has, np.nan_to_num(out), 0.0)
-    return out.reshape(x.shape)
 
 
 def generate(rng: np.random.Generator | int, n: int, cfg: SynthConfig | None = None,

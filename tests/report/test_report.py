@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from conftest import coco_video_doc, make_example
 
-from jarfix.report import builder as report
+from jarfix.report import builder, compare, statistics
 from jarfix.adapters import coco, posetrack
 from jarfix.errors import InputError
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP
@@ -71,6 +71,13 @@ def _motion_from_json(path: Path):
     return np.array(speed), np.array(acc)
 
 
+def _write_report(entries, out_dir, images_root=None, max_plotted_tracks=12) -> dict:
+    report = builder.ReportBuilder()
+    for entry in entries:
+        report.add(entry)
+    return report.write(out_dir, images_root, max_plotted_tracks)
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """A folder of two PoseTrack files (sparse and dense), refined by hand, with both kinds of report."""
@@ -88,9 +95,9 @@ def run(tmp_path_factory):
         assert written == _json_differences(src / name, dst / name)
         expected["outliers"] += 1
         expected["swap_frames"] += 1
-        entries.append(report.ReportEntry(f"<i>{name}</i>", annset, excluded))
-    refined = report.write_report(entries, root / "refined", max_plotted_tracks=1)
-    compared = report.run_report(src, dst, "posetrack", root / "compared", max_plotted_tracks=1)
+        entries.append(builder.ReportEntry(f"<i>{name}</i>", annset, excluded))
+    refined = _write_report(entries, root / "refined", max_plotted_tracks=1)
+    compared = compare.run_report(src, dst, "posetrack", root / "compared", max_plotted_tracks=1)
     return root, refined, compared, expected
 
 
@@ -127,8 +134,8 @@ def test_totals_agree_with_csvs_and_with_the_files(run, kind):
         assert set(tracks.loc[tracks["track"] == 1, "status"]) == {f"unchanged: {EXCLUDED_WHY}"}
         assert (tracks[["changed_smoothed", "changed_outlier", "changed_swap"]].sum(axis=1) == tracks["changed"]).all()
     else:
-        assert set(changes["reason"]) == {report.COMPARED}
-        assert summary["run"]["changed_by_reason"] == {report.COMPARED: total}
+        assert set(changes["reason"]) == {builder.COMPARED}
+        assert summary["run"]["changed_by_reason"] == {builder.COMPARED: total}
     # velocity and acceleration, recomputed from the JSON files themselves
     for when, folder in (("before", root / "in"), ("after", root / "out")):
         speed, acc = map(np.concatenate, zip(*(_motion_from_json(p) for p in sorted(folder.rglob("*.json")))))
@@ -154,14 +161,14 @@ def test_motion_uses_frame_gaps_and_consecutive_runs():
     x = np.array([0.0, 8.0, 9.0, 11.0, 14.0])
     xy = np.stack([x, np.zeros_like(x)], -1)[:, None, :]
     mask = np.array([True, True, True, True, False])[:, None]
-    m = report.motion(xy, mask, frames, np.full(5, 50.0))
+    m = statistics.motion(xy, mask, frames, np.full(5, 50.0))
     assert np.allclose(m["velocity_px"][:, 0], [2.0, 1.0, 2.0, np.nan], equal_nan=True)  # 8 px over 4 frames
     assert np.allclose(m["acceleration_px"][:, 0], [np.nan, 1.0, np.nan], equal_nan=True)  # only 4-5-6 is a run
     assert np.allclose(m["velocity_pct"][:3, 0], [4.0, 2.0, 4.0])
 
 
 def test_compare_file_with_itself_reports_nothing(tmp_path, example_file):
-    summary = report.run_report(example_file, example_file, "posetrack", tmp_path / "rep")
+    summary = compare.run_report(example_file, example_file, "posetrack", tmp_path / "rep")
     assert summary["run"]["keypoints_changed"] == 0 and summary["run"]["tracks"] == 2
     assert len(pd.read_csv(tmp_path / "rep" / "changes.csv")) == 0
     assert summary["run"]["velocity"]["before"] == summary["run"]["velocity"]["after"]
@@ -175,7 +182,7 @@ def test_compare_refuses_files_that_do_not_match(tmp_path):
     other_ids["annotations"][2]["id"] = 99
     after = _write(tmp_path / "ids.json", other_ids)
     with pytest.raises(InputError) as e:
-        report.compare_files(before, after, "coco")
+        compare.compare_files(before, after, "coco")
     assert str(e.value).startswith(str(after)) and "annotation ids differ" in str(e.value)
     assert "first 3" in str(e.value) and "\n" not in str(e.value)
 
@@ -186,19 +193,19 @@ def test_compare_refuses_files_that_do_not_match(tmp_path):
         a["keypoints"] = a["keypoints"][:36]
     after = _write(tmp_path / "fewer.json", fewer)
     with pytest.raises(InputError) as e:
-        report.compare_files(before, after, "coco")
+        compare.compare_files(before, after, "coco")
     assert str(e.value).startswith(str(after)) and "12 keypoints" in str(e.value) and "13 keypoints" in str(e.value)
 
     shutil.copy(before, tmp_path / "same.json")
-    assert report.compare_files(before, tmp_path / "same.json", "coco").annset.tracks[0].reason.sum() == 0
+    assert compare.compare_files(before, tmp_path / "same.json", "coco").annset.tracks[0].reason.sum() == 0
     (tmp_path / "dir").mkdir()
     with pytest.raises(InputError, match="AFTER must be a file"):
-        report.run_report(before, tmp_path / "dir", "coco", tmp_path / "rep")
+        compare.run_report(before, tmp_path / "dir", "coco", tmp_path / "rep")
 
 
 def test_missing_frame_images_are_skipped(run, tmp_path):
     root = run[0]
-    summary = report.run_report(root / "in" / "a.json", root / "out" / "a.json", "posetrack", tmp_path / "rep",
+    summary = compare.run_report(root / "in" / "a.json", root / "out" / "a.json", "posetrack", tmp_path / "rep",
                                 images_root=tmp_path / "nowhere", max_plotted_tracks=1)
     assert summary["run"]["keypoints_changed"] > 0
     assert "No frame image found" in (tmp_path / "rep" / "report.html").read_text()
@@ -210,7 +217,7 @@ def test_crops_of_real_frames(shared_data, tmp_path):
     t = annset.tracks[0]
     t.keypoints[5, t.mask[5], :2] += 12.0
     t.reason[5, t.mask[5]] = OUTLIER
-    report.write_report([("000001", annset, {})], tmp_path / "rep", images_root=shared_data / "posetrack18_samples",
+    _write_report([("000001", annset, {})], tmp_path / "rep", images_root=shared_data / "posetrack18_samples",
                         max_plotted_tracks=1)
     page = (tmp_path / "rep" / "report.html").read_text()
     assert "Most-changed frames" in page and page.count("src='data:image/jpeg;base64,") == 1
@@ -240,7 +247,7 @@ def test_coco_round(tmp_path):
     annset = coco.read(before)
     annset.tracks[0].keypoints[2, 4, :2] += 3.0
     coco.write(annset, tmp_path / "d.json")
-    summary = report.run_report(before, tmp_path / "d.json", "coco", tmp_path / "rep")
+    summary = compare.run_report(before, tmp_path / "d.json", "coco", tmp_path / "rep")
     assert summary["run"]["keypoints_changed"] == 1
     row = pd.read_csv(tmp_path / "rep" / "changes.csv").iloc[0]
     assert row["keypoint"] == "right_elbow" and row["image"] == "v/000002.jpg"

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from jarfix.training import synth
+from jarfix.trajectory import fill_missing
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 NORMATIVE = DATA / "gait_normative"
@@ -100,7 +101,7 @@ def test_fill_missing_is_linear_interpolation():
     obs = rng.random((50, 40)) < 0.4
     obs[:, 5] = True
     obs[0] = False
-    got = synth.fill_missing(x, obs)
+    got = fill_missing(x, obs)
     for i in range(1, 50):
         idx = np.flatnonzero(obs[i])
         np.testing.assert_allclose(got[i], np.interp(np.arange(40), idx, x[i, idx]), atol=1e-12)

@@ -1,0 +1,91 @@
+"""Wrong keypoints: candidates by the joint-angle prediction and the keypoint's own running median,
+replaced by their trajectory bridged across them where that makes the trajectory less rough."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from jarfix.refine.analysis import Analysis, local_predictions
+from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals
+
+END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
+END_THRESHOLD = 0.12  # ... at this fraction of the person's size
+COINCIDENT = 0.02  # a keypoint this close (fraction of size) to another, usually apart, is a candidate outlier
+
+
+def near_ends(mask: np.ndarray, n: int) -> np.ndarray:
+    """(G, K): the first and last ``n`` annotated samples of each keypoint."""
+    count = np.cumsum(mask, axis=0)
+    return mask & ((count <= n) | (count > count[-1] - n))
+
+
+def bridged(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """(G, K, 2): each trajectory interpolated linearly over its ``gaps`` from its other annotated
+    samples (constant beyond the first/last); ``fallback`` for keypoints with no other sample."""
+    keep = mask & ~gaps
+    return np.where(keep.any(axis=0)[:, None], filled_grid(xy, keep), fallback)
+
+
+def coincident(xy: np.ndarray, mask: np.ndarray, close: float, apart: float) -> np.ndarray:
+    """(G, K): keypoints within ``close`` (pixels) of another keypoint of the same pose that is
+    usually (the track's median) more than ``apart`` away: one joint clicked twice."""
+    k = mask.shape[1]
+    dist = np.linalg.norm(xy[:, :, None] - xy[:, None, :], axis=-1)  # (G, K, K)
+    dist = np.where(mask[:, :, None] & mask[:, None, :] & ~np.eye(k, dtype=bool), dist, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        typical = nanmedian(dist, axis=0)  # (K, K)
+    return ((dist < close) & (typical > apart)).any(axis=2)
+
+
+def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarray:
+    """(G, K) distance of each keypoint from its running median (jarfix.trajectory.trajectory_median): large for
+    a keypoint that jumps away and back, small for smooth fast motion; 0 where not annotated."""
+    return np.where(mask, np.linalg.norm(xy - median, axis=-1), 0.0)
+
+
+def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float) -> np.ndarray:
+    """dist > threshold, the threshold raised per keypoint to ``adaptive`` times the keypoint's median
+    distance over the track: a fast wrist misses its prediction by more than a slow hip does."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        typical = nanmedian(np.where(mask, dist, np.nan), axis=0)
+    return np.nan_to_num(dist) > np.maximum(threshold, adaptive * np.nan_to_num(typical))
+
+
+def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, changed: np.ndarray,
+              ratio: float) -> np.ndarray:
+    """(G, K): the changed keypoints whose run of changes makes their trajectory at least ``ratio``
+    times less rough. A wrong keypoint's replacement removes jumps; a good one's in fast motion does not."""
+    keep = np.zeros_like(changed)
+    if not changed.any():
+        return keep
+    new, old = roughness(candidate, mask), roughness(current, mask)
+    for k in np.flatnonzero(changed.any(axis=0)):
+        keep[:, k] = changed[:, k] & (run_totals(new[:, k], changed[:, k]) < ratio * run_totals(old[:, k], changed[:, k]))
+    return keep
+
+
+def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.ndarray, size: float,
+                settings) -> tuple[np.ndarray, np.ndarray]:
+    """(G, K) candidate outliers (see the module docstring) and the (G, K, 2) predictions."""
+    pred, dist = local_predictions(fixed, mask, a)
+    jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive)
+    very_jumpy = _beyond(off_median, mask, settings.temporal_threshold_alone * size, settings.adaptive)
+    far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
+    very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
+    far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
+    on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
+    return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another), pred
+
+
+def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
+             settings) -> tuple[np.ndarray, np.ndarray]:
+    """Replace the outliers by their own trajectory bridged across them (the prediction where a
+    keypoint has nothing else), where that moves them and makes the trajectory less rough."""
+    replacement = bridged(fixed, mask, outliers, pred)
+    outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
+    candidate = np.where(outliers[..., None], replacement, fixed)
+    outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
+    return np.where(outliers[..., None], replacement, fixed), outliers

@@ -1,0 +1,114 @@
+"""Left/right swaps: groups an annotator may swap together, swapped back where the swapped assignment
+is closer to a reference by a margin, kept only where they do not make the trajectories rougher."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from jarfix.tracks import Layout
+from jarfix.trajectory import nanmedian, roughness, run_totals
+
+SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
+
+
+def swap_groups(layout: Layout) -> list[np.ndarray]:
+    """Groups of (left, right) keypoint pairs that an annotator may swap together, (n, 2) each."""
+    mirror = layout.mirror()
+    pairs = {}
+    for i, name in enumerate(layout.names):
+        if name.startswith("left_") and mirror[i] != i:
+            pairs[name[5:]] = (i, int(mirror[i]))
+    groups = [np.array([p]) for p in pairs.values()]
+    for chain in SWAP_CHAINS:
+        if all(part in pairs for part in chain):
+            groups.append(np.array([pairs[part] for part in chain]))
+    return groups
+
+
+def mirror_pairs(layout: Layout) -> list[tuple[int, int]]:
+    """The (left, right) keypoint pairs of a layout."""
+    return [tuple(g[0]) for g in swap_groups(layout) if len(g) == 1]
+
+
+def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float,
+              rounds: int = 3, exclude: np.ndarray | None = None) -> np.ndarray:
+    """Swap back, frame by frame, the left/right groups whose swap brings the keypoints closest to
+    ``reference``: in each round the group with the largest total gain, if it gains more than
+    ``margin`` (pixels) per pair; keypoints in ``exclude`` are not touched. Modifies ``xy``; returns
+    the (G, K) mask of swapped keypoints."""
+    swapped = np.zeros(mask.shape, bool) if exclude is None else exclude.copy()
+    if not groups:
+        return swapped
+    ref_ok = np.isfinite(reference[..., 0])
+    mirror = np.arange(mask.shape[1])
+    for g in groups:
+        mirror[g[:, 0]], mirror[g[:, 1]] = g[:, 1], g[:, 0]
+    for _ in range(rounds):
+        now = np.linalg.norm(xy - reference, axis=-1)  # (G, K): each keypoint from its reference
+        alt = np.linalg.norm(xy[:, mirror] - reference, axis=-1)  # ... its counterpart from it
+        free = mask & ref_ok & ~swapped
+        gains = []
+        for g in groups:
+            left, right = g[:, 0], g[:, 1]
+            ok = (free[:, left] & free[:, right]).all(axis=1)
+            gain = (now[:, left] + now[:, right] - alt[:, left] - alt[:, right]).sum(1)
+            gains.append(np.where(ok & (gain > margin * len(g)), gain, -np.inf))
+        gains = np.stack(gains, axis=1)  # (G, groups)
+        best = np.argmax(gains, axis=1)
+        do = np.isfinite(gains[np.arange(len(best)), best])
+        if not do.any():
+            break
+        for gi, g in enumerate(groups):
+            rows = np.flatnonzero(do & (best == gi))[:, None]
+            if len(rows):
+                left, right = g[:, 0], g[:, 1]
+                xy[rows, left], xy[rows, right] = xy[rows, right].copy(), xy[rows, left].copy()
+                swapped[rows, left] = swapped[rows, right] = True
+    return swapped if exclude is None else swapped & ~exclude
+
+
+def aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The reconstruction moved, per frame, by the median offset to the keypoints (drift of the chain)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        offset = nanmedian(np.where(mask[..., None], xy - reference, np.nan), axis=1)
+    return reference + np.nan_to_num(offset)[:, None, :]
+
+
+def crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers: np.ndarray, swapped: np.ndarray,
+                   layout: Layout) -> np.ndarray:
+    """(G, K): left/right pairs with an outlier on either side whose predictions each lie within half
+    their distance of the other side's keypoint (or one of them within a quarter): the annotator
+    swapped them. The swap must still pass the roughness test."""
+    crossed = np.zeros(mask.shape, bool)
+    if not outliers.any():
+        return crossed
+    for left, right in mirror_pairs(layout):
+        apart = np.linalg.norm(xy[:, left] - xy[:, right], axis=-1)
+        to_right = np.linalg.norm(pred[:, left] - xy[:, right], axis=-1)
+        to_left = np.linalg.norm(pred[:, right] - xy[:, left], axis=-1)
+        near = ((to_right < apart / 2) & (to_left < apart / 2)) | (np.minimum(to_right, to_left) < apart / 4)
+        pair = (mask[:, left] & mask[:, right] & (outliers[:, left] | outliers[:, right])
+                & ~swapped[:, left] & ~swapped[:, right] & near)
+        crossed[:, left] |= pair
+        crossed[:, right] |= pair
+    return crossed
+
+
+def keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swapped: np.ndarray, layout: Layout,
+                         ratio: float) -> np.ndarray:
+    """Undo, pair by pair, the runs of swaps that do not make the two trajectories ``ratio`` times less rough."""
+    keep = swapped.copy()
+    if not swapped.any():
+        return keep
+    new, old = roughness(fixed, mask), roughness(xy, mask)
+    for left, right in mirror_pairs(layout):
+        pair = swapped[:, left] & swapped[:, right]
+        if not pair.any():
+            continue
+        undo = pair & (run_totals(new[:, left] + new[:, right], pair)
+                       >= ratio * run_totals(old[:, left] + old[:, right], pair))
+        fixed[undo, left], fixed[undo, right] = xy[undo, left], xy[undo, right]
+        keep[undo, left] = keep[undo, right] = False
+    return keep

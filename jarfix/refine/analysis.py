@@ -1,0 +1,156 @@
+"""A track in the joint-angle model, refined: decomposition, refined angles (jarfix.refine.batching),
+limb lengths (eq. 6), smoothed base point, and the reconstruction; where each keypoint should be."""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import binary_dilation, label
+
+from jarfix.angles.basepoint import smooth_base
+from jarfix.angles.decomposition import decompose, reconstruct
+from jarfix.angles.limbs import estimate_lengths
+from jarfix.angles.skeleton import KinematicTree
+from jarfix.refine.batching import refine_many
+from jarfix.settings import DEFAULT_WINDOW
+from jarfix.trajectory import nanmedian
+
+LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
+
+
+def track_lengths(lengths: np.ndarray, observed: np.ndarray, block: int = LENGTH_BLOCK) -> np.ndarray:
+    """Limb lengths (G, L) by eq. 6 (jarfix.angles.limbs), solved on block medians of ``block`` frames and
+    interpolated back: lengths change slowly, and the solve costs a tenth (docs/PIPELINE.md)."""
+    g, num = lengths.shape
+    nb = -(-g // block)
+    padded = np.full((nb * block, num), np.nan)
+    padded[:g] = np.where(observed, lengths, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # blocks with nothing observed
+        pooled = nanmedian(padded.reshape(nb, block, num), axis=1)
+        centres = np.arange(nb) * block + (min(block, g) - 1) / 2.0
+        est = estimate_lengths(pooled, np.isfinite(pooled), frames=np.arange(nb) * block)
+        typical = nanmedian(padded, axis=0)
+    est = np.where(np.isfinite(est), est, typical)
+    if nb == 1:
+        return np.broadcast_to(est, (g, num)).copy()
+    t = np.arange(g, dtype=float)
+    return np.stack([np.interp(t, centres, est[:, l]) for l in range(num)], axis=1)
+
+
+@dataclass
+class Analysis:
+    """A track in the joint-angle model on its frame grid (G frames), refined."""
+
+    tree: KinematicTree
+    refined: np.ndarray  # (G, L) refined absolute limb angles, radians
+    lengths: np.ndarray  # (G, L) estimated limb lengths, pixels
+    base: np.ndarray  # (G, 2) smoothed base point
+    rebuilt: np.ndarray  # (G, K, 2) full reconstruction (NaN where not annotated)
+
+
+def _limb_suspects(tree: KinematicTree, suspect: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G, L) limbs touching a suspect keypoint, and (G,) frames whose root is suspect."""
+    node = suspect
+    if tree.virtual:
+        node = np.concatenate([suspect, suspect[:, list(tree.virtual_members)].any(-1, keepdims=True)], axis=-1)
+    return node[:, tree.limbs[:, 0]] | node[:, tree.limbs[:, 1]], node[:, tree.root]
+
+
+def analyse_many(items: list[tuple], settings, previous: list[Analysis] | None = None) -> list[Analysis]:
+    """Decompose and refine tracks given as (xy, mask, tree, suspect) on their frame grids. ``suspect``
+    (G, K) keypoints (or None) are left out as evidence: their limbs' angles and lengths count as
+    unobserved, so the refiner fills them in from the rest of the track. With ``previous`` analyses
+    of the same tracks, only the stretches of limb angles around suspects are refined again."""
+    decs, oks = [], []
+    for xy, mask, tree, suspect in items:
+        dec = decompose(xy, mask, tree, kind=settings.angle_kind)
+        angle_ok, length_ok, base_ok = dec.angle_mask, dec.length_mask, dec.base_mask
+        if suspect is not None and suspect.any():
+            limb_suspect, root_suspect = _limb_suspects(tree, suspect)
+            angle_ok, length_ok, base_ok = angle_ok & ~limb_suspect, length_ok & ~limb_suspect, base_ok & ~root_suspect
+        decs.append(dec)
+        oks.append((angle_ok, length_ok, base_ok))
+    if previous is None:
+        refined_all = [r.T for r in refine_many([d.angles.T for d in decs], [ok[0].T for ok in oks], settings)]
+    else:
+        refined_all = _refine_around(decs, [ok[0] for ok in oks], [item[3] for item in items], previous, settings)
+    fps = settings.frame_rate
+    out = []
+    for (xy, mask, tree, _), dec, (_, length_ok, base_ok), refined in zip(items, decs, oks, refined_all):
+        refined = np.where(np.isfinite(refined), refined, dec.angles)  # (G, L)
+        lengths = track_lengths(dec.lengths, length_ok)
+        base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
+        rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
+                                             angle_mask=dec.angle_mask | np.isfinite(refined),
+                                             length_mask=np.isfinite(lengths)), tree)
+        out.append(Analysis(tree, _absolute(refined, tree) if dec.kind == "relative" else refined, lengths, base,
+                            rebuilt))
+    return out
+
+
+def _absolute(relative: np.ndarray, tree: KinematicTree) -> np.ndarray:
+    """(G, L) relative limb angles -> absolute ones, adding each parent limb's, from the root down."""
+    out = np.empty_like(relative)
+    for l, parent in enumerate(tree.parent_limb):
+        out[:, l] = relative[:, l] + (out[:, parent] if parent >= 0 else 0.0)
+    return out
+
+
+def _refine_around(decs, angle_oks, suspects, previous: list[Analysis], settings) -> list[np.ndarray]:
+    """Refined angles (G, L) per track: the previous ones, except within half a window of a suspect,
+    where a stretch reaching a whole window further on each side is refined again."""
+    window = settings.window or DEFAULT_WINDOW
+    near_kernel, context_kernel = np.ones((window // 2 * 2 + 1, 1), bool), np.ones((2 * window + 1, 1), bool)
+    pieces, places, out = [], [], []
+    for i, (dec, ok, suspect, prev) in enumerate(zip(decs, angle_oks, suspects, previous)):
+        out.append(prev.refined.copy())
+        limb_suspect, _ = _limb_suspects(prev.tree, suspect)
+        context, n = label(binary_dilation(limb_suspect, context_kernel), structure=[[0, 1, 0]] * 3)
+        for region in range(1, n + 1):
+            rows, cols = np.nonzero(context == region)
+            l, start, stop = cols[0], rows.min(), rows.max() + 1
+            pieces.append((dec.angles[start:stop, l][None], ok[start:stop, l][None]))
+            places.append((i, l, start, stop))
+    refined = refine_many([p[0] for p in pieces], [p[1] for p in pieces], settings)
+    for (i, l, start, stop), r in zip(places, refined):
+        keep = binary_dilation(_limb_suspects(previous[i].tree, suspects[i])[0][:, l], near_kernel[:, 0])[start:stop]
+        out[i][start:stop, l] = np.where(keep, r[0], out[i][start:stop, l])
+    return out
+
+
+def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis) -> tuple[np.ndarray, np.ndarray]:
+    """Where each keypoint should be: its parent plus the refined angle times the estimated length
+    (the root: back from its children). Returns the predictions (G, K, 2) and the distances (G, K) of
+    the keypoints from them (NaN where not annotated)."""
+    tree = a.tree
+    k = tree.num_keypoints
+    nodes, node_mask = tree.nodes(xy, mask)
+    nodes = nodes.copy()
+    pred = np.full(nodes.shape, np.nan)
+    pred[:, tree.root] = _root_prediction(nodes, node_mask, a)
+    if tree.virtual:
+        nodes[:, tree.root] = a.base  # the torso centre is only known through its smoothed track
+    for l, (p, c) in enumerate(tree.limbs):
+        direction = np.stack([np.cos(a.refined[:, l]), np.sin(a.refined[:, l])], axis=-1)
+        pred[:, c] = nodes[:, p] + a.lengths[:, l, None] * direction
+    dist = np.linalg.norm(xy - pred[:, :k], axis=-1)
+    return pred[:, :k], np.where(mask, dist, np.nan)
+
+
+def _root_prediction(nodes: np.ndarray, node_mask: np.ndarray, a: Analysis) -> np.ndarray:
+    """Where the root should be: back from each of its children along the refined limb (the median
+    over the children), else the smoothed base point. The base point alone lags fast head motion."""
+    tree = a.tree
+    limbs = np.flatnonzero(tree.limbs[:, 0] == tree.root)
+    if tree.virtual or len(limbs) == 0:
+        return a.base
+    child = tree.limbs[limbs, 1]
+    back = nodes[:, child] - a.lengths[:, limbs, None] * np.stack(
+        [np.cos(a.refined[:, limbs]), np.sin(a.refined[:, limbs])], axis=-1)
+    back = np.where(node_mask[:, child, None], back, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        guess = nanmedian(back, axis=1)
+    return np.where(np.isfinite(guess), guess, a.base)

@@ -1,0 +1,76 @@
+"""Many tracks' angle sequences through the refiner at once: sequences padded to a length of their
+own and batched by it, and the refiner model itself (numpy on CPU, torch elsewhere)."""
+from __future__ import annotations
+
+import numpy as np
+
+from jarfix.refine.windows import default_model, refine_angles
+from jarfix.settings import DEFAULT_STRIDE
+
+REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (4 heads x 100 x 100 each)
+
+
+def refiner_model(settings):
+    """The shipped refiner: numpy on CPU (no torch import), else torch with ``settings.threads`` threads."""
+    if settings.device != "cpu":
+        import torch
+
+        threads = settings.threads or _idle_cores()
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
+    return default_model(settings.device)
+
+
+def _idle_cores() -> int:
+    """Threads for the refiner: the cores not already busy. Its GRUs take many small steps, and
+    threads that wait on a loaded core made it 10x slower on a busy 2-core machine (docs/MODEL.md)."""
+    import os
+
+    cores = os.cpu_count() or 1
+    try:
+        busy = os.getloadavg()[0]
+    except OSError:
+        busy = cores - 1
+    return max(1, min(cores, cores - int(busy)))  # measured idle: 2 threads 1.4x faster than 1
+
+
+def refiner_window(settings) -> int:
+    """The window of the refiner in use: ``settings.refiner``'s, else the shipped one's."""
+    return settings.refiner.window if settings.refiner is not None else refiner_model(settings).config.window
+
+
+def padded_length(length: np.ndarray, window: int) -> np.ndarray:
+    """The length a sequence is padded to for the refiner: rounded up to a multiple of an eighth of
+    its power of two (at most 12.5 % longer), but not beyond the window if it fits in one. It
+    depends on the sequence alone, so a track's result does not depend on which other tracks share
+    its batch (or on the number of worker processes)."""
+    length = np.asarray(length)
+    step = 2 ** np.maximum(np.floor(np.log2(np.maximum(length, 1))).astype(int) - 3, 0)
+    padded = -(-length // step) * step
+    return np.where(length <= window, np.minimum(padded, window), padded)
+
+
+def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) -> list[np.ndarray]:
+    """Refine the (N_i, G_i) angle sequences of many tracks: sequences are padded (unobserved) to
+    :func:`padded_length` and those of one padded length go through the refiner together, which is
+    many times faster than one small batch per track."""
+    rows = [(i, r) for i, a in enumerate(angles) for r in range(len(a))]
+    window = settings.window or refiner_window(settings)
+    padded = padded_length(np.array([angles[i].shape[1] for i, _ in rows], dtype=int), window)
+    out = [np.empty_like(a) for a in angles]
+    for t in np.unique(padded):
+        members = [rows[o] for o in np.flatnonzero(padded == t)]
+        x = np.full((len(members), t), np.nan)
+        ok = np.zeros((len(members), t), bool)
+        for m, (i, r) in enumerate(members):
+            g = angles[i].shape[1]
+            x[m, :g], ok[m, :g] = angles[i][r], observed[i][r]
+        if settings.refiner is not None:  # another refiner plugged in (jarfix.settings.Settings.refiner)
+            refined = settings.refiner(x, ok)
+        else:
+            refined = refine_angles(x, ok, model=refiner_model(settings), window=settings.window,
+                                    stride=settings.stride or DEFAULT_STRIDE, device=settings.device,
+                                    batch_size=REFINER_BATCH).angles
+        for m, (i, r) in enumerate(members):
+            out[i][r] = refined[m, :angles[i].shape[1]]
+    return out

@@ -1,0 +1,41 @@
+"""The settings of a run, with every default in one place (the command's options are built from them)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DEFAULT_FPS = 30.0  # PoseTrack and Penn Action videos are about 25-30 fps
+DEFAULT_WINDOW = 100  # frames: the shipped refiner's window; also the reach of pass 2's re-refined stretches
+DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
+
+
+@dataclass
+class Settings:
+    method: str = "jar"
+    mode: str = "fix"
+    fps: float | None = None
+    window: int | None = None
+    stride: int | None = None
+    device: str = "cpu"
+    threads: int | None = None  # torch threads of the refiner (--device cuda); None: the cores not already busy
+    angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/PIPELINE.md
+    # None: the shipped BiGRU-Attention refiner; else an object with ``window`` and
+    # ``__call__(angles, observed) -> refined`` on (N, T) arrays, e.g. the SmoothNet baseline for comparisons
+    # (jarfix.baselines.smoothnet.SmoothNetRefiner)
+    refiner: object | None = None
+    root: str | None = None  # base point of the kinematic tree; None: the nose where annotated, else the torso
+    min_poses: int = 8  # shorter tracks are left unchanged: too little motion to judge
+    outlier_threshold: float = 0.08  # fraction of person size (see docs/PIPELINE.md)
+    outlier_threshold_alone: float = 0.2  # this far from its prediction, trajectory evidence is not needed
+    temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)
+    temporal_window: int = 13  # frames of that running median
+    temporal_threshold_alone: float = 0.12  # this far from its running median, the joint-angle model is not needed
+    accept_ratio: float = 0.3  # a correction must make the trajectory this much less rough
+    swap_accept_ratio: float = 1.0  # a swap back must not make the two trajectories rougher
+    adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track
+    swap_margin: float = 0.04  # fraction of person size a swap must explain better
+    smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
+
+    @property
+    def frame_rate(self) -> float:
+        """``fps``, or DEFAULT_FPS where not given."""
+        return self.fps or DEFAULT_FPS

@@ -1,0 +1,99 @@
+"""Helpers on keypoint trajectories, vectorised over frames and keypoints: the frame grid, gap filling,
+a NaN median, a running median, roughness."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import label, maximum, median_filter, minimum
+
+
+def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
+    """np.nanmedian by one sort (NaNs sort last): numpy's own takes a slow masked-array path along
+    short axes, which made it a fifth of the pipeline's time. All-NaN slices give NaN, silently."""
+    a = np.sort(a, axis=axis)
+    n = np.sum(~np.isnan(a), axis=axis, keepdims=True)
+    lo = np.take_along_axis(a, np.maximum((n - 1) // 2, 0), axis=axis)
+    hi = np.take_along_axis(a, np.maximum(n // 2, 0), axis=axis)
+    return np.squeeze(np.where(n > 0, (lo + hi) / 2, np.nan), axis=axis)
+
+
+def frame_grid(xy: np.ndarray, mask: np.ndarray, frames: np.ndarray):
+    """Keypoints (T, K, 2) with their (T, K) mask, labelled at increasing ``frames`` (gaps allowed), put
+    on the dense frame grid frames[0] .. frames[-1]: (G, K, 2) (NaN where not annotated), the (G, K)
+    mask, and the (T,) grid row of each labelled frame."""
+    rows = np.asarray(frames) - frames[0]
+    g = int(rows[-1]) + 1
+    k = mask.shape[1]
+    grid = np.full((g, k, 2), np.nan)
+    grid_mask = np.zeros((g, k), bool)
+    grid[rows] = np.where(mask[..., None], xy, np.nan)
+    grid_mask[rows] = mask
+    return grid, grid_mask, rows
+
+
+def interpolate_columns(t: np.ndarray, values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Linear interpolation in ``t`` (T,) of every column of ``values`` (T, C) over its invalid
+    entries; constant beyond the first/last valid entry. Columns without a valid entry are
+    returned unchanged. Vectorised over columns."""
+    T = len(t)
+    rows = np.arange(T)[:, None]
+    prev = np.maximum.accumulate(np.where(valid, rows, -1), axis=0)
+    nxt = np.minimum.accumulate(np.where(valid, rows, T)[::-1], axis=0)[::-1]
+    has_prev, has_next = prev >= 0, nxt < T
+    p, n = np.clip(prev, 0, T - 1), np.clip(nxt, 0, T - 1)
+    vp, vn = np.take_along_axis(values, p, 0), np.take_along_axis(values, n, 0)
+    tp, tn = t[p], t[n]
+    span = np.where(tn > tp, tn - tp, 1.0)
+    w = np.clip((t[:, None] - tp) / span, 0.0, 1.0)
+    out = np.where(has_prev & has_next, vp + w * (vn - vp), np.where(has_prev, vp, vn))
+    out = np.where(valid | ~valid.any(axis=0), values, out)
+    return out
+
+
+def filled_grid(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(G, K, 2) trajectories on the frame grid with unannotated samples filled linearly."""
+    g, k, _ = xy.shape
+    return interpolate_columns(np.arange(g, dtype=float), np.nan_to_num(xy.reshape(g, 2 * k)),
+                               np.repeat(mask, 2, axis=1)).reshape(g, k, 2)
+
+
+def fill_missing(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """Linear interpolation over unobserved samples along the last axis (held flat at the ends);
+    rows with no observed sample become 0."""
+    x = np.asarray(x, float)
+    obs = np.asarray(observed, bool) & np.isfinite(x)
+    w = x.shape[-1]
+    rows = np.where(obs, x, 0.0).reshape(-1, w).T
+    return interpolate_columns(np.arange(w, dtype=float), rows, obs.reshape(-1, w).T).T.reshape(x.shape)
+
+
+def running_median(values: np.ndarray, window: int, mode: str = "nearest") -> np.ndarray:
+    """Median over ``window`` frames along axis 0, each column (and further axis) apart; ``mode``: how
+    the ends are extended (scipy.ndimage: "nearest" repeats the end sample, "mirror" reflects)."""
+    return median_filter(values, size=(window,) + (1,) * (np.ndim(values) - 1), mode=mode)
+
+
+def trajectory_median(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
+    """(G, K, 2) running median of each keypoint's trajectory over ``window`` frames (gaps interpolated)."""
+    return running_median(filled_grid(xy, mask), min(window, len(xy)))
+
+
+def roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(G, K) |second difference| of each trajectory on the grid, gaps filled linearly (so a
+    sparsely labelled track is judged by its labelled frames)."""
+    filled = filled_grid(xy, mask)
+    acc = np.linalg.norm(filled[2:] - 2 * filled[1:-1] + filled[:-2], axis=-1)
+    return np.pad(acc, ((1, 1), (0, 0)))
+
+
+def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2) -> np.ndarray:
+    """(G,) for each selected frame: the sum of ``values`` over its run of consecutive selected frames,
+    widened by ``margin`` frames on each side; 0 elsewhere."""
+    runs, n = label(selected)
+    if n == 0:
+        return np.zeros(len(values))
+    idx = np.arange(len(values))
+    first = np.maximum(minimum(idx, runs, np.arange(1, n + 1)).astype(int) - margin, 0)
+    last = np.minimum(maximum(idx, runs, np.arange(1, n + 1)).astype(int) + margin, len(values) - 1)
+    csum = np.concatenate([[0.0], np.cumsum(values)])
+    totals = csum[last + 1] - csum[first]
+    return np.where(selected, totals[np.maximum(runs, 1) - 1], 0.0)
