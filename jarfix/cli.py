@@ -1,4 +1,4 @@
-"""The ``jarfix`` command: ``jarfix posetrack|coco IN OUT`` on files, folders and archives."""
+"""The jarfix command: jarfix posetrack|coco IN OUT on files, folders and archives; jarfix report."""
 from __future__ import annotations
 
 import argparse
@@ -125,6 +125,33 @@ def _print_summary(totals: RunTotals, args) -> None:
             print(f"  {f}", file=sys.stderr)
 
 
+DESCRIPTION = """\
+Correct the keypoint annotations of people in video datasets (PoseTrack18/21, COCO-style JSON):
+wrong keypoints and left/right swaps are fixed, jitter is smoothed, and everything else in the
+files is kept as it was."""
+
+EXAMPLES = """\
+examples:
+  jarfix posetrack video.json fixed.json                 one PoseTrack file
+  jarfix posetrack annotations/ fixed/ --report report/  a folder, with a quality report
+  jarfix coco dataset.zip fixed.zip --mode flag          an archive: report only, change nothing
+  jarfix coco results.json fixed.json --images gt.json   a COCO results list and its frames
+  jarfix report before.json after.json --out report/     what changed between two files"""
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jarfix")
+    except PackageNotFoundError:  # run from a checkout that is not installed
+        return "unknown"
+
+
+def _Formatter(prog: str) -> argparse.HelpFormatter:  # noqa: N802 (argparse calls it like a class)
+    return argparse.RawDescriptionHelpFormatter(prog, max_help_position=30)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's own exit status is 2 already; keep its one-line usage
         self.print_usage(sys.stderr)
@@ -132,10 +159,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="jarfix", description=__doc__)
+    parser = _Parser(prog="jarfix", description=DESCRIPTION, epilog=EXAMPLES,
+                     formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for fmt, what in (("posetrack", "PoseTrack18/21 files"), ("coco", "COCO-style keypoint files")):
-        p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.")
+        p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.",
+                           epilog=EXAMPLES, formatter_class=_Formatter)
         p.add_argument("input", help="a JSON file, a folder (every *.json below it) or an archive")
         p.add_argument("output", nargs="?", help="where the corrected file, folder or archive goes")
         p.add_argument("--method", default=pipeline.Settings.method, choices=pipeline.METHODS,

@@ -257,8 +257,7 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
 def big_file_row(path: Path, poses: int = 100_000, method: str = "jar") -> dict:
     """A PoseTrack file of ``poses`` poses (the shipped example's generator: people walking, 2,000
     frames each, densely labelled) through the CLI: seconds and peak memory (RSS)."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    from make_example import make_document
+    from jarfix.benchmark.example import make_document
 
     doc = None
     people = 0

@@ -10,7 +10,7 @@ import tempfile
 from pathlib import Path
 
 from jarfix.adapters import coco
-from timing import best_of  # scripts/timing.py
+from jarfix.benchmark.timing import best_of
 
 
 def main() -> None:

@@ -19,21 +19,18 @@ import argparse
 import json
 import math
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
+from jarfix.baselines import smoothnet as B
+from jarfix.refine import model as jm
+from jarfix.training import evaluation as T  # metrics, real-data tracks, refinement helpers
+from jarfix.training import synth
 
-import train as T  # noqa: E402  (scripts/train.py: metrics, real-data tracks, refinement helpers)
-from jarfix.baselines import smoothnet as B  # noqa: E402
-from jarfix.refine import model as jm  # noqa: E402
-from jarfix.training import synth  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def train_model(model, seconds, batch, seed, lr, window=100, max_steps=10**9):
@@ -90,7 +87,7 @@ class _Sets:
         for label, (x, o, c) in self.syn.items():
             out[label] = {"noisy": T.mse_deg2(x, c), "savgol": T.mse_deg2(T.savgol(x, *self.sg), c)}
         for label, (ref, noisy) in self.real.items():
-            sgs = [T.savgol(n, T._odd_at_most(self.sg[0], len(n)), self.sg[1]) for n in noisy]
+            sgs = [T.savgol(n, T.odd_at_most(self.sg[0], len(n)), self.sg[1]) for n in noisy]
             out[label] = {"noisy": T.mse_deg2(np.concatenate(noisy), np.concatenate(ref)),
                           "savgol": T.mse_deg2(np.concatenate(sgs), np.concatenate(ref)),
                           "tracks": len(ref), "frames": int(sum(map(len, ref)))}
@@ -109,7 +106,7 @@ class _Sets:
                 if smoothnet:
                     ys = _by_length(lambda a: B.smoothnet_refine_angles(a, model=model), noisy)
                 else:
-                    ys = T._refine_by_length(model, noisy, None, self.stride, "cpu")
+                    ys = T.refine_by_length(model, noisy, None, self.stride, "cpu")
                 out[label] = T.mse_deg2(np.concatenate(ys), np.concatenate(ref))
             except Exception as exc:  # jarfix.refine.windows unavailable / changed
                 out[label] = None

@@ -1,21 +1,12 @@
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
+from jarfix.benchmark import example as make_example  # the shipped example's generator
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
-
-
-def _load_make_example():
-    spec = importlib.util.spec_from_file_location("make_example", ROOT / "scripts" / "make_example.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-make_example = _load_make_example()
 
 
 @pytest.fixture

@@ -186,3 +186,16 @@ def test_worker_processes_write_what_one_process_writes(tmp_path, capsys):
     assert sorted(outputs[1][0]) == [f"video{seed}.json" for seed in range(5)]
     assert outputs[1] == outputs[2]
     assert outputs[1][3]["keypoints_changed"] > 0
+
+
+def test_help_is_plain_text_with_examples_and_there_is_a_version(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "``" not in out and "examples:" in out and "jarfix posetrack" in out
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.startswith("jarfix ")

@@ -27,12 +27,11 @@ misses. With one wrong keypoint in 5 % of the frames of generated tracks, length
 3.5 % (12 tracks; 4.6 % without (1), 5-7 % with plain-square smoothness and no (1) at this
 responsiveness).
 
-The residuals are linear in (u, s), so the Jacobian is one constant sparse matrix. The default
-solver ("newton", ``_solve_newton``) takes Newton steps with banded Cholesky solves (~15x faster
-than trf on Penn Action tracks, same minimum); solver="trf" is
-scipy.optimize.least_squares(method="trf") with an lsmr trust-region solver, per-residual loss
-scales through a callable loss, and the track mirrored at its ends (the end frames' smoothness
-residuals weigh sqrt 2) so that a wrong first or last frame is not cheaper to follow.
+The residuals are linear in (u, s). The solver (``_solve_newton``) takes Newton steps with banded
+Cholesky solves: ~15x faster than scipy.optimize.least_squares(method="trf"), the paper's method,
+on Penn Action tracks, with the same minimum (tests/angles/trf_reference.py keeps that solver as the
+tests' reference). The track is mirrored at its ends (the end frames' smoothness residuals weigh
+sqrt 2) so that a wrong first or last frame is not cheaper to follow.
 """
 from __future__ import annotations
 
@@ -45,8 +44,6 @@ DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.05, "smooth": 2.5}
 SMOOTH_SCALE = 0.025  # log change per frame beyond which the smoothness term turns robust
 SPIKE_THRESHOLD = 0.2  # log: observations this far from their running median are left out
 SPIKE_WINDOW = 5       # observations
-MAX_RESIDUALS = 9000  # per least-squares problem; see the chunking in estimate_lengths
-CHUNK_OVERLAP = 30    # frames
 SWITCH = 0.1          # log: Newton's steps (not IRLS') once a step moves no length more than this
 NEWTON_TOL = 1e-5     # log: the Newton solver stops once a step moves no length more than this
 
@@ -67,23 +64,6 @@ def _rho(name: str, z: np.ndarray) -> np.ndarray:
     if name == "linear":
         return np.stack([z, np.ones_like(z), np.zeros_like(z)])
     raise ValueError(f"loss must be soft_l1, huber, cauchy or linear, got {name!r}")
-
-
-def _per_row_loss(name: str, scale: np.ndarray):
-    """A least_squares loss: ``name`` with its own scale per residual, as a multiple of f_scale.
-
-    Row i gets rho_i(z) = q^2 rho(z / q^2) for q = scale[i]: the same as f_scale * q for that row.
-    An infinite scale means plain squares.
-    """
-    robust = np.isfinite(scale)
-    q2 = scale[robust] ** 2
-
-    def loss(z):
-        out = _rho("linear", z)
-        r = _rho(name, z[robust] / q2)
-        out[:, robust] = r * np.array([q2, np.ones_like(q2), 1 / q2])
-        return out
-    return loss
 
 
 def _spikes(log_obs: np.ndarray, obs: np.ndarray, threshold: float, window: int) -> np.ndarray:
@@ -110,8 +90,7 @@ def _spikes(log_obs: np.ndarray, obs: np.ndarray, threshold: float, window: int)
 def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames: np.ndarray | None = None,
                      weights: dict | None = None, loss: str = "soft_l1", f_scale: float = 0.05,
                      smooth_scale: float | None = SMOOTH_SCALE, spike_threshold: float | None = SPIKE_THRESHOLD,
-                     spike_window: int = SPIKE_WINDOW, max_nfev: int | None = None,
-                     solver: str = "newton") -> np.ndarray:
+                     spike_window: int = SPIKE_WINDOW, max_nfev: int | None = None) -> np.ndarray:
     """Smoothed limb lengths (T, L) from observed lengths (T, L) (NaN or ``mask`` False: not observed).
 
     ``frames``: (T,) increasing frame index of each row (gaps loosen the smoothness term).
@@ -119,9 +98,7 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     ``f_scale``: residual size, in log units (0.05 = 5 %), beyond which ``loss`` stops being quadratic.
     ``smooth_scale``: the same for the smoothness term, in log change per frame (None: plain squares).
     ``spike_threshold``, ``spike_window``: the running-median screen (None: off).
-    ``solver``: "newton" (default: Newton steps with banded Cholesky solves, see ``_solve_newton``)
-    or "trf" (scipy.optimize.least_squares, the paper's method; same objective and minimum).
-    ``max_nfev``: most iterations (Newton) or function evaluations (trf); None: the solver's default.
+    ``max_nfev``: most Newton iterations; None: the solver's default.
     Returns lengths for every frame, interpolated where a limb was not observed; a limb never
     observed in the track is NaN throughout.
     """
@@ -136,8 +113,6 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     if frames.shape != (t,) or (t > 1 and np.any(np.diff(frames) <= 0)):
         raise ValueError(f"frames must be {t} increasing frame indices")
     w = {**DEFAULT_WEIGHTS, **(weights or {})}
-    if solver not in ("newton", "trf"):
-        raise ValueError(f"solver must be 'newton' or 'trf', got {solver!r}")
     _rho(loss, np.zeros(1))  # an unknown loss fails here, before any solve
 
     out = np.full((t, num_limbs), np.nan)
@@ -148,7 +123,6 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     obs = observed[:, seen]
     if spike_threshold is not None:
         obs &= ~_spikes(log_obs, obs, spike_threshold, spike_window)
-    n_limbs = obs.shape[1]
 
     # Typical log length of each limb and, as a first guess, the per-frame scale.
     typical = nanmedian(np.where(obs, log_obs, np.nan), axis=0)
@@ -157,73 +131,10 @@ def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames
     scale0 = np.interp(np.arange(t), np.flatnonzero(has_scale), scale0[has_scale])
     u0 = np.where(obs, log_obs, typical + scale0[:, None])
 
-    # Long tracks are solved in overlapping chunks, keeping each chunk's middle: a frame's length
-    # depends on far neighbours' with a weight that falls geometrically, and 30 frames of overlap
-    # changed lengths by at most 0.004 % on a generated 1000-frame track.
-    # Chunks keep every vector below OpenBLAS's threading threshold (10,000 entries): threads on the
-    # solver's many small vector operations made it 10-30x slower on a busy 2-core machine.
-    # The Newton solver's cost is linear in the track length (banded solves), so it takes any
-    # track in one piece.
-    chunk = t if solver == "newton" else max(2 * CHUNK_OVERLAP + 20, MAX_RESIDUALS // (3 * n_limbs + 1))
-    core = chunk - 2 * CHUNK_OVERLAP
-    spans = [(0, t, 0, t)] if t <= chunk else [  # (solve from, to, keep from, to)
-        (max(0, a - CHUNK_OVERLAP), min(t, a + core + CHUNK_OVERLAP), a, min(t, a + core)) for a in range(0, t, core)]
-    u = np.empty_like(u0)
-    for lo, hi, a, b in spans:
-        solved = (_solve_newton if solver == "newton" else _solve)(log_obs[lo:hi], obs[lo:hi], typical, frames[lo:hi], u0[lo:hi], scale0[lo:hi],
-                        w, loss, f_scale, smooth_scale, max_nfev, ends=(lo == 0, hi == t))
-        u[a:b] = solved[0][a - lo:b - lo]
+    # The solver's cost is linear in the track length (banded solves): any track in one piece.
+    u, _ = _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_scale, max_nfev)
     out[:, seen] = np.exp(u)
     return out
-
-
-def _solve(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_scale, max_nfev,
-           ends=(True, True)) -> np.ndarray:
-    """Log lengths (t, L) minimising the residuals of the module docstring for one stretch of frames,
-    and the objective there (least_squares' cost)."""
-    from scipy import sparse  # here: only the "trf" solver needs scipy.optimize (slow to import)
-    from scipy.optimize import least_squares
-
-    t, n_limbs = obs.shape
-    if t == 1:
-        return np.where(obs, log_obs, u0), np.nan
-    # Unknowns: u (t x n_limbs, row-major), then s (t). Each block of residuals is
-    # weight * (x[plus] - x[minus] - target): linear, so the Jacobian is a constant sparse matrix.
-    n_u = t * n_limbs
-    u_index = np.arange(n_u).reshape(t, n_limbs)
-    scale_index = np.repeat(n_u + np.arange(t), n_limbs).reshape(t, n_limbs)
-    gap = np.diff(frames).astype(float)[:, None]
-    smooth_weight = np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).copy()
-    # The track mirrored beyond its ends: the end frame has two neighbours like every other one, so
-    # a wrong first or last frame is not cheaper to follow than a wrong frame inside.
-    smooth_weight[0] *= 2 ** 0.5 if ends[0] else 1
-    smooth_weight[-1] *= 2 ** 0.5 if ends[1] else 1
-    smooth_weight = smooth_weight.ravel()
-    blocks = [  # (plus, minus or None, weight, target)
-        (u_index[obs], None, w["data"], log_obs[obs]),
-        (u_index.ravel(), scale_index.ravel(), w["proportion"], np.tile(typical, t)),
-        (u_index[1:].ravel(), u_index[:-1].ravel(), smooth_weight, 0.0),
-    ]
-    jacobians, targets = [], []
-    for plus, minus, weight, tgt in blocks:
-        m = len(plus)
-        weight = np.broadcast_to(weight, (m,))
-        rows, cols, vals = np.arange(m), plus, weight
-        if minus is not None:
-            rows, cols, vals = np.concatenate([rows, rows]), np.concatenate([plus, minus]), np.concatenate([weight, -weight])
-        jacobians.append(sparse.csr_matrix((vals, (rows, cols)), shape=(m, n_u + t)))
-        targets.append(weight * tgt)
-    jac = sparse.vstack(jacobians).tocsr()
-    target = np.concatenate(targets)
-    # Data and proportions are robust at f_scale; smoothness at smooth_scale (None: plain squares).
-    q_smooth = np.inf if smooth_scale is None else w["smooth"] * smooth_scale / f_scale
-    row_scale = np.concatenate([np.ones(len(targets[0]) + len(targets[1])), np.full(len(targets[2]), q_smooth)])
-    x0 = np.concatenate([u0.ravel(), scale0])
-    result = least_squares(lambda x: jac @ x - target, x0, jac=lambda x: jac, method="trf",
-                           loss=_per_row_loss(loss, row_scale), f_scale=f_scale, tr_solver="lsmr",
-                           tr_options={"maxiter": 20}, max_nfev=max_nfev)  # inexact steps: ~1.5x faster
-    return result.x[:n_u].reshape(t, n_limbs), result.cost
-
 
 
 def _loss_terms(name: str, z: np.ndarray):
@@ -241,7 +152,8 @@ _pbsv = get_lapack_funcs("pbsv", (np.zeros(1),))
 
 def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_scale, max_nfev,
                   ends=(True, True), tol: float | None = None) -> np.ndarray:
-    """The minimum of ``_solve``'s objective by Newton's method with banded Cholesky solves.
+    """Log lengths (t, L) minimising the residuals of the module docstring for one stretch of frames,
+    and the objective there, by Newton's method with banded Cholesky solves.
 
     Unknowns frame-major, x[n] = (u[n, 0..L-1], s[n]) for each frame n: the Hessian is banded with
     L + 1 sub-diagonals (proportions couple u[n, i] with s[n], smoothness u[n, i] with
@@ -260,7 +172,7 @@ def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, s
     w_d, w_p = w["data"], w["proportion"]
     gap = np.diff(frames).astype(float)[:, None]
     w_s = np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).copy()
-    w_s[0] *= 2 ** 0.5 if ends[0] else 1  # mirrored ends, as in _solve
+    w_s[0] *= 2 ** 0.5 if ends[0] else 1  # mirrored ends (module docstring)
     w_s[-1] *= 2 ** 0.5 if ends[1] else 1
     w_s = w_s.ravel()
     fq_smooth = None if smooth_scale is None else w["smooth"] * smooth_scale  # = f_scale * q_smooth

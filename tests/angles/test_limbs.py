@@ -7,6 +7,7 @@ from jarfix.angles.basepoint import smooth_base, window_length
 from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
+from trf_reference import solve_trf  # tests/angles/trf_reference.py
 
 TREE = build_tree(Layout(("nose",) + COCO17[5:]))
 
@@ -146,19 +147,6 @@ def test_batches_missing_rows_and_short_tracks():
     np.testing.assert_array_equal(smooth_base(short), short)
 
 
-def test_long_tracks_are_solved_in_chunks_without_seams(monkeypatch):
-    import jarfix.angles.limbs as limbs
-    rng = np.random.default_rng(7)
-    xy, _ = generated_track(rng, t=400)
-    dec = decompose(corrupt(rng, xy), np.ones(xy.shape[:2], dtype=bool), TREE)
-    chunked = estimate_lengths(dec.lengths, solver="trf")  # 12 limbs: chunks of 243 frames
-    newton = estimate_lengths(dec.lengths)  # banded solves: always in one piece
-    monkeypatch.setattr(limbs, "MAX_RESIDUALS", 10 ** 9)
-    whole = estimate_lengths(dec.lengths, solver="trf")
-    assert (np.abs(chunked - whole) / whole).max() < 0.005
-    assert (np.abs(newton - whole) / whole).max() < 0.005
-
-
 def test_a_limb_turning_fast_for_a_quarter_second_is_followed():
     # A pitch: the forearm's 2D length goes x2.5 within 2 frames for 8 frames (0.27 s at 30 fps).
     rng = np.random.default_rng(8)
@@ -172,14 +160,15 @@ def test_a_limb_turning_fast_for_a_quarter_second_is_followed():
     assert (np.abs(est[62:70, fore] - dec.lengths[62:70, fore]) / dec.lengths[62:70, fore]).max() < 0.15
 
 
-@pytest.mark.parametrize("case", ["default", "gaps", "plain_smooth", "no_spikes"])  # huber, cauchy: trf takes 10 s
+@pytest.mark.parametrize("case", ["default", "gaps", "plain_smooth", "no_spikes", "long"])  # huber, cauchy: trf takes 10 s
 def test_the_newton_solver_reaches_the_trust_region_minimum(case, monkeypatch):
     import jarfix.angles.limbs as limbs
-    rng = np.random.default_rng(11)
-    xy, _ = generated_track(rng, t=80)
+    rng = np.random.default_rng(7 if case == "long" else 11)
+    xy, _ = generated_track(rng, t=400 if case == "long" else 80)
     mask = np.ones(xy.shape[:2], dtype=bool)
-    mask[rng.random(mask.shape) < 0.1] = False
-    dec = decompose(corrupt(rng, xy, 0.1), mask, TREE)
+    if case != "long":
+        mask[rng.random(mask.shape) < 0.1] = False
+    dec = decompose(corrupt(rng, xy) if case == "long" else corrupt(rng, xy, 0.1), mask, TREE)
     kwargs = {"gaps": {"frames": np.r_[np.arange(0, 120, 4), np.arange(120, 170)]},
               "huber": {"loss": "huber"}, "cauchy": {"loss": "cauchy"},
               "plain_smooth": {"smooth_scale": None}, "no_spikes": {"spike_threshold": None}}.get(case, {})
@@ -189,18 +178,16 @@ def test_the_newton_solver_reaches_the_trust_region_minimum(case, monkeypatch):
     solve_newton = limbs._solve_newton
     monkeypatch.setattr(limbs, "_solve_newton", lambda *a, **k: calls.append((a, k)) or solve_newton(*a, **k))
     newton = estimate_lengths(lengths, length_mask, **kwargs)
-    trf = estimate_lengths(lengths, length_mask, solver="trf", **kwargs)
-    assert len(calls) == 1  # default solver
-    (_, cost_newton), (_, cost_trf) = solve_newton(*calls[0][0], **calls[0][1]), limbs._solve(*calls[0][0], **calls[0][1])
+    assert len(calls) == 1  # one solve per track
+    (u_newton, cost_newton), (u_trf, cost_trf) = solve_newton(*calls[0][0], **calls[0][1]), solve_trf(*calls[0][0], **calls[0][1])
     assert cost_newton <= cost_trf * 1.001  # the same minimum (or lower)
-    change = np.abs(newton - trf) / trf
+    np.testing.assert_allclose(newton[:, np.isfinite(newton).all(0)], np.exp(u_newton))
+    change = np.abs(np.exp(u_newton) - np.exp(u_trf)) / np.exp(u_trf)
     assert np.nanmedian(change) < 0.001
     if case != "cauchy":  # cauchy is not convex: two local minima may differ in places
-        assert np.nanmax(change) < 0.01
+        assert np.nanmax(change) < (0.005 if case == "long" else 0.01)
 
 
-def test_unknown_solver_or_loss():
-    with pytest.raises(ValueError):
-        estimate_lengths(np.ones((5, 3)), solver="lsmr")
+def test_unknown_loss():
     with pytest.raises(ValueError):
         estimate_lengths(np.ones((5, 3)), loss="l2")
