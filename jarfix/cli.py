@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--fps", type=float, help="frame rate of the videos")
         p.add_argument("--window", type=int, help="refiner window length in frames")
         p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
-        p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+        p.add_argument("--device", default=pipeline.Settings.device, help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="worker processes (default: one per core, at most 8; 1: none)")
         for name, text in FIX_OPTIONS.items():

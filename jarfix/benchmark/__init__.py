@@ -1,1 +1,2 @@
-"""Benchmark protocol: corruption of real annotations, motion capture, metrics."""
+"""Benchmark protocol: corruption of real annotations, motion capture, metrics; the synthetic example's
+generator (example) and a timing helper (timing) for the scripts."""
