@@ -5,7 +5,7 @@ written by a worker, or, for fewer batches than workers (one very large file), c
 tracks. The same functions run them, so the output is the one of ``--jobs 1``, and a bad file
 gives the same one-line error while the others are done. Workers read and write the files
 themselves: every worker must see the input and output paths (one machine, or a shared
-filesystem). The refiner's weights are loaded once per worker process (jarfix.npmodel keeps them),
+filesystem). The refiner's weights are loaded once per worker process (jarfix.refine.npmodel keeps them),
 not once per task. dask is imported only here, on ``--dask``.
 """
 from __future__ import annotations

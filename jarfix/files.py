@@ -1,6 +1,7 @@
 """Which files a run reads and where each one is written: a file, a folder tree or an archive."""
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import tarfile
@@ -12,9 +13,17 @@ from pathlib import Path
 from typing import Iterator
 
 from jarfix.errors import InputError
-from jarfix.jsonio import temp_file_for
+from jarfix.jsonio import atomic_target
 
 ARCHIVE_SUFFIXES = (".zip", ".tar", ".tar.gz", ".tgz", ".tar.bz2", ".tar.xz")
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 def archive_kind(path: str | os.PathLike) -> str | None:
@@ -90,10 +99,7 @@ def _check_member(root: Path, member: str, archive: Path) -> None:
 def pack(folder: Path, archive: Path) -> None:
     """Write ``folder`` as an archive of the kind its name says, atomically."""
     kind = archive_kind(archive)
-    archive.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = temp_file_for(archive)
-    os.close(fd)
-    try:
+    with atomic_target(archive) as tmp:
         members = sorted(p for p in folder.rglob("*") if p.is_file())
         if kind == ".zip":
             with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -104,8 +110,3 @@ def pack(folder: Path, archive: Path) -> None:
             with tarfile.open(tmp, mode) as t:
                 for p in members:
                     t.add(p, p.relative_to(folder).as_posix())
-        os.replace(tmp, archive)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

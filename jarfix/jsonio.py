@@ -6,8 +6,9 @@ import json
 import os
 import re
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from jarfix.errors import InputError
 
@@ -83,29 +84,30 @@ def _umask() -> int:
 TEMP_SUFFIX = ".tmp"
 
 
-def temp_file_for(path: Path) -> tuple[int, str]:
-    """A new temporary file beside ``path`` (hidden; ``os.replace`` it onto ``path``): (fd, name)."""
-    return tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
-
-
 def remove_stale_temp_files(path: Path) -> None:
-    """Remove what a killed run left of its temporary files for ``path`` (see temp_file_for)."""
+    """Remove what a killed run left of its temporary files for ``path`` (see atomic_target)."""
     for tmp in path.parent.glob(f"{glob.escape('.' + path.name)}.*{TEMP_SUFFIX}"):
         tmp.unlink(missing_ok=True)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = temp_file_for(path)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+    with atomic_target(Path(path)) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
             f.write(text)
+
+
+@contextmanager
+def atomic_target(path: Path) -> Iterator[str]:
+    """A temporary file next to ``path`` to write into: renamed onto ``path`` when the block succeeds,
+    removed when it fails (an interrupted run leaves no half-written file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
+    os.close(fd)
+    try:
+        yield tmp
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes the file private; an output file is not
         os.replace(tmp, path)
     except BaseException:
-        try:
+        if os.path.exists(tmp):
             os.unlink(tmp)
-        except OSError:
-            pass
         raise

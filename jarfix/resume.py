@@ -7,7 +7,7 @@ was renamed into place (jarfix.jsonio writes atomically), one ``os.write`` per e
 keeps what was written; a torn last line is ignored), fsync'd once a second has passed since the
 last time and at the end (for a crash of the machine). A file is skipped only if its entry's settings and version are this
 run's and both hashes still match the files on disk, so a missing, modified or half-written output
-is redone, never trusted. Files are refined independently (jarfix.jar.padded_length), so the
+is redone, never trusted. Files are refined independently (jarfix.refine.batching.padded_length), so the
 files a resumed run redoes come out as they would have in one clean run.
 
 Where the manifest lives: a hidden sidecar ``.NAME.jarfix-manifest.jsonl`` beside the output
@@ -18,7 +18,6 @@ output with the entries still valid.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -26,29 +25,18 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import jarfix
 from jarfix.errors import InputError
+from jarfix.files import Job, file_sha256
 from jarfix.jsonio import remove_stale_temp_files
-
-if TYPE_CHECKING:
-    from jarfix.files import Job
-    from jarfix.runner import FileOutcome, RunOptions
+from jarfix.runner import FileOutcome, RunOptions
 
 SIDECAR_SUFFIX = ".jarfix-manifest.jsonl"
 WORK_SUFFIX = ".partial"  # OUT.partial/: an archive's finished members until the archive is written
 FSYNC_EVERY_S = 1.0
 HASH_THREADS = 4  # hashlib releases the GIL: checking the outputs of an earlier run reads files in parallel
 NOT_OUTPUT_SETTINGS = ("threads",)  # Settings fields that change the speed but not the output
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(1 << 20):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def output_settings(options: RunOptions) -> dict:
@@ -182,8 +170,6 @@ def read_entries(path: Path, settings: dict | None = None) -> dict[str, Entry]:
 
 def outcome_of(job: Job, entry: Entry) -> FileOutcome:
     """A skipped file's outcome, as the run that finished it reported it (for the summary)."""
-    from jarfix.runner import FileOutcome
-
     return FileOutcome(job.name, None, entry.tracks, entry.poses, entry.keypoints_changed, list(entry.notes),
                        input_sha256=entry.input_sha256, output_sha256=entry.output_sha256)
 

@@ -53,13 +53,13 @@ def test_cluster_shares_out_the_tracks_of_one_file_and_keeps_the_weights(cluster
 
 
 def _forget_weights():
-    from jarfix import npmodel
+    from jarfix.refine import npmodel
 
     npmodel._DEFAULT.clear()
 
 
 def _weights_id():
-    from jarfix import npmodel
+    from jarfix.refine import npmodel
 
     return id(npmodel._DEFAULT[0]) if npmodel._DEFAULT else None
 
