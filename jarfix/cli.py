@@ -220,6 +220,8 @@ examples:
   jarfix posetrack annotations/ fixed/ --report report/  a folder, with a quality report
   jarfix coco dataset.zip fixed.zip --mode flag          an archive: report only, change nothing
   jarfix coco results.json fixed.json --images gt.json   a COCO results list and its frames
+  jarfix coco corpus/ fixed/ --resume                    go on with an interrupted run
+  jarfix coco corpus/ fixed/ --dask tcp://host:8786      on a Dask cluster (pip install "jarfix[dask]")
   jarfix report before.json after.json --out report/     what changed between two files"""
 
 
