@@ -214,6 +214,7 @@ def build_set(
 
     tracks: list[Track] = []
     notes: list[str] = []
+    confidences = None
     for cat, rows in rows_by_cat.items():
         layout = layouts[cat]
         kps = parse_keypoints(annotations, rows, layout.num_keypoints, source, prefix)
@@ -231,11 +232,34 @@ def build_set(
             i = rows[have.index(False)]
             raise InputError(f"missing '{conv.track_keys[0]}' while other annotations have one", source,
                              f"{prefix}[{i}]")
-        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, layout, linked, source, prefix))
-    return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes)
+        scores, found = keypoint_confidences(annotations, rows, kps, source, prefix)
+        confidences = confidences or found
+        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix))
+    return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes, confidences)
 
 
-def _group_tracks(rows, video, frame, track_ids, kps, layout, linked, source, prefix) -> list[Track]:
+def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, source: str,
+                         prefix: str) -> tuple[np.ndarray | None, str | None]:
+    """Per-keypoint detector confidences (len(rows), K) and where they came from: the annotations'
+    ``keypoint_scores`` (all of them must have K numbers), else the visibility values where they are
+    not the annotation flags 0/1/2 (a results list), else None. Annotations only with a pose
+    ``score`` give no per-keypoint confidences (they still mark the file as detector output)."""
+    num = kps.shape[1]
+    if any("keypoint_scores" in annotations[i] for i in rows):
+        for i in rows:
+            scores = annotations[i].get("keypoint_scores")
+            if not (isinstance(scores, list) and len(scores) == num and all(_is_number(v) for v in scores)):
+                raise InputError(f"expected {num} numbers in 'keypoint_scores'", source, f"{prefix}[{i}].keypoint_scores")
+        return np.array([annotations[i]["keypoint_scores"] for i in rows], float), "keypoint_scores"
+    v = kps[..., 2]
+    if np.any((v != 0) & (v != 1) & (v != 2)):
+        return np.clip(v, 0.0, None), "visibility values (detector confidences)"
+    if any("score" in annotations[i] for i in rows):
+        return None, "pose scores"
+    return None, None
+
+
+def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix) -> list[Track]:
     groups: dict[tuple, list[int]] = defaultdict(list)
     for r, key in enumerate(zip(video, track_ids)):
         groups[key].append(r)
@@ -249,7 +273,8 @@ def _group_tracks(rows, video, frame, track_ids, kps, layout, linked, source, pr
             a, b = rows[order[dup[0]]], rows[order[dup[0] + 1]]
             raise InputError(f"track {tid!r} has two annotations in one frame (also {prefix}[{a}])", source,
                              f"{prefix}[{b}]")
-        out.append(Track(vid, tid, f, kps[order], np.asarray([rows[o] for o in order]), layout, linked))
+        out.append(Track(vid, tid, f, kps[order], np.asarray([rows[o] for o in order]), layout, linked,
+                         confidence=None if scores is None else scores[order]))
     return out
 
 

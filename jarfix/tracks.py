@@ -85,6 +85,7 @@ class Track:
     linked: bool = False  # track identity was inferred by jarfix, not read from the file
     original: np.ndarray | None = field(default=None, repr=False)  # keypoints as read, for write-back
     reason: np.ndarray | None = field(default=None, repr=False)  # frames x K codes from REASONS
+    confidence: np.ndarray | None = field(default=None, repr=False)  # frames x K detector scores, if the file has them
 
     def __post_init__(self):
         if self.original is None:
@@ -130,6 +131,7 @@ class AnnotationSet:
     tracks: list[Track]
     style: dict = field(default_factory=dict)  # how the file was formatted, for writing back alike
     notes: list[str] = field(default_factory=list)
+    confidences: str | None = None  # where per-keypoint detector confidences came from, if any
 
     @property
     def num_poses(self) -> int:

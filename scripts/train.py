@@ -4,6 +4,8 @@
     python scripts/train.py --steps 200 --out /tmp/smoke   # smoke run
     python scripts/train.py --eval-only          # recompute the figures of the shipped model
     python scripts/train.py --stats              # synthetic vs real angle statistics (table)
+    python scripts/train.py --noise detector --init jarfix/weights/refiner.pt --name refiner_detector \
+        --lr 1e-3 --max-minutes 25             # the detector profile's refiner (fine-tuned)
 
 Training windows are generated on the fly per batch (seeded); test/validation sets are fixed seeds.
 Figures are MSE in degrees² over all frames of the windows / tracks, against the clean angles.
@@ -192,18 +194,26 @@ def stats_table(seed=0, n=20000):
 # --------------------------------------------------------------------------- evaluation
 
 
-def eval_synthetic(model, seed, n_test, device="cpu"):
+def mixture_config(noise: str = "annotation", window: int = 100) -> synth.SynthConfig:
+    """The training mixture for a noise model: "annotation" (the default refiner) or "detector"."""
+    return synth.SynthConfig.detector(window) if noise == "detector" else synth.SynthConfig(window=window)
+
+
+def eval_synthetic(model, seed, n_test, device="cpu", noise="annotation"):
     ranges = synth.load_ranges()
-    xv, ov, cv = synth.generate(seed + 2, 5000, synth.SynthConfig(), ranges)
+    xv, ov, cv = synth.generate(seed + 2, 5000, mixture_config(noise), ranges)
     sg, _ = pick_savgol(xv, cv)
     out = {"savgol": {"window_length": sg[0], "polyorder": sg[1], "mode": "interp",
                       "chosen": "lowest MSE on a 5,000-window mixture validation set (seed+2)"}}
-    for label, cfg in (("paper", synth.SynthConfig.paper()), ("mixture", synth.SynthConfig())):
+    tests = [("paper", synth.SynthConfig.paper()), ("mixture", synth.SynthConfig())]
+    if noise == "detector":
+        tests.append(("detector", synth.SynthConfig.detector()))
+    for label, cfg in tests:
         x, o, c = synth.generate(seed + 1, n_test, cfg, ranges)
         y = predict_windows(model, x, o, device)
         out[label] = {"windows": n_test, "noisy_mse_deg2": mse_deg2(x, c),
                       "savgol_mse_deg2": mse_deg2(savgol(x, *sg), c), "model_mse_deg2": mse_deg2(y, c)}
-        if label == "mixture":
+        if label != "paper":
             m = ~o
             out[label]["unobserved_frames"] = {"linear_interp_mse_deg2": mse_deg2(x, c, m),
                                                "model_mse_deg2": mse_deg2(y, c, m)}
@@ -335,9 +345,14 @@ def train(args):
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     ranges = synth.load_ranges()
-    cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden)
-    scfg = synth.SynthConfig(window=args.window)
-    model = jm.AngleRefiner(cfg).to(args.device)
+    if args.init:  # fine-tune: the architecture and starting weights of an existing refiner
+        model = jm.load(args.init, args.device).train()
+        cfg = model.config
+        args.window = cfg.window
+    else:
+        cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden)
+        model = jm.AngleRefiner(cfg).to(args.device)
+    scfg = mixture_config(args.noise, args.window)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     budget = args.max_minutes * 60  # the LR schedule follows the elapsed share of the time budget,
     # so a loaded machine trains fewer steps but still anneals (the card records the steps done)
@@ -372,13 +387,15 @@ def train(args):
             log.append({"step": step, "train_mse_deg2": loss.item() * RAD2, "val_mse_deg2": val, "s": round(el)})
             print(f"step {step} windows {seen} train {loss.item() * RAD2:.2f} val {val:.2f} deg² "
                   f"{el:.0f}s", flush=True)
-            jm.save(model, out / jm.WEIGHTS_FILE)
+            jm.save(model, out / f"{args.name}.pt")
     train_s = time.time() - t0
-    jm.save(model, out / jm.WEIGHTS_FILE)
+    jm.save(model, out / f"{args.name}.pt")
     scfg.window = args.window
     card = {
         "model": "BiGRU-Attention angle refiner (jarfix.model.AngleRefiner)",
-        "weights": "refiner.pt (torch) and the same weights in refiner.npz for jarfix.npmodel (CPU inference without torch)",
+        "weights": f"{args.name}.pt (torch) and the same weights in {args.name}.npz for jarfix.npmodel (CPU inference "
+                   "without torch)",
+        "noise_model": args.noise, "initialised_from": Path(args.init).name if args.init else "random",
         "config": cfg.__dict__, "parameters": sum(p.numel() for p in model.parameters()),
         "input": "window of absolute limb angles in radians + observed flag; the model subtracts the "
                  "median of the observed samples and predicts a residual correction",
@@ -393,13 +410,17 @@ def train(args):
                                     f"{seen:,} on-the-fly train windows and {args.test_windows:,} test "
                                     "windows per test set, to fit 2 CPU cores"},
     }
-    (out / jm.CARD_FILE).write_text(json.dumps(card, indent=1) + "\n")
+    _card_path(args).write_text(json.dumps(card, indent=1) + "\n")
     return model, card
+
+
+def _card_path(args) -> Path:
+    return Path(args.out) / (jm.CARD_FILE if args.name == Path(jm.WEIGHTS_FILE).stem else f"{args.name}_card.json")
 
 
 def evaluate(model, card, args):
     model.eval()
-    syn = eval_synthetic(model, args.seed, args.test_windows, args.device)
+    syn = eval_synthetic(model, args.seed, args.test_windows, args.device, args.noise)
     card["test_synthetic"] = syn
     sg = (syn["savgol"]["window_length"], syn["savgol"]["polyorder"])
     try:
@@ -431,6 +452,11 @@ def main(argv=None):
     ap.add_argument("--log-every", type=int, default=100)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--noise", default="annotation", choices=("annotation", "detector"),
+                    help="noise model of the training windows (jarfix.synth)")
+    ap.add_argument("--init", help="fine-tune these weights (.pt) instead of starting from random ones")
+    ap.add_argument("--name", default=Path(jm.WEIGHTS_FILE).stem,
+                    help="weights file stem: NAME.pt, NAME.npz and the card NAME_card.json (refiner: model_card.json)")
     ap.add_argument("--eval-only", action="store_true")
     ap.add_argument("--stats", action="store_true")
     args = ap.parse_args(argv)
@@ -441,15 +467,16 @@ def main(argv=None):
         print(stats_table(args.seed))
         return
     out = Path(args.out)
+    card_file = _card_path(args)
     if args.eval_only:
-        model = jm.load(out / jm.WEIGHTS_FILE, args.device)
-        card = json.loads((out / jm.CARD_FILE).read_text())
+        model = jm.load(out / f"{args.name}.pt", args.device)
+        card = json.loads(card_file.read_text())
     else:
         model, card = train(args)
     t = time.time()
     card = evaluate(model, card, args)
     card["eval_seconds"] = round(time.time() - t)
-    (out / jm.CARD_FILE).write_text(json.dumps(card, indent=1) + "\n")
+    card_file.write_text(json.dumps(card, indent=1) + "\n")
 
 
 if __name__ == "__main__":
