@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import binary_dilation, label, maximum, median_filter, minimum
 
+from jarfix import detector
 from jarfix.angles import decompose, reconstruct
 from jarfix.basepoint import smooth_base
 from jarfix.filters import interpolate_columns
@@ -57,7 +58,7 @@ def _model(settings):
     if settings.device == "cpu" and settings.backend == "numpy":
         from jarfix.npmodel import load_default
 
-        return load_default()
+        return load_default(settings.refiner_weights)
     import torch
 
     from jarfix.model import load_default
@@ -65,7 +66,7 @@ def _model(settings):
     threads = settings.threads or _idle_cores()
     if torch.get_num_threads() != threads:
         torch.set_num_threads(threads)
-    return load_default(settings.device)
+    return load_default(settings.device, settings.refiner_weights)
 
 
 def _idle_cores() -> int:
@@ -103,6 +104,14 @@ def _grid(track: Track):
     xy[rows] = np.where(track.mask[..., None], track.xy, np.nan)
     mask[rows] = track.mask
     return xy, mask, rows
+
+
+def _grid_confidence(track: Track, g: int, rows: np.ndarray) -> np.ndarray | None:
+    if track.confidence is None:
+        return None
+    conf = np.zeros((g, track.layout.num_keypoints))
+    conf[rows] = track.confidence
+    return conf
 
 
 def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
@@ -499,6 +508,8 @@ class _Job:
     rows: np.ndarray
     tree: KinematicTree
     median: np.ndarray | None = None  # running_median of xy, once computed
+    confidence: np.ndarray | None = None  # (G, K) detector confidences on the grid, if any
+    weak: np.ndarray | None = None  # (G, K) keypoints below the confidence floor (jarfix.detector)
 
 
 def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -517,8 +528,10 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
     jobs = []
     for t in tracks:
         xy, mask, rows = _grid(t)
-        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask)))
-    firsts = analyse_many([(j.xy, j.mask, j.tree, None) for j in jobs], settings)
+        conf = _grid_confidence(t, len(xy), rows)
+        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask),
+                         confidence=conf, weak=detector.weak_evidence(conf, mask, settings.confidence_floor)))
+    firsts = analyse_many([(j.xy, j.mask, j.tree, j.weak if j.weak.any() else None) for j in jobs], settings)
     if settings.mode == "smooth":
         return [_smooth_output(j, a, settings) for j, a in zip(jobs, firsts)]
     suspects = []
@@ -526,7 +539,7 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
         _, dist = local_predictions(j.xy, j.mask, a)
         j.median = running_median(j.xy, j.mask, settings.temporal_window)
         jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
-        suspects.append(j.mask & (dist > settings.outlier_threshold * j.size) & jumpy)
+        suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | j.weak))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
     for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
@@ -583,6 +596,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
             fixed, swapped = trial, swapped | more
             median = running_median(fixed, mask, window)
     outliers, pred = _candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings)
+    outliers |= detector.weak_outliers(j.weak, fixed, pred, settings.outlier_threshold * size)
     outliers &= ~swapped
     crossed = _crossed_pairs(fixed, mask, pred, outliers, swapped, layout)
     if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
@@ -592,8 +606,12 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         swapped |= kept
         outliers &= ~kept
     fixed, outliers = _replace(fixed, mask, outliers, pred, size, settings)
-    out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
-    out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
+    if settings.final_smoothing:  # the detector profile: every keypoint is noisy
+        weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
+        out = detector.final_smoothing(fixed, mask, weight, size, settings.final_smoothing)
+    else:
+        out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
+        out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
     reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)
     reason[outliers] = OUTLIER
     reason[swapped] = SWAP

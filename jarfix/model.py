@@ -129,15 +129,16 @@ def default_weights_path() -> Path:
     return Path(str(resources.files("jarfix").joinpath("weights", WEIGHTS_FILE)))
 
 
-_DEFAULT: dict[str, AngleRefiner] = {}
+_DEFAULT: dict[tuple[str, str], AngleRefiner] = {}
 
 
-def load_default(device: str = "cpu") -> AngleRefiner:
-    """The refiner shipped in jarfix/weights/ (no network access); cached per device."""
-    if device not in _DEFAULT:
-        with resources.as_file(resources.files("jarfix").joinpath("weights", WEIGHTS_FILE)) as p:
-            _DEFAULT[device] = load(p, device)
-    return _DEFAULT[device]
+def load_default(device: str = "cpu", name: str = Path(WEIGHTS_FILE).stem) -> AngleRefiner:
+    """A refiner shipped in jarfix/weights/ (<name>.pt; default refiner.pt, no network access);
+    cached per device."""
+    if (device, name) not in _DEFAULT:
+        with resources.as_file(resources.files("jarfix").joinpath("weights", name + ".pt")) as p:
+            _DEFAULT[device, name] = load(p, device)
+    return _DEFAULT[device, name]
 
 
 def model_card() -> dict:

@@ -133,12 +133,12 @@ def load(path: str | Path) -> NumpyRefiner:
         return NumpyRefiner({k: blob[k] for k in blob.files if k != "config"}, config)
 
 
-_DEFAULT: list[NumpyRefiner] = []
+_DEFAULT: dict[str, NumpyRefiner] = {}
 
 
-def load_default() -> NumpyRefiner:
-    """The shipped refiner (jarfix/weights/refiner.npz), cached."""
-    if not _DEFAULT:
-        with resources.as_file(resources.files("jarfix").joinpath("weights", WEIGHTS_FILE)) as p:
-            _DEFAULT.append(load(p))
-    return _DEFAULT[0]
+def load_default(name: str = Path(WEIGHTS_FILE).stem) -> NumpyRefiner:
+    """A shipped refiner (jarfix/weights/<name>.npz; default refiner.npz), cached."""
+    if name not in _DEFAULT:
+        with resources.as_file(resources.files("jarfix").joinpath("weights", name + ".npz")) as p:
+            _DEFAULT[name] = load(p)
+    return _DEFAULT[name]

@@ -44,6 +44,11 @@ class Settings:
     adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track
     swap_margin: float = 0.04  # fraction of person size a swap must explain better
     smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
+    # set by a profile (jarfix.profiles; the defaults are the annotations profile's)
+    profile: str = "annotations"
+    final_smoothing: float | None = None  # detector: smooth every keypoint (jarfix.detector); None: capped jitter step
+    confidence_floor: float = 0.0  # detector confidences below this are weak evidence (0: confidences unused)
+    refiner_weights: str = "refiner"  # jarfix/weights/<name>.npz (.pt for torch)
 
 
 @dataclass

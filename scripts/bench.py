@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix import filters, pipeline
+from jarfix import filters, pipeline, profiles
 from jarfix.adapters import cocolike, coco, posetrack
 from jarfix.benchmark import corruption, metrics, mocap
 
@@ -101,7 +101,10 @@ def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
     s.mode = mode or s.mode
     for change in filter(None, changes.split("+")):
         key, value = change.split("=")
-        setattr(s, key, type(getattr(pipeline.Settings, key))(value))
+        if key == "profile":  # a profile's whole bundle of settings (jarfix.profiles)
+            s = profiles.settings_for(s, value)
+        else:
+            setattr(s, key, type(getattr(pipeline.Settings, key))(value))
     if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
         s.method, s.refiner = "jar", "smoothnet"
     return s
