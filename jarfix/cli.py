@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import files, pipeline, runner
+from jarfix import files, pipeline, profiles, runner
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
@@ -24,6 +24,7 @@ class RunTotals:
     keypoints_changed: int = 0
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    profiles: dict = field(default_factory=dict)  # (profile, why) -> files
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -46,18 +47,23 @@ def _settings(args) -> pipeline.Settings:
 
         if not torch.cuda.is_available():
             raise InputError(f"--device {args.device}: CUDA is not available on this machine")
-    fixed = {name: getattr(args, name) for name in FIX_OPTIONS}
     # flag: refine as fix does, so that the report lists every proposed change, but write nothing changed
     mode = "fix" if args.mode == "flag" else args.mode
     return pipeline.Settings(method=args.method, mode=mode, fps=args.fps, window=args.window,
-                             stride=args.stride, device=args.device, **fixed)
+                             stride=args.stride, device=args.device)
+
+
+def _explicit(args) -> tuple:
+    """The fix options the user gave: they override the profile's values."""
+    return tuple((name, getattr(args, name)) for name in FIX_OPTIONS if getattr(args, name) is not None)
 
 
 def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> None:
     """Read, refine and write the jobs (jarfix.runner): a file that fails is reported and skipped
     (nothing written for it); the others go on."""
-    options = runner.RunOptions(args.command, args.settings, images=args.images, recompute_bbox=args.recompute_bbox,
-                                apply=args.mode != "flag", report=builder is not None)
+    options = runner.RunOptions(args.command, args.settings, args.profile, _explicit(args), images=args.images,
+                                recompute_bbox=args.recompute_bbox, apply=args.mode != "flag",
+                                report=builder is not None)
     for outcome in runner.run(jobs, options, workers=args.jobs, progress=not args.quiet):
         if outcome.error is not None:
             _fail(totals, outcome.error)
@@ -68,7 +74,9 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> No
         totals.tracks += outcome.tracks
         totals.poses += outcome.poses
         totals.keypoints_changed += outcome.keypoints_changed
-        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes)
+        key = (outcome.profile, outcome.profile_reason)
+        totals.profiles[key] = totals.profiles.get(key, 0) + 1
+        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes if not n.startswith("profile "))
 
 
 def _fail(totals: RunTotals, message: str) -> None:
@@ -117,6 +125,8 @@ def _print_summary(totals: RunTotals, args) -> None:
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
+    for (profile, why), count in totals.profiles.items():
+        print(f"profile {profile}: {count} file(s) ({why})")
     for note in totals.notes:
         print(f"note: {note}")
     if totals.failed:
@@ -150,10 +160,15 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="worker processes (default: one per core, at most 8; 1: none)")
+        p.add_argument("--profile", default=profiles.AUTO, choices=profiles.CHOICES,
+                       help="annotations: change only wrong keypoints, smooth the rest lightly; detector (pose-"
+                            "estimator output): every keypoint is noisy, confidences are used; auto (default): "
+                            "detector for a results list or a file with per-keypoint confidences")
         for name, text in FIX_OPTIONS.items():
             default = getattr(pipeline.Settings, name)
-            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
-                           help=f"{text} (default: %(default)s)")
+            detector = profiles.PROFILES["detector"].get(name, default)
+            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=None,
+                           help=f"{text} (default: {default}; detector profile: {detector})")
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "

@@ -48,7 +48,7 @@ def noise_level(xy: np.ndarray, weight: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # keypoints without three weighted samples in a row
         mad = np.nanmedian(np.abs(d2 - np.nanmedian(d2, axis=0)), axis=0)  # (K, 2)
-    return np.sqrt(np.nanmean(mad ** 2, axis=-1)) * 1.4826 / np.sqrt(6)
+        return np.sqrt(np.nanmean(mad ** 2, axis=-1)) * 1.4826 / np.sqrt(6)
 
 
 def difference_penalty(length: int, order: int = ORDER) -> np.ndarray:

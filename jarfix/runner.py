@@ -21,7 +21,7 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
-from jarfix import files, pipeline
+from jarfix import files, pipeline, profiles
 from jarfix.errors import InputError
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
@@ -32,7 +32,9 @@ class RunOptions:
     """What a worker needs to process a batch (picklable)."""
 
     fmt: str  # "posetrack" or "coco"
-    settings: pipeline.Settings
+    settings: pipeline.Settings  # before the profile (jarfix.profiles) of each file is applied
+    profile: str = profiles.AUTO  # or a profile's name for every file
+    explicit: tuple = ()  # (setting, value) pairs the user set: they override the profile's
     images: str | None = None  # ground-truth file giving the frames of a results list
     recompute_bbox: bool = False
     apply: bool = True  # False (flag mode): write the input unchanged
@@ -47,6 +49,8 @@ class FileOutcome:
     poses: int = 0
     keypoints_changed: int = 0
     notes: list[str] = field(default_factory=list)
+    profile: str = ""  # the profile the file was refined with (jarfix.profiles)
+    profile_reason: str = ""
     report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
 
 
@@ -112,13 +116,15 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
             loaded.append((job, adapter.read(job.source, images=options.images)))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
-    tracks = [t for _, annset in loaded for t in annset.tracks]
-    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
-        results = refine_in_chunks(tracks, options.settings, pool, workers, progress)
-    else:
-        results = pipeline.refine_tracks(tracks, options.settings)
-    for job, annset in loaded:
-        mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
+    chosen = [profiles.choose(annset, options.profile) for _, annset in loaded]
+    results_of = {}
+    for name in dict.fromkeys(profile for profile, _ in chosen):  # the files of one profile together
+        tracks = [t for (_, annset), (profile, _) in zip(loaded, chosen) if profile == name for t in annset.tracks]
+        settings = profiles.settings_for(options.settings, name, dict(options.explicit))
+        results_of.update(zip(map(id, tracks), _refine(tracks, settings, pool, workers, progress)))
+    for (job, annset), (profile, why) in zip(loaded, chosen):
+        mine = [results_of[id(t)] for t in annset.tracks]
+        annset.notes.append(f"profile {profile}: {why}")
         try:
             changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
         except (InputError, OSError) as e:
@@ -130,8 +136,14 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
 
             entry = (job.name, annset, report.excluded_from_results(mine))
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
-                                    list(annset.notes), entry))
+                                    list(annset.notes), profile, why, entry))
     return outcomes
+
+
+def _refine(tracks: list, settings: pipeline.Settings, pool, workers: int, progress: bool) -> list:
+    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
+        return refine_in_chunks(tracks, settings, pool, workers, progress)
+    return pipeline.refine_tracks(tracks, settings)
 
 
 MAX_DEFAULT_WORKERS = 8  # each worker holds its batch and ~150 MB of libraries: bound the default on big machines

@@ -204,6 +204,81 @@ def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None) -> l
     return rows
 
 
+POSE2SIM = "pose2sim_multi"
+POSE2SIM_PARTICIPANTS = {2: "real OpenPose (participant 2)", 1: "synthetic (participant 1)"}
+
+
+@dataclass
+class Pose2Sim:
+    """The pose2sim_multi set (its README): per camera, the reference, the tracked detections and
+    the untracked results list (read through the linking)."""
+
+    cams: list
+    gt: dict  # cam -> AnnotationSet
+    tracked: dict
+    detections: dict
+
+
+def load_pose2sim(data: Path) -> Pose2Sim:
+    folder = data / POSE2SIM
+    cams = sorted(f.stem for f in (folder / "gt").glob("cam*.json"))
+    return Pose2Sim(cams, {c: coco.read(folder / "gt" / f"{c}.json") for c in cams},
+                    {c: coco.read(folder / "tracked" / f"{c}.json") for c in cams},
+                    {c: coco.read(folder / "detections" / f"{c}.json", images=folder / "detections" / f"{c}_images.json")
+                     for c in cams})
+
+
+def pose2sim_rows(data: Path, methods, settings) -> list[dict]:
+    """MPJPE and acceleration error against the triangulated reference: the tracked files per
+    participant, and the untracked results lists through the linking (participant 2's rows)."""
+    p2s = load_pose2sim(data)
+    s = copy.copy(settings)
+    s.fps = 60.0
+    rows = []
+    for m in methods:
+        tracked = [t for c in p2s.cams for t in p2s.tracked[c].tracks]
+        outs = dict(zip(map(id, tracked), run_method(m, tracked, s)[0]))
+        linked = [(c, t) for c in p2s.cams for t in p2s.detections[c].tracks]
+        linked_outs = run_method(m, [t for _, t in linked], s)[0]
+        by_annotation = {(c, a): o[r] for (c, t), o in zip(linked, linked_outs) for r, a in enumerate(t.annotations)}
+        for participant, label in POSE2SIM_PARTICIPANTS.items():
+            for source in ("tracked", "results lists, linked") if participant == 2 else ("tracked",):
+                preds, gts, masks, frames = [], [], [], []
+                for c in p2s.cams:
+                    track = next(t for t in p2s.tracked[c].tracks if t.track_id == participant)
+                    ref = next(t for t in p2s.gt[c].tracks if t.track_id == participant)
+                    at = np.searchsorted(ref.frames, track.frames)
+                    if source == "tracked":
+                        pred = outs[id(track)]
+                    else:
+                        pred = np.stack([by_annotation[c, a] for a in _same_detections(p2s, c, track)])
+                    preds.append(pred)
+                    gts.append(ref.xy[at])
+                    masks.append(track.mask & ref.mask[at])
+                    frames.append(track.frames)
+                acc = np.mean([metrics.acceleration_error(p, g, f, k) for p, g, f, k in zip(preds, gts, frames, masks)])
+                rows.append({"set": f"pose2sim {label}, {source}", "method": m,
+                             "MPJPE_px": metrics.mpjpe(_cat(preds), _cat(gts), _cat(masks)),
+                             "accel_err_px": float(acc)})
+                print(_fmt(rows[-1]), flush=True)
+    return rows
+
+
+def _same_detections(p2s: Pose2Sim, cam: str, track) -> list[int]:
+    """Per row of a tracked participant: the index of the same detection in the camera's results
+    list (the tracked files hold the detections' own coordinates where the confidence is > 0.1)."""
+    def key(image, xy, ok):
+        return image, tuple(np.round(np.where(ok[:, None], xy, 0.0), 2).ravel())
+
+    index = {}
+    for i, r in enumerate(p2s.detections[cam].document):
+        kp = np.reshape(r["keypoints"], (-1, 3))
+        index[key(r["image_id"], kp[:, :2], kp[:, 2] > 0.1)] = i
+    anns = p2s.tracked[cam].document["annotations"]
+    return [index[key(anns[a]["image_id"], track.original[r, :, :2], track.original[r, :, 2] > 0)]
+            for r, a in enumerate(track.annotations)]
+
+
 MEASURED_CLI = ("import sys, resource; from jarfix.cli import main; code = main(sys.argv[1:]); "
                 "peak = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
                 "print('peak_kB', *peak, file=sys.stderr); "
@@ -364,8 +439,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--methods", default="jar,jar:smooth,jar-smoothnet," + ",".join(PEERS))
-    parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse,mocap")
-    parser.add_argument("--sections", default="outliers,jitter,mocap")
+    parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse,mocap,pose2sim")
+    parser.add_argument("--sections", default="outliers,jitter,mocap,pose2sim")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--limit", type=int, help="at most this many files per set (quick runs)")
     parser.add_argument("--speed", action="store_true", help="also time the CLI end to end per method")
@@ -382,11 +457,15 @@ def main() -> None:
     sets = args.sets.split(",")
     sections = args.sections.split(",")
     settings = pipeline.Settings()
-    tables: dict[str, list[dict]] = {"outliers": [], "jitter": [], "mocap": [], "speed": []}
+    tables: dict[str, list[dict]] = {"outliers": [], "jitter": [], "mocap": [], "pose2sim": [], "speed": []}
     for name in sets:
         if name == "mocap":
             if "mocap" in sections:
                 tables["mocap"] += mocap_rows(args.data, methods, settings, args.seed, args.limit)
+            continue
+        if name == "pose2sim":
+            if "pose2sim" in sections:
+                tables["pose2sim"] += pose2sim_rows(args.data, methods, settings)
             continue
         loaded = load_set(args.data, name, args.limit)
         print(f"# {name}: {len(loaded.sets)} files, {len(loaded.tracks)} tracks, {loaded.poses} poses", flush=True)
