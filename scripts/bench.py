@@ -104,7 +104,8 @@ def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
         if key == "profile":  # a profile's whole bundle of settings (jarfix.profiles)
             s = profiles.settings_for(s, value)
         else:
-            setattr(s, key, type(getattr(pipeline.Settings, key))(value))
+            default = getattr(pipeline.Settings, key)
+            setattr(s, key, float(value) if default is None else type(default)(value))
     if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
         s.method, s.refiner = "jar", "smoothnet"
     return s

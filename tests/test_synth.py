@@ -105,3 +105,17 @@ def test_fill_missing_is_linear_interpolation():
         idx = np.flatnonzero(obs[i])
         np.testing.assert_allclose(got[i], np.interp(np.arange(40), idx, x[i, idx]), atol=1e-12)
     assert (got[0] == 0).all()
+
+
+def test_detector_noise_jitters_every_sample_and_marks_failures_low_confidence():
+    rng = np.random.default_rng(0)
+    cfg = synth.SynthConfig.detector()
+    clean = synth.clean_windows(rng, 2000, cfg, synth.load_ranges())
+    noisy, low = synth.corrupt_detector(rng, clean, cfg)
+    err = np.degrees(np.abs(noisy - clean))
+    assert np.median(err) > 1.0  # jitter everywhere, not only on a few windows
+    assert 0.001 < (err > 60).mean() < 0.1  # brief failures, a few % of the samples
+    big = err > 60
+    assert low[big].mean() > 0.5 > low[~big].mean()  # failures mostly come with low confidence
+    x, obs, c = synth.generate(1, 100, cfg)
+    assert x.shape == obs.shape == c.shape == (100, 100) and (obs.sum(1) >= 2).all()
