@@ -25,7 +25,7 @@ PROFILES: dict[str, dict] = {  # name: the Settings fields it sets (the rest kee
     "annotations": {},
     "detector": {
         "accept_ratio": 0.9,  # detector outliers sit in jitter: a correction need not remove 70 % of the roughness
-        "adaptive": 0.0,  # every keypoint is noisy: no per-keypoint raising of the thresholds
+        "swap_margin": 0.08,  # a swap must explain the pose better than the detector's jitter does
         "final_smoothing": 4e-4,  # Whittaker smoother of all keypoints (jarfix.detector.final_smoothing)
         "confidence_floor": 0.1,  # below this detector confidence a keypoint is weak evidence (OpenPose's and Pose2Sim's own cut)
         "refiner_weights": "refiner_detector",  # trained on detector-like noise (scripts/train.py --noise detector)
