@@ -81,8 +81,10 @@ def test_results_list_runs_the_detector_profile_and_keeps_every_other_field(tmp_
     src = _write(tmp_path, "r.json", results)
     images = _write(tmp_path, "images.json", {k: doc[k] for k in ("images", "videos", "categories")})
     out = tmp_path / "out.json"
-    assert main(["coco", str(src), str(out), "--images", str(images), "--jobs", "1"]) == 0
+    assert main(["coco", str(src), str(out), "--images", str(images), "--jobs", "1", "--report", str(tmp_path / "rep")]) == 0
     assert "profile detector: 1 file(s) (a COCO results list)" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert "profile detector: a COCO results list" in summary["files"][0]["notes"]
     written = json.loads(out.read_text())
     assert len(written) == len(results)
     moved = 0
