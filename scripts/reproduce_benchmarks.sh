@@ -7,14 +7,19 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python}
+DETECTOR_METHODS="jar,jar@accept_ratio=0.9+adaptive=0,jar:smooth,jar-smoothnet,jar@profile=detector,jar-smoothnet@profile=detector,jar@profile=detector+refiner_weights=refiner,none,savgol,median,gaussian,oneeuro,hampel,kalman,dlc,anipose,anipose_savgol"
 echo "## reading and writing"; $PY scripts/bench_io.py
 echo "## joint-angle model"; OMP_NUM_THREADS=1 $PY scripts/bench_angles.py
 if [ "${RETRAIN:-0}" = 1 ]; then
   echo "## refiner training and its figures"; $PY scripts/train.py --max-minutes 35 --threads 1 --hidden 48
+  echo "## the detector refiner"; $PY scripts/train.py --noise detector --init jarfix/weights/refiner.pt \
+    --name refiner_detector --lr 1e-3 --max-minutes 25 --test-windows 5000 --threads 1
 fi
 echo "## ten-model comparison"; $PY scripts/compare_models.py --seconds 120 --smoothnet-out jarfix/weights
-echo "## harness"; $PY scripts/bench.py --speed --docs docs/BENCHMARKS.md --plot docs/figures/restore_vs_damage.png \
+echo "## harness"; $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse,mocap --speed --docs docs/BENCHMARKS.md --plot docs/figures/restore_vs_damage.png \
   --methods "jar,jar@accept_ratio=0.9+adaptive=0,jar:smooth,jar-smoothnet,none,savgol,median,gaussian,oneeuro,hampel,kalman,dlc,anipose,anipose_savgol"
+echo "## detector output (motion capture, pose2sim_multi)"; OMP_NUM_THREADS=1 $PY scripts/bench.py --sets mocap,pose2sim \
+  --methods "$DETECTOR_METHODS"
 echo "## other corruption seeds (the seeds table)"
 for seed in 1 2 3 4; do
   $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
