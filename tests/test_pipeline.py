@@ -193,3 +193,30 @@ def test_fix_swaps_swaps_back_against_a_reference_and_leaves_excluded_keypoints(
     assert got.tolist() == [[False, False], [True, True], [False, False], [False, False]]
     np.testing.assert_array_equal(xy[1], reference[1])
     np.testing.assert_array_equal(xy[2], reference[2, ::-1])  # untouched
+
+
+def test_detector_profile_smooths_jitter_and_still_fixes_outliers_and_swaps(clean_and_corrupted):
+    from jarfix import profiles
+
+    clean, bad, size = clean_and_corrupted
+    t, c = bad.tracks[0], clean.tracks[0]
+    rng = np.random.default_rng(0)
+    jitter = rng.normal(0, 0.015 * size, t.xy.shape) * c.mask[..., None]
+    t.keypoints[..., :2] += jitter
+    t.confidence = np.full(t.mask.shape, 0.9)
+    t.confidence[40, 5] = 0.05  # a low-confidence shoulder, far off: the first suspect
+    t.keypoints[40, 5, :2] += [0.15 * size, 0.0]
+    t.original = t.keypoints.copy()
+    before = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    rough = np.abs(np.diff(t.xy, 2, axis=0)).mean()
+    results = pipeline.refine_tracks(bad.tracks, profiles.settings_for(pipeline.Settings(), "detector"))
+    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    good = c.mask.copy()
+    good[30:33, 9] = good[50:53, 13:17] = good[40, 5] = False
+    # every keypoint smoothed (the example's own track has some jitter too, so the error against
+    # it falls less than the roughness)
+    assert np.abs(np.diff(t.xy, 2, axis=0)).mean() < 0.2 * rough
+    assert err[good].mean() < 0.8 * before[good].mean()
+    assert (err[30:33, 9] < 0.1).all() and (err[50:53, 13:17] < 0.1).all() and err[40, 5] < 0.05
+    assert np.isin(t.reason[50:53, 15:17], (SWAP, OUTLIER)).all() and results[0].swaps >= 2  # found, not smoothed over
+    assert t.reason[40, 5] == OUTLIER
