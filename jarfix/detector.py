@@ -3,6 +3,8 @@
 - Confidence: a keypoint the detector scores below ``confidence_floor`` is weak evidence, left out
   for the refiner from the first pass on (as an unobserved sample) and judged an outlier on its
   joint-angle prediction alone (:func:`weak_evidence`, :func:`weak_outliers`).
+- Predictions (off in the profile: measured in docs/PIPELINE.md): each keypoint can first be
+  pulled towards its joint-angle prediction (:func:`with_predictions`, ``prediction_weight``).
 - Final smoothing: every keypoint, not only the ones judged wrong, goes through a Whittaker
   smoother (penalised least squares on the third differences, weights = confidences, 0 for the
   outliers found) whose strength follows each keypoint's own noise level in the track, estimated
@@ -37,6 +39,18 @@ def sample_weights(confidence: np.ndarray | None, mask: np.ndarray, exclude: np.
     or in ``exclude`` (outliers, weak evidence)."""
     w = np.ones(mask.shape) if confidence is None else np.clip(np.nan_to_num(confidence), 0.0, 1.0)
     return np.where(mask & ~exclude, w, 0.0)
+
+
+def with_predictions(xy: np.ndarray, weight: np.ndarray, pred: np.ndarray,
+                     pred_weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each weighted keypoint pulled towards its joint-angle prediction (its parent plus the refined
+    angle times the limb's length): the weighted mean of the two, with the weights added. The
+    prediction carries the refiner's and the skeleton's evidence into the smoothing."""
+    if pred_weight <= 0:
+        return xy, weight
+    ok = (weight > 0) & np.isfinite(pred[..., 0])
+    mean = (weight[..., None] * xy + pred_weight * np.nan_to_num(pred)) / (weight + pred_weight)[..., None]
+    return np.where(ok[..., None], mean, xy), np.where(ok, weight + pred_weight, weight)
 
 
 def noise_level(xy: np.ndarray, weight: np.ndarray) -> np.ndarray:

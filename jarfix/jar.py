@@ -608,7 +608,8 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     fixed, outliers = _replace(fixed, mask, outliers, pred, size, settings)
     if settings.final_smoothing:  # the detector profile: every keypoint is noisy
         weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
-        out = detector.final_smoothing(fixed, mask, weight, size, settings.final_smoothing)
+        data, weight = detector.with_predictions(fixed, weight, pred, settings.prediction_weight)
+        out = detector.final_smoothing(data, mask, weight, size, settings.final_smoothing)
     else:
         out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
         out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further

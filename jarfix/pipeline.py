@@ -48,6 +48,7 @@ class Settings:
     profile: str = "annotations"
     final_smoothing: float | None = None  # detector: smooth every keypoint (jarfix.detector); None: capped jitter step
     confidence_floor: float = 0.0  # detector confidences below this are weak evidence (0: confidences unused)
+    prediction_weight: float = 0.0  # final smoothing: weight of the joint-angle prediction (0: off; docs/PIPELINE.md)
     refiner_weights: str = "refiner"  # jarfix/weights/<name>.npz (.pt for torch)
 
 

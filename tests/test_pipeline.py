@@ -209,7 +209,7 @@ def test_detector_profile_smooths_jitter_and_still_fixes_outliers_and_swaps(clea
     t.original = t.keypoints.copy()
     before = np.linalg.norm(t.xy - c.xy, axis=-1) / size
     rough = np.abs(np.diff(t.xy, 2, axis=0)).mean()
-    results = pipeline.refine_tracks(bad.tracks, profiles.settings_for(pipeline.Settings(), "detector"))
+    pipeline.refine_tracks(bad.tracks, profiles.settings_for(pipeline.Settings(), "detector"))
     err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
     good = c.mask.copy()
     good[30:33, 9] = good[50:53, 13:17] = good[40, 5] = False

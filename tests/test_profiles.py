@@ -123,3 +123,14 @@ def test_weak_evidence_needs_confidences():
     assert not detector.weak_evidence(None, mask, 0.1).any()
     conf = np.array([[0.05, 0.5]] * 4)
     np.testing.assert_array_equal(detector.weak_evidence(conf, mask, 0.1), conf < 0.1)
+
+
+def test_with_predictions_is_the_weighted_mean():
+    xy = np.zeros((3, 2, 2))
+    pred = np.ones((3, 2, 2))
+    pred[0, 0] = np.nan
+    weight = np.array([[1.0, 1.0], [1.0, 0.0], [0.5, 1.0]])
+    data, w = detector.with_predictions(xy, weight, pred, 0.5)
+    np.testing.assert_allclose(data[:, :, 0], [[0, 1 / 3], [1 / 3, 0], [0.5, 1 / 3]])
+    np.testing.assert_allclose(w, [[1.0, 1.5], [1.5, 0.0], [1.0, 1.5]])
+    assert detector.with_predictions(xy, weight, pred, 0.0)[0] is xy
