@@ -37,7 +37,8 @@ FIX_OPTIONS = {  # Settings field: help
     "accept_ratio": "a correction is kept only if its trajectory's roughness falls below this fraction",
     "swap_accept_ratio": "a swap back is kept only if the pair's roughness falls below this fraction",
     "adaptive": "thresholds rise to this many times a keypoint's median distance in its track (0: off)",
-    "smooth_cap": "fix mode moves other keypoints by at most this fraction of the size",
+    "smooth_cap": "the annotations profile moves other keypoints by at most this fraction of the size "
+                  "(the detector profile smooths every keypoint instead)",
 }
 
 
@@ -168,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
             default = getattr(pipeline.Settings, name)
             detector = profiles.PROFILES["detector"].get(name, default)
             p.add_argument("--" + name.replace("_", "-"), type=type(default), default=None,
-                           help=f"{text} (default: {default}; detector profile: {detector})")
+                           help=f"{text} (default: {default}" + (f"; detector profile: {detector})" if detector != default else ")"))
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "
