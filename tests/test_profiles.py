@@ -134,3 +134,21 @@ def test_with_predictions_is_the_weighted_mean():
     np.testing.assert_allclose(data[:, :, 0], [[0, 1 / 3], [1 / 3, 0], [0.5, 1 / 3]])
     np.testing.assert_allclose(w, [[1.0, 1.5], [1.5, 0.0], [1.0, 1.5]])
     assert detector.with_predictions(xy, weight, pred, 0.0)[0] is xy
+
+
+def test_a_folder_mixing_both_kinds_gives_each_file_its_profile(tmp_path, capsys):
+    doc = coco_video_doc(num_frames=30)
+    scored = json.loads(json.dumps(doc))
+    for a in scored["annotations"]:
+        a["keypoint_scores"] = [0.8] * 13
+    folder = tmp_path / "in"
+    folder.mkdir()
+    _write(folder, "a.json", doc)
+    _write(folder, "s.json", scored)
+    assert main(["coco", str(folder), str(tmp_path / "out"), "--jobs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "profile annotations: 1 file(s)" in out and "profile detector: 1 file(s) (per-keypoint confidences (keypoint_scores))" in out
+    assert main(["coco", str(folder / "a.json"), str(tmp_path / "alone.json"), "--jobs", "1", "--quiet"]) == 0
+    assert (tmp_path / "out" / "a.json").read_bytes() == (tmp_path / "alone.json").read_bytes()
+    written = json.loads((tmp_path / "out" / "s.json").read_text())
+    assert [a["keypoint_scores"] for a in written["annotations"]] == [a["keypoint_scores"] for a in scored["annotations"]]
