@@ -40,6 +40,8 @@ def choose(annset: AnnotationSet, requested: str = AUTO) -> tuple[str, str]:
         return requested, f"--profile {requested}"
     if isinstance(annset.document, list):
         return "detector", "a COCO results list"
+    if annset.confidences == "pose scores":
+        return "detector", "detector scores ('score') on the annotations"
     if annset.confidences:
         return "detector", f"per-keypoint confidences ({annset.confidences})"
     return "annotations", "annotation flags without detector scores"

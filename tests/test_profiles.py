@@ -35,6 +35,11 @@ def test_profile_is_chosen_from_the_file(tmp_path):
     for a in scored["annotations"]:
         a["keypoint_scores"] = [0.5] * 13
     assert profiles.choose(coco.read(_write(tmp_path, "s.json", scored)))[0] == "detector"
+    posed = json.loads(json.dumps(doc))
+    for a in posed["annotations"]:
+        a["score"] = 0.9
+    assert profiles.choose(coco.read(_write(tmp_path, "p.json", posed))) == (
+        "detector", "detector scores ('score') on the annotations")
     results = _results_list(doc, np.random.default_rng(0))
     images = _write(tmp_path, "images.json", {k: doc[k] for k in ("images", "videos", "categories")})
     name, why = profiles.choose(coco.read(_write(tmp_path, "r.json", results), images=images))
