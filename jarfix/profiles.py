@@ -7,7 +7,7 @@
   detector's per-keypoint confidence is used (a keypoint below ``confidence_floor`` is weak
   evidence: unobserved for the refiner and the first suspect), the refiner trained on detector
   noise judges the angles, and every keypoint then goes through a confidence-weighted smoother
-  whose strength follows each keypoint's own noise level (:mod:`jarfix.detector`), not capped.
+  whose strength follows each keypoint's own noise level (:mod:`jarfix.decide.detector`), not capped.
 
 The profile of a file is chosen from the file itself (:func:`choose`) unless the user names one;
 the options a user sets explicitly override the profile's values. The measurements behind the
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import fields, replace
 
-from jarfix.pipeline import Settings
+from jarfix.settings import Settings
 from jarfix.tracks import AnnotationSet
 
 AUTO = "auto"
@@ -26,7 +26,7 @@ PROFILES: dict[str, dict] = {  # name: the Settings fields it sets (the rest kee
     "detector": {
         "accept_ratio": 0.9,  # detector outliers sit in jitter: a correction need not remove 70 % of the roughness
         "swap_margin": 0.08,  # a swap must explain the pose better than the detector's jitter does
-        "final_smoothing": 4e-4,  # Whittaker smoother of all keypoints (jarfix.detector.final_smoothing)
+        "final_smoothing": 4e-4,  # Whittaker smoother of all keypoints (jarfix.decide.detector.final_smoothing)
         "confidence_floor": 0.1,  # below this detector confidence a keypoint is weak evidence (OpenPose's and Pose2Sim's own cut)
         "refiner_weights": "refiner_detector",  # trained on detector-like noise (scripts/train.py --noise detector)
     },

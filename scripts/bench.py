@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix import filters, pipeline, profiles
+from jarfix import pipeline, profiles
+from jarfix.baselines import filters
 from jarfix.adapters import cocolike, coco, posetrack
 from jarfix.benchmark import corruption, metrics, mocap
 
@@ -107,7 +108,9 @@ def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
             default = getattr(pipeline.Settings, key)
             setattr(s, key, float(value) if default is None else type(default)(value))
     if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
-        s.method, s.refiner = "jar", "smoothnet"
+        from jarfix.baselines.smoothnet import SmoothNetRefiner
+
+        s.method, s.refiner = "jar", SmoothNetRefiner()
     return s
 
 
@@ -333,8 +336,7 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
 def big_file_row(path: Path, poses: int = 100_000, method: str = "jar") -> dict:
     """A PoseTrack file of ``poses`` poses (the shipped example's generator: people walking, 2,000
     frames each, densely labelled) through the CLI: seconds and peak memory (RSS)."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    from make_example import make_document
+    from jarfix.benchmark.example import make_document
 
     doc = None
     people = 0

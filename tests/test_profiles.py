@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from conftest import coco_video_doc
 
-from jarfix import detector, pipeline, profiles
+from jarfix import pipeline, profiles
+from jarfix.decide import detector
 from jarfix.adapters import coco
 from jarfix.cli import main
 
