@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import files, pipeline, resume, runner
+from jarfix import files, pipeline, profiles, resume, runner
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
@@ -22,6 +22,7 @@ class RunTotals:
     keypoints_changed: int = 0
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    profiles: dict = field(default_factory=dict)  # (profile, why) -> files
     skipped: int = 0  # --resume: finished by an earlier run
     redone: int = 0  # --resume: done again, since the input, the settings or the output changed
 
@@ -30,6 +31,12 @@ class RunTotals:
         self.tracks += outcome.tracks
         self.poses += outcome.poses
         self.keypoints_changed += outcome.keypoints_changed
+
+    def add_file_notes(self, name: str, outcome: runner.FileOutcome) -> None:
+        """The file's profile (counted) and its other notes, in the order of the files."""
+        key = (outcome.profile, outcome.profile_reason)
+        self.profiles[key] = self.profiles.get(key, 0) + 1
+        self.notes.extend(f"{name}: {n}" for n in outcome.notes if not n.startswith("profile "))
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -42,7 +49,8 @@ FIX_OPTIONS = {  # Settings field: help
     "accept_ratio": "a correction is kept only if its trajectory's roughness falls below this fraction",
     "swap_accept_ratio": "a swap back is kept only if the pair's roughness falls below this fraction",
     "adaptive": "thresholds rise to this many times a keypoint's median distance in its track (0: off)",
-    "smooth_cap": "fix mode moves other keypoints by at most this fraction of the size",
+    "smooth_cap": "the annotations profile moves other keypoints by at most this fraction of the size "
+                  "(the detector profile smooths every keypoint instead)",
 }
 
 
@@ -52,16 +60,20 @@ def _settings(args) -> pipeline.Settings:
 
         if not torch.cuda.is_available():
             raise InputError(f"--device {args.device}: CUDA is not available on this machine")
-    fixed = {name: getattr(args, name) for name in FIX_OPTIONS}
     # flag: refine as fix does, so that the report lists every proposed change, but write nothing changed
     mode = "fix" if args.mode == "flag" else args.mode
     return pipeline.Settings(method=args.method, mode=mode, fps=args.fps, window=args.window,
-                             stride=args.stride, device=args.device, **fixed)
+                             stride=args.stride, device=args.device)
+
+
+def _explicit(args) -> tuple:
+    """The fix options the user gave: they override the profile's values."""
+    return tuple((name, getattr(args, name)) for name in FIX_OPTIONS if getattr(args, name) is not None)
 
 
 def _run_options(args, report: bool = False) -> runner.RunOptions:
-    return runner.RunOptions(args.command, args.settings, images=args.images, recompute_bbox=args.recompute_bbox,
-                             apply=args.mode != "flag", report=report)
+    return runner.RunOptions(args.command, args.settings, args.profile, _explicit(args), images=args.images,
+                             recompute_bbox=args.recompute_bbox, apply=args.mode != "flag", report=report)
 
 
 def _engine(jobs: list[files.Job], options: runner.RunOptions, args):
@@ -80,7 +92,7 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
     reported and skipped (nothing written for it); the others go on. With a manifest, the files an
     earlier run finished are skipped (under --resume) and each file done is recorded."""
     order = {job.name: i for i, job in enumerate(jobs)}
-    notes = {}  # job index: the file's notes, listed in job order whichever files were skipped
+    done = {}  # job index: outcome, for the notes and profiles in job order whichever files were skipped
     todo = {job.name: job for job in jobs}
     if manifest is not None:
         plan = manifest.plan(jobs)
@@ -88,8 +100,8 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
         totals.skipped += len(plan.skipped)
         totals.redone += plan.redone
         for job, entry in plan.skipped:
-            totals.add(resume.outcome_of(job, entry))
-            notes[order[job.name]] = entry.notes
+            done[order[job.name]] = resume.outcome_of(job, entry)
+            totals.add(done[order[job.name]])
     try:
         for outcome in _engine(list(todo.values()), _run_options(args, report=builder is not None), args):
             if outcome.error is not None:
@@ -100,11 +112,12 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
             if builder is not None:
                 builder.add(*outcome.report_entry)
             totals.add(outcome)
-            notes[order[outcome.name]] = outcome.notes
+            done[order[outcome.name]] = outcome
     finally:
         if manifest is not None:
             manifest.close()
-    totals.notes.extend(f"{jobs[i].name}: {n}" for i in sorted(notes) for n in notes[i])
+    for i in sorted(done):
+        totals.add_file_notes(jobs[i].name, done[i])
 
 
 def _fail(totals: RunTotals, message: str) -> None:
@@ -160,6 +173,7 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
             totals.files, totals.skipped = entry.files, entry.files
             totals.tracks, totals.poses, totals.keypoints_changed = entry.tracks, entry.poses, entry.keypoints_changed
             totals.notes.extend(entry.notes)
+            totals.profiles.update({(profile, why): count for profile, why, count in entry.profiles})
             return
         digest = files.file_sha256(src)
         work = resume.ArchiveWork(dst)
@@ -173,7 +187,8 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
             files.pack(work.members, dst)
         sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,
                                                  list(totals.notes), input_sha256=digest,
-                                                 output_sha256=files.file_sha256(dst)), files=totals.files)
+                                                 output_sha256=files.file_sha256(dst)), files=totals.files,
+                       profiles=[[profile, why, count] for (profile, why), count in totals.profiles.items()])
         work.remove()
     finally:
         sidecar.close()
@@ -201,6 +216,8 @@ def _print_summary(totals: RunTotals, args) -> None:
         print(f"resume: {totals.skipped} file(s) skipped (finished earlier, same input and settings), "
               f"{totals.files - totals.skipped} done now ({totals.redone} of them redone: input, settings or output "
               "changed)")
+    for (profile, why), count in totals.profiles.items():
+        print(f"profile {profile}: {count} file(s) ({why})")
     for note in totals.notes:
         print(f"note: {note}")
     if totals.failed:
@@ -271,10 +288,15 @@ def build_parser() -> argparse.ArgumentParser:
                        "finished with the same input and settings (recorded in a manifest beside the output)")
         p.add_argument("--dask", metavar="SCHEDULER", help="run the tasks on a Dask cluster: tcp://HOST:PORT, or "
                        "'local' for a cluster of --jobs worker processes on this machine (needs jarfix[dask])")
+        p.add_argument("--profile", default=profiles.AUTO, choices=profiles.CHOICES,
+                       help="annotations: change only wrong keypoints, smooth the rest lightly; detector (pose-"
+                            "estimator output): every keypoint is noisy, confidences are used; auto (default): "
+                            "detector for a results list or a file with per-keypoint confidences")
         for name, text in FIX_OPTIONS.items():
             default = getattr(pipeline.Settings, name)
-            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
-                           help=f"{text} (default: %(default)s)")
+            detector = profiles.PROFILES["detector"].get(name, default)
+            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=None,
+                           help=f"{text} (default: {default}" + (f"; detector profile: {detector})" if detector != default else ")"))
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "

@@ -40,11 +40,13 @@ NOT_OUTPUT_SETTINGS = ("threads",)  # Settings fields that change the speed but 
 
 
 def output_settings(options: RunOptions) -> dict:
-    """What shapes a file's output: the format, the refinement settings, the write options and the
-    frames file of a results list (by content)."""
+    """What shapes a file's output: the format, the refinement settings, the profile asked for and
+    the options set explicitly over it, the write options and the frames file of a results list (by
+    content)."""
     settings = {k: v for k, v in asdict(options.settings).items() if k not in NOT_OUTPUT_SETTINGS}
-    return {"format": options.fmt, **settings, "recompute_bbox": options.recompute_bbox, "apply": options.apply,
-            "images_sha256": file_sha256(options.images) if options.images else None}
+    return {"format": options.fmt, **settings, "profile": options.profile,
+            "explicit": [list(pair) for pair in options.explicit], "recompute_bbox": options.recompute_bbox,
+            "apply": options.apply, "images_sha256": file_sha256(options.images) if options.images else None}
 
 
 def sidecar_path(output: Path) -> Path:
@@ -64,6 +66,7 @@ class Entry:
     keypoints_changed: int = 0
     notes: list[str] = field(default_factory=list)
     files: int = 1  # an archive's entry: its annotation files
+    profiles: list = field(default_factory=list)  # [profile, why, files] (jarfix.profiles), for the summary
 
 
 @dataclass
@@ -125,10 +128,12 @@ class Manifest:
             os.fsync(f.fileno())
         os.replace(tmp, self.path)
 
-    def record(self, job: Job, outcome: FileOutcome, files: int = 1) -> None:
-        """Append the entry of a file whose output is in place (one write: a kill leaves whole lines)."""
+    def record(self, job: Job, outcome: FileOutcome, files: int = 1, profiles: list | None = None) -> None:
+        """Append the entry of a file whose output is in place (one write: a kill leaves whole lines).
+        ``files`` and ``profiles``: an archive's, else those of the one file."""
         entry = Entry(self.key(job), outcome.input_sha256, outcome.output_sha256, self.settings, jarfix.__version__,
-                      outcome.tracks, outcome.poses, outcome.keypoints_changed, list(outcome.notes), files)
+                      outcome.tracks, outcome.poses, outcome.keypoints_changed, list(outcome.notes), files,
+                      profiles or [[outcome.profile, outcome.profile_reason, 1]])
         if self._fd is None:  # the first file done: a run that writes nothing leaves no manifest
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
@@ -170,8 +175,9 @@ def read_entries(path: Path, settings: dict | None = None) -> dict[str, Entry]:
 
 def outcome_of(job: Job, entry: Entry) -> FileOutcome:
     """A skipped file's outcome, as the run that finished it reported it (for the summary)."""
+    profile, why, _ = entry.profiles[0] if entry.profiles else ("", "", 1)
     return FileOutcome(job.name, None, entry.tracks, entry.poses, entry.keypoints_changed, list(entry.notes),
-                       input_sha256=entry.input_sha256, output_sha256=entry.output_sha256)
+                       profile, why, input_sha256=entry.input_sha256, output_sha256=entry.output_sha256)
 
 
 class ArchiveWork:

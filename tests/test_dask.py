@@ -61,7 +61,7 @@ def _forget_weights():
 def _weights_id():
     from jarfix.refine import npmodel
 
-    return id(npmodel._DEFAULT[0]) if npmodel._DEFAULT else None
+    return {name: id(refiner) for name, refiner in npmodel._DEFAULT.items()} or None
 
 
 def test_jobs_is_refused_for_a_remote_cluster(example_file, tmp_path, capsys):

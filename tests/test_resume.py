@@ -112,6 +112,12 @@ def test_changed_input_setting_output_or_version_redo_their_files(small, tmp_pat
     code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
     assert resume_counts(stdout) == (3, 0, 0)
 
+    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05",
+                               "--profile", "detector"], capsys)
+    assert resume_counts(stdout) == (0, 3, 3)
+    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
+    assert resume_counts(stdout) == (0, 3, 3)  # back to the profile chosen from the files
+
     monkeypatch.setattr(jarfix, "__version__", "99.0")
     code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
     assert resume_counts(stdout) == (0, 3, 3)

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree, build_tree
+from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, replace
 from jarfix.decide.swaps import aligned, crossed_pairs, fix_swaps, keep_smoother_swaps, swap_groups
@@ -50,6 +51,8 @@ class _Job:
     rows: np.ndarray
     tree: KinematicTree
     median: np.ndarray | None = None  # trajectory_median of xy, once computed
+    confidence: np.ndarray | None = None  # (G, K) detector confidences on the grid, if any
+    weak: np.ndarray | None = None  # (G, K) keypoints below the confidence floor (jarfix.decide.detector)
 
 
 def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -66,8 +69,10 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
     jobs = []
     for t in tracks:
         xy, mask, rows = frame_grid(t.xy, t.mask, t.frames)
-        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask)))
-    firsts = analyse_many([(j.xy, j.mask, j.tree, None) for j in jobs], settings)
+        conf = detector.grid_confidence(t.confidence, len(xy), rows)
+        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask),
+                         confidence=conf, weak=detector.weak_evidence(conf, mask, settings.confidence_floor)))
+    firsts = analyse_many([(j.xy, j.mask, j.tree, j.weak if j.weak.any() else None) for j in jobs], settings)
     if settings.mode == "smooth":
         return [_smooth_output(j, a, settings) for j, a in zip(jobs, firsts)]
     suspects = []
@@ -75,7 +80,7 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
         _, dist = local_predictions(j.xy, j.mask, a)
         j.median = trajectory_median(j.xy, j.mask, settings.temporal_window)
         jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
-        suspects.append(j.mask & (dist > settings.outlier_threshold * j.size) & jumpy)
+        suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | j.weak))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
     for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
@@ -108,6 +113,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
             fixed, swapped = trial, swapped | more
             median = trajectory_median(fixed, mask, window)
     outliers, pred = candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings)
+    outliers |= detector.weak_outliers(j.weak, fixed, pred, settings.outlier_threshold * size)
     outliers &= ~swapped
     crossed = crossed_pairs(fixed, mask, pred, outliers, swapped, layout)
     if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
@@ -117,8 +123,13 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         swapped |= kept
         outliers &= ~kept
     fixed, outliers = replace(fixed, mask, outliers, pred, size, settings)
-    out = smooth_jitter(fixed, mask, settings.frame_rate, settings.smooth_cap * size)
-    out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
+    if settings.final_smoothing:  # the detector profile: every keypoint is noisy
+        weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
+        data, weight = detector.with_predictions(fixed, weight, pred, settings.prediction_weight)
+        out = detector.final_smoothing(data, mask, weight, size, settings.final_smoothing)
+    else:
+        out = smooth_jitter(fixed, mask, settings.frame_rate, settings.smooth_cap * size)
+        out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
     reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)
     reason[outliers] = OUTLIER
     reason[swapped] = SWAP
