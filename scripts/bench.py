@@ -2,11 +2,15 @@
 
 Usage: python scripts/bench.py [--data ../shared/data] [--methods jar,savgol,...] [--seed 0]
                                [--sets penn,bonn-dense,bonn-sparse,mocap] [--limit N]
+                               [--protocol labelled|old]
                                [--json out/bench.json] [--markdown out/bench.md] [--speed]
 
 Sections (see docs/BENCHMARKS.md for what each figure means):
-- outliers: real annotations, 5 % of each track's frames corrupted (jarfix.benchmark.corruption);
-  restored share, damage, mean errors, keypoints lost, OKS AP (pycocotools) against the original;
+- outliers: real annotations, 5 % of each track's frames corrupted (jarfix.benchmark.corruption,
+  ``--protocol``); restored share, damage, mean errors, keypoints lost, OKS AP (pycocotools)
+  against the original; and the restored share broken down (table "breakdown") by kind of error,
+  by the number of labelled frames the error spans, and by position (track end: a track's first or
+  last 2 labelled frames);
 - jitter: the uncorrupted real annotations; mean acceleration after/before, mean displacement;
 - mocap: CMU motion capture projected by seeded virtual cameras, detector-like noise; MPJPE,
   PCK@0.05/0.1 and acceleration error against the true trajectories;
@@ -111,19 +115,48 @@ def _cat(per_track):
     return np.concatenate([np.asarray(a).reshape(-1, *np.shape(a)[1:]) for a in per_track], axis=0)
 
 
-def outlier_rows(loaded: Loaded, methods, settings, seed: int) -> list[dict]:
+RUN_BINS = (("1", 1, 1), ("2", 2, 2), ("3-4", 3, 4), ("5-8", 5, 8), ("3+", 3, None))
+
+
+def breakdown_groups(records) -> dict[str, np.ndarray]:
+    """(frames,) masks over the corrupted rows of all tracks, by kind of error, by the number of
+    labelled frames the error spans (:data:`RUN_BINS`) and by position (track end or middle)."""
+    kind = _cat([r.kind for r in records])
+    length = _cat([r.run_length for r in records])
+    end = _cat([r.at_track_end for r in records])
+    groups = {k: kind == k for k in corruption.KINDS}
+    for name, lo, hi in RUN_BINS:
+        groups[f"run {name}"] = (length >= lo) & (length <= (hi or length.max(initial=0)))
+    groups["track end"], groups["middle"] = end & (kind != ""), ~end & (kind != "")
+    return groups
+
+
+def breakdown_row(name: str, method: str, restored: np.ndarray, groups: dict[str, np.ndarray]) -> dict:
+    """Restored % of the corrupted rows of each group (NaN for an empty group)."""
+    row = {"set": name, "method": method}
+    for g, which in groups.items():
+        row[g] = 100 * float(restored[which].mean()) if which.any() else float("nan")
+    return row
+
+
+def outlier_rows(loaded: Loaded, methods, settings, seed: int,
+                 protocol: str = corruption.DEFAULT_PROTOCOL) -> tuple[list[dict], list[dict]]:
+    """The outliers table's rows and the breakdown table's rows (the first: frame counts)."""
     clean = loaded.tracks
-    bad, records = corruption.corrupt_tracks(clean, seed=seed, sizes=loaded.sizes)
+    bad, records = corruption.corrupt_tracks(clean, seed=seed, sizes=loaded.sizes, protocol=protocol)
     orig = _cat([t.xy for t in clean])
     mask = _cat([t.mask for t in clean])
     corrupted = _cat([r.corrupted for r in records])
     size = np.concatenate(loaded.sizes)
     good = mask & ~corrupted
+    groups = breakdown_groups(records)
     rows = []
+    parts = [{"set": loaded.name, "method": "(corrupted frames)", **{g: int(w.sum()) for g, w in groups.items()}}]
     for m in methods + ["oracle"]:
         outs, seconds = run_method(m, bad, settings, records)
         out = _cat(outs)
         err = metrics.relative_error(orig, out, size)
+        parts.append(breakdown_row(loaded.name, m, metrics.restored_frames(orig, out, corrupted, size), groups))
         rows.append({
             "set": loaded.name, "method": m,
             "restored_%": 100 * metrics.restored_share(orig, out, corrupted, size),
@@ -135,7 +168,8 @@ def outlier_rows(loaded: Loaded, methods, settings, seed: int) -> list[dict]:
             "poses_per_s": loaded.poses / seconds,
         })
         print(_fmt(rows[-1]), flush=True)
-    return rows
+        print(_fmt(parts[-1]), flush=True)
+    return rows, parts
 
 
 def _oks_ap(loaded: Loaded, outs) -> float:
@@ -178,10 +212,11 @@ def jitter_rows(loaded: Loaded, methods, settings) -> list[dict]:
     return rows
 
 
-def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None) -> list[dict]:
+def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None,
+               protocol: str = corruption.DEFAULT_PROTOCOL) -> list[dict]:
     paths = mocap.bvh_files(data / "mocap_cmu_bvh")[:limit]
     truth = mocap.mocap_tracks(paths, seed=seed, max_frames=1200)
-    noisy, records = mocap.detector_noise(truth, seed=seed)
+    noisy, records = mocap.detector_noise(truth, seed=seed, protocol=protocol)
     s = copy.copy(settings)
     s.fps = 60.0
     gt, mask = _cat([t.xy for t in truth]), _cat([t.mask for t in truth])
@@ -364,6 +399,9 @@ def main() -> None:
     parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse,mocap")
     parser.add_argument("--sections", default="outliers,jitter,mocap")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--protocol", choices=corruption.PROTOCOLS, default=corruption.DEFAULT_PROTOCOL,
+                        help="corruption protocol (jarfix/benchmark/corruption.py): errors repeated on "
+                             "neighbouring labelled frames (labelled), or the earlier one (old)")
     parser.add_argument("--limit", type=int, help="at most this many files per set (quick runs)")
     parser.add_argument("--speed", action="store_true", help="also time the CLI end to end per method")
     parser.add_argument("--json", type=Path)
@@ -379,16 +417,18 @@ def main() -> None:
     sets = args.sets.split(",")
     sections = args.sections.split(",")
     settings = pipeline.Settings()
-    tables: dict[str, list[dict]] = {"outliers": [], "jitter": [], "mocap": [], "speed": []}
+    tables: dict[str, list[dict]] = {"outliers": [], "breakdown": [], "jitter": [], "mocap": [], "speed": []}
     for name in sets:
         if name == "mocap":
             if "mocap" in sections:
-                tables["mocap"] += mocap_rows(args.data, methods, settings, args.seed, args.limit)
+                tables["mocap"] += mocap_rows(args.data, methods, settings, args.seed, args.limit, args.protocol)
             continue
         loaded = load_set(args.data, name, args.limit)
         print(f"# {name}: {len(loaded.sets)} files, {len(loaded.tracks)} tracks, {loaded.poses} poses", flush=True)
         if "outliers" in sections:
-            tables["outliers"] += outlier_rows(loaded, methods, settings, args.seed)
+            rows, parts = outlier_rows(loaded, methods, settings, args.seed, args.protocol)
+            tables["outliers"] += rows
+            tables["breakdown"] += parts
         if "jitter" in sections:
             tables["jitter"] += jitter_rows(loaded, methods, settings)
     if args.speed:

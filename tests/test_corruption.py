@@ -66,9 +66,9 @@ def test_every_recorded_corruption_is_visible():
     assert (moved[rec.frames] >= 0.1 * sizes[rec.frames]).all()
 
 
-def test_rate_neighbours_and_kinds():
+def test_rate_neighbours_and_kinds_old_protocol():
     tracks = [make_track(T=1000, seed=s, track_id=s) for s in range(4)]
-    _, recs = corrupt_tracks(tracks, seed=1)
+    _, recs = corrupt_tracks(tracks, seed=1, protocol="old")
     share = np.mean([r.frames.mean() for r in recs])
     # 5 % erroneous frames, plus on average E|N(0,2)| ~ 1.6 neighbours each
     assert 0.08 < share < 0.2
@@ -80,12 +80,15 @@ def test_rate_neighbours_and_kinds():
         assert lengths.max() <= 12
 
 
-def test_each_kind_does_what_it_says():
+@pytest.mark.parametrize("protocol", ["labelled", "old"])
+def test_each_kind_does_what_it_says(protocol):
     track = make_track(T=600, seed=5)
     sizes = np.full(600, 250.0)
     mirror = COCO_LAYOUT.mirror()
+    # the labelled protocol's displacements drift (at most 7 steps of 2 % per coordinate, 4 sigma)
+    low, high = (0.15, 0.5) if protocol == "old" else (0.1, 0.5 + 4 * 0.02 * np.sqrt(14))
     for kind in ("displace", "swap", "snap"):
-        [out], [rec] = corrupt_tracks([track], seed=2, kinds=(kind,), sizes=[sizes])
+        [out], [rec] = corrupt_tracks([track], seed=2, kinds=(kind,), sizes=[sizes], protocol=protocol)
         rows = np.flatnonzero(rec.frames)
         assert len(rows) > 0
         for r in rows:
@@ -94,7 +97,7 @@ def test_each_kind_does_what_it_says():
             if kind == "displace":
                 assert len(ks) == 1
                 d = np.linalg.norm(new[ks[0]] - old[ks[0]])
-                assert 0.15 * sizes[r] - 1e-9 <= d <= 0.5 * sizes[r] + 1e-9
+                assert low * sizes[r] - 1e-9 <= d <= high * sizes[r] + 1e-9
             elif kind == "swap":
                 assert set(ks) == set(mirror[ks])  # both sides, nothing else
                 np.testing.assert_array_equal(new[ks], old[mirror[ks]])
@@ -103,13 +106,43 @@ def test_each_kind_does_what_it_says():
                 assert any(np.array_equal(new[ks[0]], old[j]) for j in range(17) if j != ks[0])
 
 
-def test_neighbours_stay_within_contiguous_runs():
+def test_old_protocol_neighbours_stay_within_contiguous_runs():
     frames = np.arange(0, 800, 4)  # sparse labels only: no neighbouring frames
     track = make_track(frames=frames)
-    [_], [rec] = corrupt_tracks([track], seed=0, rate=0.2)
+    [_], [rec] = corrupt_tracks([track], seed=0, rate=0.2, protocol="old")
     rows = rec.frames.astype(int)
     assert rows.sum() > 0
     assert rows.sum() <= round(0.2 * len(frames)) + 1
+
+
+def test_labelled_protocol_runs_span_labelled_rows_whatever_the_gap():
+    frames = np.arange(0, 1600, 4)  # a labelled frame every 4th frame
+    tracks = [make_track(frames=frames, seed=s, track_id=s) for s in range(4)]
+    _, recs = corrupt_tracks(tracks, seed=0)
+    lengths = np.concatenate([r.run_length[r.frames] for r in recs])
+    assert lengths.max() <= 8
+    assert (lengths >= 3).mean() > 0.3  # many errors repeated on 3+ labelled frames
+    for r in recs:
+        for e in np.unique(r.event[r.event > 0]):
+            rows = np.flatnonzero(r.event == e)
+            assert len(set(r.kind[rows])) == 1
+            assert len(rows) <= 8 and np.ptp(rows) < 8  # one run of neighbouring rows (gaps where not visible)
+        np.testing.assert_array_equal(r.event > 0, r.frames)
+        np.testing.assert_array_equal(r.at_track_end, np.isin(np.arange(len(frames)), [0, 1, len(frames) - 2, len(frames) - 1]))
+
+
+def test_labelled_displacement_drifts_from_row_to_row():
+    track = make_track(T=600, seed=5)
+    sizes = np.full(600, 250.0)
+    [out], [rec] = corrupt_tracks([track], seed=2, kinds=("displace",), sizes=[sizes])
+    offsets = (out.xy - track.xy)[rec.corrupted]
+    events = rec.event[rec.frames]  # one displaced keypoint per corrupted row, in row order
+    steps = [np.linalg.norm(np.diff(offsets[events == e], axis=0), axis=-1) for e in np.unique(events)]
+    steps = np.concatenate([s for s in steps if len(s)])
+    assert len(steps) > 5
+    assert 0 < np.median(steps) < 0.1 * 250  # a little drift, not a new error
+    with pytest.raises(ValueError, match="protocol"):
+        corrupt_tracks([track], seed=2, protocol="new")
 
 
 def test_limb_pairs_and_box_sizes():

@@ -1,8 +1,20 @@
 """Seeded corruption of real annotations: the errors a refiner must find and undo.
 
 The protocol follows the JAR paper's noise model (section III-C, step 3): 5 % of the frames of
-each track are erroneous, and each erroneous frame brings a few secondary frames next to it
-(a count drawn from |N(0, 2)|, so that 3 sigma < 6, clipped to 0-5) that carry the same error.
+each track are erroneous, and each erroneous frame brings a few secondary frames next to it that
+carry the same error. Two protocols (``protocol``):
+
+- ``labelled`` (the default, issue 13): the secondary frames are the neighbouring *labelled* rows
+  of the track, whatever the gap in frame numbers (an annotator labelling every 4th frame repeats a
+  mistake on the next labelled frames), a run of up to ``max_run`` (8) rows in all (the count of
+  secondary rows drawn from |N(0, max_run / 3)|, clipped); a displacement drifts from row to row
+  by a random walk of ``drift`` (2 %) of the size per row and coordinate (a hand-placed point is
+  not copied exactly);
+- ``old``: the count drawn from |N(0, 2)| (3 sigma < 6), clipped to 0-5, and the secondary frames
+  stay within the contiguous run of frame numbers of the erroneous one (on PoseTrack's sparse part,
+  a labelled frame every 4th frame, an error then never spans two labelled frames); the same
+  offset on every frame.
+
 The errors are the ones annotators and detectors make:
 
 - ``displace``: one keypoint moved by 15-50 % of the person's size in a random direction;
@@ -14,8 +26,7 @@ The errors are the ones annotators and detectors make:
 Only annotated keypoints are corrupted (both sides annotated for a swap), and an error must move
 a keypoint by at least ``min_effect`` (10 % of size) in every frame it is applied to (a
 secondary frame where it would not is left clean), so that every recorded corruption is a
-visible one. Secondary frames stay within the contiguous run of
-frames of the erroneous one. The person's size is max(w, h) of the annotation box where the
+visible one. The person's size is max(w, h) of the annotation box where the
 document has one, else :meth:`Track.person_size`.
 """
 from __future__ import annotations
@@ -29,21 +40,41 @@ import numpy as np
 from jarfix.tracks import Layout, Track
 
 KINDS = ("displace", "swap", "snap")
+PROTOCOLS = ("labelled", "old")
+DEFAULT_PROTOCOL = "labelled"
+MAX_RUN = 8  # labelled protocol: rows of one error at most (the erroneous one and its secondaries)
+DRIFT = 0.02  # labelled protocol: random-walk step of a displacement per row, fraction of size
+END_ROWS = 2  # a track's first and last rows count as its ends in the breakdown by position
 LIMBS = (("knee", "ankle"), ("elbow", "wrist"))
 
 
 @dataclass
 class Corruption:
     """What was done to one track: ``corrupted`` (T, K) marks the keypoints changed, ``kind``
-    (T,) the kind of error of each row ('' for clean rows)."""
+    (T,) the kind of error of each row ('' for clean rows), ``event`` (T,) which error a row
+    belongs to (1, 2, ... in the order drawn; 0 for clean rows)."""
 
     corrupted: np.ndarray
     kind: np.ndarray
+    event: np.ndarray
 
     @property
     def frames(self) -> np.ndarray:
         """(T,) bool: rows holding a corruption."""
         return self.kind != ""
+
+    @property
+    def run_length(self) -> np.ndarray:
+        """(T,) for each corrupted row, how many rows (labelled frames) its error spans; 0 elsewhere."""
+        counts = np.bincount(self.event, minlength=1)
+        counts[0] = 0
+        return counts[self.event]
+
+    @property
+    def at_track_end(self) -> np.ndarray:
+        """(T,) bool: the track's first and last :data:`END_ROWS` rows."""
+        rows = np.arange(len(self.kind))
+        return (rows < END_ROWS) | (rows >= len(rows) - END_ROWS)
 
 
 def box_sizes(track: Track, annotations: list | None = None) -> np.ndarray:
@@ -84,8 +115,9 @@ def _neighbours(layout: Layout, k: int) -> list[int]:
 
 
 def _draw_error(kind, rng, xy, mask, layout, size, min_effect):
-    """An error for one frame (xy (K, 2), mask (K,)), as a function of a row's (xy, mask) that
-    returns the new xy and the keypoints changed; None when this frame cannot have it."""
+    """An error for one frame (xy (K, 2), mask (K,)), as a function of a row's (xy, mask, drift)
+    that returns the new xy and the keypoints changed (``drift`` (2,) px is added to a
+    displacement's offset); None when this frame cannot have it."""
     annotated = np.flatnonzero(mask)
     if kind == "displace":
         if len(annotated) == 0:
@@ -94,11 +126,11 @@ def _draw_error(kind, rng, xy, mask, layout, size, min_effect):
         angle = rng.uniform(0, 2 * np.pi)
         offset = rng.uniform(0.15, 0.5) * size * np.array([np.cos(angle), np.sin(angle)])
 
-        def displace(xy, mask):
+        def displace(xy, mask, drift=0.0):
             xy = xy.copy()
             changed = np.zeros(len(mask), bool)
             changed[k] = mask[k]
-            xy[changed] += offset
+            xy[changed] += offset + drift
             return xy, changed
         return displace
 
@@ -116,7 +148,7 @@ def _draw_error(kind, rng, xy, mask, layout, size, min_effect):
         if pairs is None:
             pairs = singles[int(rng.integers(len(singles)))]
 
-        def swap(xy, mask):
+        def swap(xy, mask, drift=0.0):
             xy = xy.copy()
             changed = np.zeros(len(mask), bool)
             for a, b in pairs:
@@ -139,7 +171,7 @@ def _draw_error(kind, rng, xy, mask, layout, size, min_effect):
         if source is None:
             return None
 
-        def snap(xy, mask):
+        def snap(xy, mask, drift=0.0):
             xy = xy.copy()
             changed = np.zeros(len(mask), bool)
             if mask[source] and mask[target]:
@@ -152,8 +184,13 @@ def _draw_error(kind, rng, xy, mask, layout, size, min_effect):
 
 def corrupt_track(track: Track, rng: np.random.Generator, sizes: np.ndarray | None = None,
                   rate: float = 0.05, max_neighbours: int = 5, kinds=KINDS,
-                  min_effect: float = 0.1) -> tuple[Track, Corruption]:
-    """A corrupted copy of one track and what was done to it (see the module docstring)."""
+                  min_effect: float = 0.1, protocol: str = DEFAULT_PROTOCOL,
+                  max_run: int = MAX_RUN, drift: float = DRIFT) -> tuple[Track, Corruption]:
+    """A corrupted copy of one track and what was done to it (see the module docstring;
+    ``max_neighbours`` applies to the old protocol, ``max_run`` and ``drift`` to the labelled one)."""
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown corruption protocol {protocol!r}; choose from {', '.join(PROTOCOLS)}")
+    labelled = protocol == "labelled"
     T, K = track.keypoints.shape[:2]
     keypoints = track.keypoints.copy()
     xy = keypoints[..., :2]
@@ -161,7 +198,9 @@ def corrupt_track(track: Track, rng: np.random.Generator, sizes: np.ndarray | No
     sizes = box_sizes(track) if sizes is None else np.asarray(sizes, float)
     corrupted = np.zeros((T, K), bool)
     kind = np.full(T, "", dtype=object)
-    run = np.cumsum(np.r_[True, np.diff(track.frames) != 1])  # contiguous runs of frames
+    event = np.zeros(T, int)
+    # rows an error may spread over: the whole track (labelled), or a contiguous run of frames (old)
+    run = np.zeros(T, int) if labelled else np.cumsum(np.r_[True, np.diff(track.frames) != 1])
 
     n_errors = int(rate * T + rng.random())  # stochastic rounding: 5 % on average, short tracks too
     done = 0
@@ -170,7 +209,10 @@ def corrupt_track(track: Track, rng: np.random.Generator, sizes: np.ndarray | No
             break
         if kind[row] or not mask[row].any():
             continue
-        n_extra = min(max_neighbours, int(round(abs(rng.normal(0.0, 2.0)))))
+        if labelled:
+            n_extra = min(max_run - 1, int(round(abs(rng.normal(0.0, max_run / 3)))))
+        else:
+            n_extra = min(max_neighbours, int(round(abs(rng.normal(0.0, 2.0)))))
         before = int(rng.integers(n_extra + 1))
         rows = [row]
         for step, count in ((-1, before), (1, n_extra - before)):
@@ -187,22 +229,36 @@ def corrupt_track(track: Track, rng: np.random.Generator, sizes: np.ndarray | No
                 break
         else:
             continue
-        for r in rows:
-            new, changed = error(xy[r], mask[r])
+        walk = _drift(rng, np.array(rows) - row, sizes[rows] * drift) if labelled else np.zeros((len(rows), 2))
+        for r, shift in zip(rows, walk):
+            new, changed = error(xy[r], mask[r], shift)
             moved = np.linalg.norm(new - xy[r], axis=-1).max() if changed.any() else 0.0
             if moved >= min_effect * sizes[r]:  # secondary frames too: only visible errors
                 xy[r] = new
                 corrupted[r] |= changed
                 kind[r] = str(name)
+                event[r] = done + 1
         done += 1
     out = dataclasses.replace(track, keypoints=keypoints, frames=track.frames.copy(),
                               annotations=track.annotations.copy())
-    return out, Corruption(corrupted, kind)
+    return out, Corruption(corrupted, kind, event)
+
+
+def _drift(rng: np.random.Generator, steps: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(n, 2) random walk away from the erroneous row (step 0, no drift) to rows ``steps`` away
+    (negative: before it), one N(0, scale) step per row and coordinate."""
+    walk = np.zeros((len(steps), 2))
+    for side in (steps > 0, steps < 0):
+        order = np.argsort(np.abs(steps[side]))
+        idx = np.flatnonzero(side)[order]
+        walk[idx] = np.cumsum(rng.normal(0.0, 1.0, (len(idx), 2)) * scale[idx, None], axis=0)
+    return walk
 
 
 def corrupt_tracks(tracks: list[Track], seed: int = 0, sizes: list[np.ndarray] | None = None,
                    rate: float = 0.05, max_neighbours: int = 5, kinds=KINDS,
-                   min_effect: float = 0.1) -> tuple[list[Track], list[Corruption]]:
+                   min_effect: float = 0.1, protocol: str = DEFAULT_PROTOCOL
+                   ) -> tuple[list[Track], list[Corruption]]:
     """Corrupted copies of ``tracks`` (the inputs are not modified) and, per track, what was
     done. Track i draws from ``default_rng([seed, i])``: the same seed gives the same corruption,
     and a track's corruption does not depend on the other tracks."""
@@ -210,7 +266,7 @@ def corrupt_tracks(tracks: list[Track], seed: int = 0, sizes: list[np.ndarray] |
     for i, track in enumerate(tracks):
         rng = np.random.default_rng([seed, i])
         t, rec = corrupt_track(track, rng, None if sizes is None else sizes[i], rate,
-                               max_neighbours, kinds, min_effect)
+                               max_neighbours, kinds, min_effect, protocol)
         out.append(t)
         records.append(rec)
     return out, records

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import median_filter
 
-from jarfix.benchmark.corruption import Corruption, corrupt_tracks
+from jarfix.benchmark.corruption import DEFAULT_PROTOCOL, Corruption, corrupt_tracks
 from jarfix.benchmark.metrics import COCO_SIGMAS
 from jarfix.tracks import COCO17, Layout, Track
 
@@ -296,12 +296,12 @@ def mocap_tracks(paths=None, seed: int = 0, cameras: int = 1, max_frames: int | 
     return tracks
 
 
-def detector_noise(tracks: list[Track], seed: int = 0, jitter: float = 0.5,
-                   rate: float = 0.05) -> tuple[list[Track], list[Corruption]]:
+def detector_noise(tracks: list[Track], seed: int = 0, jitter: float = 0.5, rate: float = 0.05,
+                   protocol: str = DEFAULT_PROTOCOL) -> tuple[list[Track], list[Corruption]]:
     """Detector-like copies of clean tracks: Gaussian jitter with a standard deviation per
     coordinate of ``jitter * sigma_k * size`` (COCO's OKS sigma of the joint, the person's
     box size per frame; 0.5 because COCO's sigmas are relative to sqrt(area), about half of
-    max(w, h) for a person), then the outliers and swaps of :func:`corrupt_tracks` at ``rate``.
+    max(w, h) for a person), then the outliers and swaps of :func:`corrupt_tracks` at ``rate`` (its ``protocol``).
     The records mark the corrupted keypoints (jitter is everywhere and not marked)."""
     sigma = np.array([COCO_SIGMAS[n] for n in COCO17])
     jittered = []
@@ -312,4 +312,4 @@ def detector_noise(tracks: list[Track], seed: int = 0, jitter: float = 0.5,
         kp = t.keypoints.copy()
         kp[..., :2] += np.where(t.mask[..., None], noise, 0.0)
         jittered.append(dataclasses.replace(t, keypoints=kp))
-    return corrupt_tracks(jittered, seed=seed, rate=rate)
+    return corrupt_tracks(jittered, seed=seed, rate=rate, protocol=protocol)
