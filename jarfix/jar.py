@@ -50,6 +50,10 @@ DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
 COINCIDENT = 0.02  # a keypoint this close (fraction of size) to another, usually apart, is a candidate outlier
+PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
+PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
+PERSIST_BODY = 0.08  # ... and its place in the pose (from the pose's centre) this far from its own is a candidate
+PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less rough (others: settings.accept_ratio)
 
 
 def _model(settings):
@@ -408,18 +412,44 @@ def _roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.pad(acc, ((1, 1), (0, 0)))
 
 
-def _run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2) -> np.ndarray:
+def _run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,
+                observed: np.ndarray | None = None) -> np.ndarray:
     """(G,) for each selected frame: the sum of ``values`` over its run of consecutive selected frames,
-    widened by ``margin`` frames on each side; 0 elsewhere."""
-    runs, n = label(selected)
+    widened by ``margin`` frames on each side; 0 elsewhere. With ``observed`` (G,), runs are counted
+    over the observed samples (selected samples with only unobserved frames between them form one
+    run, as on a sparsely labelled track) and widened by ``margin`` observed samples."""
+    if observed is not None:
+        selected_runs = _bridge_unobserved(selected, observed)
+    else:
+        selected_runs, observed = selected, None
+    runs, n = label(selected_runs)
     if n == 0:
         return np.zeros(len(values))
     idx = np.arange(len(values))
-    first = np.maximum(minimum(idx, runs, np.arange(1, n + 1)).astype(int) - margin, 0)
-    last = np.minimum(maximum(idx, runs, np.arange(1, n + 1)).astype(int) + margin, len(values) - 1)
+    first = minimum(idx, runs, np.arange(1, n + 1)).astype(int)
+    last = maximum(idx, runs, np.arange(1, n + 1)).astype(int)
+    samples = np.flatnonzero(observed) if observed is not None else np.zeros(0, int)
+    if len(samples):
+        first = np.minimum(first, samples[np.maximum(np.searchsorted(samples, first) - margin, 0)])
+        last = np.maximum(last, samples[np.minimum(np.searchsorted(samples, last, side="right") - 1 + margin,
+                                                   len(samples) - 1)])
+    else:
+        first, last = np.maximum(first - margin, 0), np.minimum(last + margin, len(values) - 1)
     csum = np.concatenate([[0.0], np.cumsum(values)])
     totals = csum[last + 1] - csum[first]
     return np.where(selected, totals[np.maximum(runs, 1) - 1], 0.0)
+
+
+def _bridge_unobserved(selected: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """(G,) ``selected`` also on the unobserved frames between two selected observed samples."""
+    g = len(selected)
+    at = np.arange(g)
+    marked = selected & observed
+    prev_obs = np.maximum.accumulate(np.where(observed, at, -1))
+    next_obs = np.minimum.accumulate(np.where(observed, at, g)[::-1])[::-1]
+    prev_ok = np.where(prev_obs >= 0, marked[np.clip(prev_obs, 0, g - 1)], False)
+    next_ok = np.where(next_obs < g, marked[np.clip(next_obs, 0, g - 1)], False)
+    return selected | (~observed & prev_ok & next_ok)
 
 
 def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, changed: np.ndarray,
@@ -431,7 +461,8 @@ def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, chan
         return keep
     new, old = _roughness(candidate, mask), _roughness(current, mask)
     for k in np.flatnonzero(changed.any(axis=0)):
-        keep[:, k] = changed[:, k] & (_run_totals(new[:, k], changed[:, k]) < ratio * _run_totals(old[:, k], changed[:, k]))
+        keep[:, k] = changed[:, k] & (_run_totals(new[:, k], changed[:, k], observed=mask[:, k])
+                                      < ratio * _run_totals(old[:, k], changed[:, k], observed=mask[:, k]))
     return keep
 
 
@@ -466,8 +497,9 @@ def _keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, sw
         pair = swapped[:, left] & swapped[:, right]
         if not pair.any():
             continue
-        undo = pair & (_run_totals(new[:, left] + new[:, right], pair)
-                       >= ratio * _run_totals(old[:, left] + old[:, right], pair))
+        both = mask[:, left] & mask[:, right]
+        undo = pair & (_run_totals(new[:, left] + new[:, right], pair, observed=both)
+                       >= ratio * _run_totals(old[:, left] + old[:, right], pair, observed=both))
         fixed[undo, left], fixed[undo, right] = xy[undo, left], xy[undo, right]
         keep[undo, left] = keep[undo, right] = False
     return keep
@@ -490,6 +522,77 @@ def _aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndar
     return reference + np.nan_to_num(offset)[:, None, :]
 
 
+# --------------------------------------------------------------------------- errors that persist (issue 13)
+# A wrong keypoint repeated over several labelled frames moves a 13-frame running median with it, and
+# the refiner follows it; at a track's ends a running median cannot tell at all. The evidence below
+# does not depend on the error being brief: medians over PERSIST_WINDOW *labelled* samples, whatever
+# the gap in frame numbers (a run of up to 8 stays a minority), with windows shifted inside the
+# track at its ends (not padded with the end sample, which may be the error), of quantities that
+# stay put while the person moves: each limb vector (a displaced joint changes all of its limbs at
+# once) and each keypoint's place relative to the pose's centre.
+
+
+def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int) -> np.ndarray:
+    """(G, C) running median of each column over its ``observed`` samples only, ``window`` samples
+    wide (shifted inside the column's samples at its ends; the median of all of them when there are
+    fewer); NaN where not observed. Columns with the same observed rows are done together."""
+    out = np.full(values.shape, np.nan)
+    patterns, which = np.unique(observed.T, axis=0, return_inverse=True)
+    for p, pattern in enumerate(patterns):
+        rows, cols = np.flatnonzero(pattern), np.flatnonzero(which.ravel() == p)
+        n = len(rows)
+        if n == 0:
+            continue
+        x = values[np.ix_(rows, cols)]
+        if n <= window:
+            out[np.ix_(rows, cols)] = np.median(x, axis=0)
+            continue
+        medians = np.median(np.lib.stride_tricks.sliding_window_view(x, window, axis=0), axis=-1)
+        out[np.ix_(rows, cols)] = medians[np.clip(np.arange(n) - window // 2, 0, n - window)]
+    return out
+
+
+@dataclass
+class Persistent:
+    """Evidence against errors that persist (:func:`persistent_evidence`), on the frame grid."""
+
+    off_limb: np.ndarray  # (G, K) pixels
+    off_place: np.ndarray  # (G, K) pixels
+
+
+def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
+                        window: int = PERSIST_WINDOW) -> Persistent:
+    """How far (pixels) each keypoint's limb vectors are from their running medians over ``window``
+    labelled samples (the smallest over the keypoint's limbs: a displaced joint moves all of them, a
+    displaced neighbour only one), and how far its place relative to the pose's centre (the median
+    of the annotated keypoints) is from its own; 0 where not annotated or without limbs."""
+    g, k = mask.shape
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centre = nanmedian(np.where(mask[..., None], xy, np.nan), axis=1)  # (G, 2)
+    place = np.nan_to_num(xy - centre[:, None])
+    typical = sample_running_median(place.reshape(g, 2 * k), np.repeat(mask, 2, axis=1), window).reshape(g, k, 2)
+    off_place = np.where(mask, np.linalg.norm(place - typical, axis=-1), 0.0)
+    limbs = tree.limbs[(tree.limbs < k).all(axis=1)]
+    if len(limbs) == 0:
+        return Persistent(np.zeros((g, k)), off_place)
+    ok = mask[:, limbs[:, 0]] & mask[:, limbs[:, 1]]  # (G, L)
+    vec = np.nan_to_num(xy[:, limbs[:, 1]] - xy[:, limbs[:, 0]])
+    typical = sample_running_median(vec.reshape(g, -1), np.repeat(ok, 2, axis=1), window).reshape(vec.shape)
+    off_limb = np.where(ok, np.linalg.norm(vec - typical, axis=-1), np.inf)
+    least = np.full((g, k), np.inf)
+    for end in (0, 1):
+        np.fmin.at(least.T, limbs[:, end], off_limb.T)
+    return Persistent(np.where(mask & np.isfinite(least), least, 0.0), off_place)
+
+
+def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
+    """(G, K): keypoints whose limbs and place in the pose both moved away from their running medians
+    over labelled samples (:func:`persistent_evidence`), by ``PERSIST_LIMB`` and ``PERSIST_BODY``."""
+    return (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
+            & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
+
+
 @dataclass
 class _Job:
     track: Track
@@ -499,6 +602,7 @@ class _Job:
     rows: np.ndarray
     tree: KinematicTree
     median: np.ndarray | None = None  # running_median of xy, once computed
+    evidence: Persistent | None = None  # persistent_evidence of xy, once computed
 
 
 def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -526,7 +630,9 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
         _, dist = local_predictions(j.xy, j.mask, a)
         j.median = running_median(j.xy, j.mask, settings.temporal_window)
         jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
-        suspects.append(j.mask & (dist > settings.outlier_threshold * j.size) & jumpy)
+        j.evidence = persistent_evidence(j.xy, j.mask, j.tree)
+        persistent = persistent_candidates(j.evidence, j.mask, j.size, settings)
+        suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | persistent))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
     for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
@@ -542,8 +648,9 @@ def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarr
 
 
 def _candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.ndarray, size: float,
-                settings) -> tuple[np.ndarray, np.ndarray]:
-    """(G, K) candidate outliers (see the module docstring) and the (G, K, 2) predictions."""
+                settings, evidence: Persistent) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(G, K) candidate outliers (see the module docstring), the (G, K, 2) predictions, and which of
+    the candidates the evidence against persistent errors found (:func:`persistent_candidates`)."""
     pred, dist = local_predictions(fixed, mask, a)
     jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive)
     very_jumpy = _beyond(off_median, mask, settings.temporal_threshold_alone * size, settings.adaptive)
@@ -551,17 +658,23 @@ def _candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np
     very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
     far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
     on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
-    return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another), pred
+    persistent = mask & persistent_candidates(evidence, mask, size, settings)
+    return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
 
 
 def _replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
-             settings) -> tuple[np.ndarray, np.ndarray]:
+             settings, persistent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their own trajectory bridged across them (the prediction where a
-    keypoint has nothing else), where that moves them and makes the trajectory less rough."""
+    keypoint has nothing else), where that moves them and makes the trajectory less rough (by
+    ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent`` ones: the skeleton's
+    evidence against them does not depend on the run being brief)."""
     replacement = bridged(fixed, mask, outliers, pred)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
-    outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
+    kept = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
+    if PERSIST_ACCEPT > settings.accept_ratio and (outliers & persistent & ~kept).any():
+        kept |= persistent & _smoother(candidate, fixed, mask, outliers, PERSIST_ACCEPT)
+    outliers = kept
     return np.where(outliers[..., None], replacement, fixed), outliers
 
 
@@ -582,7 +695,8 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         if more.any():
             fixed, swapped = trial, swapped | more
             median = running_median(fixed, mask, window)
-    outliers, pred = _candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings)
+    evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
+    outliers, pred, persistent = _candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings, evidence)
     outliers &= ~swapped
     crossed = _crossed_pairs(fixed, mask, pred, outliers, swapped, layout)
     if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
@@ -591,7 +705,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         kept = _keep_smoother_swaps(fixed, before, mask, crossed, layout, settings.accept_ratio)
         swapped |= kept
         outliers &= ~kept
-    fixed, outliers = _replace(fixed, mask, outliers, pred, size, settings)
+    fixed, outliers = _replace(fixed, mask, outliers, pred, size, settings, persistent)
     out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
     out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
     reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)

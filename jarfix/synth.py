@@ -175,6 +175,8 @@ class SynthConfig:
     outlier_3sigma_deg: float = 135.0    # 3σ of the outlier noise is up to this (paper)
     secondary_3sigma: float = 6.0        # count of secondary abnormal frames ~ |N(0, σ)|, 3σ < 6
     p_missing: float = 0.6               # share of windows with missing samples
+    p_persistent: float = 0.0            # share of windows with runs of constant-offset outliers (issue 13)
+    persistent_max_run: int = 8          # ... of 1 to this many consecutive observed samples
     paper_only: bool = False             # only the paper's data: Fourier, T=100, nothing missing
 
     @classmethod
@@ -323,6 +325,24 @@ def missing_mask(rng: np.random.Generator, n: int, cfg: SynthConfig) -> np.ndarr
     return obs
 
 
+def persistent_runs(rng: np.random.Generator, noisy: np.ndarray, observed: np.ndarray,
+                    cfg: SynthConfig) -> np.ndarray:
+    """``noisy`` with, in a ``cfg.p_persistent`` share of the windows, one or two runs of 1 to
+    ``cfg.persistent_max_run`` consecutive *observed* samples that carry one offset (20-120 degrees,
+    either sign) drifting by a random walk of 2 degrees per sample: a displaced keypoint an annotator
+    repeats on the next labelled frames. Radians, same shape."""
+    out = noisy.copy()
+    for i in np.flatnonzero(rng.random(len(noisy)) < cfg.p_persistent):
+        samples = np.flatnonzero(observed[i])
+        for _ in range(int(rng.integers(1, 3))):
+            length = int(rng.integers(1, cfg.persistent_max_run + 1))
+            start = int(rng.integers(0, max(len(samples) - length, 0) + 1))
+            run = samples[start:start + length]
+            offset = rng.uniform(20, 120) * DEG * rng.choice([-1.0, 1.0])
+            out[i, run] += offset + np.cumsum(rng.normal(0, 2 * DEG, len(run)))
+    return out
+
+
 def fill_missing(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
     """Linear interpolation over unobserved samples along the last axis (held flat at the ends).
 
@@ -357,6 +377,8 @@ def generate(rng: np.random.Generator | int, n: int, cfg: SynthConfig | None = N
     clean = clean_windows(rng, n, cfg, ranges)
     noisy = corrupt(rng, clean, cfg)
     obs = missing_mask(rng, n, cfg)
+    if cfg.p_persistent > 0:  # after the mask: runs span observed samples, whatever the gaps
+        noisy = persistent_runs(rng, noisy, obs, cfg)
     filled = fill_missing(noisy, obs)
     return filled.astype(np.float32), obs, clean.astype(np.float32)
 

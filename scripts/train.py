@@ -335,9 +335,14 @@ def train(args):
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     ranges = synth.load_ranges()
-    cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden)
-    scfg = synth.SynthConfig(window=args.window)
-    model = jm.AngleRefiner(cfg).to(args.device)
+    scfg = synth.SynthConfig(window=args.window, p_persistent=args.persistent)
+    if args.init:  # fine-tune: start from these weights (their config)
+        model = jm.load(args.init, args.device)
+        model.train()
+        cfg = model.config
+    else:
+        cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden)
+        model = jm.AngleRefiner(cfg).to(args.device)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     budget = args.max_minutes * 60  # the LR schedule follows the elapsed share of the time budget,
     # so a loaded machine trains fewer steps but still anneals (the card records the steps done)
@@ -384,7 +389,7 @@ def train(args):
                  "median of the observed samples and predicts a residual correction",
         "synthetic_data": {**scfg.__dict__, "generated": "on the fly per batch, numpy Generator; 30 % of the batches use a window length "
                                                   "drawn uniformly in [16, window)"},
-        "training": {"seed": args.seed, "steps": seen // args.batch, "batch": args.batch, "train_windows": seen,
+        "training": {"seed": args.seed, "init": args.init, "steps": seen // args.batch, "batch": args.batch, "train_windows": seen,
                      "optimizer": f"AdamW peak lr {args.lr}, warm-up + cosine over min(steps, time budget {args.max_minutes} min), grad clip 1.0, loss MSE (rad²)",
                      "train_seconds": round(train_s), "device": args.device,
                      "cpu": platform.processor() or platform.machine(), "torch_threads": torch.get_num_threads(),
@@ -431,6 +436,9 @@ def main(argv=None):
     ap.add_argument("--log-every", type=int, default=100)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--persistent", type=float, default=0.0,
+                    help="share of training windows with runs of constant-offset outliers (synth.persistent_runs)")
+    ap.add_argument("--init", help="start from these weights (refiner.pt) instead of random ones: a fine-tune")
     ap.add_argument("--eval-only", action="store_true")
     ap.add_argument("--stats", action="store_true")
     args = ap.parse_args(argv)
