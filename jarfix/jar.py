@@ -53,6 +53,7 @@ COINCIDENT = 0.02  # a keypoint this close (fraction of size) to another, usuall
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
 PERSIST_BODY = 0.08  # ... and its place in the pose (from the pose's centre) this far from its own is a candidate
+HOLD_ENDS = True
 PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less rough (others: settings.accept_ratio)
 
 
@@ -593,6 +594,21 @@ def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, s
             & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
 
 
+def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray,
+                 base: np.ndarray) -> np.ndarray:
+    """``replacement`` (G, K, 2), except for the ``gaps`` before a keypoint's first or after its last
+    other annotated sample (a track's ends, where its own trajectory can only be held constant):
+    there the keypoint keeps its offset from the smoothed base point at that nearest sample, so it
+    moves on with the person."""
+    keep = mask & ~gaps
+    seen = np.cumsum(keep, axis=0)
+    beyond = gaps & ((seen == 0) | (seen == seen[-1:])) & keep.any(axis=0)
+    if not beyond.any() or not np.isfinite(base).all():
+        return replacement
+    offset = filled_grid(np.nan_to_num(xy - base[:, None]), keep)
+    return np.where(beyond[..., None], base[:, None] + offset, replacement)
+
+
 @dataclass
 class _Job:
     track: Track
@@ -663,12 +679,14 @@ def _candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np
 
 
 def _replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
-             settings, persistent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             settings, persistent: np.ndarray, base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their own trajectory bridged across them (the prediction where a
     keypoint has nothing else), where that moves them and makes the trajectory less rough (by
     ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent`` ones: the skeleton's
     evidence against them does not depend on the run being brief)."""
     replacement = bridged(fixed, mask, outliers, pred)
+    if HOLD_ENDS and base is not None:
+        replacement = held_to_base(fixed, mask, outliers, replacement, base)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
     kept = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
@@ -705,7 +723,10 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         kept = _keep_smoother_swaps(fixed, before, mask, crossed, layout, settings.accept_ratio)
         swapped |= kept
         outliers &= ~kept
-    fixed, outliers = _replace(fixed, mask, outliers, pred, size, settings, persistent)
+    # a torso-centre base point moves with the body; a head base point is smoothed over 50 frames and
+    # lags at a track's ends (measured: docs/PIPELINE.md)
+    fixed, outliers = _replace(fixed, mask, outliers, pred, size, settings, persistent,
+                               a.base if a.tree.virtual else None)
     out = smooth_jitter(fixed, mask, settings.fps or 30.0, settings.smooth_cap * size)
     out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
     reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)

@@ -193,3 +193,62 @@ def test_fix_swaps_swaps_back_against_a_reference_and_leaves_excluded_keypoints(
     assert got.tolist() == [[False, False], [True, True], [False, False], [False, False]]
     np.testing.assert_array_equal(xy[1], reference[1])
     np.testing.assert_array_equal(xy[2], reference[2, ::-1])  # untouched
+
+
+@pytest.mark.parametrize("at_start", [False, True])
+def test_a_wrong_keypoint_repeated_on_consecutive_labelled_frames_is_fixed(tmp_path, at_start):
+    # PoseTrack-style labelling (every 4th frame outside a dense block): the same displaced wrist on 3
+    # labelled frames in a row, 8+ frames of video, moves a 13-frame running median with it; at the
+    # track's start (no nose, as in Bonn PoseTrack: the base point is the torso centre) the wrist
+    # must move on with the person, not be held where it is first seen right
+    doc = make_example.make_document(seed=5, num_frames=200, sparse=True, errors=False)
+    for a in doc["annotations"]:
+        a["keypoints"][:3] = [0, 0, 0]
+    path = tmp_path / "clean.json"
+    path.write_text(json.dumps(doc))
+    clean, bad = posetrack.read(path), posetrack.read(path)
+    t, c = bad.tracks[0], clean.tracks[0]
+    first = 0 if at_start else int(np.flatnonzero(t.frames > 80)[0])
+    rows = slice(first, first + 3)
+    assert (np.diff(t.frames[first:first + 6]) == 4).all()  # sparse labelled frames
+    size = pipeline.track_size(t)
+    t.keypoints[rows, 9, :2] += [0.25 * size, 0.1 * size]
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks([t], pipeline.Settings())
+    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    assert (err[rows, 9] < 0.1).all()
+    assert (t.reason[rows, 9] == OUTLIER).all()
+    good = c.mask.copy()
+    good[rows, 9] = False
+    assert (err[good] <= 0.05).mean() > 0.99
+
+
+def test_sample_running_median_ignores_a_run_of_8_and_the_gaps():
+    from jarfix.jar import sample_running_median
+
+    g = 120
+    observed = np.zeros((g, 2), bool)
+    observed[::4, 0] = True  # a sample every 4th frame
+    observed[:, 1] = True
+    values = np.where(observed, np.arange(g, dtype=float)[:, None] * 0.01, np.nan)
+    values[[0, 4, 8, 12, 16, 20, 24, 28], 0] += 100.0  # 8 wrong samples in a row, at the start
+    values[50:58, 1] += 100.0
+    med = sample_running_median(values, observed, 17)
+    assert np.isnan(med[~observed]).all()
+    assert np.abs(med[observed[:, 0], 0]).max() < 3  # the shifted window at the start stays right
+    assert np.abs(med[:, 1] - np.arange(g) * 0.01).max() < 0.1
+
+
+def test_roughness_runs_are_counted_over_labelled_samples():
+    from jarfix.jar import _run_totals
+
+    observed = np.zeros(40, bool)
+    observed[::4] = True
+    selected = np.zeros(40, bool)
+    selected[[12, 16, 20]] = True  # one run of 3 labelled samples, 8 frames apart at its ends
+    values = np.ones(40)
+    totals = _run_totals(values, selected, margin=1, observed=observed)
+    # one run from the sample before (8) to the sample after (24): 17 frames
+    assert (totals[[12, 16, 20]] == 17).all() and (totals[~selected] == 0).all()
+    dense = _run_totals(values, selected, margin=1)  # without observed: three runs of one frame
+    assert (dense[[12, 16, 20]] == 3).all()
