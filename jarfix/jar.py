@@ -53,7 +53,6 @@ COINCIDENT = 0.02  # a keypoint this close (fraction of size) to another, usuall
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
 PERSIST_BODY = 0.08  # ... and its place in the pose (from the pose's centre) this far from its own is a candidate
-HOLD_ENDS = True
 PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less rough (others: settings.accept_ratio)
 
 
@@ -681,11 +680,12 @@ def _candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np
 def _replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
              settings, persistent: np.ndarray, base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their own trajectory bridged across them (the prediction where a
-    keypoint has nothing else), where that moves them and makes the trajectory less rough (by
+    keypoint has nothing else; held at its offset from ``base`` beyond its first or last good sample,
+    :func:`held_to_base`), where that moves them and makes the trajectory less rough (by
     ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent`` ones: the skeleton's
     evidence against them does not depend on the run being brief)."""
     replacement = bridged(fixed, mask, outliers, pred)
-    if HOLD_ENDS and base is not None:
+    if base is not None:
         replacement = held_to_base(fixed, mask, outliers, replacement, base)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
