@@ -105,3 +105,27 @@ def test_fill_missing_is_linear_interpolation():
         idx = np.flatnonzero(obs[i])
         np.testing.assert_allclose(got[i], np.interp(np.arange(40), idx, x[i, idx]), atol=1e-12)
     assert (got[0] == 0).all()
+
+
+def test_persistent_runs_span_observed_samples_with_one_drifting_offset():
+    rng = np.random.default_rng(0)
+    cfg = synth.SynthConfig(p_persistent=1.0)
+    noisy = np.zeros((200, 100))
+    observed = np.zeros((200, 100), bool)
+    observed[:, ::4] = True  # a sample every 4th frame
+    out = synth.persistent_runs(rng, noisy, observed, cfg)
+    assert (out[~observed] == 0).all()  # only observed samples are changed
+    changed = out != 0
+    per_window = changed.sum(axis=1)
+    assert (per_window >= 1).all() and per_window.max() <= 2 * cfg.persistent_max_run
+    steps = []
+    for row in out[:50]:
+        values = row[observed[0]]
+        on = np.flatnonzero(values != 0)
+        assert 15 * synth.DEG < np.median(np.abs(values[on])) < 130 * synth.DEG  # 20-120 degrees (two runs may overlap)
+        steps.append(np.abs(np.diff(values[on]))[np.diff(on) == 1])
+    assert np.median(np.concatenate(steps)) < 6 * synth.DEG  # one offset per run, drifting by ~2 degrees
+    # off by default: the generator's output does not change
+    a = synth.generate(3, 64, synth.SynthConfig())
+    b = synth.generate(3, 64, synth.SynthConfig(p_persistent=0.0))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
