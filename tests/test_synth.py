@@ -122,9 +122,10 @@ def test_persistent_runs_span_observed_samples_with_one_drifting_offset():
     for row in out[:50]:
         values = row[observed[0]]
         on = np.flatnonzero(values != 0)
-        assert 15 * synth.DEG < np.median(np.abs(values[on])) < 130 * synth.DEG  # 20-120 degrees (two runs may overlap)
         steps.append(np.abs(np.diff(values[on]))[np.diff(on) == 1])
     assert np.median(np.concatenate(steps)) < 6 * synth.DEG  # one offset per run, drifting by ~2 degrees
+    size = np.abs(out[changed])
+    assert 50 * synth.DEG < np.median(size) < 90 * synth.DEG  # 20-120 degrees (two runs may overlap)
     # off by default: the generator's output does not change
     a = synth.generate(3, 64, synth.SynthConfig())
     b = synth.generate(3, 64, synth.SynthConfig(p_persistent=0.0))
