@@ -13,10 +13,17 @@ if [ "${RETRAIN:-0}" = 1 ]; then
   echo "## refiner training and its figures"; $PY scripts/train.py --max-minutes 35 --threads 1 --hidden 48
 fi
 echo "## ten-model comparison"; $PY scripts/compare_models.py --seconds 120 --smoothnet-out jarfix/weights
-echo "## harness"; $PY scripts/bench.py --speed --docs docs/BENCHMARKS.md --plot docs/figures/restore_vs_damage.png \
+echo "## harness (the earlier corruption protocol)"; $PY scripts/bench.py --protocol old --speed --docs docs/BENCHMARKS.md --plot docs/figures/restore_vs_damage.png \
   --methods "jar,jar@accept_ratio=0.9+adaptive=0,jar:smooth,jar-smoothnet,none,savgol,median,gaussian,oneeuro,hampel,kalman,dlc,anipose,anipose_savgol"
-echo "## other corruption seeds (the seeds table)"
-for seed in 1 2 3 4; do
+echo "## errors that persist (issue 13): the labelled protocol, seeds 0, 3 and 4"
+$PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers \
+  --methods "jar,none,savgol,median,gaussian,oneeuro,hampel,kalman,dlc,anipose,anipose_savgol"
+for seed in 3 4; do
   $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
+    --methods "jar,median,dlc,anipose,anipose_savgol"
+done
+echo "## other corruption seeds (the seeds table, the earlier protocol)"
+for seed in 1 2 3 4; do
+  $PY scripts/bench.py --protocol old --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
     --methods "jar,anipose_savgol" | grep -E "^set=.*method=(jar|anipose_savgol|oracle) "
 done
