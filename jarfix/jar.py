@@ -418,7 +418,7 @@ def _run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,
     widened by ``margin`` frames on each side; 0 elsewhere. With ``observed`` (G,), runs are counted
     over the observed samples (selected samples with only unobserved frames between them form one
     run, as on a sparsely labelled track) and widened by ``margin`` observed samples."""
-    if observed is not None:
+    if observed is not None and not observed.all():
         selected_runs = _bridge_unobserved(selected, observed)
     else:
         selected_runs, observed = selected, None
@@ -534,12 +534,18 @@ def _aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndar
 
 def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int) -> np.ndarray:
     """(G, C) running median of each column over its ``observed`` samples only, ``window`` samples
-    wide (shifted inside the column's samples at its ends; the median of all of them when there are
-    fewer); NaN where not observed. Columns with the same observed rows are done together."""
+    wide (odd; shifted inside the column's samples at its ends; the median of all of them when there
+    are fewer); NaN where not observed. Columns with the same observed rows are done together."""
     out = np.full(values.shape, np.nan)
-    patterns, which = np.unique(observed.T, axis=0, return_inverse=True)
-    for p, pattern in enumerate(patterns):
-        rows, cols = np.flatnonzero(pattern), np.flatnonzero(which.ravel() == p)
+    if (observed == observed[:, :1]).all():  # one pattern for all columns (the usual case)
+        groups = [(observed[:, 0], np.arange(observed.shape[1]))]
+    else:
+        patterns, which = np.unique(np.packbits(observed, axis=0).T, axis=0, return_inverse=True)
+        groups = [(observed[:, np.flatnonzero(which.ravel() == p)[0]], np.flatnonzero(which.ravel() == p))
+                  for p in range(len(patterns))]
+    half = window // 2
+    for pattern, cols in groups:
+        rows = np.flatnonzero(pattern)
         n = len(rows)
         if n == 0:
             continue
@@ -547,8 +553,9 @@ def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int)
         if n <= window:
             out[np.ix_(rows, cols)] = np.median(x, axis=0)
             continue
-        medians = np.median(np.lib.stride_tricks.sliding_window_view(x, window, axis=0), axis=-1)
-        out[np.ix_(rows, cols)] = medians[np.clip(np.arange(n) - window // 2, 0, n - window)]
+        medians = median_filter(x, size=(window, 1), mode="nearest")
+        medians[:half], medians[n - half:] = medians[half], medians[n - 1 - half]  # windows shifted inside
+        out[np.ix_(rows, cols)] = medians
     return out
 
 
@@ -581,8 +588,9 @@ def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
     typical = sample_running_median(vec.reshape(g, -1), np.repeat(ok, 2, axis=1), window).reshape(vec.shape)
     off_limb = np.where(ok, np.linalg.norm(vec - typical, axis=-1), np.inf)
     least = np.full((g, k), np.inf)
-    for end in (0, 1):
-        np.fmin.at(least.T, limbs[:, end], off_limb.T)
+    for l, (parent, child) in enumerate(limbs):
+        least[:, parent] = np.fmin(least[:, parent], off_limb[:, l])
+        least[:, child] = np.fmin(least[:, child], off_limb[:, l])
     return Persistent(np.where(mask & np.isfinite(least), least, 0.0), off_place)
 
 
