@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree, build_tree
+from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
 from jarfix.decide.persistent import Persistent, persistent_evidence
@@ -54,6 +55,8 @@ class _Job:
     rows: np.ndarray
     tree: KinematicTree
     median: np.ndarray | None = None  # trajectory_median of xy, once computed
+    confidence: np.ndarray | None = None  # (G, K) detector confidences on the grid, if any
+    weak: np.ndarray | None = None  # (G, K) keypoints below the confidence floor (jarfix.decide.detector)
     evidence: Persistent | None = None  # persistent_evidence of xy, once computed
 
 
@@ -71,8 +74,10 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
     jobs = []
     for t in tracks:
         xy, mask, rows = frame_grid(t.xy, t.mask, t.frames)
-        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask)))
-    firsts = analyse_many([(j.xy, j.mask, j.tree, None) for j in jobs], settings)
+        conf = detector.grid_confidence(t.confidence, len(xy), rows)
+        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask),
+                         confidence=conf, weak=detector.weak_evidence(conf, mask, settings.confidence_floor)))
+    firsts = analyse_many([(j.xy, j.mask, j.tree, j.weak if j.weak.any() else None) for j in jobs], settings)
     if settings.mode == "smooth":
         return [_smooth_output(j, a, settings) for j, a in zip(jobs, firsts)]
     suspects = []
@@ -82,7 +87,7 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
         jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
         j.evidence = persistent_evidence(j.xy, j.mask, j.tree)
         persistent = persistent_candidates(j.evidence, j.mask, j.size, settings)
-        suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | persistent))
+        suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | persistent | j.weak))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
     for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
@@ -116,6 +121,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
             median = trajectory_median(fixed, mask, window)
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
     outliers, pred, persistent = candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings, evidence)
+    outliers |= detector.weak_outliers(j.weak, fixed, pred, settings.outlier_threshold * size)
     outliers &= ~swapped
     crossed = crossed_pairs(fixed, mask, pred, outliers, swapped, layout)
     if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
@@ -128,8 +134,13 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     # lags at a track's ends (measured: docs/PIPELINE.md)
     fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
                               a.base if a.tree.virtual else None)
-    out = smooth_jitter(fixed, mask, settings.frame_rate, settings.smooth_cap * size)
-    out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
+    if settings.final_smoothing:  # the detector profile: every keypoint is noisy
+        weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
+        data, weight = detector.with_predictions(fixed, weight, pred, settings.prediction_weight)
+        out = detector.final_smoothing(data, mask, weight, size, settings.final_smoothing)
+    else:
+        out = smooth_jitter(fixed, mask, settings.frame_rate, settings.smooth_cap * size)
+        out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
     reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)
     reason[outliers] = OUTLIER
     reason[swapped] = SWAP
