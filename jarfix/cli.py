@@ -131,6 +131,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USER_ERROR, f"jarfix: error: {message}\n")
 
 
+def _add_fix_options(p: argparse.ArgumentParser) -> None:
+    for name, text in FIX_OPTIONS.items():
+        default = getattr(pipeline.Settings, name)
+        p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
+                       help=f"{text} (default: %(default)s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jarfix", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -150,10 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="worker processes (default: one per core, at most 8; 1: none)")
-        for name, text in FIX_OPTIONS.items():
-            default = getattr(pipeline.Settings, name)
-            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
-                           help=f"{text} (default: %(default)s)")
+        _add_fix_options(p)
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "
@@ -170,7 +174,81 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
     r.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against")
     r.add_argument("--max-plots", type=int, default=12, help="tracks plotted in report.html (default: %(default)s)")
+    _add_review_commands(sub)
     return parser
+
+
+def _add_review_commands(sub) -> None:
+    v = sub.add_parser("review", help="propose fix mode's corrections for review in the browser",
+                       description="Write OUT_DIR/review.html (accept or reject each proposed correction) and "
+                                   "OUT_DIR/decisions.json (every proposal undecided) for one annotation file.")
+    v.add_argument("input", help="one annotation file")
+    v.add_argument("out_dir", help="folder for review.html and decisions.json")
+    v.add_argument("--format", default="posetrack", choices=("posetrack", "coco"))
+    v.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against: the page "
+                   "then draws the skeletons over the frames")
+    v.add_argument("--fps", type=float, help="frame rate of the videos")
+    v.add_argument("--window", type=int, help="refiner window length in frames")
+    v.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
+    _add_fix_options(v)
+    v.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    a = sub.add_parser("apply", help="write an input with exactly the accepted corrections",
+                       description="Write IN with the corrections that DECISIONS.json (from jarfix review) accepts; "
+                                   "the options below decide instead of the file.")
+    a.add_argument("input")
+    a.add_argument("decisions", metavar="DECISIONS.json")
+    a.add_argument("output")
+    which = a.add_mutually_exclusive_group()
+    which.add_argument("--accept-all", action="store_true", help="accept every proposal (and apply the smoothing)")
+    which.add_argument("--reject-all", action="store_true", help="reject every proposal (and skip the smoothing)")
+    a.add_argument("--accept", metavar="KINDS", help="accept the proposals of these kinds (outliers,swaps), "
+                   "reject the others")
+    a.add_argument("--min-confidence", type=float, metavar="X", help="accept the proposals at least this confident, "
+                   "reject the others (with --accept: both must hold)")
+    a.add_argument("--smoothing", choices=("apply", "skip"), help="write the smoothing of the other keypoints or "
+                   "not (default: the decisions file's; apply with --accept-all, skip with --reject-all)")
+    a.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
+    a.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+
+
+def review_command(args) -> int:
+    from jarfix.review import review
+
+    args.mode, args.method, args.device = "fix", "jar", "cpu"
+    doc = review(args.input, args.out_dir, args.format, _settings(args), images_root=args.images_root,
+                 progress=not args.quiet)
+    if not args.quiet:
+        kinds = [p["kind"] for p in doc["proposals"]]
+        print(f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)) and "
+              f"{doc['smoothing_keypoints']} smoothed keypoint(s); open {Path(args.out_dir) / 'review.html'}, "
+              f"then: jarfix apply {args.input} DECISIONS.json OUT")
+    return 0
+
+
+def apply_command(args) -> int:
+    from jarfix.review.apply import Choice, apply_decisions
+    from jarfix.review.proposals import KINDS
+
+    if (args.accept_all or args.reject_all) and (args.accept or args.min_confidence is not None):
+        raise InputError("--accept-all/--reject-all decide everything: leave out --accept and --min-confidence")
+    kinds = None
+    if args.accept is not None:
+        kinds = tuple(k.strip().removesuffix("s") for k in args.accept.split(",") if k.strip())
+        bad = [k for k in kinds if k not in KINDS]
+        if bad or not kinds:
+            raise InputError(f"--accept {args.accept}: give outliers, swaps or both (comma-separated)")
+    src, dst = Path(args.input), Path(args.output)
+    files.check_paths(src, dst, in_place=False)
+    choice = Choice(args.accept_all, args.reject_all, kinds, args.min_confidence, args.smoothing)
+    done = apply_decisions(src, args.decisions, dst, choice, recompute_bbox=args.recompute_bbox,
+                           progress=not args.quiet)
+    if not args.quiet:
+        decided_here = args.accept_all or args.reject_all or kinds is not None or args.min_confidence is not None
+        left_out = f" ({done['undecided']} undecided: left out)" if done["undecided"] and not decided_here else ""
+        print(f"{done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, smoothing "
+              f"{'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) changed "
+              f"in {dst}")
+    return 0
 
 
 def report_command(args) -> int:
@@ -185,7 +263,8 @@ def report_command(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return report_command(args) if args.command == "report" else refine_command(args)
+        command = {"report": report_command, "review": review_command, "apply": apply_command}
+        return command.get(args.command, refine_command)(args)
     except InputError as e:
         print(f"jarfix: error: {e}", file=sys.stderr)
         return EXIT_USER_ERROR

@@ -100,6 +100,15 @@ CHUNK_MIN_POSES = 4000  # a batch with fewer poses is refined in one go (no shar
 CHUNK_POSES = 10_000  # poses per chunk in one process: a progress step every few seconds
 
 
+def refine(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1,
+           progress: bool = False) -> list[pipeline.TrackResult]:
+    """pipeline.refine_tracks, a large batch in chunks (shared out to ``pool`` if given, with a
+    progress bar over the poses if ``progress``); the result is the same either way."""
+    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
+        return refine_in_chunks(tracks, settings, pool, workers, progress)
+    return pipeline.refine_tracks(tracks, settings)
+
+
 def process_batch(batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1,
                   progress: bool = False) -> list[FileOutcome]:
     """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
@@ -112,11 +121,8 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
             loaded.append((job, adapter.read(job.source, images=options.images)))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
-    tracks = [t for _, annset in loaded for t in annset.tracks]
-    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
-        results = refine_in_chunks(tracks, options.settings, pool, workers, progress)
-    else:
-        results = pipeline.refine_tracks(tracks, options.settings)
+    results = refine(tracks=[t for _, annset in loaded for t in annset.tracks], settings=options.settings,
+                     pool=pool, workers=workers, progress=progress)
     for job, annset in loaded:
         mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
         try:

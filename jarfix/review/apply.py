@@ -1,0 +1,89 @@
+"""`jarfix apply`: write the input with exactly the accepted corrections (and the smoothing if chosen).
+
+The fix is run again with the settings recorded in the decisions file (nothing in it is random) and
+its proposals must equal the recorded ones; each keypoint then takes its corrected coordinates if it
+belongs to an accepted proposal (or is smoothing, with smoothing applied) and keeps the input's
+otherwise. The write-back is the fix commands' own: only changed coordinates are written, every
+other byte stays. So accepting everything with the smoothing gives `jarfix posetrack|coco IN OUT`'s
+output, and rejecting everything without it gives the input.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from jarfix.errors import InputError
+from jarfix.review import decisions, proposals as props
+
+
+@dataclass(frozen=True)
+class Choice:
+    """How to decide the proposals; by default the decisions file's own (undecided: not applied)."""
+
+    accept_all: bool = False
+    reject_all: bool = False
+    accept_kinds: tuple[str, ...] | None = None  # accept these kinds (with min_confidence), reject the rest
+    min_confidence: float | None = None  # accept those at least this confident (with accept_kinds), reject the rest
+    smoothing: str | None = None  # "apply"/"skip"; default: apply with accept_all, skip with reject_all, else the file's
+
+
+def accepted(doc: dict, choice: Choice) -> list[bool]:
+    """For each proposal of ``doc``: is it applied."""
+    recs = doc["proposals"]
+    if choice.accept_all or choice.reject_all:
+        return [choice.accept_all] * len(recs)
+    if choice.accept_kinds is not None or choice.min_confidence is not None:
+        kinds = set(choice.accept_kinds or props.KINDS)
+        floor = choice.min_confidence if choice.min_confidence is not None else -np.inf
+        return [p["kind"] in kinds and p["confidence"] >= floor for p in recs]
+    return [p.get("decision") == "accept" for p in recs]
+
+
+def smoothing_applied(doc: dict, choice: Choice) -> bool:
+    if choice.smoothing is not None:
+        return choice.smoothing == "apply"
+    if choice.accept_all or choice.reject_all:
+        return choice.accept_all
+    return doc["smoothing"] == "apply"
+
+
+def _without_decisions(recs: list[dict]) -> list[dict]:
+    return [{k: v for k, v in p.items() if k != "decision"} for p in recs]
+
+
+def check_same_proposals(recorded: list[dict], derived: list[dict], source: str) -> None:
+    recorded, derived = _without_decisions(recorded), _without_decisions(json.loads(json.dumps(derived)))
+    if recorded == derived:
+        return
+    first = next((i for i, (a, b) in enumerate(zip(recorded, derived)) if a != b), min(len(recorded), len(derived)))
+    raise InputError(f"the input now gives other proposals ({len(derived)}, recorded {len(recorded)}; first "
+                     "difference at this one): made with another jarfix version?", source, f"proposals[{first}]")
+
+
+def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.PathLike, output_path: str | os.PathLike,
+                    choice: Choice = Choice(), recompute_bbox: bool = False, progress: bool = False) -> dict:
+    """Write ``output_path``; returns counts of what was applied."""
+    doc = decisions.read(decisions_path)
+    decisions.check_input(doc, input_path, decisions_path)
+    settings = decisions.settings_from_record(doc["settings"], str(decisions_path))
+    fmt = doc["input"]["format"]
+    annset = props.run_fix(input_path, fmt, settings, progress=progress)
+    found = props.find_proposals(annset.tracks)
+    check_same_proposals(doc["proposals"], props.records(found, annset.tracks), str(decisions_path))
+    take = accepted(doc, choice)
+    smoothing = smoothing_applied(doc, choice)
+    keep = [props.smoothing_mask(t) if smoothing else np.zeros(t.reason.shape, bool) for t in annset.tracks]
+    for p, yes in zip(found, take):
+        if yes:
+            keep[p.track][p.rows] |= p.changed
+    for track, k in zip(annset.tracks, keep):
+        track.keypoints[..., :2] = np.where(k[..., None], track.keypoints[..., :2], track.original[..., :2])
+    from jarfix import runner
+
+    changed = runner._adapter(fmt).write(annset, output_path, recompute_bbox=recompute_bbox)
+    decided = [p.get("decision") for p in doc["proposals"]]
+    return {"proposals": len(found), "accepted": int(sum(take)), "undecided": decided.count(None),
+            "smoothing": smoothing, "keypoints_changed": changed}

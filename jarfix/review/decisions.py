@@ -1,0 +1,109 @@
+"""The decisions file (decisions.json): what `jarfix review` proposed for one input, and what a person
+(the review page) or a script (`jarfix apply --accept-all`, ...) decided.
+
+    {"format": "jarfix-decisions", "version": 1, "jarfix": "0.1.0",
+     "input": {"file": "IN.json", "sha256": "...", "format": "posetrack"},
+     "settings": {...},            # the fix settings the proposals were made with
+     "smoothing": "skip",          # or "apply": also write the smoothing of the other keypoints
+     "smoothing_keypoints": 812,   # how many keypoints that smoothing moves
+     "proposals": [{"id": 0, "kind": "swap", "video": ..., "track": ..., "frames": [...],
+                    "keypoints": [...], "confidence": 0.93,
+                    "changes": [[frame, keypoint, before_x, before_y, after_x, after_y], ...],
+                    "decision": null}, ...]}    # "accept", "reject" or null (undecided)
+
+`jarfix apply` re-runs fix mode with ``settings`` (deterministic) and requires the proposals it gets
+to be exactly those recorded, so that a decision can never land on another change than the one shown.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+
+from jarfix import __version__, pipeline
+from jarfix.errors import InputError
+from jarfix.jsonio import load_json, write_text_atomic
+
+FORMAT = "jarfix-decisions"
+VERSION = 1
+DECISIONS = ("accept", "reject", None)
+SMOOTHING = ("apply", "skip")
+NOT_RECORDED = ("device", "threads")  # how to compute, not what: they do not change the proposals on CPU
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def settings_record(settings: pipeline.Settings) -> dict:
+    return {k: v for k, v in dataclasses.asdict(settings).items() if k not in NOT_RECORDED}
+
+
+def settings_from_record(record, source: str) -> pipeline.Settings:
+    if not isinstance(record, dict):
+        raise InputError("must be an object", source, "settings")
+    known = {f.name for f in dataclasses.fields(pipeline.Settings)} - set(NOT_RECORDED)
+    unknown = sorted(set(record) - known)
+    if unknown:
+        raise InputError(f"unknown setting {unknown[0]!r} (made by another jarfix version?)", source, "settings")
+    settings = pipeline.Settings(**record)
+    if settings.method != "jar" or settings.mode != "fix":
+        raise InputError("proposals come from method jar, mode fix only", source, "settings")
+    return settings
+
+
+def new_document(input_path: str | os.PathLike, fmt: str, settings: pipeline.Settings, proposals: list[dict],
+                 smoothing_keypoints: int) -> dict:
+    return {"format": FORMAT, "version": VERSION, "jarfix": __version__,
+            "input": {"file": os.path.basename(str(input_path)), "sha256": sha256_of(input_path), "format": fmt},
+            "settings": settings_record(settings), "smoothing": "skip",
+            "smoothing_keypoints": int(smoothing_keypoints), "proposals": proposals}
+
+
+def write(doc: dict, path: str | os.PathLike) -> None:
+    """Indented, one proposal a line (easy to read and to diff)."""
+    head = json.dumps({k: v for k, v in doc.items() if k != "proposals"}, indent=1, ensure_ascii=False,
+                      allow_nan=False)
+    rows = ",\n  ".join(json.dumps(p, ensure_ascii=False, allow_nan=False) for p in doc["proposals"])
+    write_text_atomic(path, head[:-2] + ',\n "proposals": [' + (f"\n  {rows}\n " if rows else "") + "]\n}\n")
+
+
+def read(path: str | os.PathLike) -> dict:
+    """Read and validate a decisions file; InputError (naming the file and the JSON path) if it is not one."""
+    source = str(path)
+    doc, _ = load_json(path)
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise InputError(f"not a jarfix decisions file (no \"format\": \"{FORMAT}\")", source)
+    if doc.get("version") != VERSION:
+        raise InputError(f"version {doc.get('version')!r}: this jarfix reads version {VERSION}", source, "version")
+    inp = doc.get("input")
+    if not isinstance(inp, dict) or not isinstance(inp.get("sha256"), str) or inp.get("format") not in ("posetrack",
+                                                                                                        "coco"):
+        raise InputError("must be an object with 'sha256' and 'format' (posetrack or coco)", source, "input")
+    if doc.get("smoothing") not in SMOOTHING:
+        raise InputError(f"must be \"apply\" or \"skip\", got {doc.get('smoothing')!r}", source, "smoothing")
+    proposals = doc.get("proposals")
+    if not isinstance(proposals, list):
+        raise InputError("must be a list", source, "proposals")
+    for i, p in enumerate(proposals):
+        if not isinstance(p, dict) or not all(k in p for k in ("id", "kind", "confidence", "changes")):
+            raise InputError("must be an object with id, kind, confidence, changes", source, f"proposals[{i}]")
+        if p.get("decision") not in DECISIONS:
+            raise InputError(f"must be \"accept\", \"reject\" or null, got {p.get('decision')!r}", source,
+                             f"proposals[{i}].decision")
+    settings_from_record(doc.get("settings"), source)
+    return doc
+
+
+def check_input(doc: dict, input_path: str | os.PathLike, decisions_path: str | os.PathLike) -> None:
+    """Refuse decisions made for another input (or another version of it)."""
+    digest = sha256_of(input_path)
+    if digest != doc["input"]["sha256"]:
+        made_for = doc["input"].get("file", "another file")
+        raise InputError(f"made for another input ({made_for}, sha256 {doc['input']['sha256'][:12]}...), not "
+                         f"{input_path} (sha256 {digest[:12]}...)", str(decisions_path))

@@ -1,0 +1,72 @@
+"""review.html: one self-contained page (no network, no server) on which a person accepts or rejects
+each proposal. The proposals and what the page draws are embedded as JSON; the script renders one
+proposal at a time and loads only its frame image and its neighbours' (relative paths, so the page
+and the images open from the file system)."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+from jinja2 import Environment, PackageLoader, select_autoescape
+
+from jarfix.review.proposals import Proposal
+from jarfix.tracks import AnnotationSet, Track
+
+TRAJECTORY_ROWS = 8  # annotated poses shown either side of a run in its trajectory plot
+TRAJECTORY_KEYPOINTS = 3  # at most this many changed keypoints are plotted (the most moved first)
+DECIMALS = 1  # pixels: what the page draws needs no more
+
+
+def _xy(a: np.ndarray, mask: np.ndarray) -> list:
+    """(..., 2) coordinates as nested lists, None where not annotated."""
+    rounded = np.round(a, DECIMALS).tolist()
+
+    def walk(values, m):
+        if m.ndim == 0:
+            return values if m else None
+        return [walk(v, mm) for v, mm in zip(values, m)]
+
+    return walk(rounded, mask)
+
+
+def _image_paths(annset: AnnotationSet, track: Track, rows: np.ndarray, images_root, out_dir: Path) -> list:
+    if images_root is None or isinstance(annset.document, list):
+        return [None] * len(rows)
+    names = {img.get("id"): img.get("file_name") for img in annset.document.get("images", []) if isinstance(img, dict)}
+    out = []
+    for r in rows:
+        name = names.get(annset.document["annotations"][track.annotations[r]].get("image_id"))
+        path = Path(images_root) / str(name) if name else None
+        out.append(Path(os.path.relpath(path.resolve(), out_dir.resolve())).as_posix()
+                   if path is not None and path.is_file() else None)
+    return out
+
+
+def view(annset: AnnotationSet, p: Proposal, images_root, out_dir: Path) -> dict:
+    """What the page draws for one proposal: the run's poses as read, their frame images and, for the
+    most moved keypoints, their trajectories (as read) around the run."""
+    track = annset.tracks[p.track]
+    mask = track.original[..., 2] > 0
+    moved = np.linalg.norm(track.keypoints[p.rows][..., :2] - track.original[p.rows][..., :2], axis=-1)
+    plotted = [int(k) for k in np.argsort(-np.where(p.changed, moved, 0).max(axis=0))[:TRAJECTORY_KEYPOINTS]
+               if p.changed[:, k].any()]
+    lo, hi = max(0, int(p.rows[0]) - TRAJECTORY_ROWS), min(len(track), int(p.rows[-1]) + TRAJECTORY_ROWS + 1)
+    return {"rows": [int(f) for f in track.frames[p.rows]],
+            "images": _image_paths(annset, track, p.rows, images_root, out_dir),
+            "poses": _xy(track.original[p.rows][..., :2], mask[p.rows]),
+            "trajectory": {"frames": [int(f) for f in track.frames[lo:hi]], "keypoints": plotted,
+                           "xy": _xy(track.original[lo:hi][:, plotted, :2], mask[lo:hi][:, plotted])}}
+
+
+def render(doc: dict, annset: AnnotationSet, proposals: list[Proposal], images_root, out_dir: Path) -> str:
+    layout = annset.layout
+    data = {"decisions": doc, "names": list(layout.names), "skeleton": [list(e) for e in layout.skeleton],
+            "proposals_sha": hashlib.sha256(json.dumps(doc["proposals"]).encode()).hexdigest(),
+            "views": [view(annset, p, images_root, out_dir) for p in proposals],
+            "images_root": None if images_root is None else str(images_root)}
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    env = Environment(loader=PackageLoader("jarfix.review", "templates"), autoescape=select_autoescape())
+    return env.get_template("review.html.j2").render(data_json=text, input=doc["input"], count=len(proposals))

@@ -1,0 +1,127 @@
+"""What fix mode proposes, as a person reviews it: the corrections that are not mere smoothing.
+
+A run of fix mode (jarfix.pipeline with method jar, mode fix) leaves every track with ``original``
+(as read), ``keypoints`` (corrected) and ``reason`` (why each keypoint moved; a keypoint that did not
+move has reason ``unchanged``). A **proposal** is one track's run of consecutive annotated poses in
+which keypoints were changed for one reason, ``outlier`` or ``swap``, with every keypoint changed
+for that reason in those poses: a swap's two sides are accepted or rejected together. The other
+changed keypoints (reason ``smoothed``) are the **smoothing**, taken or left as a whole.
+
+A proposal's **confidence** is how much it smooths the trajectories it changes: 1 - (roughness
+after / roughness before), the roughness being the summed |second difference| of the changed
+keypoints' trajectories on the frame grid (gaps filled linearly) over the run widened by
+``CONTEXT_FRAMES`` frames. It is the measure jar's acceptance test thresholds (accept_ratio,
+swap_accept_ratio), taken here for the proposal alone: 1 for a jump removed entirely, near 0 for a
+change that hardly helps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import label
+
+from jarfix.jar import filled_grid
+from jarfix.tracks import COORD_DECIMALS, OUTLIER, SMOOTHED, SWAP, Track
+
+KINDS = {"outlier": OUTLIER, "swap": SWAP}  # what a person reviews, by the reason codes of jarfix.tracks
+CONTEXT_FRAMES = 2  # frames either side of a run over which its roughness is measured (as jar's acceptance test)
+
+
+@dataclass
+class Proposal:
+    kind: str  # a key of KINDS
+    track: int  # index of the track in the run's track list
+    rows: np.ndarray  # the track's rows (poses) of the run, consecutive
+    changed: np.ndarray  # (len(rows), K) keypoints this proposal changes
+    confidence: float
+
+    @property
+    def keypoints(self) -> np.ndarray:
+        return np.flatnonzero(self.changed.any(axis=0))
+
+
+def _grid(frames: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G, k, 2) trajectories of ``xy`` (rows at ``frames``) on the frame grid, gaps filled linearly."""
+    rows = frames - frames[0]
+    g, k = int(rows[-1]) + 1, xy.shape[1]
+    grid, grid_mask = np.zeros((g, k, 2)), np.zeros((g, k), bool)
+    grid[rows], grid_mask[rows] = xy, mask
+    return filled_grid(grid, grid_mask), rows
+
+
+def _roughness(filled: np.ndarray, lo: int, hi: int) -> float:
+    """Summed |second difference| of (G, k, 2) trajectories centred on grid frames lo..hi."""
+    lo, hi = max(lo, 1), min(hi, len(filled) - 2)
+    if hi < lo:
+        return 0.0
+    acc = filled[lo + 1:hi + 2] - 2 * filled[lo:hi + 1] + filled[lo - 1:hi]
+    return float(np.linalg.norm(acc, axis=-1).sum())
+
+
+def confidence(track: Track, rows: np.ndarray, changed: np.ndarray) -> float:
+    """See the module docstring: 1 - roughness with the change / without, for the changed keypoints."""
+    ks = np.flatnonzero(changed.any(axis=0))
+    before = track.original[:, ks, :2]
+    after = before.copy()
+    after[rows] = np.where(changed[:, ks, None], track.keypoints[rows][:, ks, :2], before[rows])
+    mask = track.original[:, ks, 2] > 0
+    filled_before, grid_rows = _grid(track.frames, before, mask)
+    filled_after, _ = _grid(track.frames, after, mask)
+    lo, hi = int(grid_rows[rows[0]]) - CONTEXT_FRAMES, int(grid_rows[rows[-1]]) + CONTEXT_FRAMES
+    rough = _roughness(filled_before, lo, hi)
+    if rough <= 0:
+        return 0.0
+    return float(np.clip(1.0 - _roughness(filled_after, lo, hi) / rough, 0.0, 1.0))
+
+
+def find_proposals(tracks: list[Track]) -> list[Proposal]:
+    """The proposals of refined ``tracks`` (see the module docstring), most confident first."""
+    out = []
+    for ti, track in enumerate(tracks):
+        for kind, code in KINDS.items():
+            selected = track.reason == code
+            runs, n = label(selected.any(axis=1))
+            for run in range(1, n + 1):
+                rows = np.flatnonzero(runs == run)
+                out.append(Proposal(kind, ti, rows, selected[rows], confidence(track, rows, selected[rows])))
+    out.sort(key=lambda p: (-round(p.confidence, 3), p.track, int(p.rows[0]), p.kind))
+    return out
+
+
+def smoothing_mask(track: Track) -> np.ndarray:
+    """(T, K) the keypoints fix mode only smoothed."""
+    return track.reason == SMOOTHED
+
+
+def _plain(v):
+    return v.item() if isinstance(v, np.generic) else v
+
+
+def as_record(p: Proposal, track: Track, index: int) -> dict:
+    """A proposal as decisions.json holds it: where it is, what it changes (each keypoint's coordinates
+    before as read and after as the writer would write them) and its decision (None: undecided)."""
+    names = track.layout.names
+    r, k = np.nonzero(p.changed)
+    rows = p.rows[r]
+    before = track.original[rows, k, :2]
+    after = np.round(track.keypoints[rows, k, :2], COORD_DECIMALS)
+    changes = [[int(track.frames[row]), names[kk], float(bx), float(by), float(ax), float(ay)]
+               for row, kk, (bx, by), (ax, ay) in zip(rows, k, before, after)]
+    return {"id": index, "kind": p.kind, "video": _plain(track.video), "track": _plain(track.track_id),
+            "frames": [int(f) for f in track.frames[p.rows]], "keypoints": [names[kk] for kk in p.keypoints],
+            "confidence": round(p.confidence, 3), "changes": changes, "decision": None}
+
+
+def records(proposals: list[Proposal], tracks: list[Track]) -> list[dict]:
+    return [as_record(p, tracks[p.track], i) for i, p in enumerate(proposals)]
+
+
+def run_fix(path, fmt: str, settings, progress: bool = False):
+    """Read ``path`` and refine its tracks with ``settings`` as `jarfix posetrack|coco` does (nothing
+    written): the AnnotationSet, its tracks holding ``original``, ``keypoints`` and ``reason``."""
+    from jarfix import runner
+
+    annset = runner._adapter(fmt).read(path)
+    runner.refine(annset.tracks, settings, progress=progress)
+    return annset
