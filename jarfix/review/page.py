@@ -32,17 +32,19 @@ def _xy(a: np.ndarray, mask: np.ndarray) -> list:
     return walk(rounded, mask)
 
 
-def _image_paths(annset: AnnotationSet, track: Track, rows: np.ndarray, images_root, out_dir: Path) -> list:
-    if images_root is None or isinstance(annset.document, list):
-        return [None] * len(rows)
-    names = {img.get("id"): img.get("file_name") for img in annset.document.get("images", []) if isinstance(img, dict)}
-    out = []
-    for r in rows:
-        name = names.get(annset.document["annotations"][track.annotations[r]].get("image_id"))
-        path = Path(images_root) / str(name) if name else None
-        out.append(Path(os.path.relpath(path.resolve(), out_dir.resolve())).as_posix()
-                   if path is not None and path.is_file() else None)
-    return out
+def _images(annset: AnnotationSet, track: Track, rows: np.ndarray, images_root, out_dir: Path) -> tuple[list, list]:
+    """The rows' image file names, and their paths relative to ``out_dir`` (None where not found)."""
+    doc = annset.document
+    if isinstance(doc, list):
+        return [None] * len(rows), [None] * len(rows)
+    file_names = {img.get("id"): img.get("file_name") for img in doc.get("images", []) if isinstance(img, dict)}
+    names = [file_names.get(doc["annotations"][track.annotations[r]].get("image_id")) for r in rows]
+    paths = []
+    for name in names:
+        path = Path(images_root) / str(name) if name and images_root is not None else None
+        paths.append(Path(os.path.relpath(path.resolve(), out_dir.resolve())).as_posix()
+                     if path is not None and path.is_file() else None)
+    return [None if n is None else str(n) for n in names], paths
 
 
 def view(annset: AnnotationSet, p: Proposal, images_root, out_dir: Path) -> dict:
@@ -54,8 +56,8 @@ def view(annset: AnnotationSet, p: Proposal, images_root, out_dir: Path) -> dict
     plotted = [int(k) for k in np.argsort(-np.where(p.changed, moved, 0).max(axis=0))[:TRAJECTORY_KEYPOINTS]
                if p.changed[:, k].any()]
     lo, hi = max(0, int(p.rows[0]) - TRAJECTORY_ROWS), min(len(track), int(p.rows[-1]) + TRAJECTORY_ROWS + 1)
-    return {"rows": [int(f) for f in track.frames[p.rows]],
-            "images": _image_paths(annset, track, p.rows, images_root, out_dir),
+    names, paths = _images(annset, track, p.rows, images_root, out_dir)
+    return {"rows": [int(f) for f in track.frames[p.rows]], "names": names, "images": paths,
             "poses": _xy(track.original[p.rows][..., :2], mask[p.rows]),
             "trajectory": {"frames": [int(f) for f in track.frames[lo:hi]], "keypoints": plotted,
                            "xy": _xy(track.original[lo:hi][:, plotted, :2], mask[lo:hi][:, plotted])}}

@@ -1,0 +1,178 @@
+"""jarfix review / jarfix apply: proposals, the decisions file, and the apply guarantees
+(accept-all = the fix output byte for byte, reject-all = the input byte for byte)."""
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from jarfix.cli import main
+from jarfix.review import decisions
+
+EXAMPLE = decisions.__file__.rsplit("/jarfix/", 1)[0] + "/examples/walk_posetrack18.json"
+REAL = "posetrack18_samples/000001_bonn_train.json"
+# fix options under which the real (clean, human-made) file gets a few proposals to review
+SENSITIVE = ["--outlier-threshold", "0.04", "--temporal-threshold", "0.03", "--accept-ratio", "0.9", "--adaptive", "0"]
+
+
+def run(argv, capsys):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def changed_keypoints(before_path, after_path) -> dict:
+    """{(annotation id, keypoint index): (x, y) after} for every coordinate that differs."""
+    before, after = json.loads(open(before_path).read()), json.loads(open(after_path).read())
+    out = {}
+    for a, b in zip(before["annotations"], after["annotations"]):
+        assert a["id"] == b["id"]
+        for k in range(len(a.get("keypoints", [])) // 3):
+            if a["keypoints"][3 * k:3 * k + 3] != b["keypoints"][3 * k:3 * k + 3]:
+                out[(a["id"], k)] = (b["keypoints"][3 * k], b["keypoints"][3 * k + 1])
+    return out
+
+
+def expected_changes(src, doc: dict, accepted: set[int]) -> dict:
+    """What applying exactly the ``accepted`` proposals (no smoothing) must change."""
+    from jarfix.adapters import posetrack
+
+    annset = posetrack.read(src)
+    tracks = {(t.video, t.track_id): t for t in annset.tracks}
+    out = {}
+    for p in doc["proposals"]:
+        if p["id"] not in accepted:
+            continue
+        t = tracks[(p["video"], p["track"])]
+        for frame, name, _, _, ax, ay in p["changes"]:
+            row = int(np.searchsorted(t.frames, frame))
+            assert t.frames[row] == frame
+            out[(annset.document["annotations"][t.annotations[row]]["id"], t.layout.names.index(name))] = (ax, ay)
+    return out
+
+
+@pytest.fixture(params=["example", "real", "real-sensitive"])
+def case(request, tmp_path):
+    from conftest import SHARED_DATA
+
+    if request.param == "example":
+        return tmp_path, EXAMPLE, []
+    if not (SHARED_DATA / REAL).is_file():
+        pytest.skip("../shared/data is not present")
+    return tmp_path, SHARED_DATA / REAL, SENSITIVE if request.param == "real-sensitive" else []
+
+
+def test_accept_all_is_the_fix_output_and_reject_all_the_input(case, capsys):
+    tmp, src, options = case
+    assert run(["review", src, tmp / "review", "--quiet", *options], capsys)[0] == 0
+    assert run(["posetrack", src, tmp / "fix.json", "--quiet", *options], capsys)[0] == 0
+    dec = tmp / "review" / "decisions.json"
+    assert run(["apply", src, dec, tmp / "all.json", "--accept-all", "--quiet"], capsys)[0] == 0
+    assert run(["apply", src, dec, tmp / "none.json", "--reject-all", "--quiet"], capsys)[0] == 0
+    assert (tmp / "all.json").read_bytes() == (tmp / "fix.json").read_bytes()
+    assert (tmp / "none.json").read_bytes() == open(src, "rb").read()
+    doc = json.loads(dec.read_text())
+    assert all(p["decision"] is None for p in doc["proposals"]) and doc["smoothing"] == "skip"
+    if options or src == EXAMPLE:
+        assert doc["proposals"], "the case is meant to have proposals"
+    # the file as written by review (every proposal undecided, smoothing skipped) changes nothing
+    assert run(["apply", src, dec, tmp / "undecided.json"], capsys)[0] == 0
+    assert (tmp / "undecided.json").read_bytes() == open(src, "rb").read()
+
+
+def test_example_proposals_are_the_outliers_and_swaps_most_confident_first(tmp_path, capsys):
+    code, out, _ = run(["review", EXAMPLE, tmp_path, "--quiet"], capsys)
+    doc = json.loads((tmp_path / "decisions.json").read_text())
+    kinds = [p["kind"] for p in doc["proposals"]]
+    assert kinds.count("swap") == 2 and kinds.count("outlier") >= 5  # the example's two leg swaps and its wrists
+    confidence = [p["confidence"] for p in doc["proposals"]]
+    assert confidence == sorted(confidence, reverse=True) and all(0 <= c <= 1 for c in confidence)
+    swap = next(p for p in doc["proposals"] if p["kind"] == "swap")
+    assert {"left_knee", "right_knee"} <= set(swap["keypoints"])  # a swap's two sides go together
+    assert [p["id"] for p in doc["proposals"]] == list(range(len(kinds)))
+    assert doc["input"]["sha256"] == decisions.sha256_of(EXAMPLE)
+    page = (tmp_path / "review.html").read_text()
+    assert "http://" not in page and "https://" not in page and "<script src" not in page
+
+
+def test_apply_writes_exactly_the_accepted_proposals(tmp_path, capsys):
+    run(["review", EXAMPLE, tmp_path / "r", "--quiet"], capsys)
+    doc = json.loads((tmp_path / "r" / "decisions.json").read_text())
+    accepted = {0, 3, 5}
+    for p in doc["proposals"]:
+        p["decision"] = "accept" if p["id"] in accepted else ("reject" if p["id"] % 2 else None)
+    decisions.write(doc, tmp_path / "d.json")
+    code, out, _ = run(["apply", EXAMPLE, tmp_path / "d.json", tmp_path / "out.json"], capsys)
+    assert code == 0 and "3 of 8 proposal(s) applied" in out
+    assert changed_keypoints(EXAMPLE, tmp_path / "out.json") == expected_changes(EXAMPLE, doc, accepted)
+
+
+def test_apply_choices_without_the_browser(tmp_path, capsys):
+    run(["review", EXAMPLE, tmp_path / "r", "--quiet"], capsys)
+    dec = tmp_path / "r" / "decisions.json"
+    doc = json.loads(dec.read_text())
+    by_kind = {k: {p["id"] for p in doc["proposals"] if p["kind"] == k} for k in ("outlier", "swap")}
+    for flag, want in ((["--accept", "swaps"], by_kind["swap"]), (["--accept", "outliers,swaps"], set.union(*by_kind.values())),
+                       (["--min-confidence", "0.9"], {p["id"] for p in doc["proposals"] if p["confidence"] >= 0.9}),
+                       (["--accept", "outliers", "--min-confidence", "0.95"],
+                        {p["id"] for p in doc["proposals"] if p["kind"] == "outlier" and p["confidence"] >= 0.95})):
+        out = tmp_path / "out.json"
+        assert run(["apply", EXAMPLE, dec, out, *flag, "--quiet"], capsys)[0] == 0, flag
+        assert changed_keypoints(EXAMPLE, out) == expected_changes(EXAMPLE, doc, want), flag
+    # the smoothing on top of no proposal: only smoothed keypoints move, and by little
+    assert run(["apply", EXAMPLE, dec, tmp_path / "s.json", "--reject-all", "--smoothing", "apply", "--quiet"],
+               capsys)[0] == 0
+    smoothed = changed_keypoints(EXAMPLE, tmp_path / "s.json")
+    assert len(smoothed) == doc["smoothing_keypoints"]
+    assert not set(smoothed) & set(expected_changes(EXAMPLE, doc, set.union(*by_kind.values())))
+
+
+def one_error_line(err: str) -> str:
+    lines = [line for line in err.splitlines() if line.startswith("jarfix: error:")]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_decisions_for_another_input_are_refused(tmp_path, capsys):
+    run(["review", EXAMPLE, tmp_path / "r", "--quiet"], capsys)
+    other = tmp_path / "other.json"
+    data = json.loads(open(EXAMPLE).read())
+    data["info"] = {"note": "another version"}
+    other.write_text(json.dumps(data))
+    code, _, err = run(["apply", other, tmp_path / "r" / "decisions.json", tmp_path / "out.json"], capsys)
+    assert code == 2 and "made for another input" in one_error_line(err)
+    assert not (tmp_path / "out.json").exists()
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda d: d["proposals"][0].update(decision="yes"), "proposals[0].decision"),
+    (lambda d: d.update(smoothing="maybe"), "smoothing"),
+    (lambda d: d["settings"].update(magic=1), "unknown setting 'magic'"),
+    (lambda d: d["proposals"][2]["changes"][0].__setitem__(4, 1.5), "proposals[2]"),
+    (lambda d: d["settings"].update(outlier_threshold=0.5), "other proposals"),
+    (lambda d: d.pop("format"), "not a jarfix decisions file"),
+])
+def test_bad_decisions_files_get_one_line(tmp_path, capsys, edit, expected):
+    run(["review", EXAMPLE, tmp_path / "r", "--quiet"], capsys)
+    doc = json.loads((tmp_path / "r" / "decisions.json").read_text())
+    edit(doc)
+    (tmp_path / "d.json").write_text(json.dumps(doc))
+    code, _, err = run(["apply", EXAMPLE, tmp_path / "d.json", tmp_path / "out.json"], capsys)
+    line = one_error_line(err)
+    assert code == 2 and expected in line and "d.json" in line, line
+    assert not (tmp_path / "out.json").exists()
+
+
+def test_usage_errors(tmp_path, capsys):
+    run(["review", EXAMPLE, tmp_path / "r", "--quiet"], capsys)
+    dec = tmp_path / "r" / "decisions.json"
+    code, _, err = run(["apply", EXAMPLE, dec, tmp_path / "o.json", "--accept", "jitter"], capsys)
+    assert code == 2 and "--accept jitter" in one_error_line(err)
+    code, _, err = run(["apply", EXAMPLE, dec, tmp_path / "o.json", "--accept-all", "--min-confidence", "0.5"], capsys)
+    assert code == 2 and "--accept-all" in one_error_line(err)
+    copy = tmp_path / "in.json"
+    shutil.copy(EXAMPLE, copy)
+    code, _, err = run(["apply", copy, dec, copy, "--accept-all"], capsys)
+    assert code == 2 and "output is the input" in one_error_line(err)
+    code, _, err = run(["review", tmp_path / "r", tmp_path / "r2"], capsys)
+    assert code == 2 and "one annotation file" in one_error_line(err)

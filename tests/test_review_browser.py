@@ -1,0 +1,123 @@
+"""The review page in a real browser: Debian's chromium, headless, driven through Playwright's Python
+API. A person accepts some proposals and rejects others with the keyboard, exports the decisions
+(a download), and `jarfix apply` writes exactly the accepted changes."""
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from test_review import EXAMPLE, REAL, SENSITIVE, changed_keypoints, expected_changes, run
+
+CHROMIUM = "/usr/bin/chromium"
+
+
+@pytest.fixture(scope="module")
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install -e '.[test]')")
+    if shutil.which(CHROMIUM) is None:
+        pytest.skip(f"no chromium at {CHROMIUM} (apt-get install chromium; .ci/run installs it)")
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"])
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser):
+    context = browser.new_context(accept_downloads=True, viewport={"width": 1280, "height": 900})
+    pg = context.new_page()
+    pg.errors = []
+    pg.on("pageerror", lambda e: pg.errors.append(str(e)))
+    pg.on("console", lambda m: pg.errors.append(m.text) if m.type == "error" else None)
+    yield pg
+    context.close()
+
+
+def review_in_browser(page, out_dir: Path, keys: str) -> tuple[dict, Path]:
+    """Open review.html from the file system, press ``keys`` one by one, export; returns the proposals
+    as written by `jarfix review` and the exported decisions file."""
+    page.goto((out_dir / "review.html").resolve().as_uri())
+    for key in keys:
+        page.keyboard.press(key)
+    with page.expect_download() as download:
+        page.click("#export")
+    exported = out_dir.parent / "exported.json"
+    download.value.save_as(exported)
+    assert download.value.suggested_filename == "decisions.json"
+    assert page.errors == []
+    return json.loads((out_dir / "decisions.json").read_text()), exported
+
+
+def check_applied(capsys, src, doc: dict, exported: Path, tmp_path: Path, want: dict[int, str]) -> None:
+    got = json.loads(exported.read_text())
+    assert {p["id"]: p["decision"] for p in got["proposals"] if p["decision"]} == want
+    out = tmp_path / "out.json"
+    code, stdout, _ = run(["apply", src, exported, out], capsys)
+    assert code == 0, stdout
+    accepted = {i for i, d in want.items() if d == "accept"}
+    assert changed_keypoints(src, out) == expected_changes(src, doc, accepted)
+    assert accepted and changed_keypoints(src, out)  # something was applied, and only that
+
+
+def test_keyboard_review_on_the_example(page, tmp_path, capsys):
+    assert run(["review", EXAMPLE, tmp_path / "review", "--quiet"], capsys)[0] == 0
+    # a: accept 0 (moves on), r: reject 1, j: skip 2, a: accept 3, k k: back to 2, r: reject 2, ArrowRight x3: to 6, a
+    doc, exported = review_in_browser(page, tmp_path / "review", ["a", "r", "j", "a", "k", "k", "r",
+                                                                    "ArrowRight", "ArrowRight", "ArrowRight", "a"])
+    assert page.text_content("#left") == str(len(doc["proposals"]) - 5)
+    assert page.text_content("#n-accepted") == "3" and page.text_content("#n-rejected") == "2"
+    check_applied(capsys, EXAMPLE, doc, exported, tmp_path, {0: "accept", 1: "reject", 2: "reject", 3: "accept",
+                                                               6: "accept"})
+
+
+def test_keyboard_review_on_the_real_file_with_its_images(page, tmp_path, capsys, shared_data):
+    src = shared_data / REAL
+    root = shared_data / "posetrack18_samples"
+    assert run(["review", src, tmp_path / "review", "--images-root", root, "--quiet", *SENSITIVE], capsys)[0] == 0
+    page.goto((tmp_path / "review" / "review.html").resolve().as_uri())
+    page.wait_for_function("() => [...images.values()].some(im => im.complete && im.naturalWidth > 0)")
+    shown = page.evaluate("() => [...images.keys()]")
+    assert 1 <= len(shown) <= 4 and all(Path(tmp_path / "review", s).resolve().is_file() for s in shown)
+    doc, exported = review_in_browser(page, tmp_path / "review", ["a", "r", "a"])
+    assert len(doc["proposals"]) == 3
+    check_applied(capsys, src, doc, exported, tmp_path, {0: "accept", 1: "reject", 2: "accept"})
+
+
+def test_smoothing_checkbox_goes_into_the_export(page, tmp_path, capsys):
+    assert run(["review", EXAMPLE, tmp_path / "review", "--quiet"], capsys)[0] == 0
+    page.goto((tmp_path / "review" / "review.html").resolve().as_uri())
+    page.check("#smoothing")
+    page.keyboard.press("a")
+    doc, exported = review_in_browser(page, tmp_path / "review", [])  # reloads: the browser kept the decisions
+    got = json.loads(exported.read_text())
+    assert got["smoothing"] == "apply" and got["proposals"][0]["decision"] == "accept"
+    out = tmp_path / "out.json"
+    assert run(["apply", EXAMPLE, exported, out, "--quiet"], capsys)[0] == 0
+    assert len(changed_keypoints(EXAMPLE, out)) == doc["smoothing_keypoints"] + len(doc["proposals"][0]["changes"])
+
+
+def test_thousands_of_proposals_render_one_at_a_time(page, tmp_path, capsys):
+    """A page with 4,000 proposals (the example's, repeated) keeps one proposal in the document and
+    at most its and its neighbours' frame images."""
+    assert run(["review", EXAMPLE, tmp_path / "review", "--quiet"], capsys)[0] == 0
+    html = (tmp_path / "review" / "review.html").read_text()
+    data = json.loads(html.split('<script type="application/json" id="data">')[1].split("</script>")[0])
+    n = len(data["views"])
+    repeat = -(-4000 // n)
+    data["views"] = [dict(v, images=[f"frame{i}_{j}.jpg" for j in range(len(v["rows"]))])
+                     for i, v in enumerate(data["views"] * repeat)]
+    data["decisions"]["proposals"] = [dict(p, id=i) for i, p in enumerate(data["decisions"]["proposals"] * repeat)]
+    big = tmp_path / "big.html"
+    start = html.index('id="data">') + len('id="data">')
+    big.write_text(html[:start] + json.dumps(data).replace("</", "<\\/") + html[html.index("</script>", start):])
+    page.goto(big.resolve().as_uri())
+    for _ in range(50):
+        page.keyboard.press("a")
+    assert page.text_content("#left") == str(n * repeat - 50)
+    assert page.evaluate("() => images.size") <= 3 * max(len(v["rows"]) for v in data["views"])
+    assert page.evaluate("() => document.querySelectorAll('*').length") < 400
+    assert page.evaluate("() => document.getElementById('changes').querySelectorAll('tr').length") < 10
