@@ -1,12 +1,14 @@
 """The review page in a real browser: Debian's chromium, headless, driven through Playwright's Python
 API. A person accepts some proposals and rejects others with the keyboard, exports the decisions
 (a download), and `jarfix apply` writes exactly the accepted changes."""
+import importlib.util
 import json
 import shutil
 from pathlib import Path
 
 import pytest
 
+from conftest import ROOT
 from test_review import EXAMPLE, REAL, SENSITIVE, changed_keypoints, expected_changes, run
 
 CHROMIUM = "/usr/bin/chromium"
@@ -100,24 +102,23 @@ def test_smoothing_checkbox_goes_into_the_export(page, tmp_path, capsys):
     assert len(changed_keypoints(EXAMPLE, out)) == doc["smoothing_keypoints"] + len(doc["proposals"][0]["changes"])
 
 
+def _bench_script():
+    spec = importlib.util.spec_from_file_location("bench_review_page", ROOT / "scripts" / "bench_review_page.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_thousands_of_proposals_render_one_at_a_time(page, tmp_path, capsys):
     """A page with 4,000 proposals (the example's, repeated) keeps one proposal in the document and
     at most its and its neighbours' frame images."""
     assert run(["review", EXAMPLE, tmp_path / "review", "--quiet"], capsys)[0] == 0
-    html = (tmp_path / "review" / "review.html").read_text()
-    data = json.loads(html.split('<script type="application/json" id="data">')[1].split("</script>")[0])
-    n = len(data["views"])
-    repeat = -(-4000 // n)
-    data["views"] = [dict(v, images=[f"frame{i}_{j}.jpg" for j in range(len(v["rows"]))])
-                     for i, v in enumerate(data["views"] * repeat)]
-    data["decisions"]["proposals"] = [dict(p, id=i) for i, p in enumerate(data["decisions"]["proposals"] * repeat)]
     big = tmp_path / "big.html"
-    start = html.index('id="data">') + len('id="data">')
-    big.write_text(html[:start] + json.dumps(data).replace("</", "<\\/") + html[html.index("</script>", start):])
+    big.write_text(_bench_script().repeated_page((tmp_path / "review" / "review.html").read_text(), 4000))
     page.goto(big.resolve().as_uri())
     for _ in range(50):
         page.keyboard.press("a")
-    assert page.text_content("#left") == str(n * repeat - 50)
-    assert page.evaluate("() => images.size") <= 3 * max(len(v["rows"]) for v in data["views"])
+    assert page.text_content("#left") == str(4000 - 50)
+    assert page.evaluate("() => images.size") <= 4  # this proposal's frames (here one) and its neighbours' first
     assert page.evaluate("() => document.querySelectorAll('*').length") < 400
     assert page.evaluate("() => document.getElementById('changes').querySelectorAll('tr').length") < 10
