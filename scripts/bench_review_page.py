@@ -6,7 +6,8 @@ Usage:
   python scripts/bench_review_page.py REVIEW_DIR [--proposals 1000,5000,20000] [--keys 200]
 
 Prints, per N: the page's size, the time from navigation to the first proposal drawn, and the mean
-time per key press (accept: record it, count, move on, draw the next).
+time per decision (record it, count, move on, draw the next): measured in the page, and as key presses
+sent by Playwright (which adds its round trip).
 """
 from __future__ import annotations
 
@@ -57,8 +58,13 @@ def main() -> None:
                 page.keyboard.press("a")
             page.wait_for_function(f"() => document.getElementById('left').textContent === '{n - args.keys}'")
             per_key = (time.perf_counter() - t0) / args.keys
+            in_page = page.evaluate(f"""() => {{
+                const t0 = performance.now();
+                for (let i = 0; i < {args.keys}; i++) decide("reject");
+                return (performance.now() - t0) / {args.keys}; }}""")
             print(f"{n} proposals: page {path.stat().st_size / 1e6:.1f} MB, first proposal drawn after "
-                  f"{loaded:.2f} s, {1000 * per_key:.1f} ms per key press (mean of {args.keys})")
+                  f"{loaded:.2f} s; per decision (record, count, draw the next): {in_page:.1f} ms in the page, "
+                  f"{1000 * per_key:.1f} ms as a key press sent by Playwright (means of {args.keys})")
             page.close()
         browser.close()
 
