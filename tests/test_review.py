@@ -176,3 +176,22 @@ def test_usage_errors(tmp_path, capsys):
     assert code == 2 and "output is the input" in one_error_line(err)
     code, _, err = run(["review", tmp_path / "r", tmp_path / "r2"], capsys)
     assert code == 2 and "one annotation file" in one_error_line(err)
+
+
+def test_coco_files_review_and_apply_alike(tmp_path, capsys):
+    from conftest import coco_video_doc
+
+    doc = coco_video_doc(num_frames=40)
+    wrist = 3 * 5  # left_wrist of Penn Action's layout
+    doc["annotations"][20]["keypoints"][wrist] += 60.0  # one wrong wrist
+    src = tmp_path / "video.json"
+    src.write_text(json.dumps(doc, indent=2))
+    assert run(["review", src, tmp_path / "r", "--format", "coco", "--quiet"], capsys)[0] == 0
+    dec = json.loads((tmp_path / "r" / "decisions.json").read_text())
+    assert dec["input"]["format"] == "coco"
+    assert any(p["kind"] == "outlier" and "left_wrist" in p["keypoints"] for p in dec["proposals"])
+    assert run(["coco", src, tmp_path / "fix.json", "--quiet"], capsys)[0] == 0
+    for flag, same_as in (("--accept-all", tmp_path / "fix.json"), ("--reject-all", src)):
+        assert run(["apply", src, tmp_path / "r" / "decisions.json", tmp_path / "out.json", flag, "--quiet"],
+                   capsys)[0] == 0
+        assert (tmp_path / "out.json").read_bytes() == same_as.read_bytes(), flag
