@@ -181,8 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_review_commands(sub) -> None:
     v = sub.add_parser("review", help="propose fix mode's corrections for review in the browser",
                        description="Write OUT_DIR/review.html (accept or reject each proposed correction) and "
-                                   "OUT_DIR/decisions.json (every proposal undecided) for one annotation file.")
-    v.add_argument("input", help="one annotation file")
+                                   "OUT_DIR/decisions.json (every proposal undecided) for an annotation file or "
+                                   "a folder of them.")
+    v.add_argument("input", help="a JSON file or a folder (every *.json below it)")
     v.add_argument("out_dir", help="folder for review.html and decisions.json")
     v.add_argument("--format", default="posetrack", choices=("posetrack", "coco"))
     v.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against: the page "
@@ -195,9 +196,9 @@ def _add_review_commands(sub) -> None:
     a = sub.add_parser("apply", help="write an input with exactly the accepted corrections",
                        description="Write IN with the corrections that DECISIONS.json (from jarfix review) accepts; "
                                    "the options below decide instead of the file.")
-    a.add_argument("input")
+    a.add_argument("input", help="the file or folder given to jarfix review")
     a.add_argument("decisions", metavar="DECISIONS.json")
-    a.add_argument("output")
+    a.add_argument("output", help="where the file (or the folder, mirrored) goes")
     which = a.add_mutually_exclusive_group()
     which.add_argument("--accept-all", action="store_true", help="accept every proposal (and apply the smoothing)")
     which.add_argument("--reject-all", action="store_true", help="reject every proposal (and skip the smoothing)")
@@ -245,7 +246,7 @@ def apply_command(args) -> int:
     if not args.quiet:
         decided_here = args.accept_all or args.reject_all or kinds is not None or args.min_confidence is not None
         left_out = f" ({done['undecided']} undecided: left out)" if done["undecided"] and not decided_here else ""
-        print(f"{done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, smoothing "
+        print(f"{done['files']} file(s): {done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, smoothing "
               f"{'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) changed "
               f"in {dst}")
     return 0

@@ -90,7 +90,7 @@ def test_example_proposals_are_the_outliers_and_swaps_most_confident_first(tmp_p
     swap = next(p for p in doc["proposals"] if p["kind"] == "swap")
     assert {"left_knee", "right_knee"} <= set(swap["keypoints"])  # a swap's two sides go together
     assert [p["id"] for p in doc["proposals"]] == list(range(len(kinds)))
-    assert doc["input"]["sha256"] == decisions.sha256_of(EXAMPLE)
+    assert doc["input"]["files"] == [{"name": "walk_posetrack18.json", "sha256": decisions.sha256_of(EXAMPLE)}]
     page = (tmp_path / "review.html").read_text()
     assert "http://" not in page and "https://" not in page and "<script src" not in page
 
@@ -174,8 +174,11 @@ def test_usage_errors(tmp_path, capsys):
     shutil.copy(EXAMPLE, copy)
     code, _, err = run(["apply", copy, dec, copy, "--accept-all"], capsys)
     assert code == 2 and "output is the input" in one_error_line(err)
-    code, _, err = run(["review", tmp_path / "r", tmp_path / "r2"], capsys)
-    assert code == 2 and "one annotation file" in one_error_line(err)
+    (tmp_path / "in.zip").write_bytes(b"PK")
+    code, _, err = run(["review", tmp_path / "in.zip", tmp_path / "r2"], capsys)
+    assert code == 2 and "unpacked" in one_error_line(err)
+    code, _, err = run(["review", tmp_path / "nothing.json", tmp_path / "r2"], capsys)
+    assert code == 2 and "no such file" in one_error_line(err) and not (tmp_path / "r2").exists()
 
 
 def test_coco_files_review_and_apply_alike(tmp_path, capsys):
@@ -195,3 +198,55 @@ def test_coco_files_review_and_apply_alike(tmp_path, capsys):
         assert run(["apply", src, tmp_path / "r" / "decisions.json", tmp_path / "out.json", flag, "--quiet"],
                    capsys)[0] == 0
         assert (tmp_path / "out.json").read_bytes() == same_as.read_bytes(), flag
+
+
+FOLDER_FILES = ("a.json", "b/c.json")
+
+
+def example_folder(root):
+    """A folder tree of two files: the example, and a copy moved 7 px to the right (other bytes, same proposals)."""
+    src = root / "in"
+    (src / "b").mkdir(parents=True)
+    shutil.copy(EXAMPLE, src / "a.json")
+    data = json.loads(open(EXAMPLE).read())
+    for ann in data["annotations"]:
+        ann["keypoints"] = [v + 7.0 if i % 3 == 0 and ann["keypoints"][i + 2] > 0 else v
+                            for i, v in enumerate(ann["keypoints"])]
+    (src / "b" / "c.json").write_text(json.dumps(data))
+    return src
+
+
+def folder_changes(src, out, doc: dict, accepted: set[int]) -> None:
+    """``out`` (apply's output for the folder ``src``) holds exactly the ``accepted`` proposals of each file."""
+    for name in FOLDER_FILES:
+        mine = dict(doc, proposals=[p for p in doc["proposals"] if p["file"] == name])
+        assert changed_keypoints(src / name, out / name) == expected_changes(src / name, mine, accepted), name
+
+
+def test_a_folder_reviews_and_applies_as_a_whole(tmp_path, capsys):
+    """One review, one decisions file for a folder; apply mirrors it with exactly the accepted proposals."""
+    src = example_folder(tmp_path)
+    assert run(["review", src, tmp_path / "r", "--quiet"], capsys)[0] == 0
+    dec = json.loads((tmp_path / "r" / "decisions.json").read_text())
+    assert [f["name"] for f in dec["input"]["files"]] == list(FOLDER_FILES)
+    assert {p["file"] for p in dec["proposals"]} == set(FOLDER_FILES)
+    assert run(["posetrack", src, tmp_path / "fix", "--quiet"], capsys)[0] == 0
+    for flag, same_as in (("--accept-all", tmp_path / "fix"), ("--reject-all", src)):
+        out = tmp_path / ("out" + flag)
+        assert run(["apply", src, tmp_path / "r" / "decisions.json", out, flag, "--quiet"], capsys)[0] == 0
+        for name in FOLDER_FILES:
+            assert (out / name).read_bytes() == (same_as / name).read_bytes(), (flag, name)
+    accepted = {p["id"] for p in dec["proposals"][::2]}
+    for p in dec["proposals"]:
+        p["decision"] = "accept" if p["id"] in accepted else "reject"
+    decisions.write(dec, tmp_path / "d.json")
+    assert run(["apply", src, tmp_path / "d.json", tmp_path / "out", "--quiet"], capsys)[0] == 0
+    folder_changes(src, tmp_path / "out", dec, accepted)
+    # the folder must be the one reviewed: a file more, or one changed, is refused
+    (src / "b" / "extra.json").write_text((src / "a.json").read_text())
+    code, _, err = run(["apply", src, tmp_path / "d.json", tmp_path / "out2"], capsys)
+    assert code == 2 and "does not cover (first b/extra.json)" in one_error_line(err) and not (tmp_path / "out2").exists()
+    (src / "b" / "extra.json").unlink()
+    (src / "a.json").write_text((src / "a.json").read_text() + " ")
+    code, _, err = run(["apply", src, tmp_path / "d.json", tmp_path / "out2"], capsys)
+    assert code == 2 and "a.json" in one_error_line(err) and not (tmp_path / "out2").exists()

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
-from test_review import EXAMPLE, REAL, SENSITIVE, changed_keypoints, expected_changes, run
+from test_review import (EXAMPLE, REAL, SENSITIVE, changed_keypoints, example_folder, expected_changes,
+                         folder_changes, run)
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -87,6 +88,17 @@ def test_keyboard_review_on_the_real_file_with_its_images(page, tmp_path, capsys
     doc, exported = review_in_browser(page, tmp_path / "review", ["a", "r", "a"])
     assert len(doc["proposals"]) == 3
     check_applied(capsys, src, doc, exported, tmp_path, {0: "accept", 1: "reject", 2: "accept"})
+
+
+def test_keyboard_review_of_a_folder(page, tmp_path, capsys):
+    src = example_folder(tmp_path)
+    assert run(["review", src, tmp_path / "review", "--quiet"], capsys)[0] == 0
+    doc, exported = review_in_browser(page, tmp_path / "review", ["r", "a", "a", "j", "r"])
+    assert "file:" in page.text_content("#facts")  # which file each proposal is in
+    want = {0: "reject", 1: "accept", 2: "accept", 4: "reject"}
+    assert {p["id"]: p["decision"] for p in json.loads(exported.read_text())["proposals"] if p["decision"]} == want
+    assert run(["apply", src, exported, tmp_path / "out", "--quiet"], capsys)[0] == 0
+    folder_changes(src, tmp_path / "out", doc, {1, 2})
 
 
 def test_smoothing_checkbox_goes_into_the_export(page, tmp_path, capsys):

@@ -1,4 +1,5 @@
-"""`jarfix apply`: write the input with exactly the accepted corrections (and the smoothing if chosen).
+"""`jarfix apply`: write the input (a file or a folder) with exactly the accepted corrections (and the
+smoothing if chosen).
 
 The fix is run again with the settings recorded in the decisions file (nothing in it is random) and
 its proposals must equal the recorded ones; each keypoint then takes its corrected coordinates if it
@@ -12,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -65,25 +67,32 @@ def check_same_proposals(recorded: list[dict], derived: list[dict], source: str)
 
 def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.PathLike, output_path: str | os.PathLike,
                     choice: Choice = Choice(), recompute_bbox: bool = False, progress: bool = False) -> dict:
-    """Write ``output_path``; returns counts of what was applied."""
+    """Write ``output_path`` (a file, or a folder mirroring an input folder); returns counts of what was
+    applied. Nothing is written unless the decisions are for this input and its proposals are theirs."""
+    from jarfix import files, runner
+
     doc = decisions.read(decisions_path)
-    decisions.check_input(doc, input_path, decisions_path)
+    src, dst = Path(input_path), Path(output_path)
+    jobs = decisions.input_files(src)
+    decisions.check_input(doc, jobs, decisions_path)
+    targets = [j.target for j in files.plan_jobs(src, dst)]
     settings = decisions.settings_from_record(doc["settings"], str(decisions_path))
     fmt = doc["input"]["format"]
-    annset = props.run_fix(input_path, fmt, settings, progress=progress)
-    found = props.find_proposals(annset.tracks)
-    check_same_proposals(doc["proposals"], props.records(found, annset.tracks), str(decisions_path))
+    annsets = props.run_fix([j.source for j in jobs], fmt, settings, progress=progress)
+    found = props.find_proposals([a.tracks for a in annsets])
+    check_same_proposals(doc["proposals"], props.records(found, annsets, [j.name for j in jobs]), str(decisions_path))
     take = accepted(doc, choice)
     smoothing = smoothing_applied(doc, choice)
-    keep = [props.smoothing_mask(t) if smoothing else np.zeros(t.reason.shape, bool) for t in annset.tracks]
+    keep = [[props.smoothing_mask(t) if smoothing else np.zeros(t.reason.shape, bool) for t in a.tracks]
+            for a in annsets]
     for p, yes in zip(found, take):
         if yes:
-            keep[p.track][p.rows] |= p.changed
-    for track, k in zip(annset.tracks, keep):
-        track.keypoints[..., :2] = np.where(k[..., None], track.keypoints[..., :2], track.original[..., :2])
-    from jarfix import runner
-
-    changed = runner._adapter(fmt).write(annset, output_path, recompute_bbox=recompute_bbox)
+            keep[p.file][p.track][p.rows] |= p.changed
+    changed = 0
+    for annset, masks, target in zip(annsets, keep, targets):
+        for track, k in zip(annset.tracks, masks):
+            track.keypoints[..., :2] = np.where(k[..., None], track.keypoints[..., :2], track.original[..., :2])
+        changed += runner._adapter(fmt).write(annset, target, recompute_bbox=recompute_bbox)
     decided = [p.get("decision") for p in doc["proposals"]]
-    return {"proposals": len(found), "accepted": int(sum(take)), "undecided": decided.count(None),
-            "smoothing": smoothing, "keypoints_changed": changed}
+    return {"files": len(jobs), "proposals": len(found), "accepted": int(sum(take)),
+            "undecided": decided.count(None), "smoothing": smoothing, "keypoints_changed": changed}

@@ -2,11 +2,12 @@
 (the review page) or a script (`jarfix apply --accept-all`, ...) decided.
 
     {"format": "jarfix-decisions", "version": 1, "jarfix": "0.1.0",
-     "input": {"file": "IN.json", "sha256": "...", "format": "posetrack"},
+     "input": {"path": "IN.json", "format": "posetrack",     # IN: one file, or a folder of them
+               "files": [{"name": "IN.json", "sha256": "..."}]},  # (names relative to the folder)
      "settings": {...},            # the fix settings the proposals were made with
      "smoothing": "skip",          # or "apply": also write the smoothing of the other keypoints
      "smoothing_keypoints": 812,   # how many keypoints that smoothing moves
-     "proposals": [{"id": 0, "kind": "swap", "video": ..., "track": ..., "frames": [...],
+     "proposals": [{"id": 0, "kind": "swap", "file": "IN.json", "video": ..., "track": ..., "frames": [...],
                     "keypoints": [...], "confidence": 0.93,
                     "changes": [[frame, keypoint, before_x, before_y, after_x, after_y], ...],
                     "decision": null}, ...]}    # "accept", "reject" or null (undecided)
@@ -20,8 +21,9 @@ import dataclasses
 import hashlib
 import json
 import os
+from pathlib import Path
 
-from jarfix import __version__, pipeline
+from jarfix import __version__, files, pipeline
 from jarfix.errors import InputError
 from jarfix.jsonio import load_json, write_text_atomic
 
@@ -57,10 +59,22 @@ def settings_from_record(record, source: str) -> pipeline.Settings:
     return settings
 
 
-def new_document(input_path: str | os.PathLike, fmt: str, settings: pipeline.Settings, proposals: list[dict],
+def input_files(src: Path) -> list[files.Job]:
+    """The annotation files of IN (one file, or every *.json below a folder), named as decisions.json
+    names them: by their path relative to the folder, a single file by its own name."""
+    if not src.exists():
+        raise InputError("no such file or folder", str(src))
+    if files.archive_kind(src) and not src.is_dir():
+        raise InputError("review an archive's files unpacked, as a folder", str(src))
+    jobs = files.plan_jobs(src, src)
+    return jobs if src.is_dir() else [files.Job(src, src, src.name)]
+
+
+def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: pipeline.Settings, proposals: list[dict],
                  smoothing_keypoints: int) -> dict:
     return {"format": FORMAT, "version": VERSION, "jarfix": __version__,
-            "input": {"file": os.path.basename(str(input_path)), "sha256": sha256_of(input_path), "format": fmt},
+            "input": {"path": src.name, "format": fmt,
+                      "files": [{"name": j.name, "sha256": sha256_of(j.source)} for j in jobs]},
             "settings": settings_record(settings), "smoothing": "skip",
             "smoothing_keypoints": int(smoothing_keypoints), "proposals": proposals}
 
@@ -82,9 +96,12 @@ def read(path: str | os.PathLike) -> dict:
     if doc.get("version") != VERSION:
         raise InputError(f"version {doc.get('version')!r}: this jarfix reads version {VERSION}", source, "version")
     inp = doc.get("input")
-    if not isinstance(inp, dict) or not isinstance(inp.get("sha256"), str) or inp.get("format") not in ("posetrack",
-                                                                                                        "coco"):
-        raise InputError("must be an object with 'sha256' and 'format' (posetrack or coco)", source, "input")
+    listed = inp.get("files") if isinstance(inp, dict) else None
+    if (not isinstance(listed, list) or inp.get("format") not in ("posetrack", "coco")
+            or not all(isinstance(f, dict) and isinstance(f.get("name"), str) and isinstance(f.get("sha256"), str)
+                       for f in listed)):
+        raise InputError("must be an object with 'format' (posetrack or coco) and 'files' ([{name, sha256}])",
+                         source, "input")
     if doc.get("smoothing") not in SMOOTHING:
         raise InputError(f"must be \"apply\" or \"skip\", got {doc.get('smoothing')!r}", source, "smoothing")
     proposals = doc.get("proposals")
@@ -100,10 +117,18 @@ def read(path: str | os.PathLike) -> dict:
     return doc
 
 
-def check_input(doc: dict, input_path: str | os.PathLike, decisions_path: str | os.PathLike) -> None:
-    """Refuse decisions made for another input (or another version of it)."""
-    digest = sha256_of(input_path)
-    if digest != doc["input"]["sha256"]:
-        made_for = doc["input"].get("file", "another file")
-        raise InputError(f"made for another input ({made_for}, sha256 {doc['input']['sha256'][:12]}...), not "
-                         f"{input_path} (sha256 {digest[:12]}...)", str(decisions_path))
+def check_input(doc: dict, jobs: list[files.Job], decisions_path: str | os.PathLike) -> None:
+    """Refuse decisions made for another input (another file, another version of it, other files)."""
+    source = str(decisions_path)
+    recorded = {f["name"]: f["sha256"] for f in doc["input"]["files"]}
+    here = {j.name: j for j in jobs}
+    missing, extra = sorted(set(recorded) - set(here)), sorted(set(here) - set(recorded))
+    if missing or extra:
+        what = f"{len(missing)} of its files are not in the input (first {missing[0]})" if missing else \
+            f"the input has {len(extra)} file(s) it does not cover (first {extra[0]})"
+        raise InputError(f"made for another input ({doc['input'].get('path')}): {what}", source)
+    for name, digest in recorded.items():
+        got = sha256_of(here[name].source)
+        if got != digest:
+            raise InputError(f"made for another input: {here[name].source} has sha256 {got[:12]}..., the decisions "
+                             f"were made for {name} with sha256 {digest[:12]}...", source)

@@ -63,11 +63,17 @@ def view(annset: AnnotationSet, p: Proposal, images_root, out_dir: Path) -> dict
                            "xy": _xy(track.original[lo:hi][:, plotted, :2], mask[lo:hi][:, plotted])}}
 
 
-def render(doc: dict, annset: AnnotationSet, proposals: list[Proposal], images_root, out_dir: Path) -> str:
-    layout = annset.layout
-    data = {"decisions": doc, "names": list(layout.names), "skeleton": [list(e) for e in layout.skeleton],
-            "proposals_sha": hashlib.sha256(json.dumps(doc["proposals"]).encode()).hexdigest(),
-            "views": [view(annset, p, images_root, out_dir) for p in proposals],
+def render(doc: dict, annsets: list[AnnotationSet], proposals: list[Proposal], images_root, out_dir: Path) -> str:
+    layouts = list(dict.fromkeys(a.layout for a in annsets))  # one entry per distinct keypoint layout
+    views = []
+    for p in proposals:
+        v = view(annsets[p.file], p, images_root, out_dir)
+        v["layout"] = layouts.index(annsets[p.file].layout)
+        views.append(v)
+    inputs = "".join(f["sha256"] for f in doc["input"]["files"])
+    data = {"decisions": doc, "views": views,
+            "layouts": [{"names": list(l.names), "skeleton": [list(e) for e in l.skeleton]} for l in layouts],
+            "store_key": hashlib.sha256((inputs + json.dumps(doc["proposals"])).encode()).hexdigest(),
             "images_root": None if images_root is None else str(images_root)}
     text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     env = Environment(loader=PackageLoader("jarfix.review", "templates"), autoescape=select_autoescape())

@@ -31,7 +31,8 @@ CONTEXT_FRAMES = 2  # frames either side of a run over which its roughness is me
 @dataclass
 class Proposal:
     kind: str  # a key of KINDS
-    track: int  # index of the track in the run's track list
+    file: int  # index of the file in the run
+    track: int  # index of the track in its file's track list
     rows: np.ndarray  # the track's rows (poses) of the run, consecutive
     changed: np.ndarray  # (len(rows), K) keypoints this proposal changes
     confidence: float
@@ -75,17 +76,18 @@ def confidence(track: Track, rows: np.ndarray, changed: np.ndarray) -> float:
     return float(np.clip(1.0 - _roughness(filled_after, lo, hi) / rough, 0.0, 1.0))
 
 
-def find_proposals(tracks: list[Track]) -> list[Proposal]:
-    """The proposals of refined ``tracks`` (see the module docstring), most confident first."""
+def find_proposals(files: list[list[Track]]) -> list[Proposal]:
+    """The proposals of the refined tracks of each file (see the module docstring), most confident first."""
     out = []
-    for ti, track in enumerate(tracks):
-        for kind, code in KINDS.items():
-            selected = track.reason == code
-            runs, n = label(selected.any(axis=1))
-            for run in range(1, n + 1):
-                rows = np.flatnonzero(runs == run)
-                out.append(Proposal(kind, ti, rows, selected[rows], confidence(track, rows, selected[rows])))
-    out.sort(key=lambda p: (-round(p.confidence, 3), p.track, int(p.rows[0]), p.kind))
+    for fi, tracks in enumerate(files):
+        for ti, track in enumerate(tracks):
+            for kind, code in KINDS.items():
+                selected = track.reason == code
+                runs, n = label(selected.any(axis=1))
+                for run in range(1, n + 1):
+                    rows = np.flatnonzero(runs == run)
+                    out.append(Proposal(kind, fi, ti, rows, selected[rows], confidence(track, rows, selected[rows])))
+    out.sort(key=lambda p: (-round(p.confidence, 3), p.file, p.track, int(p.rows[0]), p.kind))
     return out
 
 
@@ -98,7 +100,7 @@ def _plain(v):
     return v.item() if isinstance(v, np.generic) else v
 
 
-def as_record(p: Proposal, track: Track, index: int) -> dict:
+def as_record(p: Proposal, track: Track, index: int, file_name: str) -> dict:
     """A proposal as decisions.json holds it: where it is, what it changes (each keypoint's coordinates
     before as read and after as the writer would write them) and its decision (None: undecided)."""
     names = track.layout.names
@@ -108,20 +110,23 @@ def as_record(p: Proposal, track: Track, index: int) -> dict:
     after = np.round(track.keypoints[rows, k, :2], COORD_DECIMALS)
     changes = [[int(track.frames[row]), names[kk], float(bx), float(by), float(ax), float(ay)]
                for row, kk, (bx, by), (ax, ay) in zip(rows, k, before, after)]
-    return {"id": index, "kind": p.kind, "video": _plain(track.video), "track": _plain(track.track_id),
+    return {"id": index, "kind": p.kind, "file": file_name, "video": _plain(track.video),
+            "track": _plain(track.track_id),
             "frames": [int(f) for f in track.frames[p.rows]], "keypoints": [names[kk] for kk in p.keypoints],
             "confidence": round(p.confidence, 3), "changes": changes, "decision": None}
 
 
-def records(proposals: list[Proposal], tracks: list[Track]) -> list[dict]:
-    return [as_record(p, tracks[p.track], i) for i, p in enumerate(proposals)]
+def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[dict]:
+    return [as_record(p, annsets[p.file].tracks[p.track], i, names[p.file]) for i, p in enumerate(proposals)]
 
 
-def run_fix(path, fmt: str, settings, progress: bool = False):
-    """Read ``path`` and refine its tracks with ``settings`` as `jarfix posetrack|coco` does (nothing
-    written): the AnnotationSet, its tracks holding ``original``, ``keypoints`` and ``reason``."""
+def run_fix(paths: list, fmt: str, settings, progress: bool = False) -> list:
+    """Read the files and refine all their tracks together with ``settings``, as `jarfix posetrack|coco`
+    does (nothing written): the AnnotationSets, their tracks holding ``original``, ``keypoints`` and
+    ``reason``."""
     from jarfix import runner
 
-    annset = runner._adapter(fmt).read(path)
-    runner.refine(annset.tracks, settings, progress=progress)
-    return annset
+    adapter = runner._adapter(fmt)
+    annsets = [adapter.read(path) for path in paths]
+    runner.refine([t for a in annsets for t in a.tracks], settings, progress=progress)
+    return annsets
