@@ -246,9 +246,9 @@ def apply_command(args) -> int:
     if not args.quiet:
         decided_here = args.accept_all or args.reject_all or kinds is not None or args.min_confidence is not None
         left_out = f" ({done['undecided']} undecided: left out)" if done["undecided"] and not decided_here else ""
-        print(f"{done['files']} file(s): {done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, smoothing "
-              f"{'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) changed "
-              f"in {dst}")
+        print(f"{done['files']} file(s): {done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, "
+              f"smoothing {'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) "
+              f"changed in {dst}")
     return 0
 
 

@@ -112,7 +112,8 @@ def test_apply_choices_without_the_browser(tmp_path, capsys):
     dec = tmp_path / "r" / "decisions.json"
     doc = json.loads(dec.read_text())
     by_kind = {k: {p["id"] for p in doc["proposals"] if p["kind"] == k} for k in ("outlier", "swap")}
-    for flag, want in ((["--accept", "swaps"], by_kind["swap"]), (["--accept", "outliers,swaps"], set.union(*by_kind.values())),
+    everything = set.union(*by_kind.values())
+    for flag, want in ((["--accept", "swaps"], by_kind["swap"]), (["--accept", "outliers,swaps"], everything),
                        (["--min-confidence", "0.9"], {p["id"] for p in doc["proposals"] if p["confidence"] >= 0.9}),
                        (["--accept", "outliers", "--min-confidence", "0.95"],
                         {p["id"] for p in doc["proposals"] if p["kind"] == "outlier" and p["confidence"] >= 0.95})):
@@ -245,7 +246,8 @@ def test_a_folder_reviews_and_applies_as_a_whole(tmp_path, capsys):
     # the folder must be the one reviewed: a file more, or one changed, is refused
     (src / "b" / "extra.json").write_text((src / "a.json").read_text())
     code, _, err = run(["apply", src, tmp_path / "d.json", tmp_path / "out2"], capsys)
-    assert code == 2 and "does not cover (first b/extra.json)" in one_error_line(err) and not (tmp_path / "out2").exists()
+    assert code == 2 and "does not cover (first b/extra.json)" in one_error_line(err)
+    assert not (tmp_path / "out2").exists()
     (src / "b" / "extra.json").unlink()
     (src / "a.json").write_text((src / "a.json").read_text() + " ")
     code, _, err = run(["apply", src, tmp_path / "d.json", tmp_path / "out2"], capsys)

@@ -29,7 +29,7 @@ class Choice:
     reject_all: bool = False
     accept_kinds: tuple[str, ...] | None = None  # accept these kinds (with min_confidence), reject the rest
     min_confidence: float | None = None  # accept those at least this confident (with accept_kinds), reject the rest
-    smoothing: str | None = None  # "apply"/"skip"; default: apply with accept_all, skip with reject_all, else the file's
+    smoothing: str | None = None  # "apply"/"skip"; None: apply with accept_all, skip with reject_all, else the file's
 
 
 def accepted(doc: dict, choice: Choice) -> list[bool]:
