@@ -134,3 +134,11 @@ def test_thousands_of_proposals_render_one_at_a_time(page, tmp_path, capsys):
     assert page.evaluate("() => images.size") <= 4  # this proposal's frames (here one) and its neighbours' first
     assert page.evaluate("() => document.querySelectorAll('*').length") < 400
     assert page.evaluate("() => document.getElementById('changes').querySelectorAll('tr').length") < 10
+
+
+def test_a_page_without_proposals_says_so_and_still_exports(page, tmp_path, capsys, shared_data):
+    src = shared_data / REAL  # with the default settings fix mode only smooths this clean file
+    assert run(["review", src, tmp_path / "review", "--quiet"], capsys)[0] == 0
+    doc, exported = review_in_browser(page, tmp_path / "review", ["a", "j"])
+    assert doc["proposals"] == [] and page.is_visible("#empty")
+    assert json.loads(exported.read_text()) == doc
