@@ -106,7 +106,9 @@ def test_smoothing_checkbox_goes_into_the_export(page, tmp_path, capsys):
     page.goto((tmp_path / "review" / "review.html").resolve().as_uri())
     page.check("#smoothing")
     page.keyboard.press("a")
-    doc, exported = review_in_browser(page, tmp_path / "review", [])  # reloads: the browser kept the decisions
+    page.wait_for_function("() => (JSON.parse(localStorage.getItem(STORE)) || {}).smoothing === 'apply' && "
+                           "JSON.parse(localStorage.getItem(STORE)).decisions[0] === 'accept'")  # kept in the browser
+    doc, exported = review_in_browser(page, tmp_path / "review", [])  # opens the page again: the decisions are back
     got = json.loads(exported.read_text())
     assert got["smoothing"] == "apply" and got["proposals"][0]["decision"] == "accept"
     out = tmp_path / "out.json"
