@@ -216,13 +216,17 @@ def review_command(args) -> int:
     from jarfix.review import review
 
     args.mode, args.method, args.device = "fix", "jar", "cpu"
-    doc = review(args.input, args.out_dir, args.format, _settings(args), images_root=args.images_root,
-                 progress=not args.quiet)
+    done = review(args.input, args.out_dir, args.format, _settings(args), images_root=args.images_root,
+                  progress=not args.quiet)
     if not args.quiet:
+        doc = done["decisions"]
         kinds = [p["kind"] for p in doc["proposals"]]
         print(f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)) and "
               f"{doc['smoothing_keypoints']} smoothed keypoint(s); open {Path(args.out_dir) / 'review.html'}, "
               f"then: jarfix apply {args.input} DECISIONS.json OUT")
+        if args.images_root is not None:
+            print(f"note: {done['frames_found']} of the proposals' {done['frames']} frame(s) found below "
+                  f"{args.images_root}")
     return 0
 
 

@@ -13,7 +13,7 @@ from jarfix.jsonio import write_text_atomic
 def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, settings,
            images_root: str | os.PathLike | None = None, progress: bool = False) -> dict:
     """Write OUT_DIR/decisions.json and OUT_DIR/review.html for an annotation file or a folder of them;
-    returns the decisions."""
+    returns the decisions and how many of the proposals' frames were found below ``images_root``."""
     from jarfix.review import decisions, page, proposals
 
     src, out = Path(input_path), Path(out_dir)
@@ -25,8 +25,9 @@ def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, 
     smoothed = sum(int(proposals.smoothing_mask(t).sum()) for a in annsets for t in a.tracks)
     records = proposals.records(found, annsets, [j.name for j in jobs])
     doc = decisions.new_document(src, jobs, fmt, settings, records, smoothed)
-    html = page.render(doc, annsets, found, images_root, out)
+    data = page.page_data(doc, annsets, found, images_root, out)
     out.mkdir(parents=True, exist_ok=True)
     decisions.write(doc, out / "decisions.json")
-    write_text_atomic(out / "review.html", html)
-    return doc
+    write_text_atomic(out / "review.html", page.render(data))
+    frames = [path for v in data["views"] for path in v["images"]]
+    return {"decisions": doc, "frames": len(frames), "frames_found": sum(path is not None for path in frames)}

@@ -63,7 +63,8 @@ def view(annset: AnnotationSet, p: Proposal, images_root, out_dir: Path) -> dict
                            "xy": _xy(track.original[lo:hi][:, plotted, :2], mask[lo:hi][:, plotted])}}
 
 
-def render(doc: dict, annsets: list[AnnotationSet], proposals: list[Proposal], images_root, out_dir: Path) -> str:
+def page_data(doc: dict, annsets: list[AnnotationSet], proposals: list[Proposal], images_root, out_dir: Path) -> dict:
+    """What the page embeds: the decisions, one view per proposal, the keypoint layouts."""
     layouts = list(dict.fromkeys(a.layout for a in annsets))  # one entry per distinct keypoint layout
     views = []
     for p in proposals:
@@ -75,6 +76,12 @@ def render(doc: dict, annsets: list[AnnotationSet], proposals: list[Proposal], i
             "layouts": [{"names": list(l.names), "skeleton": [list(e) for e in l.skeleton]} for l in layouts],
             "store_key": hashlib.sha256((inputs + json.dumps(doc["proposals"])).encode()).hexdigest(),
             "images_root": None if images_root is None else str(images_root)}
+    return data
+
+
+def render(data: dict) -> str:
+    """review.html for :func:`page_data`'s ``data``."""
     text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     env = Environment(loader=PackageLoader("jarfix.review", "templates"), autoescape=select_autoescape())
-    return env.get_template("review.html.j2").render(data_json=text, input=doc["input"], count=len(proposals))
+    doc = data["decisions"]
+    return env.get_template("review.html.j2").render(data_json=text, input=doc["input"], count=len(doc["proposals"]))
