@@ -144,3 +144,29 @@ def test_a_page_without_proposals_says_so_and_still_exports(page, tmp_path, caps
     doc, exported = review_in_browser(page, tmp_path / "review", ["a", "j"])
     assert doc["proposals"] == [] and page.is_visible("#empty")
     assert json.loads(exported.read_text()) == doc
+
+
+def test_exported_decisions_import_into_a_fresh_browser(browser, tmp_path, capsys):
+    assert run(["review", EXAMPLE, tmp_path / "review", "--quiet"], capsys)[0] == 0
+    doc = json.loads((tmp_path / "review" / "decisions.json").read_text())
+    for p in doc["proposals"]:
+        p["decision"] = ("accept", "reject", None)[p["id"] % 3]
+    doc["smoothing"] = "apply"
+    (tmp_path / "made.json").write_text(json.dumps(doc))
+    wrong = dict(doc, proposals=doc["proposals"][1:])
+    (tmp_path / "wrong.json").write_text(json.dumps(wrong))
+    context = browser.new_context(accept_downloads=True)
+    page = context.new_page()
+    page.goto((tmp_path / "review" / "review.html").resolve().as_uri())
+    page.set_input_files("#import-file", str(tmp_path / "wrong.json"))
+    page.wait_for_function("() => document.getElementById('status').textContent.startsWith('not imported')")
+    assert page.text_content("#n-accepted") == "0"
+    page.set_input_files("#import-file", str(tmp_path / "made.json"))
+    page.wait_for_function("() => document.getElementById('status').textContent.startsWith('imported')")
+    assert page.text_content("#n-accepted") == "3" and page.text_content("#n-rejected") == "3"
+    assert page.is_checked("#smoothing")
+    with page.expect_download() as download:
+        page.click("#export")
+    download.value.save_as(tmp_path / "exported.json")
+    assert json.loads((tmp_path / "exported.json").read_text()) == doc
+    context.close()
