@@ -132,6 +132,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_fix_options(p: argparse.ArgumentParser) -> None:
+    """The refiner's settings and fix mode's decisions (pipeline.Settings)."""
+    p.add_argument("--fps", type=float, help="frame rate of the videos")
+    p.add_argument("--window", type=int, help="refiner window length in frames")
+    p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
     for name, text in FIX_OPTIONS.items():
         default = getattr(pipeline.Settings, name)
         p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
@@ -151,9 +155,6 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fix: change only wrong keypoints and jitter; smooth: full reconstruction; "
                             "flag: change nothing, report only (default: %(default)s)")
         p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
-        p.add_argument("--fps", type=float, help="frame rate of the videos")
-        p.add_argument("--window", type=int, help="refiner window length in frames")
-        p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
         p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="worker processes (default: one per core, at most 8; 1: none)")
@@ -188,9 +189,6 @@ def _add_review_commands(sub) -> None:
     v.add_argument("--format", default="posetrack", choices=("posetrack", "coco"))
     v.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against: the page "
                    "then draws the skeletons over the frames")
-    v.add_argument("--fps", type=float, help="frame rate of the videos")
-    v.add_argument("--window", type=int, help="refiner window length in frames")
-    v.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
     _add_fix_options(v)
     v.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     a = sub.add_parser("apply", help="write an input with exactly the accepted corrections",

@@ -8,14 +8,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 
-def _load_make_example():
-    spec = importlib.util.spec_from_file_location("make_example", ROOT / "scripts" / "make_example.py")
+def load_script(name: str):
+    """scripts/NAME.py as a module (the scripts are not a package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
-make_example = _load_make_example()
+make_example = load_script("make_example")
 
 
 @pytest.fixture

@@ -1,14 +1,13 @@
 """The review page in a real browser: Debian's chromium, headless, driven through Playwright's Python
 API. A person accepts some proposals and rejects others with the keyboard, exports the decisions
 (a download), and `jarfix apply` writes exactly the accepted changes."""
-import importlib.util
 import json
 import shutil
 from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import load_script
 from test_review import (EXAMPLE, REAL, SENSITIVE, changed_keypoints, example_folder, expected_changes,
                          folder_changes, run)
 
@@ -116,19 +115,12 @@ def test_smoothing_checkbox_goes_into_the_export(page, tmp_path, capsys):
     assert len(changed_keypoints(EXAMPLE, out)) == doc["smoothing_keypoints"] + len(doc["proposals"][0]["changes"])
 
 
-def _bench_script():
-    spec = importlib.util.spec_from_file_location("bench_review_page", ROOT / "scripts" / "bench_review_page.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_thousands_of_proposals_render_one_at_a_time(page, tmp_path, capsys):
     """A page with 4,000 proposals (the example's, repeated) keeps one proposal in the document and
     at most its and its neighbours' frame images."""
     assert run(["review", EXAMPLE, tmp_path / "review", "--quiet"], capsys)[0] == 0
     big = tmp_path / "big.html"
-    big.write_text(_bench_script().repeated_page((tmp_path / "review" / "review.html").read_text(), 4000))
+    big.write_text(load_script("bench_review_page").repeated_page((tmp_path / "review" / "review.html").read_text(), 4000))
     page.goto(big.resolve().as_uri())
     for _ in range(50):
         page.keyboard.press("a")
