@@ -1,4 +1,5 @@
-"""The ``jarfix`` command: ``jarfix posetrack|coco IN OUT`` on files, folders and archives."""
+"""The jarfix command: jarfix posetrack|coco IN OUT on files, folders and archives; jarfix report;
+jarfix review and jarfix apply (jarfix.review)."""
 from __future__ import annotations
 
 import argparse
@@ -88,9 +89,9 @@ def refine_command(args) -> int:
     totals = RunTotals()
     builder = None
     if args.report:
-        from jarfix import report
+        from jarfix.report.builder import ReportBuilder
 
-        builder = report.ReportBuilder()
+        builder = ReportBuilder()
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst):
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
@@ -125,6 +126,35 @@ def _print_summary(totals: RunTotals, args) -> None:
             print(f"  {f}", file=sys.stderr)
 
 
+DESCRIPTION = """\
+Correct the keypoint annotations of people in video datasets (PoseTrack18/21, COCO-style JSON):
+wrong keypoints and left/right swaps are fixed, jitter is smoothed, and everything else in the
+files is kept as it was."""
+
+EXAMPLES = """\
+examples:
+  jarfix posetrack video.json fixed.json                 one PoseTrack file
+  jarfix posetrack annotations/ fixed/ --report report/  a folder, with a quality report
+  jarfix coco dataset.zip fixed.zip --mode flag          an archive: report only, change nothing
+  jarfix coco results.json fixed.json --images gt.json   a COCO results list and its frames
+  jarfix report before.json after.json --out report/     what changed between two files
+  jarfix review annotations/ review/                     propose the corrections; decide them in review/review.html
+  jarfix apply annotations/ decisions.json fixed/        then write exactly the accepted ones"""
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jarfix")
+    except PackageNotFoundError:  # run from a checkout that is not installed
+        return "unknown"
+
+
+def _Formatter(prog: str) -> argparse.HelpFormatter:  # noqa: N802 (argparse calls it like a class)
+    return argparse.RawDescriptionHelpFormatter(prog, max_help_position=30)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's own exit status is 2 already; keep its one-line usage
         self.print_usage(sys.stderr)
@@ -132,7 +162,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_fix_options(p: argparse.ArgumentParser) -> None:
-    """The refiner's settings and fix mode's decisions (pipeline.Settings)."""
+    """The refiner's settings and fix mode's decisions (jarfix.settings)."""
     p.add_argument("--fps", type=float, help="frame rate of the videos")
     p.add_argument("--window", type=int, help="refiner window length in frames")
     p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
@@ -143,10 +173,13 @@ def _add_fix_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="jarfix", description=__doc__)
+    parser = _Parser(prog="jarfix", description=DESCRIPTION, epilog=EXAMPLES,
+                     formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for fmt, what in (("posetrack", "PoseTrack18/21 files"), ("coco", "COCO-style keypoint files")):
-        p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.")
+        p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.",
+                           epilog=EXAMPLES, formatter_class=_Formatter)
         p.add_argument("input", help="a JSON file, a folder (every *.json below it) or an archive")
         p.add_argument("output", nargs="?", help="where the corrected file, folder or archive goes")
         p.add_argument("--method", default=pipeline.Settings.method, choices=pipeline.METHODS,
@@ -155,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fix: change only wrong keypoints and jitter; smooth: full reconstruction; "
                             "flag: change nothing, report only (default: %(default)s)")
         p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
-        p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+        p.add_argument("--device", default=pipeline.Settings.device, help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="worker processes (default: one per core, at most 8; 1: none)")
         _add_fix_options(p)
@@ -181,7 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_review_commands(sub) -> None:
     v = sub.add_parser("review", help="propose fix mode's corrections for review in the browser",
-                       description="Write OUT_DIR/review.html (accept or reject each proposed correction) and "
+                       formatter_class=_Formatter, description="Write OUT_DIR/review.html (accept or reject each proposed correction) and "
                                    "OUT_DIR/decisions.json (every proposal undecided) for an annotation file or "
                                    "a folder of them.")
     v.add_argument("input", help="a JSON file or a folder (every *.json below it)")
@@ -192,7 +225,7 @@ def _add_review_commands(sub) -> None:
     _add_fix_options(v)
     v.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     a = sub.add_parser("apply", help="write an input with exactly the accepted corrections",
-                       description="Write IN with the corrections that DECISIONS.json (from jarfix review) accepts; "
+                       formatter_class=_Formatter, description="Write IN with the corrections that DECISIONS.json (from jarfix review) accepts; "
                                    "the options below decide instead of the file.")
     a.add_argument("input", help="the file or folder given to jarfix review")
     a.add_argument("decisions", metavar="DECISIONS.json")
@@ -255,9 +288,9 @@ def apply_command(args) -> int:
 
 
 def report_command(args) -> int:
-    from jarfix import report
+    from jarfix.report.compare import run_report
 
-    summary = report.run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
+    summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)
     print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {Path(args.out) / 'report.html'}")
     return 0

@@ -5,7 +5,7 @@ Files are batched because the refiner is many times faster on one large batch of
 many small ones. With enough batches, workers take whole batches (reading, refining and writing
 their files), so the cores share all of the work, not only the refiner's; with fewer (one large
 file), the main process reads and writes and the workers share out the tracks. Either way a
-track's result does not depend on how the work was split (jarfix.jar.padded_length).
+track's result does not depend on how the work was split (jarfix.decide.fix.padded_length).
 """
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from jarfix import files, pipeline
+from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
@@ -50,14 +51,6 @@ class FileOutcome:
     report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
 
 
-def _adapter(fmt: str):
-    if fmt == "posetrack":
-        from jarfix.adapters import posetrack as adapter
-    else:
-        from jarfix.adapters import coco as adapter
-    return adapter
-
-
 def _user_error(job: files.Job, e: Exception) -> str:
     if isinstance(e, InputError):
         if e.file is None:
@@ -75,7 +68,7 @@ def refine_in_chunks(tracks: list, settings: pipeline.Settings, pool=None, worke
                      progress: bool = False) -> list[pipeline.TrackResult]:
     """pipeline.refine_tracks on chunks of tracks of about equal numbers of poses: shared out to the
     pool's workers (their results come back into ``tracks``) or one after the other, with a progress
-    bar over the poses. A track's result does not depend on its chunk (jarfix.jar.padded_length)."""
+    bar over the poses. A track's result does not depend on its chunk (jarfix.decide.fix.padded_length)."""
     poses = np.cumsum([len(t) for t in tracks])
     parts = 4 * workers if pool is not None else max(1, int(poses[-1]) // CHUNK_POSES)
     bounds = np.searchsorted(poses, np.linspace(0, poses[-1], parts + 1)[1:-1], side="right")
@@ -114,7 +107,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
     to ``pool`` if given, with a progress bar over the poses if ``progress``), write each file back.
     A file that cannot be read or written gets an error and is not written; the others go on."""
-    adapter = _adapter(options.fmt)
+    adapter = adapter_for(options.fmt)
     outcomes, loaded = [], []
     for job in batch:
         try:
@@ -132,9 +125,9 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
             continue
         entry = None
         if options.report:
-            from jarfix import report
+            from jarfix.report.builder import excluded_from_results
 
-            entry = (job.name, annset, report.excluded_from_results(mine))
+            entry = (job.name, annset, excluded_from_results(mine))
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
                                     list(annset.notes), entry))
     return outcomes

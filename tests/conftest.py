@@ -1,22 +1,12 @@
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
+from jarfix.benchmark import example as make_example  # the shipped example's generator
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
-
-
-def load_script(name: str):
-    """scripts/NAME.py as a module (the scripts are not a package)."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-make_example = load_script("make_example")
 
 
 @pytest.fixture

@@ -69,7 +69,8 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
                     choice: Choice = Choice(), recompute_bbox: bool = False, progress: bool = False) -> dict:
     """Write ``output_path`` (a file, or a folder mirroring an input folder); returns counts of what was
     applied. Nothing is written unless the decisions are for this input and its proposals are theirs."""
-    from jarfix import files, runner
+    from jarfix import files
+    from jarfix.adapters import adapter_for
 
     doc = decisions.read(decisions_path)
     src, dst = Path(input_path), Path(output_path)
@@ -92,7 +93,7 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     for annset, masks, target in zip(annsets, keep, targets):
         for track, k in zip(annset.tracks, masks):
             track.keypoints[..., :2] = np.where(k[..., None], track.keypoints[..., :2], track.original[..., :2])
-        changed += runner._adapter(fmt).write(annset, target, recompute_bbox=recompute_bbox)
+        changed += adapter_for(fmt).write(annset, target, recompute_bbox=recompute_bbox)
     decided = [p.get("decision") for p in doc["proposals"]]
     return {"files": len(jobs), "proposals": len(found), "accepted": int(sum(take)),
             "undecided": decided.count(None), "smoothing": smoothing, "keypoints_changed": changed}

@@ -23,7 +23,8 @@ import json
 import os
 from pathlib import Path
 
-from jarfix import __version__, files, pipeline
+from jarfix import __version__, files
+from jarfix.settings import Settings
 from jarfix.errors import InputError
 from jarfix.jsonio import load_json, write_text_atomic
 
@@ -31,7 +32,7 @@ FORMAT = "jarfix-decisions"
 VERSION = 1
 DECISIONS = ("accept", "reject", None)
 SMOOTHING = ("apply", "skip")
-NOT_RECORDED = ("device", "threads")  # how to compute, not what: they do not change the proposals on CPU
+NOT_RECORDED = ("device", "threads", "refiner")  # how to compute (on CPU, with the shipped refiner), not what
 
 
 def sha256_of(path: str | os.PathLike) -> str:
@@ -42,18 +43,20 @@ def sha256_of(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
-def settings_record(settings: pipeline.Settings) -> dict:
+def settings_record(settings: Settings) -> dict:
+    if settings.refiner is not None or settings.device != "cpu":
+        raise InputError("proposals for review are made on CPU with the shipped refiner")
     return {k: v for k, v in dataclasses.asdict(settings).items() if k not in NOT_RECORDED}
 
 
-def settings_from_record(record, source: str) -> pipeline.Settings:
+def settings_from_record(record, source: str) -> Settings:
     if not isinstance(record, dict):
         raise InputError("must be an object", source, "settings")
-    known = {f.name for f in dataclasses.fields(pipeline.Settings)} - set(NOT_RECORDED)
+    known = {f.name for f in dataclasses.fields(Settings)} - set(NOT_RECORDED)
     unknown = sorted(set(record) - known)
     if unknown:
         raise InputError(f"unknown setting {unknown[0]!r} (made by another jarfix version?)", source, "settings")
-    settings = pipeline.Settings(**record)
+    settings = Settings(**record)
     if settings.method != "jar" or settings.mode != "fix":
         raise InputError("proposals come from method jar, mode fix only", source, "settings")
     return settings
@@ -70,7 +73,7 @@ def input_files(src: Path) -> list[files.Job]:
     return jobs if src.is_dir() else [files.Job(src, src, src.name)]
 
 
-def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: pipeline.Settings, proposals: list[dict],
+def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: Settings, proposals: list[dict],
                  smoothing_keypoints: int) -> dict:
     return {"format": FORMAT, "version": VERSION, "jarfix": __version__,
             "input": {"path": src.name, "format": fmt,

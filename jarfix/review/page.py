@@ -84,4 +84,4 @@ def render(data: dict) -> str:
     text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     env = Environment(loader=PackageLoader("jarfix.review", "templates"), autoescape=select_autoescape())
     doc = data["decisions"]
-    return env.get_template("review.html.j2").render(data_json=text, input=doc["input"], count=len(doc["proposals"]))
+    return env.get_template("review.html").render(data_json=text, input=doc["input"], count=len(doc["proposals"]))

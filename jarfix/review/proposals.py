@@ -1,6 +1,6 @@
 """What fix mode proposes, as a person reviews it: the corrections that are not mere smoothing.
 
-A run of fix mode (jarfix.pipeline with method jar, mode fix) leaves every track with ``original``
+A run of fix mode (jarfix.pipeline with method jar, mode fix: jarfix.decide.fix) leaves every track with ``original``
 (as read), ``keypoints`` (corrected) and ``reason`` (why each keypoint moved; a keypoint that did not
 move has reason ``unchanged``). A **proposal** is one track's run of consecutive annotated poses in
 which keypoints were changed for one reason, ``outlier`` or ``swap``, with every keypoint changed
@@ -10,9 +10,11 @@ changed keypoints (reason ``smoothed``) are the **smoothing**, taken or left as 
 A proposal's **confidence** is how much it smooths the trajectories it changes: 1 - (roughness
 after / roughness before), the roughness being the summed |second difference| of the changed
 keypoints' trajectories on the frame grid (gaps filled linearly) over the run widened by
-``CONTEXT_FRAMES`` frames. It is the measure jar's acceptance test thresholds (accept_ratio,
-swap_accept_ratio), taken here for the proposal alone: 1 for a jump removed entirely, near 0 for a
-change that hardly helps.
+``CONTEXT_FRAMES`` frames (jarfix.trajectory.roughness and run_totals). It is the measure fix mode's
+acceptance test thresholds (accept_ratio, swap_accept_ratio; jarfix.decide), taken here for the
+proposal alone: 1 for a jump removed entirely, near 0 for a change that hardly helps. It is 0 where the
+trajectory cannot tell: at a track's first or last annotated pose after a gap (sparse labelling), where
+fix mode judged the keypoint by the joint-angle model alone.
 """
 from __future__ import annotations
 
@@ -21,11 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import label
 
-from jarfix.jar import filled_grid
-from jarfix.tracks import COORD_DECIMALS, OUTLIER, SMOOTHED, SWAP, Track
+from jarfix.tracks import COORD_DECIMALS, MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, Track
+from jarfix.trajectory import frame_grid, roughness, run_totals
 
 KINDS = {"outlier": OUTLIER, "swap": SWAP}  # what a person reviews, by the reason codes of jarfix.tracks
-CONTEXT_FRAMES = 2  # frames either side of a run over which its roughness is measured (as jar's acceptance test)
+CONTEXT_FRAMES = 2  # frames either side of a run over which its roughness is measured (as fix mode's acceptance test)
 
 
 @dataclass
@@ -42,38 +44,23 @@ class Proposal:
         return np.flatnonzero(self.changed.any(axis=0))
 
 
-def _grid(frames: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(G, k, 2) trajectories of ``xy`` (rows at ``frames``) on the frame grid, gaps filled linearly."""
-    rows = frames - frames[0]
-    g, k = int(rows[-1]) + 1, xy.shape[1]
-    grid, grid_mask = np.zeros((g, k, 2)), np.zeros((g, k), bool)
-    grid[rows], grid_mask[rows] = xy, mask
-    return filled_grid(grid, grid_mask), rows
-
-
-def _roughness(filled: np.ndarray, lo: int, hi: int) -> float:
-    """Summed |second difference| of (G, k, 2) trajectories centred on grid frames lo..hi."""
-    lo, hi = max(lo, 1), min(hi, len(filled) - 2)
-    if hi < lo:
-        return 0.0
-    acc = filled[lo + 1:hi + 2] - 2 * filled[lo:hi + 1] + filled[lo - 1:hi]
-    return float(np.linalg.norm(acc, axis=-1).sum())
-
-
 def confidence(track: Track, rows: np.ndarray, changed: np.ndarray) -> float:
     """See the module docstring: 1 - roughness with the change / without, for the changed keypoints."""
     ks = np.flatnonzero(changed.any(axis=0))
+    mask = track.original[:, ks, 2] > 0
     before = track.original[:, ks, :2]
     after = before.copy()
     after[rows] = np.where(changed[:, ks, None], track.keypoints[rows][:, ks, :2], before[rows])
-    mask = track.original[:, ks, 2] > 0
-    filled_before, grid_rows = _grid(track.frames, before, mask)
-    filled_after, _ = _grid(track.frames, after, mask)
-    lo, hi = int(grid_rows[rows[0]]) - CONTEXT_FRAMES, int(grid_rows[rows[-1]]) + CONTEXT_FRAMES
-    rough = _roughness(filled_before, lo, hi)
-    if rough <= 0:
+    grid_before, grid_mask, grid_rows = frame_grid(before, mask, track.frames)
+    grid_after, _, _ = frame_grid(after, mask, track.frames)
+    run = np.zeros(len(grid_mask), bool)
+    run[grid_rows[rows[0]]:grid_rows[rows[-1]] + 1] = True
+    first = grid_rows[rows[0]]
+    rough = run_totals(roughness(grid_before, grid_mask).sum(axis=1), run, CONTEXT_FRAMES)[first]
+    if rough < MOVE_TOLERANCE:  # no roughness to remove (a track's first or last pose after a gap): cannot tell
         return 0.0
-    return float(np.clip(1.0 - _roughness(filled_after, lo, hi) / rough, 0.0, 1.0))
+    rough_after = run_totals(roughness(grid_after, grid_mask).sum(axis=1), run, CONTEXT_FRAMES)[first]
+    return float(np.clip(1.0 - rough_after / rough, 0.0, 1.0))
 
 
 def find_proposals(files: list[list[Track]]) -> list[Proposal]:
@@ -125,8 +112,9 @@ def run_fix(paths: list, fmt: str, settings, progress: bool = False) -> list:
     does (nothing written): the AnnotationSets, their tracks holding ``original``, ``keypoints`` and
     ``reason``."""
     from jarfix import runner
+    from jarfix.adapters import adapter_for
 
-    adapter = runner._adapter(fmt)
+    adapter = adapter_for(fmt)
     annsets = [adapter.read(path) for path in paths]
     runner.refine([t for a in annsets for t in a.tracks], settings, progress=progress)
     return annsets
