@@ -11,7 +11,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import files, pipeline, runner
+from jarfix import files, pipeline, profiles, runner
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
@@ -25,6 +25,7 @@ class RunTotals:
     keypoints_changed: int = 0
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    profiles: dict = field(default_factory=dict)  # (profile, why) -> files
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -37,7 +38,8 @@ FIX_OPTIONS = {  # Settings field: help
     "accept_ratio": "a correction is kept only if its trajectory's roughness falls below this fraction",
     "swap_accept_ratio": "a swap back is kept only if the pair's roughness falls below this fraction",
     "adaptive": "thresholds rise to this many times a keypoint's median distance in its track (0: off)",
-    "smooth_cap": "fix mode moves other keypoints by at most this fraction of the size",
+    "smooth_cap": "the annotations profile moves other keypoints by at most this fraction of the size "
+                  "(the detector profile smooths every keypoint instead)",
 }
 
 
@@ -47,18 +49,23 @@ def _settings(args) -> pipeline.Settings:
 
         if not torch.cuda.is_available():
             raise InputError(f"--device {args.device}: CUDA is not available on this machine")
-    fixed = {name: getattr(args, name) for name in FIX_OPTIONS}
     # flag: refine as fix does, so that the report lists every proposed change, but write nothing changed
     mode = "fix" if args.mode == "flag" else args.mode
     return pipeline.Settings(method=args.method, mode=mode, fps=args.fps, window=args.window,
-                             stride=args.stride, device=args.device, **fixed)
+                             stride=args.stride, device=args.device)
+
+
+def _explicit(args) -> tuple:
+    """The fix options the user gave: they override the profile's values."""
+    return tuple((name, getattr(args, name)) for name in FIX_OPTIONS if getattr(args, name) is not None)
 
 
 def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> None:
     """Read, refine and write the jobs (jarfix.runner): a file that fails is reported and skipped
     (nothing written for it); the others go on."""
-    options = runner.RunOptions(args.command, args.settings, images=args.images, recompute_bbox=args.recompute_bbox,
-                                apply=args.mode != "flag", report=builder is not None)
+    options = runner.RunOptions(args.command, args.settings, args.profile, _explicit(args), images=args.images,
+                                recompute_bbox=args.recompute_bbox, apply=args.mode != "flag",
+                                report=builder is not None)
     for outcome in runner.run(jobs, options, workers=args.jobs, progress=not args.quiet):
         if outcome.error is not None:
             _fail(totals, outcome.error)
@@ -69,7 +76,9 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> No
         totals.tracks += outcome.tracks
         totals.poses += outcome.poses
         totals.keypoints_changed += outcome.keypoints_changed
-        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes)
+        key = (outcome.profile, outcome.profile_reason)
+        totals.profiles[key] = totals.profiles.get(key, 0) + 1
+        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes if not n.startswith("profile "))
 
 
 def _fail(totals: RunTotals, message: str) -> None:
@@ -118,6 +127,8 @@ def _print_summary(totals: RunTotals, args) -> None:
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
+    for (profile, why), count in totals.profiles.items():
+        print(f"profile {profile}: {count} file(s) ({why})")
     for note in totals.notes:
         print(f"note: {note}")
     if totals.failed:
@@ -162,14 +173,19 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_fix_options(p: argparse.ArgumentParser) -> None:
-    """The refiner's settings and fix mode's decisions (jarfix.settings)."""
+    """The refiner's settings, the profile and fix mode's decisions (jarfix.settings, jarfix.profiles)."""
     p.add_argument("--fps", type=float, help="frame rate of the videos")
     p.add_argument("--window", type=int, help="refiner window length in frames")
     p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
+    p.add_argument("--profile", default=profiles.AUTO, choices=profiles.CHOICES,
+                   help="annotations: change only wrong keypoints, smooth the rest lightly; detector (pose-"
+                        "estimator output): every keypoint is noisy, confidences are used; auto (default): "
+                        "detector for a results list or a file with per-keypoint confidences")
     for name, text in FIX_OPTIONS.items():
         default = getattr(pipeline.Settings, name)
-        p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
-                       help=f"{text} (default: %(default)s)")
+        detector = profiles.PROFILES["detector"].get(name, default)
+        p.add_argument("--" + name.replace("_", "-"), type=type(default), default=None,
+                       help=f"{text} (default: {default}" + (f"; detector profile: {detector})" if detector != default else ")"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -247,8 +263,8 @@ def review_command(args) -> int:
     from jarfix.review import review
 
     args.mode, args.method, args.device = "fix", "jar", "cpu"
-    done = review(args.input, args.out_dir, args.format, _settings(args), images_root=args.images_root,
-                  progress=not args.quiet)
+    done = review(args.input, args.out_dir, args.format, _settings(args), args.profile, dict(_explicit(args)),
+                  images_root=args.images_root, progress=not args.quiet)
     if not args.quiet:
         doc = done["decisions"]
         kinds = [p["kind"] for p in doc["proposals"]]

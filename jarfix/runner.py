@@ -21,7 +21,7 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
-from jarfix import files, pipeline
+from jarfix import files, pipeline, profiles
 from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
 
@@ -33,7 +33,9 @@ class RunOptions:
     """What a worker needs to process a batch (picklable)."""
 
     fmt: str  # "posetrack" or "coco"
-    settings: pipeline.Settings
+    settings: pipeline.Settings  # before the profile (jarfix.profiles) of each file is applied
+    profile: str = profiles.AUTO  # or a profile's name for every file
+    explicit: tuple = ()  # (setting, value) pairs the user set: they override the profile's
     images: str | None = None  # ground-truth file giving the frames of a results list
     recompute_bbox: bool = False
     apply: bool = True  # False (flag mode): write the input unchanged
@@ -48,6 +50,8 @@ class FileOutcome:
     poses: int = 0
     keypoints_changed: int = 0
     notes: list[str] = field(default_factory=list)
+    profile: str = ""  # the profile the file was refined with (jarfix.profiles)
+    profile_reason: str = ""
     report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
 
 
@@ -102,6 +106,20 @@ def refine(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 
     return pipeline.refine_tracks(tracks, settings)
 
 
+def refine_files(annsets: list, settings: pipeline.Settings, profile: str = profiles.AUTO, explicit: tuple = (),
+                 pool=None, workers: int = 1, progress: bool = False) -> list[tuple[str, str, list]]:
+    """Refine the tracks of each file with its profile's settings (jarfix.profiles: chosen per file unless
+    ``profile`` names one, ``explicit`` settings on top), the files of one profile together. Per file:
+    (profile, why, its tracks' TrackResults)."""
+    chosen = [profiles.choose(annset, profile) for annset in annsets]
+    results_of = {}
+    for name in dict.fromkeys(p for p, _ in chosen):  # the files of one profile together
+        tracks = [t for annset, (p, _) in zip(annsets, chosen) if p == name for t in annset.tracks]
+        results_of.update(zip(map(id, tracks), refine(tracks, profiles.settings_for(settings, name, dict(explicit)),
+                                                      pool, workers, progress)))
+    return [(p, why, [results_of[id(t)] for t in annset.tracks]) for annset, (p, why) in zip(annsets, chosen)]
+
+
 def process_batch(batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1,
                   progress: bool = False) -> list[FileOutcome]:
     """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
@@ -114,10 +132,10 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
             loaded.append((job, adapter.read(job.source, images=options.images)))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
-    results = refine(tracks=[t for _, annset in loaded for t in annset.tracks], settings=options.settings,
-                     pool=pool, workers=workers, progress=progress)
-    for job, annset in loaded:
-        mine, results = results[:len(annset.tracks)], results[len(annset.tracks):]
+    refined = refine_files([annset for _, annset in loaded], options.settings, options.profile, options.explicit,
+                           pool, workers, progress)
+    for (job, annset), (profile, why, mine) in zip(loaded, refined):
+        annset.notes.append(f"profile {profile}: {why}")
         try:
             changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
         except (InputError, OSError) as e:
@@ -129,7 +147,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
 
             entry = (job.name, annset, excluded_from_results(mine))
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
-                                    list(annset.notes), entry))
+                                    list(annset.notes), profile, why, entry))
     return outcomes
 
 

@@ -51,13 +51,14 @@ def _run(model, x, obs, device, batch_size):
     return out
 
 
-def default_model(device: str = "cpu"):
-    """The shipped refiner: jarfix.refine.npmodel on CPU (no torch import), the torch module elsewhere."""
+def default_model(device: str = "cpu", name: str = "refiner"):
+    """A shipped refiner (jarfix/weights/<name>.*): jarfix.refine.npmodel on CPU (no torch import),
+    the torch module elsewhere."""
     if device == "cpu":
-        return npmodel.load_default()
+        return npmodel.load_default(name)
     from jarfix.refine.model import load_default
 
-    return load_default(device)
+    return load_default(device, name)
 
 
 def refine_angles(angles, observed=None, model=None, window: int | None = None,

@@ -10,8 +10,9 @@ from jarfix.errors import InputError
 from jarfix.jsonio import write_text_atomic
 
 
-def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, settings,
-           images_root: str | os.PathLike | None = None, progress: bool = False) -> dict:
+def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, settings, profile: str = "auto",
+           explicit: dict | None = None, images_root: str | os.PathLike | None = None,
+           progress: bool = False) -> dict:
     """Write OUT_DIR/decisions.json and OUT_DIR/review.html for an annotation file or a folder of them;
     returns the decisions and how many of the proposals' frames were found below ``images_root``."""
     from jarfix.review import decisions, page, proposals
@@ -20,11 +21,12 @@ def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, 
     jobs = decisions.input_files(src)
     if out.exists() and not out.is_dir():
         raise InputError("must be a folder", str(out))
-    annsets = proposals.run_fix([j.source for j in jobs], fmt, settings, progress=progress)
+    explicit = dict(explicit or {})
+    annsets, chosen = proposals.run_fix([j.source for j in jobs], fmt, settings, profile, explicit, progress)
     found = proposals.find_proposals([a.tracks for a in annsets])
     smoothed = sum(int(proposals.smoothing_mask(t).sum()) for a in annsets for t in a.tracks)
     records = proposals.records(found, annsets, [j.name for j in jobs])
-    doc = decisions.new_document(src, jobs, fmt, settings, records, smoothed)
+    doc = decisions.new_document(src, jobs, fmt, settings, profile, explicit, chosen, records, smoothed)
     data = page.page_data(doc, annsets, found, images_root, out)
     out.mkdir(parents=True, exist_ok=True)
     decisions.write(doc, out / "decisions.json")

@@ -79,7 +79,7 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     targets = [j.target for j in files.plan_jobs(src, dst)]
     settings = decisions.settings_from_record(doc["settings"], str(decisions_path))
     fmt = doc["input"]["format"]
-    annsets = props.run_fix([j.source for j in jobs], fmt, settings, progress=progress)
+    annsets, _ = props.run_fix([j.source for j in jobs], fmt, settings, doc["profile"], doc["explicit"], progress)
     found = props.find_proposals([a.tracks for a in annsets])
     check_same_proposals(doc["proposals"], props.records(found, annsets, [j.name for j in jobs]), str(decisions_path))
     take = accepted(doc, choice)

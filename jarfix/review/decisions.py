@@ -3,8 +3,10 @@
 
     {"format": "jarfix-decisions", "version": 1, "jarfix": "0.1.0",
      "input": {"path": "IN.json", "format": "posetrack",     # IN: one file, or a folder of them
-               "files": [{"name": "IN.json", "sha256": "..."}]},  # (names relative to the folder)
-     "settings": {...},            # the fix settings the proposals were made with
+               "files": [{"name": "IN.json", "sha256": "...", "profile": "annotations"}]},  # relative names
+     "settings": {...},            # the fix settings the proposals were made with, before the profile
+     "profile": "auto",            # as asked (auto: chosen per file, each file's "profile" above)
+     "explicit": {},               # settings given on top of the profile
      "smoothing": "skip",          # or "apply": also write the smoothing of the other keypoints
      "smoothing_keypoints": 812,   # how many keypoints that smoothing moves
      "proposals": [{"id": 0, "kind": "swap", "file": "IN.json", "video": ..., "track": ..., "frames": [...],
@@ -23,7 +25,7 @@ import json
 import os
 from pathlib import Path
 
-from jarfix import __version__, files
+from jarfix import __version__, files, profiles
 from jarfix.settings import Settings
 from jarfix.errors import InputError
 from jarfix.jsonio import load_json, write_text_atomic
@@ -73,13 +75,16 @@ def input_files(src: Path) -> list[files.Job]:
     return jobs if src.is_dir() else [files.Job(src, src, src.name)]
 
 
-def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: Settings, proposals: list[dict],
-                 smoothing_keypoints: int) -> dict:
+def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: Settings, profile: str, explicit: dict,
+                 chosen: list[str], proposals: list[dict], smoothing_keypoints: int) -> dict:
+    """``settings``: before the profiles; ``profile``: as asked (auto: chosen per file, ``chosen``);
+    ``explicit``: the settings given on top of the profile."""
     return {"format": FORMAT, "version": VERSION, "jarfix": __version__,
             "input": {"path": src.name, "format": fmt,
-                      "files": [{"name": j.name, "sha256": sha256_of(j.source)} for j in jobs]},
-            "settings": settings_record(settings), "smoothing": "skip",
-            "smoothing_keypoints": int(smoothing_keypoints), "proposals": proposals}
+                      "files": [{"name": j.name, "sha256": sha256_of(j.source), "profile": c}
+                                for j, c in zip(jobs, chosen)]},
+            "settings": settings_record(settings), "profile": profile, "explicit": dict(explicit),
+            "smoothing": "skip", "smoothing_keypoints": int(smoothing_keypoints), "proposals": proposals}
 
 
 def write(doc: dict, path: str | os.PathLike) -> None:
@@ -117,6 +122,11 @@ def read(path: str | os.PathLike) -> dict:
             raise InputError(f"must be \"accept\", \"reject\" or null, got {p.get('decision')!r}", source,
                              f"proposals[{i}].decision")
     settings_from_record(doc.get("settings"), source)
+    if doc.get("profile") not in profiles.CHOICES:
+        raise InputError(f"must be one of {', '.join(profiles.CHOICES)}, got {doc.get('profile')!r}", source, "profile")
+    explicit = doc.get("explicit")
+    if not isinstance(explicit, dict) or set(explicit) - {f.name for f in dataclasses.fields(Settings)}:
+        raise InputError("must be an object of settings", source, "explicit")
     return doc
 
 

@@ -107,14 +107,15 @@ def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[
     return [as_record(p, annsets[p.file].tracks[p.track], i, names[p.file]) for i, p in enumerate(proposals)]
 
 
-def run_fix(paths: list, fmt: str, settings, progress: bool = False) -> list:
-    """Read the files and refine all their tracks together with ``settings``, as `jarfix posetrack|coco`
-    does (nothing written): the AnnotationSets, their tracks holding ``original``, ``keypoints`` and
-    ``reason``."""
+def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False) -> list:
+    """Read the files and refine their tracks as `jarfix posetrack|coco` does (nothing written): each
+    file with its profile (jarfix.profiles: ``profile``, or chosen per file for "auto"), ``explicit``
+    settings on top. The AnnotationSets, their tracks holding ``original``, ``keypoints`` and ``reason``,
+    and the profile of each file."""
     from jarfix import runner
     from jarfix.adapters import adapter_for
 
     adapter = adapter_for(fmt)
     annsets = [adapter.read(path) for path in paths]
-    runner.refine([t for a in annsets for t in a.tracks], settings, progress=progress)
-    return annsets
+    refined = runner.refine_files(annsets, settings, profile, tuple(explicit.items()), progress=progress)
+    return annsets, [name for name, _, _ in refined]

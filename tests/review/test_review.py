@@ -90,7 +90,9 @@ def test_example_proposals_are_the_outliers_and_swaps_most_confident_first(tmp_p
     swap = next(p for p in doc["proposals"] if p["kind"] == "swap")
     assert {"left_knee", "right_knee"} <= set(swap["keypoints"])  # a swap's two sides go together
     assert [p["id"] for p in doc["proposals"]] == list(range(len(kinds)))
-    assert doc["input"]["files"] == [{"name": "walk_posetrack18.json", "sha256": decisions.sha256_of(EXAMPLE)}]
+    assert doc["input"]["files"] == [{"name": "walk_posetrack18.json", "sha256": decisions.sha256_of(EXAMPLE),
+                                      "profile": "annotations"}]
+    assert doc["profile"] == "auto" and doc["explicit"] == {}
     page = (tmp_path / "review.html").read_text()
     assert "http://" not in page and "https://" not in page and "<script src" not in page
 
@@ -182,17 +184,22 @@ def test_usage_errors(tmp_path, capsys):
     assert code == 2 and "no such file" in one_error_line(err) and not (tmp_path / "r2").exists()
 
 
-def test_coco_files_review_and_apply_alike(tmp_path, capsys):
+@pytest.mark.parametrize("detector", [False, True], ids=["annotations", "detector-profile"])
+def test_coco_files_review_and_apply_alike(tmp_path, capsys, detector):
     from conftest import coco_video_doc
 
     doc = coco_video_doc(num_frames=40)
     wrist = 3 * 5  # left_wrist of Penn Action's layout
     doc["annotations"][20]["keypoints"][wrist] += 60.0  # one wrong wrist
+    if detector:  # per-keypoint confidences: the detector profile is chosen for the file, as by jarfix coco
+        for i, ann in enumerate(doc["annotations"]):
+            ann["keypoint_scores"] = [0.5 + 0.4 * ((i + k) % 3) / 2 for k in range(13)]
     src = tmp_path / "video.json"
     src.write_text(json.dumps(doc, indent=2))
     assert run(["review", src, tmp_path / "r", "--format", "coco", "--quiet"], capsys)[0] == 0
     dec = json.loads((tmp_path / "r" / "decisions.json").read_text())
     assert dec["input"]["format"] == "coco"
+    assert dec["input"]["files"][0]["profile"] == ("detector" if detector else "annotations")
     assert any(p["kind"] == "outlier" and "left_wrist" in p["keypoints"] for p in dec["proposals"])
     assert run(["coco", src, tmp_path / "fix.json", "--quiet"], capsys)[0] == 0
     for flag, same_as in (("--accept-all", tmp_path / "fix.json"), ("--reject-all", src)):
