@@ -99,6 +99,29 @@ CHUNK_MIN_POSES = 4000  # a batch with fewer poses is refined in one go (no shar
 CHUNK_POSES = 10_000  # poses per chunk in one process: a progress step every few seconds
 
 
+def refine(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1,
+           progress: bool = False) -> list[pipeline.TrackResult]:
+    """pipeline.refine_tracks, a large batch in chunks (shared out to ``pool`` if given, with a
+    progress bar over the poses if ``progress``); the result is the same either way."""
+    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
+        return refine_in_chunks(tracks, settings, pool, workers, progress)
+    return pipeline.refine_tracks(tracks, settings)
+
+
+def refine_files(annsets: list, settings: pipeline.Settings, profile: str = profiles.AUTO, explicit: tuple = (),
+                 pool=None, workers: int = 1, progress: bool = False) -> list[tuple[str, str, list]]:
+    """Refine the tracks of each file with its profile's settings (jarfix.profiles: chosen per file unless
+    ``profile`` names one, ``explicit`` settings on top), the files of one profile together. Per file:
+    (profile, why, its tracks' TrackResults)."""
+    chosen = [profiles.choose(annset, profile) for annset in annsets]
+    results_of = {}
+    for name in dict.fromkeys(p for p, _ in chosen):  # the files of one profile together
+        tracks = [t for annset, (p, _) in zip(annsets, chosen) if p == name for t in annset.tracks]
+        results_of.update(zip(map(id, tracks), refine(tracks, profiles.settings_for(settings, name, dict(explicit)),
+                                                      pool, workers, progress)))
+    return [(p, why, [results_of[id(t)] for t in annset.tracks]) for annset, (p, why) in zip(annsets, chosen)]
+
+
 def process_batch(batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1,
                   progress: bool = False) -> list[FileOutcome]:
     """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
@@ -115,14 +138,9 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
             loaded.append((job, adapter.read(job.source, images=options.images), digest))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
-    chosen = [profiles.choose(annset, options.profile) for _, annset, _ in loaded]
-    results_of = {}
-    for name in dict.fromkeys(profile for profile, _ in chosen):  # the files of one profile together
-        tracks = [t for (_, annset, _), (profile, _) in zip(loaded, chosen) if profile == name for t in annset.tracks]
-        settings = profiles.settings_for(options.settings, name, dict(options.explicit))
-        results_of.update(zip(map(id, tracks), _refine(tracks, settings, pool, workers, progress)))
-    for (job, annset, digest), (profile, why) in zip(loaded, chosen):
-        mine = [results_of[id(t)] for t in annset.tracks]
+    refined = refine_files([annset for _, annset, _ in loaded], options.settings, options.profile, options.explicit,
+                           pool, workers, progress)
+    for (job, annset, digest), (profile, why, mine) in zip(loaded, refined):
         annset.notes.append(f"profile {profile}: {why}")
         try:
             changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
@@ -138,12 +156,6 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
                                     list(annset.notes), profile, why, entry, digest, written))
     return outcomes
-
-
-def _refine(tracks: list, settings: pipeline.Settings, pool, workers: int, progress: bool) -> list:
-    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
-        return refine_in_chunks(tracks, settings, pool, workers, progress)
-    return pipeline.refine_tracks(tracks, settings)
 
 
 MAX_DEFAULT_WORKERS = 8  # each worker holds its batch and ~150 MB of libraries: bound the default on big machines

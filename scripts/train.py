@@ -232,6 +232,7 @@ def train(args):
         cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden)
         model = jm.AngleRefiner(cfg).to(args.device)
     scfg = mixture_config(args.noise, args.window)
+    scfg.p_persistent = args.persistent  # runs of constant-offset outliers (issue 13)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     budget = args.max_minutes * 60  # the LR schedule follows the elapsed share of the time budget,
     # so a loaded machine trains fewer steps but still anneals (the card records the steps done)
@@ -336,6 +337,8 @@ def main(argv=None):
     ap.add_argument("--init", help="fine-tune these weights (.pt) instead of starting from random ones")
     ap.add_argument("--name", default=Path(jm.WEIGHTS_FILE).stem,
                     help="weights file stem: NAME.pt, NAME.npz and the card NAME_card.json (refiner: model_card.json)")
+    ap.add_argument("--persistent", type=float, default=0.0,
+                    help="share of training windows with runs of constant-offset outliers (synth.persistent_runs)")
     ap.add_argument("--eval-only", action="store_true")
     ap.add_argument("--stats", action="store_true")
     args = ap.parse_args(argv)

@@ -142,6 +142,34 @@ def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
     assert (np.linalg.norm(t.xy[rows, other] - c.xy[rows, other], axis=-1) < 0.05 * size).all()  # not the other
 
 
+@pytest.mark.parametrize("at_start", [False, True])
+def test_a_wrong_keypoint_repeated_on_consecutive_labelled_frames_is_fixed(tmp_path, at_start):
+    # PoseTrack-style labelling (every 4th frame outside a dense block): the same displaced wrist on 3
+    # labelled frames in a row, 8+ frames of video, moves a 13-frame running median with it; at the
+    # track's start (no nose, as in Bonn PoseTrack: the base point is the torso centre) the wrist
+    # must move on with the person, not be held where it is first seen right
+    doc = make_example.make_document(seed=5, num_frames=200, sparse=True, errors=False)
+    for a in doc["annotations"]:
+        a["keypoints"][:3] = [0, 0, 0]
+    path = tmp_path / "clean.json"
+    path.write_text(json.dumps(doc))
+    clean, bad = posetrack.read(path), posetrack.read(path)
+    t, c = bad.tracks[0], clean.tracks[0]
+    first = 0 if at_start else int(np.flatnonzero(t.frames > 80)[0])
+    rows = slice(first, first + 3)
+    assert (np.diff(t.frames[first:first + 6]) == 4).all()  # sparse labelled frames
+    size = track_size(t)
+    t.keypoints[rows, 9, :2] += [0.25 * size, 0.1 * size]
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks([t], pipeline.Settings())
+    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    assert (err[rows, 9] < 0.1).all()
+    assert (t.reason[rows, 9] == OUTLIER).all()
+    good = c.mask.copy()
+    good[rows, 9] = False
+    assert (err[good] <= 0.05).mean() > 0.99
+
+
 def test_detector_profile_smooths_jitter_and_still_fixes_outliers_and_swaps(clean_and_corrupted):
     from jarfix import profiles
 

@@ -1,11 +1,13 @@
-"""Wrong keypoints: candidates by the joint-angle prediction and the keypoint's own running median,
-replaced by their trajectory bridged across them where that makes the trajectory less rough."""
+"""Wrong keypoints: candidates by the joint-angle prediction, the keypoint's own running median and
+the evidence against errors that persist (jarfix.decide.persistent), replaced by their trajectory
+bridged across them where that makes the trajectory less rough."""
 from __future__ import annotations
 
 import warnings
 
 import numpy as np
 
+from jarfix.decide.persistent import PERSIST_ACCEPT, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base
 from jarfix.refine.analysis import Analysis, local_predictions
 from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals
 
@@ -63,13 +65,22 @@ def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, chan
         return keep
     new, old = roughness(candidate, mask), roughness(current, mask)
     for k in np.flatnonzero(changed.any(axis=0)):
-        keep[:, k] = changed[:, k] & (run_totals(new[:, k], changed[:, k]) < ratio * run_totals(old[:, k], changed[:, k]))
+        keep[:, k] = changed[:, k] & (run_totals(new[:, k], changed[:, k], observed=mask[:, k])
+                                      < ratio * run_totals(old[:, k], changed[:, k], observed=mask[:, k]))
     return keep
 
 
+def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
+    """(G, K): keypoints whose limbs and place in the pose both moved away from their running medians
+    over labelled samples (jarfix.decide.persistent), by ``PERSIST_LIMB`` and ``PERSIST_BODY``."""
+    return (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
+            & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
+
+
 def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.ndarray, size: float,
-                settings) -> tuple[np.ndarray, np.ndarray]:
-    """(G, K) candidate outliers (see the module docstring) and the (G, K, 2) predictions."""
+               settings, evidence: Persistent) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(G, K) candidate outliers (see the module docstring), the (G, K, 2) predictions, and which of
+    the candidates the evidence against persistent errors found (:func:`persistent_candidates`)."""
     pred, dist = local_predictions(fixed, mask, a)
     jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive)
     very_jumpy = _beyond(off_median, mask, settings.temporal_threshold_alone * size, settings.adaptive)
@@ -77,15 +88,24 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
     very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
     far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
     on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
-    return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another), pred
+    persistent = mask & persistent_candidates(evidence, mask, size, settings)
+    return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
 
 
 def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
-             settings) -> tuple[np.ndarray, np.ndarray]:
+            settings, persistent: np.ndarray, base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their own trajectory bridged across them (the prediction where a
-    keypoint has nothing else), where that moves them and makes the trajectory less rough."""
+    keypoint has nothing else; held at its offset from ``base`` beyond its first or last good sample,
+    jarfix.decide.persistent.held_to_base), where that moves them and makes the trajectory less rough
+    (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent`` ones: the skeleton's
+    evidence against them does not depend on the run being brief)."""
     replacement = bridged(fixed, mask, outliers, pred)
+    if base is not None:
+        replacement = held_to_base(fixed, mask, outliers, replacement, base)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
-    outliers = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
+    kept = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
+    if PERSIST_ACCEPT > settings.accept_ratio and (outliers & persistent & ~kept).any():
+        kept |= persistent & _smoother(candidate, fixed, mask, outliers, PERSIST_ACCEPT)
+    outliers = kept
     return np.where(outliers[..., None], replacement, fixed), outliers

@@ -1,0 +1,103 @@
+"""Evidence against errors that persist over several labelled frames (issue 13, docs/PIPELINE.md).
+
+A wrong keypoint repeated over several labelled frames moves a 13-frame running median with it, and
+the refiner follows it; at a track's ends a running median cannot tell at all. The evidence here
+does not depend on the error being brief: medians over ``PERSIST_WINDOW`` *labelled* samples,
+whatever the gap in frame numbers (a run of up to 8 stays a minority), with windows shifted inside
+the track at its ends (not padded with the end sample, which may be the error), of quantities that
+stay put while the person moves: each limb vector (a displaced joint changes all of its limbs at
+once) and each keypoint's place relative to the pose's centre. Thresholds are fractions of the
+person's size, chosen with scripts/bench.py on corruption seeds 1-2.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import median_filter
+
+from jarfix.angles.skeleton import KinematicTree
+from jarfix.trajectory import filled_grid, nanmedian
+
+PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
+PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
+PERSIST_BODY = 0.08  # ... and its place in the pose (from the pose's centre) this far from its own is a candidate
+PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less rough (others: settings.accept_ratio)
+
+
+def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int) -> np.ndarray:
+    """(G, C) running median of each column over its ``observed`` samples only, ``window`` samples
+    wide (odd; shifted inside the column's samples at its ends; the median of all of them when there
+    are fewer); NaN where not observed. Columns with the same observed rows are done together."""
+    out = np.full(values.shape, np.nan)
+    if (observed == observed[:, :1]).all():  # one pattern for all columns (the usual case)
+        groups = [(observed[:, 0], np.arange(observed.shape[1]))]
+    else:
+        patterns, which = np.unique(np.packbits(observed, axis=0).T, axis=0, return_inverse=True)
+        groups = [(observed[:, np.flatnonzero(which.ravel() == p)[0]], np.flatnonzero(which.ravel() == p))
+                  for p in range(len(patterns))]
+    half = window // 2
+    for pattern, cols in groups:
+        rows = np.flatnonzero(pattern)
+        n = len(rows)
+        if n == 0:
+            continue
+        x = values[np.ix_(rows, cols)]
+        if n <= window:
+            out[np.ix_(rows, cols)] = np.median(x, axis=0)
+            continue
+        medians = median_filter(x, size=(window, 1), mode="nearest")
+        medians[:half], medians[n - half:] = medians[half], medians[n - 1 - half]  # windows shifted inside
+        out[np.ix_(rows, cols)] = medians
+    return out
+
+
+@dataclass
+class Persistent:
+    """Evidence against errors that persist (:func:`persistent_evidence`), on the frame grid."""
+
+    off_limb: np.ndarray  # (G, K) pixels
+    off_place: np.ndarray  # (G, K) pixels
+
+
+def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
+                        window: int = PERSIST_WINDOW) -> Persistent:
+    """How far (pixels) each keypoint's limb vectors are from their running medians over ``window``
+    labelled samples (the smallest over the keypoint's limbs: a displaced joint moves all of them, a
+    displaced neighbour only one), and how far its place relative to the pose's centre (the median
+    of the annotated keypoints) is from its own; 0 where not annotated or without limbs."""
+    g, k = mask.shape
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centre = nanmedian(np.where(mask[..., None], xy, np.nan), axis=1)  # (G, 2)
+    place = np.nan_to_num(xy - centre[:, None])
+    typical = sample_running_median(place.reshape(g, 2 * k), np.repeat(mask, 2, axis=1), window).reshape(g, k, 2)
+    off_place = np.where(mask, np.linalg.norm(place - typical, axis=-1), 0.0)
+    limbs = tree.limbs[(tree.limbs < k).all(axis=1)]
+    if len(limbs) == 0:
+        return Persistent(np.zeros((g, k)), off_place)
+    ok = mask[:, limbs[:, 0]] & mask[:, limbs[:, 1]]  # (G, L)
+    vec = np.nan_to_num(xy[:, limbs[:, 1]] - xy[:, limbs[:, 0]])
+    typical = sample_running_median(vec.reshape(g, -1), np.repeat(ok, 2, axis=1), window).reshape(vec.shape)
+    off_limb = np.where(ok, np.linalg.norm(vec - typical, axis=-1), np.inf)
+    least = np.full((g, k), np.inf)
+    for l, (parent, child) in enumerate(limbs):
+        least[:, parent] = np.fmin(least[:, parent], off_limb[:, l])
+        least[:, child] = np.fmin(least[:, child], off_limb[:, l])
+    return Persistent(np.where(mask & np.isfinite(least), least, 0.0), off_place)
+
+
+def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray,
+                 base: np.ndarray) -> np.ndarray:
+    """``replacement`` (G, K, 2), except for the ``gaps`` before a keypoint's first or after its last
+    other annotated sample (a track's ends, where its own trajectory can only be held constant):
+    there the keypoint keeps its offset from the smoothed base point at that nearest sample, so it
+    moves on with the person."""
+    keep = mask & ~gaps
+    seen = np.cumsum(keep, axis=0)
+    beyond = gaps & ((seen == 0) | (seen == seen[-1:])) & keep.any(axis=0)
+    if not beyond.any() or not np.isfinite(base).all():
+        return replacement
+    offset = filled_grid(np.nan_to_num(xy - base[:, None]), keep)
+    return np.where(beyond[..., None], base[:, None] + offset, replacement)
