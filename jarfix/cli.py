@@ -4,40 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from tqdm import tqdm
-
-from jarfix import files, pipeline, profiles, resume, runner
+from jarfix import files, pipeline, profiles, resume, runs
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
-
-
-@dataclass
-class RunTotals:
-    files: int = 0
-    tracks: int = 0
-    poses: int = 0
-    keypoints_changed: int = 0
-    failed: list[str] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)
-    profiles: dict = field(default_factory=dict)  # (profile, why) -> files
-    skipped: int = 0  # --resume: finished by an earlier run
-    redone: int = 0  # --resume: done again, since the input, the settings or the output changed
-
-    def add(self, outcome: runner.FileOutcome) -> None:
-        self.files += 1
-        self.tracks += outcome.tracks
-        self.poses += outcome.poses
-        self.keypoints_changed += outcome.keypoints_changed
-
-    def add_file_notes(self, name: str, outcome: runner.FileOutcome) -> None:
-        """The file's profile (counted) and its other notes, in the order of the files."""
-        key = (outcome.profile, outcome.profile_reason)
-        self.profiles[key] = self.profiles.get(key, 0) + 1
-        self.notes.extend(f"{name}: {n}" for n in outcome.notes if not n.startswith("profile "))
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -72,60 +44,6 @@ def _explicit(args) -> tuple:
     return tuple((name, getattr(args, name)) for name in FIX_OPTIONS if getattr(args, name) is not None)
 
 
-def _run_options(args, report: bool = False) -> runner.RunOptions:
-    return runner.RunOptions(args.command, args.settings, args.profile, _explicit(args), images=args.images,
-                             recompute_bbox=args.recompute_bbox, apply=args.mode != "flag", report=report)
-
-
-def _engine(jobs: list[files.Job], options: runner.RunOptions, args):
-    if not jobs:
-        return iter(())
-    if args.dask:
-        from jarfix import dask_engine
-
-        return dask_engine.run(jobs, options, args.dask, workers=args.jobs, progress=not args.quiet)
-    return runner.run(jobs, options, workers=args.jobs, progress=not args.quiet)
-
-
-def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
-             manifest: resume.Manifest | None = None) -> None:
-    """Read, refine and write the jobs (jarfix.runner, or jarfix.dask_engine): a file that fails is
-    reported and skipped (nothing written for it); the others go on. With a manifest, the files an
-    earlier run finished are skipped (under --resume) and each file done is recorded."""
-    order = {job.name: i for i, job in enumerate(jobs)}
-    done = {}  # job index: outcome, for the notes and profiles in job order whichever files were skipped
-    todo = {job.name: job for job in jobs}
-    if manifest is not None:
-        plan = manifest.plan(jobs)
-        todo = {job.name: job for job in plan.todo}
-        totals.skipped += len(plan.skipped)
-        totals.redone += plan.redone
-        for job, entry in plan.skipped:
-            done[order[job.name]] = resume.outcome_of(job, entry)
-            totals.add(done[order[job.name]])
-    try:
-        for outcome in _engine(list(todo.values()), _run_options(args, report=builder is not None), args):
-            if outcome.error is not None:
-                _fail(totals, outcome.error)
-                continue
-            if manifest is not None:
-                manifest.record(todo[outcome.name], outcome)
-            if builder is not None:
-                builder.add(*outcome.report_entry)
-            totals.add(outcome)
-            done[order[outcome.name]] = outcome
-    finally:
-        if manifest is not None:
-            manifest.close()
-    for i in sorted(done):
-        totals.add_file_notes(jobs[i].name, done[i])
-
-
-def _fail(totals: RunTotals, message: str) -> None:
-    totals.failed.append(message)
-    tqdm.write(f"jarfix: error: {message}", file=sys.stderr)
-
-
 def refine_command(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: give at least 1 worker process")
@@ -134,9 +52,9 @@ def refine_command(args) -> int:
         raise InputError("give an output path, or --in-place to overwrite the input")
     dst = Path(args.output) if args.output is not None else src
     files.check_paths(src, dst, args.in_place)
-    _check_bulk_options(args, in_place=files.same_path(src, dst))
-    args.settings = _settings(args)
-    totals = RunTotals()
+    runs.check_bulk_options(args, in_place=files.same_path(src, dst))
+    args.settings, args.explicit = _settings(args), _explicit(args)
+    totals = runs.RunTotals()
     builder = None
     if args.report:
         from jarfix.report.builder import ReportBuilder
@@ -145,15 +63,15 @@ def refine_command(args) -> int:
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst):
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
-        refine_archive(src, dst, args, totals, builder)
+        runs.refine_archive(src, dst, args, totals, builder)
     else:
         jobs = files.plan_jobs(src, dst)
         manifest = None
         if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
             output = dst if src.is_dir() else jobs[0].target
             manifest = resume.Manifest(resume.sidecar_path(output), dst if src.is_dir() else output.parent,
-                                       resume.output_settings(_run_options(args)), args.resume)
-        run_jobs(jobs, args, totals, builder, manifest)
+                                       resume.output_settings(runs.run_options(args)), args.resume)
+        runs.run_jobs(jobs, args, totals, builder, manifest)
     if builder is not None:
         builder.write(args.report, images_root=args.images_root)
         totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
@@ -161,53 +79,7 @@ def refine_command(args) -> int:
     return EXIT_USER_ERROR if totals.failed else 0
 
 
-def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) -> None:
-    """An archive: its members are refined into the work folder OUT.partial/ (kept, with their
-    manifest, until the archive is written), then packed. Written only when every member succeeded."""
-    settings = resume.output_settings(_run_options(args))
-    whole = files.Job(src, dst, str(src))
-    sidecar = resume.Manifest(resume.sidecar_path(dst), dst.parent, settings, args.resume)
-    try:
-        plan = sidecar.plan([whole])
-        if plan.skipped:  # the archive itself was finished with this input and these settings
-            entry = plan.skipped[0][1]
-            totals.files, totals.skipped = entry.files, entry.files
-            totals.tracks, totals.poses, totals.keypoints_changed = entry.tracks, entry.poses, entry.keypoints_changed
-            totals.notes.extend(entry.notes)
-            totals.profiles.update({(profile, why): count for profile, why, count in entry.profiles})
-            return
-        digest = files.file_sha256(src)
-        work = resume.ArchiveWork(dst)
-        with files.unpacked(src, parent=work.input_folder()) as folder:
-            jobs = files.plan_jobs(folder, work.members)
-            work.prepare(folder, jobs, args.resume)
-            run_jobs(jobs, args, totals, builder, resume.Manifest(work.manifest, work.members, settings, args.resume))
-            if totals.failed:
-                totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
-                return
-            files.pack(work.members, dst)
-        sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,
-                                                 list(totals.notes), input_sha256=digest,
-                                                 output_sha256=files.file_sha256(dst)), files=totals.files,
-                       profiles=[[profile, why, count] for (profile, why), count in totals.profiles.items()])
-        work.remove()
-    finally:
-        sidecar.close()
-
-
-def _check_bulk_options(args, in_place: bool) -> None:
-    if args.resume and in_place:
-        raise InputError("--resume needs an output apart from the input: a file refined in place cannot tell "
-                         "whether it was refined already")
-    if args.resume and args.report:
-        raise InputError("--resume cannot write --report (the skipped files were refined by an earlier run): "
-                         "after the run, compare with: jarfix report IN OUT --out DIR")
-    if args.dask and args.dask != "local" and args.jobs is not None:
-        raise InputError(f"--jobs with --dask {args.dask}: a cluster has the workers it was started with "
-                         "(--jobs sets them for --dask local only)")
-
-
-def _print_summary(totals: RunTotals, args) -> None:
+def _print_summary(totals: runs.RunTotals, args) -> None:
     if args.quiet:
         return
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
