@@ -92,7 +92,11 @@ def test_keyboard_review_on_the_real_file_with_its_images(page, tmp_path, capsys
     page.goto((tmp_path / "review" / "review.html").resolve().as_uri())
     page.wait_for_function("() => [...images.values()].some(im => im.complete && im.naturalWidth > 0)")
     shown = page.evaluate("() => [...images.keys()]")
-    assert 1 <= len(shown) <= 4 and all(Path(tmp_path / "review", s).resolve().is_file() for s in shown)
+    # the shown proposal's frames and one frame of each neighbour, not every proposal's
+    own, every = page.evaluate("() => [V[current].images.filter(p => p).length,"
+                               " new Set(V.flatMap(v => v.images).filter(p => p)).size]")
+    assert 1 <= len(shown) <= own + 2 and (len(shown) < every or every <= own + 2)
+    assert all(Path(tmp_path / "review", s).resolve().is_file() for s in shown)
     doc, exported = review_in_browser(page, tmp_path / "review", ["a", "r", "a"])
     assert len(doc["proposals"]) == 3
     check_applied(capsys, src, doc, exported, tmp_path, {0: "accept", 1: "reject", 2: "accept"})
@@ -140,8 +144,8 @@ def test_thousands_of_proposals_render_one_at_a_time(page, tmp_path, capsys):
 
 
 def test_a_page_without_proposals_says_so_and_still_exports(page, tmp_path, capsys, shared_data):
-    src = shared_data / REAL  # with the default settings fix mode only smooths this clean file
-    assert run(["review", src, tmp_path / "review", "--quiet"], capsys)[0] == 0
+    src = shared_data / REAL  # its tracks are shorter than --min-poses: nothing is proposed
+    assert run(["review", src, tmp_path / "review", "--quiet", "--min-poses", "100000"], capsys)[0] == 0
     doc, exported = review_in_browser(page, tmp_path / "review", ["a", "j"])
     assert doc["proposals"] == [] and page.is_visible("#empty")
     assert json.loads(exported.read_text()) == doc
