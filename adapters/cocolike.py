@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from collections import defaultdict
+from itertools import chain
 from dataclasses import dataclass
 from typing import Any, Hashable, Sequence
 
@@ -30,8 +31,22 @@ class Conventions:
     require_video: bool = False
 
 
+MAX_FRAME = 2 ** 53  # frame numbers beyond this do not survive a float: refused
+MAX_COORDINATE = 1e7  # px: a keypoint further out is no image position (and would overflow the geometry)
+
+
 def _is_number(v: Any) -> bool:
     return type(v) in (int, float)
+
+
+def check_id(value: Any, source: str, path: str) -> None:
+    """Ids and keys (image, annotation, category, video, track) must be numbers or strings."""
+    if type(value) not in (int, float, str):
+        raise InputError(f"must be a number or a string, got {_json_type(value)}", source, path)
+
+
+def _json_type(value: Any) -> str:
+    return {dict: "an object", list: "a list", bool: "true/false", type(None): "null"}.get(type(value), repr(value))
 
 
 def require_list(doc: dict, key: str, source: str) -> list:
@@ -65,6 +80,8 @@ def read_layouts(categories: list, source: str) -> dict[Hashable, Layout]:
             isinstance(e, list) and len(e) == 2 and all(type(v) is int for v in e) for e in skeleton
         ):
             raise InputError("must be a list of [a, b] keypoint numbers", source, f"categories[{i}].skeleton")
+        if "id" in cat:
+            check_id(cat["id"], source, f"categories[{i}].id")
         if cat.get("id") in layouts:
             raise InputError(f"duplicate id {cat.get('id')!r}", source, f"categories[{i}].id")
         layouts[cat.get("id")] = Layout.from_category(cat)
@@ -81,8 +98,7 @@ def index_images(images: list, source: str) -> dict[Hashable, int]:
         if "id" not in img:
             raise InputError("missing 'id'", source, f"images[{i}]")
         iid = img["id"]
-        if not isinstance(iid, (int, str)) or isinstance(iid, bool):
-            raise InputError(f"id must be a number or a string, got {iid!r}", source, f"images[{i}].id")
+        check_id(iid, source, f"images[{i}].id")
         if iid in by_id:
             raise InputError(f"duplicate id {iid!r} (also images[{by_id[iid]}])", source, f"images[{i}].id")
         by_id[iid] = i
@@ -98,6 +114,8 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
             if conv.require_video:
                 raise InputError(f"missing '{conv.video_keys[0]}'", source, f"images[{i}]")
             video = os.path.dirname(str(img.get("file_name", "")))
+        else:
+            check_id(video, source, f"images[{i}].{next(k for k in conv.video_keys if k in img)}")
         videos.append(video)
     frames = np.zeros(len(images), dtype=np.int64)
     members: dict[Hashable, list[int]] = defaultdict(list)
@@ -106,6 +124,11 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
     for idx in members.values():
         raw = [_first_key(images[i], conv.frame_keys) for i in idx]
         if all(type(r) is int for r in raw):
+            far = next((i for i, r in zip(idx, raw) if abs(r) >= MAX_FRAME), None)
+            if far is not None:
+                key = next(k for k in conv.frame_keys if k in images[far])
+                raise InputError(f"frame number {images[far][key]} is out of range (at most 2^53)", source,
+                                 f"images[{far}].{key}")
             frames[idx] = np.asarray(raw, dtype=np.int64) - min(raw)
         else:  # no usable frame numbers: the order of the file names is the order of the frames
             order = sorted(idx, key=lambda i: (str(images[i].get("file_name", "")), i))
@@ -117,9 +140,11 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
     """(len(rows), num, 3) float array; validated: right length, numbers only, finite."""
     lists = [annotations[i]["keypoints"] for i in rows]
     try:
-        arr = np.array(lists)
-        ok = arr.ndim == 2 and arr.shape[1] == 3 * num and arr.dtype.kind in "if"
-    except (ValueError, TypeError):
+        # true/false would pass as 1/0 and ints beyond 64 bits as objects: numbers only
+        ok = all(type(kp) is list for kp in lists) and set(map(type, chain.from_iterable(lists))) <= {int, float}
+        arr = np.array(lists) if ok else None
+        ok = ok and arr.ndim == 2 and arr.shape[1] == 3 * num and arr.dtype.kind in "if"
+    except (ValueError, TypeError, OverflowError):
         ok = False
     if not ok:
         for i, kp in zip(rows, lists):
@@ -132,7 +157,13 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
             if bad is not None:
                 raise InputError(f"value {bad} is {kp[bad]!r}, not a number", source, path)
         raise InputError("keypoints are not numbers", source, prefix)
-    return arr.astype(np.float64, copy=False).reshape(len(rows), num, 3)
+    arr = arr.astype(np.float64, copy=False).reshape(len(rows), num, 3)
+    far = np.abs(arr[..., :2]) > MAX_COORDINATE
+    if far.any():
+        r, k, c = np.argwhere(far)[0]
+        raise InputError(f"value {3 * k + c} is {lists[r][3 * k + c]!r}: a coordinate beyond {MAX_COORDINATE:.0e} px",
+                         source, f"{prefix}[{rows[r]}].keypoints")
+    return arr
 
 
 def read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventions,
@@ -196,14 +227,18 @@ def build_set(
             if "id" not in ann:
                 raise InputError("missing 'id'", source, path)
             aid = ann["id"]
+            check_id(aid, source, f"{path}.id")
             if aid in ann_ids:
                 raise InputError(f"duplicate id {aid!r} (also {prefix}[{ann_ids[aid]}])", source, f"{path}.id")
             ann_ids[aid] = i
         if "image_id" not in ann:
             raise InputError("missing 'image_id'", source, path)
+        check_id(ann["image_id"], source, f"{path}.image_id")
         if ann["image_id"] not in image_index:
             raise InputError(f"image_id {ann['image_id']!r} is not in 'images'", source, f"{path}.image_id")
         cat = ann.get("category_id", default_cat)
+        if "category_id" in ann:
+            check_id(cat, source, f"{path}.category_id")
         if cat not in layouts:
             if "keypoints" in ann:
                 raise InputError(f"category_id {cat!r} declares no keypoints", source, f"{path}.category_id")
@@ -221,6 +256,9 @@ def build_set(
         video = [videos[j] for j in img_rows]
         frame = frames[img_rows]
         track_ids = [_first_key(annotations[i], conv.track_keys) for i in rows]
+        for i, t in zip(rows, track_ids):
+            if t is not None:
+                check_id(t, source, f"{prefix}[{i}].{next(k for k in conv.track_keys if k in annotations[i])}")
         have = [t is not None for t in track_ids]
         linked = not any(have)
         if linked:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import tempfile
@@ -36,9 +37,57 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
         doc = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
         raise InputError(f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", path) from None
-    except ValueError as e:  # NaN / Infinity
-        raise InputError(str(e), path) from None
-    return doc, detect_style(text)
+    except ValueError as e:  # NaN / Infinity, an integer of more digits than Python reads
+        raise InputError(str(e).splitlines()[0], path) from None
+    except RecursionError:
+        raise InputError("invalid JSON: nested too deeply", path) from None
+    style = detect_style(text)
+    _check_writable(doc, text, style, path)
+    return doc, style
+
+
+# Cheap hints that a document holds what json.loads accepts but cannot be written back: a number
+# too large for a float (read as inf), or a lone UTF-16 surrogate escape. Only then is it walked.
+_HUGE_NUMBER = re.compile(r"[eE]\+?0*[1-9][0-9]{2}|[0-9]{300}")
+_SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F][0-9a-fA-F]{2}")
+_LONE_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def _check_writable(doc: Any, text: str, style: dict, path: str) -> None:
+    if _HUGE_NUMBER.search(text):
+        where = find_value(doc, lambda v: type(v) is float and not math.isfinite(v))
+        if where is not None:
+            raise InputError("number too large for a 64-bit float", path, where)
+    if not style["ensure_ascii"] and _SURROGATE_ESCAPE.search(text):  # ASCII files write it back escaped
+        where = find_value(doc, lambda v: type(v) is str and _LONE_SURROGATE.search(v) is not None)
+        if where is not None:
+            raise InputError("lone UTF-16 surrogate escape: cannot be written back as UTF-8", path, where)
+
+
+def json_path(parts: list) -> str:
+    """``annotations[3].keypoints[4]`` from ["annotations", 3, "keypoints", 4]."""
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+def find_value(doc: Any, predicate) -> str | None:
+    """The JSON path of the first value (or object key) for which ``predicate`` holds, else None.
+    Iterative, so any depth json.loads accepted is walked."""
+    stack = [(doc, [])]
+    while stack:
+        value, parts = stack.pop()
+        if predicate(value):
+            return json_path(parts) or "(top level)"
+        if isinstance(value, dict):
+            for key in value:
+                if predicate(key):
+                    return json_path(parts + [key])
+            stack.extend((v, parts + [k]) for k, v in reversed(value.items()))
+        elif isinstance(value, list):
+            stack.extend((v, parts + [i]) for i, v in reversed(list(enumerate(value))))
+    return None
 
 
 def detect_style(text: str) -> dict:

@@ -18,6 +18,7 @@ CLASSIC = tuple(filters.FILTERS)
 METHODS = ("jar",) + CLASSIC
 MODES = ("fix", "smooth", "flag")
 DEFAULT_FPS = 30.0  # PoseTrack and Penn Action videos are about 25-30 fps
+REFINER_WINDOW = 100  # frames: the refiner's window (jarfix/weights/model_card.json); also where tracks split
 
 
 @dataclass
@@ -69,10 +70,47 @@ def track_size(track: Track) -> float:
     return size if np.isfinite(size) and size > 0 else 1.0
 
 
+def split_at_gaps(track: Track, gap: int) -> list[Track]:
+    """The track's segments between gaps of at least ``gap`` frames (the track itself if none)."""
+    cuts = np.flatnonzero(np.diff(track.frames) >= gap) + 1
+    if not cuts.size:
+        return [track]
+    return [Track(track.video, track.track_id, track.frames[a:b], track.keypoints[a:b].copy(), track.annotations[a:b],
+                  track.layout, track.linked, original=track.original[a:b].copy())
+            for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(track)])]
+
+
 def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
-    """Refine ``tracks`` in place: ``keypoints`` get the corrected coordinates, ``reason`` why."""
+    """Refine ``tracks`` in place: ``keypoints`` get the corrected coordinates, ``reason`` why.
+    A track is refined in segments split at gaps no refiner window bridges, so that its cost
+    depends on its poses, not on its frame numbers (docs/PIPELINE.md)."""
     if settings.method not in METHODS:
         raise ValueError(f"unknown method {settings.method!r}; choose from {', '.join(METHODS)}")
+    gap = settings.window or REFINER_WINDOW
+    segments = [split_at_gaps(t, gap) for t in tracks]
+    if all(len(s) == 1 for s in segments):
+        return _refine_segments(tracks, settings)
+    flat = _refine_segments([s for parts in segments for s in parts], settings)
+    results = []
+    for track, parts in zip(tracks, segments):
+        mine, flat = flat[:len(parts)], flat[len(parts):]
+        if len(parts) > 1:
+            track.keypoints = np.concatenate([s.keypoints for s in parts])
+            track.reason = np.concatenate([s.reason for s in parts])
+        results.append(_merged(track, mine))
+    return results
+
+
+def _merged(track: Track, parts: list[TrackResult]) -> TrackResult:
+    if len(parts) == 1:
+        return parts[0]
+    done = [p for p in parts if not p.left_unchanged]
+    return TrackResult(track.video, track.track_id, len(track), done[0].status if done else parts[0].status,
+                       keypoints_changed=sum(p.keypoints_changed for p in parts),
+                       outliers=sum(p.outliers for p in parts), swaps=sum(p.swaps for p in parts))
+
+
+def _refine_segments(tracks: list[Track], settings: Settings) -> list[TrackResult]:
     results: list[TrackResult | None] = [None] * len(tracks)
     todo = []
     for i, t in enumerate(tracks):

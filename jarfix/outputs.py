@@ -1,0 +1,37 @@
+"""Where a run may write: no output file overwrites an input file unless ``--in-place`` says so,
+and no two jobs share an output. Checked on the resolved output file of every job, against every
+input file of the run (links resolved), before anything is read or written."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from jarfix.errors import InputError
+
+
+def _identity(path: Path):
+    """What makes two paths the same file: (device, inode) when it exists, else its resolved path."""
+    try:
+        st = os.stat(path)
+        return st.st_dev, st.st_ino
+    except OSError:
+        return os.path.realpath(path)
+
+
+def check_jobs(jobs, in_place: bool) -> None:
+    """Refuse a run whose output files overwrite one of its inputs (without ``in_place``: then only
+    a job's own input), or where two jobs would write the same file."""
+    inputs = {_identity(j.source): j for j in jobs}
+    targets: dict = {}
+    for job in jobs:
+        target = _identity(job.target)
+        if target in targets:
+            raise InputError(f"two inputs would be written to the same file ({targets[target].name} and {job.name})",
+                             str(job.target))
+        targets[target] = job
+        overwritten = inputs.get(target)
+        if overwritten is None or (in_place and overwritten is job):
+            continue
+        if overwritten is job:
+            raise InputError("output is the input: pass --in-place to overwrite it", str(job.target))
+        raise InputError(f"output would overwrite another input file ({overwritten.name})", str(job.target))
