@@ -2,15 +2,13 @@
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import files, pipeline, runner
+from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, runner
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
@@ -77,8 +75,9 @@ def _fail(totals: RunTotals, message: str) -> None:
 
 
 def refine_command(args) -> int:
-    if args.jobs is not None and args.jobs < 1:
-        raise InputError(f"--jobs {args.jobs}: give at least 1 worker process")
+    if args.jobs is not None and args.jobs > runner.available_cores():
+        raise InputError(f"--jobs {args.jobs}: this process may use {runner.available_cores()} core(s); "
+                         "give at most that many worker processes")
     src = Path(args.input)
     if args.output is None and not args.in_place:
         raise InputError("give an output path, or --in-place to overwrite the input")
@@ -92,18 +91,20 @@ def refine_command(args) -> int:
 
         builder = report.ReportBuilder()
     if files.archive_kind(src) and not src.is_dir():
-        if not files.archive_kind(dst):
+        if not files.archive_kind(dst) or dst.is_dir():
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
-        with files.unpacked(src) as folder, tempfile.TemporaryDirectory(prefix="jarfix-out-") as staging:
-            out = Path(staging) / "out"
-            shutil.copytree(folder, out)  # members that are not annotations travel unchanged
-            run_jobs(files.plan_jobs(folder, out), args, totals, builder)
+        limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
+        with archives.opened(src, limits) as archive:
+            totals.notes.extend(archive.notes)
+            run_jobs(archive.jobs(dst), args, totals, builder)
             if not totals.failed:
-                files.pack(out, dst)
+                archive.pack(dst)
             else:
                 totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
     else:
-        run_jobs(files.plan_jobs(src, dst), args, totals, builder)
+        jobs = files.plan_jobs(src, dst)
+        outputs.check_jobs(jobs, args.in_place)
+        run_jobs(jobs, args, totals, builder)
     if builder is not None:
         builder.write(args.report, images_root=args.images_root)
         totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
@@ -144,16 +145,20 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fix: change only wrong keypoints and jitter; smooth: full reconstruction; "
                             "flag: change nothing, report only (default: %(default)s)")
         p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
-        p.add_argument("--fps", type=float, help="frame rate of the videos")
-        p.add_argument("--window", type=int, help="refiner window length in frames")
-        p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
-        p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-        p.add_argument("--jobs", type=int, default=None, metavar="N",
-                       help="worker processes (default: one per core, at most 8; 1: none)")
+        p.add_argument("--fps", type=argtypes.at_least(0.0, float, exclusive=True), help="frame rate of the videos")
+        p.add_argument("--window", type=argtypes.at_least(2), help="refiner window length in frames")
+        p.add_argument("--stride", type=argtypes.at_least(1), help="stride of the refiner's sliding window")
+        p.add_argument("--device", default="cpu", type=argtypes.device, help="cpu (default), cuda or cuda:N")
+        p.add_argument("--jobs", type=argtypes.at_least(1), default=None, metavar="N",
+                       help="worker processes (default: one per core, at most 8; 1: none; at most one per core)")
         for name, text in FIX_OPTIONS.items():
             default = getattr(pipeline.Settings, name)
-            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
-                           help=f"{text} (default: %(default)s)")
+            p.add_argument("--" + name.replace("_", "-"), type=argtypes.at_least(type(default)(0), type(default)),
+                           default=default, help=f"{text} (default: %(default)s)")
+        p.add_argument("--max-member-mb", type=argtypes.at_least(1), default=archives.MAX_MEMBER_MB, metavar="MB",
+                       help="archives: refuse a member larger than this (default: %(default)s)")
+        p.add_argument("--max-ratio", type=argtypes.at_least(1.0, float), default=archives.MAX_RATIO,
+                       help="archives: refuse a member compressed more than this many times (default: %(default)s)")
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "
@@ -185,16 +190,19 @@ def report_command(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return report_command(args) if args.command == "report" else refine_command(args)
+        with housekeeping.sigterm_stops():
+            return report_command(args) if args.command == "report" else refine_command(args)
     except InputError as e:
         print(f"jarfix: error: {e}", file=sys.stderr)
         return EXIT_USER_ERROR
     except OSError as e:
-        print(f"jarfix: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"jarfix: error: {where}{e.strerror or e}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except KeyboardInterrupt:
-        print("jarfix: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        print("jarfix: interrupted" if not isinstance(e, housekeeping.Stopped) else f"jarfix: stopped ({e})",
+              file=sys.stderr)
+        return housekeeping.exit_status(e)
 
 
 if __name__ == "__main__":

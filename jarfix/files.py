@@ -2,14 +2,8 @@
 from __future__ import annotations
 
 import os
-import shutil
-import tarfile
-import tempfile
-import zipfile
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 from jarfix.errors import InputError
 
@@ -26,10 +20,24 @@ class Job:
     source: Path  # the file to read
     target: Path  # where its corrected version goes
     name: str  # how to name it to the user (relative path inside a folder or archive)
+    shown_source: str | None = None  # how messages name the source (archive:member), if not by its path
+    shown_target: str | None = None  # ... and the target
+
+    def shown(self, path: str | os.PathLike | None) -> str:
+        """How a message names ``path``: the source or the target as the user knows them."""
+        path = str(path) if path is not None else str(self.source)
+        if path == str(self.source):
+            return self.shown_source or path
+        if path == str(self.target):
+            return self.shown_target or path
+        return path
 
 
 def plan_jobs(src: Path, dst: Path) -> list[Job]:
     """One job per JSON file: a single file, or every *.json below a folder, mirrored under ``dst``."""
+    if archive_kind(dst) and not dst.is_dir():
+        what = "a folder is written to a folder" if src.is_dir() else "a JSON file is written as a JSON file"
+        raise InputError(f"{what}, not into an archive: give a name without {archive_kind(dst)}", str(dst))
     if src.is_dir():
         files = sorted(p for p in src.rglob("*.json") if p.is_file() and not p.name.startswith("."))
         if not files:
@@ -50,55 +58,3 @@ def check_paths(src: Path, dst: Path, in_place: bool) -> None:
         raise InputError("output is the input: pass --in-place to overwrite it", str(dst))
     if src.is_dir() and not same and dst.resolve().is_relative_to(src.resolve()):
         raise InputError("output folder lies inside the input folder", str(dst))
-
-
-@contextmanager
-def unpacked(archive: Path) -> Iterator[Path]:
-    """Extract an archive into a temporary folder (safely: no member may leave it)."""
-    if not archive.is_file():
-        raise InputError("no such file", str(archive))
-    tmp = Path(tempfile.mkdtemp(prefix="jarfix-"))
-    try:
-        try:
-            if archive_kind(archive) == ".zip":
-                with zipfile.ZipFile(archive) as z:
-                    for member in z.namelist():
-                        _check_member(tmp, member, archive)
-                    z.extractall(tmp)
-            else:
-                with tarfile.open(archive) as t:
-                    t.extractall(tmp, filter="data")
-        except (zipfile.BadZipFile, tarfile.TarError, OSError, EOFError) as e:
-            raise InputError(f"cannot unpack archive ({e})", str(archive)) from None
-        yield tmp
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _check_member(root: Path, member: str, archive: Path) -> None:
-    if not (root / member).resolve().is_relative_to(root.resolve()):
-        raise InputError(f"archive member {member!r} points outside the archive", str(archive))
-
-
-def pack(folder: Path, archive: Path) -> None:
-    """Write ``folder`` as an archive of the kind its name says, atomically."""
-    kind = archive_kind(archive)
-    archive.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{archive.name}.", dir=archive.parent)
-    os.close(fd)
-    try:
-        members = sorted(p for p in folder.rglob("*") if p.is_file())
-        if kind == ".zip":
-            with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-                for p in members:
-                    z.write(p, p.relative_to(folder).as_posix())
-        else:
-            mode = {".tar": "w", ".tar.gz": "w:gz", ".tgz": "w:gz", ".tar.bz2": "w:bz2", ".tar.xz": "w:xz"}[kind]
-            with tarfile.open(tmp, mode) as t:
-                for p in members:
-                    t.add(p, p.relative_to(folder).as_posix())
-        os.replace(tmp, archive)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

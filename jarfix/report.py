@@ -36,7 +36,7 @@ from typing import Iterable, Iterator
 import numpy as np
 import pandas as pd
 
-from jarfix import files, plots
+from jarfix import archives, files, plots
 from jarfix.errors import InputError
 from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Track
 
@@ -387,7 +387,7 @@ def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike,
 def _opened(path: Path) -> Iterator[Path]:
     """A folder for an archive (unpacked), else the path itself."""
     if files.archive_kind(path) and not path.is_dir():
-        with files.unpacked(path) as folder:
+        with archives.unpacked(path) as folder:
             yield folder
     else:
         yield path

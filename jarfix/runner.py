@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
-import signal
 import sys
 from dataclasses import dataclass, field, replace
 from functools import partial
@@ -21,7 +20,7 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
-from jarfix import files, pipeline
+from jarfix import files, housekeeping, pipeline
 from jarfix.errors import InputError
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
@@ -60,10 +59,9 @@ def _adapter(fmt: str):
 
 def _user_error(job: files.Job, e: Exception) -> str:
     if isinstance(e, InputError):
-        if e.file is None:
-            e.file = str(job.source)
+        e.file = job.shown(e.file)
         return str(e)
-    return f"{e.filename or job.source}: {e.strerror or e}"
+    return f"{job.shown(e.filename)}: {e.strerror or e}"
 
 
 def _refine_chunk(tracks: list, settings: pipeline.Settings):
@@ -137,17 +135,17 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
 MAX_DEFAULT_WORKERS = 8  # each worker holds its batch and ~150 MB of libraries: bound the default on big machines
 
 
-def default_workers() -> int:
-    """One worker per core this process may use (its CPU affinity), at most MAX_DEFAULT_WORKERS."""
+def available_cores() -> int:
+    """The cores this process may use (its CPU affinity)."""
     try:
-        cores = len(os.sched_getaffinity(0))
+        return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, MAX_DEFAULT_WORKERS))
+        return os.cpu_count() or 1
 
 
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the main process stops the pool
+def default_workers() -> int:
+    """One worker per core this process may use, at most MAX_DEFAULT_WORKERS."""
+    return max(1, min(available_cores(), MAX_DEFAULT_WORKERS))
 
 
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
@@ -164,7 +162,7 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
     batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
     pool = None
     if workers > 1:  # before the progress bar: fork no process that runs threads
-        pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init)
+        pool = multiprocessing.get_context("fork").Pool(workers, initializer=housekeeping.worker_init)
     if pool is not None and len(batches) >= workers:
         single = replace(options, settings=replace(options.settings, threads=1))
         done = pool.imap(partial(process_batch, options=single), batches)

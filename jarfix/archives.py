@@ -1,0 +1,249 @@
+"""Archives in and out (.zip, .tar, .tar.gz, .tgz, .tar.bz2, .tar.xz), member by member.
+
+Every member is checked before anything is unpacked: a name that leaves the archive, a link out of
+it, a device, a name given twice, a member larger than the size limit or compressed more than the
+ratio limit (a zip bomb) refuse the whole archive. Only the JSON members are unpacked (into one
+temporary folder named ``jarfix-<pid>-...``, removed afterwards, or by the next run if this one was
+killed); the output archive streams every other member from the input unchanged, in the input's
+order, with the input's times and modes, so the same input gives the same bytes.
+"""
+from __future__ import annotations
+
+import copy
+import gzip
+import os
+import posixpath
+import shutil
+import stat
+import tarfile
+import tempfile
+import zipfile
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+from jarfix import files, housekeeping
+from jarfix.errors import InputError
+
+MAX_MEMBER_MB = 1024  # default --max-member-mb: the largest public keypoint files are a few hundred MB
+MAX_RATIO = 100.0  # default --max-ratio: JSON compresses 5-20x; a bomb 1000x and more
+RATIO_FLOOR = 1 << 20  # members smaller than this (bytes) are not judged by their ratio
+CHUNK = 1 << 20
+TAR_MODES = {".tar": "", ".tar.gz": "gz", ".tgz": "gz", ".tar.bz2": "bz2", ".tar.xz": "xz"}
+
+
+@dataclass(frozen=True)
+class Limits:
+    max_member_bytes: int = MAX_MEMBER_MB << 20
+    max_ratio: float = MAX_RATIO
+
+
+@dataclass
+class Member:
+    name: str  # as stored
+    path: str  # normalised, relative
+    size: int
+    is_file: bool
+    info: object  # zipfile.ZipInfo or tarfile.TarInfo
+
+
+@dataclass
+class Archive:
+    """An input archive, its checked members, and its JSON members unpacked under ``folder``."""
+
+    source: Path
+    members: list[Member]
+    folder: Path
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def kind(self) -> str:
+        return files.archive_kind(self.source)
+
+    def json_members(self) -> list[Member]:
+        return [m for m in self.members if m.is_file and _is_annotation(m.path)]
+
+    def jobs(self, output: Path) -> list[files.Job]:
+        """One job per JSON member: read from ``folder/in``, written to ``folder/out``; messages name
+        them ``archive:member``."""
+        return [files.Job(self.folder / "in" / m.path, self.folder / "out" / m.path, m.path,
+                          shown_source=f"{self.source}:{m.name}", shown_target=f"{output}:{m.name}")
+                for m in self.json_members()]
+
+    def pack(self, output: Path) -> None:
+        """Write the output archive: the refined JSON members from ``folder/out``, every other member
+        streamed from the input; atomically, with the input archive's mode."""
+        kind = files.archive_kind(output)
+        output = Path(os.path.realpath(output)) if os.path.islink(output) else output  # --in-place on a link
+        output.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent)
+        try:
+            with os.fdopen(fd, "wb") as raw:
+                if kind == ".zip":
+                    self._pack_zip(raw)
+                else:
+                    self._pack_tar(raw, TAR_MODES[kind])
+            os.chmod(tmp, stat.S_IMODE(os.stat(self.source).st_mode))
+            os.replace(tmp, output)
+        except OSError as e:
+            raise InputError(f"cannot write ({e.strerror or e})", str(output)) from None
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+    def _refined(self, m: Member) -> Path | None:
+        path = self.folder / "out" / m.path
+        return path if m.is_file and _is_annotation(m.path) and path.is_file() else None
+
+    def _pack_zip(self, raw) -> None:
+        with zipfile.ZipFile(self.source) as zin, zipfile.ZipFile(raw, "w") as zout:
+            for m in self.members:
+                info = m.info
+                new = zipfile.ZipInfo(info.filename, date_time=info.date_time)
+                new.external_attr, new.comment, new.create_system = info.external_attr, info.comment, info.create_system
+                new.compress_type = info.compress_type
+                if info.is_dir():
+                    zout.writestr(new, b"")
+                    continue
+                refined = self._refined(m)
+                large = max(m.size, refined.stat().st_size if refined else 0) >= 1 << 31
+                with (open(refined, "rb") if refined else zin.open(info)) as f, \
+                        zout.open(new, "w", force_zip64=large) as out:
+                    shutil.copyfileobj(f, out, CHUNK)
+
+    def _pack_tar(self, raw, compression: str) -> None:
+        # gzip's header would hold the temporary file's name and the time: neither goes in
+        sink = gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) if compression == "gz" else raw
+        mode = "w:" + compression if compression in ("bz2", "xz") else "w"
+        try:
+            with tarfile.open(self.source, "r:" + TAR_MODES[self.kind]) as tin, \
+                    tarfile.open(fileobj=sink, mode=mode, format=tin.format) as tout:
+                for m in self.members:
+                    info = m.info
+                    refined = self._refined(m)
+                    if refined is not None:
+                        new = copy.copy(info)
+                        new.size = refined.stat().st_size
+                        new.pax_headers = {k: v for k, v in info.pax_headers.items() if k != "size"}
+                        with open(refined, "rb") as f:
+                            tout.addfile(new, f)
+                    else:
+                        tout.addfile(info, tin.extractfile(info) if info.isfile() else None)
+        finally:
+            if sink is not raw:
+                sink.close()
+
+
+def _is_annotation(path: str) -> bool:
+    return path.endswith(".json") and not posixpath.basename(path).startswith(".")
+
+
+def _normalised(name: str, archive: Path) -> str:
+    path = posixpath.normpath(name.replace("\\", "/")).lstrip("/") if name else ""
+    if not path or path == "." or path.startswith("../") or path == ".." or os.path.isabs(name):
+        raise InputError(f"archive member {name!r} points outside the archive", str(archive))
+    return path
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return text[0] if text else type(e).__name__
+
+
+def read_members(archive: Path, limits: Limits) -> list[Member]:
+    """The archive's members, checked (see the module docstring); nothing is unpacked."""
+    if not archive.is_file():
+        raise InputError("no such file", str(archive))
+    kind = files.archive_kind(archive)
+    archive_bytes = max(archive.stat().st_size, 1)
+    try:
+        if kind == ".zip":
+            with zipfile.ZipFile(archive) as z:
+                members = [_zip_member(i, archive) for i in z.infolist()]
+        else:
+            with tarfile.open(archive, "r:" + TAR_MODES[kind]) as t:
+                members = [_tar_member(i, archive) for i in t.getmembers()]
+    except (zipfile.BadZipFile, tarfile.TarError, EOFError, OSError, ValueError, NotImplementedError) as e:
+        raise InputError(f"cannot read the archive as {kind} ({_one_line(e)})", str(archive)) from None
+    seen: dict[str, str] = {}
+    for m in members:
+        where = f"{archive}:{m.name}"
+        if m.path in seen:
+            raise InputError(f"member name given twice (also {seen[m.path]!r}): refused, one would hide the other",
+                             where)
+        seen[m.path] = m.name
+        if m.size > limits.max_member_bytes:
+            raise InputError(f"member of {m.size / 2**20:.0f} MB, more than --max-member-mb "
+                             f"{limits.max_member_bytes / 2**20:.0f}", where)
+        packed = m.info.compress_size if kind == ".zip" else archive_bytes
+        if m.size > RATIO_FLOOR and m.size / max(packed, 1) > limits.max_ratio:
+            raise InputError(f"member compressed {m.size / max(packed, 1):.0f}x, more than --max-ratio "
+                             f"{limits.max_ratio:g} (a zip bomb?)", where)
+    return members
+
+
+def _zip_member(info: zipfile.ZipInfo, archive: Path) -> Member:
+    path = _normalised(info.filename, archive)
+    if info.flag_bits & 0x1:
+        raise InputError("member is encrypted", f"{archive}:{info.filename}")
+    return Member(info.filename, path, info.file_size, not info.is_dir(), info)
+
+
+def _tar_member(info: tarfile.TarInfo, archive: Path) -> Member:
+    path = _normalised(info.name, archive)
+    try:
+        tarfile.data_filter(info, "/nonexistent-root")  # links out of the tree, devices, absolute names
+    except tarfile.FilterError as e:
+        raise InputError(f"archive member refused ({_one_line(e)})", f"{archive}:{info.name}") from None
+    return Member(info.name, path, info.size if info.isfile() else 0, info.isfile(), info)
+
+
+def _extract(archive: Path, members: list[Member], folder: Path, kind: str) -> None:
+    def copy(src, m: Member) -> None:
+        target = folder / m.path
+        target.parent.mkdir(parents=True, exist_ok=True)
+        written = 0
+        with open(target, "wb") as out:
+            while chunk := src.read(CHUNK):
+                written += len(chunk)
+                if written > m.size:  # never more than the header declared (and was checked)
+                    raise InputError("member holds more data than its header says", f"{archive}:{m.name}")
+                out.write(chunk)
+
+    try:
+        if kind == ".zip":
+            with zipfile.ZipFile(archive) as z:
+                for m in members:
+                    with z.open(m.info) as src:
+                        copy(src, m)
+        else:
+            with tarfile.open(archive, "r:" + TAR_MODES[kind]) as t:
+                for m in members:
+                    copy(t.extractfile(m.info), m)
+    except (zipfile.BadZipFile, tarfile.TarError, EOFError, ValueError, NotImplementedError, RuntimeError) as e:
+        raise InputError(f"cannot unpack the archive ({_one_line(e)})", str(archive)) from None
+
+
+@contextmanager
+def opened(archive: Path, limits: Limits = Limits()) -> Iterator[Archive]:
+    """Check the archive's members and unpack its JSON members into a temporary folder."""
+    members = read_members(archive, limits)
+    wanted = [m for m in members if m.is_file and _is_annotation(m.path)]
+    if not wanted:
+        raise InputError("no *.json members in this archive", str(archive))
+    folder = housekeeping.temp_folder()
+    try:
+        _extract(archive, wanted, folder / "in", files.archive_kind(archive))
+        notes = [f"{archive}:{m.name}: a nested archive, copied unchanged (its files are not refined)"
+                 for m in members if m.is_file and files.archive_kind(m.path)]
+        yield Archive(archive, members, folder, notes)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextmanager
+def unpacked(archive: Path, limits: Limits = Limits()) -> Iterator[Path]:
+    """The archive's JSON members unpacked into a temporary folder (for reading only)."""
+    with opened(archive, limits) as a:
+        yield a.folder / "in"

@@ -1,0 +1,131 @@
+"""What a run leaves behind when it is stopped: nothing.
+
+SIGTERM (kill, timeout, Slurm, docker stop) is handled like Ctrl-C: it raises :class:`Stopped`
+(a KeyboardInterrupt) in the main process, so every temporary file and folder is removed on the
+way out and the exit status is 128 + the signal (143). Worker processes get SIGTERM when their
+parent dies, even by SIGKILL (Linux: PR_SET_PDEATHSIG), and stop the same way. Temporary folders
+are named ``jarfix-<pid>-...``: one whose process is gone (a SIGKILL) is removed by the next run.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+
+PREFIX = "jarfix-"
+_OWNED = re.compile(re.escape(PREFIX) + r"(\d+)-")
+PR_SET_PDEATHSIG = 1
+
+
+class Stopped(KeyboardInterrupt):
+    """The run was stopped by a signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_stopped(signum, frame):
+    raise Stopped(signum)
+
+
+_writing: set[str] = set()  # temporary files being written now (removed if a worker is stopped)
+
+
+@contextmanager
+def temporary(path: str):
+    """Mark ``path`` as a temporary file of this process while the block runs."""
+    _writing.add(path)
+    try:
+        yield
+    finally:
+        _writing.discard(path)
+
+
+def _exit(signum, frame):
+    # a stopped worker removes its temporary files and exits at once: unwinding a forked process
+    # (locks copied from its parent, finalizers) can hang, and would print a traceback
+    for path in list(_writing):
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+    os._exit(128 + signum)
+
+
+@contextmanager
+def sigterm_stops():
+    """In the main process: SIGTERM stops the run as Ctrl-C does (the handler before is restored)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_stopped)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def exit_status(interrupt: KeyboardInterrupt) -> int:
+    return 128 + (interrupt.signum if isinstance(interrupt, Stopped) else signal.SIGINT)
+
+
+def worker_init() -> None:
+    """In a worker: Ctrl-C is the parent's to handle; SIGTERM (from the pool, or from the kernel when
+    the parent dies) stops it, cleaning up what it was writing."""
+    parent = os.getppid()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit)
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the death signal was set up
+        _exit(signal.SIGTERM, None)
+
+
+def temp_folder() -> Path:
+    """A new private temporary folder of this run; stale ones of dead runs are removed first."""
+    remove_stale()
+    return Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-"))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def remove_stale(root: str | None = None) -> list[Path]:
+    """Remove this user's jarfix temporary folders whose process is gone; returns them."""
+    root = Path(root or tempfile.gettempdir())
+    removed = []
+    try:
+        entries = list(os.scandir(root))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _OWNED.match(entry.name)
+        if m is None or int(m.group(1)) == os.getpid():
+            continue
+        try:
+            if not entry.is_dir(follow_symlinks=False) or entry.stat(follow_symlinks=False).st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        if not _alive(int(m.group(1))):
+            shutil.rmtree(entry.path, ignore_errors=True)
+            removed.append(Path(entry.path))
+    return removed

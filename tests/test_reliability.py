@@ -1,0 +1,520 @@
+"""Issue 11: an input is never overwritten, one bad file never stops a run, no input can exhaust
+memory or disk. One test (or group) per numbered defect of the issue, in its order."""
+import copy
+import errno
+import gzip
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import tarfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, coco_video_doc, make_example
+
+from jarfix import archives, housekeeping, jsonio, pipeline
+from jarfix.cli import main
+
+
+def run(args, capsys):
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def error_lines(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if line.startswith("jarfix: error:")]
+
+
+@pytest.fixture
+def doc():
+    return make_example.make_document(seed=1)
+
+
+@pytest.fixture(autouse=True)
+def private_tmpdir(tmp_path, monkeypatch):
+    """jarfix's temporary folders go to a folder of this test, which must be empty afterwards."""
+    tmp = tmp_path / "TMP"
+    tmp.mkdir()
+    monkeypatch.setattr("tempfile.tempdir", str(tmp))
+    yield tmp
+    assert not list(tmp.iterdir()), "temporary files left behind"
+
+
+# 1. ------------------------------------------------------------------ inputs are never overwritten
+
+def test_output_folder_holding_the_input_file_is_refused(tmp_path, capsys, doc, monkeypatch):
+    a = tmp_path / "a.json"
+    a.write_text(json.dumps(doc))
+    before = a.read_bytes()
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(["posetrack", "a.json", ".", "--quiet"], capsys)
+    assert code == 2 and "--in-place" in err and a.read_bytes() == before
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "a.json").write_bytes(before)
+    code, _, err = run(["posetrack", src / "a.json", src], capsys)
+    assert code == 2 and "--in-place" in err and (src / "a.json").read_bytes() == before
+
+
+def test_output_of_one_input_never_overwrites_another(tmp_path, capsys, doc):
+    p = tmp_path / "p"
+    (p / "v" / "v").mkdir(parents=True)
+    (p / "v" / "v" / "a.json").write_text(json.dumps(doc))
+    (p / "v" / "a.json").write_text(json.dumps(doc, indent=1))
+    before = {f: f.read_bytes() for f in p.rglob("*.json")}
+    code, _, err = run(["posetrack", p / "v", p, "--method", "none"], capsys)
+    assert code == 2 and "overwrite another input" in err
+    assert {f: f.read_bytes() for f in p.rglob("*.json")} == before
+    # with --in-place too: in-place allows a file to replace itself only
+    code, _, err = run(["posetrack", p / "v", p, "--method", "none", "--in-place"], capsys)
+    assert code == 2 and {f: f.read_bytes() for f in p.rglob("*.json")} == before
+
+
+def test_a_link_to_the_input_is_the_input(tmp_path, capsys, doc):
+    a = tmp_path / "a.json"
+    a.write_text(json.dumps(doc))
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "a.json").symlink_to(a)
+    code, _, err = run(["posetrack", a, tmp_path / "out"], capsys)
+    assert code == 2 and "--in-place" in err
+
+
+# 2 and 7. ------------------------------------------------- a malformed file is named, the others done
+
+def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
+    """name: (file text, JSON path the error must name): every kind of issue 11 (2 and 7)."""
+    def m(fn):
+        d = copy.deepcopy(doc)
+        fn(d)
+        return json.dumps(d)
+
+    first = doc["annotations"][0]
+    ids = {
+        "image_id_list": (m(lambda d: d["annotations"][0].update(image_id=[first["image_id"]])), "annotations[0].image_id"),
+        "image_id_dict": (m(lambda d: d["annotations"][0].update(image_id={"a": 1})), "annotations[0].image_id"),
+        "annotation_id_list": (m(lambda d: d["annotations"][1].update(id=[1])), "annotations[1].id"),
+        "track_id_dict": (m(lambda d: d["annotations"][2].update(track_id={})), "annotations[2].track_id"),
+        "vid_id_list": (m(lambda d: d["images"][3].update(vid_id=[1])), "images[3].vid_id"),
+        "category_id_list": (m(lambda d: d["annotations"][0].update(category_id=[1])), "annotations[0].category_id"),
+        "categories_id_dict": (m(lambda d: d["categories"][0].update(id={"x": 1})), "categories[0].id"),
+        "image_list_id": (m(lambda d: d["images"][0].update(id=[0])), "images[0].id"),
+    }
+    text = json.dumps(doc)
+    big_frame = m(lambda d: d["images"][5].update(frame_id=2 ** 64))
+    nested = text[:-1] + ', "deep": ' + "[" * 100_000 + "]" * 100_000 + "}"
+    surrogate = m(lambda d: d["images"][0].update(file_name="caf\u00e9/x.jpg", note="\ud800")).replace(
+        '"caf\\u00e9', '"caf\u00e9')
+    kp = doc["annotations"][4]["keypoints"]
+    kp_text = json.dumps(kp)
+
+    def in_keypoints(value: str) -> str:
+        return text.replace(kp_text, "[" + value + kp_text[kp_text.index(","):], 1)
+
+    return {
+        **ids,
+        "huge_number_in_a_field": (text.replace('"is_labeled": true', '"is_labeled": true, "h": 1e999', 1), "images[0].h"),
+        "frame_id_beyond_2_63": (big_frame, "images[5].frame_id"),
+        "nested_100000_deep": (nested, "nested too deeply"),
+        "lone_surrogate": (surrogate, "images[0].note"),
+        "keypoint_1e400": (in_keypoints("1e400"), "annotations[4].keypoints[0]"),
+        "keypoint_true": (in_keypoints("true"), "annotations[4].keypoints"),
+        "keypoint_1e308": (in_keypoints("1e308"), "annotations[4].keypoints"),
+    }
+
+
+@pytest.mark.parametrize("method", ["jar", "none"])
+def test_folder_with_one_malformed_file_of_each_kind(tmp_path, capsys, doc, method):
+    src, out = tmp_path / "in", tmp_path / "out"
+    src.mkdir()
+    cases = _malformed(doc)
+    for name, (text, _) in cases.items():
+        (src / f"{name}.json").write_text(text, encoding="utf-8")
+    for i in range(3):
+        (src / f"good{i}.json").write_text(json.dumps(doc))
+    code, stdout, stderr = run(["posetrack", src, out, "--method", method, "--jobs", "1"], capsys)
+    assert code == 2 and "Traceback" not in stderr
+    assert sorted(p.name for p in out.iterdir()) == ["good0.json", "good1.json", "good2.json"]
+    lines = error_lines(stderr)
+    assert len(lines) == len(cases)
+    for name, (_, where) in cases.items():
+        line = next(line for line in lines if f"{name}.json" in line)
+        assert where in line, line
+    assert f"{len(cases)} file(s) failed" in stderr
+
+
+def test_bonn_folder_with_malformed_files(shared_data, tmp_path, capsys):
+    files = sorted((shared_data / "bonn_posetrack18" / "dense").glob("*.json"))
+    assert len(files) == 30
+    src, out = tmp_path / "in", tmp_path / "out"
+    src.mkdir()
+    bad = {}
+    for i, f in enumerate(files):
+        text = f.read_text()
+        if i < len(_KINDS):
+            text, where = _KINDS[i](json.loads(text))
+            bad[f.name] = where
+        (src / f.name).write_text(text, encoding="utf-8")
+    code, _, stderr = run(["posetrack", src, out, "--method", "none"], capsys)
+    assert code == 2 and "Traceback" not in stderr
+    assert sorted(p.name for p in out.iterdir()) == sorted(f.name for f in files if f.name not in bad)
+    lines = error_lines(stderr)
+    assert len(lines) == len(bad)
+    for name, where in bad.items():
+        assert any(name in line and where in line for line in lines), (name, where)
+
+
+def _set(d, path, value):
+    *head, last = path
+    for p in head:
+        d = d[p]
+    d[last] = value
+
+
+def _kind(path, value):
+    def mutate(d):
+        _set(d, path, value)
+        return json.dumps(d), ".".join(str(p) for p in path if isinstance(p, str)).split(".")[-1]
+    return mutate
+
+
+def _text_kind(fn, where):
+    return lambda d: (fn(d), where)
+
+
+_KINDS = [
+    _kind(["annotations", 0, "image_id"], [1]),
+    _kind(["annotations", 0, "id"], {"a": 1}),
+    _kind(["annotations", 0, "track_id"], [1]),
+    _kind(["images", 0, "vid_id"], [1]),
+    _kind(["annotations", 0, "category_id"], {}),
+    _kind(["categories", 0, "id"], [1]),
+    _kind(["images", 0, "frame_id"], 2 ** 64),
+    _text_kind(lambda d: json.dumps(d)[:-1] + ', "x": 1e999}', "x"),
+    _text_kind(lambda d: json.dumps(d)[:-1] + ', "x": ' + "[" * 100_000 + "]" * 100_000 + "}", "nested too deeply"),
+    _text_kind(lambda d: json.dumps({**d, "x": "\ud800", "y": "\u00e9"}).replace("\\u00e9", "\u00e9"), "x"),
+    _text_kind(lambda d: json.dumps(d).replace('"keypoints": [', '"keypoints": [true, ', 2).replace(
+        '"keypoints": [true, ', '"keypoints": [', 1), "keypoints"),
+]
+
+
+# 3. --------------------------------------------------------------- gaps cost nothing
+
+@pytest.mark.parametrize("method", ["jar", "savgol", "oneeuro"])
+def test_a_billion_frame_gap_is_refined_in_segments(tmp_path, capsys, doc, method):
+    src = tmp_path / "a.json"
+    labelled = {a["image_id"] for a in doc["annotations"]}
+    last = max((img for img in doc["images"] if img["id"] in labelled), key=lambda img: img["frame_id"])
+    last["frame_id"] += 10 ** 9
+    src.write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--method", method], capsys)
+    assert code == 0, err
+
+
+def test_segments_are_refined_as_tracks_of_their_own(tmp_path, doc):
+    from jarfix.adapters import posetrack
+
+    first = min(img["frame_id"] for img in doc["images"])
+    for img in doc["images"]:
+        if img["frame_id"] >= first + 40:
+            img["frame_id"] += 10 ** 6
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    tracks = posetrack.read(tmp_path / "a.json").tracks
+    alone = [copy.deepcopy(part) for t in tracks for part in pipeline.split_at_gaps(t, pipeline.REFINER_WINDOW)]
+    assert len(alone) == 2 * len(tracks)
+    settings = pipeline.Settings()
+    results = pipeline.refine_tracks(tracks, settings)
+    pipeline.refine_tracks(alone, settings)
+    assert np.array_equal(np.concatenate([t.keypoints for t in tracks]), np.concatenate([t.keypoints for t in alone]))
+    assert [r.poses for r in results] == [len(t) for t in tracks]
+    assert sum(r.keypoints_changed for r in results) > 0
+
+
+# 4. --------------------------------------------------------------- archive members are bounded
+
+def _zip(path: Path, members: dict[str, bytes], compression=zipfile.ZIP_DEFLATED) -> Path:
+    with zipfile.ZipFile(path, "w", compression) as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    return path
+
+
+def test_archive_bomb_is_refused_before_unpacking(tmp_path, capsys, doc):
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode(), "big.bin": bytes(64 << 20)})
+    assert src.stat().st_size < 1 << 20
+    code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--method", "none"], capsys)
+    assert code == 2 and "in.zip:big.bin" in err and "--max-ratio" in err and len(error_lines(err)) == 1
+    assert not (tmp_path / "out.zip").exists()
+    code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--method", "none", "--max-member-mb", "32",
+                        "--max-ratio", "100000"], capsys)
+    assert code == 2 and "--max-member-mb 32" in err
+    code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--method", "none", "--max-ratio", "100000"], capsys)
+    assert code == 0, err
+    with zipfile.ZipFile(tmp_path / "out.zip") as z:
+        assert z.getinfo("big.bin").file_size == 64 << 20
+
+
+def test_tar_bomb_is_refused(tmp_path, capsys, doc):
+    stage = tmp_path / "stage"
+    stage.mkdir()
+    (stage / "a.json").write_text(json.dumps(doc))
+    (stage / "zeros.bin").write_bytes(bytes(32 << 20))
+    src = tmp_path / "in.tar.gz"
+    with tarfile.open(src, "w:gz") as t:
+        for p in sorted(stage.iterdir()):
+            t.add(p, p.name)
+    code, _, err = run(["posetrack", src, tmp_path / "out.tar.gz", "--method", "none"], capsys)
+    assert code == 2 and "in.tar.gz:zeros.bin" in err and "--max-ratio" in err
+
+
+def test_only_json_members_are_unpacked(tmp_path, doc, monkeypatch):
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode(), "v/b.bin": b"x" * 1000})
+    with archives.opened(src) as a:
+        assert sorted(str(p.relative_to(a.folder)) for p in a.folder.rglob("*") if p.is_file()) == ["in/a.json"]
+
+
+# 5. --------------------------------------------------------------- SIGTERM, dead parents, stale folders
+
+def _sigterm_when(monkeypatch, module, name):
+    real = getattr(module, name)
+
+    def fake(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(module, name, fake)
+
+
+def test_sigterm_in_the_middle_of_a_write_leaves_nothing(tmp_path, capsys, doc, monkeypatch):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    out = tmp_path / "out"
+    out.mkdir()
+    _sigterm_when(monkeypatch, jsonio.os, "chmod")  # the temporary file is written, not yet renamed
+    code, _, err = run(["posetrack", src, out / "a.json", "--method", "none"], capsys)
+    assert code == 143 and "stopped" in err
+    assert list(out.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is not housekeeping._raise_stopped  # restored
+
+
+def test_sigterm_during_an_archive_run_leaves_no_folder(tmp_path, capsys, doc, monkeypatch, private_tmpdir):
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode(), "b.txt": b"b"})
+    _sigterm_when(monkeypatch, archives.shutil, "copyfileobj")  # while packing the output
+    code, _, _ = run(["posetrack", src, tmp_path / "out.zip", "--method", "none"], capsys)
+    assert code == 143
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "in.zip"]
+
+
+def test_workers_die_with_their_parent(tmp_path):
+    script = (
+        "import multiprocessing, os, signal, sys\n"
+        "from jarfix import housekeeping\n"
+        "pool = multiprocessing.get_context('fork').Pool(2, initializer=housekeeping.worker_init)\n"
+        "print(*[p.pid for p in pool._pool], flush=True)\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == -signal.SIGKILL
+    workers = [int(p) for p in done.stdout.split()]
+    assert len(workers) == 2
+    deadline = time.monotonic() + 60
+    while any(_running(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_running(p) for p in workers)
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_stale_temporary_folders_of_dead_runs_are_removed(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f"jarfix-{dead.pid}-abc"
+    (stale / "in").mkdir(parents=True)
+    (stale / "in" / "a.json").write_text("{}")
+    live = tmp_path / f"jarfix-{os.getppid()}-abc"
+    live.mkdir()
+    other = tmp_path / "jarfix-notmine"
+    other.mkdir()
+    assert housekeeping.remove_stale(tmp_path) == [stale]
+    assert not stale.exists() and live.exists() and other.exists()
+
+
+# 6. --------------------------------------------------------------- bad options
+
+@pytest.mark.parametrize("option", [
+    ["--fps", "nan"], ["--fps", "0"], ["--fps", "-2"], ["--window", "-3"], ["--device", "foo"], ["--min-poses", "-5"],
+    ["--stride", "0"], ["--smooth-cap", "-1"], ["--outlier-threshold", "nan"], ["--outlier-threshold", "inf"],
+    ["--max-ratio", "0"], ["--max-member-mb", "-1"], ["--jobs", "0"],
+])
+def test_bad_option_is_a_one_line_usage_error(tmp_path, capsys, option):
+    with pytest.raises(SystemExit) as e:
+        main(["posetrack", str(tmp_path / "a.json"), str(tmp_path / "o.json"), *option])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and len(error_lines(err)) == 1 and option[0] in err and "Traceback" not in err
+
+
+def test_more_jobs_than_cores_is_refused(tmp_path, capsys, doc):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--jobs", str(os.cpu_count() + 1)], capsys)
+    assert code == 2 and "core" in err and len(error_lines(err)) == 1
+
+
+# 7. --------------------------------------------------------------- no silent data changes in archives
+
+def test_duplicate_member_names_are_refused(tmp_path, capsys, doc):
+    src = tmp_path / "in.zip"
+    with zipfile.ZipFile(src, "w") as z, pytest.warns(UserWarning):
+        z.writestr("a.json", json.dumps(doc))
+        z.writestr("a.json", json.dumps(doc, indent=2))
+    code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--method", "none"], capsys)
+    assert code == 2 and "in.zip:a.json" in err and "twice" in err
+
+
+def test_nested_archive_is_copied_and_said_so(tmp_path, capsys, doc):
+    inner = _zip(tmp_path / "inner.zip", {"b.json": json.dumps(doc).encode()})
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode(), "sub/inner.zip": inner.read_bytes()})
+    code, stdout, _ = run(["posetrack", src, tmp_path / "out.zip", "--method", "none"], capsys)
+    assert code == 0 and "sub/inner.zip: a nested archive, copied unchanged" in stdout
+    with zipfile.ZipFile(tmp_path / "out.zip") as z:
+        assert z.read("sub/inner.zip") == inner.read_bytes()
+
+
+# 8. --------------------------------------------------------------- output files
+
+@pytest.mark.parametrize("suffix", [".zip", ".tar.gz", ".tar.bz2", ".tar"])
+def test_archive_output_keeps_mode_times_and_is_reproducible(tmp_path, capsys, doc, suffix):
+    src = tmp_path / f"in{suffix}"
+    stage = tmp_path / "stage"
+    (stage / "v").mkdir(parents=True)
+    (stage / "v" / "a.json").write_text(json.dumps(doc))
+    (stage / "notes.txt").write_text("kept")
+    for p in stage.rglob("*"):
+        os.utime(p, (1_000_000_000, 1_000_000_000))
+    if suffix == ".zip":
+        with zipfile.ZipFile(src, "w", zipfile.ZIP_DEFLATED) as z:
+            for p in sorted(stage.rglob("*")):
+                z.write(p, p.relative_to(stage).as_posix())
+    else:
+        with tarfile.open(src, "w:" + archives.TAR_MODES[suffix]) as t:
+            for p in sorted(stage.rglob("*")):
+                t.add(p, p.relative_to(stage).as_posix(), recursive=False)
+    os.chmod(src, 0o640)
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"out{i}{suffix}"
+        code, _, err = run(["posetrack", src, out], capsys)
+        assert code == 0, err
+        assert stat.S_IMODE(out.stat().st_mode) == 0o640
+        outs.append(out.read_bytes())
+        time.sleep(1.1 if i == 0 else 0)  # a second later: "now" must not be in the bytes
+    assert outs[0] == outs[1]
+    out = tmp_path / f"out0{suffix}"
+    if suffix == ".zip":
+        with zipfile.ZipFile(out) as z:
+            assert [i.date_time for i in z.infolist()] == [zipfile.ZipFile(src).getinfo(i.filename).date_time
+                                                           for i in z.infolist()]
+    else:
+        with tarfile.open(out) as t, tarfile.open(src) as s:
+            assert [(m.name, m.mtime) for m in t.getmembers()] == [(m.name, m.mtime) for m in s.getmembers()]
+        if suffix == ".tar.gz":
+            header = out.read_bytes()[:10]
+            assert header[3] & 0x08 == 0 and header[4:8] == b"\0\0\0\0"  # no file name, no time
+
+
+def test_in_place_keeps_mode_and_links(tmp_path, capsys, doc):
+    real = tmp_path / "data" / "a.json"
+    real.parent.mkdir()
+    real.write_text(json.dumps(doc))
+    os.chmod(real, 0o640)
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    code, _, err = run(["posetrack", link, "--in-place", "--recompute-bbox"], capsys)
+    assert code == 0, err
+    assert link.is_symlink() and os.readlink(link) == str(real)
+    assert stat.S_IMODE(real.stat().st_mode) == 0o640
+    assert json.loads(real.read_text()) != doc  # refined through the link
+    assert sorted(p.name for p in real.parent.iterdir()) == ["a.json"]
+
+
+def test_folder_or_file_into_an_archive_name_is_refused(tmp_path, capsys, doc):
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "a.json").write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", src, tmp_path / "out.zip"], capsys)
+    assert code == 2 and "not into an archive" in err and not (tmp_path / "out.zip").exists()
+    code, _, err = run(["posetrack", src / "a.json", tmp_path / "o.tar.gz"], capsys)
+    assert code == 2 and "not into an archive" in err and not (tmp_path / "o.tar.gz").exists()
+
+
+# 9. --------------------------------------------------------------- messages name what the user knows
+
+def test_bad_member_is_named_archive_colon_member(tmp_path, capsys, doc, private_tmpdir):
+    src = _zip(tmp_path / "in.zip", {"v/a.json": json.dumps(doc).encode(), "v/bad.json": b"{"})
+    code, _, err = run(["posetrack", src, tmp_path / "out.zip"], capsys)
+    assert code == 2 and f"{src}:v/bad.json: invalid JSON" in err
+    assert str(private_tmpdir) not in err and "jarfix-" not in err
+    empty = _zip(tmp_path / "empty.zip", {})
+    code, _, err = run(["posetrack", empty, tmp_path / "out.zip"], capsys)
+    assert code == 2 and f"{empty}: no *.json members" in err and "jarfix-" not in err
+
+
+@pytest.mark.parametrize("suffix", [".tar.bz2", ".tar.gz", ".zip", ".tar.xz"])
+def test_mislabelled_archive_is_one_line(tmp_path, capsys, doc, suffix):
+    src = tmp_path / f"in{suffix}"
+    src.write_bytes(b"BZh91AY&SY" + bytes(100) if suffix != ".tar.bz2" else gzip.compress(b"x" * 100))
+    code, _, err = run(["posetrack", src, tmp_path / f"out{suffix}"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and str(src) in err, err
+
+
+def test_full_disk_names_the_output_and_the_cause(tmp_path, capsys, doc, monkeypatch):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(jsonio.os, "replace", full)
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--method", "none"], capsys)
+    assert code == 2
+    assert f"{tmp_path / 'o.json'}: cannot write (No space left on device)" in err and ".tmp" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "a.json"]
+
+
+def test_full_disk_while_packing_names_the_archive(tmp_path, capsys, doc, monkeypatch):
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode()})
+    stage = tmp_path / "s"
+    stage.mkdir()
+    (stage / "a.json").write_text(json.dumps(doc))
+    tar = tmp_path / "in.tar"
+    with tarfile.open(tar, "w") as t:
+        t.add(stage / "a.json", "a.json")
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(archives.tarfile.TarFile, "addfile", full)
+    code, _, err = run(["posetrack", tar, tmp_path / "out.tar", "--method", "none"], capsys)
+    assert code == 2 and f"{tmp_path / 'out.tar'}: cannot write (No space left on device)" in err
+    assert not (tmp_path / "out.tar").exists() and not list(tmp_path.glob(".out.tar*"))
+    assert src.exists()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_folder_names_the_output(tmp_path, capsys, doc):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    os.chmod(ro, 0o500)
+    code, _, err = run(["posetrack", src, ro / "o.json", "--method", "none"], capsys)
+    assert code == 2 and f"{ro / 'o.json'}: cannot write (Permission denied)" in err
