@@ -2,8 +2,9 @@
 
 SIGTERM (kill, timeout, Slurm, docker stop) is handled like Ctrl-C: it raises :class:`Stopped`
 (a KeyboardInterrupt) in the main process, so every temporary file and folder is removed on the
-way out and the exit status is 128 + the signal (143). Worker processes get SIGTERM when their
-parent dies, even by SIGKILL (Linux: PR_SET_PDEATHSIG), and stop the same way. Temporary folders
+way out and the exit status is 128 + the signal (143). Worker processes are killed by SIGTERM when
+their parent stops them or dies, even by SIGKILL (Linux: PR_SET_PDEATHSIG); a stopping parent
+removes the temporary files they were writing. Temporary folders
 are named ``jarfix-<pid>-...``: one whose process is gone (a SIGKILL) is removed by the next run.
 """
 from __future__ import annotations
@@ -33,31 +34,8 @@ class Stopped(KeyboardInterrupt):
 
 
 def _raise_stopped(signum, frame):
+    signal.signal(signum, signal.SIG_IGN)  # once: a second signal must not cut the clean-up short
     raise Stopped(signum)
-
-
-_writing: set[str] = set()  # temporary files being written now (removed if a worker is stopped)
-
-
-@contextmanager
-def temporary(path: str):
-    """Mark ``path`` as a temporary file of this process while the block runs."""
-    _writing.add(path)
-    try:
-        yield
-    finally:
-        _writing.discard(path)
-
-
-def _exit(signum, frame):
-    # a stopped worker removes its temporary files and exits at once: unwinding a forked process
-    # (locks copied from its parent, finalizers) can hang, and would print a traceback
-    for path in list(_writing):
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
-    os._exit(128 + signum)
 
 
 @contextmanager
@@ -79,17 +57,39 @@ def exit_status(interrupt: KeyboardInterrupt) -> int:
 
 def worker_init() -> None:
     """In a worker: Ctrl-C is the parent's to handle; SIGTERM (from the pool, or from the kernel when
-    the parent dies) stops it, cleaning up what it was writing."""
+    the parent dies) kills it at once, as by default. Not a Python handler: a worker with threads
+    (BLAS) may take the signal on another thread and never run it. The parent removes what a killed
+    worker was writing (:func:`remove_temporaries`)."""
     parent = os.getppid()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _exit)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if sys.platform.startswith("linux"):
         try:
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
         except (OSError, AttributeError):
             pass
     if os.getppid() != parent:  # the parent died before the death signal was set up
-        _exit(signal.SIGTERM, None)
+        os._exit(128 + signal.SIGTERM)
+
+
+def remove_temporaries(targets) -> None:
+    """Remove the temporary files that jarfix.jsonio.write_text_atomic leaves beside ``targets``
+    (``.NAME.XXXXXXXX.tmp``) when its process is killed in the middle of a write."""
+    by_folder: dict[Path, set[str]] = {}
+    for target in targets:
+        by_folder.setdefault(Path(target).parent, set()).add(Path(target).name)
+    for folder, names in by_folder.items():
+        try:
+            entries = list(os.scandir(folder))
+        except OSError:
+            continue
+        for entry in entries:
+            if entry.name.startswith(".") and entry.name.endswith(".tmp") \
+                    and entry.name[1:-4].rsplit(".", 1)[0] in names:
+                try:
+                    os.unlink(entry.path)
+                except OSError:
+                    pass
 
 
 def temp_folder() -> Path:

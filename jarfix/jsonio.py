@@ -10,7 +10,6 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from jarfix import housekeeping
 from jarfix.errors import InputError
 
 
@@ -143,12 +142,11 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
         except FileNotFoundError:
             mode = 0o666 & ~_umask()  # mkstemp makes the file private; an output file is not
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with housekeeping.temporary(tmp):
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-            os.chmod(tmp, mode)
-            os.replace(tmp, path)
-            tmp = None
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+        tmp = None
     except OSError as e:
         raise OSError(e.errno, f"cannot write ({e.strerror or e})", shown) from None
     finally:

@@ -170,12 +170,16 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
         done = (process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches)
     bar = tqdm(total=len(jobs), desc="files", unit="file", disable=True if not progress or len(jobs) < 2 else None,
                file=sys.stderr)
+    finished = False
     try:
         for outcomes in done:
             yield from outcomes
             bar.update(len(outcomes))
+        finished = True
     finally:
         bar.close()
         if pool is not None:
             pool.terminate()
             pool.join()
+            if not finished:  # stopped: a killed worker may have been writing
+                housekeeping.remove_temporaries(j.target for j in jobs)

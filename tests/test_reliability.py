@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, coco_video_doc, make_example
 
-from jarfix import archives, housekeeping, jsonio, pipeline
+from jarfix import archives, housekeeping, jsonio, pipeline, runner
 from jarfix.cli import main
 
 
@@ -308,6 +308,32 @@ def test_sigterm_during_an_archive_run_leaves_no_folder(tmp_path, capsys, doc, m
     code, _, _ = run(["posetrack", src, tmp_path / "out.zip", "--method", "none"], capsys)
     assert code == 143
     assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "in.zip"]
+
+
+@pytest.mark.skipif(runner.available_cores() < 2 or not sys.platform.startswith("linux"), reason="needs 2 cores")
+def test_sigterm_while_workers_write_leaves_no_temporary_file(tmp_path, capsys, doc, monkeypatch):
+    src, out = tmp_path / "in", tmp_path / "out"
+    src.mkdir()
+    for i in range(4):
+        (src / f"{i}.json").write_text(json.dumps(doc))
+
+    def stuck(*args, **kwargs):  # in a worker: the temporary file is written; the parent is stopped
+        os.kill(os.getppid(), signal.SIGTERM)
+        time.sleep(120)
+    monkeypatch.setattr(jsonio.os, "replace", stuck)
+    code, _, _ = run(["posetrack", src, out, "--method", "none", "--jobs", "2"], capsys)
+    assert code == 143
+    assert [p.name for p in out.rglob("*") if p.is_file()] == []
+
+
+def test_temporaries_of_killed_writers_are_removed(tmp_path):
+    tmp_path = tmp_path / "out"
+    tmp_path.mkdir()
+    for name in (".a.json.k2j3h4g5.tmp", ".b.json.k2j3h4g5.tmp", "a.json", ".a.json.k2j3h4g5.tmp.keep"):
+        (tmp_path / name).write_text("x")
+    housekeeping.remove_temporaries([tmp_path / "a.json", tmp_path / "c.json"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".a.json.k2j3h4g5.tmp.keep", ".b.json.k2j3h4g5.tmp",
+                                                          "a.json"]
 
 
 def test_workers_die_with_their_parent(tmp_path):
