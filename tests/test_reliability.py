@@ -336,22 +336,41 @@ def test_temporaries_of_killed_writers_are_removed(tmp_path):
                                                           "a.json"]
 
 
-def test_workers_die_with_their_parent(tmp_path):
-    script = (
-        "import multiprocessing, os, signal, sys\n"
-        "from jarfix import housekeeping\n"
-        "pool = multiprocessing.get_context('fork').Pool(2, initializer=housekeeping.worker_init)\n"
-        "print(*[p.pid for p in pool._pool], flush=True)\n"
-        "os.kill(os.getpid(), signal.SIGKILL)\n"
-    )
+@pytest.mark.skipif(runner.available_cores() < 2 or not sys.platform.startswith("linux"), reason="needs 2 cores")
+def test_workers_die_with_their_parent(tmp_path, doc):
+    """The parent is SIGKILLed while its workers are writing: they die with it, and write nothing."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    src.mkdir()
+    for i in range(4):
+        (src / f"{i}.json").write_text(json.dumps(doc))
+    script = f"""
+import multiprocessing.pool, os, signal, sys, time
+from pathlib import Path
+from jarfix import cli, jsonio
+marks = Path({str(tmp_path)!r})
+real_write, real_imap = jsonio.write_text_atomic, multiprocessing.pool.Pool.imap
+def slow_write(path, text):
+    (marks / f"writing-{{os.getpid()}}").touch()
+    time.sleep(5)
+    real_write(path, text)
+def imap(self, *args, **kwargs):
+    done = real_imap(self, *args, **kwargs)
+    while not list(marks.glob("writing-*")):
+        time.sleep(0.01)
+    print(*[p.pid for p in self._pool], flush=True)
+    os.kill(os.getpid(), signal.SIGKILL)
+jsonio.write_text_atomic, multiprocessing.pool.Pool.imap = slow_write, imap
+cli.main(["posetrack", {str(src)!r}, {str(out)!r}, "--method", "none", "--jobs", "2", "--quiet"])
+"""
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
-    assert done.returncode == -signal.SIGKILL
+    assert done.returncode == -signal.SIGKILL, done.stderr
     workers = [int(p) for p in done.stdout.split()]
     assert len(workers) == 2
     deadline = time.monotonic() + 60
     while any(_running(p) for p in workers) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not any(_running(p) for p in workers)
+    assert not out.exists() or not [p for p in out.rglob("*") if p.is_file()]
 
 
 def _running(pid: int) -> bool:
