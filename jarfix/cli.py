@@ -127,9 +127,8 @@ def _print_summary(totals: RunTotals, args) -> None:
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # argparse's own exit status is 2 already; keep its one-line usage
-        self.print_usage(sys.stderr)
-        self.exit(EXIT_USER_ERROR, f"jarfix: error: {message}\n")
+    def error(self, message):  # one line (argparse's usage runs over twenty): exit status 2
+        self.exit(EXIT_USER_ERROR, f"jarfix: error: {message} (usage: {self.prog} -h)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

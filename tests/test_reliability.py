@@ -406,7 +406,7 @@ def test_bad_option_is_a_one_line_usage_error(tmp_path, capsys, option):
     with pytest.raises(SystemExit) as e:
         main(["posetrack", str(tmp_path / "a.json"), str(tmp_path / "o.json"), *option])
     err = capsys.readouterr().err
-    assert e.value.code == 2 and len(error_lines(err)) == 1 and option[0] in err and "Traceback" not in err
+    assert e.value.code == 2 and len(err.strip().splitlines()) == 1 and option[0] in err and err.startswith("jarfix: error:")
 
 
 def test_more_jobs_than_cores_is_refused(tmp_path, capsys, doc):
