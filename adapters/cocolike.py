@@ -39,10 +39,11 @@ def _is_number(v: Any) -> bool:
     return type(v) in (int, float)
 
 
-def check_id(value: Any, source: str, path: str) -> None:
-    """Ids and keys (image, annotation, category, video, track) must be numbers or strings."""
-    if type(value) not in (int, float, str):
-        raise InputError(f"must be a number or a string, got {_json_type(value)}", source, path)
+ID_TYPES = frozenset((int, float, str))  # what an id or key (image, annotation, category, video, track) may be
+
+
+def bad_id(value: Any, source: str, path: str) -> InputError:
+    return InputError(f"must be a number or a string, got {_json_type(value)}", source, path)
 
 
 def _json_type(value: Any) -> str:
@@ -80,8 +81,8 @@ def read_layouts(categories: list, source: str) -> dict[Hashable, Layout]:
             isinstance(e, list) and len(e) == 2 and all(type(v) is int for v in e) for e in skeleton
         ):
             raise InputError("must be a list of [a, b] keypoint numbers", source, f"categories[{i}].skeleton")
-        if "id" in cat:
-            check_id(cat["id"], source, f"categories[{i}].id")
+        if "id" in cat and type(cat["id"]) not in ID_TYPES:
+            raise bad_id(cat["id"], source, f"categories[{i}].id")
         if cat.get("id") in layouts:
             raise InputError(f"duplicate id {cat.get('id')!r}", source, f"categories[{i}].id")
         layouts[cat.get("id")] = Layout.from_category(cat)
@@ -98,7 +99,8 @@ def index_images(images: list, source: str) -> dict[Hashable, int]:
         if "id" not in img:
             raise InputError("missing 'id'", source, f"images[{i}]")
         iid = img["id"]
-        check_id(iid, source, f"images[{i}].id")
+        if type(iid) not in ID_TYPES:
+            raise bad_id(iid, source, f"images[{i}].id")
         if iid in by_id:
             raise InputError(f"duplicate id {iid!r} (also images[{by_id[iid]}])", source, f"images[{i}].id")
         by_id[iid] = i
@@ -114,8 +116,8 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
             if conv.require_video:
                 raise InputError(f"missing '{conv.video_keys[0]}'", source, f"images[{i}]")
             video = os.path.dirname(str(img.get("file_name", "")))
-        else:
-            check_id(video, source, f"images[{i}].{next(k for k in conv.video_keys if k in img)}")
+        elif type(video) not in ID_TYPES:
+            raise bad_id(video, source, f"images[{i}].{next(k for k in conv.video_keys if k in img)}")
         videos.append(video)
     frames = np.zeros(len(images), dtype=np.int64)
     members: dict[Hashable, list[int]] = defaultdict(list)
@@ -227,18 +229,20 @@ def build_set(
             if "id" not in ann:
                 raise InputError("missing 'id'", source, path)
             aid = ann["id"]
-            check_id(aid, source, f"{path}.id")
+            if type(aid) not in ID_TYPES:
+                raise bad_id(aid, source, f"{path}.id")
             if aid in ann_ids:
                 raise InputError(f"duplicate id {aid!r} (also {prefix}[{ann_ids[aid]}])", source, f"{path}.id")
             ann_ids[aid] = i
         if "image_id" not in ann:
             raise InputError("missing 'image_id'", source, path)
-        check_id(ann["image_id"], source, f"{path}.image_id")
+        if type(ann["image_id"]) not in ID_TYPES:
+            raise bad_id(ann["image_id"], source, f"{path}.image_id")
         if ann["image_id"] not in image_index:
             raise InputError(f"image_id {ann['image_id']!r} is not in 'images'", source, f"{path}.image_id")
         cat = ann.get("category_id", default_cat)
-        if "category_id" in ann:
-            check_id(cat, source, f"{path}.category_id")
+        if type(cat) not in ID_TYPES and "category_id" in ann:
+            raise bad_id(cat, source, f"{path}.category_id")
         if cat not in layouts:
             if "keypoints" in ann:
                 raise InputError(f"category_id {cat!r} declares no keypoints", source, f"{path}.category_id")
@@ -256,9 +260,10 @@ def build_set(
         video = [videos[j] for j in img_rows]
         frame = frames[img_rows]
         track_ids = [_first_key(annotations[i], conv.track_keys) for i in rows]
-        for i, t in zip(rows, track_ids):
-            if t is not None:
-                check_id(t, source, f"{prefix}[{i}].{next(k for k in conv.track_keys if k in annotations[i])}")
+        bad = next((i for i, t in zip(rows, track_ids) if t is not None and type(t) not in ID_TYPES), None)
+        if bad is not None:
+            key = next(k for k in conv.track_keys if k in annotations[bad])
+            raise bad_id(annotations[bad][key], source, f"{prefix}[{bad}].{key}")
         have = [t is not None for t in track_ids]
         linked = not any(have)
         if linked:

@@ -42,27 +42,10 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
         raise InputError(str(e).splitlines()[0], path) from None
     except RecursionError:
         raise InputError("invalid JSON: nested too deeply", path) from None
-    style = detect_style(text)
-    _check_writable(doc, text, style, path)
-    return doc, style
+    return doc, detect_style(text)
 
 
-# Cheap hints that a document holds what json.loads accepts but cannot be written back: a number
-# too large for a float (read as inf), or a lone UTF-16 surrogate escape. Only then is it walked.
-_HUGE_NUMBER = re.compile(r"[eE]\+?0*[1-9][0-9]{2}|[0-9]{300}")
-_SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F][0-9a-fA-F]{2}")
 _LONE_SURROGATE = re.compile("[\ud800-\udfff]")
-
-
-def _check_writable(doc: Any, text: str, style: dict, path: str) -> None:
-    if _HUGE_NUMBER.search(text):
-        where = find_value(doc, lambda v: type(v) is float and not math.isfinite(v))
-        if where is not None:
-            raise InputError("number too large for a 64-bit float", path, where)
-    if not style["ensure_ascii"] and _SURROGATE_ESCAPE.search(text):  # ASCII files write it back escaped
-        where = find_value(doc, lambda v: type(v) is str and _LONE_SURROGATE.search(v) is not None)
-        if where is not None:
-            raise InputError("lone UTF-16 surrogate escape: cannot be written back as UTF-8", path, where)
 
 
 def json_path(parts: list) -> str:
@@ -111,16 +94,28 @@ def detect_style(text: str) -> dict:
 def dump_json(doc: Any, path: str | os.PathLike, style: dict | None = None) -> None:
     """Write ``doc`` to ``path`` atomically: a temporary file in the same folder, then a rename."""
     style = style or {"indent": None, "separators": (",", ":"), "ensure_ascii": True}
-    text = json.dumps(
-        doc,
-        indent=style.get("indent"),
-        separators=tuple(style.get("separators", (",", ":"))),
-        ensure_ascii=style.get("ensure_ascii", True),
-        allow_nan=False,
-    )
+    try:
+        text = json.dumps(
+            doc,
+            indent=style.get("indent"),
+            separators=tuple(style.get("separators", (",", ":"))),
+            ensure_ascii=style.get("ensure_ascii", True),
+            allow_nan=False,
+        )
+    except ValueError:  # inf, read from a number too large for a float (1e999): the input's fault
+        where = find_value(doc, lambda v: type(v) is float and not math.isfinite(v))
+        if where is None:
+            raise
+        raise InputError("number too large for a 64-bit float", None, where) from None
     if style.get("trailing_newline"):
         text += "\n"
-    write_text_atomic(path, text)
+    try:
+        write_text_atomic(path, text)
+    except UnicodeEncodeError:  # a lone surrogate escape (\ud800) in a file written as UTF-8
+        where = find_value(doc, lambda v: type(v) is str and _LONE_SURROGATE.search(v) is not None)
+        if where is None:
+            raise
+        raise InputError("lone UTF-16 surrogate escape: cannot be written back as UTF-8", None, where) from None
 
 
 def _umask() -> int:

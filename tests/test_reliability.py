@@ -123,7 +123,7 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
         "frame_id_beyond_2_63": (big_frame, "images[5].frame_id"),
         "nested_100000_deep": (nested, "nested too deeply"),
         "lone_surrogate": (surrogate, "images[0].note"),
-        "keypoint_1e400": (in_keypoints("1e400"), "annotations[4].keypoints[0]"),
+        "keypoint_1e400": (in_keypoints("1e400"), "annotations[4].keypoints"),
         "keypoint_true": (in_keypoints("true"), "annotations[4].keypoints"),
         "keypoint_1e308": (in_keypoints("1e308"), "annotations[4].keypoints"),
     }
