@@ -3,7 +3,7 @@
 Every member is checked before anything is unpacked: a name that leaves the archive, a link out of
 it, a device, a name given twice, a member larger than the size limit or compressed more than the
 ratio limit (a zip bomb) refuse the whole archive. Only the JSON members are unpacked (into one
-temporary folder named ``jarfix-<pid>-...``, removed afterwards, or by the next run if this one was
+temporary folder named ``jarfix-tmp-<pid>-XXXXXXXX``, removed afterwards, or by the next run if this one was
 killed); the output archive streams every other member from the input unchanged, in the input's
 order, with the input's times and modes, so the same input gives the same bytes.
 """

@@ -5,7 +5,7 @@ SIGTERM (kill, timeout, Slurm, docker stop) is handled like Ctrl-C: it raises :c
 way out and the exit status is 128 + the signal (143). Worker processes are killed by SIGTERM when
 their parent stops them or dies, even by SIGKILL (Linux: PR_SET_PDEATHSIG); a stopping parent
 removes the temporary files they were writing. Temporary folders
-are named ``jarfix-<pid>-...``: one whose process is gone (a SIGKILL) is removed by the next run.
+are named ``jarfix-tmp-<pid>-XXXXXXXX``: one whose process is gone (a SIGKILL) is removed by the next run.
 """
 from __future__ import annotations
 
@@ -20,8 +20,8 @@ import threading
 from contextlib import contextmanager
 from pathlib import Path
 
-PREFIX = "jarfix-"
-_OWNED = re.compile(re.escape(PREFIX) + r"(\d+)-")
+PREFIX = "jarfix-tmp-"
+_OWNED = re.compile(re.escape(PREFIX) + r"(\d+)-[a-z0-9_]{8}")  # tempfile.mkdtemp's 8 random characters
 PR_SET_PDEATHSIG = 1
 
 
@@ -117,7 +117,7 @@ def remove_stale(root: str | None = None) -> list[Path]:
     except OSError:
         return removed
     for entry in entries:
-        m = _OWNED.match(entry.name)
+        m = _OWNED.fullmatch(entry.name)
         if m is None or int(m.group(1)) == os.getpid():
             continue
         try:

@@ -384,15 +384,16 @@ def _running(pid: int) -> bool:
 def test_stale_temporary_folders_of_dead_runs_are_removed(tmp_path):
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    stale = tmp_path / f"jarfix-{dead.pid}-abc"
+    stale = tmp_path / f"jarfix-tmp-{dead.pid}-abcd_123"
     (stale / "in").mkdir(parents=True)
     (stale / "in" / "a.json").write_text("{}")
-    live = tmp_path / f"jarfix-{os.getppid()}-abc"
+    live = tmp_path / f"jarfix-tmp-{os.getppid()}-abcd_123"
     live.mkdir()
-    other = tmp_path / "jarfix-notmine"
-    other.mkdir()
+    others = [tmp_path / f"jarfix-tmp-{dead.pid}-run", tmp_path / f"jarfix-{dead.pid}-abcd_123"]
+    for other in others:
+        other.mkdir()
     assert housekeeping.remove_stale(tmp_path) == [stale]
-    assert not stale.exists() and live.exists() and other.exists()
+    assert not stale.exists() and live.exists() and all(other.exists() for other in others)
 
 
 # 6. --------------------------------------------------------------- bad options
