@@ -1,7 +1,7 @@
 """Fuzzing the command line with mutated documents (issue 11): every run ends with exit status 0
 or 2, never a traceback, never a changed input, and ``--method none`` writes back what it read.
 
-The documents are the shipped example and a COCO-video document, mutated by a seeded generator:
+The documents are the shipped example, a COCO-video document and a results list, mutated by a seeded generator:
 type swaps, deletions, huge and non-finite numbers, deep nesting, odd unicode, truncation."""
 import copy
 import json
@@ -92,9 +92,13 @@ def mutate(rng: random.Random, doc) -> str:
     return text
 
 
-def _documents() -> list[dict]:
+def _documents() -> list:
+    """The shipped example, a COCO-video document, and a COCO results list of its annotations."""
     example = json.loads((ROOT / "examples" / "walk_posetrack18.json").read_text())
-    return [example, coco_video_doc(num_frames=12)]
+    coco = coco_video_doc(num_frames=12, with_tracks=False)
+    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
+               for a in coco["annotations"]]
+    return [example, coco_video_doc(num_frames=12), results]
 
 
 def _check_run(code: int, err: str, src: Path, text: str) -> None:
@@ -114,14 +118,17 @@ def _same_json(a: str, b: str) -> bool:
 def test_mutated_documents_one_by_one(tmp_path, capsys):
     rng = random.Random(SEED)
     docs = _documents()
+    images = tmp_path / "images.json"
+    images.write_text(json.dumps(coco_video_doc(num_frames=12)))
     accepted = 0
     for n in range(PER_FILE):
-        which = n % 2
+        which = n % 3
         fmt = "posetrack" if which == 0 else "coco"
         text = mutate(rng, docs[which])
         src, out = tmp_path / f"in{n}.json", tmp_path / f"out{n}.json"
         _write(src, text)
-        code = main([fmt, str(src), str(out), "--method", "none", "--quiet", "--jobs", "1"])
+        extra = ["--images", str(images)] if which == 2 else []
+        code = main([fmt, str(src), str(out), "--method", "none", "--quiet", "--jobs", "1", *extra])
         err = capsys.readouterr().err
         _check_run(code, err, src, text)
         if code == 0:
