@@ -16,7 +16,6 @@ import posixpath
 import shutil
 import stat
 import tarfile
-import tempfile
 import zipfile
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -25,6 +24,7 @@ from typing import Iterator
 
 from jarfix import files, housekeeping
 from jarfix.errors import InputError
+from jarfix.jsonio import atomic_target
 
 MAX_MEMBER_MB = 1024  # default --max-member-mb: the largest public keypoint files are a few hundred MB
 MAX_RATIO = 100.0  # default --max-ratio: JSON compresses 5-20x; a bomb 1000x and more
@@ -75,22 +75,11 @@ class Archive:
         """Write the output archive: the refined JSON members from ``folder/out``, every other member
         streamed from the input; atomically, with the input archive's mode."""
         kind = files.archive_kind(output)
-        output = Path(os.path.realpath(output)) if os.path.islink(output) else output  # --in-place on a link
-        output.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent)
-        try:
-            with os.fdopen(fd, "wb") as raw:
-                if kind == ".zip":
-                    self._pack_zip(raw)
-                else:
-                    self._pack_tar(raw, TAR_MODES[kind])
-            os.chmod(tmp, stat.S_IMODE(os.stat(self.source).st_mode))
-            os.replace(tmp, output)
-        except OSError as e:
-            raise InputError(f"cannot write ({e.strerror or e})", str(output)) from None
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        with atomic_target(output, mode=stat.S_IMODE(os.stat(self.source).st_mode)) as tmp, open(tmp, "wb") as raw:
+            if kind == ".zip":
+                self._pack_zip(raw)
+            else:
+                self._pack_tar(raw, TAR_MODES[kind])
 
     def _refined(self, m: Member) -> Path | None:
         path = self.folder / "out" / m.path

@@ -7,8 +7,9 @@ import os
 import re
 import stat
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from jarfix.errors import InputError
 
@@ -125,28 +126,35 @@ def _umask() -> int:
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` through a temporary file in the same folder and a rename. A link is written
-    through (its target gets the text); an existing file keeps its mode. An error names ``path``."""
+    with atomic_target(Path(path)) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+
+@contextmanager
+def atomic_target(path: Path, mode: int | None = None) -> Iterator[str]:
+    """A temporary file next to ``path`` to write into: renamed onto ``path`` when the block succeeds,
+    removed when it fails (an interrupted run leaves no half-written file). A link is written
+    through (its target is replaced); the file gets ``mode``, else the mode of the file it replaces,
+    else the umask's. An error names ``path`` and the cause."""
     shown = str(path)
-    path = Path(os.path.realpath(path)) if os.path.islink(path) else Path(path)
+    path = Path(os.path.realpath(path)) if os.path.islink(path) else path
     tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            mode = stat.S_IMODE(os.stat(path).st_mode)
-        except FileNotFoundError:
-            mode = 0o666 & ~_umask()  # mkstemp makes the file private; an output file is not
+        if mode is None:
+            try:
+                mode = stat.S_IMODE(os.stat(path).st_mode)
+            except FileNotFoundError:
+                mode = 0o666 & ~_umask()  # mkstemp makes the file private; an output file is not
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        os.close(fd)
+        yield tmp
         os.chmod(tmp, mode)
         os.replace(tmp, path)
         tmp = None
     except OSError as e:
         raise OSError(e.errno, f"cannot write ({e.strerror or e})", shown) from None
     finally:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
