@@ -1,4 +1,4 @@
-"""The ``jarfix`` command: ``jarfix posetrack|coco IN OUT`` on files, folders and archives."""
+"""The jarfix command: jarfix posetrack|coco IN OUT on files, folders and archives; jarfix report."""
 from __future__ import annotations
 
 import argparse
@@ -87,9 +87,9 @@ def refine_command(args) -> int:
     totals = RunTotals()
     builder = None
     if args.report:
-        from jarfix import report
+        from jarfix.report.builder import ReportBuilder
 
-        builder = report.ReportBuilder()
+        builder = ReportBuilder()
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst) or dst.is_dir():
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
@@ -126,16 +126,46 @@ def _print_summary(totals: RunTotals, args) -> None:
             print(f"  {f}", file=sys.stderr)
 
 
+DESCRIPTION = """\
+Correct the keypoint annotations of people in video datasets (PoseTrack18/21, COCO-style JSON):
+wrong keypoints and left/right swaps are fixed, jitter is smoothed, and everything else in the
+files is kept as it was."""
+
+EXAMPLES = """\
+examples:
+  jarfix posetrack video.json fixed.json                 one PoseTrack file
+  jarfix posetrack annotations/ fixed/ --report report/  a folder, with a quality report
+  jarfix coco dataset.zip fixed.zip --mode flag          an archive: report only, change nothing
+  jarfix coco results.json fixed.json --images gt.json   a COCO results list and its frames
+  jarfix report before.json after.json --out report/     what changed between two files"""
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jarfix")
+    except PackageNotFoundError:  # run from a checkout that is not installed
+        return "unknown"
+
+
+def _Formatter(prog: str) -> argparse.HelpFormatter:  # noqa: N802 (argparse calls it like a class)
+    return argparse.RawDescriptionHelpFormatter(prog, max_help_position=30)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line (argparse's usage runs over twenty): exit status 2
         self.exit(EXIT_USER_ERROR, f"jarfix: error: {message} (usage: {self.prog} -h)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="jarfix", description=__doc__)
+    parser = _Parser(prog="jarfix", description=DESCRIPTION, epilog=EXAMPLES,
+                     formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for fmt, what in (("posetrack", "PoseTrack18/21 files"), ("coco", "COCO-style keypoint files")):
-        p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.")
+        p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.",
+                           epilog=EXAMPLES, formatter_class=_Formatter)
         p.add_argument("input", help="a JSON file, a folder (every *.json below it) or an archive")
         p.add_argument("output", nargs="?", help="where the corrected file, folder or archive goes")
         p.add_argument("--method", default=pipeline.Settings.method, choices=pipeline.METHODS,
@@ -147,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--fps", type=argtypes.at_least(0.0, float, exclusive=True), help="frame rate of the videos")
         p.add_argument("--window", type=argtypes.at_least(2), help="refiner window length in frames")
         p.add_argument("--stride", type=argtypes.at_least(1), help="stride of the refiner's sliding window")
-        p.add_argument("--device", default="cpu", type=argtypes.device, help="cpu (default), cuda or cuda:N")
+        p.add_argument("--device", default=pipeline.Settings.device, type=argtypes.device,
+                       help="cpu (default), cuda or cuda:N")
         p.add_argument("--jobs", type=argtypes.at_least(1), default=None, metavar="N",
                        help="worker processes (default: one per core, at most 8; 1: none; at most one per core)")
         for name, text in FIX_OPTIONS.items():
@@ -178,9 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def report_command(args) -> int:
-    from jarfix import report
+    from jarfix.report.compare import run_report
 
-    summary = report.run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
+    summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)
     print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {Path(args.out) / 'report.html'}")
     return 0

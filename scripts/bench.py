@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix import filters, pipeline
+from jarfix import pipeline
+from jarfix.baselines import filters
 from jarfix.adapters import cocolike, coco, posetrack
 from jarfix.benchmark import corruption, metrics, mocap
 
@@ -103,7 +104,9 @@ def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
         key, value = change.split("=")
         setattr(s, key, type(getattr(pipeline.Settings, key))(value))
     if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
-        s.method, s.refiner = "jar", "smoothnet"
+        from jarfix.baselines.smoothnet import SmoothNetRefiner
+
+        s.method, s.refiner = "jar", SmoothNetRefiner()
     return s
 
 
@@ -254,8 +257,7 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
 def big_file_row(path: Path, poses: int = 100_000, method: str = "jar") -> dict:
     """A PoseTrack file of ``poses`` poses (the shipped example's generator: people walking, 2,000
     frames each, densely labelled) through the CLI: seconds and peak memory (RSS)."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    from make_example import make_document
+    from jarfix.benchmark.example import make_document
 
     doc = None
     people = 0

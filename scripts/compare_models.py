@@ -4,7 +4,7 @@
     python scripts/compare_models.py --seconds 20 --models TCN GRU --test-windows 500   # smoke
     python scripts/compare_models.py --smoothnet-out jarfix/weights   # also (re)write smoothnet.pt
 
-Every model (jarfix.baselines_nn) gets the same input (median-centred angle window + observed flag),
+Every model (jarfix.baselines.smoothnet) gets the same input (median-centred angle window + observed flag),
 the same synthetic training stream (synth.generate, mixture config, window 100, numpy seed --seed:
 batch k is identical for every model), the same torch seed for initialisation, the same optimiser
 and schedule as scripts/train.py (AdamW, peak lr 3e-3, 2 % warm-up + cosine, grad clip 1, MSE loss)
@@ -19,21 +19,18 @@ import argparse
 import json
 import math
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
+from jarfix.baselines import smoothnet as B
+from jarfix.refine import model as jm
+from jarfix.training import evaluation as T  # metrics, real-data tracks, refinement helpers
+from jarfix.training import synth
 
-import train as T  # noqa: E402  (scripts/train.py: metrics, real-data tracks, refinement helpers)
-from jarfix import baselines_nn as B  # noqa: E402
-from jarfix import model as jm  # noqa: E402
-from jarfix import synth  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def train_model(model, seconds, batch, seed, lr, window=100, max_steps=10**9):
@@ -90,7 +87,7 @@ class _Sets:
         for label, (x, o, c) in self.syn.items():
             out[label] = {"noisy": T.mse_deg2(x, c), "savgol": T.mse_deg2(T.savgol(x, *self.sg), c)}
         for label, (ref, noisy) in self.real.items():
-            sgs = [T.savgol(n, T._odd_at_most(self.sg[0], len(n)), self.sg[1]) for n in noisy]
+            sgs = [T.savgol(n, T.odd_at_most(self.sg[0], len(n)), self.sg[1]) for n in noisy]
             out[label] = {"noisy": T.mse_deg2(np.concatenate(noisy), np.concatenate(ref)),
                           "savgol": T.mse_deg2(np.concatenate(sgs), np.concatenate(ref)),
                           "tracks": len(ref), "frames": int(sum(map(len, ref)))}
@@ -109,9 +106,9 @@ class _Sets:
                 if smoothnet:
                     ys = _by_length(lambda a: B.smoothnet_refine_angles(a, model=model), noisy)
                 else:
-                    ys = T._refine_by_length(model, noisy, None, self.stride, "cpu")
+                    ys = T.refine_by_length(model, noisy, None, self.stride, "cpu")
                 out[label] = T.mse_deg2(np.concatenate(ys), np.concatenate(ref))
-            except Exception as exc:  # jarfix.refiner unavailable / changed
+            except Exception as exc:  # jarfix.refine.windows unavailable / changed
                 out[label] = None
                 out[f"{label}_error"] = repr(exc)
         out["eval_seconds"] = round(time.time() - t0, 1)
@@ -195,7 +192,7 @@ def main(argv=None):
             if args.smoothnet_out:
                 out = Path(args.smoothnet_out)
                 B.save_smoothnet(model, out / B.SMOOTHNET_FILE)
-                card = {"model": "SmoothNet architecture (Zeng et al. 2022) per angle sequence, jarfix.baselines_nn.SmoothNet",
+                card = {"model": "SmoothNet architecture (Zeng et al. 2022) per angle sequence, jarfix.baselines.smoothnet.SmoothNet",
                         "config": model.config.__dict__, "parameters": B.n_params(model),
                         "published_structure": "window 32, hidden 512, residual hidden 512, 3 blocks, dropout 0.5; here smaller (config)",
                         "input": "32-frame window of angles (radians), median of observed samples subtracted; no observed flag",

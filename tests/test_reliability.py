@@ -20,6 +20,7 @@ from conftest import ROOT, coco_video_doc, make_example
 
 from jarfix import archives, housekeeping, jsonio, pipeline, runner
 from jarfix.cli import main
+from jarfix.settings import DEFAULT_WINDOW
 
 
 def run(args, capsys):
@@ -226,7 +227,7 @@ def test_segments_are_refined_as_tracks_of_their_own(tmp_path, doc):
             img["frame_id"] += 10 ** 6
     (tmp_path / "a.json").write_text(json.dumps(doc))
     tracks = posetrack.read(tmp_path / "a.json").tracks
-    alone = [copy.deepcopy(part) for t in tracks for part in pipeline.split_at_gaps(t, pipeline.REFINER_WINDOW)]
+    alone = [copy.deepcopy(part) for t in tracks for part in pipeline.split_at_gaps(t, DEFAULT_WINDOW)]
     assert len(alone) == 2 * len(tracks)
     settings = pipeline.Settings()
     results = pipeline.refine_tracks(tracks, settings)

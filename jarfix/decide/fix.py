@@ -1,0 +1,125 @@
+"""Joint-angle-based refinement (JAR) of tracks: angles -> refiner -> rebuilt keypoints.
+
+Per track, on the video's frame grid (unlabelled frames are unobserved samples, not jumps):
+1. decompose the keypoints into a base point, one absolute angle per limb and limb lengths;
+2. refine every angle sequence with the BiGRU-Attention refiner, estimate smooth limb lengths
+   (robust eq. 6) and smooth the base point (Savitzky-Golay, eq. 4-5);
+3. rebuild: ``smooth`` mode returns the full reconstruction (the paper's output); ``fix`` mode
+   keeps each keypoint unless it is judged wrong:
+   - swaps: a left/right group (a single joint, forearm, lower leg, whole limb) is swapped back in a
+     frame where the swapped assignment is closer to the reconstruction by ``swap_margin`` per pair;
+     then where it is closer to the keypoints' own running medians (a reconstruction can follow a
+     short swap), if that does not make the pair's trajectories rougher;
+   - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
+     the refined angle and the estimated length) and ``temporal_threshold`` from its own running
+     median, or further than ``outlier_threshold_alone`` from its prediction, or further than
+     ``temporal_threshold_alone`` from its running median, or (in its first or last ``END_FRAMES``
+     annotated frames, where a running median cannot tell) further than ``END_THRESHOLD`` from its
+     prediction, or on another keypoint (within ``COINCIDENT``) that is usually further away than
+     ``outlier_threshold`` (one joint clicked twice), is replaced by the linear interpolation of its
+     own trajectory over the outliers,
+     unless that is within ``outlier_threshold`` of where it is;
+   - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
+   - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
+   - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
+     track, by at most ``smooth_cap`` of the person's size.
+Thresholds are fractions of the person's size; they were chosen with scripts/bench.py
+(docs/PIPELINE.md).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from jarfix.angles.skeleton import KinematicTree, build_tree
+from jarfix.decide.jitter import smooth_jitter
+from jarfix.decide.outliers import candidates, deviation, replace
+from jarfix.decide.swaps import aligned, crossed_pairs, fix_swaps, keep_smoother_swaps, swap_groups
+from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
+from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
+from jarfix.trajectory import frame_grid, trajectory_median
+
+
+@dataclass
+class _Job:
+    track: Track
+    size: float
+    xy: np.ndarray
+    mask: np.ndarray
+    rows: np.ndarray
+    tree: KinematicTree
+    median: np.ndarray | None = None  # trajectory_median of xy, once computed
+
+
+def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
+    """New coordinates (T, K, 2) and reason codes (T, K) for each track; see the module docstring."""
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the refiner's and the solvers' matrices are small, and BLAS threads waiting
+    # on a busy core made the numpy refiner 30x slower on a 2-core machine (docs/BENCHMARKS.md)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _propose(tracks, settings)
+
+
+def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
+    jobs = []
+    for t in tracks:
+        xy, mask, rows = frame_grid(t.xy, t.mask, t.frames)
+        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask)))
+    firsts = analyse_many([(j.xy, j.mask, j.tree, None) for j in jobs], settings)
+    if settings.mode == "smooth":
+        return [_smooth_output(j, a, settings) for j, a in zip(jobs, firsts)]
+    suspects = []
+    for j, a in zip(jobs, firsts):
+        _, dist = local_predictions(j.xy, j.mask, a)
+        j.median = trajectory_median(j.xy, j.mask, settings.temporal_window)
+        jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
+        suspects.append(j.mask & (dist > settings.outlier_threshold * j.size) & jumpy)
+    again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
+    seconds = list(firsts)
+    for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
+                                        settings, previous=[firsts[i] for i in again])):
+        seconds[i] = a
+    return [_fix_output(j, a, settings) for j, a in zip(jobs, seconds)]
+
+
+def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
+    out = np.where(j.mask[..., None] & np.isfinite(a.rebuilt), a.rebuilt, j.xy)
+    reason = np.where(np.linalg.norm(out - j.xy, axis=-1) > settings.outlier_threshold * j.size, OUTLIER, SMOOTHED)
+    return out[j.rows], reason[j.rows].astype(np.int8)
+
+
+def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
+    mask, size = j.mask, j.size
+    fixed = j.xy.copy()
+    layout, window, margin = j.track.layout, settings.temporal_window, settings.swap_margin * size
+    groups = swap_groups(layout)
+    swapped = fix_swaps(fixed, mask, aligned(a.rebuilt, j.xy, mask), groups, margin)
+    swapped = keep_smoother_swaps(fixed, j.xy, mask, swapped, layout, settings.swap_accept_ratio)
+    # swaps the reconstruction missed (it can follow a short swap): against each keypoint's own
+    # running median, kept if they do not make the pair's trajectories rougher
+    median = j.median if not swapped.any() else trajectory_median(fixed, mask, window)
+    trial = fixed.copy()
+    more = fix_swaps(trial, mask, median, groups, margin, exclude=swapped | ~mask)
+    if more.any():
+        more = keep_smoother_swaps(trial, fixed, mask, more, layout, settings.swap_accept_ratio)
+        if more.any():
+            fixed, swapped = trial, swapped | more
+            median = trajectory_median(fixed, mask, window)
+    outliers, pred = candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings)
+    outliers &= ~swapped
+    crossed = crossed_pairs(fixed, mask, pred, outliers, swapped, layout)
+    if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
+        before = fixed.copy()
+        fixed = np.where(crossed[..., None], before[:, layout.mirror()], fixed)
+        kept = keep_smoother_swaps(fixed, before, mask, crossed, layout, settings.accept_ratio)
+        swapped |= kept
+        outliers &= ~kept
+    fixed, outliers = replace(fixed, mask, outliers, pred, size, settings)
+    out = smooth_jitter(fixed, mask, settings.frame_rate, settings.smooth_cap * size)
+    out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
+    reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)
+    reason[outliers] = OUTLIER
+    reason[swapped] = SWAP
+    return out[j.rows], reason[j.rows]
