@@ -41,7 +41,8 @@ def split_at_gaps(track: Track, gap: int) -> list[Track]:
     if not cuts.size:
         return [track]
     return [Track(track.video, track.track_id, track.frames[a:b], track.keypoints[a:b].copy(), track.annotations[a:b],
-                  track.layout, track.linked, original=track.original[a:b].copy())
+                  track.layout, track.linked, original=track.original[a:b].copy(),
+                  confidence=None if track.confidence is None else track.confidence[a:b])
             for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(track)])]
 
 

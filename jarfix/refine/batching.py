@@ -11,14 +11,15 @@ REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (
 
 
 def refiner_model(settings):
-    """The shipped refiner: numpy on CPU (no torch import), else torch with ``settings.threads`` threads."""
+    """The shipped refiner ``settings.refiner_weights``: numpy on CPU (no torch import), else torch
+    with ``settings.threads`` threads."""
     if settings.device != "cpu":
         import torch
 
         threads = settings.threads or _idle_cores()
         if torch.get_num_threads() != threads:
             torch.set_num_threads(threads)
-    return default_model(settings.device)
+    return default_model(settings.device, settings.refiner_weights)
 
 
 def _idle_cores() -> int:
