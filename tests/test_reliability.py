@@ -207,14 +207,14 @@ _KINDS = [
 
 # 3. --------------------------------------------------------------- gaps cost nothing
 
-@pytest.mark.parametrize("method", ["jar", "savgol", "oneeuro"])
+@pytest.mark.parametrize("method", ["jar", "savgol", "oneeuro", "jar --profile detector"])
 def test_a_billion_frame_gap_is_refined_in_segments(tmp_path, capsys, doc, method):
     src = tmp_path / "a.json"
     labelled = {a["image_id"] for a in doc["annotations"]}
     last = max((img for img in doc["images"] if img["id"] in labelled), key=lambda img: img["frame_id"])
     last["frame_id"] += 10 ** 9
     src.write_text(json.dumps(doc))
-    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--method", method], capsys)
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--method", *method.split()], capsys)
     assert code == 0, err
 
 
