@@ -16,8 +16,11 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      ``temporal_threshold_alone`` from its running median, or (in its first or last ``END_FRAMES``
      annotated frames, where a running median cannot tell) further than ``END_THRESHOLD`` from its
      prediction, or on another keypoint (within ``COINCIDENT``) that is usually further away than
-     ``outlier_threshold`` (one joint clicked twice), is replaced by the linear interpolation of its
-     own trajectory over the outliers,
+     ``outlier_threshold`` (one joint clicked twice), or whose limbs and place in the pose moved
+     away from their running medians over labelled samples (an error that persists,
+     jarfix.decide.persistent; such keypoints are also left out as evidence in the second refiner
+     pass), is replaced by the linear interpolation of its own trajectory over the outliers (beyond
+     its last good sample at a track's ends: its offset from a torso-centre base point),
      unless that is within ``outlier_threshold`` of where it is;
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
@@ -35,7 +38,8 @@ import numpy as np
 from jarfix.angles.skeleton import KinematicTree, build_tree
 from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
-from jarfix.decide.outliers import candidates, deviation, replace
+from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
+from jarfix.decide.persistent import Persistent, persistent_evidence
 from jarfix.decide.swaps import aligned, crossed_pairs, fix_swaps, keep_smoother_swaps, swap_groups
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
@@ -53,6 +57,7 @@ class _Job:
     median: np.ndarray | None = None  # trajectory_median of xy, once computed
     confidence: np.ndarray | None = None  # (G, K) detector confidences on the grid, if any
     weak: np.ndarray | None = None  # (G, K) keypoints below the confidence floor (jarfix.decide.detector)
+    evidence: Persistent | None = None  # persistent_evidence of xy, once computed
 
 
 def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -80,7 +85,9 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
         _, dist = local_predictions(j.xy, j.mask, a)
         j.median = trajectory_median(j.xy, j.mask, settings.temporal_window)
         jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
-        suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | j.weak))
+        j.evidence = persistent_evidence(j.xy, j.mask, j.tree)
+        persistent = persistent_candidates(j.evidence, j.mask, j.size, settings)
+        suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | persistent | j.weak))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
     for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
@@ -112,7 +119,8 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         if more.any():
             fixed, swapped = trial, swapped | more
             median = trajectory_median(fixed, mask, window)
-    outliers, pred = candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings)
+    evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
+    outliers, pred, persistent = candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings, evidence)
     outliers |= detector.weak_outliers(j.weak, fixed, pred, settings.outlier_threshold * size)
     outliers &= ~swapped
     crossed = crossed_pairs(fixed, mask, pred, outliers, swapped, layout)
@@ -122,7 +130,10 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         kept = keep_smoother_swaps(fixed, before, mask, crossed, layout, settings.accept_ratio)
         swapped |= kept
         outliers &= ~kept
-    fixed, outliers = replace(fixed, mask, outliers, pred, size, settings)
+    # a torso-centre base point moves with the body; a head base point is smoothed over 50 frames and
+    # lags at a track's ends (measured: docs/PIPELINE.md)
+    fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
+                              a.base if a.tree.virtual else None)
     if settings.final_smoothing:  # the detector profile: every keypoint is noisy
         weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
         data, weight = detector.with_predictions(fixed, weight, pred, settings.prediction_weight)

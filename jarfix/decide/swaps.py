@@ -107,8 +107,9 @@ def keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swa
         pair = swapped[:, left] & swapped[:, right]
         if not pair.any():
             continue
-        undo = pair & (run_totals(new[:, left] + new[:, right], pair)
-                       >= ratio * run_totals(old[:, left] + old[:, right], pair))
+        both = mask[:, left] & mask[:, right]
+        undo = pair & (run_totals(new[:, left] + new[:, right], pair, observed=both)
+                       >= ratio * run_totals(old[:, left] + old[:, right], pair, observed=both))
         fixed[undo, left], fixed[undo, right] = xy[undo, left], xy[undo, right]
         keep[undo, left] = keep[undo, right] = False
     return keep
