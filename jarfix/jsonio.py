@@ -1,10 +1,11 @@
 """Strict JSON reading and atomic, style-preserving JSON writing."""
 from __future__ import annotations
 
-import glob
 import json
+import math
 import os
 import re
+import stat
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -38,9 +39,40 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
         doc = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
         raise InputError(f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", path) from None
-    except ValueError as e:  # NaN / Infinity
-        raise InputError(str(e), path) from None
+    except ValueError as e:  # NaN / Infinity, an integer of more digits than Python reads
+        raise InputError(str(e).splitlines()[0], path) from None
+    except RecursionError:
+        raise InputError("invalid JSON: nested too deeply", path) from None
     return doc, detect_style(text)
+
+
+_LONE_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def json_path(parts: list) -> str:
+    """``annotations[3].keypoints[4]`` from ["annotations", 3, "keypoints", 4]."""
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+def find_value(doc: Any, predicate) -> str | None:
+    """The JSON path of the first value (or object key) for which ``predicate`` holds, else None.
+    Iterative, so any depth json.loads accepted is walked."""
+    stack = [(doc, [])]
+    while stack:
+        value, parts = stack.pop()
+        if predicate(value):
+            return json_path(parts) or "(top level)"
+        if isinstance(value, dict):
+            for key in value:
+                if predicate(key):
+                    return json_path(parts + [key])
+            stack.extend((v, parts + [k]) for k, v in reversed(value.items()))
+        elif isinstance(value, list):
+            stack.extend((v, parts + [i]) for i, v in reversed(list(enumerate(value))))
+    return None
 
 
 def detect_style(text: str) -> dict:
@@ -63,31 +95,34 @@ def detect_style(text: str) -> dict:
 def dump_json(doc: Any, path: str | os.PathLike, style: dict | None = None) -> None:
     """Write ``doc`` to ``path`` atomically: a temporary file in the same folder, then a rename."""
     style = style or {"indent": None, "separators": (",", ":"), "ensure_ascii": True}
-    text = json.dumps(
-        doc,
-        indent=style.get("indent"),
-        separators=tuple(style.get("separators", (",", ":"))),
-        ensure_ascii=style.get("ensure_ascii", True),
-        allow_nan=False,
-    )
+    try:
+        text = json.dumps(
+            doc,
+            indent=style.get("indent"),
+            separators=tuple(style.get("separators", (",", ":"))),
+            ensure_ascii=style.get("ensure_ascii", True),
+            allow_nan=False,
+        )
+    except ValueError:  # inf, read from a number too large for a float (1e999): the input's fault
+        where = find_value(doc, lambda v: type(v) is float and not math.isfinite(v))
+        if where is None:
+            raise
+        raise InputError("number too large for a 64-bit float", None, where) from None
     if style.get("trailing_newline"):
         text += "\n"
-    write_text_atomic(path, text)
+    try:
+        write_text_atomic(path, text)
+    except UnicodeEncodeError:  # a lone surrogate escape (\ud800) in a file written as UTF-8
+        where = find_value(doc, lambda v: type(v) is str and _LONE_SURROGATE.search(v) is not None)
+        if where is None:
+            raise
+        raise InputError("lone UTF-16 surrogate escape: cannot be written back as UTF-8", None, where) from None
 
 
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
-
-
-TEMP_SUFFIX = ".tmp"
-
-
-def remove_stale_temp_files(path: Path) -> None:
-    """Remove what a killed run left of its temporary files for ``path`` (see atomic_target)."""
-    for tmp in path.parent.glob(f"{glob.escape('.' + path.name)}.*{TEMP_SUFFIX}"):
-        tmp.unlink(missing_ok=True)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
@@ -97,17 +132,29 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
 
 
 @contextmanager
-def atomic_target(path: Path) -> Iterator[str]:
+def atomic_target(path: Path, mode: int | None = None) -> Iterator[str]:
     """A temporary file next to ``path`` to write into: renamed onto ``path`` when the block succeeds,
-    removed when it fails (an interrupted run leaves no half-written file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
-    os.close(fd)
+    removed when it fails (an interrupted run leaves no half-written file). A link is written
+    through (its target is replaced); the file gets ``mode``, else the mode of the file it replaces,
+    else the umask's. An error names ``path`` and the cause."""
+    shown = str(path)
+    path = Path(os.path.realpath(path)) if os.path.islink(path) else path
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if mode is None:
+            try:
+                mode = stat.S_IMODE(os.stat(path).st_mode)
+            except FileNotFoundError:
+                mode = 0o666 & ~_umask()  # mkstemp makes the file private; an output file is not
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
         yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes the file private; an output file is not
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+        tmp = None
+    except OSError as e:
+        raise OSError(e.errno, f"cannot write ({e.strerror or e})", shown) from None
+    finally:
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
-        raise

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
-import signal
 import sys
 from dataclasses import dataclass, field, replace
 from functools import partial
@@ -21,7 +20,7 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
-from jarfix import files, pipeline, profiles, progress as progress_bar
+from jarfix import files, housekeeping, pipeline, profiles, progress as progress_bar
 from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
 
@@ -59,10 +58,9 @@ class FileOutcome:
 
 def _user_error(job: files.Job, e: Exception) -> str:
     if isinstance(e, InputError):
-        if e.file is None:
-            e.file = str(job.source)
+        e.file = job.shown(e.file)
         return str(e)
-    return f"{e.filename or job.source}: {e.strerror or e}"
+    return f"{job.shown(e.filename)}: {e.strerror or e}"
 
 
 def _refine_chunk(tracks: list, settings: pipeline.Settings):
@@ -161,31 +159,17 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
 MAX_DEFAULT_WORKERS = 8  # each worker holds its batch and ~150 MB of libraries: bound the default on big machines
 
 
-def default_workers() -> int:
-    """One worker per core this process may use (its CPU affinity), at most MAX_DEFAULT_WORKERS."""
+def available_cores() -> int:
+    """The cores this process may use (its CPU affinity)."""
     try:
-        cores = len(os.sched_getaffinity(0))
+        return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, MAX_DEFAULT_WORKERS))
+        return os.cpu_count() or 1
 
 
-def _worker_init() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the main process stops the pool
-    _die_with_parent()
-
-
-PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent() -> None:
-    """A worker of a killed run (SIGKILL) must not go on writing files under a run that resumes it."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    except (OSError, AttributeError):  # not Linux
-        pass
+def default_workers() -> int:
+    """One worker per core this process may use, at most MAX_DEFAULT_WORKERS."""
+    return max(1, min(available_cores(), MAX_DEFAULT_WORKERS))
 
 
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
@@ -206,19 +190,23 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
     batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
     own_pool = None
     if pool is None and workers > 1:  # before the progress bar: fork no process that runs threads
-        pool = own_pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init)
+        pool = own_pool = multiprocessing.get_context("fork").Pool(workers, initializer=housekeeping.worker_init)
     if pool is not None and len(batches) >= workers:
         single = replace(options, settings=replace(options.settings, threads=1))
         done = pool.imap(partial(process_batch, options=single), batches)
     else:  # this process does the files; a single file gets a progress bar over its poses
         done = (process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches)
     bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
+    finished = False
     try:
         for batch, outcomes in zip(batches, done):
             yield from outcomes
             bar.update([j.source for j in batch], sum(o.poses for o in outcomes))
+        finished = True
     finally:
         bar.close()
         if own_pool is not None:
             own_pool.terminate()
             own_pool.join()
+            if not finished:  # stopped: a killed worker may have been writing
+                housekeeping.remove_temporaries(j.target for j in jobs)

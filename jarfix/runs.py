@@ -9,7 +9,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import files, resume, runner
+from jarfix import archives, files, resume, runner
 from jarfix.errors import InputError
 
 
@@ -109,14 +109,15 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
             return
         digest = files.file_sha256(src)
         work = resume.ArchiveWork(dst)
-        with files.unpacked(src, parent=work.input_folder()) as folder:
-            jobs = files.plan_jobs(folder, work.members)
-            work.prepare(folder, jobs, args.resume)
-            run_jobs(jobs, args, totals, builder, resume.Manifest(work.manifest, work.members, settings, args.resume))
+        limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
+        with archives.opened(src, limits, work=work.open(args.resume)) as archive:
+            totals.notes.extend(archive.notes)
+            run_jobs(archive.jobs(dst), args, totals, builder,
+                     resume.Manifest(work.manifest, work.members, settings, args.resume))
             if totals.failed:
                 totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
                 return
-            files.pack(work.members, dst)
+            archive.pack(dst)
         sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,
                                                  list(totals.notes), input_sha256=digest,
                                                  output_sha256=files.file_sha256(dst)), files=totals.files,

@@ -169,7 +169,7 @@ def test_archive_keeps_finished_members_until_it_is_written(tmp_path, capsys, ex
     code, _, stderr = run_cli(["posetrack", src, out], capsys)
     assert code == 2 and "m2.json" in stderr and not out.exists()
     work = tmp_path / "out.zip.partial"
-    assert sorted(p.relative_to(work / "members").as_posix() for p in (work / "members").rglob("*.json")) == \
+    assert sorted(p.relative_to(work / "out").as_posix() for p in (work / "out").rglob("*.json")) == \
         ["v/m0.json", "v/m1.json", "v/m3.json"]
 
     archive(src, broken=None)  # the member fixed

@@ -9,7 +9,7 @@ from typing import Iterator
 
 import numpy as np
 
-from jarfix import files
+from jarfix import archives, files
 from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
 from jarfix.report.builder import ReportBuilder, ReportEntry
@@ -80,7 +80,7 @@ def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike,
 def _opened(path: Path) -> Iterator[Path]:
     """A folder for an archive (unpacked), else the path itself."""
     if files.archive_kind(path) and not path.is_dir():
-        with files.unpacked(path) as folder:
+        with archives.unpacked(path) as folder:
             yield folder
     else:
         yield path
