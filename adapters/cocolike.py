@@ -264,12 +264,14 @@ def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = 
         annotated = old[..., 2] > 0
         changed = track.moved()
         changed_total += int(changed.sum())
-        for r in np.flatnonzero(changed.any(axis=1)):
+        rows = np.flatnonzero(changed.any(axis=1))
+        new_rows, changed_rows = new_xy[rows].tolist(), changed[rows].tolist()  # Python floats, once per track
+        for r, xy_row, changed_row in zip(rows.tolist(), new_rows, changed_rows):
             ann = annotations[track.annotations[r]]
             kp = ann["keypoints"]
-            for k in np.flatnonzero(changed[r]):
-                kp[3 * k] = float(new_xy[r, k, 0])
-                kp[3 * k + 1] = float(new_xy[r, k, 1])
+            for k, (x, y) in enumerate(xy_row):
+                if changed_row[k]:
+                    kp[3 * k], kp[3 * k + 1] = x, y
             if recompute_bbox:
                 _rescale_box(ann, old[r, annotated[r], :2], new_xy[r, annotated[r]])
     return changed_total

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.special import erf
 
 WEIGHTS_FILE = "refiner.npz"
+ATTENTION_WINDOWS = 16  # windows whose attention scores are held at once (2.5 MB at 100 frames)
 
 
 @dataclass(frozen=True)
@@ -107,17 +108,23 @@ class NumpyRefiner:
         return result
 
     def _self_attention(self, h):
+        """Multi-head self-attention over (B, T, D), a few windows at a time: the (heads, T, T)
+        scores of a whole batch are tens of MB, page-faulted in and freed again on every call."""
         w_in, b_in, w_out, b_out = self._attn
         b, t, d = h.shape
         heads = self.config.heads
         qkv = (h @ w_in + b_in).reshape(b, t, 3, heads, d // heads).transpose(2, 0, 3, 1, 4)  # (3, B, heads, T, dh)
-        scores = qkv[0] @ qkv[1].transpose(0, 1, 3, 2)
-        scores *= np.float32((d // heads) ** -0.5)
-        scores -= scores.max(-1, keepdims=True)
-        np.exp(scores, out=scores)
-        scores /= scores.sum(-1, keepdims=True)
-        out = (scores @ qkv[2]).transpose(0, 2, 1, 3).reshape(b, t, d)
-        return out @ w_out + b_out
+        out = np.empty((b, heads, t, d // heads), np.float32)
+        scale = np.float32((d // heads) ** -0.5)
+        for i in range(0, b, ATTENTION_WINDOWS):
+            part = slice(i, i + ATTENTION_WINDOWS)
+            scores = qkv[0, part] @ qkv[1, part].transpose(0, 1, 3, 2)
+            scores *= scale
+            scores -= scores.max(-1, keepdims=True)
+            np.exp(scores, out=scores)
+            scores /= scores.sum(-1, keepdims=True)
+            np.matmul(scores, qkv[2, part], out=out[part])
+        return out.transpose(0, 2, 1, 3).reshape(b, t, d) @ w_out + b_out
 
 
 def _lower_median(values: np.ndarray) -> np.ndarray:
