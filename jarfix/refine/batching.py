@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jarfix.refine.windows import default_model, refine_angles
+from jarfix.refine.windows import default_model, refine_angles_many
 from jarfix.settings import DEFAULT_STRIDE
 
 REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (4 heads x 100 x 100 each)
@@ -58,6 +58,7 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
     window = settings.window or refiner_window(settings)
     padded = padded_length(np.array([angles[i].shape[1] for i, _ in rows], dtype=int), window)
     out = [np.empty_like(a) for a in angles]
+    groups = []
     for t in np.unique(padded):
         members = [rows[o] for o in np.flatnonzero(padded == t)]
         x = np.full((len(members), t), np.nan)
@@ -65,12 +66,15 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
         for m, (i, r) in enumerate(members):
             g = angles[i].shape[1]
             x[m, :g], ok[m, :g] = angles[i][r], observed[i][r]
-        if settings.refiner is not None:  # another refiner plugged in (jarfix.settings.Settings.refiner)
-            refined = settings.refiner(x, ok)
-        else:
-            refined = refine_angles(x, ok, model=refiner_model(settings), window=settings.window,
-                                    stride=settings.stride or DEFAULT_STRIDE, device=settings.device,
-                                    batch_size=REFINER_BATCH).angles
-        for m, (i, r) in enumerate(members):
-            out[i][r] = refined[m, :angles[i].shape[1]]
+        groups.append((members, x, ok))
+    if settings.refiner is not None:  # another refiner plugged in (jarfix.settings.Settings.refiner)
+        refined = [settings.refiner(x, ok) for _, x, ok in groups]
+    else:  # all lengths in one pass of the model (its GRUs step through them together)
+        refined = [r.angles for r in refine_angles_many([(x, ok) for _, x, ok in groups], model=refiner_model(settings),
+                                                         window=settings.window,
+                                                         stride=settings.stride or DEFAULT_STRIDE,
+                                                         device=settings.device, batch_size=REFINER_BATCH)]
+    for (members, _, _), r in zip(groups, refined):
+        for m, (i, row) in enumerate(members):
+            out[i][row] = r[m, :angles[i].shape[1]]
     return out

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.special import erf
 
 WEIGHTS_FILE = "refiner.npz"
+GRU_COLUMNS = 512  # windows whose GRU steps run together: bounds the gate buffers (60 MB at 100 frames)
 ATTENTION_WINDOWS = 16  # windows whose attention scores are held at once (2.5 MB at 100 frames)
 
 
@@ -55,14 +56,48 @@ class NumpyRefiner:
         self._head = (w["head.0.weight"].T.copy(), w["head.0.bias"], w["head.2.weight"].T.copy(), w["head.2.bias"])
 
     def __call__(self, angles: np.ndarray, observed: np.ndarray) -> np.ndarray:
-        angles = np.asarray(angles, np.float32)
-        obs = np.asarray(observed, np.float32)
-        x = angles - _lower_median(np.where(obs > 0, angles, np.nan))[:, None]
-        seq = np.stack([x, obs, x * obs])  # (3, B, W)
-        seq = np.ascontiguousarray(seq.transpose(2, 0, 1))  # (W, 3, B): time, features, batch
+        return self.run_many([(angles, observed)])[0]
+
+    def run_many(self, batches: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+        """Refine several (B_i, W_i) batches of windows, each with its own window length W_i, in one
+        go: their GRUs step together (a batch drops out after its last frame), so a dozen small
+        batches cost about what one does. Each batch's matrix products are its own (a BLAS product's
+        last bits depend on the number of columns), so every result is the same as alone."""
+        inputs = []
+        for angles, observed in batches:
+            angles = np.asarray(angles, np.float32)
+            obs = np.asarray(observed, np.float32)
+            x = angles - _lower_median(np.where(obs > 0, angles, np.nan))[:, None]
+            inputs.append((angles, np.stack([x, obs, x * obs])))  # (3, B, W)
+        out: list[np.ndarray | None] = [None] * len(batches)
+        chunk, columns = [], 0
+        for i in sorted(range(len(batches)), key=lambda i: -inputs[i][0].shape[1]) + [None]:  # longest first
+            width = 0 if i is None else inputs[i][0].shape[0]
+            if chunk and (i is None or columns + width > GRU_COLUMNS):
+                for j, h in zip(chunk, self._bigru_layers([inputs[j][1] for j in chunk])):
+                    out[j] = self._after_gru(h, inputs[j][0])
+                chunk, columns = [], 0
+            if i is not None:
+                chunk.append(i)
+                columns += width
+        return out
+
+    def _bigru_layers(self, seqs: list[np.ndarray]) -> list[np.ndarray]:
+        """The GRU layers over (3, B_i, W_i) inputs (longest first), side by side as columns of one
+        (T, features, columns) array; each input's (B_i, W_i, 2H) output."""
+        spans, c0 = [], 0
+        for q in seqs:
+            spans.append((q.shape[2], c0, c0 + q.shape[1]))
+            c0 += q.shape[1]
+        seq = np.zeros((spans[0][0], 3, c0), np.float32)  # time, features, windows
+        for q, (t, c0, c1) in zip(seqs, spans):
+            seq[:t, :, c0:c1] = q.transpose(2, 0, 1)
         for layer in self._gru:
-            seq = self._bigru(seq, *layer)
-        h = seq.transpose(2, 0, 1)  # (B, W, 2H)
+            seq = self._bigru(seq, spans, *layer)
+        # copied once, contiguous: a matrix product on the transposed view would copy every window
+        return [np.ascontiguousarray(seq[:t, :, c0:c1].transpose(2, 0, 1)) for t, c0, c1 in spans]
+
+    def _after_gru(self, h: np.ndarray, angles: np.ndarray) -> np.ndarray:
         y = h + self._self_attention(h)
         mean = y.mean(-1, keepdims=True)
         y = (y - mean) / np.sqrt(((y - mean) ** 2).mean(-1, keepdims=True) + 1e-5) * self._norm[0] + self._norm[1]
@@ -71,40 +106,48 @@ class NumpyRefiner:
         z = 0.5 * z * (1 + erf(z * np.float32(2 ** -0.5)))  # GELU (exact, torch's default)
         return angles + (z @ w2 + b2)[..., 0]
 
-    def _bigru(self, x, w_ih, w_hh, b_in, b_hn):
-        """One bidirectional GRU layer (torch's equations), (T, I, B) -> (T, 2H, B). Both directions
-        step together: the backward one reads the sequence reversed."""
-        t_len, _, batch = x.shape
+    def _bigru(self, x, spans, w_ih, w_hh, b_in, b_hn):
+        """One bidirectional GRU layer (torch's equations), (T, I, C) -> (T, 2H, C), over batches of
+        windows side by side: ``spans`` (length, first column, end column), longest first. Both
+        directions step together: the backward one reads each window reversed."""
+        t_len, _, columns = x.shape
         h_size = w_hh.shape[-1]
-        gates_in = np.empty((t_len, 2, 3 * h_size, batch), np.float32)
-        np.matmul(w_ih[0], x, out=gates_in[:, 0])
-        np.matmul(w_ih[1], x[::-1], out=gates_in[:, 1])
+        gates_in = np.empty((t_len, 2, 3 * h_size, columns), np.float32)
+        for t, c0, c1 in spans:
+            np.matmul(w_ih[0], x[:t, :, c0:c1], out=gates_in[:t, 0, :, c0:c1])
+            np.matmul(w_ih[1], x[t - 1::-1, :, c0:c1], out=gates_in[:t, 1, :, c0:c1])
         gates_in += b_in
-        out = np.empty((t_len, 2, h_size, batch), np.float32)
-        h = np.zeros((2, h_size, batch), np.float32)
-        gates = np.empty((2, 3 * h_size, batch), np.float32)
+        out = np.empty((t_len, 2, h_size, columns), np.float32)
+        h = np.zeros((2, h_size, columns), np.float32)
+        gates = np.empty((2, 3 * h_size, columns), np.float32)
+        running = len(spans)
         for t in range(t_len):
-            np.matmul(w_hh, h, out=gates)
-            g = gates_in[t]
-            rz = gates[:, :2 * h_size]
+            while spans[running - 1][0] <= t:
+                running -= 1
+            active = spans[running - 1][2]  # the columns of the batches still running
+            for _, c0, c1 in spans[:running]:
+                np.matmul(w_hh, h[..., c0:c1], out=gates[..., c0:c1])
+            g = gates_in[t, ..., :active]
+            rz = gates[:, :2 * h_size, :active]
             rz += g[:, :2 * h_size]
             rz *= 0.5  # sigmoid(a) = (1 + tanh(a / 2)) / 2
             np.tanh(rz, out=rz)
             rz += 1
             rz *= 0.5
-            n = gates[:, 2 * h_size:]
+            n = gates[:, 2 * h_size:, :active]
             n += b_hn
             n *= rz[:, :h_size]
             n += g[:, 2 * h_size:]
             np.tanh(n, out=n)
-            new = out[t]  # h' = n + z * (h - n)
-            np.subtract(h, n, out=new)
+            new = out[t, ..., :active]  # h' = n + z * (h - n)
+            np.subtract(h[..., :active], n, out=new)
             new *= rz[:, h_size:]
             new += n
-            h = new
-        result = np.empty((t_len, 2 * h_size, batch), np.float32)
-        result[:, :h_size] = out[:, 0]
-        result[:, h_size:] = out[::-1, 1]
+            h = out[t]
+        result = np.zeros((t_len, 2 * h_size, columns), np.float32)
+        for t, c0, c1 in spans:
+            result[:t, :h_size, c0:c1] = out[:t, 0, :, c0:c1]
+            result[:t, h_size:, c0:c1] = out[t - 1::-1, 1, :, c0:c1]
         return result
 
     def _self_attention(self, h):

@@ -35,20 +35,30 @@ def window_weights(window: int, eps: float = EPS) -> np.ndarray:
     return 1.0 / (np.abs(np.arange(window) - (window - 1) / 2.0) + eps)
 
 
-def _run(model, x, obs, device, batch_size):
-    out = np.empty_like(x)
+def _run_many(model, inputs: list[tuple[np.ndarray, np.ndarray]], device, batch_size) -> list[np.ndarray]:
+    """The model on each (N_i, W_i) input, ``batch_size`` windows at a time: the numpy refiner takes
+    all the inputs' batches in one call (jarfix.refine.npmodel.NumpyRefiner.run_many), torch one
+    batch after the other."""
     if isinstance(model, npmodel.NumpyRefiner):
-        for i in range(0, len(x), batch_size):
-            out[i:i + batch_size] = model(x[i:i + batch_size], obs[i:i + batch_size])
+        pieces = [(i, lo) for i, (x, _) in enumerate(inputs) for lo in range(0, len(x), batch_size)]
+        done = model.run_many([(inputs[i][0][lo:lo + batch_size], inputs[i][1][lo:lo + batch_size])
+                               for i, lo in pieces])
+        out = [np.empty_like(x) for x, _ in inputs]
+        for (i, lo), res in zip(pieces, done):
+            out[i][lo:lo + batch_size] = res
         return out
     import torch
 
+    outs = []
     with torch.inference_mode():
-        for i in range(0, len(x), batch_size):
-            xb = torch.from_numpy(x[i:i + batch_size]).to(device)
-            ob = torch.from_numpy(obs[i:i + batch_size]).to(device)
-            out[i:i + batch_size] = model(xb, ob).float().cpu().numpy()
-    return out
+        for x, obs in inputs:
+            out = np.empty_like(x)
+            for i in range(0, len(x), batch_size):
+                xb = torch.from_numpy(x[i:i + batch_size]).to(device)
+                ob = torch.from_numpy(obs[i:i + batch_size]).to(device)
+                out[i:i + batch_size] = model(xb, ob).float().cpu().numpy()
+            outs.append(out)
+    return outs
 
 
 def default_model(device: str = "cpu"):
@@ -76,16 +86,44 @@ def refine_angles(angles, observed=None, model=None, window: int | None = None,
         r = refine_angles(x[None], None if observed is None else np.asarray(observed)[None], model,
                           window, stride, device, batch_size, short)
         return Refined(r.angles[0], r.residual[0])
-    obs = np.isfinite(x) if observed is None else np.asarray(observed, bool) & np.isfinite(x)
-    n, t = x.shape
-    if n == 0 or t == 0:
-        return Refined(x.copy(), np.full_like(x, np.nan))
+    return refine_angles_many([(x, observed)], model, window, stride, device, batch_size, short)[0]
+
+
+def refine_angles_many(items: list[tuple[np.ndarray, np.ndarray | None]], model=None, window: int | None = None,
+                       stride: int = 25, device: str = "cpu", batch_size: int = 1024,
+                       short: str = "shorter") -> list[Refined]:
+    """:func:`refine_angles` on several (N_i, T_i) arrays of angle sequences (each with its own
+    length) with one pass of the model over all their windows; each result is the same as alone."""
     model = model or default_model(device)
     window = window or model.config.window
     stride = max(1, int(stride))
-    filled = fill_missing(x, obs).astype(np.float32)
-    obs32 = obs.astype(np.float32)
+    prepared, inputs = [], []
+    for angles, observed in items:
+        x = np.asarray(angles, np.float64)
+        obs = np.isfinite(x) if observed is None else np.asarray(observed, bool) & np.isfinite(x)
+        if x.shape[0] == 0 or x.shape[1] == 0:
+            prepared.append((x, obs, None))
+            continue
+        xin, oin, finish = _windows(fill_missing(x, obs).astype(np.float32), obs.astype(np.float32), window,
+                                    stride, short)
+        prepared.append((x, obs, finish))
+        inputs.append((xin, oin))
+    results = iter(_run_many(model, inputs, device, batch_size))
+    out = []
+    for x, obs, finish in prepared:
+        if finish is None:
+            out.append(Refined(x.copy(), np.full_like(x, np.nan)))
+            continue
+        refined = finish(next(results)).astype(np.float64)
+        refined[~obs.any(1)] = np.nan
+        out.append(Refined(refined, np.where(obs, np.abs(np.nan_to_num(x) - refined), np.nan)))
+    return out
 
+
+def _windows(filled: np.ndarray, obs32: np.ndarray, window: int, stride: int, short: str):
+    """The model's input windows (M, W) for (N, T) filled angles and observed flags, and the function
+    that turns the model's (M, W) output back into (N, T) refined angles (eq. 9-10 for long ones)."""
+    n, t = filled.shape
     if t < window and short == "reflect":
         pad = window - t
         left = pad // 2
@@ -95,25 +133,22 @@ def refine_angles(angles, observed=None, model=None, window: int | None = None,
         while xf.shape[1] < window:  # reflection of very short tracks needs several passes
             xf = np.pad(xf, ((0, 0), (0, window - xf.shape[1])), mode="symmetric")
             of = np.pad(of, ((0, 0), (0, window - of.shape[1])), mode="symmetric")
-        out = _run(model, np.ascontiguousarray(xf[:, :window]), np.ascontiguousarray(of[:, :window]),
-                   device, batch_size)[:, left:left + t]
-    elif t <= window:
-        out = _run(model, filled, obs32, device, batch_size)
-    else:
-        starts = window_starts(t, window, stride)
-        xw = sliding_window_view(filled, window, axis=1)[:, starts]  # (N, S, W) views, no copy
-        ow = sliding_window_view(obs32, window, axis=1)[:, starts]
-        s = len(starts)
-        res = _run(model, np.ascontiguousarray(xw.reshape(n * s, window)),
-                   np.ascontiguousarray(ow.reshape(n * s, window)), device, batch_size)
+        return (np.ascontiguousarray(xf[:, :window]), np.ascontiguousarray(of[:, :window]),
+                lambda res: res[:, left:left + t])
+    if t <= window:
+        return filled, obs32, lambda res: res
+    starts = window_starts(t, window, stride)
+    xw = sliding_window_view(filled, window, axis=1)[:, starts]  # (N, S, W) views, no copy
+    ow = sliding_window_view(obs32, window, axis=1)[:, starts]
+    s = len(starts)
+
+    def merge(res):
         res = res.reshape(n, s, window).astype(np.float64)
         w = window_weights(window)
         frame = (starts[:, None] + np.arange(window)[None]).ravel()  # (S*W,) frame of each output
         num = np.zeros((n, t))
         np.add.at(num.T, frame, (res * w).reshape(n, s * window).T)
         den = np.bincount(frame, weights=np.tile(w, s), minlength=t)
-        out = num / den
-    out = out.astype(np.float64)
-    out[~obs.any(1)] = np.nan
-    residual = np.where(obs, np.abs(np.nan_to_num(x) - out), np.nan)
-    return Refined(out, residual)
+        return num / den
+
+    return np.ascontiguousarray(xw.reshape(n * s, window)), np.ascontiguousarray(ow.reshape(n * s, window)), merge
