@@ -9,7 +9,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation, label
 
 from jarfix.angles.basepoint import smooth_base
-from jarfix.angles.decomposition import decompose, reconstruct
+from jarfix.angles.decomposition import Decomposition, decompose, reconstruct
 from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import KinematicTree
 from jarfix.refine.batching import refine_many
@@ -48,6 +48,7 @@ class Analysis:
     lengths: np.ndarray  # (G, L) estimated limb lengths, pixels
     base: np.ndarray  # (G, 2) smoothed base point
     rebuilt: np.ndarray  # (G, K, 2) full reconstruction (NaN where not annotated)
+    decomposition: Decomposition | None = None  # of the track's keypoints, before refinement
 
 
 def _limb_suspects(tree: KinematicTree, suspect: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,8 +65,9 @@ def analyse_many(items: list[tuple], settings, previous: list[Analysis] | None =
     unobserved, so the refiner fills them in from the rest of the track. With ``previous`` analyses
     of the same tracks, only the stretches of limb angles around suspects are refined again."""
     decs, oks = [], []
-    for xy, mask, tree, suspect in items:
-        dec = decompose(xy, mask, tree, kind=settings.angle_kind)
+    for n, (xy, mask, tree, suspect) in enumerate(items):
+        dec = previous[n].decomposition if previous is not None else None  # the same keypoints: computed once
+        dec = dec if dec is not None else decompose(xy, mask, tree, kind=settings.angle_kind)
         angle_ok, length_ok, base_ok = dec.angle_mask, dec.length_mask, dec.base_mask
         if suspect is not None and suspect.any():
             limb_suspect, root_suspect = _limb_suspects(tree, suspect)
@@ -86,7 +88,7 @@ def analyse_many(items: list[tuple], settings, previous: list[Analysis] | None =
                                              angle_mask=dec.angle_mask | np.isfinite(refined),
                                              length_mask=np.isfinite(lengths)), tree)
         out.append(Analysis(tree, _absolute(refined, tree) if dec.kind == "relative" else refined, lengths, base,
-                            rebuilt))
+                            rebuilt, dec))
     return out
 
 

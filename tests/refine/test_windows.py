@@ -112,3 +112,15 @@ def test_real_penn_tracks_with_injected_outliers():
     mse = lambda a: np.mean((a - ref) ** 2) * RAD2  # noqa: E731
     sg = savgol_filter(noisy, 11, 2, axis=-1)
     assert mse(out) < 0.7 * mse(sg) and mse(sg) < mse(noisy), (mse(noisy), mse(sg), mse(out))
+
+
+def test_several_arrays_in_one_pass_give_each_ones_result():
+    from jarfix.refine.windows import refine_angles_many
+
+    rng = np.random.default_rng(3)
+    items = [(rng.normal(size=(n, t)).cumsum(1) * 0.05, rng.random((n, t)) > 0.2) for n, t in [(2, 250), (5, 40), (1, 100), (3, 0)]]
+    together = refine_angles_many(items, stride=50)
+    for (x, obs), got in zip(items, together):
+        want = refine_angles(x, obs, stride=50)
+        assert np.array_equal(want.angles, got.angles, equal_nan=True)
+        assert np.array_equal(want.residual, got.residual, equal_nan=True)
