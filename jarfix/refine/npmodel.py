@@ -20,7 +20,7 @@ import numpy as np
 from scipy.special import erf
 
 WEIGHTS_FILE = "refiner.npz"
-GRU_COLUMNS = 512  # windows whose GRU steps run together: bounds the gate buffers (60 MB at 100 frames)
+GRU_COLUMNS = 256  # windows whose GRU steps run together (more made each step slower: cache)
 ATTENTION_WINDOWS = 16  # windows whose attention scores are held at once (2.5 MB at 100 frames)
 
 
