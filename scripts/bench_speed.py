@@ -125,7 +125,7 @@ def build_big(folder: Path, path: Path, poses: int) -> int:
         for d in docs:
             if len(out["annotations"]) >= poses:
                 break
-            off = copy * 10_000_000
+            off = copy * 1_000_000_000
             for v in d.get("videos", []):
                 out["videos"].append({**v, "id": v["id"] + off, "name": f"{v['name']}-{copy}"})
             for im in d["images"]:
@@ -146,7 +146,7 @@ def build_big(folder: Path, path: Path, poses: int) -> int:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", nargs="?", default=str(Path(__file__).resolve().parents[2] / "shared/data/penn_action/dev"))
-    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--repeat", type=int, default=5, help="0: no folder run")
     parser.add_argument("--big-poses", type=int, default=100_000, help="0: no big file")
     parser.add_argument("--big-repeat", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=None, help="jarfix --jobs (default: the command's)")
@@ -154,8 +154,9 @@ def main() -> None:
     folder = Path(args.folder)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        side_by_side(folder, tmp, args.repeat, args.jobs, f"{folder} ({len(list(folder.glob('*.json')))} files)",
-                     count_poses(folder))
+        if args.repeat:
+            side_by_side(folder, tmp, args.repeat, args.jobs, f"{folder} ({len(list(folder.glob('*.json')))} files)",
+                         count_poses(folder))
         if args.big_poses:
             big_dir = tmp / "big"
             big_dir.mkdir()

@@ -8,6 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python}
 echo "## reading and writing"; $PY scripts/bench_io.py
+echo "## the whole command against the JSON floor"; $PY scripts/bench_speed.py
 echo "## joint-angle model"; OMP_NUM_THREADS=1 $PY scripts/bench_angles.py
 if [ "${RETRAIN:-0}" = 1 ]; then
   echo "## refiner training and its figures"; $PY scripts/train.py --max-minutes 35 --threads 1 --hidden 48
