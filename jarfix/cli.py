@@ -1,4 +1,5 @@
-"""The jarfix command: jarfix posetrack|coco IN OUT on files, folders and archives; jarfix report."""
+"""The jarfix command: jarfix posetrack|coco IN OUT on files, folders and archives; jarfix report;
+jarfix review and jarfix apply (jarfix.review)."""
 from __future__ import annotations
 
 import argparse
@@ -10,7 +11,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import files, pipeline, runner
+from jarfix import files, pipeline, profiles, runner
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
@@ -24,6 +25,7 @@ class RunTotals:
     keypoints_changed: int = 0
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    profiles: dict = field(default_factory=dict)  # (profile, why) -> files
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -36,7 +38,8 @@ FIX_OPTIONS = {  # Settings field: help
     "accept_ratio": "a correction is kept only if its trajectory's roughness falls below this fraction",
     "swap_accept_ratio": "a swap back is kept only if the pair's roughness falls below this fraction",
     "adaptive": "thresholds rise to this many times a keypoint's median distance in its track (0: off)",
-    "smooth_cap": "fix mode moves other keypoints by at most this fraction of the size",
+    "smooth_cap": "the annotations profile moves other keypoints by at most this fraction of the size "
+                  "(the detector profile smooths every keypoint instead)",
 }
 
 
@@ -46,18 +49,23 @@ def _settings(args) -> pipeline.Settings:
 
         if not torch.cuda.is_available():
             raise InputError(f"--device {args.device}: CUDA is not available on this machine")
-    fixed = {name: getattr(args, name) for name in FIX_OPTIONS}
     # flag: refine as fix does, so that the report lists every proposed change, but write nothing changed
     mode = "fix" if args.mode == "flag" else args.mode
     return pipeline.Settings(method=args.method, mode=mode, fps=args.fps, window=args.window,
-                             stride=args.stride, device=args.device, **fixed)
+                             stride=args.stride, device=args.device)
+
+
+def _explicit(args) -> tuple:
+    """The fix options the user gave: they override the profile's values."""
+    return tuple((name, getattr(args, name)) for name in FIX_OPTIONS if getattr(args, name) is not None)
 
 
 def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> None:
     """Read, refine and write the jobs (jarfix.runner): a file that fails is reported and skipped
     (nothing written for it); the others go on."""
-    options = runner.RunOptions(args.command, args.settings, images=args.images, recompute_bbox=args.recompute_bbox,
-                                apply=args.mode != "flag", report=builder is not None)
+    options = runner.RunOptions(args.command, args.settings, args.profile, _explicit(args), images=args.images,
+                                recompute_bbox=args.recompute_bbox, apply=args.mode != "flag",
+                                report=builder is not None)
     for outcome in runner.run(jobs, options, workers=args.jobs, progress=not args.quiet):
         if outcome.error is not None:
             _fail(totals, outcome.error)
@@ -68,7 +76,9 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> No
         totals.tracks += outcome.tracks
         totals.poses += outcome.poses
         totals.keypoints_changed += outcome.keypoints_changed
-        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes)
+        key = (outcome.profile, outcome.profile_reason)
+        totals.profiles[key] = totals.profiles.get(key, 0) + 1
+        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes if not n.startswith("profile "))
 
 
 def _fail(totals: RunTotals, message: str) -> None:
@@ -117,6 +127,8 @@ def _print_summary(totals: RunTotals, args) -> None:
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
+    for (profile, why), count in totals.profiles.items():
+        print(f"profile {profile}: {count} file(s) ({why})")
     for note in totals.notes:
         print(f"note: {note}")
     if totals.failed:
@@ -136,7 +148,9 @@ examples:
   jarfix posetrack annotations/ fixed/ --report report/  a folder, with a quality report
   jarfix coco dataset.zip fixed.zip --mode flag          an archive: report only, change nothing
   jarfix coco results.json fixed.json --images gt.json   a COCO results list and its frames
-  jarfix report before.json after.json --out report/     what changed between two files"""
+  jarfix report before.json after.json --out report/     what changed between two files
+  jarfix review annotations/ review/                     propose the corrections; decide them in review/review.html
+  jarfix apply annotations/ decisions.json fixed/        then write exactly the accepted ones"""
 
 
 def _version() -> str:
@@ -158,6 +172,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USER_ERROR, f"jarfix: error: {message}\n")
 
 
+def _add_fix_options(p: argparse.ArgumentParser) -> None:
+    """The refiner's settings, the profile and fix mode's decisions (jarfix.settings, jarfix.profiles)."""
+    p.add_argument("--fps", type=float, help="frame rate of the videos")
+    p.add_argument("--window", type=int, help="refiner window length in frames")
+    p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
+    p.add_argument("--profile", default=profiles.AUTO, choices=profiles.CHOICES,
+                   help="annotations: change only wrong keypoints, smooth the rest lightly; detector (pose-"
+                        "estimator output): every keypoint is noisy, confidences are used; auto (default): "
+                        "detector for a results list or a file with per-keypoint confidences")
+    for name, text in FIX_OPTIONS.items():
+        default = getattr(pipeline.Settings, name)
+        detector = profiles.PROFILES["detector"].get(name, default)
+        p.add_argument("--" + name.replace("_", "-"), type=type(default), default=None,
+                       help=f"{text} (default: {default}" + (f"; detector profile: {detector})" if detector != default else ")"))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jarfix", description=DESCRIPTION, epilog=EXAMPLES,
                      formatter_class=_Formatter)
@@ -174,16 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fix: change only wrong keypoints and jitter; smooth: full reconstruction; "
                             "flag: change nothing, report only (default: %(default)s)")
         p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
-        p.add_argument("--fps", type=float, help="frame rate of the videos")
-        p.add_argument("--window", type=int, help="refiner window length in frames")
-        p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
         p.add_argument("--device", default=pipeline.Settings.device, help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="worker processes (default: one per core, at most 8; 1: none)")
-        for name, text in FIX_OPTIONS.items():
-            default = getattr(pipeline.Settings, name)
-            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default,
-                           help=f"{text} (default: %(default)s)")
+        _add_fix_options(p)
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "
@@ -200,7 +224,83 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
     r.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against")
     r.add_argument("--max-plots", type=int, default=12, help="tracks plotted in report.html (default: %(default)s)")
+    _add_review_commands(sub)
     return parser
+
+
+def _add_review_commands(sub) -> None:
+    v = sub.add_parser("review", help="propose fix mode's corrections for review in the browser",
+                       formatter_class=_Formatter, description="Write OUT_DIR/review.html (accept or reject each proposed correction) and "
+                                   "OUT_DIR/decisions.json (every proposal undecided) for an annotation file or "
+                                   "a folder of them.")
+    v.add_argument("input", help="a JSON file or a folder (every *.json below it)")
+    v.add_argument("out_dir", help="folder for review.html and decisions.json")
+    v.add_argument("--format", default="posetrack", choices=("posetrack", "coco"))
+    v.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against: the page "
+                   "then draws the skeletons over the frames")
+    _add_fix_options(v)
+    v.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    a = sub.add_parser("apply", help="write an input with exactly the accepted corrections",
+                       formatter_class=_Formatter, description="Write IN with the corrections that DECISIONS.json (from jarfix review) accepts; "
+                                   "the options below decide instead of the file.")
+    a.add_argument("input", help="the file or folder given to jarfix review")
+    a.add_argument("decisions", metavar="DECISIONS.json")
+    a.add_argument("output", help="where the file (or the folder, mirrored) goes")
+    which = a.add_mutually_exclusive_group()
+    which.add_argument("--accept-all", action="store_true", help="accept every proposal (and apply the smoothing)")
+    which.add_argument("--reject-all", action="store_true", help="reject every proposal (and skip the smoothing)")
+    a.add_argument("--accept", metavar="KINDS", help="accept the proposals of these kinds (outliers,swaps), "
+                   "reject the others")
+    a.add_argument("--min-confidence", type=float, metavar="X", help="accept the proposals at least this confident, "
+                   "reject the others (with --accept: both must hold)")
+    a.add_argument("--smoothing", choices=("apply", "skip"), help="write the smoothing of the other keypoints or "
+                   "not (default: the decisions file's; apply with --accept-all, skip with --reject-all)")
+    a.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
+    a.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+
+
+def review_command(args) -> int:
+    from jarfix.review import review
+
+    args.mode, args.method, args.device = "fix", "jar", "cpu"
+    done = review(args.input, args.out_dir, args.format, _settings(args), args.profile, dict(_explicit(args)),
+                  images_root=args.images_root, progress=not args.quiet)
+    if not args.quiet:
+        doc = done["decisions"]
+        kinds = [p["kind"] for p in doc["proposals"]]
+        print(f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)) and "
+              f"{doc['smoothing_keypoints']} smoothed keypoint(s); open {Path(args.out_dir) / 'review.html'}, "
+              f"then: jarfix apply {args.input} DECISIONS.json OUT")
+        if args.images_root is not None:
+            print(f"note: {done['frames_found']} of the proposals' {done['frames']} frame(s) found below "
+                  f"{args.images_root}")
+    return 0
+
+
+def apply_command(args) -> int:
+    from jarfix.review.apply import Choice, apply_decisions
+    from jarfix.review.proposals import KINDS
+
+    if (args.accept_all or args.reject_all) and (args.accept or args.min_confidence is not None):
+        raise InputError("--accept-all/--reject-all decide everything: leave out --accept and --min-confidence")
+    kinds = None
+    if args.accept is not None:
+        kinds = tuple(k.strip().removesuffix("s") for k in args.accept.split(",") if k.strip())
+        bad = [k for k in kinds if k not in KINDS]
+        if bad or not kinds:
+            raise InputError(f"--accept {args.accept}: give outliers, swaps or both (comma-separated)")
+    src, dst = Path(args.input), Path(args.output)
+    files.check_paths(src, dst, in_place=False)
+    choice = Choice(args.accept_all, args.reject_all, kinds, args.min_confidence, args.smoothing)
+    done = apply_decisions(src, args.decisions, dst, choice, recompute_bbox=args.recompute_bbox,
+                           progress=not args.quiet)
+    if not args.quiet:
+        decided_here = args.accept_all or args.reject_all or kinds is not None or args.min_confidence is not None
+        left_out = f" ({done['undecided']} undecided: left out)" if done["undecided"] and not decided_here else ""
+        print(f"{done['files']} file(s): {done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, "
+              f"smoothing {'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) "
+              f"changed in {dst}")
+    return 0
 
 
 def report_command(args) -> int:
@@ -215,7 +315,8 @@ def report_command(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return report_command(args) if args.command == "report" else refine_command(args)
+        command = {"report": report_command, "review": review_command, "apply": apply_command}
+        return command.get(args.command, refine_command)(args)
     except InputError as e:
         print(f"jarfix: error: {e}", file=sys.stderr)
         return EXIT_USER_ERROR

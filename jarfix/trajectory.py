@@ -85,15 +85,41 @@ def roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.pad(acc, ((1, 1), (0, 0)))
 
 
-def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2) -> np.ndarray:
+def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,
+               observed: np.ndarray | None = None) -> np.ndarray:
     """(G,) for each selected frame: the sum of ``values`` over its run of consecutive selected frames,
-    widened by ``margin`` frames on each side; 0 elsewhere."""
-    runs, n = label(selected)
+    widened by ``margin`` frames on each side; 0 elsewhere. With ``observed`` (G,), runs are counted
+    over the observed samples (selected samples with only unobserved frames between them form one
+    run, as on a sparsely labelled track) and widened by ``margin`` observed samples."""
+    if observed is not None and not observed.all():
+        selected_runs = _bridge_unobserved(selected, observed)
+    else:
+        selected_runs, observed = selected, None
+    runs, n = label(selected_runs)
     if n == 0:
         return np.zeros(len(values))
     idx = np.arange(len(values))
-    first = np.maximum(minimum(idx, runs, np.arange(1, n + 1)).astype(int) - margin, 0)
-    last = np.minimum(maximum(idx, runs, np.arange(1, n + 1)).astype(int) + margin, len(values) - 1)
+    first = minimum(idx, runs, np.arange(1, n + 1)).astype(int)
+    last = maximum(idx, runs, np.arange(1, n + 1)).astype(int)
+    samples = np.flatnonzero(observed) if observed is not None else np.zeros(0, int)
+    if len(samples):
+        first = np.minimum(first, samples[np.maximum(np.searchsorted(samples, first) - margin, 0)])
+        last = np.maximum(last, samples[np.minimum(np.searchsorted(samples, last, side="right") - 1 + margin,
+                                                   len(samples) - 1)])
+    else:
+        first, last = np.maximum(first - margin, 0), np.minimum(last + margin, len(values) - 1)
     csum = np.concatenate([[0.0], np.cumsum(values)])
     totals = csum[last + 1] - csum[first]
     return np.where(selected, totals[np.maximum(runs, 1) - 1], 0.0)
+
+
+def _bridge_unobserved(selected: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """(G,) ``selected`` also on the unobserved frames between two selected observed samples."""
+    g = len(selected)
+    at = np.arange(g)
+    marked = selected & observed
+    prev_obs = np.maximum.accumulate(np.where(observed, at, -1))
+    next_obs = np.minimum.accumulate(np.where(observed, at, g)[::-1])[::-1]
+    prev_ok = np.where(prev_obs >= 0, marked[np.clip(prev_obs, 0, g - 1)], False)
+    next_ok = np.where(next_obs < g, marked[np.clip(next_obs, 0, g - 1)], False)
+    return selected | (~observed & prev_ok & next_ok)

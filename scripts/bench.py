@@ -2,11 +2,15 @@
 
 Usage: python scripts/bench.py [--data ../shared/data] [--methods jar,savgol,...] [--seed 0]
                                [--sets penn,bonn-dense,bonn-sparse,mocap] [--limit N]
+                               [--protocol labelled|old]
                                [--json out/bench.json] [--markdown out/bench.md] [--speed]
 
 Sections (see docs/BENCHMARKS.md for what each figure means):
-- outliers: real annotations, 5 % of each track's frames corrupted (jarfix.benchmark.corruption);
-  restored share, damage, mean errors, keypoints lost, OKS AP (pycocotools) against the original;
+- outliers: real annotations, 5 % of each track's frames corrupted (jarfix.benchmark.corruption,
+  ``--protocol``); restored share, damage, mean errors, keypoints lost, OKS AP (pycocotools)
+  against the original; and the restored share broken down (table "breakdown") by kind of error,
+  by the number of labelled frames the error spans, and by position (track end: a track's first or
+  last 2 labelled frames);
 - jitter: the uncorrupted real annotations; mean acceleration after/before, mean displacement;
 - mocap: CMU motion capture projected by seeded virtual cameras, detector-like noise; MPJPE,
   PCK@0.05/0.1 and acceleration error against the true trajectories;
@@ -27,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix import pipeline
+from jarfix import pipeline, profiles
 from jarfix.baselines import filters
 from jarfix.adapters import cocolike, coco, posetrack
 from jarfix.benchmark import corruption, metrics, mocap
@@ -102,7 +106,11 @@ def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
     s.mode = mode or s.mode
     for change in filter(None, changes.split("+")):
         key, value = change.split("=")
-        setattr(s, key, type(getattr(pipeline.Settings, key))(value))
+        if key == "profile":  # a profile's whole bundle of settings (jarfix.profiles)
+            s = profiles.settings_for(s, value)
+        else:
+            default = getattr(pipeline.Settings, key)
+            setattr(s, key, float(value) if default is None else type(default)(value))
     if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
         from jarfix.baselines.smoothnet import SmoothNetRefiner
 
@@ -114,19 +122,48 @@ def _cat(per_track):
     return np.concatenate([np.asarray(a).reshape(-1, *np.shape(a)[1:]) for a in per_track], axis=0)
 
 
-def outlier_rows(loaded: Loaded, methods, settings, seed: int) -> list[dict]:
+RUN_BINS = (("1", 1, 1), ("2", 2, 2), ("3-4", 3, 4), ("5-8", 5, 8), ("3+", 3, None))
+
+
+def breakdown_groups(records) -> dict[str, np.ndarray]:
+    """(frames,) masks over the corrupted rows of all tracks, by kind of error, by the number of
+    labelled frames the error spans (:data:`RUN_BINS`) and by position (track end or middle)."""
+    kind = _cat([r.kind for r in records])
+    length = _cat([r.run_length for r in records])
+    end = _cat([r.at_track_end for r in records])
+    groups = {k: kind == k for k in corruption.KINDS}
+    for name, lo, hi in RUN_BINS:
+        groups[f"run {name}"] = (length >= lo) & (length <= (hi or length.max(initial=0)))
+    groups["track end"], groups["middle"] = end & (kind != ""), ~end & (kind != "")
+    return groups
+
+
+def breakdown_row(name: str, method: str, restored: np.ndarray, groups: dict[str, np.ndarray]) -> dict:
+    """Restored % of the corrupted rows of each group (NaN for an empty group)."""
+    row = {"set": name, "method": method}
+    for g, which in groups.items():
+        row[g] = 100 * float(restored[which].mean()) if which.any() else float("nan")
+    return row
+
+
+def outlier_rows(loaded: Loaded, methods, settings, seed: int,
+                 protocol: str = corruption.DEFAULT_PROTOCOL) -> tuple[list[dict], list[dict]]:
+    """The outliers table's rows and the breakdown table's rows (the first: frame counts)."""
     clean = loaded.tracks
-    bad, records = corruption.corrupt_tracks(clean, seed=seed, sizes=loaded.sizes)
+    bad, records = corruption.corrupt_tracks(clean, seed=seed, sizes=loaded.sizes, protocol=protocol)
     orig = _cat([t.xy for t in clean])
     mask = _cat([t.mask for t in clean])
     corrupted = _cat([r.corrupted for r in records])
     size = np.concatenate(loaded.sizes)
     good = mask & ~corrupted
+    groups = breakdown_groups(records)
     rows = []
+    parts = [{"set": loaded.name, "method": "(corrupted frames)", **{g: int(w.sum()) for g, w in groups.items()}}]
     for m in methods + ["oracle"]:
         outs, seconds = run_method(m, bad, settings, records)
         out = _cat(outs)
         err = metrics.relative_error(orig, out, size)
+        parts.append(breakdown_row(loaded.name, m, metrics.restored_frames(orig, out, corrupted, size), groups))
         rows.append({
             "set": loaded.name, "method": m,
             "restored_%": 100 * metrics.restored_share(orig, out, corrupted, size),
@@ -138,7 +175,8 @@ def outlier_rows(loaded: Loaded, methods, settings, seed: int) -> list[dict]:
             "poses_per_s": loaded.poses / seconds,
         })
         print(_fmt(rows[-1]), flush=True)
-    return rows
+        print(_fmt(parts[-1]), flush=True)
+    return rows, parts
 
 
 def _oks_ap(loaded: Loaded, outs) -> float:
@@ -181,10 +219,11 @@ def jitter_rows(loaded: Loaded, methods, settings) -> list[dict]:
     return rows
 
 
-def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None) -> list[dict]:
+def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None,
+               protocol: str = corruption.DEFAULT_PROTOCOL) -> list[dict]:
     paths = mocap.bvh_files(data / "mocap_cmu_bvh")[:limit]
     truth = mocap.mocap_tracks(paths, seed=seed, max_frames=1200)
-    noisy, records = mocap.detector_noise(truth, seed=seed)
+    noisy, records = mocap.detector_noise(truth, seed=seed, protocol=protocol)
     s = copy.copy(settings)
     s.fps = 60.0
     gt, mask = _cat([t.xy for t in truth]), _cat([t.mask for t in truth])
@@ -202,6 +241,81 @@ def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None) -> l
                                                                 size)})
         print(_fmt(rows[-1]), flush=True)
     return rows
+
+
+POSE2SIM = "pose2sim_multi"
+POSE2SIM_PARTICIPANTS = {2: "real OpenPose (participant 2)", 1: "synthetic (participant 1)"}
+
+
+@dataclass
+class Pose2Sim:
+    """The pose2sim_multi set (its README): per camera, the reference, the tracked detections and
+    the untracked results list (read through the linking)."""
+
+    cams: list
+    gt: dict  # cam -> AnnotationSet
+    tracked: dict
+    detections: dict
+
+
+def load_pose2sim(data: Path) -> Pose2Sim:
+    folder = data / POSE2SIM
+    cams = sorted(f.stem for f in (folder / "gt").glob("cam*.json"))
+    return Pose2Sim(cams, {c: coco.read(folder / "gt" / f"{c}.json") for c in cams},
+                    {c: coco.read(folder / "tracked" / f"{c}.json") for c in cams},
+                    {c: coco.read(folder / "detections" / f"{c}.json", images=folder / "detections" / f"{c}_images.json")
+                     for c in cams})
+
+
+def pose2sim_rows(data: Path, methods, settings) -> list[dict]:
+    """MPJPE and acceleration error against the triangulated reference: the tracked files per
+    participant, and the untracked results lists through the linking (participant 2's rows)."""
+    p2s = load_pose2sim(data)
+    s = copy.copy(settings)
+    s.fps = 60.0
+    rows = []
+    for m in methods:
+        tracked = [t for c in p2s.cams for t in p2s.tracked[c].tracks]
+        outs = dict(zip(map(id, tracked), run_method(m, tracked, s)[0]))
+        linked = [(c, t) for c in p2s.cams for t in p2s.detections[c].tracks]
+        linked_outs = run_method(m, [t for _, t in linked], s)[0]
+        by_annotation = {(c, a): o[r] for (c, t), o in zip(linked, linked_outs) for r, a in enumerate(t.annotations)}
+        for participant, label in POSE2SIM_PARTICIPANTS.items():
+            for source in ("tracked", "results lists, linked") if participant == 2 else ("tracked",):
+                preds, gts, masks, frames = [], [], [], []
+                for c in p2s.cams:
+                    track = next(t for t in p2s.tracked[c].tracks if t.track_id == participant)
+                    ref = next(t for t in p2s.gt[c].tracks if t.track_id == participant)
+                    at = np.searchsorted(ref.frames, track.frames)
+                    if source == "tracked":
+                        pred = outs[id(track)]
+                    else:
+                        pred = np.stack([by_annotation[c, a] for a in _same_detections(p2s, c, track)])
+                    preds.append(pred)
+                    gts.append(ref.xy[at])
+                    masks.append(track.mask & ref.mask[at])
+                    frames.append(track.frames)
+                acc = np.mean([metrics.acceleration_error(p, g, f, k) for p, g, f, k in zip(preds, gts, frames, masks)])
+                rows.append({"set": f"pose2sim {label}, {source}", "method": m,
+                             "MPJPE_px": metrics.mpjpe(_cat(preds), _cat(gts), _cat(masks)),
+                             "accel_err_px": float(acc)})
+                print(_fmt(rows[-1]), flush=True)
+    return rows
+
+
+def _same_detections(p2s: Pose2Sim, cam: str, track) -> list[int]:
+    """Per row of a tracked participant: the index of the same detection in the camera's results
+    list (the tracked files hold the detections' own coordinates where the confidence is > 0.1)."""
+    def key(image, xy, ok):
+        return image, tuple(np.round(np.where(ok[:, None], xy, 0.0), 2).ravel())
+
+    index = {}
+    for i, r in enumerate(p2s.detections[cam].document):
+        kp = np.reshape(r["keypoints"], (-1, 3))
+        index[key(r["image_id"], kp[:, :2], kp[:, 2] > 0.1)] = i
+    anns = p2s.tracked[cam].document["annotations"]
+    return [index[key(anns[a]["image_id"], track.original[r, :, :2], track.original[r, :, 2] > 0)]
+            for r, a in enumerate(track.annotations)]
 
 
 MEASURED_CLI = ("import sys, resource; from jarfix.cli import main; code = main(sys.argv[1:]); "
@@ -363,9 +477,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--methods", default="jar,jar:smooth,jar-smoothnet," + ",".join(PEERS))
-    parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse,mocap")
-    parser.add_argument("--sections", default="outliers,jitter,mocap")
+    parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse,mocap,pose2sim")
+    parser.add_argument("--sections", default="outliers,jitter,mocap,pose2sim")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--protocol", choices=corruption.PROTOCOLS, default=corruption.DEFAULT_PROTOCOL,
+                        help="corruption protocol (jarfix/benchmark/corruption.py): errors repeated on "
+                             "neighbouring labelled frames (labelled), or the earlier one (old)")
     parser.add_argument("--limit", type=int, help="at most this many files per set (quick runs)")
     parser.add_argument("--speed", action="store_true", help="also time the CLI end to end per method")
     parser.add_argument("--json", type=Path)
@@ -381,16 +498,23 @@ def main() -> None:
     sets = args.sets.split(",")
     sections = args.sections.split(",")
     settings = pipeline.Settings()
-    tables: dict[str, list[dict]] = {"outliers": [], "jitter": [], "mocap": [], "speed": []}
+    tables: dict[str, list[dict]] = {"outliers": [], "breakdown": [], "jitter": [], "mocap": [], "pose2sim": [],
+                                     "speed": []}
     for name in sets:
         if name == "mocap":
             if "mocap" in sections:
-                tables["mocap"] += mocap_rows(args.data, methods, settings, args.seed, args.limit)
+                tables["mocap"] += mocap_rows(args.data, methods, settings, args.seed, args.limit, args.protocol)
+            continue
+        if name == "pose2sim":
+            if "pose2sim" in sections:
+                tables["pose2sim"] += pose2sim_rows(args.data, methods, settings)
             continue
         loaded = load_set(args.data, name, args.limit)
         print(f"# {name}: {len(loaded.sets)} files, {len(loaded.tracks)} tracks, {loaded.poses} poses", flush=True)
         if "outliers" in sections:
-            tables["outliers"] += outlier_rows(loaded, methods, settings, args.seed)
+            rows, parts = outlier_rows(loaded, methods, settings, args.seed, args.protocol)
+            tables["outliers"] += rows
+            tables["breakdown"] += parts
         if "jitter" in sections:
             tables["jitter"] += jitter_rows(loaded, methods, settings)
     if args.speed:

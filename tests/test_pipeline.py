@@ -140,3 +140,58 @@ def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
     pipeline.refine_tracks(bad.tracks, pipeline.Settings())
     assert (np.linalg.norm(t.xy[rows, knee] - c.xy[rows, knee], axis=-1) < 0.1 * size).all()
     assert (np.linalg.norm(t.xy[rows, other] - c.xy[rows, other], axis=-1) < 0.05 * size).all()  # not the other
+
+
+@pytest.mark.parametrize("at_start", [False, True])
+def test_a_wrong_keypoint_repeated_on_consecutive_labelled_frames_is_fixed(tmp_path, at_start):
+    # PoseTrack-style labelling (every 4th frame outside a dense block): the same displaced wrist on 3
+    # labelled frames in a row, 8+ frames of video, moves a 13-frame running median with it; at the
+    # track's start (no nose, as in Bonn PoseTrack: the base point is the torso centre) the wrist
+    # must move on with the person, not be held where it is first seen right
+    doc = make_example.make_document(seed=5, num_frames=200, sparse=True, errors=False)
+    for a in doc["annotations"]:
+        a["keypoints"][:3] = [0, 0, 0]
+    path = tmp_path / "clean.json"
+    path.write_text(json.dumps(doc))
+    clean, bad = posetrack.read(path), posetrack.read(path)
+    t, c = bad.tracks[0], clean.tracks[0]
+    first = 0 if at_start else int(np.flatnonzero(t.frames > 80)[0])
+    rows = slice(first, first + 3)
+    assert (np.diff(t.frames[first:first + 6]) == 4).all()  # sparse labelled frames
+    size = track_size(t)
+    t.keypoints[rows, 9, :2] += [0.25 * size, 0.1 * size]
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks([t], pipeline.Settings())
+    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    assert (err[rows, 9] < 0.1).all()
+    assert (t.reason[rows, 9] == OUTLIER).all()
+    good = c.mask.copy()
+    good[rows, 9] = False
+    assert (err[good] <= 0.05).mean() > 0.99
+
+
+def test_detector_profile_smooths_jitter_and_still_fixes_outliers_and_swaps(clean_and_corrupted):
+    from jarfix import profiles
+
+    clean, bad, size = clean_and_corrupted
+    t, c = bad.tracks[0], clean.tracks[0]
+    rng = np.random.default_rng(0)
+    jitter = rng.normal(0, 0.015 * size, t.xy.shape) * c.mask[..., None]
+    t.keypoints[..., :2] += jitter
+    t.confidence = np.full(t.mask.shape, 0.9)
+    t.confidence[40, 5] = 0.05  # a low-confidence shoulder, far off: the first suspect
+    t.keypoints[40, 5, :2] += [0.15 * size, 0.0]
+    t.original = t.keypoints.copy()
+    before = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    rough = np.abs(np.diff(t.xy, 2, axis=0)).mean()
+    pipeline.refine_tracks(bad.tracks, profiles.settings_for(pipeline.Settings(), "detector"))
+    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    good = c.mask.copy()
+    good[30:33, 9] = good[50:53, 13:17] = good[40, 5] = False
+    # every keypoint smoothed (the example's own track has some jitter too, so the error against
+    # it falls less than the roughness)
+    assert np.abs(np.diff(t.xy, 2, axis=0)).mean() < 0.2 * rough
+    assert err[good].mean() < 0.8 * before[good].mean()
+    assert (err[30:33, 9] < 0.1).all() and (err[50:53, 13:17] < 0.1).all() and err[40, 5] < 0.05
+    assert (t.reason[51:53, 15:17] == SWAP).all()  # found, not smoothed over (in frame 50 the ankles are close)
+    assert t.reason[40, 5] == OUTLIER

@@ -20,10 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from jarfix.training.signals import DEG, loguniform, smooth_noise
+from jarfix.training.detector_noise import corrupt_detector
 from jarfix.trajectory import fill_missing
 
 ORDER = 8
-DEG = np.pi / 180.0
 RANGES_FILE = "fourier_ranges.json"
 
 # --------------------------------------------------------------------------- Fourier fitting
@@ -177,7 +178,10 @@ class SynthConfig:
     outlier_3sigma_deg: float = 135.0    # 3σ of the outlier noise is up to this (paper)
     secondary_3sigma: float = 6.0        # count of secondary abnormal frames ~ |N(0, σ)|, 3σ < 6
     p_missing: float = 0.6               # share of windows with missing samples
+    p_persistent: float = 0.0            # share of windows with runs of constant-offset outliers (issue 13)
+    persistent_max_run: int = 8          # ... of 1 to this many consecutive observed samples
     paper_only: bool = False             # only the paper's data: Fourier, T=100, nothing missing
+    noise: str = "annotation"            # or "detector": jarfix.training.detector_noise (every sample jittered)
 
     @classmethod
     def paper(cls, window: int = 100) -> "SynthConfig":
@@ -185,19 +189,11 @@ class SynthConfig:
                    p_small_jitter=0.0, outlier_rate_spread=False, p_missing=0.0, paper_only=True)
 
 
-def smooth_noise(rng: np.random.Generator, n: int, length: int, cutoff: np.ndarray) -> np.ndarray:
-    """(n, length) zero-mean unit-std smooth noise; ``cutoff`` (n,) in cycles per ``length`` frames."""
-    m = 2 * length  # generate longer and crop, so the ends are not forced to be periodic
-    spec = np.fft.rfft(rng.standard_normal((n, m)), axis=1)
-    f = np.arange(spec.shape[1]) / 2.0  # in cycles per `length`
-    spec *= np.exp(-0.5 * (f[None] / cutoff[:, None]) ** 2)
-    x = np.fft.irfft(spec, n=m, axis=1)[:, :length]
-    x -= x.mean(1, keepdims=True)
-    return x / (x.std(1, keepdims=True) + 1e-12)
-
-
-def _loguniform(rng, lo, hi, n):
-    return np.exp(rng.uniform(np.log(lo), np.log(hi), n))
+    @classmethod
+    def detector(cls, window: int = 100) -> "SynthConfig":
+        """The mixture of clean motions with detector noise (jarfix.training.detector_noise); fewer
+        missing-sample windows (a detector sees every frame, but drops low-confidence points)."""
+        return cls(window=window, p_missing=0.3, noise="detector")
 
 
 def _fourier_coefs(rng, ranges: dict, n: int) -> np.ndarray:
@@ -221,19 +217,19 @@ def _paper_family(rng, ranges, n, w):
 
 def _warp_family(rng, ranges, n, w):
     coef = _fourier_coefs(rng, ranges, n)
-    coef[:, 1:] *= _loguniform(rng, 0.3, 3.0, n)[:, None]  # amplitude (other joints, views)
-    period = _loguniform(rng, 15, 250, n)  # frames per cycle (30 fps video: ~30 for walking)
-    rate = np.exp(0.5 * smooth_noise(rng, n, w, _loguniform(rng, 0.3, 3, n))
+    coef[:, 1:] *= loguniform(rng, 0.3, 3.0, n)[:, None]  # amplitude (other joints, views)
+    period = loguniform(rng, 15, 250, n)  # frames per cycle (30 fps video: ~30 for walking)
+    rate = np.exp(0.5 * smooth_noise(rng, n, w, loguniform(rng, 0.3, 3, n))
                   * rng.uniform(0, 1, (n, 1)))  # time warping: speed changes within the window
-    hold = smooth_noise(rng, n, w, _loguniform(rng, 0.5, 3, n)) > rng.uniform(0.5, 3, (n, 1))
+    hold = smooth_noise(rng, n, w, loguniform(rng, 0.5, 3, n)) > rng.uniform(0.5, 3, (n, 1))
     rate = np.where(hold & (rng.random((n, 1)) < 0.3), 0.0, rate)  # static holds
     phase = rng.random((n, 1)) + np.cumsum(rate, 1) / period[:, None]
     return fourier_eval(coef, phase)
 
 
 def _spline_family(rng, n, w):
-    cutoff = _loguniform(rng, 0.3, 8.0, n)  # cycles per window: slow sway .. fast swings
-    amp = _loguniform(rng, 1.0, 70.0, n)  # std in degrees
+    cutoff = loguniform(rng, 0.3, 8.0, n)  # cycles per window: slow sway .. fast swings
+    amp = loguniform(rng, 1.0, 70.0, n)  # std in degrees
     return smooth_noise(rng, n, w, cutoff) * (amp * DEG)[:, None]
 
 
@@ -273,7 +269,7 @@ def corrupt(rng: np.random.Generator, clean: np.ndarray, cfg: SynthConfig) -> np
     # jitter: Gaussian white noise, 3σ below 45°; half of the windows at annotation level
     sigma = rng.uniform(0, cfg.jitter_3sigma_deg / 3, n)
     small = rng.random(n) < cfg.p_small_jitter
-    sigma = np.where(small, _loguniform(rng, 0.2, 4.0, n), sigma) * DEG
+    sigma = np.where(small, loguniform(rng, 0.2, 4.0, n), sigma) * DEG
     noisy = clean + rng.standard_normal((n, w)) * sigma[:, None]
     # erroneous frames: 5 % of the frames, each with |N(0, 2)| secondary frames before/after
     rate = rng.uniform(0, 2 * cfg.outlier_rate, (n, 1)) if cfg.outlier_rate_spread else cfg.outlier_rate
@@ -325,6 +321,24 @@ def missing_mask(rng: np.random.Generator, n: int, cfg: SynthConfig) -> np.ndarr
     return obs
 
 
+def persistent_runs(rng: np.random.Generator, noisy: np.ndarray, observed: np.ndarray,
+                    cfg: SynthConfig) -> np.ndarray:
+    """``noisy`` with, in a ``cfg.p_persistent`` share of the windows, one or two runs of 1 to
+    ``cfg.persistent_max_run`` consecutive *observed* samples that carry one offset (20-120 degrees,
+    either sign) drifting by a random walk of 2 degrees per sample: a displaced keypoint an annotator
+    repeats on the next labelled frames. Radians, same shape."""
+    out = noisy.copy()
+    for i in np.flatnonzero(rng.random(len(noisy)) < cfg.p_persistent):
+        samples = np.flatnonzero(observed[i])
+        for _ in range(int(rng.integers(1, 3))):
+            length = int(rng.integers(1, cfg.persistent_max_run + 1))
+            start = int(rng.integers(0, max(len(samples) - length, 0) + 1))
+            run = samples[start:start + length]
+            offset = rng.uniform(20, 120) * DEG * rng.choice([-1.0, 1.0])
+            out[i, run] += offset + np.cumsum(rng.normal(0, 2 * DEG, len(run)))
+    return out
+
+
 def generate(rng: np.random.Generator | int, n: int, cfg: SynthConfig | None = None,
              ranges: dict | None = None):
     """``n`` training windows: (noisy_filled, observed, clean), float32/bool arrays (n, window), radians.
@@ -335,8 +349,16 @@ def generate(rng: np.random.Generator | int, n: int, cfg: SynthConfig | None = N
     cfg = cfg or SynthConfig()
     ranges = ranges or load_ranges()
     clean = clean_windows(rng, n, cfg, ranges)
-    noisy = corrupt(rng, clean, cfg)
-    obs = missing_mask(rng, n, cfg)
+    if cfg.noise == "detector":
+        noisy, low_confidence = corrupt_detector(rng, clean)
+        obs = missing_mask(rng, n, cfg) & ~low_confidence
+        few = obs.sum(1) < 2
+        obs[few, 0] = obs[few, -1] = True
+    else:
+        noisy = corrupt(rng, clean, cfg)
+        obs = missing_mask(rng, n, cfg)
+    if cfg.p_persistent > 0:  # after the mask: runs span observed samples, whatever the gaps
+        noisy = persistent_runs(rng, noisy, obs, cfg)
     filled = fill_missing(noisy, obs)
     return filled.astype(np.float32), obs, clean.astype(np.float32)
 
