@@ -3,29 +3,13 @@ jarfix review and jarfix apply (jarfix.review)."""
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from tqdm import tqdm
-
-from jarfix import files, pipeline, profiles, runner
+from jarfix import files, pipeline, profiles, resume, runs
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
-
-
-@dataclass
-class RunTotals:
-    files: int = 0
-    tracks: int = 0
-    poses: int = 0
-    keypoints_changed: int = 0
-    failed: list[str] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)
-    profiles: dict = field(default_factory=dict)  # (profile, why) -> files
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -60,32 +44,6 @@ def _explicit(args) -> tuple:
     return tuple((name, getattr(args, name)) for name in FIX_OPTIONS if getattr(args, name) is not None)
 
 
-def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None) -> None:
-    """Read, refine and write the jobs (jarfix.runner): a file that fails is reported and skipped
-    (nothing written for it); the others go on."""
-    options = runner.RunOptions(args.command, args.settings, args.profile, _explicit(args), images=args.images,
-                                recompute_bbox=args.recompute_bbox, apply=args.mode != "flag",
-                                report=builder is not None)
-    for outcome in runner.run(jobs, options, workers=args.jobs, progress=not args.quiet):
-        if outcome.error is not None:
-            _fail(totals, outcome.error)
-            continue
-        if builder is not None:
-            builder.add(*outcome.report_entry)
-        totals.files += 1
-        totals.tracks += outcome.tracks
-        totals.poses += outcome.poses
-        totals.keypoints_changed += outcome.keypoints_changed
-        key = (outcome.profile, outcome.profile_reason)
-        totals.profiles[key] = totals.profiles.get(key, 0) + 1
-        totals.notes.extend(f"{outcome.name}: {n}" for n in outcome.notes if not n.startswith("profile "))
-
-
-def _fail(totals: RunTotals, message: str) -> None:
-    totals.failed.append(message)
-    tqdm.write(f"jarfix: error: {message}", file=sys.stderr)
-
-
 def refine_command(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: give at least 1 worker process")
@@ -94,8 +52,9 @@ def refine_command(args) -> int:
         raise InputError("give an output path, or --in-place to overwrite the input")
     dst = Path(args.output) if args.output is not None else src
     files.check_paths(src, dst, args.in_place)
-    args.settings = _settings(args)
-    totals = RunTotals()
+    runs.check_bulk_options(args, in_place=files.same_path(src, dst))
+    args.settings, args.explicit = _settings(args), _explicit(args)
+    totals = runs.RunTotals()
     builder = None
     if args.report:
         from jarfix.report.builder import ReportBuilder
@@ -104,16 +63,15 @@ def refine_command(args) -> int:
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst):
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
-        with files.unpacked(src) as folder, tempfile.TemporaryDirectory(prefix="jarfix-out-") as staging:
-            out = Path(staging) / "out"
-            shutil.copytree(folder, out)  # members that are not annotations travel unchanged
-            run_jobs(files.plan_jobs(folder, out), args, totals, builder)
-            if not totals.failed:
-                files.pack(out, dst)
-            else:
-                totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
+        runs.refine_archive(src, dst, args, totals, builder)
     else:
-        run_jobs(files.plan_jobs(src, dst), args, totals, builder)
+        jobs = files.plan_jobs(src, dst)
+        manifest = None
+        if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
+            output = dst if src.is_dir() else jobs[0].target
+            manifest = resume.Manifest(resume.sidecar_path(output), dst if src.is_dir() else output.parent,
+                                       resume.output_settings(runs.run_options(args)), args.resume)
+        runs.run_jobs(jobs, args, totals, builder, manifest)
     if builder is not None:
         builder.write(args.report, images_root=args.images_root)
         totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
@@ -121,12 +79,16 @@ def refine_command(args) -> int:
     return EXIT_USER_ERROR if totals.failed else 0
 
 
-def _print_summary(totals: RunTotals, args) -> None:
+def _print_summary(totals: runs.RunTotals, args) -> None:
     if args.quiet:
         return
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
+    if args.resume:
+        print(f"resume: {totals.skipped} file(s) skipped (finished earlier, same input and settings), "
+              f"{totals.files - totals.skipped} done now ({totals.redone} of them redone: input, settings or output "
+              "changed)")
     for (profile, why), count in totals.profiles.items():
         print(f"profile {profile}: {count} file(s) ({why})")
     for note in totals.notes:
@@ -148,6 +110,8 @@ examples:
   jarfix posetrack annotations/ fixed/ --report report/  a folder, with a quality report
   jarfix coco dataset.zip fixed.zip --mode flag          an archive: report only, change nothing
   jarfix coco results.json fixed.json --images gt.json   a COCO results list and its frames
+  jarfix coco corpus/ fixed/ --resume                    go on with an interrupted run
+  jarfix coco corpus/ fixed/ --dask tcp://host:8786      on a Dask cluster (pip install "jarfix[dask]")
   jarfix report before.json after.json --out report/     what changed between two files
   jarfix review annotations/ review/                     propose the corrections; decide them in review/review.html
   jarfix apply annotations/ decisions.json fixed/        then write exactly the accepted ones"""
@@ -206,7 +170,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
         p.add_argument("--device", default=pipeline.Settings.device, help="cpu (default) or cuda")
         p.add_argument("--jobs", type=int, default=None, metavar="N",
-                       help="worker processes (default: one per core, at most 8; 1: none)")
+                       help="worker processes (default: one per core, at most 8; 1: none); with --dask local, "
+                            "the local cluster's workers")
+        p.add_argument("--resume", action="store_true", help="skip the files an earlier run into the same OUT "
+                       "finished with the same input and settings (recorded in a manifest beside the output)")
+        p.add_argument("--dask", metavar="SCHEDULER", help="run the tasks on a Dask cluster: tcp://HOST:PORT, or "
+                       "'local' for a cluster of --jobs worker processes on this machine (needs jarfix[dask])")
         _add_fix_options(p)
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")

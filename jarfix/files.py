@@ -1,6 +1,7 @@
 """Which files a run reads and where each one is written: a file, a folder tree or an archive."""
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import tarfile
@@ -15,6 +16,14 @@ from jarfix.errors import InputError
 from jarfix.jsonio import atomic_target
 
 ARCHIVE_SUFFIXES = (".zip", ".tar", ".tar.gz", ".tgz", ".tar.bz2", ".tar.xz")
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 def archive_kind(path: str | os.PathLike) -> str | None:
@@ -45,8 +54,13 @@ def plan_jobs(src: Path, dst: Path) -> list[Job]:
     return [Job(src, dst, str(src))]
 
 
+def same_path(src: Path, dst: Path) -> bool:
+    """Whether ``dst`` is ``src`` (the same file or folder, or the same path if it does not exist yet)."""
+    return os.path.samefile(src, dst) if dst.exists() else src.resolve() == dst.resolve()
+
+
 def check_paths(src: Path, dst: Path, in_place: bool) -> None:
-    same = dst.exists() and os.path.samefile(src, dst) if dst.exists() else src.resolve() == dst.resolve()
+    same = same_path(src, dst)
     if same and not in_place:
         raise InputError("output is the input: pass --in-place to overwrite it", str(dst))
     if src.is_dir() and not same and dst.resolve().is_relative_to(src.resolve()):
@@ -54,11 +68,12 @@ def check_paths(src: Path, dst: Path, in_place: bool) -> None:
 
 
 @contextmanager
-def unpacked(archive: Path) -> Iterator[Path]:
-    """Extract an archive into a temporary folder (safely: no member may leave it)."""
+def unpacked(archive: Path, parent: Path | None = None) -> Iterator[Path]:
+    """Extract an archive into a temporary folder (in ``parent``, default the system's temporary
+    folder; safely: no member may leave it)."""
     if not archive.is_file():
         raise InputError("no such file", str(archive))
-    tmp = Path(tempfile.mkdtemp(prefix="jarfix-"))
+    tmp = Path(tempfile.mkdtemp(prefix="jarfix-", dir=parent))
     try:
         try:
             if archive_kind(archive) == ".zip":

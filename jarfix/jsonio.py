@@ -1,6 +1,7 @@
 """Strict JSON reading and atomic, style-preserving JSON writing."""
 from __future__ import annotations
 
+import glob
 import json
 import os
 import re
@@ -80,6 +81,15 @@ def _umask() -> int:
     return mask
 
 
+TEMP_SUFFIX = ".tmp"
+
+
+def remove_stale_temp_files(path: Path) -> None:
+    """Remove what a killed run left of its temporary files for ``path`` (see atomic_target)."""
+    for tmp in path.parent.glob(f"{glob.escape('.' + path.name)}.*{TEMP_SUFFIX}"):
+        tmp.unlink(missing_ok=True)
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     with atomic_target(Path(path)) as tmp:
         with open(tmp, "w", encoding="utf-8") as f:
@@ -91,7 +101,7 @@ def atomic_target(path: Path) -> Iterator[str]:
     """A temporary file next to ``path`` to write into: renamed onto ``path`` when the block succeeds,
     removed when it fails (an interrupted run leaves no half-written file)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TEMP_SUFFIX, dir=path.parent)
     os.close(fd)
     try:
         yield tmp

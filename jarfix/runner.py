@@ -21,7 +21,7 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
-from jarfix import files, pipeline, profiles
+from jarfix import files, pipeline, profiles, progress as progress_bar
 from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
 
@@ -53,6 +53,8 @@ class FileOutcome:
     profile: str = ""  # the profile the file was refined with (jarfix.profiles)
     profile_reason: str = ""
     report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
+    input_sha256: str | None = None  # of the input as read and the output as written (jarfix.resume)
+    output_sha256: str | None = None
 
 
 def _user_error(job: files.Job, e: Exception) -> str:
@@ -129,15 +131,20 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     outcomes, loaded = [], []
     for job in batch:
         try:
-            loaded.append((job, adapter.read(job.source, images=options.images)))
+            digest = files.file_sha256(job.source)  # before reading: an input changed meanwhile is redone on resume
+        except OSError:
+            digest = None  # unreadable: the read says so
+        try:
+            loaded.append((job, adapter.read(job.source, images=options.images), digest))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
-    refined = refine_files([annset for _, annset in loaded], options.settings, options.profile, options.explicit,
+    refined = refine_files([annset for _, annset, _ in loaded], options.settings, options.profile, options.explicit,
                            pool, workers, progress)
-    for (job, annset), (profile, why, mine) in zip(loaded, refined):
+    for (job, annset, digest), (profile, why, mine) in zip(loaded, refined):
         annset.notes.append(f"profile {profile}: {why}")
         try:
             changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
+            written = files.file_sha256(job.target)
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
             continue
@@ -147,7 +154,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
 
             entry = (job.name, annset, excluded_from_results(mine))
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
-                                    list(annset.notes), profile, why, entry))
+                                    list(annset.notes), profile, why, entry, digest, written))
     return outcomes
 
 
@@ -165,36 +172,53 @@ def default_workers() -> int:
 
 def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the main process stops the pool
+    _die_with_parent()
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """A worker of a killed run (SIGKILL) must not go on writing files under a run that resumes it."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):  # not Linux
+        pass
 
 
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
-        progress: bool = True) -> Iterator[FileOutcome]:
+        progress: bool = True, pool=None) -> Iterator[FileOutcome]:
     """Process ``jobs`` and yield one outcome per file, in batch order, with a progress bar over the
     files. ``workers``: processes (default: one per core; 1: all in this process). With at least as
     many batches as workers, each worker takes whole batches; with fewer (one large file, say),
     this process reads and writes and the workers share out the tracks. Workers are only used on
-    CPU (a GPU refiner does not share) and on Linux (they are forked)."""
-    workers = default_workers() if workers is None else max(1, workers)
-    if options.settings.device != "cpu" or not sys.platform.startswith("linux"):
-        workers = 1  # fork is safe on Linux only (macOS system libraries are not fork-safe)
+    CPU (a GPU refiner does not share) and on Linux (they are forked). ``pool``: an engine's pool
+    instead (``imap`` and ``workers``, as jarfix.dask_engine's)."""
+    if pool is not None:
+        workers = pool.workers
+    else:
+        workers = default_workers() if workers is None else max(1, workers)
+        if options.settings.device != "cpu" or not sys.platform.startswith("linux"):
+            workers = 1  # fork is safe on Linux only (macOS system libraries are not fork-safe)
     per_batch = FILES_PER_BATCH if workers == 1 else max(1, min(FILES_PER_BATCH, math.ceil(len(jobs) / (2 * workers))))
     batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
-    pool = None
-    if workers > 1:  # before the progress bar: fork no process that runs threads
-        pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init)
+    own_pool = None
+    if pool is None and workers > 1:  # before the progress bar: fork no process that runs threads
+        pool = own_pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_init)
     if pool is not None and len(batches) >= workers:
         single = replace(options, settings=replace(options.settings, threads=1))
         done = pool.imap(partial(process_batch, options=single), batches)
     else:  # this process does the files; a single file gets a progress bar over its poses
         done = (process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches)
-    bar = tqdm(total=len(jobs), desc="files", unit="file", disable=True if not progress or len(jobs) < 2 else None,
-               file=sys.stderr)
+    bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
     try:
-        for outcomes in done:
+        for batch, outcomes in zip(batches, done):
             yield from outcomes
-            bar.update(len(outcomes))
+            bar.update([j.source for j in batch], sum(o.poses for o in outcomes))
     finally:
         bar.close()
-        if pool is not None:
-            pool.terminate()
-            pool.join()
+        if own_pool is not None:
+            own_pool.terminate()
+            own_pool.join()
