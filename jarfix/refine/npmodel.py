@@ -116,7 +116,7 @@ class NumpyRefiner:
         for t, c0, c1 in spans:
             np.matmul(w_ih[0], x[:t, :, c0:c1], out=gates_in[:t, 0, :, c0:c1])
             np.matmul(w_ih[1], x[t - 1::-1, :, c0:c1], out=gates_in[:t, 1, :, c0:c1])
-        gates_in += b_in
+            gates_in[:t, ..., c0:c1] += b_in  # the rest of a shorter window's rows is never read
         out = np.empty((t_len, 2, h_size, columns), np.float32)
         h = np.zeros((2, h_size, columns), np.float32)
         gates = np.empty((2, 3 * h_size, columns), np.float32)
