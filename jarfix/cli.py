@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from jarfix import files, pipeline, profiles, resume, runs
+from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
 from jarfix.errors import InputError
 
 EXIT_USER_ERROR = 2
@@ -45,8 +45,9 @@ def _explicit(args) -> tuple:
 
 
 def refine_command(args) -> int:
-    if args.jobs is not None and args.jobs < 1:
-        raise InputError(f"--jobs {args.jobs}: give at least 1 worker process")
+    if args.jobs is not None and not args.dask and args.jobs > runner.available_cores():
+        raise InputError(f"--jobs {args.jobs}: this process may use {runner.available_cores()} core(s); "
+                         "give at most that many worker processes")
     src = Path(args.input)
     if args.output is None and not args.in_place:
         raise InputError("give an output path, or --in-place to overwrite the input")
@@ -61,11 +62,12 @@ def refine_command(args) -> int:
 
         builder = ReportBuilder()
     if files.archive_kind(src) and not src.is_dir():
-        if not files.archive_kind(dst):
+        if not files.archive_kind(dst) or dst.is_dir():
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
         runs.refine_archive(src, dst, args, totals, builder)
     else:
         jobs = files.plan_jobs(src, dst)
+        outputs.check_jobs(jobs, args.in_place)
         manifest = None
         if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
             output = dst if src.is_dir() else jobs[0].target
@@ -131,16 +133,15 @@ def _Formatter(prog: str) -> argparse.HelpFormatter:  # noqa: N802 (argparse cal
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # argparse's own exit status is 2 already; keep its one-line usage
-        self.print_usage(sys.stderr)
-        self.exit(EXIT_USER_ERROR, f"jarfix: error: {message}\n")
+    def error(self, message):  # one line (argparse's usage runs over twenty): exit status 2
+        self.exit(EXIT_USER_ERROR, f"jarfix: error: {message} (usage: {self.prog} -h)\n")
 
 
 def _add_fix_options(p: argparse.ArgumentParser) -> None:
     """The refiner's settings, the profile and fix mode's decisions (jarfix.settings, jarfix.profiles)."""
-    p.add_argument("--fps", type=float, help="frame rate of the videos")
-    p.add_argument("--window", type=int, help="refiner window length in frames")
-    p.add_argument("--stride", type=int, help="stride of the refiner's sliding window")
+    p.add_argument("--fps", type=argtypes.at_least(0.0, float, exclusive=True), help="frame rate of the videos")
+    p.add_argument("--window", type=argtypes.at_least(2), help="refiner window length in frames")
+    p.add_argument("--stride", type=argtypes.at_least(1), help="stride of the refiner's sliding window")
     p.add_argument("--profile", default=profiles.AUTO, choices=profiles.CHOICES,
                    help="annotations: change only wrong keypoints, smooth the rest lightly; detector (pose-"
                         "estimator output): every keypoint is noisy, confidences are used; auto (default): "
@@ -148,8 +149,8 @@ def _add_fix_options(p: argparse.ArgumentParser) -> None:
     for name, text in FIX_OPTIONS.items():
         default = getattr(pipeline.Settings, name)
         detector = profiles.PROFILES["detector"].get(name, default)
-        p.add_argument("--" + name.replace("_", "-"), type=type(default), default=None,
-                       help=f"{text} (default: {default}" + (f"; detector profile: {detector})" if detector != default else ")"))
+        p.add_argument("--" + name.replace("_", "-"), type=argtypes.at_least(type(default)(0), type(default)),
+                       default=None, help=f"{text} (default: {default}" + (f"; detector profile: {detector})" if detector != default else ")"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -168,15 +169,20 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fix: change only wrong keypoints and jitter; smooth: full reconstruction; "
                             "flag: change nothing, report only (default: %(default)s)")
         p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
-        p.add_argument("--device", default=pipeline.Settings.device, help="cpu (default) or cuda")
-        p.add_argument("--jobs", type=int, default=None, metavar="N",
-                       help="worker processes (default: one per core, at most 8; 1: none); with --dask local, "
-                            "the local cluster's workers")
+        p.add_argument("--device", default=pipeline.Settings.device, type=argtypes.device,
+                       help="cpu (default), cuda or cuda:N")
+        p.add_argument("--jobs", type=argtypes.at_least(1), default=None, metavar="N",
+                       help="worker processes (default: one per core, at most 8; 1: none; at most one per core); "
+                            "with --dask local, the local cluster's workers")
         p.add_argument("--resume", action="store_true", help="skip the files an earlier run into the same OUT "
                        "finished with the same input and settings (recorded in a manifest beside the output)")
         p.add_argument("--dask", metavar="SCHEDULER", help="run the tasks on a Dask cluster: tcp://HOST:PORT, or "
                        "'local' for a cluster of --jobs worker processes on this machine (needs jarfix[dask])")
         _add_fix_options(p)
+        p.add_argument("--max-member-mb", type=argtypes.at_least(1), default=archives.MAX_MEMBER_MB, metavar="MB",
+                       help="archives: refuse a member larger than this (default: %(default)s)")
+        p.add_argument("--max-ratio", type=argtypes.at_least(1.0, float), default=archives.MAX_RATIO,
+                       help="archives: refuse a member compressed more than this many times (default: %(default)s)")
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "
@@ -285,16 +291,19 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         command = {"report": report_command, "review": review_command, "apply": apply_command}
-        return command.get(args.command, refine_command)(args)
+        with housekeeping.sigterm_stops():
+            return command.get(args.command, refine_command)(args)
     except InputError as e:
         print(f"jarfix: error: {e}", file=sys.stderr)
         return EXIT_USER_ERROR
     except OSError as e:
-        print(f"jarfix: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"jarfix: error: {where}{e.strerror or e}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except KeyboardInterrupt:
-        print("jarfix: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        print("jarfix: interrupted" if not isinstance(e, housekeeping.Stopped) else f"jarfix: stopped ({e})",
+              file=sys.stderr)
+        return housekeeping.exit_status(e)
 
 
 if __name__ == "__main__":

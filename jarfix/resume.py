@@ -28,8 +28,8 @@ from pathlib import Path
 
 import jarfix
 from jarfix.errors import InputError
+from jarfix.housekeeping import remove_temporaries
 from jarfix.files import Job, file_sha256
-from jarfix.jsonio import remove_stale_temp_files
 from jarfix.runner import FileOutcome, RunOptions
 
 SIDECAR_SUFFIX = ".jarfix-manifest.jsonl"
@@ -103,7 +103,7 @@ class Manifest:
                 plan.todo.append(job)
                 plan.redone += entry is not None
                 if job.target.parent.is_dir():
-                    remove_stale_temp_files(job.target)
+                    remove_temporaries([job.target])
         self._restart([entry for _, entry in plan.skipped])
         return plan
 
@@ -181,44 +181,25 @@ def outcome_of(job: Job, entry: Entry) -> FileOutcome:
 
 
 class ArchiveWork:
-    """The work folder of an archive output, ``OUT.partial/``: ``members/`` (the archive's members,
-    annotations refined as they finish), ``manifest.jsonl`` (theirs) and ``input/`` (the input
-    unpacked, next to the output rather than in /tmp, so that the workers of a cluster see it too)."""
+    """The work folder of an archive output, ``OUT.partial/``: ``in/`` (the input's JSON members
+    unpacked, next to the output rather than in /tmp, so that the workers of a cluster see them too),
+    ``out/`` (the refined members, as they finish) and ``manifest.jsonl`` (theirs); kept until the
+    archive is written (jarfix.archives)."""
 
     def __init__(self, archive: Path):
         self.folder = archive.with_name(archive.name + WORK_SUFFIX)
-        self.members = self.folder / "members"
+        self.members = self.folder / "out"
         self.manifest = self.folder / "manifest.jsonl"
 
-    def input_folder(self) -> Path:
-        """An empty folder to unpack the input into (what a killed run left there is removed)."""
+    def open(self, resume: bool) -> Path:
+        """The work folder, emptied unless resuming (what a killed run left in ``in/`` is always removed)."""
         if self.folder.exists() and not self.folder.is_dir():
             raise InputError("is in the way of the archive's work folder", str(self.folder))
-        folder = self.folder / "input"
-        shutil.rmtree(folder, ignore_errors=True)
-        folder.mkdir(parents=True)
-        return folder
-
-    def prepare(self, unpacked: Path, jobs: list[Job], resume: bool) -> None:
-        """Start members/ afresh (or, resuming, keep what it holds that the input still has), then bring
-        every member that is not one of the jobs' annotation files into it unchanged."""
-        if not resume and self.members.exists():
-            shutil.rmtree(self.members)
-        self.members.mkdir(parents=True, exist_ok=True)
-        inputs = {p.relative_to(unpacked) for p in unpacked.rglob("*") if not p.is_dir()}
-        for old in [p for p in self.members.rglob("*") if not p.is_dir()]:
-            if old.relative_to(self.members) not in inputs:
-                old.unlink()  # not in this input: the archive changed since the run being resumed
-        annotations = {job.source for job in jobs}
-        for rel in sorted(inputs):
-            src, dst = unpacked / rel, self.members / rel
-            if src in annotations:
-                continue  # written by its job
-            if dst.exists() and (dst.stat().st_size, dst.stat().st_mtime_ns) == (src.stat().st_size,
-                                                                                   src.stat().st_mtime_ns):
-                continue  # brought over by the run being resumed
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dst)
+        if not resume:
+            shutil.rmtree(self.folder, ignore_errors=True)
+        shutil.rmtree(self.folder / "in", ignore_errors=True)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        return self.folder
 
     def remove(self) -> None:
         shutil.rmtree(self.folder, ignore_errors=True)
