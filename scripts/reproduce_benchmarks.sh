@@ -9,6 +9,7 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python}
 DETECTOR_METHODS="jar,jar@accept_ratio=0.9+adaptive=0,jar:smooth,jar-smoothnet,jar@profile=detector,jar-smoothnet@profile=detector,jar@profile=detector+refiner_weights=refiner,none,savgol,median,gaussian,oneeuro,hampel,kalman,dlc,anipose,anipose_savgol"
 echo "## reading and writing"; $PY scripts/bench_io.py
+echo "## the whole command against the JSON floor"; $PY scripts/bench_speed.py
 echo "## joint-angle model"; OMP_NUM_THREADS=1 $PY scripts/bench_angles.py
 if [ "${RETRAIN:-0}" = 1 ]; then
   echo "## refiner training and its figures"; $PY scripts/train.py --max-minutes 35 --threads 1 --hidden 48
