@@ -20,7 +20,6 @@ to be exactly those recorded, so that a decision can never land on another chang
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -35,14 +34,6 @@ VERSION = 1
 DECISIONS = ("accept", "reject", None)
 SMOOTHING = ("apply", "skip")
 NOT_RECORDED = ("device", "threads", "refiner")  # how to compute (on CPU, with the shipped refiner), not what
-
-
-def sha256_of(path: str | os.PathLike) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def settings_record(settings: Settings) -> dict:
@@ -81,7 +72,7 @@ def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: Settings,
     ``explicit``: the settings given on top of the profile."""
     return {"format": FORMAT, "version": VERSION, "jarfix": __version__,
             "input": {"path": src.name, "format": fmt,
-                      "files": [{"name": j.name, "sha256": sha256_of(j.source), "profile": c}
+                      "files": [{"name": j.name, "sha256": files.file_sha256(j.source), "profile": c}
                                 for j, c in zip(jobs, chosen)]},
             "settings": settings_record(settings), "profile": profile, "explicit": dict(explicit),
             "smoothing": "skip", "smoothing_keypoints": int(smoothing_keypoints), "proposals": proposals}
@@ -141,7 +132,7 @@ def check_input(doc: dict, jobs: list[files.Job], decisions_path: str | os.PathL
             f"the input has {len(extra)} file(s) it does not cover (first {extra[0]})"
         raise InputError(f"made for another input ({doc['input'].get('path')}): {what}", source)
     for name, digest in recorded.items():
-        got = sha256_of(here[name].source)
+        got = files.file_sha256(here[name].source)
         if got != digest:
             raise InputError(f"made for another input: {here[name].source} has sha256 {got[:12]}..., the decisions "
                              f"were made for {name} with sha256 {digest[:12]}...", source)

@@ -8,6 +8,7 @@ import pytest
 
 from conftest import ROOT, SHARED_DATA
 from jarfix.cli import main
+from jarfix import files
 from jarfix.review import decisions
 
 EXAMPLE = ROOT / "examples" / "walk_posetrack18.json"
@@ -90,7 +91,7 @@ def test_example_proposals_are_the_outliers_and_swaps_most_confident_first(tmp_p
     swap = next(p for p in doc["proposals"] if p["kind"] == "swap")
     assert {"left_knee", "right_knee"} <= set(swap["keypoints"])  # a swap's two sides go together
     assert [p["id"] for p in doc["proposals"]] == list(range(len(kinds)))
-    assert doc["input"]["files"] == [{"name": "walk_posetrack18.json", "sha256": decisions.sha256_of(EXAMPLE),
+    assert doc["input"]["files"] == [{"name": "walk_posetrack18.json", "sha256": files.file_sha256(EXAMPLE),
                                       "profile": "annotations"}]
     assert doc["profile"] == "auto" and doc["explicit"] == {}
     page = (tmp_path / "review.html").read_text()
