@@ -7,7 +7,8 @@ import warnings
 
 import numpy as np
 
-from jarfix.decide.persistent import PERSIST_ACCEPT, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base
+from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base,
+                                      paired_jumps)
 from jarfix.refine.analysis import Analysis, local_predictions
 from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals
 
@@ -73,8 +74,11 @@ def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, chan
 def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
     """(G, K): keypoints whose limbs and place in the pose both moved away from their running medians
     over labelled samples (jarfix.decide.persistent), by ``PERSIST_LIMB`` and ``PERSIST_BODY``."""
-    return (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
-            & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
+    skeleton = (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
+                & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
+    if evidence.place is None or JUMP <= 0:
+        return skeleton
+    return skeleton | paired_jumps(evidence.place, mask, JUMP * size, settings.adaptive)
 
 
 def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.ndarray, size: float,

@@ -23,6 +23,10 @@ from jarfix.trajectory import filled_grid, nanmedian
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
 PERSIST_BODY = 0.08  # ... and its place in the pose (from the pose's centre) this far from its own is a candidate
+JUMP = 0.10  # paired_jumps: a run's entry and exit jumps of the place in the pose, fraction of size ...
+JUMP_MATCH = 0.5  # ... opposite (their sum below this fraction of the smaller) ...
+JUMP_QUIET = 0.5  # ... with no jump inside over this fraction of the smaller ...
+JUMP_RUN = 8  # ... over at most this many labelled samples
 PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less rough (others: settings.accept_ratio)
 
 
@@ -59,6 +63,7 @@ class Persistent:
 
     off_limb: np.ndarray  # (G, K) pixels
     off_place: np.ndarray  # (G, K) pixels
+    place: np.ndarray | None = None  # (G, K, 2) pixels from the pose's centre (0 where not annotated)
 
 
 def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
@@ -76,7 +81,7 @@ def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
     off_place = np.where(mask, np.linalg.norm(place - typical, axis=-1), 0.0)
     limbs = tree.limbs[(tree.limbs < k).all(axis=1)]
     if len(limbs) == 0:
-        return Persistent(np.zeros((g, k)), off_place)
+        return Persistent(np.zeros((g, k)), off_place, place)
     ok = mask[:, limbs[:, 0]] & mask[:, limbs[:, 1]]  # (G, L)
     vec = np.nan_to_num(xy[:, limbs[:, 1]] - xy[:, limbs[:, 0]])
     typical = sample_running_median(vec.reshape(g, -1), np.repeat(ok, 2, axis=1), window).reshape(vec.shape)
@@ -85,7 +90,57 @@ def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
     for l, (parent, child) in enumerate(limbs):
         least[:, parent] = np.fmin(least[:, parent], off_limb[:, l])
         least[:, child] = np.fmin(least[:, child], off_limb[:, l])
-    return Persistent(np.where(mask & np.isfinite(least), least, 0.0), off_place)
+    return Persistent(np.where(mask & np.isfinite(least), least, 0.0), off_place, place)
+
+
+def labelled_samples(values: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each column's labelled samples in order: (S, K, ...) values (NaN beyond a column's last),
+    (S, K) their rows on the grid and (S, K) which are samples; S is the most any column has."""
+    count = mask.sum(axis=0)
+    order = np.argsort(~mask, axis=0, kind="stable")[:max(int(count.max(initial=0)), 1)]
+    valid = np.arange(len(order))[:, None] < count
+    seq = np.take_along_axis(values, order.reshape(order.shape + (1,) * (values.ndim - 2)), axis=0).astype(float)
+    seq[~valid] = np.nan
+    return seq, order, valid
+
+
+def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float = 0.0,
+                 max_run: int = JUMP_RUN, match: float = JUMP_MATCH, quiet: float = JUMP_QUIET) -> np.ndarray:
+    """(G, K): the labelled samples of runs of up to ``max_run`` samples that a keypoint's place in
+    the pose (:class:`Persistent`'s ``place``) enters with a jump over ``threshold``
+    (pixels; raised per keypoint to ``adaptive`` times its median jump: a fast wrist jumps further
+    than a slow hip) and leaves with the opposite jump (their sum below ``match`` times the
+    larger: the error may drift over its run), with no jump inside over ``quiet`` times the smaller: a wrong keypoint held over
+    several labelled frames, however long its run, where a running median follows it."""
+    seq, order, valid = labelled_samples(place, mask)
+    jump = seq[1:] - seq[:-1]  # (S - 1, K, 2): jump[i] from sample i to i + 1
+    size = np.linalg.norm(jump, axis=-1)
+    if adaptive > 0 and np.isfinite(size).any():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            threshold = np.maximum(threshold, adaptive * np.nan_to_num(nanmedian(size, axis=0)))
+    big = np.nan_to_num(size) > threshold
+    n = len(jump)
+    starts = np.zeros((len(seq) + 1, seq.shape[1]), int)  # +1 at a run's first sample, -1 after its last
+    inner = np.full((max(n - 1, 0), seq.shape[1]), -np.inf)  # the largest jump inside runs of the length so far
+    for length in range(1, min(max_run, n - 1) + 1):
+        entry, exit_ = slice(0, n - length), slice(length, n)
+        smaller, larger = np.fmin(size[entry], size[exit_]), np.fmax(size[entry], size[exit_])
+        found = big[entry] & big[exit_] & (np.linalg.norm(jump[entry] + jump[exit_], axis=-1) < match * larger)
+        if length > 1:
+            inner = np.fmax(inner[:n - length], size[length - 1:n - 1])
+            found &= inner < quiet * smaller
+        else:
+            inner = inner[:n - length]
+        first = np.flatnonzero(found.ravel())
+        i, k = np.unravel_index(first, found.shape)
+        np.add.at(starts, (i + 1, k), 1)
+        np.add.at(starts, (i + 1 + length, k), -1)
+    inside = (np.cumsum(starts, axis=0)[:-1] > 0) & valid
+    out = np.zeros(mask.shape, bool)
+    rows, cols = np.nonzero(inside)
+    out[order[rows, cols], cols] = True
+    return out & mask
 
 
 def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray,

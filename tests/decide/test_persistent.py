@@ -15,3 +15,74 @@ def test_sample_running_median_ignores_a_run_of_8_and_the_gaps():
     assert np.isnan(med[~observed]).all()
     assert np.abs(med[observed[:, 0], 0]).max() < 3  # the shifted window at the start stays right
     assert np.abs(med[:, 1] - np.arange(g) * 0.01).max() < 0.1
+
+
+def _walking_place(g: int, k: int = 3) -> np.ndarray:
+    """(g, k, 2) places in the pose that move slowly and smoothly (pixels, size about 100)."""
+    t = np.arange(g, dtype=float)[:, None]
+    return np.stack([10 * np.sin(t / 15 + np.arange(k)), 5 * np.cos(t / 20 + np.arange(k))], axis=-1)
+
+
+def test_paired_jumps_finds_a_run_of_8_labelled_samples_and_nothing_else():
+    from jarfix.decide.persistent import paired_jumps
+
+    g = 200
+    place = _walking_place(g)
+    mask = np.zeros((g, 3), bool)
+    mask[::4] = True  # sparsely labelled: a run of 8 samples spans 29 frames
+    mask[:, 2] = True
+    wrong = np.zeros((g, 3), bool)
+    wrong[np.flatnonzero(mask[:, 0])[10:18], 0] = True
+    wrong[100:106, 2] = True
+    place[wrong] += [25.0, -10.0]
+    place[np.flatnonzero(wrong[:, 0]), 0] += np.linspace(0, 4, 8)[:, None]  # the error drifts a little
+    found = paired_jumps(place, mask, threshold=10.0)
+    assert (found == wrong).all()
+    assert not (found & ~mask).any()
+
+
+def test_paired_jumps_needs_opposite_jumps_and_a_quiet_run():
+    from jarfix.decide.persistent import paired_jumps
+
+    g = 60
+    mask = np.ones((g, 3), bool)
+    place = _walking_place(g)
+    place[20:, 0] += [30.0, 0.0]  # a step that stays: no exit jump
+    place[30:, 1] += [30.0, 0.0]
+    place[34:, 1] += [-30.0, 30.0]  # leaves at a right angle: not the opposite jump
+    place[30:36, 2] += [60.0, 0.0]
+    place[32:36, 2] += [[0.0, 40.0], [0.0, 27.0], [0.0, 13.0], [0.0, 0.0]]  # one large jump inside the run
+    assert not paired_jumps(place, mask, threshold=20.0).any()
+    assert paired_jumps(place, mask, threshold=20.0, quiet=1.0)[30:36, 2].all()
+
+
+def test_paired_jumps_threshold_rises_with_a_keypoints_usual_jumps():
+    from jarfix.decide.persistent import paired_jumps
+
+    g = 80
+    mask = np.ones((g, 1), bool)
+    fast = np.zeros((g, 1, 2))
+    fast[:, 0, 0] = 12.0 * (np.arange(g) % 2)  # jumps by 12 px every frame (a shaking wrist)
+    fast[40:44, 0, 1] += 20.0  # a 20 px run: below 4 x the usual 12 px jump
+    assert not paired_jumps(fast, mask, threshold=10.0, adaptive=4.0).any()
+    assert paired_jumps(np.zeros((g, 1, 2)) + np.where(np.arange(g)[:, None, None] // 4 == 10, 20.0, 0.0),
+                        mask, threshold=10.0, adaptive=4.0)[40:44].all()
+
+
+def test_persistent_candidates_include_paired_jumps():
+    from jarfix.angles.skeleton import build_tree
+    from jarfix.decide.outliers import persistent_candidates
+    from jarfix.decide.persistent import persistent_evidence
+    from jarfix.benchmark.mocap import COCO_LAYOUT
+    from jarfix.settings import Settings
+
+    g, k = 90, COCO_LAYOUT.num_keypoints
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0, 100, (k, 2))
+    xy = base + np.linspace(0, 30, g)[:, None, None] + rng.normal(0, 0.3, (g, k, 2))
+    mask = np.ones((g, k), bool)
+    xy[40:43, 9] += [12.0, 0.0]  # a wrist 12 % of the size off over 3 frames
+    evidence = persistent_evidence(xy, mask, build_tree(COCO_LAYOUT, annotated=mask))
+    found = persistent_candidates(evidence, mask, 100.0, Settings())
+    assert found[40:43, 9].all()
+    assert found.sum() == 3
