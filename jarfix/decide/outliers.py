@@ -84,7 +84,8 @@ def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, s
 def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.ndarray, size: float,
                settings, evidence: Persistent) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(G, K) candidate outliers (see the module docstring), the (G, K, 2) predictions, and which of
-    the candidates the evidence against persistent errors found (:func:`persistent_candidates`)."""
+    the candidates evidence that does not depend on an error being brief found (the evidence against
+    persistent errors, :func:`persistent_candidates`, and a keypoint on another, :func:`coincident`)."""
     pred, dist = local_predictions(fixed, mask, a)
     jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive)
     very_jumpy = _beyond(off_median, mask, settings.temporal_threshold_alone * size, settings.adaptive)
@@ -92,7 +93,8 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
     very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
     far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
     on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
-    persistent = mask & persistent_candidates(evidence, mask, size, settings)
+    # like the persistent evidence, one joint clicked twice does not depend on the run being brief
+    persistent = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
     return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
 
 
