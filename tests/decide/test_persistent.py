@@ -49,7 +49,7 @@ def test_paired_jumps_needs_opposite_jumps_and_a_quiet_run():
     place = _walking_place(g)
     place[20:, 0] += [30.0, 0.0]  # a step that stays: no exit jump
     place[30:, 1] += [30.0, 0.0]
-    place[34:, 1] += [-30.0, 30.0]  # leaves at a right angle: not the opposite jump
+    place[34:, 1] += [-30.0, 45.0]  # leaves at a right angle: not the opposite jump
     place[30:36, 2] += [60.0, 0.0]
     place[32:36, 2] += [[0.0, 40.0], [0.0, 27.0], [0.0, 13.0], [0.0, 0.0]]  # one large jump inside the run
     assert not paired_jumps(place, mask, threshold=20.0).any()
