@@ -10,10 +10,11 @@ import numpy as np
 from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base,
                                       paired_jumps)
 from jarfix.refine.analysis import Analysis, local_predictions
-from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals
+from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals, trajectory_median
 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
+LEAVE_OUT = True
 COINCIDENT = 0.02  # a keypoint this close (fraction of size) to another, usually apart, is a candidate outlier
 
 
@@ -87,14 +88,16 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
     the candidates evidence that does not depend on an error being brief found (the evidence against
     persistent errors, :func:`persistent_candidates`, and a keypoint on another, :func:`coincident`)."""
     pred, dist = local_predictions(fixed, mask, a)
+    on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
+    # like the persistent evidence, one joint clicked twice does not depend on the run being brief
+    persistent = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
+    if LEAVE_OUT and persistent.any():  # a run of them moves the running median: judge the rest without them
+        off_median = deviation(fixed, mask, trajectory_median(fixed, mask & ~persistent, settings.temporal_window))
     jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive)
     very_jumpy = _beyond(off_median, mask, settings.temporal_threshold_alone * size, settings.adaptive)
     far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
     very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
     far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
-    on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
-    # like the persistent evidence, one joint clicked twice does not depend on the run being brief
-    persistent = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
     return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
 
 
