@@ -195,3 +195,26 @@ def test_detector_profile_smooths_jitter_and_still_fixes_outliers_and_swaps(clea
     assert (err[30:33, 9] < 0.1).all() and (err[50:53, 13:17] < 0.1).all() and err[40, 5] < 0.05
     assert (t.reason[51:53, 15:17] == SWAP).all()  # found, not smoothed over (in frame 50 the ankles are close)
     assert t.reason[40, 5] == OUTLIER
+
+
+def test_a_wrong_keypoint_held_over_8_labelled_frames_is_fixed_and_its_neighbours_left_alone(tmp_path):
+    # a run of 8 is longer than half the 13-frame running median: it moves the median with it, and
+    # the good frames next to it then look wrong; the run's opposite entry and exit jumps (issue 13)
+    # find it, and the running median that judges the other frames leaves it out
+    doc = make_example.make_document(seed=4, num_frames=120, sparse=False, errors=False)
+    path = tmp_path / "clean.json"
+    path.write_text(json.dumps(doc))
+    clean, bad = posetrack.read(path), posetrack.read(path)
+    t, c = bad.tracks[0], clean.tracks[0]
+    size = track_size(t)
+    rows = slice(50, 58)
+    drift = np.cumsum(np.full((8, 2), 0.01 * size), axis=0)  # the error drifts a little, as by hand
+    t.keypoints[rows, 10, :2] += np.array([0.18 * size, -0.1 * size]) + drift
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks([t], pipeline.Settings())
+    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    assert (err[rows, 10] < 0.1).all()
+    assert (t.reason[rows, 10] == OUTLIER).all()
+    good = c.mask.copy()
+    good[rows, 10] = False
+    assert (err[good] <= 0.05).all()

@@ -17,9 +17,10 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      annotated frames, where a running median cannot tell) further than ``END_THRESHOLD`` from its
      prediction, or on another keypoint (within ``COINCIDENT``) that is usually further away than
      ``outlier_threshold`` (one joint clicked twice), or whose limbs and place in the pose moved
-     away from their running medians over labelled samples (an error that persists,
+     away from their running medians over labelled samples, or whose place in the pose enters and
+     leaves a run of up to 8 labelled samples with opposite jumps (an error that persists,
      jarfix.decide.persistent; such keypoints are also left out as evidence in the second refiner
-     pass), is replaced by the linear interpolation of its own trajectory over the outliers (beyond
+     pass, and, with those clicked twice, out of the running median that judges the others), is replaced by the linear interpolation of its own trajectory over the outliers (beyond
      its last good sample at a track's ends: its offset from a torso-centre base point),
      unless that is within ``outlier_threshold`` of where it is;
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;

@@ -1,4 +1,5 @@
-"""Wrong keypoints: candidates by the joint-angle prediction, the keypoint's own running median and
+"""Wrong keypoints: candidates by the joint-angle prediction, the keypoint's own running median (with
+the keypoints found by evidence that does not depend on an error being brief left out of it) and
 the evidence against errors that persist (jarfix.decide.persistent), replaced by their trajectory
 bridged across them where that makes the trajectory less rough."""
 from __future__ import annotations
@@ -14,7 +15,6 @@ from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals, tra
 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
-LEAVE_OUT = True
 COINCIDENT = 0.02  # a keypoint this close (fraction of size) to another, usually apart, is a candidate outlier
 
 
@@ -91,7 +91,7 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
     on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
     # like the persistent evidence, one joint clicked twice does not depend on the run being brief
     persistent = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
-    if LEAVE_OUT and persistent.any():  # a run of them moves the running median: judge the rest without them
+    if persistent.any():  # a run of them moves the running median: judge the rest without them
         off_median = deviation(fixed, mask, trajectory_median(fixed, mask & ~persistent, settings.temporal_window))
     jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive)
     very_jumpy = _beyond(off_median, mask, settings.temporal_threshold_alone * size, settings.adaptive)

@@ -6,8 +6,10 @@ does not depend on the error being brief: medians over ``PERSIST_WINDOW`` *label
 whatever the gap in frame numbers (a run of up to 8 stays a minority), with windows shifted inside
 the track at its ends (not padded with the end sample, which may be the error), of quantities that
 stay put while the person moves: each limb vector (a displaced joint changes all of its limbs at
-once) and each keypoint's place relative to the pose's centre. Thresholds are fractions of the
-person's size, chosen with scripts/bench.py on corruption seeds 1-2.
+once) and each keypoint's place relative to the pose's centre; and the jumps of that place
+between labelled samples: a run of wrong samples starts and ends with jumps of opposite direction,
+however long it is (:func:`paired_jumps`). Thresholds are fractions of the person's size, chosen
+with scripts/bench.py on corruption seeds 1-2 (docs/PIPELINE.md).
 """
 from __future__ import annotations
 
