@@ -19,10 +19,11 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      ``outlier_threshold`` (one joint clicked twice), or whose limbs and place in the pose moved
      away from their running medians over labelled samples, or whose place in the pose enters and
      leaves a run of up to 8 labelled samples with opposite jumps (an error that persists,
-     jarfix.decide.persistent; such keypoints are also left out as evidence in the second refiner
-     pass, and, with those clicked twice, out of the running median that judges the others), is replaced by the linear interpolation of its own trajectory over the outliers (beyond
-     its last good sample at a track's ends: its offset from a torso-centre base point),
-     unless that is within ``outlier_threshold`` of where it is;
+     jarfix.decide.persistent; those of the skeleton evidence are also left out as evidence in the
+     second refiner pass, and all of them, with those clicked twice, out of the running median that
+     judges the others), is replaced by the linear interpolation of its own trajectory over the
+     outliers (beyond its last good sample at a track's ends: its offset from a torso-centre base
+     point), unless that is within ``outlier_threshold`` of where it is;
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
@@ -87,7 +88,8 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
         j.median = trajectory_median(j.xy, j.mask, settings.temporal_window)
         jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
         j.evidence = persistent_evidence(j.xy, j.mask, j.tree)
-        persistent = persistent_candidates(j.evidence, j.mask, j.size, settings)
+        # not the paired jumps: as suspects they cost 10 % of the run time for 0-0.8 points (docs/PIPELINE.md)
+        persistent = persistent_candidates(j.evidence, j.mask, j.size, settings, jumps=False)
         suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | persistent | j.weak))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)

@@ -72,12 +72,15 @@ def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, chan
     return keep
 
 
-def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
+def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings,
+                          jumps: bool = True) -> np.ndarray:
     """(G, K): keypoints whose limbs and place in the pose both moved away from their running medians
-    over labelled samples (jarfix.decide.persistent), by ``PERSIST_LIMB`` and ``PERSIST_BODY``."""
+    over labelled samples (jarfix.decide.persistent), by ``PERSIST_LIMB`` and ``PERSIST_BODY``, or
+    (with ``jumps``) whose place enters and leaves a run with opposite jumps over ``JUMP``
+    (jarfix.decide.persistent.paired_jumps)."""
     skeleton = (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
                 & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
-    if evidence.place is None or JUMP <= 0:
+    if not jumps or evidence.place is None or JUMP <= 0:
         return skeleton
     return skeleton | paired_jumps(evidence.place, mask, JUMP * size, settings.adaptive)
 

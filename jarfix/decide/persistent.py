@@ -134,10 +134,8 @@ def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive
             found &= inner < quiet * smaller
         else:
             inner = inner[:n - length]
-        first = np.flatnonzero(found.ravel())
-        i, k = np.unravel_index(first, found.shape)
-        np.add.at(starts, (i + 1, k), 1)
-        np.add.at(starts, (i + 1 + length, k), -1)
+        starts[1:n - length + 1] += found  # the run of entry i: samples i + 1 ... i + length
+        starts[1 + length:n + 1] -= found
     inside = (np.cumsum(starts, axis=0)[:-1] > 0) & valid
     out = np.zeros(mask.shape, bool)
     rows, cols = np.nonzero(inside)
