@@ -112,8 +112,9 @@ def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive
     the pose (:class:`Persistent`'s ``place``) enters with a jump over ``threshold``
     (pixels; raised per keypoint to ``adaptive`` times its median jump: a fast wrist jumps further
     than a slow hip) and leaves with the opposite jump (their sum below ``match`` times the
-    larger: the error may drift over its run), with no jump inside over ``quiet`` times the smaller: a wrong keypoint held over
-    several labelled frames, however long its run, where a running median follows it."""
+    larger: the error may drift over its run), with no jump inside over ``quiet`` times the
+    smaller: a wrong keypoint held over several labelled frames, however long its run, where a
+    running median follows it."""
     seq, order, valid = labelled_samples(place, mask)
     jump = seq[1:] - seq[:-1]  # (S - 1, K, 2): jump[i] from sample i to i + 1
     size = np.linalg.norm(jump, axis=-1)
