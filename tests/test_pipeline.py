@@ -195,3 +195,18 @@ def test_detector_profile_smooths_jitter_and_still_fixes_outliers_and_swaps(clea
     assert (err[30:33, 9] < 0.1).all() and (err[50:53, 13:17] < 0.1).all() and err[40, 5] < 0.05
     assert (t.reason[51:53, 15:17] == SWAP).all()  # found, not smoothed over (in frame 50 the ankles are close)
     assert t.reason[40, 5] == OUTLIER
+
+
+@pytest.mark.parametrize("pair, rows", [((15, 16), slice(0, 6)), ((9, 10), slice(74, 80)), ((15, 16), slice(72, 80))])
+def test_a_swap_repeated_on_many_consecutive_frames_is_swapped_back(clean_and_corrupted, pair, rows):
+    # left/right ankles over the first 6 frames, wrists over the last 6, ankles over the last 8:
+    # a 13-frame running median cannot tell at a track's end or over a run longer than half of it;
+    # the jumps that begin and end the run give it away
+    clean, bad, size = clean_and_corrupted
+    t, c = bad.tracks[0], clean.tracks[0]
+    t.keypoints[:] = c.keypoints
+    t.keypoints[rows, list(pair)] = c.keypoints[rows, list(pair[::-1])]
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks([t], pipeline.Settings())
+    assert (t.reason[rows][:, list(pair)] == SWAP).all()
+    assert (np.linalg.norm(t.xy[rows][:, list(pair)] - c.xy[rows][:, list(pair)], axis=-1) < 0.05 * size).all()

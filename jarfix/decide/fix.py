@@ -40,7 +40,7 @@ from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
 from jarfix.decide.persistent import Persistent, persistent_evidence
-from jarfix.decide.swaps import aligned, crossed_pairs, fix_swaps, keep_smoother_swaps, swap_groups
+from jarfix.decide.swaps import aligned, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, swap_groups
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
 from jarfix.trajectory import frame_grid, trajectory_median
@@ -118,6 +118,14 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         more = keep_smoother_swaps(trial, fixed, mask, more, layout, settings.swap_accept_ratio)
         if more.any():
             fixed, swapped = trial, swapped | more
+            median = trajectory_median(fixed, mask, window)
+    # swaps over runs too long for a running median: found by the jumps that begin and end them
+    jumps = jump_swaps(fixed, mask, layout, size) & ~swapped
+    if jumps.any():
+        trial = np.where(jumps[..., None], fixed[:, layout.mirror()], fixed)
+        jumps = keep_smoother_swaps(trial, fixed, mask, jumps, layout, settings.swap_accept_ratio)
+        if jumps.any():
+            fixed, swapped = trial, swapped | jumps
             median = trajectory_median(fixed, mask, window)
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
     outliers, pred, persistent = candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings, evidence)

@@ -5,11 +5,15 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from scipy.ndimage import label
 
 from jarfix.tracks import Layout
 from jarfix.trajectory import nanmedian, roughness, run_totals
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
+JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
+JUMP_APART = 0.1  # ... and the two are this far apart (fraction of size) on both samples
+JUMP_RUN = 8  # labelled samples (the longest slip issue 13 asks for): a longer stretch of the rarer assignment is left alone
 
 
 def swap_groups(layout: Layout) -> list[np.ndarray]:
@@ -113,3 +117,35 @@ def keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swa
         fixed[undo, left], fixed[undo, right] = xy[undo, left], xy[undo, right]
         keep[undo, left] = keep[undo, right] = False
     return keep
+
+
+def jump_swaps(xy: np.ndarray, mask: np.ndarray, layout: Layout, size: float, ratio: float = JUMP_RATIO,
+               apart: float = JUMP_APART, longest: int = JUMP_RUN) -> np.ndarray:
+    """(G, K): left/right pairs swapped over a run of labelled samples, found by the jumps that begin
+    and end it, however long it is: between two labelled samples both keypoints jump onto where the
+    other one was (crossing over moves them less than ``ratio`` times staying, while they are
+    ``apart`` of ``size`` apart). The jumps cut the pair's samples into stretches of alternating
+    assignment; the stretches of the assignment the track holds least often are the swapped ones
+    (at a track's end one jump is enough). The swaps must still pass the roughness test."""
+    out = np.zeros(mask.shape, bool)
+    for left, right in mirror_pairs(layout):
+        rows = np.flatnonzero(mask[:, left] & mask[:, right])
+        if len(rows) < 3:
+            continue
+        a, b = xy[rows, left], xy[rows, right]
+        stay = np.linalg.norm(a[1:] - a[:-1], axis=-1) + np.linalg.norm(b[1:] - b[:-1], axis=-1)
+        cross = np.linalg.norm(a[1:] - b[:-1], axis=-1) + np.linalg.norm(b[1:] - a[:-1], axis=-1)
+        sep = np.linalg.norm(a - b, axis=-1)
+        flips = (cross < ratio * stay) & (np.minimum(sep[1:], sep[:-1]) > apart * size)
+        if not flips.any():
+            continue
+        parity = np.concatenate([[0], np.cumsum(flips) % 2])
+        odd = int(parity.sum())
+        if 2 * odd == len(parity):
+            continue  # as often one way as the other: no telling which is wrong
+        wrong = parity == (1 if 2 * odd < len(parity) else 0)
+        stretch, n = label(wrong)
+        short = np.bincount(stretch, minlength=n + 1) <= longest
+        wrong &= short[stretch]
+        out[rows[wrong], left] = out[rows[wrong], right] = True
+    return out

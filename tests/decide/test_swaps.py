@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 
 def test_fix_swaps_swaps_back_against_a_reference_and_leaves_excluded_keypoints():
@@ -17,3 +18,53 @@ def test_fix_swaps_swaps_back_against_a_reference_and_leaves_excluded_keypoints(
     assert got.tolist() == [[False, False], [True, True], [False, False], [False, False]]
     np.testing.assert_array_equal(xy[1], reference[1])
     np.testing.assert_array_equal(xy[2], reference[2, ::-1])  # untouched
+
+
+def _walking_pair(samples=40, seed=0):
+    """A left/right pair (keypoints 0 and 1 of a two-keypoint layout) 20 px apart, moving smoothly."""
+    from jarfix.tracks import Layout
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(samples, dtype=float)
+    left = np.stack([3.0 * t, 5 * np.sin(t / 6)], axis=-1) + rng.normal(0, 0.3, (samples, 2))
+    right = left + [0.0, 20.0] + rng.normal(0, 0.3, (samples, 2))
+    layout = Layout(names=("left_wrist", "right_wrist"), skeleton=((0, 1),))
+    return np.stack([left, right], axis=1), np.ones((samples, 2), bool), layout
+
+
+@pytest.mark.parametrize("rows", [slice(10, 17), slice(0, 3), slice(35, 40)])  # middle, track start, track end
+def test_jump_swaps_finds_a_swap_run_by_the_jumps_that_begin_and_end_it(rows):
+    from jarfix.decide.swaps import jump_swaps
+
+    xy, mask, layout = _walking_pair()
+    xy[rows] = xy[rows, ::-1]
+    got = jump_swaps(xy, mask, layout, size=100.0)
+    want = np.zeros(mask.shape, bool)
+    want[rows] = True
+    np.testing.assert_array_equal(got, want)
+
+
+def test_jump_swaps_leaves_long_stretches_and_smooth_crossings_alone():
+    from jarfix.decide.swaps import JUMP_RUN, jump_swaps
+
+    xy, mask, layout = _walking_pair()
+    long = xy.copy()
+    long[10:11 + JUMP_RUN] = long[10:11 + JUMP_RUN, ::-1]  # one sample longer than a slip
+    assert not jump_swaps(long, mask, layout, size=100.0).any()
+    crossing = xy.copy()
+    crossing[:, 1, 1] = crossing[:, 0, 1] + np.linspace(20, -20, len(xy))  # the right one passes the left
+    assert not jump_swaps(crossing, mask, layout, size=100.0).any()
+    half = xy.copy()
+    half[20:] = half[20:, ::-1]  # as long one way as the other: no telling which is wrong
+    assert not jump_swaps(half, mask, layout, size=100.0).any()
+
+
+def test_jump_swaps_counts_labelled_samples_only():
+    from jarfix.decide.swaps import jump_swaps
+
+    xy, mask, layout = _walking_pair()
+    mask[1::2] = False  # every other frame unlabelled
+    xy[~mask] = np.nan
+    xy[20:27] = xy[20:27, ::-1]  # frames 20-26: 4 labelled samples
+    got = jump_swaps(xy, mask, layout, size=100.0)
+    np.testing.assert_array_equal(np.flatnonzero(got[:, 0]), [20, 22, 24, 26])
