@@ -32,6 +32,9 @@ class Settings:
     accept_ratio: float = 0.3  # a correction must make the trajectory this much less rough
     swap_accept_ratio: float = 1.0  # a swap back must not make the two trajectories rougher
     adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track
+    # frames: a wrong keypoint whose own trajectory has no good sample within this span around it
+    # (or none beyond it, at a track's ends) is rebuilt from its parent and limb (jarfix.decide.skeletal); 0: never
+    skeleton_gap: int = 12
     swap_margin: float = 0.04  # fraction of person size a swap must explain better
     smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
     # set by a profile (jarfix.profiles; the defaults are the annotations profile's)

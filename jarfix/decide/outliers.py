@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 
 from jarfix.decide.persistent import PERSIST_ACCEPT, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base
+from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
 from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals
 
@@ -93,15 +94,21 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
 
 
 def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
-            settings, persistent: np.ndarray, base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+            settings, persistent: np.ndarray, base: np.ndarray | None = None,
+            tree=None) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their own trajectory bridged across them (the prediction where a
     keypoint has nothing else; held at its offset from ``base`` beyond its first or last good sample,
-    jarfix.decide.persistent.held_to_base), where that moves them and makes the trajectory less rough
+    jarfix.decide.persistent.held_to_base; with the kinematic ``tree``, rebuilt from their parent and
+    limb where no good sample of their own is within ``settings.skeleton_gap`` frames,
+    jarfix.decide.skeletal), where that moves them and makes the trajectory less rough
     (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent`` ones: the skeleton's
     evidence against them does not depend on the run being brief)."""
     replacement = bridged(fixed, mask, outliers, pred)
     if base is not None:
         replacement = held_to_base(fixed, mask, outliers, replacement, base)
+    if tree is not None and settings.skeleton_gap:
+        far = gap_spans(mask & ~outliers) > settings.skeleton_gap
+        replacement = skeleton_bridged(fixed, mask, outliers, replacement, tree, far)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
     kept = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
