@@ -98,21 +98,24 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
             tree=None) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their own trajectory bridged across them (the prediction where a
     keypoint has nothing else; held at its offset from ``base`` beyond its first or last good sample,
-    jarfix.decide.persistent.held_to_base; with the kinematic ``tree``, rebuilt from their parent and
-    limb where no good sample of their own is within ``settings.skeleton_gap`` frames,
-    jarfix.decide.skeletal), where that moves them and makes the trajectory less rough
+    jarfix.decide.persistent.held_to_base), where that moves them and makes the trajectory less rough
     (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent`` ones: the skeleton's
-    evidence against them does not depend on the run being brief)."""
+    evidence against them does not depend on the run being brief). With the kinematic ``tree``, the
+    outliers so decided that have no good sample of their own within ``settings.skeleton_gap``
+    frames (or none beyond them, at a track's ends) are then placed from their parent and limb
+    instead (jarfix.decide.skeletal)."""
     replacement = bridged(fixed, mask, outliers, pred)
     if base is not None:
         replacement = held_to_base(fixed, mask, outliers, replacement, base)
-    if tree is not None and settings.skeleton_gap:
-        far = gap_spans(mask & ~outliers) > settings.skeleton_gap
-        replacement = skeleton_bridged(fixed, mask, outliers, replacement, tree, far)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
     kept = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
     if PERSIST_ACCEPT > settings.accept_ratio and (outliers & persistent & ~kept).any():
         kept |= persistent & _smoother(candidate, fixed, mask, outliers, PERSIST_ACCEPT)
     outliers = kept
+    if tree is not None and settings.skeleton_gap and outliers.any():
+        # decided on the trajectory (a held or straight line is never rougher than a limb that moves
+        # with its parent), placed through the skeleton where the trajectory is weak
+        far = gap_spans(mask & ~outliers) > settings.skeleton_gap
+        replacement = skeleton_bridged(fixed, mask, outliers, replacement, tree, far)
     return np.where(outliers[..., None], replacement, fixed), outliers
