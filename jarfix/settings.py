@@ -34,7 +34,7 @@ class Settings:
     adaptive: float = 4.0  # thresholds rise to this many times a keypoint's median distance in the track
     # frames: a wrong keypoint whose own trajectory has no good sample within this span around it
     # (or none beyond it, at a track's ends) is rebuilt from its parent and limb (jarfix.decide.skeletal); 0: never
-    skeleton_gap: int = 12
+    skeleton_gap: int = 8
     swap_margin: float = 0.04  # fraction of person size a swap must explain better
     smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
     # set by a profile (jarfix.profiles; the defaults are the annotations profile's)

@@ -35,6 +35,7 @@ from jarfix import pipeline, profiles
 from jarfix.baselines import filters
 from jarfix.adapters import cocolike, coco, posetrack
 from jarfix.benchmark import corruption, metrics, mocap
+from jarfix.benchmark.oracle import replacement_oracle
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data"
@@ -91,6 +92,8 @@ def run_method(method: str, tracks, settings: pipeline.Settings, corrupted=None)
     t0 = time.perf_counter()
     if method == "oracle":
         outs = [filters.oracle(t.xy, t.mask, t.frames, c.corrupted) for t, c in zip(work, corrupted)]
+    elif method.startswith("oracle:"):  # "oracle:jar", "oracle:jar@skeleton_gap=0": JAR's replacement of the true mask
+        outs = replacement_oracle(work, [c.corrupted for c in corrupted], _with(settings, method[len("oracle:"):]))
     else:
         pipeline.refine_tracks(work, _with(settings, method))
         outs = [t.xy.copy() for t in work]

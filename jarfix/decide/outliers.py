@@ -1,6 +1,7 @@
 """Wrong keypoints: candidates by the joint-angle prediction, the keypoint's own running median and
 the evidence against errors that persist (jarfix.decide.persistent), replaced by their trajectory
-bridged across them where that makes the trajectory less rough."""
+bridged across them where that makes the trajectory less rough (through the skeleton where the
+trajectory is weak: jarfix.decide.skeletal)."""
 from __future__ import annotations
 
 import warnings
@@ -93,29 +94,43 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
     return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
 
 
+def trajectory_replacement(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray,
+                           base: np.ndarray | None = None) -> np.ndarray:
+    """(G, K, 2): the ``outliers`` on their own trajectory bridged across them (the prediction where a
+    keypoint has nothing else; held at its offset from ``base`` beyond its first or last good sample,
+    jarfix.decide.persistent.held_to_base)."""
+    replacement = bridged(fixed, mask, outliers, pred)
+    return replacement if base is None else held_to_base(fixed, mask, outliers, replacement, base)
+
+
+def through_skeleton(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, replacement: np.ndarray,
+                     tree, settings) -> np.ndarray:
+    """``replacement`` of the ``outliers``, except those with no good sample of their own within
+    ``settings.skeleton_gap`` frames (or none beyond them, at a track's ends): their parent plus their
+    limb there (jarfix.decide.skeletal)."""
+    if not settings.skeleton_gap or not outliers.any():
+        return replacement
+    far = gap_spans(mask & ~outliers) > settings.skeleton_gap
+    return skeleton_bridged(fixed, mask, outliers, replacement, tree, far)
+
+
 def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
             settings, persistent: np.ndarray, base: np.ndarray | None = None,
             tree=None) -> tuple[np.ndarray, np.ndarray]:
-    """Replace the outliers by their own trajectory bridged across them (the prediction where a
-    keypoint has nothing else; held at its offset from ``base`` beyond its first or last good sample,
-    jarfix.decide.persistent.held_to_base), where that moves them and makes the trajectory less rough
-    (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent`` ones: the skeleton's
-    evidence against them does not depend on the run being brief). With the kinematic ``tree``, the
-    outliers so decided that have no good sample of their own within ``settings.skeleton_gap``
-    frames (or none beyond them, at a track's ends) are then placed from their parent and limb
-    instead (jarfix.decide.skeletal)."""
-    replacement = bridged(fixed, mask, outliers, pred)
-    if base is not None:
-        replacement = held_to_base(fixed, mask, outliers, replacement, base)
+    """Replace the outliers by their :func:`trajectory_replacement` where that moves them and makes the
+    trajectory less rough (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent``
+    ones: the skeleton's evidence against them does not depend on the run being brief); with the
+    kinematic ``tree``, the outliers so decided are then placed :func:`through_skeleton` where their
+    trajectory is weak. The test is on the trajectory: a held or straight line is never rougher than
+    a limb that moves with its parent, so judged on the skeleton's placement the outliers where it
+    helps most were rejected (docs/PIPELINE.md)."""
+    replacement = trajectory_replacement(fixed, mask, outliers, pred, base)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
     kept = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
     if PERSIST_ACCEPT > settings.accept_ratio and (outliers & persistent & ~kept).any():
         kept |= persistent & _smoother(candidate, fixed, mask, outliers, PERSIST_ACCEPT)
     outliers = kept
-    if tree is not None and settings.skeleton_gap and outliers.any():
-        # decided on the trajectory (a held or straight line is never rougher than a limb that moves
-        # with its parent), placed through the skeleton where the trajectory is weak
-        far = gap_spans(mask & ~outliers) > settings.skeleton_gap
-        replacement = skeleton_bridged(fixed, mask, outliers, replacement, tree, far)
+    if tree is not None:
+        replacement = through_skeleton(fixed, mask, outliers, replacement, tree, settings)
     return np.where(outliers[..., None], replacement, fixed), outliers
