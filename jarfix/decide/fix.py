@@ -21,7 +21,9 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      jarfix.decide.persistent; such keypoints are also left out as evidence in the second refiner
      pass), is replaced by the linear interpolation of its own trajectory over the outliers (beyond
      its last good sample at a track's ends: its offset from a torso-centre base point),
-     unless that is within ``outlier_threshold`` of where it is;
+     unless that is within ``outlier_threshold`` of where it is; a replaced keypoint with no good
+     sample of its own within ``skeleton_gap`` frames (or none beyond it) and a parent other than
+     the root is placed at its parent plus its limb vector instead (jarfix.decide.skeletal);
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
