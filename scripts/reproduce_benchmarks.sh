@@ -28,6 +28,13 @@ for seed in 3 4; do
   $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
     --methods "jar,median,dlc,anipose,anipose_savgol"
 done
+echo "## the skeleton placement (issue 13): before/after and JAR's replacement given the true mask, seeds 0, 3 and 4"
+for seed in 0 3 4; do
+  $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
+    --methods "jar@skeleton_gap=0,jar,oracle:jar@skeleton_gap=0,oracle:jar"
+done
+$PY scripts/bench.py --protocol old --sets penn,bonn-dense,bonn-sparse --sections outliers,jitter --seed 0 \
+  --methods "jar@skeleton_gap=0,jar"
 echo "## other corruption seeds (the seeds table, the earlier protocol)"
 for seed in 1 2 3 4; do
   $PY scripts/bench.py --protocol old --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
