@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 
+from jarfix.angles.skeleton import KinematicTree
 from jarfix.decide.persistent import PERSIST_ACCEPT, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
@@ -104,7 +105,7 @@ def trajectory_replacement(fixed: np.ndarray, mask: np.ndarray, outliers: np.nda
 
 
 def through_skeleton(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, replacement: np.ndarray,
-                     tree, settings) -> np.ndarray:
+                     tree: KinematicTree, settings) -> np.ndarray:
     """``replacement`` of the ``outliers``, except those with no good sample of their own within
     ``settings.skeleton_gap`` frames (or none beyond them, at a track's ends): their parent plus their
     limb there (jarfix.decide.skeletal)."""
@@ -116,7 +117,7 @@ def through_skeleton(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, 
 
 def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
             settings, persistent: np.ndarray, base: np.ndarray | None = None,
-            tree=None) -> tuple[np.ndarray, np.ndarray]:
+            tree: KinematicTree | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their :func:`trajectory_replacement` where that moves them and makes the
     trajectory less rough (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent``
     ones: the skeleton's evidence against them does not depend on the run being brief); with the
