@@ -23,7 +23,9 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      second refiner pass, and all of them, with those clicked twice, out of the running median that
      judges the others), is replaced by the linear interpolation of its own trajectory over the
      outliers (beyond its last good sample at a track's ends: its offset from a torso-centre base
-     point), unless that is within ``outlier_threshold`` of where it is;
+     point), unless that is within ``outlier_threshold`` of where it is; a replaced keypoint with no
+     good sample of its own within ``skeleton_gap`` frames (or none beyond it) and a parent other
+     than the root is placed at its parent plus its limb vector instead (jarfix.decide.skeletal);
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
@@ -144,7 +146,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     # a torso-centre base point moves with the body; a head base point is smoothed over 50 frames and
     # lags at a track's ends (measured: docs/PIPELINE.md)
     fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
-                              a.base if a.tree.virtual else None)
+                              a.base if a.tree.virtual else None, a.tree)
     if settings.final_smoothing:  # the detector profile: every keypoint is noisy
         weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
         data, weight = detector.with_predictions(fixed, weight, pred, settings.prediction_weight)

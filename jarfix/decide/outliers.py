@@ -1,15 +1,18 @@
 """Wrong keypoints: candidates by the joint-angle prediction, the keypoint's own running median (with
 the keypoints found by evidence that does not depend on an error being brief left out of it) and
 the evidence against errors that persist (jarfix.decide.persistent), replaced by their trajectory
-bridged across them where that makes the trajectory less rough."""
+bridged across them where that makes the trajectory less rough (through the skeleton where the
+trajectory is weak: jarfix.decide.skeletal)."""
 from __future__ import annotations
 
 import warnings
 
 import numpy as np
 
+from jarfix.angles.skeleton import KinematicTree
 from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base,
                                       paired_jumps)
+from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
 from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals, trajectory_median
 
@@ -104,20 +107,43 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
     return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
 
 
-def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
-            settings, persistent: np.ndarray, base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Replace the outliers by their own trajectory bridged across them (the prediction where a
+def trajectory_replacement(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray,
+                           base: np.ndarray | None = None) -> np.ndarray:
+    """(G, K, 2): the ``outliers`` on their own trajectory bridged across them (the prediction where a
     keypoint has nothing else; held at its offset from ``base`` beyond its first or last good sample,
-    jarfix.decide.persistent.held_to_base), where that moves them and makes the trajectory less rough
-    (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent`` ones: the skeleton's
-    evidence against them does not depend on the run being brief)."""
+    jarfix.decide.persistent.held_to_base)."""
     replacement = bridged(fixed, mask, outliers, pred)
-    if base is not None:
-        replacement = held_to_base(fixed, mask, outliers, replacement, base)
+    return replacement if base is None else held_to_base(fixed, mask, outliers, replacement, base)
+
+
+def through_skeleton(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, replacement: np.ndarray,
+                     tree: KinematicTree, settings) -> np.ndarray:
+    """``replacement`` of the ``outliers``, except those with no good sample of their own within
+    ``settings.skeleton_gap`` frames (or none beyond them, at a track's ends): their parent plus their
+    limb there (jarfix.decide.skeletal)."""
+    if not settings.skeleton_gap or not outliers.any():
+        return replacement
+    far = gap_spans(mask & ~outliers) > settings.skeleton_gap
+    return skeleton_bridged(fixed, mask, outliers, replacement, tree, far)
+
+
+def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
+            settings, persistent: np.ndarray, base: np.ndarray | None = None,
+            tree: KinematicTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Replace the outliers by their :func:`trajectory_replacement` where that moves them and makes the
+    trajectory less rough (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent``
+    ones: the skeleton's evidence against them does not depend on the run being brief); with the
+    kinematic ``tree``, the outliers so decided are then placed :func:`through_skeleton` where their
+    trajectory is weak. The test is on the trajectory: a held or straight line is never rougher than
+    a limb that moves with its parent, so judged on the skeleton's placement the outliers where it
+    helps most were rejected (docs/PIPELINE.md)."""
+    replacement = trajectory_replacement(fixed, mask, outliers, pred, base)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
     kept = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
     if PERSIST_ACCEPT > settings.accept_ratio and (outliers & persistent & ~kept).any():
         kept |= persistent & _smoother(candidate, fixed, mask, outliers, PERSIST_ACCEPT)
     outliers = kept
+    if tree is not None:
+        replacement = through_skeleton(fixed, mask, outliers, replacement, tree, settings)
     return np.where(outliers[..., None], replacement, fixed), outliers
