@@ -107,6 +107,21 @@ def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarr
     return out[j.rows], reason[j.rows].astype(np.int8)
 
 
+def _mirrored(xy: np.ndarray, which: np.ndarray, layout) -> np.ndarray:
+    """``xy`` with the ``which`` (G, K) keypoints taken from their left/right counterparts."""
+    return np.where(which[..., None], xy[:, layout.mirror()], xy) if which.any() else xy
+
+
+def _kept_swaps(trial: np.ndarray, fixed: np.ndarray, mask: np.ndarray, proposed: np.ndarray, layout,
+                ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """``trial`` (``fixed`` with the ``proposed`` swaps made) where the swaps keep_smoother_swaps keeps
+    are made, and those kept; ``fixed`` and nothing if none is."""
+    if not proposed.any():
+        return fixed, proposed
+    kept = keep_smoother_swaps(trial, fixed, mask, proposed, layout, ratio)
+    return (trial, kept) if kept.any() else (fixed, kept)
+
+
 def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
     mask, size = j.mask, j.size
     fixed = j.xy.copy()
@@ -119,30 +134,22 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     median = j.median if not swapped.any() else trajectory_median(fixed, mask, window)
     trial = fixed.copy()
     more = fix_swaps(trial, mask, median, groups, margin, exclude=swapped | ~mask)
-    if more.any():
-        more = keep_smoother_swaps(trial, fixed, mask, more, layout, settings.swap_accept_ratio)
-        if more.any():
-            fixed, swapped = trial, swapped | more
-            median = trajectory_median(fixed, mask, window)
+    fixed, more = _kept_swaps(trial, fixed, mask, more, layout, settings.swap_accept_ratio)
     # swaps over runs too long for a running median: found by the jumps that begin and end them
-    jumps = jump_swaps(fixed, mask, layout, size) & ~swapped
-    if jumps.any():
-        trial = np.where(jumps[..., None], fixed[:, layout.mirror()], fixed)
-        jumps = keep_smoother_swaps(trial, fixed, mask, jumps, layout, settings.swap_accept_ratio)
-        if jumps.any():
-            fixed, swapped = trial, swapped | jumps
-            median = trajectory_median(fixed, mask, window)
+    jumps = jump_swaps(fixed, mask, layout, size) & ~(swapped | more)
+    fixed, jumps = _kept_swaps(_mirrored(fixed, jumps, layout), fixed, mask, jumps, layout, settings.swap_accept_ratio)
+    if (more | jumps).any():
+        swapped |= more | jumps
+        median = trajectory_median(fixed, mask, window)
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
     outliers, pred, persistent = candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings, evidence)
     outliers |= detector.weak_outliers(j.weak, fixed, pred, settings.outlier_threshold * size)
     outliers &= ~swapped
     crossed = crossed_pairs(fixed, mask, pred, outliers, swapped, layout)
-    if crossed.any():  # wrong on one side, and each side is where the other should be: a swap
-        before = fixed.copy()
-        fixed = np.where(crossed[..., None], before[:, layout.mirror()], fixed)
-        kept = keep_smoother_swaps(fixed, before, mask, crossed, layout, settings.accept_ratio)
-        swapped |= kept
-        outliers &= ~kept
+    # wrong on one side, and each side is where the other should be: a swap
+    fixed, kept = _kept_swaps(_mirrored(fixed, crossed, layout), fixed, mask, crossed, layout, settings.accept_ratio)
+    swapped |= kept
+    outliers &= ~kept
     # a torso-centre base point moves with the body; a head base point is smoothed over 50 frames and
     # lags at a track's ends (measured: docs/PIPELINE.md)
     fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
