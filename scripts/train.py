@@ -229,7 +229,7 @@ def train(args):
         cfg = model.config
         args.window = cfg.window
     else:
-        cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden)
+        cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden, heads=args.heads)
         model = jm.AngleRefiner(cfg).to(args.device)
     scfg = mixture_config(args.noise, args.window)
     scfg.p_persistent = args.persistent  # runs of constant-offset outliers (issue 13)
@@ -325,6 +325,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=100000)
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--hidden", type=int, default=64)
+    ap.add_argument("--heads", type=int, default=4, help="self-attention heads over the 2*hidden GRU features")
     ap.add_argument("--window", type=int, default=100)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--max-minutes", type=float, default=35.0)

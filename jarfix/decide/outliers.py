@@ -52,27 +52,32 @@ def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarra
     return np.where(mask, np.linalg.norm(xy - median, axis=-1), 0.0)
 
 
-def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float) -> np.ndarray:
+def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float, *more: float):
     """dist > threshold, the threshold raised per keypoint to ``adaptive`` times the keypoint's median
-    distance over the track: a fast wrist misses its prediction by more than a slow hip does."""
+    distance over the track: a fast wrist misses its prediction by more than a slow hip does. With
+    ``more`` thresholds, one such (G, K) array for each threshold (the median computed once)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         typical = nanmedian(np.where(mask, dist, np.nan), axis=0)
-    return np.nan_to_num(dist) > np.maximum(threshold, adaptive * np.nan_to_num(typical))
+    raised, dist = adaptive * np.nan_to_num(typical), np.nan_to_num(dist)
+    if not more:
+        return dist > np.maximum(threshold, raised)
+    return tuple(dist > np.maximum(t, raised) for t in (threshold, *more))
 
 
-def _smoother(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, changed: np.ndarray,
-              ratio: float) -> np.ndarray:
-    """(G, K): the changed keypoints whose run of changes makes their trajectory at least ``ratio``
-    times less rough. A wrong keypoint's replacement removes jumps; a good one's in fast motion does not."""
-    keep = np.zeros_like(changed)
+def _run_roughness(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray,
+                   changed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G, K) twice: for each changed keypoint, the roughness of its run of changes (widened by two
+    labelled samples) with the ``candidate`` and with the ``current`` coordinates; 0 elsewhere. A
+    wrong keypoint's replacement removes jumps; a good one's in fast motion does not."""
+    with_candidate, with_current = np.zeros(changed.shape), np.zeros(changed.shape)
     if not changed.any():
-        return keep
+        return with_candidate, with_current
     new, old = roughness(candidate, mask), roughness(current, mask)
     for k in np.flatnonzero(changed.any(axis=0)):
-        keep[:, k] = changed[:, k] & (run_totals(new[:, k], changed[:, k], observed=mask[:, k])
-                                      < ratio * run_totals(old[:, k], changed[:, k], observed=mask[:, k]))
-    return keep
+        with_candidate[:, k] = run_totals(new[:, k], changed[:, k], observed=mask[:, k])
+        with_current[:, k] = run_totals(old[:, k], changed[:, k], observed=mask[:, k])
+    return with_candidate, with_current
 
 
 def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings,
@@ -99,11 +104,11 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
     persistent = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
     if persistent.any():  # a run of them moves the running median: judge the rest without them
         off_median = deviation(fixed, mask, trajectory_median(fixed, mask & ~persistent, settings.temporal_window))
-    jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive)
-    very_jumpy = _beyond(off_median, mask, settings.temporal_threshold_alone * size, settings.adaptive)
-    far = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive)
-    very_far = _beyond(dist, mask, settings.outlier_threshold_alone * size, settings.adaptive)
-    far_at_end = _beyond(dist, mask, END_THRESHOLD * size, settings.adaptive) & near_ends(mask, END_FRAMES)
+    jumpy, very_jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive,
+                                settings.temporal_threshold_alone * size)
+    far, very_far, far_at_end = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive,
+                                        settings.outlier_threshold_alone * size, END_THRESHOLD * size)
+    far_at_end &= near_ends(mask, END_FRAMES)
     return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
 
 
@@ -140,9 +145,10 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
     replacement = trajectory_replacement(fixed, mask, outliers, pred, base)
     outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
-    kept = _smoother(candidate, fixed, mask, outliers, settings.accept_ratio)
-    if PERSIST_ACCEPT > settings.accept_ratio and (outliers & persistent & ~kept).any():
-        kept |= persistent & _smoother(candidate, fixed, mask, outliers, PERSIST_ACCEPT)
+    rough_after, rough_before = _run_roughness(candidate, fixed, mask, outliers)
+    kept = outliers & (rough_after < settings.accept_ratio * rough_before)
+    if PERSIST_ACCEPT > settings.accept_ratio:
+        kept |= outliers & persistent & (rough_after < PERSIST_ACCEPT * rough_before)
     outliers = kept
     if tree is not None:
         replacement = through_skeleton(fixed, mask, outliers, replacement, tree, settings)

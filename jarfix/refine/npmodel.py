@@ -98,13 +98,25 @@ class NumpyRefiner:
         return [np.ascontiguousarray(seq[:t, :, c0:c1].transpose(2, 0, 1)) for t, c0, c1 in spans]
 
     def _after_gru(self, h: np.ndarray, angles: np.ndarray) -> np.ndarray:
-        y = h + self._self_attention(h)
-        mean = y.mean(-1, keepdims=True)
-        y = (y - mean) / np.sqrt(((y - mean) ** 2).mean(-1, keepdims=True) + 1e-5) * self._norm[0] + self._norm[1]
+        # in place where it can be: a new array per step costs as much as the matrix product itself
+        y = self._self_attention(h)
+        y += h
+        centred = y - y.mean(-1, keepdims=True)
+        var = np.square(centred).mean(-1, keepdims=True)
+        var += 1e-5
+        centred /= np.sqrt(var, out=var)
+        centred *= self._norm[0]
+        centred += self._norm[1]
         w1, b1, w2, b2 = self._head
-        z = y @ w1 + b1
-        z = 0.5 * z * (1 + erf(z * np.float32(2 ** -0.5)))  # GELU (exact, torch's default)
-        return angles + (z @ w2 + b2)[..., 0]
+        z = centred @ w1
+        z += b1
+        g = erf(z * np.float32(2 ** -0.5))  # GELU (exact, torch's default)
+        g += 1
+        g *= z
+        g *= 0.5
+        out = g @ w2
+        out += b2
+        return angles + out[..., 0]
 
     def _bigru(self, x, spans, w_ih, w_hh, b_in, b_hn):
         """One bidirectional GRU layer (torch's equations), (T, I, C) -> (T, 2H, C), over batches of
@@ -156,7 +168,9 @@ class NumpyRefiner:
         w_in, b_in, w_out, b_out = self._attn
         b, t, d = h.shape
         heads = self.config.heads
-        qkv = (h @ w_in + b_in).reshape(b, t, 3, heads, d // heads).transpose(2, 0, 3, 1, 4)  # (3, B, heads, T, dh)
+        qkv = h @ w_in
+        qkv += b_in
+        qkv = qkv.reshape(b, t, 3, heads, d // heads).transpose(2, 0, 3, 1, 4)  # (3, B, heads, T, dh)
         out = np.empty((b, heads, t, d // heads), np.float32)
         scale = np.float32((d // heads) ** -0.5)
         for i in range(0, b, ATTENTION_WINDOWS):
@@ -167,7 +181,9 @@ class NumpyRefiner:
             np.exp(scores, out=scores)
             scores /= scores.sum(-1, keepdims=True)
             np.matmul(scores, qkv[2, part], out=out[part])
-        return out.transpose(0, 2, 1, 3).reshape(b, t, d) @ w_out + b_out
+        y = out.transpose(0, 2, 1, 3).reshape(b, t, d) @ w_out
+        y += b_out
+        return y
 
 
 def _lower_median(values: np.ndarray) -> np.ndarray:
