@@ -9,6 +9,7 @@ import torch
 from jarfix.refine import model as jm
 from jarfix.training import synth
 from jarfix.refine.windows import refine_angles, window_starts, window_weights
+from jarfix.trajectory import fill_missing
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 RAD2 = (180 / np.pi) ** 2
@@ -75,7 +76,17 @@ def test_missing_samples_and_empty_rows():
     assert np.isfinite(r.angles[:2]).all() and np.isnan(r.angles[2]).all()
     assert np.isnan(r.residual[0, 50:80]).all() and np.isfinite(r.residual[0, :50]).all()
     assert np.isnan(r.residual[1, ::3]).all()
-    assert np.mean((r.angles[0, 50:80] - clean[0, 50:80]) ** 2) < 0.05  # ~13°: gap bridged
+
+
+def test_a_gap_is_bridged_better_than_by_a_straight_line():
+    model, line = [], []
+    for seed in range(10):  # one track bridges well or badly by chance: the mean over ten
+        clean, noisy = _tracks(3, 200, seed=seed)
+        obs = np.ones_like(noisy, bool)
+        obs[0, 50:80] = False
+        model.append(np.mean((refine_angles(noisy, obs).angles[0, 50:80] - clean[0, 50:80]) ** 2))
+        line.append(np.mean((fill_missing(noisy[0], obs[0])[50:80] - clean[0, 50:80]) ** 2))
+    assert np.mean(model) < 0.6 * np.mean(line)  # measured: 0.37x (hidden 48), 0.48x (hidden 32)
 
 
 @pytest.mark.parametrize("short", ["shorter", "reflect"])
