@@ -30,9 +30,9 @@ class WeightsError(RuntimeError):
 @dataclass
 class RefinerConfig:
     window: int = 100        # frames per window (the model accepts any length, trained on this)
-    hidden: int = 64         # GRU hidden size per direction
+    hidden: int = 32         # GRU hidden size per direction (the shipped refiner's; docs/MODEL.md)
     layers: int = 2          # stacked bidirectional GRU layers (paper: 2)
-    heads: int = 4           # self-attention heads over the 2*hidden GRU features
+    heads: int = 2           # self-attention heads over the 2*hidden GRU features
     dropout: float = 0.0
 
     @classmethod
