@@ -30,14 +30,22 @@ def frame_grid(xy: np.ndarray, mask: np.ndarray, frames: np.ndarray):
     return grid, grid_mask, rows
 
 
+def nearest_valid(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For every row of ``valid`` (T, ...) along axis 0: the index of the nearest valid row at or
+    before it (-1 where none) and at or after it (T where none), column by column."""
+    n = len(valid)
+    at = np.arange(n).reshape((n,) + (1,) * (valid.ndim - 1))
+    prev = np.maximum.accumulate(np.where(valid, at, -1), axis=0)
+    nxt = np.minimum.accumulate(np.where(valid, at, n)[::-1], axis=0)[::-1]
+    return prev, nxt
+
+
 def interpolate_columns(t: np.ndarray, values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Linear interpolation in ``t`` (T,) of every column of ``values`` (T, C) over its invalid
     entries; constant beyond the first/last valid entry. Columns without a valid entry are
     returned unchanged. Vectorised over columns."""
     T = len(t)
-    rows = np.arange(T)[:, None]
-    prev = np.maximum.accumulate(np.where(valid, rows, -1), axis=0)
-    nxt = np.minimum.accumulate(np.where(valid, rows, T)[::-1], axis=0)[::-1]
+    prev, nxt = nearest_valid(valid)
     has_prev, has_next = prev >= 0, nxt < T
     p, n = np.clip(prev, 0, T - 1), np.clip(nxt, 0, T - 1)
     vp, vn = np.take_along_axis(values, p, 0), np.take_along_axis(values, n, 0)
@@ -116,10 +124,8 @@ def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,
 def _bridge_unobserved(selected: np.ndarray, observed: np.ndarray) -> np.ndarray:
     """(G,) ``selected`` also on the unobserved frames between two selected observed samples."""
     g = len(selected)
-    at = np.arange(g)
     marked = selected & observed
-    prev_obs = np.maximum.accumulate(np.where(observed, at, -1))
-    next_obs = np.minimum.accumulate(np.where(observed, at, g)[::-1])[::-1]
+    prev_obs, next_obs = nearest_valid(observed)
     prev_ok = np.where(prev_obs >= 0, marked[np.clip(prev_obs, 0, g - 1)], False)
     next_ok = np.where(next_obs < g, marked[np.clip(next_obs, 0, g - 1)], False)
     return selected | (~observed & prev_ok & next_ok)

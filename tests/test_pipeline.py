@@ -142,6 +142,23 @@ def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
     assert (np.linalg.norm(t.xy[rows, other] - c.xy[rows, other], axis=-1) < 0.05 * size).all()  # not the other
 
 
+def _first_track_twice(tmp_path, doc):
+    """The first track of ``doc`` read twice from one file: one to corrupt, one clean to compare with."""
+    path = tmp_path / "clean.json"
+    path.write_text(json.dumps(doc))
+    return posetrack.read(path).tracks[0], posetrack.read(path).tracks[0]
+
+
+def _refined_errors(t, c, size, rows, k):
+    """Refine the corrupted track ``t`` (keypoint ``k`` wrong on ``rows``); each keypoint's error against
+    the clean ``c`` as a fraction of ``size``, and the mask of the good keypoints."""
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks([t], pipeline.Settings())
+    good = c.mask.copy()
+    good[rows, k] = False
+    return np.linalg.norm(t.xy - c.xy, axis=-1) / size, good
+
+
 @pytest.mark.parametrize("at_start", [False, True])
 def test_a_wrong_keypoint_repeated_on_consecutive_labelled_frames_is_fixed(tmp_path, at_start):
     # PoseTrack-style labelling (every 4th frame outside a dense block): the same displaced wrist on 3
@@ -151,22 +168,15 @@ def test_a_wrong_keypoint_repeated_on_consecutive_labelled_frames_is_fixed(tmp_p
     doc = make_example.make_document(seed=5, num_frames=200, sparse=True, errors=False)
     for a in doc["annotations"]:
         a["keypoints"][:3] = [0, 0, 0]
-    path = tmp_path / "clean.json"
-    path.write_text(json.dumps(doc))
-    clean, bad = posetrack.read(path), posetrack.read(path)
-    t, c = bad.tracks[0], clean.tracks[0]
+    t, c = _first_track_twice(tmp_path, doc)
     first = 0 if at_start else int(np.flatnonzero(t.frames > 80)[0])
     rows = slice(first, first + 3)
     assert (np.diff(t.frames[first:first + 6]) == 4).all()  # sparse labelled frames
     size = track_size(t)
     t.keypoints[rows, 9, :2] += [0.25 * size, 0.1 * size]
-    t.original = t.keypoints.copy()
-    pipeline.refine_tracks([t], pipeline.Settings())
-    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    err, good = _refined_errors(t, c, size, rows, 9)
     assert (err[rows, 9] < 0.1).all()
     assert (t.reason[rows, 9] == OUTLIER).all()
-    good = c.mask.copy()
-    good[rows, 9] = False
     assert (err[good] <= 0.05).mean() > 0.99
 
 
@@ -202,21 +212,14 @@ def test_a_wrong_keypoint_held_over_8_labelled_frames_is_fixed_and_its_neighbour
     # the good frames next to it then look wrong; the run's opposite entry and exit jumps (issue 13)
     # find it, and the running median that judges the other frames leaves it out
     doc = make_example.make_document(seed=4, num_frames=120, sparse=False, errors=False)
-    path = tmp_path / "clean.json"
-    path.write_text(json.dumps(doc))
-    clean, bad = posetrack.read(path), posetrack.read(path)
-    t, c = bad.tracks[0], clean.tracks[0]
+    t, c = _first_track_twice(tmp_path, doc)
     size = track_size(t)
     rows = slice(50, 58)
     drift = np.cumsum(np.full((8, 2), 0.01 * size), axis=0)  # the error drifts a little, as by hand
     t.keypoints[rows, 10, :2] += np.array([0.18 * size, -0.1 * size]) + drift
-    t.original = t.keypoints.copy()
-    pipeline.refine_tracks([t], pipeline.Settings())
-    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    err, good = _refined_errors(t, c, size, rows, 10)
     assert (err[rows, 10] < 0.1).all()
     assert (t.reason[rows, 10] == OUTLIER).all()
-    good = c.mask.copy()
-    good[rows, 10] = False
     assert (err[good] <= 0.05).all()
 
 

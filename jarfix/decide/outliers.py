@@ -52,17 +52,19 @@ def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarra
     return np.where(mask, np.linalg.norm(xy - median, axis=-1), 0.0)
 
 
-def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float, *more: float):
+def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float) -> np.ndarray:
     """dist > threshold, the threshold raised per keypoint to ``adaptive`` times the keypoint's median
-    distance over the track: a fast wrist misses its prediction by more than a slow hip does. With
-    ``more`` thresholds, one such (G, K) array for each threshold (the median computed once)."""
+    distance over the track: a fast wrist misses its prediction by more than a slow hip does."""
+    return _beyond_each(dist, mask, adaptive, threshold)[0]
+
+
+def _beyond_each(dist: np.ndarray, mask: np.ndarray, adaptive: float, *thresholds: float) -> tuple[np.ndarray, ...]:
+    """:func:`_beyond` for each of ``thresholds``, the keypoints' median distance computed once."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         typical = nanmedian(np.where(mask, dist, np.nan), axis=0)
     raised, dist = adaptive * np.nan_to_num(typical), np.nan_to_num(dist)
-    if not more:
-        return dist > np.maximum(threshold, raised)
-    return tuple(dist > np.maximum(t, raised) for t in (threshold, *more))
+    return tuple(dist > np.maximum(t, raised) for t in thresholds)
 
 
 def _run_roughness(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray,
@@ -104,10 +106,10 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.
     persistent = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
     if persistent.any():  # a run of them moves the running median: judge the rest without them
         off_median = deviation(fixed, mask, trajectory_median(fixed, mask & ~persistent, settings.temporal_window))
-    jumpy, very_jumpy = _beyond(off_median, mask, settings.temporal_threshold * size, settings.adaptive,
-                                settings.temporal_threshold_alone * size)
-    far, very_far, far_at_end = _beyond(dist, mask, settings.outlier_threshold * size, settings.adaptive,
-                                        settings.outlier_threshold_alone * size, END_THRESHOLD * size)
+    jumpy, very_jumpy = _beyond_each(off_median, mask, settings.adaptive, settings.temporal_threshold * size,
+                                     settings.temporal_threshold_alone * size)
+    far, very_far, far_at_end = _beyond_each(dist, mask, settings.adaptive, settings.outlier_threshold * size,
+                                             settings.outlier_threshold_alone * size, END_THRESHOLD * size)
     far_at_end &= near_ends(mask, END_FRAMES)
     return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
 

@@ -16,16 +16,14 @@ from __future__ import annotations
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import interpolate_columns
+from jarfix.trajectory import interpolate_columns, nearest_valid
 
 
 def gap_spans(good: np.ndarray) -> np.ndarray:
     """(G, K) for every sample, the number of frames between the nearest good samples of its keypoint
     before and after it: 0 on good samples, inf beyond the first or last good sample."""
     g = len(good)
-    at = np.arange(g)[:, None]
-    prev = np.maximum.accumulate(np.where(good, at, -1), axis=0)
-    nxt = np.minimum.accumulate(np.where(good, at, g)[::-1], axis=0)[::-1]
+    prev, nxt = nearest_valid(good)
     span = np.where((prev >= 0) & (nxt < g), (nxt - prev).astype(float), np.inf)
     return np.where(good, 0.0, span)
 

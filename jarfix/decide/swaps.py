@@ -7,13 +7,13 @@ import warnings
 import numpy as np
 from scipy.ndimage import label
 
+from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
 from jarfix.tracks import Layout
 from jarfix.trajectory import nanmedian, roughness, run_totals
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
 JUMP_APART = 0.1  # ... and the two are this far apart (fraction of size) on both samples
-JUMP_RUN = 8  # labelled samples (the longest slip issue 13 asks for): a longer stretch of the rarer assignment is left alone
 
 
 def swap_groups(layout: Layout) -> list[np.ndarray]:
