@@ -3,17 +3,20 @@ a NaN median, a running median, roughness."""
 from __future__ import annotations
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import label, maximum, median_filter, minimum
 
 
 def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
     """np.nanmedian by one sort (NaNs sort last): numpy's own takes a slow masked-array path along
     short axes, which made it a fifth of the pipeline's time. All-NaN slices give NaN, silently."""
-    a = np.sort(a, axis=axis)
-    n = np.sum(~np.isnan(a), axis=axis, keepdims=True)
-    lo = np.take_along_axis(a, np.maximum((n - 1) // 2, 0), axis=axis)
-    hi = np.take_along_axis(a, np.maximum(n // 2, 0), axis=axis)
-    return np.squeeze(np.where(n > 0, (lo + hi) / 2, np.nan), axis=axis)
+    a = np.sort(np.moveaxis(a, axis, -1), axis=-1)
+    shape = a.shape[:-1]
+    a = a.reshape(-1, a.shape[-1])
+    n = a.shape[1] - np.count_nonzero(np.isnan(a), axis=1)
+    rows = np.arange(len(a))
+    lo, hi = a[rows, np.maximum((n - 1) // 2, 0)], a[rows, n // 2]
+    return np.where(n > 0, (lo + hi) / 2, np.nan).reshape(shape)
 
 
 def frame_grid(xy: np.ndarray, mask: np.ndarray, frames: np.ndarray):
@@ -76,8 +79,28 @@ def fill_missing(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
 
 def running_median(values: np.ndarray, window: int, mode: str = "nearest") -> np.ndarray:
     """Median over ``window`` frames along axis 0, each column (and further axis) apart; ``mode``: how
-    the ends are extended (scipy.ndimage: "nearest" repeats the end sample, "mirror" reflects)."""
-    return median_filter(values, size=(window,) + (1,) * (np.ndim(values) - 1), mode=mode)
+    the ends are extended (scipy.ndimage: "nearest" repeats the end sample, "mirror" reflects).
+    scipy.ndimage.median_filter's result, by one partition of all windows at once: its n-d filter
+    cost a tenth of the decisions on short tracks. With NaNs (which order differently): scipy's."""
+    values = np.asarray(values)
+    if (mode not in ("nearest", "mirror") or values.dtype != np.float64 or len(values) == 0
+            or not np.isfinite(values).all()):
+        return median_filter(values, size=(window,) + (1,) * (values.ndim - 1), mode=mode)
+    windows = sliding_window_view(values[_extended_rows(len(values), window, mode)], window, axis=0)
+    return np.partition(windows, window // 2, axis=-1)[..., window // 2]
+
+
+def _extended_rows(n: int, window: int, mode: str) -> np.ndarray:
+    """Row indices of ``n`` rows extended by ``window // 2`` rows before and ``(window - 1) // 2`` after
+    as scipy.ndimage's ``mode`` "nearest" (the end row repeated) or "mirror" (d c b | a b c d | c b a)."""
+    rows = np.arange(-(window // 2), n + (window - 1) // 2)
+    if mode == "nearest":
+        return np.clip(rows, 0, n - 1)
+    if n == 1:
+        return np.zeros_like(rows)
+    period = 2 * (n - 1)
+    rows = np.abs(rows) % period
+    return np.where(rows > n - 1, period - rows, rows)
 
 
 def trajectory_median(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:

@@ -14,3 +14,22 @@ def test_roughness_runs_are_counted_over_labelled_samples():
     assert (totals[[12, 16, 20]] == 17).all() and (totals[~selected] == 0).all()
     dense = run_totals(values, selected, margin=1)  # without observed: three runs of one frame
     assert (dense[[12, 16, 20]] == 3).all()
+
+
+def test_running_median_is_scipys_median_filter():
+    from scipy.ndimage import median_filter
+
+    from jarfix.trajectory import running_median
+
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3, 5, 8, 40):
+        for window in (1, 2, 3, 5, 13, 17):
+            for mode in ("nearest", "mirror"):
+                values = rng.normal(size=(n, 3, 2))
+                values[n // 2] = values[0]  # ties
+                expected = median_filter(values, size=(window, 1, 1), mode=mode)
+                assert np.array_equal(running_median(values, window, mode), expected), (n, window, mode)
+    with_nan = rng.normal(size=(9, 2))
+    with_nan[3, 1] = np.nan
+    assert np.array_equal(running_median(with_nan, 3), median_filter(with_nan, size=(3, 1), mode="nearest"),
+                          equal_nan=True)

@@ -17,10 +17,8 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import median_filter
-
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import filled_grid, nanmedian
+from jarfix.trajectory import filled_grid, nanmedian, running_median
 
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
@@ -53,7 +51,7 @@ def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int)
         if n <= window:
             out[np.ix_(rows, cols)] = np.median(x, axis=0)
             continue
-        medians = median_filter(x, size=(window, 1), mode="nearest")
+        medians = running_median(x, window)
         medians[:half], medians[n - half:] = medians[half], medians[n - 1 - half]  # windows shifted inside
         out[np.ix_(rows, cols)] = medians
     return out
