@@ -19,6 +19,13 @@ def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
     return np.where(n > 0, (lo + hi) / 2, np.nan).reshape(shape)
 
 
+def vector_length(v: np.ndarray) -> np.ndarray:
+    """Length of each (..., 2) vector: np.linalg.norm(v, axis=-1) bit for bit (the same squares, sum
+    and root), without its reduction over a short axis, which cost more than the arithmetic."""
+    x, y = v[..., 0], v[..., 1]
+    return np.sqrt(x * x + y * y)
+
+
 def frame_grid(xy: np.ndarray, mask: np.ndarray, frames: np.ndarray):
     """Keypoints (T, K, 2) with their (T, K) mask, labelled at increasing ``frames`` (gaps allowed), put
     on the dense frame grid frames[0] .. frames[-1]: (G, K, 2) (NaN where not annotated), the (G, K)
@@ -112,7 +119,7 @@ def roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(G, K) |second difference| of each trajectory on the grid, gaps filled linearly (so a
     sparsely labelled track is judged by its labelled frames)."""
     filled = filled_grid(xy, mask)
-    acc = np.linalg.norm(filled[2:] - 2 * filled[1:-1] + filled[:-2], axis=-1)
+    acc = vector_length(filled[2:] - 2 * filled[1:-1] + filled[:-2])
     return np.pad(acc, ((1, 1), (0, 0)))
 
 

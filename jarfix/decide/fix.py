@@ -47,7 +47,7 @@ from jarfix.decide.persistent import Persistent, persistent_evidence
 from jarfix.decide.swaps import aligned, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, swap_groups
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
-from jarfix.trajectory import frame_grid, trajectory_median
+from jarfix.trajectory import frame_grid, trajectory_median, vector_length
 
 
 @dataclass
@@ -103,7 +103,7 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
 
 def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
     out = np.where(j.mask[..., None] & np.isfinite(a.rebuilt), a.rebuilt, j.xy)
-    reason = np.where(np.linalg.norm(out - j.xy, axis=-1) > settings.outlier_threshold * j.size, OUTLIER, SMOOTHED)
+    reason = np.where(vector_length(out - j.xy) > settings.outlier_threshold * j.size, OUTLIER, SMOOTHED)
     return out[j.rows], reason[j.rows].astype(np.int8)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from jarfix.savgol import savgol_filter
-from jarfix.trajectory import filled_grid
+from jarfix.trajectory import filled_grid, vector_length
 
 JITTER_WINDOW_S = 0.37  # Savitzky-Golay window of the jitter step, seconds (order 2): 11 frames at 30 fps
 
@@ -19,6 +19,6 @@ def smooth_jitter(xy: np.ndarray, mask: np.ndarray, fps: float, cap: float) -> n
         return xy.copy()
     smooth = savgol_filter(filled_grid(xy, mask), window, 2)
     step = smooth - xy
-    dist = np.linalg.norm(step, axis=-1, keepdims=True)
+    dist = vector_length(step)[..., None]
     scale = np.minimum(1.0, cap / np.maximum(dist, 1e-12))
     return np.where(mask[..., None], xy + step * scale, xy)

@@ -14,7 +14,7 @@ from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_BODY, PERSIS
                                       paired_jumps)
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
-from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals, trajectory_median
+from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals, trajectory_median, vector_length
 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
@@ -38,7 +38,7 @@ def coincident(xy: np.ndarray, mask: np.ndarray, close: float, apart: float) -> 
     """(G, K): keypoints within ``close`` (pixels) of another keypoint of the same pose that is
     usually (the track's median) more than ``apart`` away: one joint clicked twice."""
     k = mask.shape[1]
-    dist = np.linalg.norm(xy[:, :, None] - xy[:, None, :], axis=-1)  # (G, K, K)
+    dist = vector_length(xy[:, :, None] - xy[:, None, :])  # (G, K, K)
     dist = np.where(mask[:, :, None] & mask[:, None, :] & ~np.eye(k, dtype=bool), dist, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -49,7 +49,7 @@ def coincident(xy: np.ndarray, mask: np.ndarray, close: float, apart: float) -> 
 def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarray:
     """(G, K) distance of each keypoint from its running median (jarfix.trajectory.trajectory_median): large for
     a keypoint that jumps away and back, small for smooth fast motion; 0 where not annotated."""
-    return np.where(mask, np.linalg.norm(xy - median, axis=-1), 0.0)
+    return np.where(mask, vector_length(xy - median), 0.0)
 
 
 def _beyond(dist: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float) -> np.ndarray:
@@ -145,7 +145,7 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
     a limb that moves with its parent, so judged on the skeleton's placement the outliers where it
     helps most were rejected (docs/PIPELINE.md)."""
     replacement = trajectory_replacement(fixed, mask, outliers, pred, base)
-    outliers = outliers & (np.linalg.norm(replacement - fixed, axis=-1) > settings.outlier_threshold * size)
+    outliers = outliers & (vector_length(replacement - fixed) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
     rough_after, rough_before = _run_roughness(candidate, fixed, mask, outliers)
     kept = outliers & (rough_after < settings.accept_ratio * rough_before)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import filled_grid, nanmedian, running_median
+from jarfix.trajectory import filled_grid, nanmedian, running_median, vector_length
 
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
@@ -78,14 +78,14 @@ def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
         centre = nanmedian(np.where(mask[..., None], xy, np.nan), axis=1)  # (G, 2)
     place = np.nan_to_num(xy - centre[:, None])
     typical = sample_running_median(place.reshape(g, 2 * k), np.repeat(mask, 2, axis=1), window).reshape(g, k, 2)
-    off_place = np.where(mask, np.linalg.norm(place - typical, axis=-1), 0.0)
+    off_place = np.where(mask, vector_length(place - typical), 0.0)
     limbs = tree.limbs[(tree.limbs < k).all(axis=1)]
     if len(limbs) == 0:
         return Persistent(np.zeros((g, k)), off_place, place)
     ok = mask[:, limbs[:, 0]] & mask[:, limbs[:, 1]]  # (G, L)
     vec = np.nan_to_num(xy[:, limbs[:, 1]] - xy[:, limbs[:, 0]])
     typical = sample_running_median(vec.reshape(g, -1), np.repeat(ok, 2, axis=1), window).reshape(vec.shape)
-    off_limb = np.where(ok, np.linalg.norm(vec - typical, axis=-1), np.inf)
+    off_limb = np.where(ok, vector_length(vec - typical), np.inf)
     least = np.full((g, k), np.inf)
     for l, (parent, child) in enumerate(limbs):
         least[:, parent] = np.fmin(least[:, parent], off_limb[:, l])
@@ -115,7 +115,7 @@ def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive
     running median follows it."""
     seq, order, valid = labelled_samples(place, mask)
     jump = seq[1:] - seq[:-1]  # (S - 1, K, 2): jump[i] from sample i to i + 1
-    size = np.linalg.norm(jump, axis=-1)
+    size = vector_length(jump)
     if adaptive > 0 and np.isfinite(size).any():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -127,7 +127,7 @@ def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive
     for length in range(1, min(max_run, n - 1) + 1):
         entry, exit_ = slice(0, n - length), slice(length, n)
         smaller, larger = np.fmin(size[entry], size[exit_]), np.fmax(size[entry], size[exit_])
-        found = big[entry] & big[exit_] & (np.linalg.norm(jump[entry] + jump[exit_], axis=-1) < match * larger)
+        found = big[entry] & big[exit_] & (vector_length(jump[entry] + jump[exit_]) < match * larger)
         if length > 1:
             inner = np.fmax(inner[:n - length], size[length - 1:n - 1])
             found &= inner < quiet * smaller

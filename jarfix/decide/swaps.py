@@ -9,7 +9,7 @@ from scipy.ndimage import label
 
 from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
 from jarfix.tracks import Layout
-from jarfix.trajectory import nanmedian, roughness, run_totals
+from jarfix.trajectory import nanmedian, roughness, run_totals, vector_length
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
@@ -49,8 +49,8 @@ def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, m
     for g in groups:
         mirror[g[:, 0]], mirror[g[:, 1]] = g[:, 1], g[:, 0]
     for _ in range(rounds):
-        now = np.linalg.norm(xy - reference, axis=-1)  # (G, K): each keypoint from its reference
-        alt = np.linalg.norm(xy[:, mirror] - reference, axis=-1)  # ... its counterpart from it
+        now = vector_length(xy - reference)  # (G, K): each keypoint from its reference
+        alt = vector_length(xy[:, mirror] - reference)  # ... its counterpart from it
         free = mask & ref_ok & ~swapped
         gains = []
         for g in groups:
@@ -89,9 +89,9 @@ def crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers: 
     if not outliers.any():
         return crossed
     for left, right in mirror_pairs(layout):
-        apart = np.linalg.norm(xy[:, left] - xy[:, right], axis=-1)
-        to_right = np.linalg.norm(pred[:, left] - xy[:, right], axis=-1)
-        to_left = np.linalg.norm(pred[:, right] - xy[:, left], axis=-1)
+        apart = vector_length(xy[:, left] - xy[:, right])
+        to_right = vector_length(pred[:, left] - xy[:, right])
+        to_left = vector_length(pred[:, right] - xy[:, left])
         near = ((to_right < apart / 2) & (to_left < apart / 2)) | (np.minimum(to_right, to_left) < apart / 4)
         pair = (mask[:, left] & mask[:, right] & (outliers[:, left] | outliers[:, right])
                 & ~swapped[:, left] & ~swapped[:, right] & near)
@@ -133,9 +133,9 @@ def jump_swaps(xy: np.ndarray, mask: np.ndarray, layout: Layout, size: float, ra
         if len(rows) < 3:
             continue
         a, b = xy[rows, left], xy[rows, right]
-        stay = np.linalg.norm(a[1:] - a[:-1], axis=-1) + np.linalg.norm(b[1:] - b[:-1], axis=-1)
-        cross = np.linalg.norm(a[1:] - b[:-1], axis=-1) + np.linalg.norm(b[1:] - a[:-1], axis=-1)
-        sep = np.linalg.norm(a - b, axis=-1)
+        stay = vector_length(a[1:] - a[:-1]) + vector_length(b[1:] - b[:-1])
+        cross = vector_length(a[1:] - b[:-1]) + vector_length(b[1:] - a[:-1])
+        sep = vector_length(a - b)
         flips = (cross < ratio * stay) & (np.minimum(sep[1:], sep[:-1]) > apart * size)
         if not flips.any():
             continue

@@ -14,7 +14,7 @@ from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import KinematicTree
 from jarfix.refine.batching import refine_many
 from jarfix.settings import DEFAULT_WINDOW
-from jarfix.trajectory import nanmedian
+from jarfix.trajectory import nanmedian, vector_length
 
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 
@@ -137,7 +137,7 @@ def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis) -> tuple[np
     for l, (p, c) in enumerate(tree.limbs):
         direction = np.stack([np.cos(a.refined[:, l]), np.sin(a.refined[:, l])], axis=-1)
         pred[:, c] = nodes[:, p] + a.lengths[:, l, None] * direction
-    dist = np.linalg.norm(xy - pred[:, :k], axis=-1)
+    dist = vector_length(xy - pred[:, :k])
     return pred[:, :k], np.where(mask, dist, np.nan)
 
 
