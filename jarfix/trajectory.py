@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.ndimage import label, maximum, median_filter, minimum
+from scipy.ndimage import median_filter
 
 
 def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
@@ -128,34 +128,57 @@ def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,
     """(G,) for each selected frame: the sum of ``values`` over its run of consecutive selected frames,
     widened by ``margin`` frames on each side; 0 elsewhere. With ``observed`` (G,), runs are counted
     over the observed samples (selected samples with only unobserved frames between them form one
-    run, as on a sparsely labelled track) and widened by ``margin`` observed samples."""
-    if observed is not None and not observed.all():
-        selected_runs = _bridge_unobserved(selected, observed)
+    run, as on a sparsely labelled track) and widened by ``margin`` observed samples. (G, C) arrays:
+    each column apart."""
+    if np.ndim(values) == 1:
+        return run_totals(values[:, None], selected[:, None], margin,
+                          None if observed is None else observed[:, None])[:, 0]
+    g = len(values)
+    runs = selected if observed is None else _bridge_unobserved(selected, observed)
+    first, last = _run_ends(runs)
+    if observed is not None and observed.any():
+        first, last = _widened_by_samples(first, last, observed, margin)
     else:
-        selected_runs, observed = selected, None
-    runs, n = label(selected_runs)
-    if n == 0:
-        return np.zeros(len(values))
-    idx = np.arange(len(values))
-    first = minimum(idx, runs, np.arange(1, n + 1)).astype(int)
-    last = maximum(idx, runs, np.arange(1, n + 1)).astype(int)
-    samples = np.flatnonzero(observed) if observed is not None else np.zeros(0, int)
-    if len(samples):
-        first = np.minimum(first, samples[np.maximum(np.searchsorted(samples, first) - margin, 0)])
-        last = np.maximum(last, samples[np.minimum(np.searchsorted(samples, last, side="right") - 1 + margin,
-                                                   len(samples) - 1)])
-    else:
-        first, last = np.maximum(first - margin, 0), np.minimum(last + margin, len(values) - 1)
-    csum = np.concatenate([[0.0], np.cumsum(values)])
-    totals = csum[last + 1] - csum[first]
-    return np.where(selected, totals[np.maximum(runs, 1) - 1], 0.0)
+        first, last = np.maximum(first - margin, 0), np.minimum(last + margin, g - 1)
+    csum = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
+    totals = np.take_along_axis(csum, last + 1, axis=0) - np.take_along_axis(csum, first, axis=0)
+    return np.where(selected, totals, 0.0)
+
+
+def _run_ends(runs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G, C) twice: for each frame of a run of consecutive ``runs`` frames (column by column), the
+    run's first and last frame (arbitrary frames elsewhere)."""
+    g = len(runs)
+    at = np.arange(g)[:, None]
+    before, after = np.zeros_like(runs), np.zeros_like(runs)
+    before[1:], after[:-1] = runs[:-1], runs[1:]
+    first = np.maximum.accumulate(np.where(runs & ~before, at, 0), axis=0)
+    last = np.minimum.accumulate(np.where(runs & ~after, at, g - 1)[::-1], axis=0)[::-1]
+    return first, last
+
+
+def _widened_by_samples(first: np.ndarray, last: np.ndarray, observed: np.ndarray,
+                        margin: int) -> tuple[np.ndarray, np.ndarray]:
+    """``first`` and ``last`` (G, C) frames moved out to the ``margin``-th observed sample before and
+    after them (as far as there is one); columns without an observed sample by ``margin`` frames."""
+    g = len(observed)
+    count = observed.sum(axis=0)
+    upto = np.cumsum(observed, axis=0)  # observed samples at or before each frame
+    samples = np.argsort(~observed, axis=0, kind="stable")  # each column's observed frames first, in order
+    before = np.take_along_axis(upto - observed, first, axis=0)
+    wide_first = np.take_along_axis(samples, np.clip(before - margin, 0, np.maximum(count - 1, 0)), axis=0)
+    after = np.minimum(np.take_along_axis(upto, last, axis=0) - 1 + margin, count - 1)
+    wide_last = np.take_along_axis(samples, np.where(after < 0, after + count, after), axis=0)
+    seen = count > 0
+    return (np.where(seen, np.minimum(first, wide_first), np.maximum(first - margin, 0)),
+            np.where(seen, np.maximum(last, wide_last), np.minimum(last + margin, g - 1)))
 
 
 def _bridge_unobserved(selected: np.ndarray, observed: np.ndarray) -> np.ndarray:
-    """(G,) ``selected`` also on the unobserved frames between two selected observed samples."""
+    """``selected`` (G, ...) also on the unobserved frames between two selected observed samples."""
     g = len(selected)
     marked = selected & observed
     prev_obs, next_obs = nearest_valid(observed)
-    prev_ok = np.where(prev_obs >= 0, marked[np.clip(prev_obs, 0, g - 1)], False)
-    next_ok = np.where(next_obs < g, marked[np.clip(next_obs, 0, g - 1)], False)
+    prev_ok = (prev_obs >= 0) & np.take_along_axis(marked, np.clip(prev_obs, 0, g - 1), axis=0)
+    next_ok = (next_obs < g) & np.take_along_axis(marked, np.clip(next_obs, 0, g - 1), axis=0)
     return selected | (~observed & prev_ok & next_ok)

@@ -37,13 +37,17 @@ def bridged(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, fallback: np.nda
 def coincident(xy: np.ndarray, mask: np.ndarray, close: float, apart: float) -> np.ndarray:
     """(G, K): keypoints within ``close`` (pixels) of another keypoint of the same pose that is
     usually (the track's median) more than ``apart`` away: one joint clicked twice."""
-    k = mask.shape[1]
-    dist = vector_length(xy[:, :, None] - xy[:, None, :])  # (G, K, K)
-    dist = np.where(mask[:, :, None] & mask[:, None, :] & ~np.eye(k, dtype=bool), dist, np.nan)
+    g, k = mask.shape
+    first, second = np.triu_indices(k, 1)  # each pair once: the distances are symmetric
+    dist = vector_length(xy[:, first] - xy[:, second])  # (G, pairs)
+    dist = np.where(mask[:, first] & mask[:, second], dist, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        typical = nanmedian(dist, axis=0)  # (K, K)
-    return ((dist < close) & (typical > apart)).any(axis=2)
+        typical = nanmedian(dist, axis=0)  # (pairs,)
+    hit = (dist < close) & (typical > apart)
+    on_another = np.zeros((g, k, k), bool)
+    on_another[:, first, second] = on_another[:, second, first] = hit
+    return on_another.any(axis=2)
 
 
 def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarray:
@@ -72,14 +76,10 @@ def _run_roughness(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray,
     """(G, K) twice: for each changed keypoint, the roughness of its run of changes (widened by two
     labelled samples) with the ``candidate`` and with the ``current`` coordinates; 0 elsewhere. A
     wrong keypoint's replacement removes jumps; a good one's in fast motion does not."""
-    with_candidate, with_current = np.zeros(changed.shape), np.zeros(changed.shape)
     if not changed.any():
-        return with_candidate, with_current
-    new, old = roughness(candidate, mask), roughness(current, mask)
-    for k in np.flatnonzero(changed.any(axis=0)):
-        with_candidate[:, k] = run_totals(new[:, k], changed[:, k], observed=mask[:, k])
-        with_current[:, k] = run_totals(old[:, k], changed[:, k], observed=mask[:, k])
-    return with_candidate, with_current
+        return np.zeros(changed.shape), np.zeros(changed.shape)
+    return (run_totals(roughness(candidate, mask), changed, observed=mask),
+            run_totals(roughness(current, mask), changed, observed=mask))
 
 
 def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings,

@@ -45,31 +45,38 @@ def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, m
     if not groups:
         return swapped
     ref_ok = np.isfinite(reference[..., 0])
+    left, right, member = _padded_groups(groups)  # (groups, longest) each
     mirror = np.arange(mask.shape[1])
-    for g in groups:
-        mirror[g[:, 0]], mirror[g[:, 1]] = g[:, 1], g[:, 0]
+    mirror[left[member]], mirror[right[member]] = right[member], left[member]
+    need = margin * member.sum(axis=1)
+    frames = np.arange(len(mask))
     for _ in range(rounds):
         now = vector_length(xy - reference)  # (G, K): each keypoint from its reference
         alt = vector_length(xy[:, mirror] - reference)  # ... its counterpart from it
         free = mask & ref_ok & ~swapped
-        gains = []
-        for g in groups:
-            left, right = g[:, 0], g[:, 1]
-            ok = (free[:, left] & free[:, right]).all(axis=1)
-            gain = (now[:, left] + now[:, right] - alt[:, left] - alt[:, right]).sum(1)
-            gains.append(np.where(ok & (gain > margin * len(g)), gain, -np.inf))
-        gains = np.stack(gains, axis=1)  # (G, groups)
+        ok = (free[:, left] & free[:, right] | ~member).all(axis=2)  # (G, groups)
+        gain = np.where(member, now[:, left] + now[:, right] - alt[:, left] - alt[:, right], 0.0).sum(axis=2)
+        gains = np.where(ok & (gain > need), gain, -np.inf)
         best = np.argmax(gains, axis=1)
-        do = np.isfinite(gains[np.arange(len(best)), best])
-        if not do.any():
+        do = np.flatnonzero(np.isfinite(gains[frames, best]))
+        if not len(do):
             break
-        for gi, g in enumerate(groups):
-            rows = np.flatnonzero(do & (best == gi))[:, None]
-            if len(rows):
-                left, right = g[:, 0], g[:, 1]
-                xy[rows, left], xy[rows, right] = xy[rows, right].copy(), xy[rows, left].copy()
-                swapped[rows, left] = swapped[rows, right] = True
+        which = member[best[do]]  # (swaps, longest)
+        rows = np.broadcast_to(do[:, None], which.shape)[which]
+        lefts, rights = left[best[do]][which], right[best[do]][which]
+        xy[rows, lefts], xy[rows, rights] = xy[rows, rights], xy[rows, lefts]
+        swapped[rows, lefts] = swapped[rows, rights] = True
     return swapped if exclude is None else swapped & ~exclude
+
+
+def _padded_groups(groups) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The groups' left and right keypoints as (groups, longest) arrays (padded with 0) and which
+    entries are the groups' pairs."""
+    longest = max(len(g) for g in groups)
+    left, right = np.zeros((2, len(groups), longest), int)
+    member = np.arange(longest) < np.array([len(g) for g in groups])[:, None]
+    left[member], right[member] = np.concatenate(groups)[:, 0], np.concatenate(groups)[:, 1]
+    return left, right, member
 
 
 def aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
