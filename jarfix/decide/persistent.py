@@ -86,10 +86,8 @@ def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
     vec = np.nan_to_num(xy[:, limbs[:, 1]] - xy[:, limbs[:, 0]])
     typical = sample_running_median(vec.reshape(g, -1), np.repeat(ok, 2, axis=1), window).reshape(vec.shape)
     off_limb = np.where(ok, vector_length(vec - typical), np.inf)
-    least = np.full((g, k), np.inf)
-    for l, (parent, child) in enumerate(limbs):
-        least[:, parent] = np.fmin(least[:, parent], off_limb[:, l])
-        least[:, child] = np.fmin(least[:, child], off_limb[:, l])
+    touches = (limbs[:, :, None] == np.arange(k)).any(axis=1)  # (L, K): the limb's ends
+    least = np.fmin.reduce(np.where(touches, off_limb[:, :, None], np.inf), axis=1)
     return Persistent(np.where(mask & np.isfinite(least), least, 0.0), off_place, place)
 
 

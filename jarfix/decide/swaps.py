@@ -35,6 +35,12 @@ def mirror_pairs(layout: Layout) -> list[tuple[int, int]]:
     return [tuple(g[0]) for g in swap_groups(layout) if len(g) == 1]
 
 
+def pair_columns(layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """The left and the right keypoints of :func:`mirror_pairs`, as two index arrays."""
+    pairs = np.array(mirror_pairs(layout), int).reshape(-1, 2)
+    return pairs[:, 0], pairs[:, 1]
+
+
 def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float,
               rounds: int = 3, exclude: np.ndarray | None = None) -> np.ndarray:
     """Swap back, frame by frame, the left/right groups whose swap brings the keypoints closest to
@@ -95,15 +101,15 @@ def crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers: 
     crossed = np.zeros(mask.shape, bool)
     if not outliers.any():
         return crossed
-    for left, right in mirror_pairs(layout):
-        apart = vector_length(xy[:, left] - xy[:, right])
-        to_right = vector_length(pred[:, left] - xy[:, right])
-        to_left = vector_length(pred[:, right] - xy[:, left])
-        near = ((to_right < apart / 2) & (to_left < apart / 2)) | (np.minimum(to_right, to_left) < apart / 4)
-        pair = (mask[:, left] & mask[:, right] & (outliers[:, left] | outliers[:, right])
-                & ~swapped[:, left] & ~swapped[:, right] & near)
-        crossed[:, left] |= pair
-        crossed[:, right] |= pair
+    left, right = pair_columns(layout)
+    apart = vector_length(xy[:, left] - xy[:, right])  # (G, pairs)
+    to_right = vector_length(pred[:, left] - xy[:, right])
+    to_left = vector_length(pred[:, right] - xy[:, left])
+    near = ((to_right < apart / 2) & (to_left < apart / 2)) | (np.minimum(to_right, to_left) < apart / 4)
+    pair = (mask[:, left] & mask[:, right] & (outliers[:, left] | outliers[:, right])
+            & ~swapped[:, left] & ~swapped[:, right] & near)
+    crossed[:, left] |= pair
+    crossed[:, right] |= pair
     return crossed
 
 
@@ -113,16 +119,18 @@ def keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swa
     keep = swapped.copy()
     if not swapped.any():
         return keep
+    left, right = pair_columns(layout)
+    pair = swapped[:, left] & swapped[:, right]  # (G, pairs)
+    if not pair.any():
+        return keep
     new, old = roughness(fixed, mask), roughness(xy, mask)
-    for left, right in mirror_pairs(layout):
-        pair = swapped[:, left] & swapped[:, right]
-        if not pair.any():
-            continue
-        both = mask[:, left] & mask[:, right]
-        undo = pair & (run_totals(new[:, left] + new[:, right], pair, observed=both)
-                       >= ratio * run_totals(old[:, left] + old[:, right], pair, observed=both))
-        fixed[undo, left], fixed[undo, right] = xy[undo, left], xy[undo, right]
-        keep[undo, left] = keep[undo, right] = False
+    both = mask[:, left] & mask[:, right]
+    undo = pair & (run_totals(new[:, left] + new[:, right], pair, observed=both)
+                   >= ratio * run_totals(old[:, left] + old[:, right], pair, observed=both))
+    rows, which = np.nonzero(undo)
+    lefts, rights = left[which], right[which]
+    fixed[rows, lefts], fixed[rows, rights] = xy[rows, lefts], xy[rows, rights]
+    keep[rows, lefts] = keep[rows, rights] = False
     return keep
 
 
