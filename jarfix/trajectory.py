@@ -14,8 +14,8 @@ def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
     shape = a.shape[:-1]
     a = a.reshape(-1, a.shape[-1])
     n = a.shape[1] - np.count_nonzero(np.isnan(a), axis=1)
-    rows = np.arange(len(a))
-    lo, hi = a[rows, np.maximum((n - 1) // 2, 0)], a[rows, n // 2]
+    start = np.arange(len(a)) * a.shape[1]
+    lo, hi = np.take(a, start + np.maximum((n - 1) // 2, 0)), np.take(a, start + n // 2)
     return np.where(n > 0, (lo + hi) / 2, np.nan).reshape(shape)
 
 
@@ -24,6 +24,22 @@ def vector_length(v: np.ndarray) -> np.ndarray:
     and root), without its reduction over a short axis, which cost more than the arithmetic."""
     x, y = v[..., 0], v[..., 1]
     return np.sqrt(x * x + y * y)
+
+
+def take_rows(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(R, C, ...): ``values`` (T, C, ...) with each column's entries taken from the ``rows`` (R, C)
+    of that column (all of its further axes at once; ``rows`` (R, C, ...) as ``values``' further
+    axes: each apart): np.take_along_axis, by one flat np.take, which costs a tenth of it."""
+    n = int(np.prod(rows.shape[1:]))
+    flat = np.reshape(rows, (len(rows), n)) * n + np.arange(n)
+    return np.take(np.reshape(values, (len(values) * n, -1)), flat, axis=0).reshape(rows.shape[:1] + values.shape[1:])
+
+
+def zero_nans(x: np.ndarray) -> np.ndarray:
+    """np.nan_to_num(x) of a float array (NaN -> 0, +-inf -> +-the largest float), in two numpy calls
+    where it holds no inf (numpy's own costs seven)."""
+    out = np.where(np.isnan(x), 0.0, x)
+    return np.nan_to_num(x) if x.dtype != np.float64 or np.isinf(out).any() else out
 
 
 def frame_grid(xy: np.ndarray, mask: np.ndarray, frames: np.ndarray):
@@ -51,27 +67,26 @@ def nearest_valid(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def interpolate_columns(t: np.ndarray, values: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Linear interpolation in ``t`` (T,) of every column of ``values`` (T, C) over its invalid
-    entries; constant beyond the first/last valid entry. Columns without a valid entry are
-    returned unchanged. Vectorised over columns."""
+    """Linear interpolation in ``t`` (T,) of every column of ``values`` (T, C, ...) over its invalid
+    entries (``valid``: (T, C, ...), or (T, C) for all of a column's further axes at once); constant
+    beyond the first/last valid entry. Columns without a valid entry are returned unchanged.
+    Vectorised over columns."""
     T = len(t)
     prev, nxt = nearest_valid(valid)
-    has_prev, has_next = prev >= 0, nxt < T
-    p, n = np.clip(prev, 0, T - 1), np.clip(nxt, 0, T - 1)
-    vp, vn = np.take_along_axis(values, p, 0), np.take_along_axis(values, n, 0)
+    p, n = np.maximum(prev, 0), np.minimum(nxt, T - 1)
     tp, tn = t[p], t[n]
     span = np.where(tn > tp, tn - tp, 1.0)
-    w = np.clip((t[:, None] - tp) / span, 0.0, 1.0)
-    out = np.where(has_prev & has_next, vp + w * (vn - vp), np.where(has_prev, vp, vn))
-    out = np.where(valid | ~valid.any(axis=0), values, out)
-    return out
+    w = np.clip((t.reshape((T,) + (1,) * (valid.ndim - 1)) - tp) / span, 0.0, 1.0)
+    further = (...,) + (None,) * (values.ndim - valid.ndim)
+    vp, vn = take_rows(values, p), take_rows(values, n)
+    has_prev, has_next = (prev >= 0)[further], (nxt < T)[further]
+    out = np.where(has_prev & has_next, vp + w[further] * (vn - vp), np.where(has_prev, vp, vn))
+    return np.where((valid | ~valid.any(axis=0))[further], values, out)
 
 
 def filled_grid(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(G, K, 2) trajectories on the frame grid with unannotated samples filled linearly."""
-    g, k, _ = xy.shape
-    return interpolate_columns(np.arange(g, dtype=float), np.nan_to_num(xy.reshape(g, 2 * k)),
-                               np.repeat(mask, 2, axis=1)).reshape(g, k, 2)
+    return interpolate_columns(np.arange(len(xy), dtype=float), zero_nans(xy), mask)
 
 
 def fill_missing(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
@@ -141,7 +156,7 @@ def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,
     else:
         first, last = np.maximum(first - margin, 0), np.minimum(last + margin, g - 1)
     csum = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
-    totals = np.take_along_axis(csum, last + 1, axis=0) - np.take_along_axis(csum, first, axis=0)
+    totals = take_rows(csum, last + 1) - take_rows(csum, first)
     return np.where(selected, totals, 0.0)
 
 
@@ -165,10 +180,10 @@ def _widened_by_samples(first: np.ndarray, last: np.ndarray, observed: np.ndarra
     count = observed.sum(axis=0)
     upto = np.cumsum(observed, axis=0)  # observed samples at or before each frame
     samples = np.argsort(~observed, axis=0, kind="stable")  # each column's observed frames first, in order
-    before = np.take_along_axis(upto - observed, first, axis=0)
-    wide_first = np.take_along_axis(samples, np.clip(before - margin, 0, np.maximum(count - 1, 0)), axis=0)
-    after = np.minimum(np.take_along_axis(upto, last, axis=0) - 1 + margin, count - 1)
-    wide_last = np.take_along_axis(samples, np.where(after < 0, after + count, after), axis=0)
+    before = take_rows(upto - observed, first)
+    wide_first = take_rows(samples, np.clip(before - margin, 0, np.maximum(count - 1, 0)))
+    after = np.minimum(take_rows(upto, last) - 1 + margin, count - 1)
+    wide_last = take_rows(samples, np.where(after < 0, after + count, after))
     seen = count > 0
     return (np.where(seen, np.minimum(first, wide_first), np.maximum(first - margin, 0)),
             np.where(seen, np.maximum(last, wide_last), np.minimum(last + margin, g - 1)))
@@ -179,6 +194,6 @@ def _bridge_unobserved(selected: np.ndarray, observed: np.ndarray) -> np.ndarray
     g = len(selected)
     marked = selected & observed
     prev_obs, next_obs = nearest_valid(observed)
-    prev_ok = (prev_obs >= 0) & np.take_along_axis(marked, np.clip(prev_obs, 0, g - 1), axis=0)
-    next_ok = (next_obs < g) & np.take_along_axis(marked, np.clip(next_obs, 0, g - 1), axis=0)
+    prev_ok = (prev_obs >= 0) & take_rows(marked, np.maximum(prev_obs, 0))
+    next_ok = (next_obs < g) & take_rows(marked, np.minimum(next_obs, g - 1))
     return selected | (~observed & prev_ok & next_ok)

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 
 def test_roughness_runs_are_counted_over_labelled_samples():
@@ -33,3 +34,22 @@ def test_running_median_is_scipys_median_filter():
     with_nan[3, 1] = np.nan
     assert np.array_equal(running_median(with_nan, 3), median_filter(with_nan, size=(3, 1), mode="nearest"),
                           equal_nan=True)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # huge values overflow, all-NaN columns: in both
+def test_cheaper_equivalents_give_numpys_bits():
+    from jarfix.trajectory import nanmedian, take_rows, vector_length, zero_nans
+
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(30, 5, 2)) * 10.0 ** rng.integers(-200, 200, size=(30, 5, 1))
+    v[3, 1] = np.nan
+    assert np.array_equal(vector_length(v), np.linalg.norm(v, axis=-1), equal_nan=True)
+    assert np.array_equal(zero_nans(v), np.nan_to_num(v))
+    v[4, 2, 0], v[5, 0, 1] = np.inf, -np.inf
+    assert np.array_equal(zero_nans(v), np.nan_to_num(v))
+    rows = rng.integers(0, 30, size=(7, 5))
+    assert np.array_equal(take_rows(v, rows), np.take_along_axis(v, rows[..., None], axis=0), equal_nan=True)
+    rows3 = rng.integers(0, 30, size=(7, 5, 2))
+    assert np.array_equal(take_rows(v, rows3), np.take_along_axis(v, rows3, axis=0), equal_nan=True)
+    for axis in range(3):
+        assert np.array_equal(nanmedian(v, axis), np.nanmedian(v, axis=axis), equal_nan=True)

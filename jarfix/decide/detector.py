@@ -18,7 +18,7 @@ import warnings
 import numpy as np
 from scipy.linalg import solveh_banded
 
-from jarfix.trajectory import vector_length
+from jarfix.trajectory import vector_length, zero_nans
 
 ORDER = 3  # penalised differences: 3 (jerk) kept fast motion better than 2 and 4 (docs/PIPELINE.md)
 MIN_NOISE = 1e-3  # fraction of the person's size: the noise estimate's floor (keeps the solve regular)
@@ -42,7 +42,7 @@ def weak_evidence(confidence: np.ndarray | None, mask: np.ndarray, floor: float)
 
 def weak_outliers(weak: np.ndarray, fixed: np.ndarray, pred: np.ndarray, threshold: float) -> np.ndarray:
     """(G, K): weak keypoints further than ``threshold`` (pixels) from their joint-angle prediction."""
-    return weak & (np.nan_to_num(vector_length(fixed - pred)) > threshold)
+    return weak & (zero_nans(vector_length(fixed - pred)) > threshold)
 
 
 def sample_weights(confidence: np.ndarray | None, mask: np.ndarray, exclude: np.ndarray) -> np.ndarray:

@@ -14,7 +14,8 @@ from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_BODY, PERSIS
                                       paired_jumps)
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
-from jarfix.trajectory import filled_grid, nanmedian, roughness, run_totals, trajectory_median, vector_length
+from jarfix.trajectory import (filled_grid, nanmedian, roughness, run_totals, trajectory_median, vector_length,
+                               zero_nans)
 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
@@ -67,7 +68,7 @@ def _beyond_each(dist: np.ndarray, mask: np.ndarray, adaptive: float, *threshold
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         typical = nanmedian(np.where(mask, dist, np.nan), axis=0)
-    raised, dist = adaptive * np.nan_to_num(typical), np.nan_to_num(dist)
+    raised, dist = adaptive * zero_nans(typical), zero_nans(dist)
     return tuple(dist > np.maximum(t, raised) for t in thresholds)
 
 

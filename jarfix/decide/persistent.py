@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import filled_grid, nanmedian, running_median, vector_length
+from jarfix.trajectory import filled_grid, nanmedian, running_median, take_rows, vector_length, zero_nans
 
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
@@ -76,14 +76,14 @@ def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         centre = nanmedian(np.where(mask[..., None], xy, np.nan), axis=1)  # (G, 2)
-    place = np.nan_to_num(xy - centre[:, None])
+    place = zero_nans(xy - centre[:, None])
     typical = sample_running_median(place.reshape(g, 2 * k), np.repeat(mask, 2, axis=1), window).reshape(g, k, 2)
     off_place = np.where(mask, vector_length(place - typical), 0.0)
     limbs = tree.limbs[(tree.limbs < k).all(axis=1)]
     if len(limbs) == 0:
         return Persistent(np.zeros((g, k)), off_place, place)
     ok = mask[:, limbs[:, 0]] & mask[:, limbs[:, 1]]  # (G, L)
-    vec = np.nan_to_num(xy[:, limbs[:, 1]] - xy[:, limbs[:, 0]])
+    vec = zero_nans(xy[:, limbs[:, 1]] - xy[:, limbs[:, 0]])
     typical = sample_running_median(vec.reshape(g, -1), np.repeat(ok, 2, axis=1), window).reshape(vec.shape)
     off_limb = np.where(ok, vector_length(vec - typical), np.inf)
     touches = (limbs[:, :, None] == np.arange(k)).any(axis=1)  # (L, K): the limb's ends
@@ -97,7 +97,7 @@ def labelled_samples(values: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, 
     count = mask.sum(axis=0)
     order = np.argsort(~mask, axis=0, kind="stable")[:max(int(count.max(initial=0)), 1)]
     valid = np.arange(len(order))[:, None] < count
-    seq = np.take_along_axis(values, order.reshape(order.shape + (1,) * (values.ndim - 2)), axis=0).astype(float)
+    seq = take_rows(values, order).astype(float)
     seq[~valid] = np.nan
     return seq, order, valid
 
@@ -117,8 +117,8 @@ def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive
     if adaptive > 0 and np.isfinite(size).any():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            threshold = np.maximum(threshold, adaptive * np.nan_to_num(nanmedian(size, axis=0)))
-    big = np.nan_to_num(size) > threshold
+            threshold = np.maximum(threshold, adaptive * zero_nans(nanmedian(size, axis=0)))
+    big = zero_nans(size) > threshold
     n = len(jump)
     starts = np.zeros((len(seq) + 1, seq.shape[1]), int)  # +1 at a run's first sample, -1 after its last
     inner = np.full((max(n - 1, 0), seq.shape[1]), -np.inf)  # the largest jump inside runs of the length so far
@@ -151,5 +151,5 @@ def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement
     beyond = gaps & ((seen == 0) | (seen == seen[-1:])) & keep.any(axis=0)
     if not beyond.any() or not np.isfinite(base).all():
         return replacement
-    offset = filled_grid(np.nan_to_num(xy - base[:, None]), keep)
+    offset = filled_grid(zero_nans(xy - base[:, None]), keep)
     return np.where(beyond[..., None], base[:, None] + offset, replacement)

@@ -9,7 +9,7 @@ from scipy.ndimage import label
 
 from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
 from jarfix.tracks import Layout
-from jarfix.trajectory import nanmedian, roughness, run_totals, vector_length
+from jarfix.trajectory import nanmedian, roughness, run_totals, vector_length, zero_nans
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
@@ -90,7 +90,7 @@ def aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndarr
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         offset = nanmedian(np.where(mask[..., None], xy - reference, np.nan), axis=1)
-    return reference + np.nan_to_num(offset)[:, None, :]
+    return reference + zero_nans(offset)[:, None, :]
 
 
 def crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers: np.ndarray, swapped: np.ndarray,
