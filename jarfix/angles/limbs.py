@@ -191,8 +191,11 @@ def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, s
     inv_fq2 = 1 / fq ** 2
     half_fq2 = 0.5 * fq[:n_d + n_p] ** 2 if fq_smooth is None else 0.5 * fq ** 2
     # Lower band storage, band[k, j] = H[j + k, j]: u[n, i]'s s[n] lies n_limbs - i below its
-    # diagonal, u[n + 1, i] width below.
-    prop_band = np.tile(n_limbs - np.arange(n_limbs), t)
+    # diagonal, u[n + 1, i] width below. The flat band's entries of the proportion residuals, then
+    # of the smoothness residuals (their order in the residuals).
+    below = np.tile(n_limbs - np.arange(n_limbs), t)
+    off_diagonal = np.concatenate([below * n_x + cell, width * n_x + cell[:-n_limbs]])
+    wt2 = wt * wt
 
     def evaluate(x):
         r = wt * (x[plus] - x[minus]) - tgt
@@ -209,13 +212,11 @@ def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, s
 
     def step(r, a, h, newton):
         g = wt * a * r  # d cost / d (x[plus] - x[minus])
-        hw = wt * wt * (np.maximum(h, 0.01 * a) if newton else a)
+        hw = wt2 * (np.maximum(h, 0.01 * a) if newton else a)
         grad = np.bincount(plus, g, n_x + 1) - np.bincount(minus, g, n_x + 1)
         band = np.zeros((width + 1, n_x))
         band[0] = np.bincount(plus, hw, n_x + 1)[:n_x] + np.bincount(minus, hw, n_x + 1)[:n_x]
-        h_p = hw[n_d:n_d + n_p]
-        band[prop_band, cell] = -h_p
-        band[width, cell[:-n_limbs]] = -hw[n_d + n_p:]
+        band.reshape(-1)[off_diagonal] = -hw[n_d:]
         band[0] += 1e-12 * band[0].max()  # a stretch without observations is free in scale
         _, dx, info = _pbsv(band, -grad[:n_x], lower=1)
         if info != 0:
