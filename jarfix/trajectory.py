@@ -148,16 +148,26 @@ def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,
     if np.ndim(values) == 1:
         return run_totals(values[:, None], selected[:, None], margin,
                           None if observed is None else observed[:, None])[:, 0]
-    g = len(values)
+    return span_totals(values, run_spans(selected, margin, observed), selected)
+
+
+def run_spans(selected: np.ndarray, margin: int = 2,
+              observed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(G, C) twice: for each selected frame, the first and the last frame that :func:`run_totals`
+    sums over for it (arbitrary frames elsewhere); to sum several ``values`` over the same runs."""
+    g = len(selected)
     runs = selected if observed is None else _bridge_unobserved(selected, observed)
     first, last = _run_ends(runs)
     if observed is not None and observed.any():
-        first, last = _widened_by_samples(first, last, observed, margin)
-    else:
-        first, last = np.maximum(first - margin, 0), np.minimum(last + margin, g - 1)
+        return _widened_by_samples(first, last, observed, margin)
+    return np.maximum(first - margin, 0), np.minimum(last + margin, g - 1)
+
+
+def span_totals(values: np.ndarray, spans: tuple[np.ndarray, np.ndarray], selected: np.ndarray) -> np.ndarray:
+    """(G, C): for each selected frame, the sum of ``values`` (G, C) over its :func:`run_spans`; 0 elsewhere."""
+    first, last = spans
     csum = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
-    totals = take_rows(csum, last + 1) - take_rows(csum, first)
-    return np.where(selected, totals, 0.0)
+    return np.where(selected, take_rows(csum, last + 1) - take_rows(csum, first), 0.0)
 
 
 def _run_ends(runs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

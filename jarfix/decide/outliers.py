@@ -14,8 +14,8 @@ from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_BODY, PERSIS
                                       paired_jumps)
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
-from jarfix.trajectory import (filled_grid, nanmedian, roughness, run_totals, trajectory_median, vector_length,
-                               zero_nans)
+from jarfix.trajectory import (filled_grid, nanmedian, roughness, run_spans, span_totals, trajectory_median,
+                               vector_length, zero_nans)
 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
@@ -79,8 +79,9 @@ def _run_roughness(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray,
     wrong keypoint's replacement removes jumps; a good one's in fast motion does not."""
     if not changed.any():
         return np.zeros(changed.shape), np.zeros(changed.shape)
-    return (run_totals(roughness(candidate, mask), changed, observed=mask),
-            run_totals(roughness(current, mask), changed, observed=mask))
+    spans = run_spans(changed, observed=mask)
+    return (span_totals(roughness(candidate, mask), spans, changed),
+            span_totals(roughness(current, mask), spans, changed))
 
 
 def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings,

@@ -9,7 +9,7 @@ from scipy.ndimage import label
 
 from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
 from jarfix.tracks import Layout
-from jarfix.trajectory import nanmedian, roughness, run_totals, vector_length, zero_nans
+from jarfix.trajectory import nanmedian, roughness, run_spans, span_totals, vector_length, zero_nans
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
@@ -124,9 +124,9 @@ def keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swa
     if not pair.any():
         return keep
     new, old = roughness(fixed, mask), roughness(xy, mask)
-    both = mask[:, left] & mask[:, right]
-    undo = pair & (run_totals(new[:, left] + new[:, right], pair, observed=both)
-                   >= ratio * run_totals(old[:, left] + old[:, right], pair, observed=both))
+    spans = run_spans(pair, observed=mask[:, left] & mask[:, right])
+    undo = pair & (span_totals(new[:, left] + new[:, right], spans, pair)
+                   >= ratio * span_totals(old[:, left] + old[:, right], spans, pair))
     rows, which = np.nonzero(undo)
     lefts, rights = left[which], right[which]
     fixed[rows, lefts], fixed[rows, rights] = xy[rows, lefts], xy[rows, rights]
