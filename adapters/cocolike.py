@@ -329,19 +329,17 @@ def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = 
             continue
         old = track.original
         new_xy = np.round(track.keypoints[..., :2], COORD_DECIMALS)
-        annotated = old[..., 2] > 0
         changed = track.moved()
         changed_total += int(changed.sum())
-        rows = np.flatnonzero(changed.any(axis=1))
-        new_rows, changed_rows = new_xy[rows].tolist(), changed[rows].tolist()  # Python floats, once per track
-        for r, xy_row, changed_row in zip(rows.tolist(), new_rows, changed_rows):
-            ann = annotations[track.annotations[r]]
-            kp = ann["keypoints"]
-            for k, (x, y) in enumerate(xy_row):
-                if changed_row[k]:
-                    kp[3 * k], kp[3 * k + 1] = x, y
-            if recompute_bbox:
-                _rescale_box(ann, old[r, annotated[r], :2], new_xy[r, annotated[r]])
+        rows, cols = np.nonzero(changed)
+        # Python floats, once per track, for the changed keypoints only
+        for r, k, (x, y) in zip(rows.tolist(), cols.tolist(), new_xy[rows, cols].tolist()):
+            kp = annotations[track.annotations[r]]["keypoints"]
+            kp[3 * k], kp[3 * k + 1] = x, y
+        if recompute_bbox:
+            annotated = old[..., 2] > 0
+            for r in np.flatnonzero(changed.any(axis=1)).tolist():
+                _rescale_box(annotations[track.annotations[r]], old[r, annotated[r], :2], new_xy[r, annotated[r]])
     return changed_total
 
 

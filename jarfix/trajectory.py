@@ -2,8 +2,9 @@
 a NaN median, a running median, roughness."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import median_filter
 
 
@@ -108,21 +109,25 @@ def running_median(values: np.ndarray, window: int, mode: str = "nearest") -> np
     if (mode not in ("nearest", "mirror") or values.dtype != np.float64 or len(values) == 0
             or not np.isfinite(values).all()):
         return median_filter(values, size=(window,) + (1,) * (values.ndim - 1), mode=mode)
-    windows = sliding_window_view(values[_extended_rows(len(values), window, mode)], window, axis=0)
-    return np.partition(windows, window // 2, axis=-1)[..., window // 2]
+    return np.partition(values[_window_rows(len(values), window, mode)], window // 2, axis=1)[:, window // 2]
 
 
-def _extended_rows(n: int, window: int, mode: str) -> np.ndarray:
-    """Row indices of ``n`` rows extended by ``window // 2`` rows before and ``(window - 1) // 2`` after
-    as scipy.ndimage's ``mode`` "nearest" (the end row repeated) or "mirror" (d c b | a b c d | c b a)."""
-    rows = np.arange(-(window // 2), n + (window - 1) // 2)
+@functools.lru_cache(maxsize=256)
+def _window_rows(n: int, window: int, mode: str) -> np.ndarray:
+    """(n, window) row indices of each row's window, centred (``window // 2`` rows before it), the
+    ends extended as scipy.ndimage's ``mode`` "nearest" (the end row repeated) or "mirror"
+    (d c b | a b c d | c b a). Read-only: shared by the calls for tracks of one length."""
+    rows = np.arange(n)[:, None] + np.arange(window) - window // 2
     if mode == "nearest":
-        return np.clip(rows, 0, n - 1)
-    if n == 1:
-        return np.zeros_like(rows)
-    period = 2 * (n - 1)
-    rows = np.abs(rows) % period
-    return np.where(rows > n - 1, period - rows, rows)
+        rows = np.clip(rows, 0, n - 1)
+    elif n == 1:
+        rows = np.zeros_like(rows)
+    else:
+        period = 2 * (n - 1)
+        rows = np.abs(rows) % period
+        rows = np.where(rows > n - 1, period - rows, rows)
+    rows.flags.writeable = False
+    return rows
 
 
 def trajectory_median(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
