@@ -5,6 +5,7 @@ bridged across them where that makes the trajectory less rough (through the skel
 trajectory is weak: jarfix.decide.skeletal)."""
 from __future__ import annotations
 
+import functools
 import warnings
 
 import numpy as np
@@ -39,8 +40,8 @@ def coincident(xy: np.ndarray, mask: np.ndarray, close: float, apart: float) -> 
     """(G, K): keypoints within ``close`` (pixels) of another keypoint of the same pose that is
     usually (the track's median) more than ``apart`` away: one joint clicked twice."""
     g, k = mask.shape
-    first, second = np.triu_indices(k, 1)  # each pair once: the distances are symmetric
-    dist = vector_length(xy[:, first] - xy[:, second])  # (G, pairs)
+    first, second = _keypoint_pairs(k)  # each pair once: the distances are symmetric
+    dist = vector_length(np.take(xy, first, axis=1) - np.take(xy, second, axis=1))  # (G, pairs)
     dist = np.where(mask[:, first] & mask[:, second], dist, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -49,6 +50,12 @@ def coincident(xy: np.ndarray, mask: np.ndarray, close: float, apart: float) -> 
     on_another = np.zeros((g, k, k), bool)
     on_another[:, first, second] = on_another[:, second, first] = hit
     return on_another.any(axis=2)
+
+
+@functools.lru_cache(maxsize=16)
+def _keypoint_pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The first and second keypoints of every pair of ``k`` keypoints (np.triu_indices, once per ``k``)."""
+    return np.triu_indices(k, 1)
 
 
 def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarray:
