@@ -130,9 +130,18 @@ def _window_rows(n: int, window: int, mode: str) -> np.ndarray:
     return rows
 
 
-def trajectory_median(xy: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
-    """(G, K, 2) running median of each keypoint's trajectory over ``window`` frames (gaps interpolated)."""
-    return running_median(filled_grid(xy, mask), min(window, len(xy)))
+def trajectory_median(xy: np.ndarray, mask: np.ndarray, window: int, previous: np.ndarray | None = None,
+                      changed: np.ndarray | None = None) -> np.ndarray:
+    """(G, K, 2) running median of each keypoint's trajectory over ``window`` frames (gaps interpolated).
+    With ``previous``, that of the same track where only the keypoints ``changed`` (K,) differ (in
+    coordinates or mask): only theirs are computed again."""
+    window = min(window, len(xy))
+    if previous is None:
+        return running_median(filled_grid(xy, mask), window)
+    out = previous.copy()
+    cols = np.flatnonzero(changed)
+    out[:, cols] = running_median(filled_grid(xy[:, cols], mask[:, cols]), window)
+    return out
 
 
 def roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:

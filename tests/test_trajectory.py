@@ -53,3 +53,16 @@ def test_cheaper_equivalents_give_numpys_bits():
     assert np.array_equal(take_rows(v, rows3), np.take_along_axis(v, rows3, axis=0), equal_nan=True)
     for axis in range(3):
         assert np.array_equal(nanmedian(v, axis), np.nanmedian(v, axis=axis), equal_nan=True)
+
+
+def test_trajectory_median_recomputes_only_the_changed_keypoints():
+    from jarfix.trajectory import trajectory_median
+
+    rng = np.random.default_rng(2)
+    xy, mask = rng.normal(size=(40, 6, 2)), rng.random((40, 6)) < 0.8
+    before = trajectory_median(xy, mask, 13)
+    moved, mask2 = xy.copy(), mask.copy()
+    moved[5:9, 2] += 3.0
+    mask2[10:12, 4] = False
+    changed = np.isin(np.arange(6), [2, 4])
+    assert np.array_equal(trajectory_median(moved, mask2, 13, before, changed), trajectory_median(moved, mask2, 13))

@@ -131,7 +131,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     swapped = keep_smoother_swaps(fixed, j.xy, mask, swapped, layout, settings.swap_accept_ratio)
     # swaps the reconstruction missed (it can follow a short swap): against each keypoint's own
     # running median, kept if they do not make the pair's trajectories rougher
-    median = j.median if not swapped.any() else trajectory_median(fixed, mask, window)
+    median = j.median if not swapped.any() else trajectory_median(fixed, mask, window, j.median, swapped.any(axis=0))
     trial = fixed.copy()
     more = fix_swaps(trial, mask, median, groups, margin, exclude=swapped | ~mask)
     fixed, more = _kept_swaps(trial, fixed, mask, more, layout, settings.swap_accept_ratio)
@@ -140,9 +140,9 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     fixed, jumps = _kept_swaps(_mirrored(fixed, jumps, layout), fixed, mask, jumps, layout, settings.swap_accept_ratio)
     if (more | jumps).any():
         swapped |= more | jumps
-        median = trajectory_median(fixed, mask, window)
+        median = trajectory_median(fixed, mask, window, median, (more | jumps).any(axis=0))
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
-    outliers, pred, persistent = candidates(fixed, mask, a, deviation(fixed, mask, median), size, settings, evidence)
+    outliers, pred, persistent = candidates(fixed, mask, a, median, size, settings, evidence)
     outliers |= detector.weak_outliers(j.weak, fixed, pred, settings.outlier_threshold * size)
     outliers &= ~swapped
     crossed = crossed_pairs(fixed, mask, pred, outliers, swapped, layout)

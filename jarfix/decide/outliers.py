@@ -104,17 +104,19 @@ def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, s
     return skeleton | paired_jumps(evidence.place, mask, JUMP * size, settings.adaptive)
 
 
-def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, off_median: np.ndarray, size: float,
+def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndarray, size: float,
                settings, evidence: Persistent) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(G, K) candidate outliers (see the module docstring), the (G, K, 2) predictions, and which of
     the candidates evidence that does not depend on an error being brief found (the evidence against
-    persistent errors, :func:`persistent_candidates`, and a keypoint on another, :func:`coincident`)."""
+    persistent errors, :func:`persistent_candidates`, and a keypoint on another, :func:`coincident`).
+    ``median``: the keypoints' trajectory_median."""
     pred, dist = local_predictions(fixed, mask, a)
     on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
     # like the persistent evidence, one joint clicked twice does not depend on the run being brief
     persistent = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
     if persistent.any():  # a run of them moves the running median: judge the rest without them
-        off_median = deviation(fixed, mask, trajectory_median(fixed, mask & ~persistent, settings.temporal_window))
+        median = trajectory_median(fixed, mask & ~persistent, settings.temporal_window, median, persistent.any(axis=0))
+    off_median = deviation(fixed, mask, median)
     jumpy, very_jumpy = _beyond_each(off_median, mask, settings.adaptive, settings.temporal_threshold * size,
                                      settings.temporal_threshold_alone * size)
     far, very_far, far_at_end = _beyond_each(dist, mask, settings.adaptive, settings.outlier_threshold * size,
