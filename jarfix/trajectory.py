@@ -102,27 +102,38 @@ def fill_missing(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
 
 def running_median(values: np.ndarray, window: int, mode: str = "nearest") -> np.ndarray:
     """Median over ``window`` frames along axis 0, each column (and further axis) apart; ``mode``: how
-    the ends are extended (scipy.ndimage: "nearest" repeats the end sample, "mirror" reflects).
+    the ends are extended (scipy.ndimage: "nearest" repeats the end sample, "mirror" reflects), or
+    "inside": the windows shifted inside the array at its ends (at least ``window`` rows).
     scipy.ndimage.median_filter's result, by one partition of all windows at once: its n-d filter
     cost a tenth of the decisions on short tracks. With NaNs (which order differently): scipy's."""
     values = np.asarray(values)
-    if (mode not in ("nearest", "mirror") or values.dtype != np.float64 or len(values) == 0
-            or not np.isfinite(values).all()):
+    n, half = len(values), window // 2
+    if mode not in ("nearest", "mirror", "inside") or n == 0:
         return median_filter(values, size=(window,) + (1,) * (values.ndim - 1), mode=mode)
-    return np.partition(values[_window_rows(len(values), window, mode)], window // 2, axis=1)[:, window // 2]
+    if values.dtype == np.float64 and np.isfinite(values).all():
+        medians = np.partition(values[_window_rows(n, window, mode)], half, axis=1)[:, half]
+    elif mode == "inside":  # scipy's medians of the windows that lie inside
+        medians = running_median(values.astype(float), window)[half:n - window + half + 1]
+    else:
+        return median_filter(values, size=(window,) + (1,) * (values.ndim - 1), mode=mode)
+    return medians[np.clip(np.arange(n) - half, 0, n - window)] if mode == "inside" else medians
 
 
 @functools.lru_cache(maxsize=256)
 def _window_rows(n: int, window: int, mode: str) -> np.ndarray:
     """(n, window) row indices of each row's window, centred (``window // 2`` rows before it), the
     ends extended as scipy.ndimage's ``mode`` "nearest" (the end row repeated) or "mirror"
-    (d c b | a b c d | c b a). Read-only: shared by the calls for tracks of one length."""
-    rows = np.arange(n)[:, None] + np.arange(window) - window // 2
+    (d c b | a b c d | c b a); "inside": (n - window + 1, window), the windows inside the rows.
+    Read-only: shared by the calls for tracks of one length."""
+    if mode == "inside":
+        rows = np.arange(n - window + 1)[:, None] + np.arange(window)
+    else:
+        rows = np.arange(n)[:, None] + np.arange(window) - window // 2
     if mode == "nearest":
         rows = np.clip(rows, 0, n - 1)
-    elif n == 1:
+    elif mode == "mirror" and n == 1:
         rows = np.zeros_like(rows)
-    else:
+    elif mode == "mirror":
         period = 2 * (n - 1)
         rows = np.abs(rows) % period
         rows = np.where(rows > n - 1, period - rows, rows)

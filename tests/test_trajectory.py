@@ -30,6 +30,10 @@ def test_running_median_is_scipys_median_filter():
                 values[n // 2] = values[0]  # ties
                 expected = median_filter(values, size=(window, 1, 1), mode=mode)
                 assert np.array_equal(running_median(values, window, mode), expected), (n, window, mode)
+            if n >= window:  # the windows shifted inside at the ends: scipy's there, held to the ends
+                inside = median_filter(values, size=(window, 1, 1), mode="nearest")
+                inside = inside[np.clip(np.arange(n) - window // 2, 0, n - window) + window // 2]
+                assert np.array_equal(running_median(values, window, "inside"), inside), (n, window)
     with_nan = rng.normal(size=(9, 2))
     with_nan[3, 1] = np.nan
     assert np.array_equal(running_median(with_nan, 3), median_filter(with_nan, size=(3, 1), mode="nearest"),

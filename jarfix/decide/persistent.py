@@ -41,7 +41,6 @@ def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int)
         patterns, which = np.unique(np.packbits(observed, axis=0).T, axis=0, return_inverse=True)
         groups = [(observed[:, np.flatnonzero(which.ravel() == p)[0]], np.flatnonzero(which.ravel() == p))
                   for p in range(len(patterns))]
-    half = window // 2
     for pattern, cols in groups:
         rows = np.flatnonzero(pattern)
         n = len(rows)
@@ -51,9 +50,7 @@ def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int)
         if n <= window:
             out[np.ix_(rows, cols)] = np.median(x, axis=0)
             continue
-        medians = running_median(x, window)
-        medians[:half], medians[n - half:] = medians[half], medians[n - 1 - half]  # windows shifted inside
-        out[np.ix_(rows, cols)] = medians
+        out[np.ix_(rows, cols)] = running_median(x, window, mode="inside")
     return out
 
 
