@@ -33,7 +33,8 @@ def take_rows(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
     axes: each apart): np.take_along_axis, by one flat np.take, which costs a tenth of it."""
     n = int(np.prod(rows.shape[1:]))
     flat = np.reshape(rows, (len(rows), n)) * n + np.arange(n)
-    return np.take(np.reshape(values, (len(values) * n, -1)), flat, axis=0).reshape(rows.shape[:1] + values.shape[1:])
+    by_entry = np.reshape(values, (len(values) * n,) + values.shape[rows.ndim:])
+    return np.take(by_entry, flat, axis=0).reshape(rows.shape[:1] + values.shape[1:])
 
 
 def zero_nans(x: np.ndarray) -> np.ndarray:

@@ -53,6 +53,7 @@ def test_cheaper_equivalents_give_numpys_bits():
     assert np.array_equal(zero_nans(v), np.nan_to_num(v))
     rows = rng.integers(0, 30, size=(7, 5))
     assert np.array_equal(take_rows(v, rows), np.take_along_axis(v, rows[..., None], axis=0), equal_nan=True)
+    assert take_rows(np.zeros((30, 0)), np.zeros((30, 0), int)).shape == (30, 0)  # no columns
     rows3 = rng.integers(0, 30, size=(7, 5, 2))
     assert np.array_equal(take_rows(v, rows3), np.take_along_axis(v, rows3, axis=0), equal_nan=True)
     for axis in range(3):
