@@ -12,7 +12,7 @@ echo "## reading and writing"; $PY scripts/bench_io.py
 echo "## the whole command against the JSON floor"; $PY scripts/bench_speed.py
 echo "## joint-angle model"; OMP_NUM_THREADS=1 $PY scripts/bench_angles.py
 if [ "${RETRAIN:-0}" = 1 ]; then
-  echo "## refiner training and its figures"; $PY scripts/train.py --max-minutes 35 --threads 1 --hidden 48
+  echo "## refiner training and its figures"; $PY scripts/train.py --max-minutes 35 --threads 1  # hidden 32 / 2 heads, the defaults
   echo "## the detector refiner"; $PY scripts/train.py --noise detector --init jarfix/weights/refiner.pt \
     --name refiner_detector --lr 1e-3 --max-minutes 25 --test-windows 5000 --threads 1
 fi
@@ -27,6 +27,20 @@ $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers \
 for seed in 3 4; do
   $PY scripts/bench.py --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
     --methods "jar,median,dlc,anipose,anipose_savgol"
+done
+echo "## six seeds not tuned on, pooled (issue 13)"
+pooled=$(mktemp -d)
+for seed in 0 3 4 7 8 9; do
+  $PY scripts/bench.py --methods jar --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
+    --markdown "$pooled/s$seed.md" > /dev/null
+done
+$PY scripts/pool_seeds.py "$pooled"/s{0,3,4,7,8,9}.md
+echo "## why corrupted frames at track ends are missed (issue 13, tuning seeds and seeds 5, 6)"
+for set in penn bonn-dense bonn-sparse; do $PY scripts/analyse_track_ends.py --set "$set" --seeds 1,2,5,6; done
+echo "## the earlier protocol on every seed (issue 13; the code before it: the same from a checkout of c2fbc57)"
+for seed in 0 1 2 3 4; do
+  $PY scripts/bench.py --protocol old --methods jar --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
+    | grep -E "^set=.*method=jar "
 done
 echo "## the skeleton placement (issue 13): before/after and JAR's replacement given the true mask, seeds 0, 3 and 4"
 for seed in 0 3 4; do
