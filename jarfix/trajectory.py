@@ -196,6 +196,11 @@ def span_totals(values: np.ndarray, spans: tuple[np.ndarray, np.ndarray], select
     return np.where(selected, take_rows(csum, last + 1) - take_rows(csum, first), 0.0)
 
 
+def observed_rows(observed: np.ndarray) -> np.ndarray:
+    """(G, C): each column's observed rows first, in order, then its other rows."""
+    return np.argsort(~observed, axis=0, kind="stable")
+
+
 def _run_ends(runs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(G, C) twice: for each frame of a run of consecutive ``runs`` frames (column by column), the
     run's first and last frame (arbitrary frames elsewhere)."""
@@ -215,7 +220,7 @@ def _widened_by_samples(first: np.ndarray, last: np.ndarray, observed: np.ndarra
     g = len(observed)
     count = observed.sum(axis=0)
     upto = np.cumsum(observed, axis=0)  # observed samples at or before each frame
-    samples = np.argsort(~observed, axis=0, kind="stable")  # each column's observed frames first, in order
+    samples = observed_rows(observed)
     before = take_rows(upto - observed, first)
     wide_first = take_rows(samples, np.clip(before - margin, 0, np.maximum(count - 1, 0)))
     after = np.minimum(take_rows(upto, last) - 1 + margin, count - 1)

@@ -27,6 +27,7 @@ import bench  # noqa: E402  (scripts/bench.py: the sets and the corruption)
 from jarfix import pipeline  # noqa: E402
 from jarfix.benchmark import corruption, metrics  # noqa: E402
 from jarfix.decide import fix  # noqa: E402
+from jarfix.decide.persistent import beyond_good_samples  # noqa: E402
 from jarfix.trajectory import filled_grid, interpolate_columns  # noqa: E402
 
 TOL = 0.10  # restored: within this fraction of the person's size (jarfix.benchmark.metrics.restored_frames)
@@ -132,9 +133,7 @@ def main() -> None:
                 corrupted[rows] = record.corrupted
                 kind = np.full(len(mask), "", object)
                 kind[rows] = record.kind
-                good = mask & ~kept
-                seen = np.cumsum(good, axis=0)
-                beyond = kept & corrupted & ((seen == 0) | (seen == seen[-1:])) & good.any(axis=0)
+                beyond = beyond_good_samples(kept & corrupted, mask & ~kept)
                 if not beyond.any():
                     continue
                 rules = other_replacements(fixed, mask, kept, pred, base, tree, out)

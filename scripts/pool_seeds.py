@@ -33,7 +33,7 @@ def tables(text: str) -> dict[str, list[dict[str, str]]]:
             elif not re.fullmatch(r"-+", cells[0]):
                 out.setdefault(title, []).append(dict(zip(header, cells)))
         else:
-            header = None if not line.startswith("|") else header
+            header = None
     return out
 
 

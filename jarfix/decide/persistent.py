@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import filled_grid, nanmedian, running_median, take_rows, vector_length, zero_nans
+from jarfix.trajectory import (filled_grid, nanmedian, observed_rows, running_median, take_rows, vector_length,
+                               zero_nans)
 
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
@@ -92,7 +93,7 @@ def labelled_samples(values: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, 
     """Each column's labelled samples in order: (S, K, ...) values (NaN beyond a column's last),
     (S, K) their rows on the grid and (S, K) which are samples; S is the most any column has."""
     count = mask.sum(axis=0)
-    order = np.argsort(~mask, axis=0, kind="stable")[:max(int(count.max(initial=0)), 1)]
+    order = observed_rows(mask)[:max(int(count.max(initial=0)), 1)]
     valid = np.arange(len(order))[:, None] < count
     seq = take_rows(values, order).astype(float)
     seq[~valid] = np.nan
@@ -137,6 +138,12 @@ def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive
     return out & mask
 
 
+def beyond_good_samples(gaps: np.ndarray, good: np.ndarray) -> np.ndarray:
+    """(G, K): the ``gaps`` before a keypoint's first or after its last ``good`` sample (of keypoints with one)."""
+    seen = np.cumsum(good, axis=0)
+    return gaps & ((seen == 0) | (seen == seen[-1:])) & good.any(axis=0)
+
+
 def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray,
                  base: np.ndarray) -> np.ndarray:
     """``replacement`` (G, K, 2), except for the ``gaps`` before a keypoint's first or after its last
@@ -144,8 +151,7 @@ def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement
     there the keypoint keeps its offset from the smoothed base point at that nearest sample, so it
     moves on with the person."""
     keep = mask & ~gaps
-    seen = np.cumsum(keep, axis=0)
-    beyond = gaps & ((seen == 0) | (seen == seen[-1:])) & keep.any(axis=0)
+    beyond = beyond_good_samples(gaps, keep)
     if not beyond.any() or not np.isfinite(base).all():
         return replacement
     offset = filled_grid(zero_nans(xy - base[:, None]), keep)
