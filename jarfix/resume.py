@@ -23,7 +23,7 @@ import os
 import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import jarfix
@@ -150,7 +150,8 @@ class Manifest:
 
 
 def _line(entry: Entry) -> str:
-    return json.dumps(asdict(entry), separators=(",", ":")) + "\n"
+    # the fields as they are: asdict would deep-copy the settings of every file's entry
+    return json.dumps({f.name: getattr(entry, f.name) for f in fields(entry)}, separators=(",", ":")) + "\n"
 
 
 def read_entries(path: Path, settings: dict | None = None) -> dict[str, Entry]:
