@@ -49,7 +49,8 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     style = detect_style(text)
     if raw.translate(_DIGITS_AS_ZERO).find(b"0" * 19) < 0:  # else an integer orjson could read as a float
         try:
-            doc = orjson.loads(text)
+            # the bytes, not the text: orjson would keep a UTF-8 copy of a non-ASCII str
+            doc = orjson.loads(memoryview(raw)[3:] if raw.startswith(b"\xef\xbb\xbf") else raw)
         except orjson.JSONDecodeError:
             pass  # json parses it, or says why not
         else:
