@@ -125,37 +125,46 @@ class NumpyRefiner:
         t_len, _, columns = x.shape
         h_size = w_hh.shape[-1]
         gates_in = np.empty((t_len, 2, 3 * h_size, columns), np.float32)
+        i_size = x.shape[1]
+        w_both = w_ih.reshape(6 * h_size, i_size)  # both directions' input weights, stacked
+        # each batch's input gates as one product over all its frames (one per frame cost 30 % of the
+        # layer), the backward direction's then read reversed
         for t, c0, c1 in spans:
-            np.matmul(w_ih[0], x[:t, :, c0:c1], out=gates_in[:t, 0, :, c0:c1])
-            np.matmul(w_ih[1], x[t - 1::-1, :, c0:c1], out=gates_in[:t, 1, :, c0:c1])
-            gates_in[:t, ..., c0:c1] += b_in  # the rest of a shorter window's rows is never read
+            w = c1 - c0
+            xs = np.ascontiguousarray(x[:t, :, c0:c1].transpose(1, 0, 2)).reshape(i_size, t * w)
+            r = (w_both @ xs).reshape(2, 3 * h_size, t, w)
+            r += b_in[..., None]
+            gates_in[:t, 0, :, c0:c1] = r[0].transpose(1, 0, 2)
+            gates_in[:t, 1, :, c0:c1] = r[1].transpose(1, 0, 2)[::-1]
         out = np.empty((t_len, 2, h_size, columns), np.float32)
         h = np.zeros((2, h_size, columns), np.float32)
         gates = np.empty((2, 3 * h_size, columns), np.float32)
         running = len(spans)
-        for t in range(t_len):
-            while spans[running - 1][0] <= t:
-                running -= 1
-            active = spans[running - 1][2]  # the columns of the batches still running
-            for _, c0, c1 in spans[:running]:
-                np.matmul(w_hh, h[..., c0:c1], out=gates[..., c0:c1])
-            g = gates_in[t, ..., :active]
-            rz = gates[:, :2 * h_size, :active]
-            rz += g[:, :2 * h_size]
-            rz *= 0.5  # sigmoid(a) = (1 + tanh(a / 2)) / 2
-            np.tanh(rz, out=rz)
-            rz += 1
-            rz *= 0.5
-            n = gates[:, 2 * h_size:, :active]
-            n += b_hn
-            n *= rz[:, :h_size]
-            n += g[:, 2 * h_size:]
-            np.tanh(n, out=n)
-            new = out[t, ..., :active]  # h' = n + z * (h - n)
-            np.subtract(h[..., :active], n, out=new)
-            new *= rz[:, h_size:]
-            new += n
-            h = out[t]
+        # exp(-a) of a very negative a overflows to inf, and the sigmoid is 0, as it should be
+        with np.errstate(over="ignore"):
+            for t in range(t_len):
+                while spans[running - 1][0] <= t:
+                    running -= 1
+                active = spans[running - 1][2]  # the columns of the batches still running
+                for _, c0, c1 in spans[:running]:
+                    np.matmul(w_hh, h[..., c0:c1], out=gates[..., c0:c1])
+                g = gates_in[t, ..., :active]
+                rz = gates[:, :2 * h_size, :active]
+                rz += g[:, :2 * h_size]
+                np.negative(rz, out=rz)  # sigmoid(a) = 1 / (1 + exp(-a)): numpy's exp is cheaper than its tanh
+                np.exp(rz, out=rz)
+                rz += 1
+                np.reciprocal(rz, out=rz)
+                n = gates[:, 2 * h_size:, :active]
+                n += b_hn
+                n *= rz[:, :h_size]
+                n += g[:, 2 * h_size:]
+                np.tanh(n, out=n)
+                new = out[t, ..., :active]  # h' = n + z * (h - n)
+                np.subtract(h[..., :active], n, out=new)
+                new *= rz[:, h_size:]
+                new += n
+                h = out[t]
         result = np.zeros((t_len, 2 * h_size, columns), np.float32)
         for t, c0, c1 in spans:
             result[:t, :h_size, c0:c1] = out[:t, 0, :, c0:c1]
