@@ -37,6 +37,13 @@ done
 $PY scripts/pool_seeds.py "$pooled"/s{0,3,4,7,8,9}.md
 echo "## why corrupted frames at track ends are missed (issue 13, tuning seeds and seeds 5, 6)"
 for set in penn bonn-dense bonn-sparse; do $PY scripts/analyse_track_ends.py --set "$set" --seeds 1,2,5,6; done
+echo "## Bonn sparse on ten development seeds (issue 13, eighth round): pooled, and every miss by kind, position and why"
+dev=$(mktemp -d)
+for seed in 10 11 12 13 14 15 16 17 18 19; do
+  $PY scripts/bench.py --methods jar --sets bonn-sparse --sections outliers --seed "$seed" --markdown "$dev/s$seed.md" > /dev/null
+done
+$PY scripts/pool_seeds.py "$dev"/s1{0,1,2,3,4,5,6,7,8,9}.md
+$PY scripts/analyse_misses.py --set bonn-sparse --seeds 10,11,12,13,14,15,16,17,18,19
 echo "## the earlier protocol on every seed (issue 13; the code before it: the same from a checkout of c2fbc57)"
 for seed in 0 1 2 3 4; do
   $PY scripts/bench.py --protocol old --methods jar --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
