@@ -40,6 +40,15 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
             raw = f.read()
     except OSError as e:
         raise InputError(f"cannot read file ({e.strerror})", path) from None
+    body = raw[3:] if raw.startswith(b"\xef\xbb\xbf") else raw  # without a UTF-8 byte order mark
+    if raw.translate(_DIGITS_AS_ZERO).find(b"0" * 19) < 0:  # else an integer orjson could read as a float
+        try:
+            doc = orjson.loads(body)  # the bytes: no decoded copy of the file beside the document
+        except orjson.JSONDecodeError:
+            pass  # json parses it, or says why not
+        else:  # valid UTF-8 (orjson checked): the first 16 kB hold the first 4,096 characters
+            head = body[:16384].decode("utf-8", "ignore")
+            return doc, {**_style(head, body.isascii(), body.endswith(b"\n")), "nulls": raw.count(b"null")}
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -47,14 +56,6 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     if not text.strip():
         raise InputError("file is empty", path)
     style = detect_style(text)
-    if raw.translate(_DIGITS_AS_ZERO).find(b"0" * 19) < 0:  # else an integer orjson could read as a float
-        try:
-            # the bytes, not the text: orjson would keep a UTF-8 copy of a non-ASCII str
-            doc = orjson.loads(memoryview(raw)[3:] if raw.startswith(b"\xef\xbb\xbf") else raw)
-        except orjson.JSONDecodeError:
-            pass  # json parses it, or says why not
-        else:
-            return doc, {**style, "nulls": raw.count(b"null")}
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
@@ -106,7 +107,12 @@ def find_value(doc: Any, predicate) -> str | None:
 
 
 def detect_style(text: str) -> dict:
-    head = text[:4096]
+    return _style(text[:4096], text.isascii(), text.endswith("\n"))
+
+
+def _style(head: str, ascii_only: bool, trailing_newline: bool) -> dict:
+    """The layout of a file from its first 4,096 characters, whether it is ASCII and ends in a newline."""
+    head = head[:4096]
     m = re.match(r"\s*[\[{]\s*?\n([ \t]+)\S", head)
     indent = None if m is None else (m.group(1) if "\t" in m.group(1) else len(m.group(1)))
     if indent is not None:
@@ -117,8 +123,8 @@ def detect_style(text: str) -> dict:
     return {
         "indent": indent,
         "separators": separators,
-        "ensure_ascii": text.isascii(),
-        "trailing_newline": text.endswith("\n"),
+        "ensure_ascii": ascii_only,
+        "trailing_newline": trailing_newline,
     }
 
 

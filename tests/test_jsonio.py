@@ -83,3 +83,13 @@ def test_numbers_orjson_would_change_are_read_by_json(tmp_path):
     assert doc["id"] == 123456789012345678901234567890 and doc["x"] == float("inf")
     with pytest.raises(InputError, match="too large for a 64-bit float"):
         jsonio.dump_json(doc, tmp_path / "out.json", style)
+
+
+@pytest.mark.parametrize("bom", [b"", b"\xef\xbb\xbf"])
+def test_the_style_read_without_decoding_is_the_decoded_texts(tmp_path, bom):
+    path = tmp_path / "a.json"
+    for text in ['{"caf\u00e9": [1, 2]}\n', '{\n    "a": "\u2028\u00e9" \n}', '{"a":1}', "[\n\t1\n]"]:
+        path.write_bytes(bom + text.encode())
+        doc, style = jsonio.load_json(path)
+        assert doc == json.loads(text) and "nulls" in style  # read by orjson
+        assert {k: v for k, v in style.items() if k != "nulls"} == jsonio.detect_style(text)
