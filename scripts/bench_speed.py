@@ -10,7 +10,8 @@ Each repeat runs, alternately (the order flips every repeat), in fresh processes
 CPU time is user + sys of the process and all its children (``os.wait4``), wall time from start to
 exit, peak memory the largest sum of the resident sets of the process and its children (sampled
 every 20 ms from /proc). Then the same for one file of ``--big-poses`` poses built outside the repo
-from re-identified copies of FOLDER's files (video, image, annotation and track ids offset per copy).
+from re-identified copies of FOLDER's files (video, image, annotation and track ids offset per copy), written
+compact as those files are.
 The machine's load average is printed with the medians: the machine may be shared.
 """
 from __future__ import annotations
@@ -139,7 +140,7 @@ def build_big(folder: Path, path: Path, poses: int) -> int:
     out["images"] = [im for im in out["images"] if im["id"] in used]
     videos = {im["video_id"] for im in out["images"]}
     out["videos"] = [v for v in out["videos"] if v["id"] in videos]
-    path.write_text(json.dumps(out))
+    path.write_text(json.dumps(out, separators=(",", ":")))  # compact, as the Penn Action files it is built from
     return len(out["annotations"])
 
 
