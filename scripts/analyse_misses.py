@@ -27,6 +27,7 @@ from jarfix.benchmark import corruption, metrics  # noqa: E402
 from jarfix.tracks import SWAP  # noqa: E402
 
 TOO_SHORT = "track too short to judge"
+REASONS = ("replaced, but more than 10 % off", "never a candidate", "a candidate, not replaced", TOO_SHORT)
 
 
 def part(name: str) -> str:
@@ -82,18 +83,18 @@ def main() -> None:
     total, missed = sum(corrupted.values()), sum(misses.values())
     print(f"{args.set}, seeds {args.seeds}: {total} corrupted frames, {missed} missed "
           f"({100 * (1 - missed / max(total, 1)):.1f} % restored)\n")
-    print("| kind | position | corrupted | missed | " + " | ".join(REASONS) + " |\n|---|---|---|---|" + "---|" * len(REASONS))
+    print("| kind | position | corrupted | missed | " + " | ".join(REASONS) + " |")
+    print("|---|---|---|---|" + "---|" * len(REASONS))
     for kind in ends.KINDS:
         for where in ("middle", "track end"):
             counts = [misses[(kind, where, r)] for r in REASONS]
-            print(f"| {kind} | {where} | {corrupted[(kind, where)]} | {sum(counts)} | " + " | ".join(map(str, counts)) + " |")
+            print(f"| {kind} | {where} | {corrupted[(kind, where)]} | {sum(counts)} | "
+                  + " | ".join(map(str, counts)) + " |")
     print(f"\nmissed swaps in tracks long enough to judge, {sum(swaps.values())} frames\n")
     print("| swapped | still wrong | swapped back | frames |\n|---|---|---|---|")
     for (limb, still, back), n in swaps.most_common():
         print(f"| {limb} | {still} | {back} | {n} |")
 
-
-REASONS = ("replaced, but more than 10 % off", "never a candidate", "a candidate, not replaced", TOO_SHORT)
 
 if __name__ == "__main__":
     main()
