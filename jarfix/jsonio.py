@@ -55,7 +55,6 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
         raise InputError("not UTF-8 text", path) from None
     if not text.strip():
         raise InputError("file is empty", path)
-    style = detect_style(text)
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
@@ -64,7 +63,7 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
         raise InputError(str(e).splitlines()[0], path) from None
     except RecursionError:
         raise InputError("invalid JSON: nested too deeply", path) from None
-    return doc, style
+    return doc, detect_style(text)
 
 
 _DIGITS_AS_ZERO = bytes.maketrans(b"0123456789", b"0" * 10)  # a run of digits found 8x faster than by a regex
@@ -107,11 +106,12 @@ def find_value(doc: Any, predicate) -> str | None:
 
 
 def detect_style(text: str) -> dict:
-    return _style(text[:4096], text.isascii(), text.endswith("\n"))
+    return _style(text, text.isascii(), text.endswith("\n"))
 
 
 def _style(head: str, ascii_only: bool, trailing_newline: bool) -> dict:
-    """The layout of a file from its first 4,096 characters, whether it is ASCII and ends in a newline."""
+    """The layout of a file from its first 4,096 characters (``head`` may hold more), whether it is
+    ASCII and whether it ends in a newline."""
     head = head[:4096]
     m = re.match(r"\s*[\[{]\s*?\n([ \t]+)\S", head)
     indent = None if m is None else (m.group(1) if "\t" in m.group(1) else len(m.group(1)))

@@ -11,7 +11,6 @@ back (docs/PIPELINE.md, eighth round).
 """
 from __future__ import annotations
 
-import argparse
 import collections
 import sys
 from pathlib import Path
@@ -19,11 +18,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import analyse_track_ends as ends  # noqa: E402  (the wrapped candidates and the miss reasons)
-import bench  # noqa: E402  (the sets and the corruption)
+import analyse_track_ends as ends  # noqa: E402  (the refined tracks and the miss reasons)
+import bench  # noqa: E402  (the sets)
 
 from jarfix import pipeline  # noqa: E402
-from jarfix.benchmark import corruption, metrics  # noqa: E402
 from jarfix.tracks import SWAP  # noqa: E402
 
 TOO_SHORT = "track too short to judge"
@@ -36,48 +34,28 @@ def part(name: str) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--set", default="bonn-sparse", choices=sorted(bench.SETS))
-    parser.add_argument("--seeds", default="10,11,12")
-    parser.add_argument("--data", type=Path, default=bench.DEFAULT_DATA)
-    args = parser.parse_args()
+    args = ends.arguments(__doc__, "10,11,12")
     loaded = bench.load_set(args.data, args.set, None)
-    settings = pipeline.Settings()
+    min_poses = pipeline.Settings().min_poses
     wrapped = ends.Wrapped()
     corrupted, misses, swaps = collections.Counter(), collections.Counter(), collections.Counter()
     try:
-        for seed in (int(s) for s in args.seeds.split(",")):
-            bad, records = corruption.corrupt_tracks(loaded.tracks, seed=seed, sizes=loaded.sizes)
-            for truth, track, record, size in zip(loaded.tracks, bad, records, loaded.sizes):
-                hit = record.kind != ""
-                if not hit.any():
+        for t in ends.refined_tracks(loaded, args.seeds, wrapped, lambda r: r.kind != ""):
+            record, work, names = t.record, t.work, t.truth.layout.names
+            short = int(t.track.mask.any(axis=1).sum()) < min_poses
+            for i in np.flatnonzero(record.kind != ""):
+                where = "track end" if record.at_track_end[i] else "middle"
+                corrupted[(record.kind[i], where)] += 1
+                if t.restored[i]:
                     continue
-                work = bench.copies([track])[0]
-                wrapped.calls.clear()
-                pipeline.refine_tracks([work], settings)
-                short = int(track.mask.any(axis=1).sum()) < settings.min_poses
-                restored = metrics.restored_frames(truth.xy, work.xy, record.corrupted, size, ends.TOL)
-                rows = np.searchsorted(np.arange(truth.frames[0], truth.frames[-1] + 1), truth.frames)
-                flagged_grid = wrapped.calls.get("candidates")
-                for i in np.flatnonzero(hit):
-                    where = "track end" if record.at_track_end[i] else "middle"
-                    corrupted[(record.kind[i], where)] += 1
-                    if restored[i]:
-                        continue
-                    ks = np.flatnonzero(record.corrupted[i])
-                    wrong = np.linalg.norm(work.xy[i, ks] - truth.xy[i, ks], axis=-1) / size[i] > ends.TOL
-                    if short:
-                        why = TOO_SHORT
-                    else:
-                        flagged = flagged_grid[rows[i], ks] if flagged_grid is not None else np.zeros(len(ks), bool)
-                        why = ends.miss_reason(work.reason[i, ks], flagged, wrong)
-                    misses[(record.kind[i], where, why)] += 1
-                    if record.kind[i] == "swap" and not short:
-                        names = truth.layout.names
-                        limb = "+".join(sorted({part(names[k]) for k in ks}))
-                        still = "+".join(sorted({part(names[k]) for k in ks[wrong]}))
-                        back = "+".join(sorted({part(names[k]) for k in ks[work.reason[i, ks] == SWAP]})) or "-"
-                        swaps[(limb, still, back)] += 1
+                ks, wrong, flagged = ends.still_wrong(t, i)
+                why = TOO_SHORT if short else ends.miss_reason(work.reason[i, ks], flagged, wrong)
+                misses[(record.kind[i], where, why)] += 1
+                if record.kind[i] == "swap" and not short:
+                    limb = "+".join(sorted({part(names[k]) for k in ks}))
+                    still = "+".join(sorted({part(names[k]) for k in ks[wrong]}))
+                    back = "+".join(sorted({part(names[k]) for k in ks[work.reason[i, ks] == SWAP]})) or "-"
+                    swaps[(limb, still, back)] += 1
     finally:
         wrapped.restore()
     total, missed = sum(corrupted.values()), sum(misses.values())

@@ -18,6 +18,7 @@ import argparse
 import collections
 import sys
 from pathlib import Path
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
@@ -95,53 +96,84 @@ def other_replacements(fixed, mask, kept, pred, base, tree, out) -> dict[str, np
     return rules
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+class RefinedTrack(NamedTuple):
+    truth: object  # the track as annotated
+    track: object  # corrupted, as the pipeline got it
+    record: corruption.Corruption
+    size: np.ndarray  # (T,) person sizes
+    work: object  # the pipeline's output
+    restored: np.ndarray  # (T,) corrupted frames restored within TOL
+    rows: np.ndarray  # (T,) grid row of each labelled frame
+    candidates: np.ndarray | None  # (G, K) the last call's outlier candidates
+
+
+def arguments(doc: str, seeds: str) -> argparse.Namespace:
+    """--set, --seeds (default ``seeds``) and --data, for a script whose docstring is ``doc``."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
     parser.add_argument("--set", default="bonn-sparse", choices=sorted(bench.SETS))
-    parser.add_argument("--seeds", default="1,2,5,6")
+    parser.add_argument("--seeds", default=seeds)
     parser.add_argument("--data", type=Path, default=bench.DEFAULT_DATA)
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def refined_tracks(loaded, seeds: str, wrapped: Wrapped, wanted) -> Iterator[RefinedTrack]:
+    """Each track of ``loaded`` corrupted at each of the ``seeds`` (as scripts/bench.py does) whose
+    ``wanted(record)`` (T,) frames are not all False, through the default pipeline with
+    ``wrapped``'s calls recorded."""
+    for seed in (int(s) for s in seeds.split(",")):
+        bad, records = corruption.corrupt_tracks(loaded.tracks, seed=seed, sizes=loaded.sizes)
+        for truth, track, record, size in zip(loaded.tracks, bad, records, loaded.sizes):
+            if not wanted(record).any():
+                continue
+            work = bench.copies([track])[0]
+            wrapped.calls.clear()
+            pipeline.refine_tracks([work], pipeline.Settings())
+            rows = np.searchsorted(np.arange(truth.frames[0], truth.frames[-1] + 1), truth.frames)
+            restored = metrics.restored_frames(truth.xy, work.xy, record.corrupted, size, TOL)
+            yield RefinedTrack(truth, track, record, size, work, restored, rows, wrapped.calls.get("candidates"))
+
+
+def still_wrong(t: RefinedTrack, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frame ``i``'s corrupted keypoints, which of them are still more than TOL off, and which were
+    outlier candidates."""
+    ks = np.flatnonzero(t.record.corrupted[i])
+    wrong = np.linalg.norm(t.work.xy[i, ks] - t.truth.xy[i, ks], axis=-1) / t.size[i] > TOL
+    flagged = t.candidates[t.rows[i], ks] if t.candidates is not None else np.zeros(len(ks), bool)
+    return ks, wrong, flagged
+
+
+def main() -> None:
+    args = arguments(__doc__, "1,2,5,6")
     loaded = bench.load_set(args.data, args.set, None)
     wrapped = Wrapped()
     misses, corrupted_end_frames = collections.Counter(), 0
     errors, kinds = collections.defaultdict(list), []
     try:
-        for seed in (int(s) for s in args.seeds.split(",")):
-            bad, records = corruption.corrupt_tracks(loaded.tracks, seed=seed, sizes=loaded.sizes)
-            for truth, track, record, size in zip(loaded.tracks, bad, records, loaded.sizes):
-                at_end = (record.kind != "") & record.at_track_end
-                if not at_end.any():
-                    continue
-                work = bench.copies([track])[0]
-                wrapped.calls.clear()
-                pipeline.refine_tracks([work], pipeline.Settings())
-                corrupted_end_frames += int(at_end.sum())
-                rows = np.searchsorted(np.arange(truth.frames[0], truth.frames[-1] + 1), truth.frames)
-                restored = metrics.restored_frames(truth.xy, work.xy, record.corrupted, size, TOL)
-                flagged_grid = wrapped.calls.get("candidates")
-                for i in np.flatnonzero(at_end & ~restored):
-                    ks = np.flatnonzero(record.corrupted[i])
-                    wrong = np.linalg.norm(work.xy[i, ks] - truth.xy[i, ks], axis=-1) / size[i] > TOL
-                    flagged = flagged_grid[rows[i], ks] if flagged_grid is not None else np.zeros(len(ks), bool)
-                    misses[(record.kind[i], miss_reason(work.reason[i, ks], flagged, wrong))] += 1
-                if "replace" not in wrapped.calls:
-                    continue
-                fixed, mask, kept, pred, psize, base, tree, out = wrapped.calls["replace"]
-                on_grid = np.full(fixed.shape, np.nan)
-                on_grid[rows] = truth.xy
-                corrupted = np.zeros(mask.shape, bool)
-                corrupted[rows] = record.corrupted
-                kind = np.full(len(mask), "", object)
-                kind[rows] = record.kind
-                beyond = beyond_good_samples(kept & corrupted, mask & ~kept)
-                if not beyond.any():
-                    continue
-                rules = other_replacements(fixed, mask, kept, pred, base, tree, out)
-                for g, k in zip(*np.nonzero(beyond)):
-                    kinds.append(kind[g])
-                    for name, placed in rules.items():
-                        err = np.linalg.norm(placed[g, k] - on_grid[g, k]) / psize
-                        errors[name].append(err if np.isfinite(err) else np.inf)
+        for t in refined_tracks(loaded, args.seeds, wrapped, lambda r: (r.kind != "") & r.at_track_end):
+            truth, record, work, rows = t.truth, t.record, t.work, t.rows
+            at_end = (record.kind != "") & record.at_track_end
+            corrupted_end_frames += int(at_end.sum())
+            for i in np.flatnonzero(at_end & ~t.restored):
+                ks, wrong, flagged = still_wrong(t, i)
+                misses[(record.kind[i], miss_reason(work.reason[i, ks], flagged, wrong))] += 1
+            if "replace" not in wrapped.calls:
+                continue
+            fixed, mask, kept, pred, psize, base, tree, out = wrapped.calls["replace"]
+            on_grid = np.full(fixed.shape, np.nan)
+            on_grid[rows] = truth.xy
+            corrupted = np.zeros(mask.shape, bool)
+            corrupted[rows] = record.corrupted
+            kind = np.full(len(mask), "", object)
+            kind[rows] = record.kind
+            beyond = beyond_good_samples(kept & corrupted, mask & ~kept)
+            if not beyond.any():
+                continue
+            rules = other_replacements(fixed, mask, kept, pred, base, tree, out)
+            for g, k in zip(*np.nonzero(beyond)):
+                kinds.append(kind[g])
+                for name, placed in rules.items():
+                    err = np.linalg.norm(placed[g, k] - on_grid[g, k]) / psize
+                    errors[name].append(err if np.isfinite(err) else np.inf)
     finally:
         wrapped.restore()
     missed = sum(misses.values())

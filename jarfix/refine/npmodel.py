@@ -122,10 +122,9 @@ class NumpyRefiner:
         """One bidirectional GRU layer (torch's equations), (T, I, C) -> (T, 2H, C), over batches of
         windows side by side: ``spans`` (length, first column, end column), longest first. Both
         directions step together: the backward one reads each window reversed."""
-        t_len, _, columns = x.shape
+        t_len, i_size, columns = x.shape
         h_size = w_hh.shape[-1]
         gates_in = np.empty((t_len, 2, 3 * h_size, columns), np.float32)
-        i_size = x.shape[1]
         w_both = w_ih.reshape(6 * h_size, i_size)  # both directions' input weights, stacked
         # each batch's input gates as one product over all its frames (one per frame cost 30 % of the
         # layer), the backward direction's then read reversed
