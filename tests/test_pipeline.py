@@ -236,3 +236,32 @@ def test_a_swap_repeated_on_many_consecutive_frames_is_swapped_back(clean_and_co
     pipeline.refine_tracks([t], pipeline.Settings())
     assert (t.reason[rows][:, list(pair)] == SWAP).all()
     assert (np.linalg.norm(t.xy[rows][:, list(pair)] - c.xy[rows][:, list(pair)], axis=-1) < 0.05 * size).all()
+
+
+@pytest.mark.parametrize("seed, group, at_end", [(5, [(7, 8), (9, 10)], True), (0, [(13, 14), (15, 16)], False)])
+def test_a_limb_swapped_over_a_sparse_tracks_first_or_last_labelled_frames_is_swapped_back(tmp_path, seed, group, at_end):
+    # a forearm labelled with the wrong side on the last 4 labelled frames of a PoseTrack-style track
+    # (16 frames of video) without a nose, a lower leg on the first 4: the refiner and a running
+    # median follow the run, and only one jump bounds it; each keypoint's typical place in the
+    # pose over 17 labelled samples still tells (jarfix.decide.persistent.Persistent.typical_positions)
+    doc = make_example.make_document(seed=seed, num_frames=200, sparse=True, errors=False)
+    for a in doc["annotations"]:
+        a["keypoints"][:3] = [0, 0, 0]
+    size = track_size(_first_track_twice(tmp_path, doc)[0])
+    for a in doc["annotations"]:  # seen at an angle: the right side a third of the size to the right
+        for k in range(6, 17, 2):
+            a["keypoints"][3 * k] += size / 3
+    t, c = _first_track_twice(tmp_path, doc)
+    rows = slice(len(t.frames) - 4, None) if at_end else slice(0, 4)
+    assert (np.diff(t.frames[rows]) == 4).all()  # sparse labelled frames
+    left, right = [p[0] for p in group], [p[1] for p in group]
+    t.keypoints[rows, left + right] = c.keypoints[rows, right + left]
+    t.original, c.original = t.keypoints.copy(), c.keypoints.copy()
+    pipeline.refine_tracks([t, c], pipeline.Settings())
+    assert (np.linalg.norm(t.xy[rows][:, left + right] - c.original[rows][:, left + right, :2], axis=-1)
+            < 0.05 * size).all()
+    apart = np.linalg.norm(c.xy[rows][:, left] - c.xy[rows][:, right], axis=-1) > 0.1 * size
+    assert (t.reason[rows][:, left][apart] == SWAP).all()  # where the swap shows, it is one
+    others = c.mask.copy()
+    others[rows, left + right] = False
+    assert (np.linalg.norm(t.xy - c.xy, axis=-1)[others] < 0.05 * size).all()  # the rest as without the swap

@@ -9,7 +9,10 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
    - swaps: a left/right group (a single joint, forearm, lower leg, whole limb) is swapped back in a
      frame where the swapped assignment is closer to the reconstruction by ``swap_margin`` per pair;
      then where it is closer to the keypoints' own running medians (a reconstruction can follow a
-     short swap), if that does not make the pair's trajectories rougher;
+     short swap), if that does not make the pair's trajectories rougher; then over runs bounded by
+     the jumps that begin and end them; then where it is closer to the keypoints' typical places in
+     the pose over 17 labelled samples (a run at a track's end has one jump), if that makes the
+     pair's trajectories ``PLACE_SWAP_ACCEPT`` times less rough;
    - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
      the refined angle and the estimated length) and ``temporal_threshold`` from its own running
      median, or further than ``outlier_threshold_alone`` from its prediction, or further than
@@ -43,7 +46,7 @@ from jarfix.angles.skeleton import KinematicTree, build_tree
 from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
-from jarfix.decide.persistent import Persistent, persistent_evidence
+from jarfix.decide.persistent import PLACE_SWAP_ACCEPT, PLACE_SWAP_MARGIN, Persistent, persistent_evidence
 from jarfix.decide.swaps import aligned, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, swap_groups
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
@@ -122,6 +125,16 @@ def _kept_swaps(trial: np.ndarray, fixed: np.ndarray, mask: np.ndarray, proposed
     return (trial, kept) if kept.any() else (fixed, kept)
 
 
+def _swapped_towards(reference: np.ndarray, fixed: np.ndarray, mask: np.ndarray, groups, margin: float,
+                     swapped: np.ndarray, layout, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """``fixed`` with the left/right groups not yet ``swapped`` swapped back where that brings them
+    closer to ``reference`` by ``margin`` (jarfix.decide.swaps.fix_swaps) and keeps them ``ratio``
+    times less rough; and those swaps."""
+    trial = fixed.copy()
+    proposed = fix_swaps(trial, mask, reference, groups, margin, exclude=swapped | ~mask)
+    return _kept_swaps(trial, fixed, mask, proposed, layout, ratio)
+
+
 def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
     mask, size = j.mask, j.size
     fixed = j.xy.copy()
@@ -132,9 +145,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     # swaps the reconstruction missed (it can follow a short swap): against each keypoint's own
     # running median, kept if they do not make the pair's trajectories rougher
     median = j.median if not swapped.any() else trajectory_median(fixed, mask, window, j.median, swapped.any(axis=0))
-    trial = fixed.copy()
-    more = fix_swaps(trial, mask, median, groups, margin, exclude=swapped | ~mask)
-    fixed, more = _kept_swaps(trial, fixed, mask, more, layout, settings.swap_accept_ratio)
+    fixed, more = _swapped_towards(median, fixed, mask, groups, margin, swapped, layout, settings.swap_accept_ratio)
     # swaps over runs too long for a running median: found by the jumps that begin and end them
     jumps = jump_swaps(fixed, mask, layout, size) & ~(swapped | more)
     fixed, jumps = _kept_swaps(_mirrored(fixed, jumps, layout), fixed, mask, jumps, layout, settings.swap_accept_ratio)
@@ -142,6 +153,14 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         swapped |= more | jumps
         median = trajectory_median(fixed, mask, window, median, (more | jumps).any(axis=0))
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
+    # swaps over runs that a running median follows and only one jump bounds (a track's ends): against
+    # each keypoint's typical place in the pose over 17 labelled samples (a run of up to 8 stays a minority)
+    fixed, placed = _swapped_towards(evidence.typical_positions(fixed), fixed, mask, groups, PLACE_SWAP_MARGIN * size,
+                                     swapped, layout, PLACE_SWAP_ACCEPT)
+    if placed.any():
+        swapped |= placed
+        median = trajectory_median(fixed, mask, window, median, placed.any(axis=0))
+        evidence = persistent_evidence(fixed, mask, j.tree)
     outliers, pred, persistent = candidates(fixed, mask, a, median, size, settings, evidence)
     outliers |= detector.weak_outliers(j.weak, fixed, pred, settings.outlier_threshold * size)
     outliers &= ~swapped

@@ -11,8 +11,8 @@ import warnings
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base,
-                                      paired_jumps)
+from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_ACCEPT_AT_END, PERSIST_BODY, PERSIST_LIMB,
+                                      Persistent, held_to_base, paired_jumps)
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
 from jarfix.trajectory import (filled_grid, nanmedian, roughness, run_spans, span_totals, trajectory_median,
@@ -150,7 +150,9 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
             tree: KinematicTree | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their :func:`trajectory_replacement` where that moves them and makes the
     trajectory less rough (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent``
-    ones: the skeleton's evidence against them does not depend on the run being brief); with the
+    ones: the skeleton's evidence against them does not depend on the run being brief; in a
+    keypoint's first or last ``END_FRAMES`` annotated frames, ``PERSIST_ACCEPT_AT_END``: a run at a
+    track's end has only the jump into it to remove, and its replacement is held, not bridged); with the
     kinematic ``tree``, the outliers so decided are then placed :func:`through_skeleton` where their
     trajectory is weak. The test is on the trajectory: a held or straight line is never rougher than
     a limb that moves with its parent, so judged on the skeleton's placement the outliers where it
@@ -162,6 +164,7 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
     kept = outliers & (rough_after < settings.accept_ratio * rough_before)
     if PERSIST_ACCEPT > settings.accept_ratio:
         kept |= outliers & persistent & (rough_after < PERSIST_ACCEPT * rough_before)
+    kept |= outliers & persistent & near_ends(mask, END_FRAMES) & (rough_after < PERSIST_ACCEPT_AT_END * rough_before)
     outliers = kept
     if tree is not None:
         replacement = through_skeleton(fixed, mask, outliers, replacement, tree, settings)

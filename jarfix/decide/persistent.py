@@ -29,6 +29,9 @@ JUMP_MATCH = 0.7  # ... opposite (their sum below this fraction of the smaller) 
 JUMP_QUIET = 0.5  # ... with no jump inside over this fraction of the smaller ...
 JUMP_RUN = 8  # ... over at most this many labelled samples
 PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less rough (others: settings.accept_ratio)
+PERSIST_ACCEPT_AT_END = 0.65  # ... and in a keypoint's first or last 2 annotated frames, only this much
+PLACE_SWAP_MARGIN = 0.10  # a left/right group is swapped back where that brings it this much (fraction of the
+PLACE_SWAP_ACCEPT = 0.7  # size, per pair) closer to the pair's typical places, and the pair this much less rough
 
 
 def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int) -> np.ndarray:
@@ -62,6 +65,11 @@ class Persistent:
     off_limb: np.ndarray  # (G, K) pixels
     off_place: np.ndarray  # (G, K) pixels
     place: np.ndarray | None = None  # (G, K, 2) pixels from the pose's centre (0 where not annotated)
+    typical_place: np.ndarray | None = None  # (G, K, 2) the place's running median (NaN where not annotated)
+
+    def typical_positions(self, xy: np.ndarray) -> np.ndarray:
+        """(G, K, 2): each keypoint at its typical place in the pose, from this pose's centre."""
+        return xy - self.place + self.typical_place
 
 
 def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
@@ -76,17 +84,17 @@ def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
         centre = nanmedian(np.where(mask[..., None], xy, np.nan), axis=1)  # (G, 2)
     place = zero_nans(xy - centre[:, None])
     typical = sample_running_median(place.reshape(g, 2 * k), np.repeat(mask, 2, axis=1), window).reshape(g, k, 2)
-    off_place = np.where(mask, vector_length(place - typical), 0.0)
+    typical_place, off_place = typical, np.where(mask, vector_length(place - typical), 0.0)
     limbs = tree.limbs[(tree.limbs < k).all(axis=1)]
     if len(limbs) == 0:
-        return Persistent(np.zeros((g, k)), off_place, place)
+        return Persistent(np.zeros((g, k)), off_place, place, typical_place)
     ok = mask[:, limbs[:, 0]] & mask[:, limbs[:, 1]]  # (G, L)
     vec = zero_nans(xy[:, limbs[:, 1]] - xy[:, limbs[:, 0]])
     typical = sample_running_median(vec.reshape(g, -1), np.repeat(ok, 2, axis=1), window).reshape(vec.shape)
     off_limb = np.where(ok, vector_length(vec - typical), np.inf)
     touches = (limbs[:, :, None] == np.arange(k)).any(axis=1)  # (L, K): the limb's ends
     least = np.fmin.reduce(np.where(touches, off_limb[:, :, None], np.inf), axis=1)
-    return Persistent(np.where(mask & np.isfinite(least), least, 0.0), off_place, place)
+    return Persistent(np.where(mask & np.isfinite(least), least, 0.0), off_place, place, typical_place)
 
 
 def labelled_samples(values: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

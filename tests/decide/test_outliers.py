@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 
 def test_near_ends_and_bridged():
@@ -34,3 +35,23 @@ def test_coincident_keypoints():
     assert hit[2].tolist() == [False, True, True] and not hit[[0, 1, 3, 4]].any()
     mask[2, 1] = False  # one of them not annotated: nothing to say
     assert not coincident(xy, mask, close=1.0, apart=5.0).any()
+
+
+@pytest.mark.parametrize("persistent", [True, False])
+def test_replace_judges_a_persistent_run_at_a_tracks_end_less_strictly(persistent):
+    # a keypoint moving 1 px a frame, its last 2 samples 0.9 px off: held at its last good sample,
+    # the run's roughness falls to 0.55 of what it was: enough for a persistent candidate at a
+    # track's end (PERSIST_ACCEPT_AT_END), not for the others (settings.accept_ratio)
+    from jarfix import pipeline
+    from jarfix.decide.outliers import replace
+
+    g = 20
+    xy = np.zeros((g, 1, 2))
+    xy[:, 0, 0] = np.arange(g, dtype=float)
+    xy[-2:, 0, 0] += 0.9
+    mask = np.ones((g, 1), bool)
+    outliers = np.zeros((g, 1), bool)
+    outliers[-2:] = True
+    out, replaced = replace(xy, mask, outliers, xy.copy(), 10.0, pipeline.Settings(), outliers & persistent)
+    assert replaced[-2:, 0].tolist() == [persistent] * 2
+    np.testing.assert_allclose(out[-2:, 0, 0], [17.0, 17.0] if persistent else [18.9, 19.9])
