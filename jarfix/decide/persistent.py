@@ -30,8 +30,8 @@ JUMP_QUIET = 0.5  # ... with no jump inside over this fraction of the smaller ..
 JUMP_RUN = 8  # ... over at most this many labelled samples
 PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less rough (others: settings.accept_ratio)
 PERSIST_ACCEPT_AT_END = 0.65  # ... and in a keypoint's first or last 2 annotated frames, only this much
-PLACE_SWAP_MARGIN = 0.10  # a left/right group is swapped back where that brings it this much (fraction of the
-PLACE_SWAP_ACCEPT = 0.7  # size, per pair) closer to the pair's typical places, and the pair this much less rough
+PLACE_SWAP_MARGIN = 0.10  # a swap back towards the typical places must bring each pair this much closer (size) ...
+PLACE_SWAP_ACCEPT = 0.7  # ... and make the pair's trajectories this much less rough (jarfix.decide.fix)
 
 
 def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int) -> np.ndarray:
@@ -83,8 +83,8 @@ def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
         warnings.simplefilter("ignore", RuntimeWarning)
         centre = nanmedian(np.where(mask[..., None], xy, np.nan), axis=1)  # (G, 2)
     place = zero_nans(xy - centre[:, None])
-    typical = sample_running_median(place.reshape(g, 2 * k), np.repeat(mask, 2, axis=1), window).reshape(g, k, 2)
-    typical_place, off_place = typical, np.where(mask, vector_length(place - typical), 0.0)
+    typical_place = sample_running_median(place.reshape(g, 2 * k), np.repeat(mask, 2, axis=1), window).reshape(g, k, 2)
+    off_place = np.where(mask, vector_length(place - typical_place), 0.0)
     limbs = tree.limbs[(tree.limbs < k).all(axis=1)]
     if len(limbs) == 0:
         return Persistent(np.zeros((g, k)), off_place, place, typical_place)
