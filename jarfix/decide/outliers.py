@@ -95,25 +95,32 @@ def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, s
                           jumps: bool = True) -> np.ndarray:
     """(G, K): keypoints whose limbs and place in the pose both moved away from their running medians
     over labelled samples (jarfix.decide.persistent), by ``PERSIST_LIMB`` and ``PERSIST_BODY``, or
-    (with ``jumps``) whose place enters and leaves a run with opposite jumps over ``JUMP``
-    (jarfix.decide.persistent.paired_jumps)."""
+    (with ``jumps``) :func:`jump_candidates`."""
     skeleton = (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
                 & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
-    if not jumps or evidence.place is None or JUMP <= 0:
-        return skeleton
-    return skeleton | paired_jumps(evidence.place, mask, JUMP * size, settings.adaptive)
+    return skeleton | jump_candidates(evidence, mask, size, settings) if jumps else skeleton
+
+
+def jump_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
+    """(G, K): keypoints whose place in the pose enters and leaves a run with opposite jumps over
+    ``JUMP`` (jarfix.decide.persistent.paired_jumps)."""
+    if evidence.place is None or JUMP <= 0:
+        return np.zeros(mask.shape, bool)
+    return paired_jumps(evidence.place, mask, JUMP * size, settings.adaptive)
 
 
 def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndarray, size: float,
                settings, evidence: Persistent) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(G, K) candidate outliers (see the module docstring), the (G, K, 2) predictions, and which of
-    the candidates evidence that does not depend on an error being brief found (the evidence against
-    persistent errors, :func:`persistent_candidates`, and a keypoint on another, :func:`coincident`).
+    the candidates are judged as found by evidence that does not depend on an error being brief (the
+    evidence against persistent errors, :func:`persistent_candidates`, and a keypoint on another,
+    :func:`coincident`; the paired jumps only where the keypoint is also far from its prediction).
     ``median``: the keypoints' trajectory_median."""
     pred, dist = local_predictions(fixed, mask, a)
     on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
     # like the persistent evidence, one joint clicked twice does not depend on the run being brief
-    persistent = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
+    skeleton = mask & (persistent_candidates(evidence, mask, size, settings, jumps=False) | on_another)
+    persistent = skeleton | (mask & jump_candidates(evidence, mask, size, settings))
     if persistent.any():  # a run of them moves the running median: judge the rest without them
         median = trajectory_median(fixed, mask & ~persistent, settings.temporal_window, median, persistent.any(axis=0))
     off_median = deviation(fixed, mask, median)
@@ -122,7 +129,10 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndar
     far, very_far, far_at_end = _beyond_each(dist, mask, settings.adaptive, settings.outlier_threshold * size,
                                              settings.outlier_threshold_alone * size, END_THRESHOLD * size)
     far_at_end &= near_ends(mask, END_FRAMES)
-    return mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | on_another | persistent), pred, persistent
+    found = mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | persistent)
+    # paired jumps where the joint-angle model puts the keypoint where it is are judged as strictly as
+    # the others: with the lenient test they moved good keypoints (docs/PIPELINE.md, ninth round)
+    return found, pred, persistent & (skeleton | far)
 
 
 def trajectory_replacement(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray,

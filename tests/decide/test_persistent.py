@@ -86,3 +86,36 @@ def test_persistent_candidates_include_paired_jumps():
     found = persistent_candidates(evidence, mask, 100.0, Settings())
     assert found[40:43, 9].all()
     assert found.sum() == 3
+
+
+def test_paired_jumps_are_judged_leniently_only_where_the_prediction_disagrees():
+    # the same wrist run as above: a candidate by its paired jumps either way; judged as persistent
+    # evidence (the lenient roughness test) only where its joint-angle prediction is elsewhere
+    from jarfix.angles.decomposition import decompose
+    from jarfix.angles.skeleton import build_tree
+    from jarfix.benchmark.mocap import COCO_LAYOUT
+    from jarfix.decide.outliers import candidates, jump_candidates
+    from jarfix.decide.persistent import persistent_evidence
+    from jarfix.refine.analysis import Analysis
+    from jarfix.settings import Settings
+
+    g, k = 90, COCO_LAYOUT.num_keypoints
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0, 100, (k, 2))
+    clean = base + np.linspace(0, 30, g)[:, None, None] + rng.normal(0, 0.3, (g, k, 2))
+    mask = np.ones((g, k), bool)
+    xy = clean.copy()
+    xy[40:43, 9] += [12.0, 0.0]
+    tree = build_tree(COCO_LAYOUT, annotated=mask)
+    evidence = persistent_evidence(xy, mask, tree)
+    assert jump_candidates(evidence, mask, 100.0, Settings())[40:43, 9].all()
+
+    def predicting(points):  # an analysis whose predictions are ``points`` exactly
+        dec = decompose(points, mask, tree)
+        return Analysis(tree, dec.angles, dec.lengths, dec.base, points.copy(), dec)
+
+    median = xy.copy()
+    for points, lenient in ((clean, True), (xy, False)):
+        found, _, persistent = candidates(xy, mask, predicting(points), median, 100.0, Settings(), evidence)
+        assert found[40:43, 9].all()
+        assert persistent[40:43, 9].tolist() == [lenient] * 3
