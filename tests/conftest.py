@@ -1,4 +1,6 @@
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -53,6 +55,12 @@ def coco_video_doc(num_frames: int = 20, with_tracks: bool = True) -> dict:
     return {"info": {"description": "test"}, "videos": [{"id": 7}], "images": images, "annotations": annotations,
             "categories": [{"id": 1, "name": "person", "supercategory": "person", "keypoints": names,
                             "skeleton": skeleton}]}
+
+
+def run_script(name: str, *args) -> str:
+    """scripts/<name> run as its own process with ``args``; its standard output (it must succeed)."""
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *map(str, args)],
+                          capture_output=True, text=True, check=True).stdout
 
 
 def run_cli(args, capsys):

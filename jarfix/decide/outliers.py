@@ -98,7 +98,7 @@ def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, s
     (with ``jumps``) :func:`jump_candidates`."""
     skeleton = (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
                 & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
-    return skeleton | jump_candidates(evidence, mask, size, settings) if jumps else skeleton
+    return (skeleton | jump_candidates(evidence, mask, size, settings)) if jumps else skeleton
 
 
 def jump_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:

@@ -2,10 +2,9 @@
 from __future__ import annotations
 
 import re
-import subprocess
 import sys
 
-from tests.conftest import ROOT
+from tests.conftest import ROOT, run_script
 
 sys.path.insert(0, str(ROOT / "scripts"))
 import analyse_misses as misses  # noqa: E402
@@ -16,8 +15,7 @@ def test_side_names_give_the_limb_part():
 
 
 def test_the_counts_add_up_on_bonn_sparse(shared_data):
-    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "analyse_misses.py"), "--set", "bonn-sparse",
-                          "--seeds", "1", "--data", str(shared_data)], capture_output=True, text=True, check=True).stdout
+    out = run_script("analyse_misses.py", "--set", "bonn-sparse", "--seeds", "1", "--data", shared_data)
     total, missed = map(int, re.search(r"(\d+) corrupted frames, (\d+) missed", out).groups())
     assert 0 < missed < total
     rows = re.findall(r"^\| (displace|swap|snap) \| (middle|track end) \| (\d+) \| (\d+) \|((?: \d+ \|){4})$", out, re.M)

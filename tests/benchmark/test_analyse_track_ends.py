@@ -2,12 +2,11 @@
 from __future__ import annotations
 
 import re
-import subprocess
 import sys
 
 import numpy as np
 
-from tests.conftest import ROOT
+from tests.conftest import ROOT, run_script
 
 sys.path.insert(0, str(ROOT / "scripts"))
 import analyse_track_ends as ends  # noqa: E402
@@ -21,8 +20,7 @@ def test_a_missed_frame_is_put_down_to_its_still_wrong_keypoints():
 
 
 def test_the_counts_add_up_on_bonn_sparse(shared_data):
-    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "analyse_track_ends.py"), "--set", "bonn-sparse",
-                          "--seeds", "1", "--data", str(shared_data)], capture_output=True, text=True, check=True).stdout
+    out = run_script("analyse_track_ends.py", "--set", "bonn-sparse", "--seeds", "1", "--data", shared_data)
     corrupted, missed = map(int, re.search(r"(\d+) corrupted frames at track ends, (\d+) missed", out).groups())
     assert 0 < missed < corrupted
     rows = re.findall(r"^\| (replaced, but|never a|a candidate)[^|]*\|(.*)\| (\d+) \|$", out, re.M)

@@ -1,12 +1,11 @@
 """scripts/pool_seeds.py: bench.py outputs of several seeds pooled per set, with Wilson intervals."""
 from __future__ import annotations
 
-import subprocess
 import sys
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.conftest import ROOT, run_script
 
 sys.path.insert(0, str(ROOT / "scripts"))
 import pool_seeds  # noqa: E402
@@ -36,8 +35,7 @@ def test_seeds_are_pooled_by_frames_not_by_averaging_shares(tmp_path):
     b = bench_output([30, 30, 30, 10, 10, 40, 40, 80, 90, 10], [100] * 10, 100.0, 0.3)
     (tmp_path / "a.md").write_text(a)
     (tmp_path / "b.md").write_text(b)
-    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "pool_seeds.py"), str(tmp_path / "a.md"),
-                          str(tmp_path / "b.md")], capture_output=True, text=True, check=True).stdout
+    out = run_script("pool_seeds.py", tmp_path / "a.md", tmp_path / "b.md")
     row = next(line for line in out.splitlines() if line.startswith("| penn |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     end = cells[1 + pool_seeds.COLUMNS.index("track end")]

@@ -69,20 +69,29 @@ def test_paired_jumps_threshold_rises_with_a_keypoints_usual_jumps():
                         mask, threshold=10.0, adaptive=4.0)[40:44].all()
 
 
-def test_persistent_candidates_include_paired_jumps():
+def _wrist_run():
+    """A COCO pose drifting 30 px over 90 frames (size 100), and a copy with a wrist 12 % of the size off
+    over frames 40-42: (clean, with the run, mask, kinematic tree)."""
     from jarfix.angles.skeleton import build_tree
-    from jarfix.decide.outliers import persistent_candidates
-    from jarfix.decide.persistent import persistent_evidence
     from jarfix.benchmark.mocap import COCO_LAYOUT
-    from jarfix.settings import Settings
 
     g, k = 90, COCO_LAYOUT.num_keypoints
     rng = np.random.default_rng(0)
     base = rng.uniform(0, 100, (k, 2))
-    xy = base + np.linspace(0, 30, g)[:, None, None] + rng.normal(0, 0.3, (g, k, 2))
+    clean = base + np.linspace(0, 30, g)[:, None, None] + rng.normal(0, 0.3, (g, k, 2))
     mask = np.ones((g, k), bool)
-    xy[40:43, 9] += [12.0, 0.0]  # a wrist 12 % of the size off over 3 frames
-    evidence = persistent_evidence(xy, mask, build_tree(COCO_LAYOUT, annotated=mask))
+    xy = clean.copy()
+    xy[40:43, 9] += [12.0, 0.0]
+    return clean, xy, mask, build_tree(COCO_LAYOUT, annotated=mask)
+
+
+def test_persistent_candidates_include_paired_jumps():
+    from jarfix.decide.outliers import persistent_candidates
+    from jarfix.decide.persistent import persistent_evidence
+    from jarfix.settings import Settings
+
+    _, xy, mask, tree = _wrist_run()
+    evidence = persistent_evidence(xy, mask, tree)
     found = persistent_candidates(evidence, mask, 100.0, Settings())
     assert found[40:43, 9].all()
     assert found.sum() == 3
@@ -92,21 +101,12 @@ def test_paired_jumps_are_judged_leniently_only_where_the_prediction_disagrees()
     # the same wrist run as above: a candidate by its paired jumps either way; judged as persistent
     # evidence (the lenient roughness test) only where its joint-angle prediction is elsewhere
     from jarfix.angles.decomposition import decompose
-    from jarfix.angles.skeleton import build_tree
-    from jarfix.benchmark.mocap import COCO_LAYOUT
     from jarfix.decide.outliers import candidates, jump_candidates
     from jarfix.decide.persistent import persistent_evidence
     from jarfix.refine.analysis import Analysis
     from jarfix.settings import Settings
 
-    g, k = 90, COCO_LAYOUT.num_keypoints
-    rng = np.random.default_rng(0)
-    base = rng.uniform(0, 100, (k, 2))
-    clean = base + np.linspace(0, 30, g)[:, None, None] + rng.normal(0, 0.3, (g, k, 2))
-    mask = np.ones((g, k), bool)
-    xy = clean.copy()
-    xy[40:43, 9] += [12.0, 0.0]
-    tree = build_tree(COCO_LAYOUT, annotated=mask)
+    clean, xy, mask, tree = _wrist_run()
     evidence = persistent_evidence(xy, mask, tree)
     assert jump_candidates(evidence, mask, 100.0, Settings())[40:43, 9].all()
 
