@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+import functools
 from functools import cached_property
 from typing import Sequence
 
@@ -187,10 +188,14 @@ def build_tree(layout: Layout, root: str | int | None = None, annotated: np.ndar
     None means "assume annotated"), else the virtual torso centre.
     Keypoints the edges do not reach hang from the head (eyes, ears, head-like names) or the root.
     """
+    return _tree(layout, _root_index(layout, root, annotated, min_fraction))
+
+
+@functools.lru_cache(maxsize=64)
+def _tree(layout: Layout, resolved: str | int) -> KinematicTree:
+    """The tree of ``layout`` from the resolved root, built once per layout and root (trees are immutable)."""
     names = tuple(layout.names)
     k = len(names)
-    resolved = _root_index(layout, root, annotated, min_fraction)
-
     node_names = list(names)
     members: tuple[int, ...] = ()
     if isinstance(resolved, str):  # virtual root

@@ -134,9 +134,10 @@ def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis) -> tuple[np
     pred[:, tree.root] = _root_prediction(nodes, node_mask, a)
     if tree.virtual:
         nodes[:, tree.root] = a.base  # the torso centre is only known through its smoothed track
-    for l, (p, c) in enumerate(tree.limbs):
-        direction = np.stack([np.cos(a.refined[:, l]), np.sin(a.refined[:, l])], axis=-1)
-        pred[:, c] = nodes[:, p] + a.lengths[:, l, None] * direction
+    # every limb at once: a child's prediction hangs from its parent's annotated position, not from
+    # the parent's prediction, so the limbs do not depend on each other
+    direction = np.stack([np.cos(a.refined), np.sin(a.refined)], axis=-1)  # (G, L, 2)
+    pred[:, tree.limbs[:, 1]] = nodes[:, tree.limbs[:, 0]] + a.lengths[..., None] * direction
     dist = vector_length(xy - pred[:, :k])
     return pred[:, :k], np.where(mask, dist, np.nan)
 
