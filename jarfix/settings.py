@@ -23,7 +23,7 @@ class Settings:
     # (jarfix.baselines.smoothnet.SmoothNetRefiner)
     refiner: object | None = None
     root: str | None = None  # base point of the kinematic tree; None: the nose where annotated, else the torso
-    min_poses: int = 8  # shorter tracks are left unchanged: too little motion to judge
+    min_poses: int = 4  # shorter tracks are left unchanged: too little motion to judge (4: docs/PIPELINE.md, tenth round)
     outlier_threshold: float = 0.08  # fraction of person size (see docs/PIPELINE.md)
     outlier_threshold_alone: float = 0.2  # this far from its prediction, trajectory evidence is not needed
     temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)

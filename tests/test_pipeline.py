@@ -78,7 +78,7 @@ def test_short_tracks_are_left_unchanged_and_say_why(clean_and_corrupted):
     _, bad, _ = clean_and_corrupted
     short = copy.deepcopy(bad.tracks[0])
     for name in ("frames", "keypoints", "annotations", "original", "reason"):
-        setattr(short, name, getattr(short, name)[:5].copy())
+        setattr(short, name, getattr(short, name)[:pipeline.Settings().min_poses - 1].copy())
     before = short.keypoints.copy()
     (result,) = pipeline.refine_tracks([short], pipeline.Settings())
     assert result.left_unchanged and "too short" in result.status.why
