@@ -85,6 +85,22 @@ def test_short_tracks_are_left_unchanged_and_say_why(clean_and_corrupted):
     assert np.array_equal(short.keypoints, before)
 
 
+def test_a_short_sparse_track_is_judged_and_its_displaced_wrist_put_back(clean_and_corrupted):
+    clean, _, _ = clean_and_corrupted
+    short = copy.deepcopy(clean.tracks[0])
+    rows = np.arange(20, 40, 4)  # 5 poses, a label every 4th frame: a person seen for 17 frames
+    for name in ("frames", "keypoints", "annotations", "original", "reason"):
+        setattr(short, name, getattr(short, name)[rows].copy())
+    truth = short.xy.copy()
+    size = track_size(short)
+    short.keypoints[2, 9, :2] += [0.3 * size, 0.0]  # the left wrist of the middle pose
+    short.original = short.keypoints.copy()
+    (result,) = pipeline.refine_tracks([short], pipeline.Settings())
+    assert str(result.status) == "refined"
+    assert short.reason[2, 9] == OUTLIER
+    assert np.linalg.norm(short.xy[2, 9] - truth[2, 9]) < 0.1 * size
+
+
 @pytest.mark.parametrize("method", pipeline.CLASSIC)
 def test_classic_methods_share_the_pipeline(clean_and_corrupted, method):
     _, bad, _ = clean_and_corrupted
