@@ -30,11 +30,12 @@ for seed in 3 4; do
 done
 echo "## six seeds not tuned on, pooled (issue 13)"
 pooled=$(mktemp -d)
-for seed in 0 3 4 7 8 9; do
-  $PY scripts/bench.py --methods jar --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
+for seed in 0 3 4 7 8 9; do  # jar@min_poses=8: before the tenth round (docs/PIPELINE.md)
+  $PY scripts/bench.py --methods "jar,jar@min_poses=8" --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
     --markdown "$pooled/s$seed.md" > /dev/null
 done
 $PY scripts/pool_seeds.py "$pooled"/s{0,3,4,7,8,9}.md
+$PY scripts/pool_seeds.py "$pooled"/s{0,3,4,7,8,9}.md --method jar@min_poses=8
 echo "## why corrupted frames at track ends are missed (issue 13, tuning seeds and seeds 5, 6)"
 for set in penn bonn-dense bonn-sparse; do $PY scripts/analyse_track_ends.py --set "$set" --seeds 1,2,5,6; done
 echo "## Bonn sparse on ten development seeds (issue 13, eighth round): pooled, and every miss by kind, position and why"
