@@ -1,5 +1,6 @@
 import copy
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -99,6 +100,28 @@ def test_a_short_sparse_track_is_judged_and_its_displaced_wrist_put_back(clean_a
     assert str(result.status) == "refined"
     assert short.reason[2, 9] == OUTLIER
     assert np.linalg.norm(short.xy[2, 9] - truth[2, 9]) < 0.1 * size
+
+
+@pytest.mark.parametrize("mode", pipeline.MODES)
+def test_short_tracks_with_gaps_and_missing_keypoints_are_refined_without_warnings(clean_and_corrupted, mode):
+    """Tracks of 4-7 poses (the fewest judged) at random frame gaps, with keypoints missing: no
+    warning, no non-finite coordinate, unannotated keypoints untouched."""
+    clean, _, _ = clean_and_corrupted
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        rows = int(rng.integers(0, 20)) + np.r_[0, np.cumsum(rng.integers(1, 9, size=int(rng.integers(3, 7))))]
+        short = copy.deepcopy(clean.tracks[0])
+        for name in ("frames", "keypoints", "annotations", "original", "reason"):
+            setattr(short, name, getattr(short, name)[rows].copy())
+        short.keypoints[rng.random(short.keypoints.shape[:2]) < 0.3] = 0.0
+        short.original = short.keypoints.copy()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            (result,) = pipeline.refine_tracks([short], pipeline.Settings(mode=mode))
+        annotated = short.original[..., 2] > 0
+        assert np.isfinite(short.keypoints[annotated]).all()
+        assert np.array_equal(short.keypoints[~annotated], short.original[~annotated])
+        assert len(rows) < pipeline.Settings().min_poses or not result.left_unchanged
 
 
 @pytest.mark.parametrize("method", pipeline.CLASSIC)
