@@ -14,8 +14,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-import functools
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -191,7 +190,7 @@ def build_tree(layout: Layout, root: str | int | None = None, annotated: np.ndar
     return _tree(layout, _root_index(layout, root, annotated, min_fraction))
 
 
-@functools.lru_cache(maxsize=64)
+@lru_cache(maxsize=64)
 def _tree(layout: Layout, resolved: str | int) -> KinematicTree:
     """The tree of ``layout`` from the resolved root, built once per layout and root (trees are immutable)."""
     names = tuple(layout.names)
