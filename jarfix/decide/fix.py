@@ -94,7 +94,7 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
         jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
         j.evidence = persistent_evidence(j.xy, j.mask, j.tree)
         # not the paired jumps: as suspects they cost 10 % of the run time for 0-0.8 points (docs/PIPELINE.md)
-        persistent = persistent_candidates(j.evidence, j.mask, j.size, settings, jumps=False)
+        persistent = persistent_candidates(j.evidence, j.mask, j.size, settings)
         suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | persistent | j.weak))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)

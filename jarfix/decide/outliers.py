@@ -91,14 +91,12 @@ def _run_roughness(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray,
             span_totals(roughness(current, mask), spans, changed))
 
 
-def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings,
-                          jumps: bool = True) -> np.ndarray:
+def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
     """(G, K): keypoints whose limbs and place in the pose both moved away from their running medians
-    over labelled samples (jarfix.decide.persistent), by ``PERSIST_LIMB`` and ``PERSIST_BODY``, or
-    (with ``jumps``) :func:`jump_candidates`."""
-    skeleton = (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
-                & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
-    return (skeleton | jump_candidates(evidence, mask, size, settings)) if jumps else skeleton
+    over labelled samples (jarfix.decide.persistent), by ``PERSIST_LIMB`` and ``PERSIST_BODY``. The
+    other evidence against runs, the paired jumps, is :func:`jump_candidates`."""
+    return (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
+            & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
 
 
 def jump_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
@@ -119,7 +117,7 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndar
     pred, dist = local_predictions(fixed, mask, a)
     on_another = coincident(fixed, mask, COINCIDENT * size, settings.outlier_threshold * size)
     # like the persistent evidence, one joint clicked twice does not depend on the run being brief
-    skeleton = mask & (persistent_candidates(evidence, mask, size, settings, jumps=False) | on_another)
+    skeleton = mask & (persistent_candidates(evidence, mask, size, settings) | on_another)
     persistent = skeleton | (mask & jump_candidates(evidence, mask, size, settings))
     if persistent.any():  # a run of them moves the running median: judge the rest without them
         median = trajectory_median(fixed, mask & ~persistent, settings.temporal_window, median, persistent.any(axis=0))
@@ -171,11 +169,9 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
     outliers = outliers & (vector_length(replacement - fixed) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
     rough_after, rough_before = _run_roughness(candidate, fixed, mask, outliers)
-    kept = outliers & (rough_after < settings.accept_ratio * rough_before)
-    if PERSIST_ACCEPT > settings.accept_ratio:
-        kept |= outliers & persistent & (rough_after < PERSIST_ACCEPT * rough_before)
-    kept |= outliers & persistent & near_ends(mask, END_FRAMES) & (rough_after < PERSIST_ACCEPT_AT_END * rough_before)
-    outliers = kept
+    lenient = np.where(near_ends(mask, END_FRAMES), max(PERSIST_ACCEPT, PERSIST_ACCEPT_AT_END), PERSIST_ACCEPT)
+    ratio = np.maximum(settings.accept_ratio, np.where(persistent, lenient, 0.0))  # the most lenient test that applies
+    outliers = outliers & (rough_after < ratio * rough_before)
     if tree is not None:
         replacement = through_skeleton(fixed, mask, outliers, replacement, tree, settings)
     return np.where(outliers[..., None], replacement, fixed), outliers

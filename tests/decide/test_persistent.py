@@ -85,14 +85,14 @@ def _wrist_run():
     return clean, xy, mask, build_tree(COCO_LAYOUT, annotated=mask)
 
 
-def test_persistent_candidates_include_paired_jumps():
-    from jarfix.decide.outliers import persistent_candidates
+def test_persistent_and_jump_candidates_find_the_wrist_run():
+    from jarfix.decide.outliers import jump_candidates, persistent_candidates
     from jarfix.decide.persistent import persistent_evidence
     from jarfix.settings import Settings
 
     _, xy, mask, tree = _wrist_run()
     evidence = persistent_evidence(xy, mask, tree)
-    found = persistent_candidates(evidence, mask, 100.0, Settings())
+    found = persistent_candidates(evidence, mask, 100.0, Settings()) | jump_candidates(evidence, mask, 100.0, Settings())
     assert found[40:43, 9].all()
     assert found.sum() == 3
 
