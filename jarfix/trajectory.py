@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from scipy.ndimage import median_filter
 
 
 def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
@@ -110,14 +109,37 @@ def running_median(values: np.ndarray, window: int, mode: str = "nearest") -> np
     values = np.asarray(values)
     n, half = len(values), window // 2
     if mode not in ("nearest", "mirror", "inside") or n == 0:
-        return median_filter(values, size=(window,) + (1,) * (values.ndim - 1), mode=mode)
+        return _scipy_median(values, window, mode)
     if values.dtype == np.float64 and np.isfinite(values).all():
         medians = np.partition(values[_window_rows(n, window, mode)], half, axis=1)[:, half]
     elif mode == "inside":  # scipy's medians of the windows that lie inside
         medians = running_median(values.astype(float), window)[half:n - window + half + 1]
     else:
-        return median_filter(values, size=(window,) + (1,) * (values.ndim - 1), mode=mode)
+        return _scipy_median(values, window, mode)
     return medians[np.clip(np.arange(n) - half, 0, n - window)] if mode == "inside" else medians
+
+
+def _scipy_median(values: np.ndarray, window: int, mode: str) -> np.ndarray:
+    # imported here: scipy.ndimage takes a third of a second to import, and NaNs are rare
+    from scipy.ndimage import median_filter
+
+    return median_filter(values, size=(window,) + (1,) * (values.ndim - 1), mode=mode)
+
+
+def numbered_runs(selected: np.ndarray) -> tuple[np.ndarray, int]:
+    """scipy.ndimage.label of a 1-D boolean array: each run of True numbered 1, 2, ... in order (0
+    elsewhere), and the number of runs."""
+    starts = selected & ~np.concatenate([[False], selected[:-1]])
+    return np.cumsum(starts) * selected, int(np.count_nonzero(starts))
+
+
+def dilated(selected: np.ndarray, reach: int) -> np.ndarray:
+    """scipy.ndimage.binary_dilation of ``selected`` (G, ...) along axis 0 by a line of 2 * ``reach``
+    + 1 frames: True within ``reach`` frames of a True, column by column."""
+    g = len(selected)
+    counts = np.concatenate([np.zeros((1,) + selected.shape[1:], int), np.cumsum(selected, axis=0)])
+    at = np.arange(g)
+    return counts[np.minimum(at + reach + 1, g)] > counts[np.maximum(at - reach, 0)]
 
 
 @functools.lru_cache(maxsize=256)

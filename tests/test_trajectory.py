@@ -71,3 +71,27 @@ def test_trajectory_median_recomputes_only_the_changed_keypoints():
     mask2[10:12, 4] = False
     changed = np.isin(np.arange(6), [2, 4])
     assert np.array_equal(trajectory_median(moved, mask2, 13, before, changed), trajectory_median(moved, mask2, 13))
+
+
+def test_runs_and_dilation_are_scipys_label_and_binary_dilation():
+    from scipy.ndimage import binary_dilation, label
+
+    from jarfix.refine.analysis import _stretches
+    from jarfix.trajectory import dilated, numbered_runs
+
+    rng = np.random.default_rng(0)
+    for g in (1, 2, 7, 60, 250):
+        for p in (0.0, 0.02, 0.3, 1.0):
+            selected = rng.random((g, 5)) < p
+            for reach in (0, 1, 4, 50, 300):
+                assert (dilated(selected, reach) == binary_dilation(selected, np.ones((2 * reach + 1, 1), bool))).all()
+            numbered, n = label(selected[:, 0])
+            mine, m = numbered_runs(selected[:, 0])
+            assert m == n and (mine == numbered).all()
+            # _stretches lists label's regions along axis 0, in label's order
+            regions, n = label(selected, structure=[[0, 1, 0]] * 3)
+            expected = []
+            for r in range(1, n + 1):
+                rows, cols = np.nonzero(regions == r)
+                expected.append((rows.min(), cols[0], rows.max() + 1))
+            assert _stretches(selected) == expected

@@ -19,7 +19,6 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from jarfix.savgol import savgol_filter
 from jarfix.trajectory import filled_grid, frame_grid, interpolate_columns, running_median
@@ -42,6 +41,12 @@ def _grid_filter(xy, mask, frames, smooth: Callable[[np.ndarray], np.ndarray]) -
     grid, grid_mask, rows = frame_grid(xy, mask, frames)
     out = smooth(filled_grid(grid, grid_mask).reshape(len(grid), -1))[rows].reshape(xy.shape)
     return np.where(mask[..., None], out, xy)
+
+
+def _gaussian(grid: np.ndarray, sigma: float) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter1d  # here: a third of a second to import, only two peers use it
+
+    return gaussian_filter1d(grid, sigma, axis=0)
 
 
 def _odd_window(window: int, length: int) -> int:
@@ -74,7 +79,7 @@ def savgol(xy, mask, frames, size, fps, window: int = 11, polyorder: int = 2):
 def gaussian(xy, mask, frames, size, fps, sigma: float = 4.0):
     """Plain ``scipy.ndimage.gaussian_filter1d`` with sigma 4 frames (MMPose GaussianFilter's sigma),
     without MMPose's median prefilter (that one is :func:`median`)."""
-    return _grid_filter(xy, mask, frames, lambda g: gaussian_filter1d(g, sigma, axis=0))
+    return _grid_filter(xy, mask, frames, lambda g: _gaussian(g, sigma))
 
 
 def median(xy, mask, frames, size, fps, window: int = 11, sigma: float = 4.0):
@@ -82,7 +87,7 @@ def median(xy, mask, frames, size, fps, window: int = 11, sigma: float = 4.0):
     gaussian_filter.py, after akanazawa/human_dynamics smooth_bbox.py): a median filter over
     ``window`` frames, then gaussian_filter1d(sigma). Edges are padded with the nearest value."""
     return _grid_filter(xy, mask, frames,
-                        lambda g: gaussian_filter1d(running_median(g, window), sigma, axis=0))
+                        lambda g: _gaussian(running_median(g, window), sigma))
 
 
 def hampel(xy, mask, frames, size, fps, window: int = 7, n_sigmas: float = 3.0,

@@ -5,11 +5,10 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.ndimage import label
 
 from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
 from jarfix.tracks import Layout
-from jarfix.trajectory import nanmedian, roughness, run_spans, span_totals, vector_length, zero_nans
+from jarfix.trajectory import nanmedian, numbered_runs, roughness, run_spans, span_totals, vector_length, zero_nans
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
@@ -159,7 +158,7 @@ def jump_swaps(xy: np.ndarray, mask: np.ndarray, layout: Layout, size: float, ra
         if 2 * odd == len(parity):
             continue  # as often one way as the other: no telling which is wrong
         wrong = parity == (1 if 2 * odd < len(parity) else 0)
-        stretch, n = label(wrong)
+        stretch, n = numbered_runs(wrong)
         short = np.bincount(stretch, minlength=n + 1) <= longest
         wrong &= short[stretch]
         out[rows[wrong], left] = out[rows[wrong], right] = True

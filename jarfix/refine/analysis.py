@@ -6,7 +6,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import binary_dilation, label
 
 from jarfix.angles.basepoint import smooth_base
 from jarfix.angles.decomposition import Decomposition, decompose, reconstruct
@@ -14,7 +13,7 @@ from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import KinematicTree
 from jarfix.refine.batching import refine_many
 from jarfix.settings import DEFAULT_WINDOW
-from jarfix.trajectory import nanmedian, vector_length
+from jarfix.trajectory import dilated, nanmedian, vector_length
 
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 
@@ -104,22 +103,31 @@ def _refine_around(decs, angle_oks, suspects, previous: list[Analysis], settings
     """Refined angles (G, L) per track: the previous ones, except within half a window of a suspect,
     where a stretch reaching a whole window further on each side is refined again."""
     window = settings.window or DEFAULT_WINDOW
-    near_kernel, context_kernel = np.ones((window // 2 * 2 + 1, 1), bool), np.ones((2 * window + 1, 1), bool)
-    pieces, places, out = [], [], []
+    pieces, places, out, nears = [], [], [], []
     for i, (dec, ok, suspect, prev) in enumerate(zip(decs, angle_oks, suspects, previous)):
         out.append(prev.refined.copy())
         limb_suspect, _ = _limb_suspects(prev.tree, suspect)
-        context, n = label(binary_dilation(limb_suspect, context_kernel), structure=[[0, 1, 0]] * 3)
-        for region in range(1, n + 1):
-            rows, cols = np.nonzero(context == region)
-            l, start, stop = cols[0], rows.min(), rows.max() + 1
+        nears.append(dilated(limb_suspect, window // 2))
+        for start, l, stop in _stretches(dilated(limb_suspect, window)):
             pieces.append((dec.angles[start:stop, l][None], ok[start:stop, l][None]))
             places.append((i, l, start, stop))
     refined = refine_many([p[0] for p in pieces], [p[1] for p in pieces], settings)
     for (i, l, start, stop), r in zip(places, refined):
-        keep = binary_dilation(_limb_suspects(previous[i].tree, suspects[i])[0][:, l], near_kernel[:, 0])[start:stop]
-        out[i][start:stop, l] = np.where(keep, r[0], out[i][start:stop, l])
+        out[i][start:stop, l] = np.where(nears[i][start:stop, l], r[0], out[i][start:stop, l])
     return out
+
+
+def _stretches(selected: np.ndarray) -> list[tuple[int, int, int]]:
+    """(first frame, column, end frame) of each run of True frames in each column of ``selected``
+    (G, L), in the order of their first frames (then columns)."""
+    edges = np.diff(np.concatenate([np.zeros((1, selected.shape[1]), np.int8), selected.astype(np.int8),
+                                    np.zeros((1, selected.shape[1]), np.int8)]), axis=0)
+    starts, start_cols = np.nonzero(edges == 1)
+    stops, stop_cols = np.nonzero(edges == -1)
+    begin = np.lexsort((starts, start_cols))  # both column by column, then in frame order: they pair up
+    end = np.lexsort((stops, stop_cols))
+    spans = sorted(zip(starts[begin].tolist(), start_cols[begin].tolist(), stops[end].tolist()))
+    return spans
 
 
 def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis) -> tuple[np.ndarray, np.ndarray]:

@@ -21,10 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import label
 
 from jarfix.tracks import COORD_DECIMALS, MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, Track
-from jarfix.trajectory import frame_grid, roughness, run_totals
+from jarfix.trajectory import frame_grid, numbered_runs, roughness, run_totals
 
 KINDS = {"outlier": OUTLIER, "swap": SWAP}  # what a person reviews, by the reason codes of jarfix.tracks
 CONTEXT_FRAMES = 2  # frames either side of a run over which its roughness is measured (as fix mode's acceptance test)
@@ -70,9 +69,9 @@ def find_proposals(files: list[list[Track]]) -> list[Proposal]:
         for ti, track in enumerate(tracks):
             for kind, code in KINDS.items():
                 selected = track.reason == code
-                runs, n = label(selected.any(axis=1))
+                numbered, n = numbered_runs(selected.any(axis=1))
                 for run in range(1, n + 1):
-                    rows = np.flatnonzero(runs == run)
+                    rows = np.flatnonzero(numbered == run)
                     out.append(Proposal(kind, fi, ti, rows, selected[rows], confidence(track, rows, selected[rows])))
     out.sort(key=lambda p: (-round(p.confidence, 3), p.file, p.track, int(p.rows[0]), p.kind))
     return out
