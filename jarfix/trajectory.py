@@ -120,7 +120,7 @@ def running_median(values: np.ndarray, window: int, mode: str = "nearest") -> np
 
 
 def _scipy_median(values: np.ndarray, window: int, mode: str) -> np.ndarray:
-    # imported here: scipy.ndimage takes a third of a second to import, and NaNs are rare
+    # imported here: scipy.ndimage is slow to import, and the default path rarely needs it
     from scipy.ndimage import median_filter
 
     return median_filter(values, size=(window,) + (1,) * (values.ndim - 1), mode=mode)

@@ -44,7 +44,7 @@ def _grid_filter(xy, mask, frames, smooth: Callable[[np.ndarray], np.ndarray]) -
 
 
 def _gaussian(grid: np.ndarray, sigma: float) -> np.ndarray:
-    from scipy.ndimage import gaussian_filter1d  # here: a third of a second to import, only two peers use it
+    from scipy.ndimage import gaussian_filter1d  # here: scipy.ndimage is slow to import, and only two peers use it
 
     return gaussian_filter1d(grid, sigma, axis=0)
 

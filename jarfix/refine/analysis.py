@@ -126,8 +126,7 @@ def _stretches(selected: np.ndarray) -> list[tuple[int, int, int]]:
     stops, stop_cols = np.nonzero(edges == -1)
     begin = np.lexsort((starts, start_cols))  # both column by column, then in frame order: they pair up
     end = np.lexsort((stops, stop_cols))
-    spans = sorted(zip(starts[begin].tolist(), start_cols[begin].tolist(), stops[end].tolist()))
-    return spans
+    return sorted(zip(starts[begin].tolist(), start_cols[begin].tolist(), stops[end].tolist()))
 
 
 def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis) -> tuple[np.ndarray, np.ndarray]:
