@@ -133,6 +133,16 @@ def numbered_runs(selected: np.ndarray) -> tuple[np.ndarray, int]:
     return np.cumsum(starts) * selected, int(np.count_nonzero(starts))
 
 
+def column_runs(selected: np.ndarray) -> list[tuple[int, int, int]]:
+    """(first frame, column, end frame) of each run of True frames in each column of ``selected``
+    (G, C), in the order of their first frames, then columns (scipy.ndimage.label's order)."""
+    edge = np.zeros((1, selected.shape[1]), np.int8)
+    steps = np.diff(np.concatenate([edge, selected.astype(np.int8), edge]), axis=0).T  # column by column
+    columns, starts = np.nonzero(steps == 1)
+    _, stops = np.nonzero(steps == -1)
+    return sorted(zip(starts.tolist(), columns.tolist(), stops.tolist()))
+
+
 def dilated(selected: np.ndarray, reach: int) -> np.ndarray:
     """scipy.ndimage.binary_dilation of ``selected`` (G, ...) along axis 0 by a line of 2 * ``reach``
     + 1 frames: True within ``reach`` frames of a True, column by column."""

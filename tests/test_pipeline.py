@@ -75,11 +75,17 @@ def test_smooth_mode_rebuilds_every_annotated_keypoint(clean_and_corrupted):
     assert np.isfinite(t.xy[t.mask]).all()
 
 
+def _poses(track, rows):
+    """A copy of ``track`` with only the poses ``rows`` (an index array or a slice)."""
+    short = copy.deepcopy(track)
+    for name in ("frames", "keypoints", "annotations", "original", "reason"):
+        setattr(short, name, getattr(short, name)[rows].copy())
+    return short
+
+
 def test_short_tracks_are_left_unchanged_and_say_why(clean_and_corrupted):
     _, bad, _ = clean_and_corrupted
-    short = copy.deepcopy(bad.tracks[0])
-    for name in ("frames", "keypoints", "annotations", "original", "reason"):
-        setattr(short, name, getattr(short, name)[:pipeline.Settings().min_poses - 1].copy())
+    short = _poses(bad.tracks[0], slice(pipeline.Settings().min_poses - 1))
     before = short.keypoints.copy()
     (result,) = pipeline.refine_tracks([short], pipeline.Settings())
     assert result.left_unchanged and "too short" in result.status.why
@@ -88,10 +94,7 @@ def test_short_tracks_are_left_unchanged_and_say_why(clean_and_corrupted):
 
 def test_a_short_sparse_track_is_judged_and_its_displaced_wrist_put_back(clean_and_corrupted):
     clean, _, _ = clean_and_corrupted
-    short = copy.deepcopy(clean.tracks[0])
-    rows = np.arange(20, 40, 4)  # 5 poses, a label every 4th frame: a person seen for 17 frames
-    for name in ("frames", "keypoints", "annotations", "original", "reason"):
-        setattr(short, name, getattr(short, name)[rows].copy())
+    short = _poses(clean.tracks[0], np.arange(20, 40, 4))  # 5 poses, a label every 4th frame: seen for 17 frames
     truth = short.xy.copy()
     size = track_size(short)
     short.keypoints[2, 9, :2] += [0.3 * size, 0.0]  # the left wrist of the middle pose
@@ -110,9 +113,7 @@ def test_short_tracks_with_gaps_and_missing_keypoints_are_refined_without_warnin
     rng = np.random.default_rng(0)
     for _ in range(12):
         rows = int(rng.integers(0, 20)) + np.r_[0, np.cumsum(rng.integers(1, 9, size=int(rng.integers(3, 7))))]
-        short = copy.deepcopy(clean.tracks[0])
-        for name in ("frames", "keypoints", "annotations", "original", "reason"):
-            setattr(short, name, getattr(short, name)[rows].copy())
+        short = _poses(clean.tracks[0], rows)
         short.keypoints[rng.random(short.keypoints.shape[:2]) < 0.3] = 0.0
         short.original = short.keypoints.copy()
         with warnings.catch_warnings():

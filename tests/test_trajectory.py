@@ -76,8 +76,7 @@ def test_trajectory_median_recomputes_only_the_changed_keypoints():
 def test_runs_and_dilation_are_scipys_label_and_binary_dilation():
     from scipy.ndimage import binary_dilation, label
 
-    from jarfix.refine.analysis import _stretches
-    from jarfix.trajectory import dilated, numbered_runs
+    from jarfix.trajectory import column_runs, dilated, numbered_runs
 
     rng = np.random.default_rng(0)
     for g in (1, 2, 7, 60, 250):
@@ -88,10 +87,10 @@ def test_runs_and_dilation_are_scipys_label_and_binary_dilation():
             numbered, n = label(selected[:, 0])
             mine, m = numbered_runs(selected[:, 0])
             assert m == n and (mine == numbered).all()
-            # _stretches lists label's regions along axis 0, in label's order
+            # column_runs lists label's regions along axis 0, in label's order
             regions, n = label(selected, structure=[[0, 1, 0]] * 3)
             expected = []
             for r in range(1, n + 1):
                 rows, cols = np.nonzero(regions == r)
                 expected.append((rows.min(), cols[0], rows.max() + 1))
-            assert _stretches(selected) == expected
+            assert column_runs(selected) == expected

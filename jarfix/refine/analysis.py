@@ -13,7 +13,7 @@ from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import KinematicTree
 from jarfix.refine.batching import refine_many
 from jarfix.settings import DEFAULT_WINDOW
-from jarfix.trajectory import dilated, nanmedian, vector_length
+from jarfix.trajectory import column_runs, dilated, nanmedian, vector_length
 
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 
@@ -108,25 +108,13 @@ def _refine_around(decs, angle_oks, suspects, previous: list[Analysis], settings
         out.append(prev.refined.copy())
         limb_suspect, _ = _limb_suspects(prev.tree, suspect)
         nears.append(dilated(limb_suspect, window // 2))
-        for start, l, stop in _stretches(dilated(limb_suspect, window)):
+        for start, l, stop in column_runs(dilated(limb_suspect, window)):
             pieces.append((dec.angles[start:stop, l][None], ok[start:stop, l][None]))
             places.append((i, l, start, stop))
     refined = refine_many([p[0] for p in pieces], [p[1] for p in pieces], settings)
     for (i, l, start, stop), r in zip(places, refined):
         out[i][start:stop, l] = np.where(nears[i][start:stop, l], r[0], out[i][start:stop, l])
     return out
-
-
-def _stretches(selected: np.ndarray) -> list[tuple[int, int, int]]:
-    """(first frame, column, end frame) of each run of True frames in each column of ``selected``
-    (G, L), in the order of their first frames (then columns)."""
-    edges = np.diff(np.concatenate([np.zeros((1, selected.shape[1]), np.int8), selected.astype(np.int8),
-                                    np.zeros((1, selected.shape[1]), np.int8)]), axis=0)
-    starts, start_cols = np.nonzero(edges == 1)
-    stops, stop_cols = np.nonzero(edges == -1)
-    begin = np.lexsort((starts, start_cols))  # both column by column, then in frame order: they pair up
-    end = np.lexsort((stops, stop_cols))
-    return sorted(zip(starts[begin].tolist(), start_cols[begin].tolist(), stops[end].tolist()))
 
 
 def local_predictions(xy: np.ndarray, mask: np.ndarray, a: Analysis) -> tuple[np.ndarray, np.ndarray]:
