@@ -1,5 +1,13 @@
 """jarfix: joint-angle-based refinement of keypoint annotations in video datasets."""
-from jarfix.tracks import AnnotationSet, Layout, Track
-
 __all__ = ["AnnotationSet", "Layout", "Track"]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    # imported on first use, so that importing the command (jarfix.cli) loads numpy only after it
+    # has set the BLAS thread count
+    if name in __all__:
+        from jarfix import tracks
+
+        return getattr(tracks, name)
+    raise AttributeError(f"module 'jarfix' has no attribute {name!r}")

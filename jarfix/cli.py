@@ -2,6 +2,14 @@
 jarfix review and jarfix apply (jarfix.review)."""
 from __future__ import annotations
 
+import os
+
+# One BLAS thread for the command, set before numpy and scipy load their OpenBLAS: each starts a
+# thread per core as it loads, and those threads spin on the other cores for a while, 0.2-0.4
+# CPU-seconds of a run (docs/BENCHMARKS.md, "The ninth session"). The command's matrices are small
+# and already run under a one-thread limit (jarfix.decide.fix), so nothing it computes changes.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import sys
 from pathlib import Path

@@ -9,6 +9,7 @@ track's result does not depend on how the work was split (jarfix.decide.fix.padd
 """
 from __future__ import annotations
 
+import gc
 import math
 import multiprocessing
 import os
@@ -189,22 +190,29 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
     per_batch = FILES_PER_BATCH if workers == 1 else max(1, min(FILES_PER_BATCH, math.ceil(len(jobs) / (2 * workers))))
     batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
     own_pool = None
-    if pool is None and workers > 1:  # before the progress bar: fork no process that runs threads
-        pool = own_pool = multiprocessing.get_context("fork").Pool(workers, initializer=housekeeping.worker_init)
-    if pool is not None and len(batches) >= workers:
-        single = replace(options, settings=replace(options.settings, threads=1))
-        done = pool.imap(partial(process_batch, options=single), batches)
-    else:  # this process does the files; a single file gets a progress bar over its poses
-        done = (process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches)
-    bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
+    bar = None
     finished = False
+    # the objects alive now (the libraries, mostly) out of the garbage collector's full passes for the
+    # run, here and in the forked workers, whose passes would also copy the pages they touch: 2-3 % of
+    # the CPU time (docs/BENCHMARKS.md, "The ninth session")
+    gc.freeze()
     try:
+        if pool is None and workers > 1:  # before the progress bar: fork no process that runs threads
+            pool = own_pool = multiprocessing.get_context("fork").Pool(workers, initializer=housekeeping.worker_init)
+        if pool is not None and len(batches) >= workers:
+            single = replace(options, settings=replace(options.settings, threads=1))
+            done = pool.imap(partial(process_batch, options=single), batches)
+        else:  # this process does the files; a single file gets a progress bar over its poses
+            done = (process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches)
+        bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
         for batch, outcomes in zip(batches, done):
             yield from outcomes
             bar.update([j.source for j in batch], sum(o.poses for o in outcomes))
         finished = True
     finally:
-        bar.close()
+        gc.unfreeze()
+        if bar is not None:
+            bar.close()
         if own_pool is not None:
             own_pool.terminate()
             own_pool.join()
