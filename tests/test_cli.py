@@ -199,3 +199,28 @@ def test_help_is_plain_text_with_examples_and_there_is_a_version(capsys):
     with pytest.raises(SystemExit):
         main(["--version"])
     assert capsys.readouterr().out.startswith("jarfix ")
+
+
+_BLAS_THREADS = """
+import sys
+import jarfix
+assert "numpy" not in sys.modules, "import jarfix loaded numpy"
+import jarfix.cli
+from threadpoolctl import threadpool_info
+print(sorted({i["num_threads"] for i in threadpool_info() if i["internal_api"] == "openblas"}))
+print(jarfix.Track.__name__)
+"""
+
+
+@pytest.mark.parametrize("preset", [None, "2"])
+def test_the_command_loads_openblas_with_one_thread_unless_the_user_says(preset):
+    # OpenBLAS's threads spin on the other cores as they start (docs/BENCHMARKS.md, "The ninth
+    # session"), and the command only multiplies small matrices under a one-thread limit anyway
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    out = subprocess.run([sys.executable, "-c", _BLAS_THREADS], capture_output=True, text=True, env=env, check=True)
+    threads = 1 if preset is None else min(int(preset), len(os.sched_getaffinity(0)))  # OpenBLAS: at most the cores
+    assert out.stdout.split() == [f"[{threads}]", "Track"]
