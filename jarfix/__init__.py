@@ -11,3 +11,7 @@ def __getattr__(name: str):
 
         return getattr(tracks, name)
     raise AttributeError(f"module 'jarfix' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])
