@@ -9,6 +9,7 @@ track's result does not depend on how the work was split (jarfix.decide.fix.padd
 """
 from __future__ import annotations
 
+import ctypes
 import gc
 import math
 import multiprocessing
@@ -157,6 +158,24 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     return outcomes
 
 
+ALLOCATOR_TOP_PAD = 64 << 20  # bytes; 16 and 32 MB gave more page faults than 64 (docs/BENCHMARKS.md)
+_M_TOP_PAD = -2  # glibc's mallopt parameter
+
+
+def pad_the_heap(top_pad: int = ALLOCATOR_TOP_PAD) -> None:
+    """glibc's malloc grows the heap by ``top_pad`` bytes beyond each request and keeps that much free
+    at its top, instead of 128 kB. Without it, the heap was trimmed and grown again all through a
+    run, each time page-faulting its memory back in: twice the page faults and 0.1-0.2 s more system
+    time on the Penn Action folder (docs/BENCHMARKS.md, "The ninth session"). Linux only; a
+    MALLOC_TOP_PAD_ the user set is left alone."""
+    if not sys.platform.startswith("linux") or "MALLOC_TOP_PAD_" in os.environ or top_pad <= 0:
+        return
+    try:
+        ctypes.CDLL(None).mallopt(_M_TOP_PAD, top_pad)
+    except (OSError, AttributeError):  # a C library without mallopt
+        pass
+
+
 MAX_DEFAULT_WORKERS = 8  # each worker holds its batch and ~150 MB of libraries: bound the default on big machines
 
 
@@ -196,6 +215,7 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
     # run, here and in the forked workers, whose passes would also copy the pages they touch: 2-3 % of
     # the CPU time (docs/BENCHMARKS.md, "The ninth session")
     gc.freeze()
+    pad_the_heap()
     try:
         if pool is None and workers > 1:  # before the progress bar: fork no process that runs threads
             pool = own_pool = multiprocessing.get_context("fork").Pool(workers, initializer=housekeeping.worker_init)
