@@ -1,5 +1,6 @@
 import copy
 import json
+import os
 import subprocess
 import sys
 import tarfile
@@ -216,8 +217,6 @@ print(jarfix.Track.__name__)
 def test_the_command_loads_openblas_with_one_thread_unless_the_user_says(preset):
     # OpenBLAS's threads spin on the other cores as they start (docs/BENCHMARKS.md, "The ninth
     # session"), and the command only multiplies small matrices under a one-thread limit anyway
-    import os
-
     env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     if preset is not None:
         env["OPENBLAS_NUM_THREADS"] = preset
