@@ -47,8 +47,8 @@ class Wrapped:
             self.calls["candidates"] = out[0].copy()
             return out
 
-        def replace(fixed, mask, outliers, pred, size, settings, persistent, base=None, tree=None):
-            out, kept = self._replace(fixed, mask, outliers, pred, size, settings, persistent, base, tree)
+        def replace(fixed, mask, outliers, pred, size, settings, persistent, base=None, tree=None, typical=None):
+            out, kept = self._replace(fixed, mask, outliers, pred, size, settings, persistent, base, tree, typical)
             self.calls["replace"] = (fixed.copy(), mask.copy(), kept.copy(), pred.copy(), size,
                                      None if base is None else base.copy(), tree, out.copy())
             return out, kept

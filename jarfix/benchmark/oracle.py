@@ -9,6 +9,7 @@ import numpy as np
 from jarfix.angles.skeleton import build_tree
 from jarfix.baselines.filters import oracle
 from jarfix.decide.outliers import through_skeleton, trajectory_replacement
+from jarfix.decide.persistent import persistent_evidence
 from jarfix.refine.analysis import analyse_many, local_predictions
 from jarfix.trajectory import frame_grid
 
@@ -30,8 +31,9 @@ def replacement_oracle(tracks, corrupted: list[np.ndarray], settings) -> list[np
         which.append((i, rows))
     for (xy, mask, tree, gaps), a, (i, rows) in zip(items, analyse_many(items, settings), which):
         pred, _ = local_predictions(xy, mask, a)
+        typical = persistent_evidence(xy, mask, tree).typical_positions(xy)
         placed = through_skeleton(xy, mask, gaps, trajectory_replacement(
-            xy, mask, gaps, pred, a.base if tree.virtual else None), tree, settings)
+            xy, mask, gaps, pred, a.base if tree.virtual else None, typical), tree, settings)
         t = tracks[i]
         outs[i] = np.where((t.mask & corrupted[i])[..., None], placed[rows], t.xy)
     return outs

@@ -172,7 +172,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     # a torso-centre base point moves with the body; a head base point is smoothed over 50 frames and
     # lags at a track's ends (measured: docs/PIPELINE.md)
     fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
-                              a.base if a.tree.virtual else None, a.tree)
+                              a.base if a.tree.virtual else None, a.tree, evidence.typical_positions(fixed))
     if settings.final_smoothing:  # the detector profile: every keypoint is noisy
         weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
         data, weight = detector.with_predictions(fixed, weight, pred, settings.prediction_weight)

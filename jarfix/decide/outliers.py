@@ -12,7 +12,7 @@ import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
 from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_ACCEPT_AT_END, PERSIST_BODY, PERSIST_LIMB,
-                                      Persistent, held_to_base, paired_jumps)
+                                      Persistent, held_to_base, paired_jumps, towards_typical_place)
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
 from jarfix.trajectory import (filled_grid, nanmedian, roughness, run_spans, span_totals, trajectory_median,
@@ -134,12 +134,15 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndar
 
 
 def trajectory_replacement(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray,
-                           base: np.ndarray | None = None) -> np.ndarray:
+                           base: np.ndarray | None = None, typical: np.ndarray | None = None) -> np.ndarray:
     """(G, K, 2): the ``outliers`` on their own trajectory bridged across them (the prediction where a
-    keypoint has nothing else; held at its offset from ``base`` beyond its first or last good sample,
-    jarfix.decide.persistent.held_to_base)."""
+    keypoint has nothing else); beyond its first or last good sample held at its offset from ``base``
+    (jarfix.decide.persistent.held_to_base), and moved part of the way from there to its ``typical``
+    place in the pose (jarfix.decide.persistent.towards_typical_place)."""
     replacement = bridged(fixed, mask, outliers, pred)
-    return replacement if base is None else held_to_base(fixed, mask, outliers, replacement, base)
+    if base is not None:
+        replacement = held_to_base(fixed, mask, outliers, replacement, base)
+    return replacement if typical is None else towards_typical_place(mask, outliers, replacement, typical)
 
 
 def through_skeleton(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, replacement: np.ndarray,
@@ -155,7 +158,7 @@ def through_skeleton(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, 
 
 def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
             settings, persistent: np.ndarray, base: np.ndarray | None = None,
-            tree: KinematicTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+            tree: KinematicTree | None = None, typical: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their :func:`trajectory_replacement` where that moves them and makes the
     trajectory less rough (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent``
     ones: the skeleton's evidence against them does not depend on the run being brief; in a
@@ -164,8 +167,9 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
     kinematic ``tree``, the outliers so decided are then placed :func:`through_skeleton` where their
     trajectory is weak. The test is on the trajectory: a held or straight line is never rougher than
     a limb that moves with its parent, so judged on the skeleton's placement the outliers where it
-    helps most were rejected (docs/PIPELINE.md)."""
-    replacement = trajectory_replacement(fixed, mask, outliers, pred, base)
+    helps most were rejected (docs/PIPELINE.md). ``typical``: each keypoint at its typical place in
+    the pose, for :func:`trajectory_replacement` beyond a keypoint's good samples."""
+    replacement = trajectory_replacement(fixed, mask, outliers, pred, base, typical)
     outliers = outliers & (vector_length(replacement - fixed) > settings.outlier_threshold * size)
     candidate = np.where(outliers[..., None], replacement, fixed)
     rough_after, rough_before = _run_roughness(candidate, fixed, mask, outliers)

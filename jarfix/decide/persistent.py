@@ -32,6 +32,7 @@ PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less ro
 PERSIST_ACCEPT_AT_END = 0.65  # ... and in a keypoint's first or last 2 annotated frames, only this much
 PLACE_SWAP_MARGIN = 0.10  # a swap back towards the typical places must bring each pair this much closer (size) ...
 PLACE_SWAP_ACCEPT = 0.7  # ... and make the pair's trajectories this much less rough (jarfix.decide.fix)
+TYPICAL_SHARE = 0.25  # beyond a keypoint's first or last good sample, its replacement goes this share of the way to its typical place
 
 
 def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int) -> np.ndarray:
@@ -164,3 +165,17 @@ def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement
         return replacement
     offset = filled_grid(zero_nans(xy - base[:, None]), keep)
     return np.where(beyond[..., None], base[:, None] + offset, replacement)
+
+
+def towards_typical_place(mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray, typical: np.ndarray,
+                          share: float = TYPICAL_SHARE) -> np.ndarray:
+    """``replacement`` (G, K, 2), except for the ``gaps`` before a keypoint's first or after its last
+    other annotated sample: there moved ``share`` of the way to ``typical`` (G, K, 2), the keypoint
+    at its typical place in the pose (:meth:`Persistent.typical_positions`; NaN: left as it is).
+    What is held from the nearest good sample is the most recent evidence but goes stale over a run
+    of up to 8 labelled samples; the typical place (a median over 17 of them) does not, but is an
+    average pose (docs/PIPELINE.md, twelfth round)."""
+    beyond = beyond_good_samples(gaps, mask & ~gaps) & np.isfinite(typical).all(axis=-1)
+    if not beyond.any():
+        return replacement
+    return np.where(beyond[..., None], (1 - share) * replacement + share * np.nan_to_num(typical), replacement)

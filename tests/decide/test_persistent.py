@@ -119,3 +119,24 @@ def test_paired_jumps_are_judged_leniently_only_where_the_prediction_disagrees()
         found, _, persistent = candidates(xy, mask, predicting(points), median, 100.0, Settings(), evidence)
         assert found[40:43, 9].all()
         assert persistent[40:43, 9].tolist() == [lenient] * 3
+
+
+def test_a_replacement_beyond_the_last_good_sample_goes_a_share_of_the_way_to_the_typical_place():
+    from jarfix.decide.persistent import TYPICAL_SHARE, towards_typical_place
+
+    g, k = 12, 2
+    mask = np.ones((g, k), bool)
+    mask[5, 1] = False  # not annotated: left alone
+    gaps = np.zeros((g, k), bool)
+    gaps[:3, 0] = True  # a run at the start: before the first good sample
+    gaps[6:8, 0] = True  # in the middle: bridged by its own trajectory, left alone
+    gaps[9:, 1] = True  # a run at the end, one typical place unknown
+    replacement = np.zeros((g, k, 2))
+    typical = np.full((g, k, 2), 8.0)
+    typical[10, 1] = np.nan
+    out = towards_typical_place(mask, gaps, replacement, typical)
+    moved = np.zeros((g, k), bool)
+    moved[:3, 0] = moved[9, 1] = moved[11, 1] = True
+    np.testing.assert_allclose(out[moved], 8.0 * TYPICAL_SHARE)
+    np.testing.assert_array_equal(out[~moved], 0.0)
+    np.testing.assert_array_equal(towards_typical_place(mask, gaps, replacement, typical, share=0.0), replacement)
