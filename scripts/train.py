@@ -233,6 +233,8 @@ def train(args):
         model = jm.AngleRefiner(cfg).to(args.device)
     scfg = mixture_config(args.noise, args.window)
     scfg.p_persistent = args.persistent  # runs of constant-offset outliers (issue 13)
+    # distillation (issue 15): a smaller network also taught the outputs of a larger, shipped one
+    teacher = jm.load(args.teacher, args.device).eval() if args.teacher else None
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     budget = args.max_minutes * 60  # the LR schedule follows the elapsed share of the time budget,
     # so a loaded machine trains fewer steps but still anneals (the card records the steps done)
@@ -252,7 +254,12 @@ def train(args):
         scfg.window = args.window if rng.random() < 0.7 else int(rng.integers(16, args.window))
         x, o, c = synth.generate(rng, args.batch, scfg, ranges)
         x, o, c = (torch.from_numpy(a.astype(np.float32)).to(args.device) for a in (x, o, c))
-        loss = torch.mean((model(x, o) - c) ** 2)
+        pred = model(x, o)
+        loss = torch.mean((pred - c) ** 2)
+        if teacher is not None:
+            with torch.no_grad():
+                taught = teacher(x, o)
+            loss = (1 - args.distill) * loss + args.distill * torch.mean((pred - taught) ** 2)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -283,6 +290,8 @@ def train(args):
                                                   "drawn uniformly in [16, window)"},
         "training": {"seed": args.seed, "steps": seen // args.batch, "batch": args.batch, "train_windows": seen,
                      "optimizer": f"AdamW peak lr {args.lr}, warm-up + cosine over min(steps, time budget {args.max_minutes} min), grad clip 1.0, loss MSE (rad²)",
+                     "teacher": ({"weights": Path(args.teacher).name, "share_of_loss": args.distill,
+                                  "loss": "MSE to the teacher's output on the same windows"} if teacher is not None else None),
                      "train_seconds": round(train_s), "device": args.device,
                      "cpu": platform.processor() or platform.machine(), "torch_threads": torch.get_num_threads(),
                      "torch": torch.__version__, "log": log,
@@ -340,6 +349,9 @@ def main(argv=None):
                     help="weights file stem: NAME.pt, NAME.npz and the card NAME_card.json (refiner: model_card.json)")
     ap.add_argument("--persistent", type=float, default=0.0,
                     help="share of training windows with runs of constant-offset outliers (synth.persistent_runs)")
+    ap.add_argument("--teacher", help="distil: also match this refiner's output (.pt) on every training window")
+    ap.add_argument("--distill", type=float, default=0.5,
+                    help="with --teacher: the teacher-matching term's share of the loss (the rest: the clean angles)")
     ap.add_argument("--eval-only", action="store_true")
     ap.add_argument("--stats", action="store_true")
     args = ap.parse_args(argv)
