@@ -331,16 +331,32 @@ def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = 
         new_xy = np.round(track.keypoints[..., :2], COORD_DECIMALS)
         changed = track.moved()
         changed_total += int(changed.sum())
-        rows, cols = np.nonzero(changed)
-        # Python floats, once per track, for the changed keypoints only
-        for r, k, (x, y) in zip(rows.tolist(), cols.tolist(), new_xy[rows, cols].tolist()):
-            kp = annotations[track.annotations[r]]["keypoints"]
-            kp[3 * k], kp[3 * k + 1] = x, y
+        _write_changed(annotations, track.annotations, new_xy, changed)
         if recompute_bbox:
             annotated = old[..., 2] > 0
             for r in np.flatnonzero(changed.any(axis=1)).tolist():
                 _rescale_box(annotations[track.annotations[r]], old[r, annotated[r], :2], new_xy[r, annotated[r]])
     return changed_total
+
+
+def _write_changed(annotations: list, rows_of: np.ndarray, new_xy: np.ndarray, changed: np.ndarray) -> None:
+    """The ``changed`` (T, K) coordinates of ``new_xy`` (T, K, 2) into the annotations (row t of the
+    track: ``annotations[rows_of[t]]``), as Python floats. A pose whose keypoints all changed (the
+    usual case: smoothing moves them all) takes two slice assignments, not two per keypoint."""
+    k = changed.shape[1]
+    every = changed.all(axis=1)
+    xs, ys = new_xy[every, :, 0].tolist(), new_xy[every, :, 1].tolist()
+    for r, x, y in zip(np.flatnonzero(every).tolist(), xs, ys):
+        kp = annotations[rows_of[r]]["keypoints"]
+        if len(kp) == 3 * k:
+            kp[0::3], kp[1::3] = x, y
+        else:
+            for j in range(k):
+                kp[3 * j], kp[3 * j + 1] = x[j], y[j]
+    rows, cols = np.nonzero(changed & ~every[:, None])
+    for r, j, (x, y) in zip(rows.tolist(), cols.tolist(), new_xy[rows, cols].tolist()):
+        kp = annotations[rows_of[r]]["keypoints"]
+        kp[3 * j], kp[3 * j + 1] = x, y
 
 
 def _rescale_box(ann: dict, old_xy: np.ndarray, new_xy: np.ndarray) -> None:

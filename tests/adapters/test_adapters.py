@@ -164,3 +164,24 @@ def test_posetrack21_person_ids_roundtrip(tmp_path, example_doc):
     out = json.loads((tmp_path / "o.json").read_text())
     assert [a["person_id"] for a in out["annotations"]] == [a["person_id"] for a in doc["annotations"]]
     assert out["images"] == doc["images"]
+
+
+def test_changed_coordinates_are_written_into_whole_and_partly_changed_poses_alike():
+    from jarfix.adapters.cocolike import _write_changed
+
+    rng = np.random.default_rng(0)
+    t, k = 6, 4
+    annotations = [{"keypoints": [v for j in range(k) for v in (10 * j, 20 * j + 1, 2)]} for _ in range(t)]
+    annotations[3]["keypoints"].append(0)  # a list longer than 3 K: taken keypoint by keypoint
+    expected = json.loads(json.dumps(annotations))
+    new_xy = rng.uniform(0, 100, (t, k, 2)).round(3)
+    changed = rng.random((t, k)) < 0.5
+    changed[[1, 3]] = True  # every keypoint of two poses
+    changed[4] = False
+    rows_of = np.array([5, 4, 3, 2, 1, 0])  # row r of the track is annotation rows_of[r]
+    for r, j in zip(*np.nonzero(changed)):
+        kp = expected[rows_of[r]]["keypoints"]
+        kp[3 * j], kp[3 * j + 1] = float(new_xy[r, j, 0]), float(new_xy[r, j, 1])
+    _write_changed(annotations, rows_of, new_xy, changed)
+    assert annotations == expected
+    assert json.dumps(annotations) == json.dumps(expected)  # ints that did not change stay ints
