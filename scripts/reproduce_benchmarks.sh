@@ -36,6 +36,17 @@ for seed in 0 3 4 7 8 9; do  # jar@min_poses=8: before the tenth round (docs/PIP
 done
 $PY scripts/pool_seeds.py "$pooled"/s{0,3,4,7,8,9}.md
 $PY scripts/pool_seeds.py "$pooled"/s{0,3,4,7,8,9}.md --method jar@min_poses=8
+echo "## sixteen seeds not tuned on, pooled (issue 13, twelfth round): the six and 20-29, JAR and its replacement given the true mask"
+for seed in 20 21 22 23 24 25 26 27 28 29; do
+  $PY scripts/bench.py --methods "jar,oracle:jar" --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
+    --markdown "$pooled/s$seed.md" > /dev/null
+done
+for seed in 0 3 4 7 8 9; do
+  $PY scripts/bench.py --methods "oracle:jar" --sets penn,bonn-dense,bonn-sparse --sections outliers --seed "$seed" \
+    --markdown "$pooled/oracle_s$seed.md" > /dev/null
+done
+$PY scripts/pool_seeds.py "$pooled"/s{0,3,4,7,8,9,20,21,22,23,24,25,26,27,28,29}.md
+$PY scripts/pool_seeds.py "$pooled"/s2?.md "$pooled"/oracle_s{0,3,4,7,8,9}.md --method oracle:jar
 echo "## why corrupted frames at track ends are missed (issue 13, tuning seeds and seeds 5, 6)"
 for set in penn bonn-dense bonn-sparse; do $PY scripts/analyse_track_ends.py --set "$set" --seeds 1,2,5,6; done
 echo "## Bonn sparse on ten development seeds (issue 13, eighth round): pooled, and every miss by kind, position and why"
