@@ -344,16 +344,14 @@ def _write_changed(annotations: list, rows_of: np.ndarray, new_xy: np.ndarray, c
     track: ``annotations[rows_of[t]]``), as Python floats. A pose whose keypoints all changed (the
     usual case: smoothing moves them all) takes two slice assignments, not two per keypoint."""
     k = changed.shape[1]
-    every = changed.all(axis=1)
-    xs, ys = new_xy[every, :, 0].tolist(), new_xy[every, :, 1].tolist()
-    for r, x, y in zip(np.flatnonzero(every).tolist(), xs, ys):
+    rest = changed.copy()  # what is written keypoint by keypoint
+    every = np.flatnonzero(changed.all(axis=1))
+    for r, x, y in zip(every.tolist(), new_xy[every, :, 0].tolist(), new_xy[every, :, 1].tolist()):
         kp = annotations[rows_of[r]]["keypoints"]
         if len(kp) == 3 * k:
             kp[0::3], kp[1::3] = x, y
-        else:
-            for j in range(k):
-                kp[3 * j], kp[3 * j + 1] = x[j], y[j]
-    rows, cols = np.nonzero(changed & ~every[:, None])
+            rest[r] = False
+    rows, cols = np.nonzero(rest)
     for r, j, (x, y) in zip(rows.tolist(), cols.tolist(), new_xy[rows, cols].tolist()):
         kp = annotations[rows_of[r]]["keypoints"]
         kp[3 * j], kp[3 * j + 1] = x, y
