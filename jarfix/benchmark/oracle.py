@@ -31,9 +31,10 @@ def replacement_oracle(tracks, corrupted: list[np.ndarray], settings) -> list[np
         which.append((i, rows))
     for (xy, mask, tree, gaps), a, (i, rows) in zip(items, analyse_many(items, settings), which):
         pred, _ = local_predictions(xy, mask, a)
-        typical = persistent_evidence(xy, mask, tree).typical_positions(xy)
+        evidence = persistent_evidence(xy, mask, tree)
+        base = evidence.centre(xy, mask & ~gaps, a.base) if tree.virtual else None
         placed = through_skeleton(xy, mask, gaps, trajectory_replacement(
-            xy, mask, gaps, pred, a.base if tree.virtual else None, typical), tree, settings)
+            xy, mask, gaps, pred, base, evidence.typical_positions(xy)), tree, settings)
         t = tracks[i]
         outs[i] = np.where((t.mask & corrupted[i])[..., None], placed[rows], t.xy)
     return outs

@@ -10,7 +10,8 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      frame where the swapped assignment is closer to the reconstruction by ``swap_margin`` per pair;
      then where it is closer to the keypoints' own running medians (a reconstruction can follow a
      short swap), if that does not make the pair's trajectories rougher; then over runs bounded by
-     the jumps that begin and end them; then where it is closer to the keypoints' typical places in
+     the jumps that begin and end them (in the keypoints as they stand, then in the labels, where an
+     earlier swap that carries such a run on past its end is undone with it); then where it is closer to the keypoints' typical places in
      the pose over 17 labelled samples (a run at a track's end has one jump), if that makes the
      pair's trajectories ``PLACE_SWAP_ACCEPT`` times less rough;
    - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
@@ -47,7 +48,8 @@ from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
 from jarfix.decide.persistent import PLACE_SWAP_ACCEPT, PLACE_SWAP_MARGIN, Persistent, persistent_evidence
-from jarfix.decide.swaps import aligned, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, swap_groups
+from jarfix.decide.swaps import (aligned, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, overshooting_swaps,
+                                 swap_groups)
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
 from jarfix.trajectory import frame_grid, trajectory_median, vector_length
@@ -152,6 +154,13 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     if (more | jumps).any():
         swapped |= more | jumps
         median = trajectory_median(fixed, mask, window, median, (more | jumps).any(axis=0))
+    # the same jumps in the labels: the swaps above can carry a swapped run on past its end, where the
+    # reconstruction that followed it still crosses over; those are undone with it (docs/PIPELINE.md)
+    toggle = overshooting_swaps(jump_swaps(j.xy, mask, layout, size), swapped, mask, layout)
+    fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout, settings.swap_accept_ratio)
+    if toggle.any():
+        swapped ^= toggle
+        median = trajectory_median(fixed, mask, window, median, toggle.any(axis=0))
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
     # swaps over runs that a running median follows and only one jump bounds (a track's ends): against
     # each keypoint's typical place in the pose over 17 labelled samples (a run of up to 8 stays a minority)
@@ -169,10 +178,12 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     fixed, kept = _kept_swaps(_mirrored(fixed, crossed, layout), fixed, mask, crossed, layout, settings.accept_ratio)
     swapped |= kept
     outliers &= ~kept
-    # a torso-centre base point moves with the body; a head base point is smoothed over 50 frames and
-    # lags at a track's ends (measured: docs/PIPELINE.md)
+    # a torso-centre base point moves with the body (a head base point is smoothed over 50 frames and
+    # lags at a track's ends), and put where the good keypoints say, a wrong torso keypoint does not
+    # move it (measured: docs/PIPELINE.md)
+    base = evidence.centre(fixed, mask & ~outliers, a.base) if a.tree.virtual else None
     fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
-                              a.base if a.tree.virtual else None, a.tree, evidence.typical_positions(fixed))
+                              base, a.tree, evidence.typical_positions(fixed))
     if settings.final_smoothing:  # the detector profile: every keypoint is noisy
         weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
         data, weight = detector.with_predictions(fixed, weight, pred, settings.prediction_weight)

@@ -72,6 +72,15 @@ class Persistent:
         """(G, K, 2): each keypoint at its typical place in the pose, from this pose's centre."""
         return xy - self.place + self.typical_place
 
+    def centre(self, xy: np.ndarray, good: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+        """(G, 2): the pose's centre where its ``good`` keypoints (G, K) put it, each at its typical
+        place from it (the median over them); ``fallback`` (G, 2) in frames with none. Unlike a mean
+        of the torso, a wrong keypoint does not move it."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            centre = nanmedian(np.where(good[..., None], xy - self.typical_place, np.nan), axis=1)
+        return np.where(np.isfinite(centre), centre, fallback)
+
 
 def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
                         window: int = PERSIST_WINDOW) -> Persistent:

@@ -163,3 +163,25 @@ def jump_swaps(xy: np.ndarray, mask: np.ndarray, layout: Layout, size: float, ra
         wrong &= short[stretch]
         out[rows[wrong], left] = out[rows[wrong], right] = True
     return out
+
+
+def overshooting_swaps(found: np.ndarray, swapped: np.ndarray, mask: np.ndarray, layout: Layout) -> np.ndarray:
+    """(G, K): what to swap in the keypoints as they stand (with the ``swapped`` ones swapped) so that
+    the pairs ``found`` wrong in the labels (:func:`jump_swaps` of the labels) are swapped back, and
+    the earlier swaps of a pair that run on from such a stretch are undone: a reconstruction that
+    follows a run of swapped samples crosses over on the next good samples as well."""
+    toggle = np.zeros(mask.shape, bool)
+    for left, right in mirror_pairs(layout):
+        rows = np.flatnonzero(mask[:, left] & mask[:, right])
+        wrong = found[rows, left] & found[rows, right]
+        if not wrong.any():
+            continue
+        done = swapped[rows, left] & swapped[rows, right]
+        runs, _ = numbered_runs(done)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], wrong.astype(np.int8), [0]])))
+        beside = np.concatenate([edges[::2] - 1, edges[1::2]])  # the samples just before and after each stretch
+        beside = runs[beside[(beside >= 0) & (beside < len(rows))]]
+        undo = np.isin(runs, beside[beside > 0]) & ~wrong
+        flip = (wrong & ~done) | undo
+        toggle[rows[flip], left] = toggle[rows[flip], right] = True
+    return toggle

@@ -68,3 +68,35 @@ def test_jump_swaps_counts_labelled_samples_only():
     xy[20:27] = xy[20:27, ::-1]  # frames 20-26: 4 labelled samples
     got = jump_swaps(xy, mask, layout, size=100.0)
     np.testing.assert_array_equal(np.flatnonzero(got[:, 0]), [20, 22, 24, 26])
+
+
+def test_overshooting_swaps_swaps_back_a_run_and_undoes_the_earlier_swaps_that_carry_it_on():
+    from jarfix.decide.swaps import jump_swaps, overshooting_swaps
+
+    truth, mask, layout = _walking_pair()
+    labels = truth.copy()
+    labels[34:] = labels[34:, ::-1]  # the last 6 samples labelled the wrong way round
+    swapped = np.zeros(mask.shape, bool)
+    swapped[31:34] = True  # an earlier swap carried the run on over the 3 good samples before it
+    swapped[10:12] = True  # ... and one elsewhere, not beside the run
+    now = np.where(swapped[..., None], labels[:, ::-1], labels)
+    found = jump_swaps(labels, mask, layout, size=100.0)
+    np.testing.assert_array_equal(np.flatnonzero(found[:, 0]), np.arange(34, 40))
+    toggle = overshooting_swaps(found, swapped, mask, layout)
+    np.testing.assert_array_equal(np.flatnonzero(toggle[:, 0]), np.arange(31, 40))  # the run, and the overshoot undone
+    assert (toggle[:, 0] == toggle[:, 1]).all()
+    fixed = np.where(toggle[..., None], now[:, ::-1], now)
+    np.testing.assert_array_equal(fixed[12:], truth[12:])
+
+
+def test_overshooting_swaps_keeps_what_is_already_swapped_inside_the_run():
+    from jarfix.decide.swaps import jump_swaps, overshooting_swaps
+
+    truth, mask, layout = _walking_pair()
+    labels = truth.copy()
+    labels[15:20] = labels[15:20, ::-1]
+    swapped = np.zeros(mask.shape, bool)
+    swapped[15:17] = True  # the first part of the run already swapped back
+    toggle = overshooting_swaps(jump_swaps(labels, mask, layout, size=100.0), swapped, mask, layout)
+    np.testing.assert_array_equal(np.flatnonzero(toggle[:, 0]), [17, 18, 19])
+    assert not overshooting_swaps(np.zeros(mask.shape, bool), swapped, mask, layout).any()
