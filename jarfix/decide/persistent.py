@@ -166,13 +166,14 @@ def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement
                  base: np.ndarray) -> np.ndarray:
     """``replacement`` (G, K, 2), except for the ``gaps`` before a keypoint's first or after its last
     other annotated sample (a track's ends, where its own trajectory can only be held constant):
-    there the keypoint keeps its offset from the smoothed base point at that nearest sample, so it
-    moves on with the person."""
+    there the keypoint keeps its offset from the base point (G, 2) at that nearest sample, so it
+    moves on with the person. Frames where the base point is unknown (NaN) are left out."""
     keep = mask & ~gaps
-    beyond = beyond_good_samples(gaps, keep)
-    if not beyond.any() or not np.isfinite(base).all():
+    known = np.isfinite(base).all(axis=-1)[:, None]  # (G, 1): NaN in unlabelled frames of a sparse track
+    beyond = beyond_good_samples(gaps, keep) & known
+    if not beyond.any():
         return replacement
-    offset = filled_grid(zero_nans(xy - base[:, None]), keep)
+    offset = filled_grid(zero_nans(xy - base[:, None]), keep & known)
     return np.where(beyond[..., None], base[:, None] + offset, replacement)
 
 

@@ -140,3 +140,22 @@ def test_a_replacement_beyond_the_last_good_sample_goes_a_share_of_the_way_to_th
     np.testing.assert_allclose(out[moved], 8.0 * TYPICAL_SHARE)
     np.testing.assert_array_equal(out[~moved], 0.0)
     np.testing.assert_array_equal(towards_typical_place(mask, gaps, replacement, typical, share=0.0), replacement)
+
+
+def test_held_to_base_works_on_a_sparse_track_whose_base_point_is_unknown_between_labels():
+    from jarfix.decide.persistent import held_to_base
+
+    g = 13
+    mask = np.zeros((g, 1), bool)
+    mask[::4] = True  # labelled every 4th frame: 0, 4, 8, 12
+    base = np.stack([np.arange(g, dtype=float) * 10, np.zeros(g)], axis=-1)  # walking right, 10 px a frame
+    base[~mask[:, 0]] = np.nan  # unknown between the labels
+    xy = np.where(mask[..., None], base[:, None] + [5.0, 2.0], np.nan)
+    gaps = np.zeros((g, 1), bool)
+    gaps[8:] = True  # the last two labelled samples wrong
+    xy[8:] += 40.0
+    replacement = np.zeros((g, 1, 2))
+    out = held_to_base(xy, mask, gaps, replacement, base)
+    np.testing.assert_allclose(out[[8, 12], 0], base[[8, 12]] + [5.0, 2.0])  # moved on with the person
+    np.testing.assert_array_equal(out[[9, 10, 11]], 0.0)  # unlabelled frames, no base point: left alone
+    np.testing.assert_array_equal(out[:8], 0.0)
