@@ -10,9 +10,9 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      frame where the swapped assignment is closer to the reconstruction by ``swap_margin`` per pair;
      then where it is closer to the keypoints' own running medians (a reconstruction can follow a
      short swap), if that does not make the pair's trajectories rougher; then over runs bounded by
-     the jumps that begin and end them (in the keypoints as they stand, then in the labels, where an
-     earlier swap that carries such a run on past its end is undone with it); then where it is closer to the keypoints' typical places in
-     the pose over 17 labelled samples (a run at a track's end has one jump), if that makes the
+     the jumps that begin and end them (in the keypoints as they stand, then in the labels, where
+     an earlier swap that carries such a run on past its end is undone with it); then where it is
+     closer to the keypoints' typical places in the pose over 17 labelled samples (a run at a track's end has one jump), if that makes the
      pair's trajectories ``PLACE_SWAP_ACCEPT`` times less rough;
    - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
      the refined angle and the estimated length) and ``temporal_threshold`` from its own running
@@ -27,9 +27,10 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      second refiner pass, and all of them, with those clicked twice, out of the running median that
      judges the others), is replaced by the linear interpolation of its own trajectory over the
      outliers (beyond its last good sample at a track's ends: its offset from a torso-centre base
-     point), unless that is within ``outlier_threshold`` of where it is; a replaced keypoint with no
-     good sample of its own within ``skeleton_gap`` frames (or none beyond it) and a parent other
-     than the root is placed at its parent plus its limb vector instead (jarfix.decide.skeletal);
+     point, the centre where the good keypoints put it), unless that is within
+     ``outlier_threshold`` of where it is; a replaced keypoint with no good sample of its own within
+     ``skeleton_gap`` frames (or none beyond it) and a parent other than the root is placed at its
+     parent plus its limb vector instead (jarfix.decide.skeletal);
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
@@ -149,18 +150,22 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     median = j.median if not swapped.any() else trajectory_median(fixed, mask, window, j.median, swapped.any(axis=0))
     fixed, more = _swapped_towards(median, fixed, mask, groups, margin, swapped, layout, settings.swap_accept_ratio)
     # swaps over runs too long for a running median: found by the jumps that begin and end them
+    earlier = (swapped | more).any()
     jumps = jump_swaps(fixed, mask, layout, size) & ~(swapped | more)
     fixed, jumps = _kept_swaps(_mirrored(fixed, jumps, layout), fixed, mask, jumps, layout, settings.swap_accept_ratio)
     if (more | jumps).any():
         swapped |= more | jumps
         median = trajectory_median(fixed, mask, window, median, (more | jumps).any(axis=0))
     # the same jumps in the labels: the swaps above can carry a swapped run on past its end, where the
-    # reconstruction that followed it still crosses over; those are undone with it (docs/PIPELINE.md)
-    toggle = overshooting_swaps(jump_swaps(j.xy, mask, layout, size), swapped, mask, layout)
-    fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout, settings.swap_accept_ratio)
-    if toggle.any():
-        swapped ^= toggle
-        median = trajectory_median(fixed, mask, window, median, toggle.any(axis=0))
+    # reconstruction that followed it still crosses over; those are undone with it (docs/PIPELINE.md).
+    # Without earlier swaps the keypoints above were the labels, and their jumps have been judged.
+    if earlier:
+        toggle = overshooting_swaps(jump_swaps(j.xy, mask, layout, size), swapped, mask, layout)
+        fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout,
+                                    settings.swap_accept_ratio)
+        if toggle.any():
+            swapped ^= toggle
+            median = trajectory_median(fixed, mask, window, median, toggle.any(axis=0))
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
     # swaps over runs that a running median follows and only one jump bounds (a track's ends): against
     # each keypoint's typical place in the pose over 17 labelled samples (a run of up to 8 stays a minority)
