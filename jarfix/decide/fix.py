@@ -11,7 +11,8 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      then where it is closer to the keypoints' own running medians (a reconstruction can follow a
      short swap), if that does not make the pair's trajectories rougher; then over runs bounded by
      the jumps that begin and end them (in the keypoints as they stand, then in the labels, where
-     an earlier swap that carries such a run on past its end is undone with it); then where it is
+     an earlier swap that carries such a run on past its end is undone with it, and short swaps
+     either side of an unswapped stretch are moved onto it); then where it is
      closer to the keypoints' typical places in the pose over 17 labelled samples (a run at a track's end has one jump), if that makes the
      pair's trajectories ``PLACE_SWAP_ACCEPT`` times less rough;
    - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
@@ -49,7 +50,7 @@ from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
 from jarfix.decide.persistent import PLACE_SWAP_ACCEPT, PLACE_SWAP_MARGIN, Persistent, persistent_evidence
-from jarfix.decide.swaps import (aligned, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, overshooting_swaps,
+from jarfix.decide.swaps import (aligned, bracketing_swaps, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, overshooting_swaps,
                                  swap_groups)
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
@@ -161,6 +162,13 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     # Without earlier swaps the keypoints above were the labels, and their jumps have been judged.
     if earlier:
         toggle = overshooting_swaps(jump_swaps(j.xy, mask, layout, size), swapped, mask, layout)
+        fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout,
+                                    settings.swap_accept_ratio)
+        if toggle.any():
+            swapped ^= toggle
+            median = trajectory_median(fixed, mask, window, median, toggle.any(axis=0))
+        # ... and short swaps either side of a run: a reconstruction that lags the run crosses over there
+        toggle = bracketing_swaps(swapped, mask, layout)
         fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout,
                                     settings.swap_accept_ratio)
         if toggle.any():

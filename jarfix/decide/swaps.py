@@ -13,6 +13,7 @@ from jarfix.trajectory import nanmedian, numbered_runs, roughness, run_spans, sp
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
 JUMP_APART = 0.1  # ... and the two are this far apart (fraction of size) on both samples
+BRACKET_SIDE = 2  # swapped samples either side of a run that a lagging reconstruction leaves (1: fewer found, 3: the same)
 
 
 def swap_groups(layout: Layout) -> list[np.ndarray]:
@@ -184,4 +185,26 @@ def overshooting_swaps(found: np.ndarray, swapped: np.ndarray, mask: np.ndarray,
         undo = np.isin(runs, beside[beside > 0]) & ~wrong
         flip = (wrong & ~done) | undo
         toggle[rows[flip], left] = toggle[rows[flip], right] = True
+    return toggle
+
+
+def bracketing_swaps(swapped: np.ndarray, mask: np.ndarray, layout: Layout, longest: int = JUMP_RUN,
+                     side: int = BRACKET_SIDE) -> np.ndarray:
+    """(G, K): for each left/right pair, the short runs of ``swapped`` samples (at most ``side``) on
+    both sides of a stretch of at most ``longest`` unswapped samples, and that stretch: swapping
+    them all undoes the runs and swaps the stretch. A reconstruction that follows a swapped run
+    lags it, and crosses over on the good samples either side of it instead of on the run."""
+    toggle = np.zeros(mask.shape, bool)
+    for left, right in mirror_pairs(layout):
+        rows = np.flatnonzero(mask[:, left] & mask[:, right])
+        done = swapped[rows, left] & swapped[rows, right]
+        if np.count_nonzero(done) < 2:
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], done.astype(np.int8), [0]])))
+        starts, stops = edges[::2], edges[1::2]  # each run is rows[start:stop]
+        for i in range(len(starts) - 1):
+            gap = starts[i + 1] - stops[i]
+            if gap <= longest and stops[i] - starts[i] <= side and stops[i + 1] - starts[i + 1] <= side:
+                flip = rows[starts[i]:stops[i + 1]]
+                toggle[flip, left] = toggle[flip, right] = True
     return toggle

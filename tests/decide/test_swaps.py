@@ -100,3 +100,19 @@ def test_overshooting_swaps_keeps_what_is_already_swapped_inside_the_run():
     toggle = overshooting_swaps(jump_swaps(labels, mask, layout, size=100.0), swapped, mask, layout)
     np.testing.assert_array_equal(np.flatnonzero(toggle[:, 0]), [17, 18, 19])
     assert not overshooting_swaps(np.zeros(mask.shape, bool), swapped, mask, layout).any()
+
+
+def test_bracketing_swaps_moves_swaps_made_either_side_of_a_run_onto_the_run():
+    from jarfix.decide.swaps import bracketing_swaps
+
+    truth, mask, layout = _walking_pair()
+    swapped = np.zeros(mask.shape, bool)
+    swapped[[14, 19]] = True  # a reconstruction that lagged the run 15-18 crossed over beside it
+    swapped[30:34] = True  # a long run: left alone
+    swapped[36] = True  # ... and the one after it too
+    toggle = bracketing_swaps(swapped, mask, layout)
+    np.testing.assert_array_equal(np.flatnonzero(toggle[:, 0]), np.arange(14, 20))
+    assert (toggle[:, 0] == toggle[:, 1]).all()
+    far = np.zeros(mask.shape, bool)
+    far[[5, 25]] = True  # too far apart to bracket one run
+    assert not bracketing_swaps(far, mask, layout).any()
