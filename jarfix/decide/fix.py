@@ -158,12 +158,13 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         swapped |= more | jumps
         median = trajectory_median(fixed, mask, window, median, (more | jumps).any(axis=0))
     # the same jumps in the labels: the swaps above can carry a swapped run on past its end, where the
-    # reconstruction that followed it still crosses over; those are undone with it (docs/PIPELINE.md).
-    # Without earlier swaps the keypoints above were the labels, and their jumps have been judged.
+    # reconstruction that followed it still crosses over; those are undone with it, if that makes the
+    # pair's trajectories PLACE_SWAP_ACCEPT times less rough (undoing a right swap beside a stretch
+    # that only one jump bounds was the risk; docs/PIPELINE.md). Without earlier swaps the keypoints
+    # above were the labels, and their jumps have been judged.
     if earlier:
         toggle = overshooting_swaps(jump_swaps(j.xy, mask, layout, size), swapped, mask, layout)
-        fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout,
-                                    settings.swap_accept_ratio)
+        fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout, PLACE_SWAP_ACCEPT)
         if toggle.any():
             swapped ^= toggle
             median = trajectory_median(fixed, mask, window, median, toggle.any(axis=0))
