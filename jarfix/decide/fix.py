@@ -12,9 +12,9 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      short swap), if that does not make the pair's trajectories rougher; then over runs bounded by
      the jumps that begin and end them (in the keypoints as they stand, then in the labels, where
      an earlier swap that carries such a run on past its end is undone with it, and short swaps
-     either side of an unswapped stretch are moved onto it); then where it is
-     closer to the keypoints' typical places in the pose over 17 labelled samples (a run at a track's end has one jump), if that makes the
-     pair's trajectories ``PLACE_SWAP_ACCEPT`` times less rough;
+     either side of an unswapped stretch are moved onto it); then where it is closer to the
+     keypoints' typical places in the pose over 17 labelled samples (a run at a track's end has one
+     jump), if that makes the pair's trajectories ``PLACE_SWAP_ACCEPT`` times less rough;
    - outliers: a keypoint further than ``outlier_threshold`` from its prediction (its parent plus
      the refined angle and the estimated length) and ``temporal_threshold`` from its own running
      median, or further than ``outlier_threshold_alone`` from its prediction, or further than
@@ -50,8 +50,8 @@ from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
 from jarfix.decide.persistent import PLACE_SWAP_ACCEPT, PLACE_SWAP_MARGIN, Persistent, persistent_evidence
-from jarfix.decide.swaps import (aligned, bracketing_swaps, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, overshooting_swaps,
-                                 swap_groups)
+from jarfix.decide.swaps import (aligned, bracketing_swaps, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps,
+                                 overshooting_swaps, swap_groups)
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
 from jarfix.trajectory import frame_grid, trajectory_median, vector_length

@@ -13,7 +13,7 @@ from jarfix.trajectory import nanmedian, numbered_runs, roughness, run_spans, sp
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
 JUMP_APART = 0.1  # ... and the two are this far apart (fraction of size) on both samples
-BRACKET_SIDE = 2  # swapped samples either side of a run that a lagging reconstruction leaves (1: fewer found, 3: the same)
+BRACKET_SIDE = 2  # swapped samples either side of a run, left by a lagging reconstruction (1 found fewer, 3 the same)
 
 
 def swap_groups(layout: Layout) -> list[np.ndarray]:
