@@ -129,6 +129,17 @@ def _kept_swaps(trial: np.ndarray, fixed: np.ndarray, mask: np.ndarray, proposed
     return (trial, kept) if kept.any() else (fixed, kept)
 
 
+def _toggled(fixed: np.ndarray, mask: np.ndarray, toggle: np.ndarray, swapped: np.ndarray, median: np.ndarray,
+             layout, window: int, ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``fixed`` with the ``toggle`` (G, K) keypoints swapped with their counterparts where
+    keep_smoother_swaps keeps that at ``ratio``; ``swapped`` (relative to the labels) and the running
+    ``median`` updated to match."""
+    fixed, kept = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout, ratio)
+    if not kept.any():
+        return fixed, swapped, median
+    return fixed, swapped ^ kept, trajectory_median(fixed, mask, window, median, kept.any(axis=0))
+
+
 def _swapped_towards(reference: np.ndarray, fixed: np.ndarray, mask: np.ndarray, groups, margin: float,
                      swapped: np.ndarray, layout, ratio: float) -> tuple[np.ndarray, np.ndarray]:
     """``fixed`` with the left/right groups not yet ``swapped`` swapped back where that brings them
@@ -164,17 +175,11 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     # above were the labels, and their jumps have been judged.
     if earlier:
         toggle = overshooting_swaps(jump_swaps(j.xy, mask, layout, size), swapped, mask, layout)
-        fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout, PLACE_SWAP_ACCEPT)
-        if toggle.any():
-            swapped ^= toggle
-            median = trajectory_median(fixed, mask, window, median, toggle.any(axis=0))
+        fixed, swapped, median = _toggled(fixed, mask, toggle, swapped, median, layout, window, PLACE_SWAP_ACCEPT)
         # ... and short swaps either side of a run: a reconstruction that lags the run crosses over there
         toggle = bracketing_swaps(swapped, mask, layout)
-        fixed, toggle = _kept_swaps(_mirrored(fixed, toggle, layout), fixed, mask, toggle, layout,
-                                    settings.swap_accept_ratio)
-        if toggle.any():
-            swapped ^= toggle
-            median = trajectory_median(fixed, mask, window, median, toggle.any(axis=0))
+        fixed, swapped, median = _toggled(fixed, mask, toggle, swapped, median, layout, window,
+                                          settings.swap_accept_ratio)
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
     # swaps over runs that a running median follows and only one jump bounds (a track's ends): against
     # each keypoint's typical place in the pose over 17 labelled samples (a run of up to 8 stays a minority)

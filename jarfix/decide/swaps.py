@@ -8,7 +8,7 @@ import numpy as np
 
 from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
 from jarfix.tracks import Layout
-from jarfix.trajectory import nanmedian, numbered_runs, roughness, run_spans, span_totals, vector_length, zero_nans
+from jarfix.trajectory import column_runs, nanmedian, numbered_runs, roughness, run_spans, span_totals, vector_length, zero_nans
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
@@ -179,8 +179,8 @@ def overshooting_swaps(found: np.ndarray, swapped: np.ndarray, mask: np.ndarray,
             continue
         done = swapped[rows, left] & swapped[rows, right]
         runs, _ = numbered_runs(done)
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], wrong.astype(np.int8), [0]])))
-        beside = np.concatenate([edges[::2] - 1, edges[1::2]])  # the samples just before and after each stretch
+        stretches = column_runs(wrong[:, None])  # (start, 0, stop): each stretch is rows[start:stop]
+        beside = np.array([i for start, _, stop in stretches for i in (start - 1, stop)], int)  # the samples either side
         beside = runs[beside[(beside >= 0) & (beside < len(rows))]]
         undo = np.isin(runs, beside[beside > 0]) & ~wrong
         flip = (wrong & ~done) | undo
@@ -200,11 +200,9 @@ def bracketing_swaps(swapped: np.ndarray, mask: np.ndarray, layout: Layout, long
         done = swapped[rows, left] & swapped[rows, right]
         if np.count_nonzero(done) < 2:
             continue
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], done.astype(np.int8), [0]])))
-        starts, stops = edges[::2], edges[1::2]  # each run is rows[start:stop]
-        for i in range(len(starts) - 1):
-            gap = starts[i + 1] - stops[i]
-            if gap <= longest and stops[i] - starts[i] <= side and stops[i + 1] - starts[i + 1] <= side:
-                flip = rows[starts[i]:stops[i + 1]]
+        runs = column_runs(done[:, None])  # (start, 0, stop): each run is rows[start:stop]
+        for (start, _, stop), (after, _, end) in zip(runs, runs[1:]):
+            if after - stop <= longest and stop - start <= side and end - after <= side:
+                flip = rows[start:end]
                 toggle[flip, left] = toggle[flip, right] = True
     return toggle
