@@ -8,7 +8,8 @@ import numpy as np
 
 from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
 from jarfix.tracks import Layout
-from jarfix.trajectory import column_runs, nanmedian, numbered_runs, roughness, run_spans, span_totals, vector_length, zero_nans
+from jarfix.trajectory import (column_runs, nanmedian, numbered_runs, roughness, run_spans, span_totals, vector_length,
+                               zero_nans)
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
@@ -180,7 +181,7 @@ def overshooting_swaps(found: np.ndarray, swapped: np.ndarray, mask: np.ndarray,
         done = swapped[rows, left] & swapped[rows, right]
         runs, _ = numbered_runs(done)
         stretches = column_runs(wrong[:, None])  # (start, 0, stop): each stretch is rows[start:stop]
-        beside = np.array([i for start, _, stop in stretches for i in (start - 1, stop)], int)  # the samples either side
+        beside = np.array([i for start, _, stop in stretches for i in (start - 1, stop)], int)  # either side of each
         beside = runs[beside[(beside >= 0) & (beside < len(rows))]]
         undo = np.isin(runs, beside[beside > 0]) & ~wrong
         flip = (wrong & ~done) | undo
