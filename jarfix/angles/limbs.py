@@ -36,8 +36,8 @@ sqrt 2) so that a wrong first or last frame is not cheaper to follow.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import LinAlgError, get_lapack_funcs
 
+from jarfix.scipy_kernels import banded_cholesky_solve
 from jarfix.trajectory import nanmedian, running_median
 
 DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.05, "smooth": 2.5}
@@ -147,7 +147,7 @@ def _loss_terms(name: str, z: np.ndarray):
     return rho, d1, d1 + 2 * z * d2
 
 
-_pbsv = get_lapack_funcs("pbsv", (np.zeros(1),))
+_pbsv = banded_cholesky_solve()
 
 
 def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_scale, max_nfev,
@@ -220,7 +220,7 @@ def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, s
         band[0] += 1e-12 * band[0].max()  # a stretch without observations is free in scale
         _, dx, info = _pbsv(band, -grad[:n_x], lower=1)
         if info != 0:
-            raise LinAlgError(f"dpbsv failed: {info}")
+            raise np.linalg.LinAlgError(f"dpbsv failed: {info}")
         return np.append(dx, 0.0), grad[:n_x] @ dx
 
     x = np.zeros(n_x + 1)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.linalg import solveh_banded
 
 from jarfix.trajectory import vector_length, zero_nans
 
@@ -91,6 +90,8 @@ def difference_penalty(length: int, order: int = ORDER) -> np.ndarray:
 def whittaker(xy: np.ndarray, weight: np.ndarray, lam: np.ndarray, order: int = ORDER) -> np.ndarray:
     """(G, K, 2): argmin_y sum w (y - x)^2 + lam_k sum (D^order y)^2 per keypoint k (both coordinates
     alike). Keypoints with fewer than ``order + 1`` weighted samples are returned as they are."""
+    from scipy.linalg import solveh_banded  # here: the detector profile's only; slow to import (jarfix.scipy_kernels)
+
     g, k, _ = xy.shape
     out = xy.copy()
     if g <= order + 1:

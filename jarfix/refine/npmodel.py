@@ -17,7 +17,8 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from scipy.special import erf
+
+from jarfix.scipy_kernels import erf
 
 WEIGHTS_FILE = "refiner.npz"
 GRU_COLUMNS = 256  # windows whose GRU steps run together (more made each step slower: cache)
@@ -110,7 +111,7 @@ class NumpyRefiner:
         w1, b1, w2, b2 = self._head
         z = centred @ w1
         z += b1
-        g = erf(z * np.float32(2 ** -0.5))  # GELU (exact, torch's default)
+        g = erf()(z * np.float32(2 ** -0.5))  # GELU (exact, torch's default)
         g += 1
         g *= z
         g *= 0.5
