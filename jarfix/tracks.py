@@ -6,6 +6,7 @@ and writes one back; everything between reading and writing works on :class:`Tra
 from __future__ import annotations
 
 import enum
+import functools
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Hashable
@@ -45,15 +46,8 @@ class Layout:
             return None
 
     def mirror(self) -> np.ndarray:
-        """For each keypoint, the index of its left/right counterpart (itself if it has none)."""
-        out = np.arange(len(self.names))
-        for i, name in enumerate(self.names):
-            for a, b in (("left", "right"), ("right", "left")):
-                if name.startswith(a):
-                    j = self.index(b + name[len(a):])
-                    if j is not None:
-                        out[i] = j
-        return out
+        """For each keypoint, the index of its left/right counterpart (itself if it has none); read-only."""
+        return _mirror(self.names)
 
     @classmethod
     def from_category(cls, category: dict) -> "Layout":
@@ -64,6 +58,18 @@ class Layout:
             if 0 <= a < len(names) and 0 <= b < len(names) and a != b:
                 edges.append((a, b))
         return cls(names, tuple(edges))
+
+
+@functools.lru_cache(maxsize=64)
+def _mirror(names: tuple[str, ...]) -> np.ndarray:
+    # once per layout: the decisions ask for it many times per track
+    out = np.arange(len(names))
+    for i, name in enumerate(names):
+        for a, b in (("left", "right"), ("right", "left")):
+            if name.startswith(a) and b + name[len(a):] in names:
+                out[i] = names.index(b + name[len(a):])
+    out.setflags(write=False)
+    return out
 
 
 @dataclass

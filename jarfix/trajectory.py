@@ -3,6 +3,7 @@ a NaN median, a running median, roughness."""
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -30,10 +31,10 @@ def take_rows(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """(R, C, ...): ``values`` (T, C, ...) with each column's entries taken from the ``rows`` (R, C)
     of that column (all of its further axes at once; ``rows`` (R, C, ...) as ``values``' further
     axes: each apart): np.take_along_axis, by one flat np.take, which costs a tenth of it."""
-    n = int(np.prod(rows.shape[1:]))
-    flat = np.reshape(rows, (len(rows), n)) * n + np.arange(n)
-    by_entry = np.reshape(values, (len(values) * n,) + values.shape[rows.ndim:])
-    return np.take(by_entry, flat, axis=0).reshape(rows.shape[:1] + values.shape[1:])
+    n = math.prod(rows.shape[1:])
+    flat = rows.reshape(len(rows), n) * n + np.arange(n)
+    by_entry = values.reshape((len(values) * n,) + values.shape[rows.ndim:])
+    return by_entry.take(flat, axis=0).reshape(rows.shape[:1] + values.shape[1:])
 
 
 def zero_nans(x: np.ndarray) -> np.ndarray:
@@ -193,7 +194,9 @@ def roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     sparsely labelled track is judged by its labelled frames)."""
     filled = filled_grid(xy, mask)
     acc = vector_length(filled[2:] - 2 * filled[1:-1] + filled[:-2])
-    return np.pad(acc, ((1, 1), (0, 0)))
+    out = np.zeros((len(acc) + 2,) + acc.shape[1:])  # np.pad's zero rows either side, without its cost per call
+    out[1:-1] = acc
+    return out
 
 
 def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,

@@ -13,10 +13,15 @@ every 20 ms from /proc). Then the same for one file of ``--big-poses`` poses bui
 from re-identified copies of FOLDER's files (video, image, annotation and track ids offset per copy), written
 compact as those files are.
 The machine's load average is printed with the medians: the machine may be shared.
+jarfix's modules are compiled to bytecode first, as ``pip install`` does (an editable install writes
+it on the first run, unless PYTHONDONTWRITEBYTECODE is set, as on the development machine: then
+every run compiled its ~60 modules again, 0.15-0.2 CPU-s, before the workers start).
 """
 from __future__ import annotations
 
 import argparse
+import compileall
+import importlib.util
 import json
 import os
 import statistics
@@ -78,6 +83,17 @@ def measure(cmd: list[str]) -> dict:
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}): {err.decode()[-2000:]}")
     return {"wall": wall, "cpu": usage.ru_utime + usage.ru_stime, "peak_MB": peak[0] / 1024}
+
+
+def compile_package() -> list[str]:
+    """Bytecode for every module of jarfix and jarfix.adapters where they are imported from; their folders."""
+    folders = []
+    for name in ("jarfix", "jarfix.adapters"):
+        for folder in importlib.util.find_spec(name).submodule_search_locations:
+            if folder not in folders:
+                folders.append(folder)
+                compileall.compile_dir(folder, quiet=1)
+    return folders
 
 
 def jarfix_cmd(src: Path, out: Path, jobs: int | None) -> list[str]:
@@ -153,6 +169,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=None, help="jarfix --jobs (default: the command's)")
     args = parser.parse_args()
     folder = Path(args.folder)
+    print("bytecode compiled in", ", ".join(compile_package()))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         if args.repeat:

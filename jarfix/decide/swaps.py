@@ -2,6 +2,7 @@
 is closer to a reference by a margin, kept only where they do not make the trajectories rougher."""
 from __future__ import annotations
 
+import functools
 import warnings
 
 import numpy as np
@@ -17,8 +18,10 @@ JUMP_APART = 0.1  # ... and the two are this far apart (fraction of size) on bot
 BRACKET_SIDE = 2  # swapped samples either side of a run, left by a lagging reconstruction (1 found fewer, 3 the same)
 
 
-def swap_groups(layout: Layout) -> list[np.ndarray]:
-    """Groups of (left, right) keypoint pairs that an annotator may swap together, (n, 2) each."""
+# once per layout (the three below): the decisions ask for them many times per track
+@functools.lru_cache(maxsize=64)
+def swap_groups(layout: Layout) -> tuple[np.ndarray, ...]:
+    """Groups of (left, right) keypoint pairs that an annotator may swap together, (n, 2) each (read-only)."""
     mirror = layout.mirror()
     pairs = {}
     for i, name in enumerate(layout.names):
@@ -28,18 +31,25 @@ def swap_groups(layout: Layout) -> list[np.ndarray]:
     for chain in SWAP_CHAINS:
         if all(part in pairs for part in chain):
             groups.append(np.array([pairs[part] for part in chain]))
-    return groups
+    for g in groups:
+        g.setflags(write=False)
+    return tuple(groups)
 
 
-def mirror_pairs(layout: Layout) -> list[tuple[int, int]]:
+@functools.lru_cache(maxsize=64)
+def mirror_pairs(layout: Layout) -> tuple[tuple[int, int], ...]:
     """The (left, right) keypoint pairs of a layout."""
-    return [tuple(g[0]) for g in swap_groups(layout) if len(g) == 1]
+    return tuple((int(g[0, 0]), int(g[0, 1])) for g in swap_groups(layout) if len(g) == 1)
 
 
+@functools.lru_cache(maxsize=64)
 def pair_columns(layout: Layout) -> tuple[np.ndarray, np.ndarray]:
-    """The left and the right keypoints of :func:`mirror_pairs`, as two index arrays."""
+    """The left and the right keypoints of :func:`mirror_pairs`, as two (read-only) index arrays."""
     pairs = np.array(mirror_pairs(layout), int).reshape(-1, 2)
-    return pairs[:, 0], pairs[:, 1]
+    left, right = pairs[:, 0].copy(), pairs[:, 1].copy()
+    left.setflags(write=False)
+    right.setflags(write=False)
+    return left, right
 
 
 def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float,
