@@ -7,11 +7,12 @@ from __future__ import annotations
 
 import enum
 import functools
-import warnings
 from dataclasses import dataclass, field
 from typing import Any, Hashable
 
 import numpy as np
+
+from jarfix.trajectory import nanmedian
 
 COCO17 = (
     "nose", "left_eye", "right_eye", "left_ear", "right_ear",
@@ -121,10 +122,9 @@ class Track:
     def person_size(self) -> np.ndarray:
         """Per frame, max(width, height) of the box around the annotated keypoints (NaN if none)."""
         xy = np.where(self.mask[..., None], self.xy, np.nan)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames give NaN
-            extent = np.nanmax(xy, axis=1) - np.nanmin(xy, axis=1)
-            return np.nanmax(extent, axis=1)
+        # np.nanmax and np.nanmin are these reductions plus an all-NaN warning (all-NaN frames give NaN)
+        extent = np.fmax.reduce(xy, axis=1) - np.fmin.reduce(xy, axis=1)
+        return np.fmax.reduce(extent, axis=1)
 
 
 @dataclass
@@ -147,9 +147,7 @@ class AnnotationSet:
 
 def track_size(track: Track) -> float:
     """One size for the track: the median over frames of max(w, h) of its annotated keypoints."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        size = float(np.nanmedian(track.person_size()))
+    size = float(nanmedian(track.person_size(), axis=0))
     return size if np.isfinite(size) and size > 0 else 1.0
 
 

@@ -8,15 +8,28 @@ import math
 import numpy as np
 
 
+def move_axis(a: np.ndarray, source: int, destination: int) -> np.ndarray:
+    """np.moveaxis(a, source, destination) for one axis of an array: the same view, without its
+    argument handling, which cost more than the transpose on the decisions' small arrays."""
+    nd = a.ndim
+    source, destination = source % nd, destination % nd
+    if source == destination:
+        return a
+    order = [i for i in range(nd) if i != source]
+    order.insert(destination, source)
+    return a.transpose(order)
+
+
 def nanmedian(a: np.ndarray, axis: int) -> np.ndarray:
     """np.nanmedian by one sort (NaNs sort last): numpy's own takes a slow masked-array path along
     short axes, which made it a fifth of the pipeline's time. All-NaN slices give NaN, silently."""
-    a = np.sort(np.moveaxis(a, axis, -1), axis=-1)
-    shape = a.shape[:-1]
-    a = a.reshape(-1, a.shape[-1])
-    n = a.shape[1] - np.count_nonzero(np.isnan(a), axis=1)
-    start = np.arange(len(a)) * a.shape[1]
-    lo, hi = np.take(a, start + np.maximum((n - 1) // 2, 0)), np.take(a, start + n // 2)
+    a = np.sort(move_axis(np.asarray(a), axis, -1), axis=-1)
+    width, shape = a.shape[-1], a.shape[:-1]
+    a = a.reshape(-1, width)
+    n = width - np.isnan(a).sum(axis=1)
+    start = np.arange(len(a)) * width
+    flat = a.reshape(-1)
+    lo, hi = flat[start + np.maximum((n - 1) // 2, 0)], flat[start + n // 2]
     return np.where(n > 0, (lo + hi) / 2, np.nan).reshape(shape)
 
 

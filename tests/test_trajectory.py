@@ -56,8 +56,24 @@ def test_cheaper_equivalents_give_numpys_bits():
     assert take_rows(np.zeros((30, 0)), np.zeros((30, 0), int)).shape == (30, 0)  # no columns
     rows3 = rng.integers(0, 30, size=(7, 5, 2))
     assert np.array_equal(take_rows(v, rows3), np.take_along_axis(v, rows3, axis=0), equal_nan=True)
-    for axis in range(3):
+    for axis in range(-3, 3):
         assert np.array_equal(nanmedian(v, axis), np.nanmedian(v, axis=axis), equal_nan=True)
+    sizes = rng.normal(100, 30, size=41)
+    sizes[rng.random(41) < 0.3] = np.nan
+    assert float(nanmedian(sizes, axis=0)) == float(np.nanmedian(sizes))  # jarfix.tracks.track_size
+
+
+def test_move_axis_is_numpys_moveaxis():
+    from jarfix.trajectory import move_axis
+
+    rng = np.random.default_rng(2)
+    for nd in range(1, 5):
+        a = rng.normal(size=tuple(range(2, 2 + nd)))
+        for source in range(-nd, nd):
+            for destination in range(-nd, nd):
+                moved, expected = move_axis(a, source, destination), np.moveaxis(a, source, destination)
+                assert moved.shape == expected.shape and moved.strides == expected.strides
+                assert np.shares_memory(moved, a) and np.array_equal(moved, expected)
 
 
 def test_trajectory_median_recomputes_only_the_changed_keypoints():

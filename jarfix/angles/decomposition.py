@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
+from jarfix.trajectory import move_axis
 
 KINDS = ("absolute", "relative")
 
@@ -59,8 +60,8 @@ def unwrap(angle: np.ndarray, valid: np.ndarray | None = None, axis: int = -1) -
     Each valid entry is unwrapped against the previous valid one, however far back; missing
     entries come back NaN.
     """
-    a = np.moveaxis(np.asarray(angle, dtype=float), axis, -1)
-    v = np.isfinite(a) if valid is None else np.moveaxis(np.asarray(valid, dtype=bool), axis, -1) & np.isfinite(a)
+    a = move_axis(np.asarray(angle, dtype=float), axis, -1)
+    v = np.isfinite(a) if valid is None else move_axis(np.asarray(valid, dtype=bool), axis, -1) & np.isfinite(a)
     shape = a.shape
     series = (int(np.prod(shape[:-1])), shape[-1])
     a, v = a.reshape(series), v.reshape(series)
@@ -74,7 +75,7 @@ def unwrap(angle: np.ndarray, valid: np.ndarray | None = None, axis: int = -1) -
         # Count turns within each series only: subtract the count at its first entry.
         turns -= np.repeat(turns[np.minimum(starts, len(values) - 1)], counts)
         out[v] = values - (2 * np.pi) * turns
-    return np.moveaxis(out.reshape(shape), -1, axis)
+    return move_axis(out.reshape(shape), -1, axis)
 
 
 def _node_major(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree):
@@ -185,7 +186,7 @@ def decompose(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, kind: str =
         offsets[limb, pose, 1] = y[child[limb], pose] - np.where(on_base, base_y[pose], y[node, pose])
 
     def per_pose(a: np.ndarray) -> np.ndarray:  # (L, P, ...) -> a (..., T, L, ...) view
-        return np.moveaxis(a.reshape(a.shape[:1] + shape + a.shape[2:]), 0, len(shape))
+        return move_axis(a.reshape(a.shape[:1] + shape + a.shape[2:]), 0, len(shape))
 
     return Decomposition(
         kind=kind, base=np.stack([base_x, base_y], axis=-1).reshape(shape + (2,)),
@@ -206,7 +207,7 @@ def reconstruct(dec: Decomposition, tree: KinematicTree) -> tuple[np.ndarray, np
     axis, poses = len(shape), int(np.prod(shape))
 
     def limb_major(a: np.ndarray) -> np.ndarray:  # (..., T, L, ...) -> (L, P, ...), no copy for our own views
-        a = np.moveaxis(np.asarray(a), axis, 0)
+        a = move_axis(np.asarray(a), axis, 0)
         return a.reshape((a.shape[0], poses) + a.shape[1 + axis:])
 
     m = np.empty((n, poses), dtype=bool)
