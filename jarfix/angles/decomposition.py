@@ -224,22 +224,27 @@ def reconstruct(dec: Decomposition, tree: KinematicTree) -> tuple[np.ndarray, np
     angles = limb_major(dec.angles).astype(float, copy=relative)  # relative: overwritten with absolute angles
     lengths, anchor, offsets = limb_major(dec.lengths), limb_major(dec.anchor), limb_major(dec.offsets)
     use_angle = limb_major(dec.angle_mask) & limb_major(dec.length_mask) & m[tree.limbs[:, 0]]
-    for l, (p, c) in enumerate(tree.limbs):
-        angle = angles[l]
-        if relative and tree.parent_limb[l] >= 0:
-            angle = angle + angles[tree.parent_limb[l]]
-        use = use_angle[l]
-        px[c] = np.where(use, px[p] + lengths[l] * np.cos(angle), np.nan)
-        py[c] = np.where(use, py[p] + lengths[l] * np.sin(angle), np.nan)
-        pose = np.flatnonzero(anchor[l] >= 0)
+    for level in tree.limb_levels:  # the limbs of one depth at once: their parents and anchors are placed
+        p, c = tree.limbs[level, 0], tree.limbs[level, 1]
+        angle = angles[level]
+        if relative:
+            parent_limb = tree.parent_limb[level]
+            below = parent_limb >= 0
+            if below.any():
+                angle[below] = angle[below] + angles[parent_limb[below]]
+        use = use_angle[level]
+        px[c] = np.where(use, px[p] + lengths[level] * np.cos(angle), np.nan)
+        py[c] = np.where(use, py[p] + lengths[level] * np.sin(angle), np.nan)
+        row, pose = np.nonzero(anchor[level] >= 0)
         if len(pose):
-            start = anchor[l, pose]
-            px[c, pose] = px[start, pose] + offsets[l, pose, 0]
-            py[c, pose] = py[start, pose] + offsets[l, pose, 1]
-        if relative:  # the direction this limb really has, for its children's relative angles
-            angles[l] = np.where(use, angle, np.nan)
+            start = anchor[level[row], pose]
+            px[c[row], pose] = px[start, pose] + offsets[level[row], pose, 0]
+            py[c[row], pose] = py[start, pose] + offsets[level[row], pose, 1]
+        if relative:  # the direction these limbs really have, for their children's relative angles
+            angle = np.where(use, angle, np.nan)
             if len(pose):
-                angles[l, pose] = np.arctan2(py[c, pose] - py[p, pose], px[c, pose] - px[p, pose])
+                angle[row, pose] = np.arctan2(py[c[row], pose] - py[p[row], pose], px[c[row], pose] - px[p[row], pose])
+            angles[level] = angle
 
     keep = m[:k].T
     xy = np.stack([np.where(keep, px[:k].T, np.nan), np.where(keep, py[:k].T, np.nan)], axis=-1)

@@ -122,6 +122,13 @@ class KinematicTree:
             depth[c] = depth[p] + 1
         return depth
 
+    @cached_property
+    def limb_levels(self) -> tuple[np.ndarray, ...]:
+        """The limbs grouped by the depth of their child, from the root down (each level's parents
+        and anchors lie in the levels before it)."""
+        child_depth = self.depth[self.limbs[:, 1]]
+        return tuple(np.flatnonzero(child_depth == d) for d in range(1, int(child_depth.max(initial=0)) + 1))
+
     def node_mask(self, mask: np.ndarray) -> np.ndarray:
         """(..., K) keypoint mask -> (..., N) node mask: a virtual root exists where all its members do."""
         if not self.virtual:
