@@ -42,10 +42,11 @@ def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int)
     out = np.full(values.shape, np.nan)
     if (observed == observed[:, :1]).all():  # one pattern for all columns (the usual case)
         groups = [(observed[:, 0], np.arange(observed.shape[1]))]
-    else:
-        patterns, which = np.unique(np.packbits(observed, axis=0).T, axis=0, return_inverse=True)
-        groups = [(observed[:, np.flatnonzero(which.ravel() == p)[0]], np.flatnonzero(which.ravel() == p))
-                  for p in range(len(patterns))]
+    else:  # the columns grouped by their pattern (each column is in one group, so their order does not matter)
+        by_pattern: dict[bytes, list[int]] = {}
+        for c, packed in enumerate(np.packbits(observed, axis=0).T):
+            by_pattern.setdefault(packed.tobytes(), []).append(c)
+        groups = [(observed[:, cols[0]], np.array(cols)) for cols in by_pattern.values()]
     for pattern, cols in groups:
         rows = np.flatnonzero(pattern)
         n = len(rows)

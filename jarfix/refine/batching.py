@@ -55,19 +55,22 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
     """Refine the (N_i, G_i) angle sequences of many tracks: sequences are padded (unobserved) to
     :func:`padded_length` and those of one padded length go through the refiner together, which is
     many times faster than one small batch per track."""
-    rows = [(i, r) for i, a in enumerate(angles) for r in range(len(a))]
     window = settings.window or refiner_window(settings)
-    padded = padded_length(np.array([angles[i].shape[1] for i, _ in rows], dtype=int), window)
+    # all of a track's sequences have its length, so they go into one group, one block of rows
+    padded = padded_length(np.array([a.shape[1] for a in angles], dtype=int), window)
     out = [np.empty_like(a) for a in angles]
     groups = []
     for t in np.unique(padded):
-        members = [rows[o] for o in np.flatnonzero(padded == t)]
-        x = np.full((len(members), t), np.nan)
-        ok = np.zeros((len(members), t), bool)
-        for m, (i, r) in enumerate(members):
+        members = [i for i in np.flatnonzero(padded == t).tolist() if len(angles[i])]
+        if not members:
+            continue
+        first = np.cumsum([0] + [len(angles[i]) for i in members])
+        x = np.full((first[-1], t), np.nan)
+        ok = np.zeros((first[-1], t), bool)
+        for i, start, stop in zip(members, first[:-1], first[1:]):
             g = angles[i].shape[1]
-            x[m, :g], ok[m, :g] = angles[i][r], observed[i][r]
-        groups.append((members, x, ok))
+            x[start:stop, :g], ok[start:stop, :g] = angles[i], observed[i]
+        groups.append((list(zip(members, first[:-1], first[1:])), x, ok))
     if settings.refiner is not None:  # another refiner plugged in (jarfix.settings.Settings.refiner)
         refined = [settings.refiner(x, ok) for _, x, ok in groups]
     else:  # all lengths in one pass of the model (its GRUs step through them together)
@@ -76,6 +79,6 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
                                                          stride=settings.stride or DEFAULT_STRIDE,
                                                          device=settings.device, batch_size=REFINER_BATCH)]
     for (members, _, _), r in zip(groups, refined):
-        for m, (i, row) in enumerate(members):
-            out[i][row] = r[m, :angles[i].shape[1]]
+        for i, start, stop in members:
+            out[i][:] = r[start:stop, :angles[i].shape[1]]
     return out
