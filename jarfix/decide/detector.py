@@ -17,6 +17,7 @@ import warnings
 
 import numpy as np
 
+from jarfix.scipy_kernels import banded_cholesky_solve
 from jarfix.trajectory import vector_length, zero_nans
 
 ORDER = 3  # penalised differences: 3 (jerk) kept fast motion better than 2 and 4 (docs/PIPELINE.md)
@@ -90,8 +91,6 @@ def difference_penalty(length: int, order: int = ORDER) -> np.ndarray:
 def whittaker(xy: np.ndarray, weight: np.ndarray, lam: np.ndarray, order: int = ORDER) -> np.ndarray:
     """(G, K, 2): argmin_y sum w (y - x)^2 + lam_k sum (D^order y)^2 per keypoint k (both coordinates
     alike). Keypoints with fewer than ``order + 1`` weighted samples are returned as they are."""
-    from scipy.linalg import solveh_banded  # here: the detector profile's only; slow to import (jarfix.scipy_kernels)
-
     g, k, _ = xy.shape
     out = xy.copy()
     if g <= order + 1:
@@ -103,7 +102,10 @@ def whittaker(xy: np.ndarray, weight: np.ndarray, lam: np.ndarray, order: int = 
             continue
         band = lam[j] * penalty
         band[order] += w
-        out[:, j] = solveh_banded(band, w[:, None] * np.nan_to_num(xy[:, j]), check_finite=False)
+        # scipy.linalg.solveh_banded's own LAPACK call, without importing scipy.linalg (jarfix.scipy_kernels)
+        _, out[:, j], info = banded_cholesky_solve()(band, w[:, None] * np.nan_to_num(xy[:, j]), lower=0)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dpbsv failed: {info}")
     return out
 
 
