@@ -9,13 +9,21 @@ from jarfix import scipy_kernels
 
 def test_the_default_path_imports_neither_scipy_linalg_nor_scipy_special():
     code = ("import sys\n"
+            "from jarfix import scipy_kernels\n"
+            "try:\n"
+            "    scipy_kernels._extension('scipy.linalg', '_flapack').dpbsv\n"
+            "    scipy_kernels._extension('scipy.special', '_special_ufuncs').erf\n"
+            "except (ImportError, AttributeError, OSError):\n"
+            "    print('fallback')\n"
+            "    sys.exit()\n"
             "from jarfix.cli import main\n"
             "import jarfix.pipeline, jarfix.decide.fix, jarfix.adapters.coco, jarfix.adapters.posetrack\n"
-            "from jarfix.scipy_kernels import banded_cholesky_solve, erf\n"
-            "banded_cholesky_solve(), erf()\n"
+            "scipy_kernels.banded_cholesky_solve(), scipy_kernels.erf()\n"
             "print(sorted(m for m in ('scipy.linalg', 'scipy.special') if m in sys.modules))\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    if out == "fallback":
+        pytest.skip("this scipy keeps dpbsv or erf in other modules: jarfix uses the public imports")
+    assert out == "[]"
 
 
 def test_the_kernels_are_scipys_own():
