@@ -5,10 +5,10 @@ layer, which imports most of numpy's submodules (numpy.f2py, numpy.testing, ...)
 time of correcting the Penn Action folder, and all of it before the workers start, so 8 % of its
 wall time (docs/BENCHMARKS.md, issue 15). The default path needs one LAPACK routine (dpbsv, the
 banded Cholesky solve of the limb lengths and of the detector profile's smoother) and one ufunc
-(erf, the refiner's GELU). Each is taken from
-the scipy extension module that defines it, loaded on its own: the very object that scipy.linalg
-and scipy.special hand out (tests/test_scipy_kernels.py checks), so results are the same to the
-bit. Where scipy's layout differs from the one expected, the public import is used instead.
+(erf, the refiner's GELU). Each is taken from the scipy extension module that defines it, loaded
+on its own: the very object that scipy.linalg and scipy.special hand out (tests/test_scipy_kernels.py
+checks), so results are the same to the bit. Where scipy's layout differs from the one expected,
+the public import is used instead.
 """
 from __future__ import annotations
 

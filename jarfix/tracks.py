@@ -48,7 +48,7 @@ class Layout:
 
     def mirror(self) -> np.ndarray:
         """For each keypoint, the index of its left/right counterpart (itself if it has none); read-only."""
-        return _mirror(self.names)
+        return _mirror(self)
 
     @classmethod
     def from_category(cls, category: dict) -> "Layout":
@@ -62,13 +62,15 @@ class Layout:
 
 
 @functools.lru_cache(maxsize=64)
-def _mirror(names: tuple[str, ...]) -> np.ndarray:
+def _mirror(layout: Layout) -> np.ndarray:
     # once per layout: the decisions ask for it many times per track
-    out = np.arange(len(names))
-    for i, name in enumerate(names):
+    out = np.arange(layout.num_keypoints)
+    for i, name in enumerate(layout.names):
         for a, b in (("left", "right"), ("right", "left")):
-            if name.startswith(a) and b + name[len(a):] in names:
-                out[i] = names.index(b + name[len(a):])
+            if name.startswith(a):
+                j = layout.index(b + name[len(a):])
+                if j is not None:
+                    out[i] = j
     out.setflags(write=False)
     return out
 

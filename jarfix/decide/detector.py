@@ -96,14 +96,14 @@ def whittaker(xy: np.ndarray, weight: np.ndarray, lam: np.ndarray, order: int = 
     if g <= order + 1:
         return out
     penalty = difference_penalty(g, order)
+    solve = banded_cholesky_solve()  # the LAPACK call of scipy.linalg.solveh_banded, without importing scipy.linalg
     for j in range(k):
         w = weight[:, j]
         if np.count_nonzero(w) <= order or not np.isfinite(lam[j]):
             continue
         band = lam[j] * penalty
         band[order] += w
-        # scipy.linalg.solveh_banded's own LAPACK call, without importing scipy.linalg (jarfix.scipy_kernels)
-        _, out[:, j], info = banded_cholesky_solve()(band, w[:, None] * np.nan_to_num(xy[:, j]), lower=0)
+        _, out[:, j], info = solve(band, w[:, None] * np.nan_to_num(xy[:, j]), lower=0)
         if info != 0:
             raise np.linalg.LinAlgError(f"dpbsv failed: {info}")
     return out

@@ -77,9 +77,7 @@ class Persistent:
         """(G, 2): the pose's centre where its ``good`` keypoints (G, K) put it, each at its typical
         place from it (the median over them); ``fallback`` (G, 2) in frames with none. Unlike a mean
         of the torso, a wrong keypoint does not move it."""
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            centre = nanmedian(np.where(good[..., None], xy - self.typical_place, np.nan), axis=1)
+        centre = nanmedian(np.where(good[..., None], xy - self.typical_place, np.nan), axis=1)  # NaN: none good
         return np.where(np.isfinite(centre), centre, fallback)
 
 

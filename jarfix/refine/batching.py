@@ -65,12 +65,13 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
         if not members:
             continue
         first = np.cumsum([0] + [len(angles[i]) for i in members])
+        blocks = list(zip(members, first[:-1], first[1:]))  # (track, its first row, the row after its last)
         x = np.full((first[-1], t), np.nan)
         ok = np.zeros((first[-1], t), bool)
-        for i, start, stop in zip(members, first[:-1], first[1:]):
+        for i, start, stop in blocks:
             g = angles[i].shape[1]
             x[start:stop, :g], ok[start:stop, :g] = angles[i], observed[i]
-        groups.append((list(zip(members, first[:-1], first[1:])), x, ok))
+        groups.append((blocks, x, ok))
     if settings.refiner is not None:  # another refiner plugged in (jarfix.settings.Settings.refiner)
         refined = [settings.refiner(x, ok) for _, x, ok in groups]
     else:  # all lengths in one pass of the model (its GRUs step through them together)
