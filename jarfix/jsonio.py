@@ -10,6 +10,7 @@ the same ones (compact or space-indented layout, no float written in orjson's ot
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -23,6 +24,20 @@ from typing import Any, Iterator
 import orjson
 
 from jarfix.errors import InputError
+
+
+@contextmanager
+def collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the block (then as it was). A parsed document holds
+    no cycles, but its millions of new lists and dicts set off collections that each walk the
+    document so far: 0.4 of the 0.7 s that orjson takes on a 47 MB file (docs/BENCHMARKS.md)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _reject_constant(name: str):
@@ -43,7 +58,8 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     body = raw[3:] if raw.startswith(b"\xef\xbb\xbf") else raw  # without a UTF-8 byte order mark
     if raw.translate(_DIGITS_AS_ZERO).find(b"0" * 19) < 0:  # else an integer orjson could read as a float
         try:
-            doc = orjson.loads(body)  # the bytes: no decoded copy of the file beside the document
+            with collector_paused():
+                doc = orjson.loads(body)  # the bytes: no decoded copy of the file beside the document
         except orjson.JSONDecodeError:
             pass  # json parses it, or says why not
         else:  # valid UTF-8 (orjson checked): the first 16 kB hold the first 4,096 characters
@@ -56,7 +72,8 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     if not text.strip():
         raise InputError("file is empty", path)
     try:
-        doc = json.loads(text, parse_constant=_reject_constant)
+        with collector_paused():
+            doc = json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
         raise InputError(f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", path) from None
     except ValueError as e:  # NaN / Infinity, an integer of more digits than Python reads
@@ -67,7 +84,9 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
 
 
 _DIGITS_AS_ZERO = bytes.maketrans(b"0123456789", b"0" * 10)  # a run of digits found 8x faster than by a regex
-_NEGATIVE_EXPONENT = re.compile(rb"[0-9]e-")
+# a digit before "e-", found from the literal "e-" (sre's fast literal search) and checked behind:
+# 15x faster than rb"[0-9]e-", which tries the class at every byte of a large file
+_NEGATIVE_EXPONENT = re.compile(rb"e-(?<=[0-9]e-)")
 
 
 def _other_notation(out: bytes) -> bool:

@@ -25,8 +25,12 @@ from tqdm import tqdm
 from jarfix import files, housekeeping, pipeline, profiles, progress as progress_bar
 from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
+from jarfix.jsonio import collector_paused
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
+# a large file's chunks per worker: with 4, one worker ran the last chunk alone for 2 s of a
+# 100,000-pose file's 10 (docs/BENCHMARKS.md)
+CHUNKS_PER_WORKER = 8
 
 
 @dataclass(frozen=True)
@@ -76,7 +80,7 @@ def refine_in_chunks(tracks: list, settings: pipeline.Settings, pool=None, worke
     pool's workers (their results come back into ``tracks``) or one after the other, with a progress
     bar over the poses. A track's result does not depend on its chunk (jarfix.decide.fix.padded_length)."""
     poses = np.cumsum([len(t) for t in tracks])
-    parts = 4 * workers if pool is not None else max(1, int(poses[-1]) // CHUNK_POSES)
+    parts = CHUNKS_PER_WORKER * workers if pool is not None else max(1, int(poses[-1]) // CHUNK_POSES)
     bounds = np.searchsorted(poses, np.linspace(0, poses[-1], parts + 1)[1:-1], side="right")
     chunks = [c for c in np.split(np.arange(len(tracks)), bounds) if len(c)]
     if pool is not None:
@@ -135,7 +139,8 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
         except OSError:
             digest = None  # unreadable: the read says so
         try:
-            loaded.append((job, adapter.read(job.source, images=options.images), digest))
+            with collector_paused():  # the new document's objects hold no cycles (jarfix.jsonio)
+                loaded.append((job, adapter.read(job.source, images=options.images), digest))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
     refined = refine_files([annset for _, annset, _ in loaded], options.settings, options.profile, options.explicit,

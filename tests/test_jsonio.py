@@ -93,3 +93,32 @@ def test_the_style_read_without_decoding_is_the_decoded_texts(tmp_path, bom):
         doc, style = jsonio.load_json(path)
         assert doc == json.loads(text) and "nulls" in style  # read by orjson
         assert {k: v for k, v in style.items() if k != "nulls"} == jsonio.detect_style(text)
+
+
+@pytest.mark.parametrize("text, other", [(b'{"a":1e-6}', True), (b'[0.00001]', True), (b'[1e-05]', True),
+                                         (b'{"d":"re-identified e-mail"}', False), (b'{"s":"e-"}', False),
+                                         (b'e-5', False), (b'[1.5e+20,3]', False)])
+def test_the_other_notation_is_a_digit_before_e_minus(text, other):
+    assert jsonio._other_notation(text) is other
+
+
+def test_the_collector_is_paused_while_parsing_and_left_as_it_was(tmp_path, monkeypatch):
+    import gc
+
+    path = tmp_path / "a.json"
+    path.write_text('{"a":[[1,2],[3]]}')
+    seen = []
+    real_loads = jsonio.orjson.loads
+    monkeypatch.setattr(jsonio.orjson, "loads", lambda body: seen.append(gc.isenabled()) or real_loads(body))
+    was = gc.isenabled()
+    try:
+        for enabled in (True, False):
+            (gc.enable if enabled else gc.disable)()
+            assert jsonio.load_json(path)[0] == {"a": [[1, 2], [3]]}
+            assert gc.isenabled() is enabled
+        with pytest.raises(ZeroDivisionError), jsonio.collector_paused():
+            1 / 0
+        assert gc.isenabled() is False  # disabled before: stays so
+    finally:
+        (gc.enable if was else gc.disable)()
+    assert seen == [False, False]
