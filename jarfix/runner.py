@@ -197,10 +197,26 @@ def default_workers() -> int:
     return max(1, min(available_cores(), MAX_DEFAULT_WORKERS))
 
 
+def largest_first(batches: list[list[files.Job]]) -> list[int]:
+    """The order in which workers take the batches: the largest input first (ties in file order), so
+    that the last ones, run while the other workers finish theirs, are short (longest processing
+    time first: on the Penn Action folder one worker waited 0.17 s of 2.9 for the other)."""
+    sizes = []
+    for batch in batches:
+        size = 0
+        for job in batch:
+            try:
+                size += os.stat(job.source).st_size
+            except OSError:  # its read will say why
+                pass
+        sizes.append(size)
+    return sorted(range(len(batches)), key=lambda i: -sizes[i])
+
+
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
         progress: bool = True, pool=None) -> Iterator[FileOutcome]:
-    """Process ``jobs`` and yield one outcome per file, in batch order, with a progress bar over the
-    files. ``workers``: processes (default: one per core; 1: all in this process). With at least as
+    """Process ``jobs`` and yield one outcome per file, in the jobs' order, with a progress bar over the
+    files (it moves as batches finish, whatever their order). ``workers``: processes (default: one per core; 1: all in this process). With at least as
     many batches as workers, each worker takes whole batches; with fewer (one large file, say),
     this process reads and writes and the workers share out the tracks. Workers are only used on
     CPU (a GPU refiner does not share) and on Linux (they are forked). ``pool``: an engine's pool
@@ -226,13 +242,19 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
             pool = own_pool = multiprocessing.get_context("fork").Pool(workers, initializer=housekeeping.worker_init)
         if pool is not None and len(batches) >= workers:
             single = replace(options, settings=replace(options.settings, threads=1))
-            done = pool.imap(partial(process_batch, options=single), batches)
+            order = largest_first(batches)
+            arrivals = zip(order, pool.imap(partial(process_batch, options=single), [batches[i] for i in order]))
         else:  # this process does the files; a single file gets a progress bar over its poses
-            done = (process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches)
+            arrivals = enumerate(process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1)
+                                 for b in batches)
         bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
-        for batch, outcomes in zip(batches, done):
-            yield from outcomes
-            bar.update([j.source for j in batch], sum(o.poses for o in outcomes))
+        held, following = {}, 0  # outcomes that arrived before an earlier batch's, and the batch to yield next
+        for i, outcomes in arrivals:
+            bar.update([j.source for j in batches[i]], sum(o.poses for o in outcomes))
+            held[i] = outcomes
+            while following in held:
+                yield from held.pop(following)
+                following += 1
         finished = True
     finally:
         gc.unfreeze()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import people_document
 
-from jarfix import pipeline, runner
+from jarfix import files, pipeline, runner
 from jarfix.adapters import posetrack
 
 
@@ -38,3 +38,33 @@ def test_tracks_shared_out_to_workers_come_back(tracks_file):
     for a, b in zip(whole, shared):
         np.testing.assert_allclose(a.keypoints, b.keypoints, atol=1e-3)
         assert (a.reason == b.reason).all()
+
+
+class _RecordingPool:
+    """An engine's pool (``imap`` and ``workers``) that runs in this process, in the order given."""
+
+    workers = 2
+
+    def __init__(self):
+        self.handed_out = []
+
+    def imap(self, fn, batches):
+        for batch in batches:
+            self.handed_out.append([job.name for job in batch])
+            yield fn(batch)
+
+
+def test_workers_take_the_largest_batches_first_and_outcomes_keep_the_jobs_order(tmp_path, monkeypatch):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for i, frames in enumerate([12, 40, 20, 60, 8, 30]):
+        (folder / f"{i}.json").write_text(json.dumps(people_document(2, num_frames=frames)))
+    jobs = files.plan_jobs(folder, tmp_path / "out")
+    monkeypatch.setattr(runner, "FILES_PER_BATCH", 1)
+    pool = _RecordingPool()
+    outcomes = list(runner.run(jobs, runner.RunOptions("posetrack", pipeline.Settings(method="none")), pool=pool,
+                               progress=False))
+    assert [o.name for o in outcomes] == [j.name for j in jobs]
+    assert all(o.error is None for o in outcomes)
+    sizes = [(folder / names[0]).stat().st_size for names in pool.handed_out]
+    assert sorted(sizes, reverse=True) == sizes and len(sizes) == 6
