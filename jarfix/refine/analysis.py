@@ -48,6 +48,7 @@ class Analysis:
     base: np.ndarray  # (G, 2) smoothed base point
     rebuilt: np.ndarray  # (G, K, 2) full reconstruction (NaN where not annotated)
     decomposition: Decomposition | None = None  # of the track's keypoints, before refinement
+    base_valid: np.ndarray | None = None  # (G,) the base point samples it was smoothed from
 
 
 def _limb_suspects(tree: KinematicTree, suspect: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -79,15 +80,19 @@ def analyse_many(items: list[tuple], settings, previous: list[Analysis] | None =
         refined_all = _refine_around(decs, [ok[0] for ok in oks], [item[3] for item in items], previous, settings)
     fps = settings.frame_rate
     out = []
-    for (xy, mask, tree, _), dec, (_, length_ok, base_ok), refined in zip(items, decs, oks, refined_all):
+    for n, ((_, _, tree, _), dec, (_, length_ok, base_ok), refined) in enumerate(zip(items, decs, oks, refined_all)):
         refined = np.where(np.isfinite(refined), refined, dec.angles)  # (G, L)
         lengths = track_lengths(dec.lengths, length_ok)
-        base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
+        before = previous[n] if previous is not None else None
+        if before is not None and np.array_equal(base_ok, before.base_valid):  # no new root suspect: as before
+            base = before.base
+        else:
+            base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
         rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
                                              angle_mask=dec.angle_mask | np.isfinite(refined),
                                              length_mask=np.isfinite(lengths)), tree)
         out.append(Analysis(tree, _absolute(refined, tree) if dec.kind == "relative" else refined, lengths, base,
-                            rebuilt, dec))
+                            rebuilt, dec, base_ok))
     return out
 
 
