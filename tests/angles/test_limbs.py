@@ -1,6 +1,7 @@
 """Limb lengths (eq. 6) and base point smoothing (eq. 4-5)."""
 import numpy as np
 import pytest
+import scipy
 
 from jarfix.angles.decomposition import decompose
 from jarfix.angles.basepoint import smooth_base, window_length
@@ -160,6 +161,12 @@ def test_a_limb_turning_fast_for_a_quarter_second_is_followed():
     assert (np.abs(est[62:70, fore] - dec.lengths[62:70, fore]) / dec.lengths[62:70, fore]).max() < 0.15
 
 
+# the reference needs scipy 1.16's least_squares: with 1.13-1.15 its trf (lsmr steps, this per-row loss)
+# stopped at 4.18 where the Newton solver reached 0.82 on the "default" track, so the two could not be compared
+OLD_TRF = tuple(int(p) for p in scipy.__version__.split(".")[:2]) < (1, 16)
+
+
+@pytest.mark.skipif(OLD_TRF, reason=f"the trf reference stops short of the minimum with scipy {scipy.__version__} (< 1.16)")
 @pytest.mark.parametrize("case", ["default", "gaps", "plain_smooth", "no_spikes", "long"])  # huber, cauchy: trf takes 10 s
 def test_the_newton_solver_reaches_the_trust_region_minimum(case, monkeypatch):
     import jarfix.angles.limbs as limbs
