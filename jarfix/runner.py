@@ -216,8 +216,9 @@ def largest_first(batches: list[list[files.Job]]) -> list[int]:
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
         progress: bool = True, pool=None) -> Iterator[FileOutcome]:
     """Process ``jobs`` and yield one outcome per file, in the jobs' order, with a progress bar over the
-    files (it moves as batches finish, whatever their order). ``workers``: processes (default: one per core; 1: all in this process). With at least as
-    many batches as workers, each worker takes whole batches; with fewer (one large file, say),
+    files (it moves as batches finish, whatever their order). ``workers``: processes (default: one
+    per core; 1: all in this process). With at least as many batches as workers, each worker takes
+    whole batches, the largest first (:func:`largest_first`); with fewer (one large file, say),
     this process reads and writes and the workers share out the tracks. Workers are only used on
     CPU (a GPU refiner does not share) and on Linux (they are forked). ``pool``: an engine's pool
     instead (``imap`` and ``workers``, as jarfix.dask_engine's)."""
