@@ -138,12 +138,16 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
     return videos, frames
 
 
-def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, prefix: str) -> np.ndarray:
-    """(len(rows), num, 3) float array; validated: right length, numbers only, finite."""
+def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, prefix: str,
+                    booleans: bool = True) -> np.ndarray:
+    """(len(rows), num, 3) float array; validated: right length, numbers only, finite. ``booleans``:
+    whether the document can hold true/false (jarfix.jsonio's style says; without any, numpy's
+    array of the values is checked, not each value's type: 0.1 s on a 100,000-pose file)."""
     lists = [annotations[i]["keypoints"] for i in rows]
     try:
         # true/false would pass as 1/0 and ints beyond 64 bits as objects: numbers only
-        ok = all(type(kp) is list for kp in lists) and set(map(type, chain.from_iterable(lists))) <= {int, float}
+        ok = all(type(kp) is list for kp in lists) and (
+            not booleans or set(map(type, chain.from_iterable(lists))) <= {int, float})
         arr = np.array(lists) if ok else None
         ok = ok and arr.ndim == 2 and arr.shape[1] == 3 * num and arr.dtype.kind in "if"
     except (ValueError, TypeError, OverflowError):
@@ -256,7 +260,7 @@ def build_set(
     confidences = None
     for cat, rows in rows_by_cat.items():
         layout = layouts[cat]
-        kps = parse_keypoints(annotations, rows, layout.num_keypoints, source, prefix)
+        kps = parse_keypoints(annotations, rows, layout.num_keypoints, source, prefix, style.get("booleans", True))
         img_rows = np.array([image_index[annotations[i]["image_id"]] for i in rows], dtype=np.int64)
         video = [videos[j] for j in img_rows]
         frame = frames[img_rows]

@@ -64,7 +64,10 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
             pass  # json parses it, or says why not
         else:  # valid UTF-8 (orjson checked): the first 16 kB hold the first 4,096 characters
             head = body[:16384].decode("utf-8", "ignore")
-            return doc, {**_style(head, body.isascii(), body.endswith(b"\n")), "nulls": raw.count(b"null")}
+            # "booleans": whether any true/false can be in the document (jarfix.adapters.cocolike then
+            # checks every keypoint value's type only where one can)
+            return doc, {**_style(head, body.isascii(), body.endswith(b"\n")), "nulls": raw.count(b"null"),
+                         "booleans": raw.find(b"true") >= 0 or raw.find(b"false") >= 0}
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:

@@ -185,3 +185,20 @@ def test_changed_coordinates_are_written_into_whole_and_partly_changed_poses_ali
     _write_changed(annotations, rows_of, new_xy, changed)
     assert annotations == expected
     assert json.dumps(annotations) == json.dumps(expected)  # ints that did not change stay ints
+
+
+@pytest.mark.parametrize("value, bools", [("null", False), ('"3"', False), ("[1]", False), ("{}", False), ("true", True),
+                                          ("false", True)])
+def test_a_keypoint_value_that_is_no_number_is_refused_with_or_without_booleans_in_the_file(tmp_path, value, bools):
+    doc = coco_video_doc()
+    assert "true" not in json.dumps(doc) and "false" not in json.dumps(doc)
+    doc["annotations"][0]["keypoints"][0] = "VALUE"  # the list keeps its length: only the value is wrong
+    text = json.dumps(doc).replace('"VALUE"', value, 1)
+    path = tmp_path / "a.json"
+    path.write_text(text)
+    from jarfix.jsonio import load_json
+
+    assert load_json(path)[1]["booleans"] is bools  # without any, the values' types are not checked one by one
+    with pytest.raises(InputError) as e:
+        coco.read(path)
+    assert "annotations[0].keypoints" in str(e.value)
