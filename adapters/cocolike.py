@@ -15,7 +15,7 @@ from typing import Any, Hashable, Sequence
 import numpy as np
 
 from jarfix.errors import InputError
-from jarfix.jsonio import dump_json, load_json
+from jarfix.jsonio import collector_paused, dump_json, load_json
 from jarfix.linking import link_poses
 from jarfix.tracks import COORD_DECIMALS, AnnotationSet, Layout, Track
 
@@ -175,6 +175,12 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
 def read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventions,
                   images: str | os.PathLike | None = None) -> AnnotationSet:
     """An annotation document (an object), or a results list whose frames come from ``images``."""
+    with collector_paused():  # the tracks' new objects hold no cycles either (jarfix.jsonio.collector_paused)
+        return _read_document(source, fmt, doc, style, conv, images)
+
+
+def _read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventions,
+                   images: str | os.PathLike | None) -> AnnotationSet:
     if isinstance(doc, list):
         return _read_results(source, fmt, doc, style, conv, images)
     if not isinstance(doc, dict):

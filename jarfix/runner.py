@@ -25,7 +25,6 @@ from tqdm import tqdm
 from jarfix import files, housekeeping, pipeline, profiles, progress as progress_bar
 from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
-from jarfix.jsonio import collector_paused
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
 # a large file's chunks per worker: with 4, one worker ran the last chunk alone for 2 s of a
@@ -139,8 +138,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
         except OSError:
             digest = None  # unreadable: the read says so
         try:
-            with collector_paused():  # the new document's objects hold no cycles (jarfix.jsonio)
-                loaded.append((job, adapter.read(job.source, images=options.images), digest))
+            loaded.append((job, adapter.read(job.source, images=options.images), digest))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
     refined = refine_files([annset for _, annset, _ in loaded], options.settings, options.profile, options.explicit,
