@@ -47,7 +47,9 @@ def _reject_constant(name: str):
 def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     """Parse a JSON file strictly (no NaN/Infinity) and return (document, style).
 
-    The style records how the file was laid out, so that :func:`dump_json` writes it back alike.
+    The style records how the file was laid out, so that :func:`dump_json` writes it back alike, and
+    holds the file's bytes (``raw``), which a writer can keep where nothing changed
+    (jarfix.adapters.cocolike.write_set).
     """
     path = str(path)
     try:
@@ -67,7 +69,7 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
             # "booleans": whether any true/false can be in the document (jarfix.adapters.cocolike then
             # checks every keypoint value's type only where one can)
             return doc, {**_style(head, body.isascii(), body.endswith(b"\n")), "nulls": raw.count(b"null"),
-                         "booleans": raw.find(b"true") >= 0 or raw.find(b"false") >= 0}
+                         "booleans": raw.find(b"true") >= 0 or raw.find(b"false") >= 0, "raw": raw}
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -83,7 +85,7 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
         raise InputError(str(e).splitlines()[0], path) from None
     except RecursionError:
         raise InputError("invalid JSON: nested too deeply", path) from None
-    return doc, detect_style(text)
+    return doc, {**detect_style(text), "raw": raw}
 
 
 _DIGITS_AS_ZERO = bytes.maketrans(b"0123456789", b"0" * 10)  # a run of digits found 8x faster than by a regex
@@ -152,11 +154,16 @@ def _style(head: str, ascii_only: bool, trailing_newline: bool) -> dict:
 
 def dump_json(doc: Any, path: str | os.PathLike, style: dict | None = None) -> None:
     """Write ``doc`` to ``path`` atomically: a temporary file in the same folder, then a rename."""
+    write_text_atomic(path, serialize(doc, style))
+
+
+def serialize(doc: Any, style: dict | None = None) -> bytes:
+    """``doc`` as json.dumps writes it in ``style`` (UTF-8 bytes): the bytes of a file :func:`load_json`
+    read, where that file was written so."""
     style = style or {"indent": None, "separators": (",", ":"), "ensure_ascii": True}
     fast = _dumped_by_orjson(doc, style)
     if fast is not None:
-        write_text_atomic(path, fast + b"\n" if style.get("trailing_newline") else fast)
-        return
+        return fast + b"\n" if style.get("trailing_newline") else fast
     try:
         text = json.dumps(
             doc,
@@ -173,7 +180,7 @@ def dump_json(doc: Any, path: str | os.PathLike, style: dict | None = None) -> N
     if style.get("trailing_newline"):
         text += "\n"
     try:
-        write_text_atomic(path, text)
+        return text.encode("utf-8")
     except UnicodeEncodeError:  # a lone surrogate escape (\ud800) in a file written as UTF-8
         where = find_value(doc, lambda v: type(v) is str and _LONE_SURROGATE.search(v) is not None)
         if where is None:

@@ -110,10 +110,11 @@ def _classic(track: Track, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings) -> TrackResult:
-    moved = track.moved(xy)
+    proposed = track.moved_coordinates(xy)  # the keypoints' moves: an x or a y of its own
+    moved = proposed.any(axis=-1)
     reason = np.where(moved, reason, UNCHANGED).astype(np.int8)
     if settings.mode != "flag":
-        track.keypoints[..., :2] = np.where(moved[..., None], xy, track.xy)
+        track.keypoints[..., :2] = np.where(proposed, xy, track.xy)
     track.reason = reason
     swaps = int((reason == SWAP).any(axis=1).sum())
     return TrackResult(track.video, track.track_id, len(track), TrackStatus(Outcome.REFINED if settings.mode != "flag" else Outcome.FLAGGED),

@@ -118,8 +118,13 @@ class Track:
     def moved(self, xy: np.ndarray | None = None) -> np.ndarray:
         """frames x K: annotated keypoints whose coordinates differ from ``original`` (or from ``xy``)
         by enough to show in the written file."""
+        return self.moved_coordinates(xy).any(axis=-1)
+
+    def moved_coordinates(self, xy: np.ndarray | None = None) -> np.ndarray:
+        """frames x K x 2: the x and y of :meth:`moved`, each on its own (a keypoint whose x moved keeps
+        its y as it was)."""
         reference = self.original[..., :2] if xy is None else xy
-        return self.mask & np.any(np.abs(self.keypoints[..., :2] - reference) >= MOVE_TOLERANCE, axis=-1)
+        return self.mask[..., None] & (np.abs(self.keypoints[..., :2] - reference) >= MOVE_TOLERANCE)
 
     def person_size(self) -> np.ndarray:
         """Per frame, max(width, height) of the box around the annotated keypoints (NaN if none)."""

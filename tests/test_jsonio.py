@@ -92,7 +92,7 @@ def test_the_style_read_without_decoding_is_the_decoded_texts(tmp_path, bom):
         path.write_bytes(bom + text.encode())
         doc, style = jsonio.load_json(path)
         assert doc == json.loads(text) and "nulls" in style  # read by orjson
-        assert {k: v for k, v in style.items() if k not in ("nulls", "booleans")} == jsonio.detect_style(text)
+        assert {k: v for k, v in style.items() if k not in ("nulls", "booleans", "raw")} == jsonio.detect_style(text)
 
 
 @pytest.mark.parametrize("text, other", [(b'{"a":1e-6}', True), (b'[0.00001]', True), (b'[1e-05]', True),

@@ -110,8 +110,6 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
     text = json.dumps(doc)
     big_frame = m(lambda d: d["images"][5].update(frame_id=2 ** 64))
     nested = text[:-1] + ', "deep": ' + "[" * 100_000 + "]" * 100_000 + "}"
-    surrogate = m(lambda d: d["images"][0].update(file_name="caf\u00e9/x.jpg", note="\ud800")).replace(
-        '"caf\\u00e9', '"caf\u00e9')
     kp = doc["annotations"][4]["keypoints"]
     kp_text = json.dumps(kp)
 
@@ -120,14 +118,34 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
 
     return {
         **ids,
-        "huge_number_in_a_field": (text.replace('"is_labeled": true', '"is_labeled": true, "h": 1e999', 1), "images[0].h"),
         "frame_id_beyond_2_63": (big_frame, "images[5].frame_id"),
         "nested_100000_deep": (nested, "nested too deeply"),
-        "lone_surrogate": (surrogate, "images[0].note"),
         "keypoint_1e400": (in_keypoints("1e400"), "annotations[4].keypoints"),
         "keypoint_true": (in_keypoints("true"), "annotations[4].keypoints"),
         "keypoint_1e308": (in_keypoints("1e308"), "annotations[4].keypoints"),
     }
+
+
+def _unwritable_by_json_dumps(doc) -> dict[str, str]:
+    """Files whose values json.dumps cannot write back (a float beyond the range, a lone surrogate
+    escape in a file that holds raw UTF-8): they keep their own bytes (jarfix.jsonsplice)."""
+    text = json.dumps(doc)
+    surrogate = json.dumps({**doc, "note": "\ud800", "place": "caf\u00e9"}).replace("\\u00e9", "\u00e9")
+    return {"huge_number_in_a_field": text.replace('"is_labeled": true', '"is_labeled": true, "h": 1e999', 1),
+            "lone_surrogate": surrogate}
+
+
+@pytest.mark.parametrize("method", ["jar", "none"])
+def test_values_json_dumps_cannot_write_are_kept_as_the_file_has_them(tmp_path, capsys, doc, method):
+    for name, text in _unwritable_by_json_dumps(doc).items():
+        src, out = tmp_path / f"{name}.json", tmp_path / f"{name}.out.json"
+        src.write_text(text, encoding="utf-8", errors="surrogatepass")
+        code, _, stderr = run(["posetrack", src, out, "--method", method, "--jobs", "1"], capsys)
+        assert code == 0, stderr
+        written = out.read_bytes()
+        assert (written == src.read_bytes()) == (method == "none")
+        assert (b"1e999" in written) == (name == "huge_number_in_a_field")
+        assert (b'"\\ud800"' in written) == (name == "lone_surrogate")
 
 
 @pytest.mark.parametrize("method", ["jar", "none"])
@@ -197,9 +215,7 @@ _KINDS = [
     _kind(["annotations", 0, "category_id"], {}),
     _kind(["categories", 0, "id"], [1]),
     _kind(["images", 0, "frame_id"], 2 ** 64),
-    _text_kind(lambda d: json.dumps(d)[:-1] + ', "x": 1e999}', "x"),
     _text_kind(lambda d: json.dumps(d)[:-1] + ', "x": ' + "[" * 100_000 + "]" * 100_000 + "}", "nested too deeply"),
-    _text_kind(lambda d: json.dumps({**d, "x": "\ud800", "y": "\u00e9"}).replace("\\u00e9", "\u00e9"), "x"),
     _text_kind(lambda d: json.dumps(d).replace('"keypoints": [', '"keypoints": [true, ', 2).replace(
         '"keypoints": [true, ', '"keypoints": [', 1), "keypoints"),
 ]

@@ -175,13 +175,12 @@ def test_changed_coordinates_are_written_into_whole_and_partly_changed_poses_ali
     annotations[3]["keypoints"].append(0)  # a list longer than 3 K: taken keypoint by keypoint
     expected = json.loads(json.dumps(annotations))
     new_xy = rng.uniform(0, 100, (t, k, 2)).round(3)
-    changed = rng.random((t, k)) < 0.5
-    changed[[1, 3]] = True  # every keypoint of two poses
+    changed = rng.random((t, k, 2)) < 0.5  # an x or a y on its own
+    changed[[1, 3]] = True  # every coordinate of two poses
     changed[4] = False
     rows_of = np.array([5, 4, 3, 2, 1, 0])  # row r of the track is annotation rows_of[r]
-    for r, j in zip(*np.nonzero(changed)):
-        kp = expected[rows_of[r]]["keypoints"]
-        kp[3 * j], kp[3 * j + 1] = float(new_xy[r, j, 0]), float(new_xy[r, j, 1])
+    for r, j, c in zip(*np.nonzero(changed)):
+        expected[rows_of[r]]["keypoints"][3 * j + c] = float(new_xy[r, j, c])
     _write_changed(annotations, rows_of, new_xy, changed)
     assert annotations == expected
     assert json.dumps(annotations) == json.dumps(expected)  # ints that did not change stay ints
