@@ -72,10 +72,15 @@ def refine_command(args) -> int:
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst) or dst.is_dir():
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
+        if (files.archive_kind(dst) == ".zip") != (files.archive_kind(src) == ".zip"):  # tar packs any compression
+            raise InputError("output of a zip archive must be a .zip, of a tar archive a tar archive (.tar, .tar.gz, "
+                             "...)", str(dst))
+        _check_report_folder(args, [src, dst])
         runs.refine_archive(src, dst, args, totals, builder)
     else:
         jobs = files.plan_jobs(src, dst)
         outputs.check_jobs(jobs, args.in_place)
+        _check_report_folder(args, [p for j in jobs for p in (j.source, j.target)])
         manifest = None
         if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
             output = dst if src.is_dir() else jobs[0].target
@@ -87,6 +92,18 @@ def refine_command(args) -> int:
         totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
     _print_summary(totals, args)
     return EXIT_USER_ERROR if totals.failed else 0
+
+
+def _check_report_folder(args, protected: list) -> None:
+    """--report DIR: a folder (or none yet), whose files replace none of the run's inputs and outputs."""
+    if not args.report:
+        return
+    from jarfix.report.builder import REPORT_FILES
+
+    folder = Path(args.report)
+    if folder.exists() and not folder.is_dir():
+        raise InputError("--report must name a folder", str(folder))
+    outputs.check_not_overwritten([folder / name for name in REPORT_FILES], protected)
 
 
 def _print_summary(totals: runs.RunTotals, args) -> None:

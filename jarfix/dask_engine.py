@@ -76,6 +76,6 @@ CONNECT_TIMEOUT_S = 30
 
 def run(jobs, options: runner.RunOptions, scheduler: str, workers: int | None = None,
         progress: bool = True) -> Iterator[runner.FileOutcome]:
-    """jarfix.runner.run on a Dask cluster: the same outcomes, in the same order."""
+    """jarfix.runner.run on a Dask cluster: the same outcomes."""
     with connected(scheduler, workers) as pool:
         yield from runner.run(jobs, options, progress=progress, pool=pool)

@@ -35,3 +35,13 @@ def check_jobs(jobs, in_place: bool) -> None:
         if overwritten is job:
             raise InputError("output is the input: pass --in-place to overwrite it", str(job.target))
         raise InputError(f"output would overwrite another input file ({overwritten.name})", str(job.target))
+
+
+def check_not_overwritten(outputs, protected) -> None:
+    """Refuse where one of the ``outputs`` (paths a command writes besides its jobs' outputs: a report,
+    a review page, decisions) would replace one of the ``protected`` paths (its inputs and outputs)."""
+    kept = {_identity(Path(p)): Path(p) for p in protected}
+    for out in outputs:
+        hit = kept.get(_identity(Path(out)))
+        if hit is not None:
+            raise InputError(f"would overwrite {hit}, which this run reads or writes", str(out))

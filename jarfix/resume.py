@@ -192,10 +192,21 @@ class ArchiveWork:
         self.members = self.folder / "out"
         self.manifest = self.folder / "manifest.jsonl"
 
-    def open(self, resume: bool) -> Path:
-        """The work folder, emptied unless resuming (what a killed run left in ``in/`` is always removed)."""
-        if self.folder.exists() and not self.folder.is_dir():
-            raise InputError("is in the way of the archive's work folder", str(self.folder))
+    def open(self, resume: bool, source: Path) -> Path:
+        """The work folder, emptied unless resuming (what a killed run left in ``in/`` is always removed).
+        Refused where emptying it could remove what jarfix did not write there: a link, a folder that
+        holds other files, a folder the input ``source`` lies in."""
+        if self.folder.is_symlink() or (self.folder.exists() and not self.folder.is_dir()):
+            raise InputError("is in the way of the archive's work folder (a link or a file): move it away",
+                             str(self.folder))
+        if Path(os.path.realpath(source)).is_relative_to(os.path.realpath(self.folder)):
+            raise InputError("the input lies in the output's work folder, which the run empties: move it away",
+                             str(source))
+        if self.folder.exists():
+            others = sorted(p.name for p in self.folder.iterdir() if p.name not in ("in", "out", self.manifest.name))
+            if others:
+                raise InputError(f"the archive's work folder holds files jarfix did not write ({others[0]}): "
+                                 "move them away", str(self.folder))
         if not resume:
             shutil.rmtree(self.folder, ignore_errors=True)
         shutil.rmtree(self.folder / "in", ignore_errors=True)

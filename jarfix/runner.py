@@ -213,8 +213,9 @@ def largest_first(batches: list[list[files.Job]]) -> list[int]:
 
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
         progress: bool = True, pool=None) -> Iterator[FileOutcome]:
-    """Process ``jobs`` and yield one outcome per file, in the jobs' order, with a progress bar over the
-    files (it moves as batches finish, whatever their order). ``workers``: processes (default: one
+    """Process ``jobs`` and yield one outcome per file as its batch finishes (the batches' order is not
+    the jobs': a caller that needs their order keeps it, as jarfix.runs.run_jobs does), with a progress
+    bar over the files. ``workers``: processes (default: one
     per core; 1: all in this process). With at least as many batches as workers, each worker takes
     whole batches, the largest first (:func:`largest_first`); with fewer (one large file, say),
     this process reads and writes and the workers share out the tracks. Workers are only used on
@@ -247,13 +248,9 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
             arrivals = enumerate(process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1)
                                  for b in batches)
         bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
-        held, following = {}, 0  # outcomes that arrived before an earlier batch's, and the batch to yield next
         for i, outcomes in arrivals:
             bar.update([j.source for j in batches[i]], sum(o.poses for o in outcomes))
-            held[i] = outcomes
-            while following in held:
-                yield from held.pop(following)
-                following += 1
+            yield from outcomes
         finished = True
     finally:
         gc.unfreeze()

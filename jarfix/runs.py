@@ -69,27 +69,34 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
         for job, entry in plan.skipped:
             done[order[job.name]] = resume.outcome_of(job, entry)
             totals.add(done[order[job.name]])
+    # outcomes arrive as their batches finish: each file is recorded at once (a run stopped now resumes
+    # after it), the report gets the files in the jobs' order (held until the ones before them are in)
+    queue = list(todo.values())
+    position = {job.name: i for i, job in enumerate(queue)}
+    held, following, failed = {}, 0, {}
     try:
-        for outcome in _engine(list(todo.values()), run_options(args, report=builder is not None), args):
+        for outcome in _engine(queue, run_options(args, report=builder is not None), args):
             if outcome.error is not None:
-                fail(totals, outcome.error)
-                continue
-            if manifest is not None:
-                manifest.record(todo[outcome.name], outcome)
+                failed[order[outcome.name]] = outcome.error
+                tqdm.write(f"jarfix: error: {outcome.error}", file=sys.stderr)
+            else:
+                if manifest is not None:
+                    manifest.record(todo[outcome.name], outcome)
+                totals.add(outcome)
+                done[order[outcome.name]] = outcome
             if builder is not None:
-                builder.add(*outcome.report_entry)
-            totals.add(outcome)
-            done[order[outcome.name]] = outcome
+                held[position[outcome.name]] = outcome
+                while following in held:
+                    ready = held.pop(following)
+                    if ready.error is None:
+                        builder.add(*ready.report_entry)
+                    following += 1
     finally:
         if manifest is not None:
             manifest.close()
+        totals.failed.extend(failed[i] for i in sorted(failed))
     for i in sorted(done):
         totals.add_file_notes(jobs[i].name, done[i])
-
-
-def fail(totals: RunTotals, message: str) -> None:
-    totals.failed.append(message)
-    tqdm.write(f"jarfix: error: {message}", file=sys.stderr)
 
 
 def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) -> None:
@@ -110,7 +117,7 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         digest = files.file_sha256(src)
         work = resume.ArchiveWork(dst)
         limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
-        with archives.opened(src, limits, work=work.open(args.resume)) as archive:
+        with archives.opened(src, limits, work=work.open(args.resume, src)) as archive:
             totals.notes.extend(archive.notes)
             run_jobs(archive.jobs(dst), args, totals, builder,
                      resume.Manifest(work.manifest, work.members, settings, args.resume))

@@ -87,6 +87,57 @@ def test_a_link_to_the_input_is_the_input(tmp_path, capsys, doc):
     assert code == 2 and "--in-place" in err
 
 
+def _zip_of(path: Path, doc: dict) -> Path:
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("a.json", json.dumps(doc))
+    return path
+
+
+def test_an_archive_run_empties_no_work_folder_that_holds_what_jarfix_did_not_write(tmp_path, capsys, doc):
+    work = tmp_path / "out.zip.partial"
+    work.mkdir()
+    inside = _zip_of(work / "data.zip", doc)
+    code, _, err = run(["posetrack", inside, tmp_path / "out.zip", "--quiet"], capsys)
+    assert code == 2 and "work folder" in err and inside.exists()
+    src = _zip_of(tmp_path / "in.zip", doc)
+    inside.unlink()
+    (work / "notes.txt").write_text("mine")
+    code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--quiet"], capsys)
+    assert code == 2 and "notes.txt" in err and (work / "notes.txt").exists()
+    precious = tmp_path / "precious"
+    (precious / "in").mkdir(parents=True)
+    (precious / "in" / "keep.json").write_text("{}")
+    (tmp_path / "o2.zip.partial").symlink_to(precious)
+    code, _, err = run(["posetrack", src, tmp_path / "o2.zip", "--quiet"], capsys)
+    assert code == 2 and "a link" in err and (precious / "in" / "keep.json").exists()
+    code, _, err = run(["posetrack", src, tmp_path / "o.tar.gz", "--quiet"], capsys)
+    assert code == 2 and "zip archive must be a .zip" in err and "Traceback" not in err
+    assert not (tmp_path / "o.tar.gz").exists() and not (tmp_path / "o.tar.gz.partial").exists()
+
+
+def test_review_apply_and_report_overwrite_no_input(tmp_path, capsys, doc, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    text = json.dumps(doc)
+    Path("a.json").write_text(text)
+    assert run(["review", "a.json", "rv", "--quiet"], capsys)[0] == 0
+    decisions = Path("rv/decisions.json").read_bytes()
+    for out in (".", "rv/decisions.json", "a.json"):
+        code, _, err = run(["apply", "a.json", "rv/decisions.json", out, "--accept-all", "--quiet"], capsys)
+        assert code == 2 and "overwrite" in err, out
+    assert Path("a.json").read_text() == text and Path("rv/decisions.json").read_bytes() == decisions
+    Path("decisions.json").write_text(text)
+    code, _, err = run(["review", "decisions.json", ".", "--quiet"], capsys)
+    assert code == 2 and "overwrite" in err and Path("decisions.json").read_text() == text
+    Path("in").mkdir()
+    Path("in/summary.json").write_text(text)
+    for report in ("in", "out"):  # an input, or an output of the same run
+        code, _, err = run(["posetrack", "in", "out", "--report", report, "--quiet"], capsys)
+        assert code == 2 and "overwrite" in err and Path("in/summary.json").read_text() == text
+        assert not Path("out").exists()
+    code, _, err = run(["posetrack", "a.json", "o.json", "--report", "a.json", "--quiet"], capsys)
+    assert code == 2 and "--report must name a folder" in err and not Path("o.json").exists()
+
+
 # 2 and 7. ------------------------------------------------- a malformed file is named, the others done
 
 def _malformed(doc: dict) -> dict[str, tuple[str, str]]:

@@ -192,3 +192,31 @@ def test_resume_refuses_what_it_cannot_keep(small, tmp_path, capsys, extra, expe
     out = [] if "--in-place" in extra else [tmp_path / "out"]
     code, _, stderr = run_cli(["posetrack", small, *out, "--resume", *extra], capsys)
     assert code == 2 and expected in stderr and "Traceback" not in stderr
+
+
+def test_a_file_is_recorded_as_soon_as_it_is_done_whatever_order_the_batches_finish_in(tmp_path, capsys, monkeypatch):
+    from jarfix import runner, runs
+
+    src = tmp_path / "in"
+    src.mkdir()
+    for seed, frames in enumerate([8, 30, 12, 16]):  # video1 is the largest: a worker takes it first
+        (src / f"video{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed, num_frames=frames,
+                                                                                     sparse=False)))
+
+    class StoppedAfterTheFirstBatch:
+        """A pool of two workers that finishes the first batch it hands out, then is stopped (Ctrl-C)."""
+        workers = 2
+
+        def imap(self, fn, batches):
+            yield fn(next(iter(batches)))
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(runs, "_engine", lambda jobs, options, args: runner.run(
+        jobs, options, pool=StoppedAfterTheFirstBatch(), progress=False))
+    out = tmp_path / "out"
+    code, _, _ = run_cli(["posetrack", src, out, "--quiet"], capsys)
+    assert code == 130
+    assert list(resume.read_entries(resume.sidecar_path(out))) == ["video1.json"]
+    monkeypatch.undo()
+    code, stdout, _ = run_cli(["posetrack", src, out, "--jobs", "1", "--resume"], capsys)
+    assert code == 0 and resume_counts(stdout)[:2] == (1, 3)

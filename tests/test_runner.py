@@ -54,7 +54,7 @@ class _RecordingPool:
             yield fn(batch)
 
 
-def test_workers_take_the_largest_batches_first_and_outcomes_keep_the_jobs_order(tmp_path, monkeypatch):
+def test_workers_take_the_largest_batches_first_and_each_outcome_comes_as_its_batch_finishes(tmp_path, monkeypatch):
     folder = tmp_path / "in"
     folder.mkdir()
     for i, frames in enumerate([12, 40, 20, 60, 8, 30]):
@@ -64,7 +64,8 @@ def test_workers_take_the_largest_batches_first_and_outcomes_keep_the_jobs_order
     pool = _RecordingPool()
     outcomes = list(runner.run(jobs, runner.RunOptions("posetrack", pipeline.Settings(method="none")), pool=pool,
                                progress=False))
-    assert [o.name for o in outcomes] == [j.name for j in jobs]
+    assert [o.name for o in outcomes] == [names[0] for names in pool.handed_out]  # as they finished
+    assert sorted(o.name for o in outcomes) == sorted(j.name for j in jobs)
     assert all(o.error is None for o in outcomes)
     sizes = [(folder / names[0]).stat().st_size for names in pool.handed_out]
     assert sorted(sizes, reverse=True) == sizes and len(sizes) == 6

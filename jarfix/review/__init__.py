@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from jarfix import outputs
 from jarfix.errors import InputError
 from jarfix.jsonio import write_text_atomic
 
@@ -21,6 +22,7 @@ def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, 
     jobs = decisions.input_files(src)
     if out.exists() and not out.is_dir():
         raise InputError("must be a folder", str(out))
+    outputs.check_not_overwritten([out / "decisions.json", out / "review.html"], [j.source for j in jobs])
     explicit = dict(explicit or {})
     annsets, chosen = proposals.run_fix([j.source for j in jobs], fmt, settings, profile, explicit, progress)
     found = proposals.find_proposals([a.tracks for a in annsets])

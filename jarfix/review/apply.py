@@ -69,14 +69,16 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
                     choice: Choice = Choice(), recompute_bbox: bool = False, progress: bool = False) -> dict:
     """Write ``output_path`` (a file, or a folder mirroring an input folder); returns counts of what was
     applied. Nothing is written unless the decisions are for this input and its proposals are theirs."""
-    from jarfix import files
+    from jarfix import files, outputs
     from jarfix.adapters import adapter_for
 
     doc = decisions.read(decisions_path)
     src, dst = Path(input_path), Path(output_path)
     jobs = decisions.input_files(src)
     decisions.check_input(doc, jobs, decisions_path)
-    targets = [j.target for j in files.plan_jobs(src, dst)]
+    planned = files.plan_jobs(src, dst)
+    outputs.check_not_overwritten([j.target for j in planned], [decisions_path, *(j.source for j in planned)])
+    targets = [j.target for j in planned]
     settings = decisions.settings_from_record(doc["settings"], str(decisions_path))
     fmt = doc["input"]["format"]
     annsets, _ = props.run_fix([j.source for j in jobs], fmt, settings, doc["profile"], doc["explicit"], progress)
