@@ -33,6 +33,7 @@ class Conventions:
 
 
 MAX_FRAME = 2 ** 53  # frame numbers beyond this do not survive a float: refused
+MAX_FLOAT = 1.7976931348623157e308
 MAX_COORDINATE = 1e7  # px: a keypoint further out is no image position (and would overflow the geometry)
 
 
@@ -108,6 +109,18 @@ def index_images(images: list, source: str) -> dict[Hashable, int]:
     return by_id
 
 
+def _frame_number(img: dict, value: Any, conv: Conventions, source: str, i: int) -> int:
+    """An image's frame number where its video has them: an integer (5.0 counts as 5)."""
+    key = next((k for k in conv.frame_keys if k in img), conv.frame_keys[0])
+    if value is None:
+        raise InputError(f"missing '{key}' (other images of the video have one)", source, f"images[{i}]")
+    if type(value) is float and value.is_integer():
+        return int(value)
+    if type(value) is not int:
+        raise InputError(f"a frame number must be an integer, got {value!r}", source, f"images[{i}].{key}")
+    return value
+
+
 def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list, np.ndarray]:
     """The video of each image and its frame index within that video (gaps kept)."""
     videos: list = []
@@ -126,6 +139,8 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
         members[v].append(i)
     for idx in members.values():
         raw = [_first_key(images[i], conv.frame_keys) for i in idx]
+        if any(r is not None for r in raw):  # frame numbers, then every image of the video has an integer one
+            raw = [_frame_number(images[i], r, conv, source, i) for i, r in zip(idx, raw)]
         if all(type(r) is int for r in raw):
             far = next((i for i, r in zip(idx, raw) if abs(r) >= MAX_FRAME), None)
             if far is not None:
@@ -210,7 +225,7 @@ def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conve
     image_list = require_list(gt, "images", str(images))
     categories = require_list(gt, "categories", str(images))
     return build_set(source, fmt, results, style, image_list, results, categories, conv, prefix="",
-                     ids_required=False)
+                     ids_required=False, images_source=str(images))
 
 
 def build_set(
@@ -224,10 +239,14 @@ def build_set(
     conv: Conventions,
     prefix: str = "annotations",
     ids_required: bool = True,
+    images_source: str | None = None,
 ) -> AnnotationSet:
-    layouts = read_layouts(categories, source)
-    image_index = index_images(images, source)
-    videos, frames = frame_positions(images, conv, source)
+    """The AnnotationSet of ``annotations`` over ``images`` and ``categories``; ``images_source``: the file
+    that holds those two where it is not ``source`` (a results list's ground truth), for the messages."""
+    where = images_source or source
+    layouts = read_layouts(categories, where)
+    image_index = index_images(images, where)
+    videos, frames = frame_positions(images, conv, where)
     default_cat = next(iter(layouts)) if len(layouts) == 1 else None
 
     rows_by_cat: dict[Hashable, list[int]] = defaultdict(list)
@@ -304,7 +323,17 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
             scores = annotations[i].get("keypoint_scores")
             if not (isinstance(scores, list) and len(scores) == num and all(_is_number(v) for v in scores)):
                 raise InputError(f"expected {num} numbers in 'keypoint_scores'", source, f"{prefix}[{i}].keypoint_scores")
-        return np.array([annotations[i]["keypoint_scores"] for i in rows], float), "keypoint_scores"
+        lists = [annotations[i]["keypoint_scores"] for i in rows]
+        try:
+            scores = np.array(lists, float)
+        except OverflowError:  # an integer beyond a float's range
+            scores = np.array([[v if abs(v) <= MAX_FLOAT else np.inf for v in one] for one in lists], float)
+        far = ~np.isfinite(scores)
+        if far.any():
+            r, k = np.argwhere(far)[0]
+            raise InputError(f"value {k} is beyond what a 64-bit float holds", source,
+                             f"{prefix}[{rows[r]}].keypoint_scores")
+        return scores, "keypoint_scores"
     v = kps[..., 2]
     if np.any((v != 0) & (v != 1) & (v != 2)):
         return np.clip(v, 0.0, None), "visibility values (detector confidences)"

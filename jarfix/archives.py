@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import copy
 import gzip
+import lzma
 import os
 import posixpath
 import shutil
 import stat
 import tarfile
 import zipfile
+import zlib
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,10 +78,14 @@ class Archive:
         streamed from the input; atomically, with the input archive's mode."""
         kind = files.archive_kind(output)
         with atomic_target(output, mode=stat.S_IMODE(os.stat(self.source).st_mode)) as tmp, open(tmp, "wb") as raw:
-            if kind == ".zip":
-                self._pack_zip(raw)
-            else:
-                self._pack_tar(raw, TAR_MODES[kind])
+            try:
+                if kind == ".zip":
+                    self._pack_zip(raw)
+                else:
+                    self._pack_tar(raw, TAR_MODES[kind])
+            except (zipfile.BadZipFile, tarfile.TarError, EOFError, zlib.error, lzma.LZMAError) as e:
+                # a member streamed from the input (one jarfix did not read: not JSON) is damaged
+                raise InputError(f"cannot copy a member: {_one_line(e)}", str(self.source)) from None
 
     def _refined(self, m: Member) -> Path | None:
         path = self.folder / "out" / m.path
@@ -140,6 +146,9 @@ def _one_line(e: BaseException) -> str:
     return text[0] if text else type(e).__name__
 
 
+MAX_NAME_BYTES = 255  # a file name's longest part on Linux file systems
+
+
 def read_members(archive: Path, limits: Limits) -> list[Member]:
     """The archive's members, checked (see the module docstring); nothing is unpacked."""
     if not archive.is_file():
@@ -162,6 +171,8 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
             raise InputError(f"member name given twice (also {seen[m.path]!r}): refused, one would hide the other",
                              where)
         seen[m.path] = m.name
+        if any(len(part.encode("utf-8", "surrogateescape")) > MAX_NAME_BYTES for part in m.path.split("/")):
+            raise InputError(f"member name with a part longer than {MAX_NAME_BYTES} bytes: it cannot be unpacked", where)
         if m.size > limits.max_member_bytes:
             raise InputError(f"member of {m.size / 2**20:.0f} MB, more than --max-member-mb "
                              f"{limits.max_member_bytes / 2**20:.0f}", where)
@@ -169,6 +180,11 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
         if m.size > RATIO_FLOOR and m.size / max(packed, 1) > limits.max_ratio:
             raise InputError(f"member compressed {m.size / max(packed, 1):.0f}x, more than --max-ratio "
                              f"{limits.max_ratio:g} (a zip bomb?)", where)
+    folders = {"/".join(parts[:k]) for parts in (m.path.split("/") for m in members) for k in range(1, len(parts))}
+    for m in members:  # a file that other members' names put a folder in place of
+        if m.is_file and m.path in folders:
+            raise InputError("member is a file, and other members' names make it a folder: it cannot be unpacked",
+                             f"{archive}:{m.name}")
     return members
 
 
@@ -193,12 +209,15 @@ def _extract(archive: Path, members: list[Member], folder: Path, kind: str) -> N
         target = folder / m.path
         target.parent.mkdir(parents=True, exist_ok=True)
         written = 0
-        with open(target, "wb") as out:
-            while chunk := src.read(CHUNK):
-                written += len(chunk)
-                if written > m.size:  # never more than the header declared (and was checked)
-                    raise InputError("member holds more data than its header says", f"{archive}:{m.name}")
-                out.write(chunk)
+        try:
+            with open(target, "wb") as out:
+                while chunk := src.read(CHUNK):
+                    written += len(chunk)
+                    if written > m.size:  # never more than the header declared (and was checked)
+                        raise InputError("member holds more data than its header says", f"{archive}:{m.name}")
+                    out.write(chunk)
+        except OSError as e:  # the work folder's disk, not the archive (its errors are zipfile's and tarfile's)
+            raise OSError(e.errno, f"cannot unpack {archive}:{m.name} ({e.strerror})", str(folder)) from None
 
     try:
         if kind == ".zip":

@@ -16,12 +16,15 @@ def _number(kind, text: str):
     return value
 
 
-def at_least(minimum, kind=int, exclusive: bool = False):
-    """A type for argparse: a finite ``kind`` >= ``minimum`` (> with ``exclusive``)."""
+def at_least(minimum, kind=int, exclusive: bool = False, maximum=None):
+    """A type for argparse: a finite ``kind`` >= ``minimum`` (> with ``exclusive``), and at most
+    ``maximum`` if given."""
     def parse(text: str):
         value = _number(kind, text)
         if value < minimum or (exclusive and value == minimum):
             raise argparse.ArgumentTypeError(f"{text} must be {'above' if exclusive else 'at least'} {minimum}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"{text} must be at most {maximum:,}")
         return value
 
     parse.__name__ = kind.__name__  # argparse names the type in its messages

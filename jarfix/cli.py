@@ -16,8 +16,10 @@ from pathlib import Path
 
 from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
 from jarfix.errors import InputError
+from jarfix.settings import DEFAULT_WINDOW
 
 EXIT_USER_ERROR = 2
+MAX_WINDOW = 100_000  # frames: a longer refiner window is no video's (and its arrays would not fit)
 
 
 FIX_OPTIONS = {  # Settings field: help
@@ -41,6 +43,9 @@ def _settings(args) -> pipeline.Settings:
 
         if not torch.cuda.is_available():
             raise InputError(f"--device {args.device}: CUDA is not available on this machine")
+    window = args.window or DEFAULT_WINDOW
+    if args.stride is not None and args.stride > window:
+        raise InputError(f"--stride {args.stride}: at most the window ({window} frames), or frames go unrefined")
     # flag: refine as fix does, so that the report lists every proposed change, but write nothing changed
     mode = "fix" if args.mode == "flag" else args.mode
     return pipeline.Settings(method=args.method, mode=mode, fps=args.fps, window=args.window,
@@ -165,8 +170,9 @@ class _Parser(argparse.ArgumentParser):
 def _add_fix_options(p: argparse.ArgumentParser) -> None:
     """The refiner's settings, the profile and fix mode's decisions (jarfix.settings, jarfix.profiles)."""
     p.add_argument("--fps", type=argtypes.at_least(0.0, float, exclusive=True), help="frame rate of the videos")
-    p.add_argument("--window", type=argtypes.at_least(2), help="refiner window length in frames")
-    p.add_argument("--stride", type=argtypes.at_least(1), help="stride of the refiner's sliding window")
+    p.add_argument("--window", type=argtypes.at_least(2, maximum=MAX_WINDOW), help="refiner window length in frames")
+    p.add_argument("--stride", type=argtypes.at_least(1, maximum=MAX_WINDOW),
+                   help="stride of the refiner's sliding window (at most the window)")
     p.add_argument("--profile", default=profiles.AUTO, choices=profiles.CHOICES,
                    help="annotations: change only wrong keypoints, smooth the rest lightly; detector (pose-"
                         "estimator output): every keypoint is noisy, confidences are used; auto (default): "

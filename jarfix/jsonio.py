@@ -177,6 +177,8 @@ def serialize(doc: Any, style: dict | None = None) -> bytes:
         if where is None:
             raise
         raise InputError("number too large for a 64-bit float", None, where) from None
+    except RecursionError:  # json reads deeper nesting than json.dumps writes
+        raise InputError("nested too deeply for json.dumps to write", None) from None
     if style.get("trailing_newline"):
         text += "\n"
     try:

@@ -97,6 +97,8 @@ def _refine_segments(tracks: list[Track], settings: Settings) -> list[TrackResul
 def _why_unchanged(track: Track, settings: Settings) -> str | None:
     if settings.method == "none":
         return "--method none"
+    if settings.method == "jar" and track.layout.num_keypoints < 2:
+        return "one keypoint per pose: no limb for the joint angles"
     annotated = int(track.mask.any(axis=1).sum())
     if annotated < settings.min_poses:
         return f"too short to judge ({annotated} annotated poses, fewer than {settings.min_poses})"

@@ -137,10 +137,13 @@ class Manifest:
         if self._fd is None:  # the first file done: a run that writes nothing leaves no manifest
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
-        os.write(self._fd, _line(entry).encode("utf-8"))
-        if time.monotonic() - self._last_sync >= FSYNC_EVERY_S:
-            os.fsync(self._fd)
-            self._last_sync = time.monotonic()
+        try:
+            os.write(self._fd, _line(entry).encode("utf-8"))
+            if time.monotonic() - self._last_sync >= FSYNC_EVERY_S:
+                os.fsync(self._fd)
+                self._last_sync = time.monotonic()
+        except OSError as e:  # the output is in place; only --resume would redo it
+            raise OSError(e.errno, f"cannot record {job.name} as finished ({e.strerror})", str(self.path)) from None
 
     def close(self) -> None:
         if self._fd is not None:

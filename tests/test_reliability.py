@@ -167,8 +167,16 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
     def in_keypoints(value: str) -> str:
         return text.replace(kp_text, "[" + value + kp_text[kp_text.index(","):], 1)
 
+    def scores(d, value):
+        for a in d["annotations"]:
+            a["keypoint_scores"] = [0.5] * 17
+        d["annotations"][3]["keypoint_scores"][2] = value
+
     return {
         **ids,
+        "frame_id_string": (m(lambda d: d["images"][2].update(frame_id="10000000002")), "images[2].frame_id"),
+        "frame_id_missing_in_one": (m(lambda d: d["images"][2].pop("frame_id")), "images[2]"),
+        "keypoint_score_10_400": (m(lambda d: scores(d, 10 ** 400)), "annotations[3].keypoint_scores"),
         "frame_id_beyond_2_63": (big_frame, "images[5].frame_id"),
         "nested_100000_deep": (nested, "nested too deeply"),
         "keypoint_1e400": (in_keypoints("1e400"), "annotations[4].keypoints"),
@@ -179,11 +187,13 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
 
 def _unwritable_by_json_dumps(doc) -> dict[str, str]:
     """Files whose values json.dumps cannot write back (a float beyond the range, a lone surrogate
-    escape in a file that holds raw UTF-8): they keep their own bytes (jarfix.jsonsplice)."""
+    escape in a file that holds raw UTF-8, nesting deeper than it recurses): they keep their own
+    bytes (jarfix.jsonsplice)."""
     text = json.dumps(doc)
     surrogate = json.dumps({**doc, "note": "\ud800", "place": "caf\u00e9"}).replace("\\u00e9", "\u00e9")
     return {"huge_number_in_a_field": text.replace('"is_labeled": true', '"is_labeled": true, "h": 1e999', 1),
-            "lone_surrogate": surrogate}
+            "lone_surrogate": surrogate,
+            "nested_1010_deep": text[:-1] + ', "deep": ' + "[" * 1010 + "]" * 1010 + "}"}
 
 
 @pytest.mark.parametrize("method", ["jar", "none"])
@@ -197,6 +207,7 @@ def test_values_json_dumps_cannot_write_are_kept_as_the_file_has_them(tmp_path, 
         assert (written == src.read_bytes()) == (method == "none")
         assert (b"1e999" in written) == (name == "huge_number_in_a_field")
         assert (b'"\\ud800"' in written) == (name == "lone_surrogate")
+        assert (b"[" * 1010 in written) == (name == "nested_1010_deep")
 
 
 @pytest.mark.parametrize("method", ["jar", "none"])
@@ -476,13 +487,27 @@ def test_stale_temporary_folders_of_dead_runs_are_removed(tmp_path):
 @pytest.mark.parametrize("option", [
     ["--fps", "nan"], ["--fps", "0"], ["--fps", "-2"], ["--window", "-3"], ["--device", "foo"], ["--min-poses", "-5"],
     ["--stride", "0"], ["--smooth-cap", "-1"], ["--outlier-threshold", "nan"], ["--outlier-threshold", "inf"],
-    ["--max-ratio", "0"], ["--max-member-mb", "-1"], ["--jobs", "0"],
+    ["--max-ratio", "0"], ["--max-member-mb", "-1"], ["--jobs", "0"], ["--window", "99999999999999999999"],
+    ["--stride", "1e30"],
 ])
 def test_bad_option_is_a_one_line_usage_error(tmp_path, capsys, option):
     with pytest.raises(SystemExit) as e:
         main(["posetrack", str(tmp_path / "a.json"), str(tmp_path / "o.json"), *option])
     err = capsys.readouterr().err
     assert e.value.code == 2 and len(err.strip().splitlines()) == 1 and option[0] in err and err.startswith("jarfix: error:")
+
+
+def test_a_stride_beyond_the_window_is_refused_and_a_short_window_refines_every_frame(tmp_path, capsys, doc):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    for option in (["--window", "40", "--stride", "50"], ["--stride", "150"]):
+        code, _, err = run(["posetrack", src, tmp_path / "o.json", *option], capsys)
+        assert code == 2 and "--stride" in err and len(error_lines(err)) == 1 and not (tmp_path / "o.json").exists()
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the default stride (50) left frames of a 2-frame window unrefined: NaN
+        code, _, err = run(["posetrack", src, tmp_path / "o.json", "--window", "2", "--quiet"], capsys)
+    assert code == 0 and err == ""
 
 
 def test_more_jobs_than_cores_is_refused(tmp_path, capsys, doc):
@@ -493,6 +518,43 @@ def test_more_jobs_than_cores_is_refused(tmp_path, capsys, doc):
 
 
 # 7. --------------------------------------------------------------- no silent data changes in archives
+
+def test_archives_that_cannot_be_unpacked_or_copied_are_named_not_a_traceback(tmp_path, capsys, doc):
+    text = json.dumps(doc)
+    cases = {}
+    with zipfile.ZipFile(tmp_path / "file_and_folder.zip", "w") as z:
+        z.writestr("x.json", text)
+        z.writestr("x.json/a.json", text)
+    cases["file_and_folder.zip"] = "file_and_folder.zip:x.json"
+    with tarfile.open(tmp_path / "long.tar", "w") as t:
+        info = tarfile.TarInfo("a" * 300 + ".json")
+        info.size = len(text)
+        t.addfile(info, __import__("io").BytesIO(text.encode()))
+    cases["long.tar"] = "longer than 255 bytes"
+    with zipfile.ZipFile(tmp_path / "crc.zip", "w", compression=zipfile.ZIP_STORED) as z:
+        z.writestr("a.json", text)
+        z.writestr("data.bin", b"A" * 5000)  # not JSON: streamed into the output, never read before
+    damaged = bytearray((tmp_path / "crc.zip").read_bytes())
+    damaged[damaged.find(b"A" * 100) + 50] = ord("B")
+    (tmp_path / "crc.zip").write_bytes(damaged)
+    cases["crc.zip"] = "Bad CRC-32 for file 'data.bin'"
+    for name, where in cases.items():
+        code, _, err = run(["posetrack", tmp_path / name, tmp_path / f"out_{name}", "--quiet"], capsys)
+        assert code == 2 and "Traceback" not in err and where in err and len(error_lines(err)) == 1, err
+        assert not (tmp_path / f"out_{name}").exists()
+
+
+def test_a_layout_of_one_keypoint_is_left_unchanged_by_jar_and_filtered_by_the_others(tmp_path, capsys, doc):
+    doc["categories"][0].update(keypoints=["nose"], skeleton=[])
+    for a in doc["annotations"]:
+        a["keypoints"] = a["keypoints"][:3]
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    for method in ("jar", "savgol", "median", "oneeuro"):
+        code, _, err = run(["posetrack", src, tmp_path / f"{method}.json", "--method", method, "--quiet"], capsys)
+        assert code == 0, err
+    assert (tmp_path / "jar.json").read_bytes() == src.read_bytes()
+
 
 def test_duplicate_member_names_are_refused(tmp_path, capsys, doc):
     src = tmp_path / "in.zip"
