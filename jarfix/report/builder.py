@@ -20,6 +20,11 @@ middle frame for acceleration), the same divisor before and after.
 
 A keypoint counts as changed when its x or y moved by at least half of the last decimal the writer
 keeps (exactly what the writer writes back); with ``compare_files`` any difference counts.
+
+The builder is told the run's ``mode``: ``fix`` (default) and ``smooth`` wrote the changes listed;
+``flag`` wrote the files unchanged, so the changes listed are those fix mode would make (the summary
+says ``"applied": false``, the page says so at the top and every judged track reads ``flagged``);
+``compare`` is ``jarfix report`` (two versions of the files, jarfix.report.compare).
 """
 from __future__ import annotations
 
@@ -33,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from jarfix.report.html import Kept, page
+from jarfix.report.html import FLAG_NOTE, Kept, page
 from jarfix.report.statistics import column_stats, motion, plain, stats
 from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Outcome, Track, TrackStatus
 
@@ -41,6 +46,8 @@ REPORT_FILES = ("summary.json", "tracks.csv", "changes.csv", "report.html")  # w
 WRITE_TOLERANCE = MOVE_TOLERANCE  # what cocolike.apply_tracks writes back as moved
 COMPARED = "changed (compared files)"
 NO_REASON = "changed (no reason recorded)"
+SAME = "no keypoint differs (compared files)"  # why a track of two compared files is unchanged
+MODES = ("fix", "smooth", "flag", "compare")
 
 
 @dataclass
@@ -63,7 +70,12 @@ class ReportBuilder:
     """Collects the report file by file (``add``), so that a large run needs no documents in memory,
     then ``write``s it."""
 
-    def __init__(self):
+    def __init__(self, mode: str = "fix"):
+        """``mode``: the run's --mode (``fix``, ``smooth`` or ``flag``: nothing written changed), or
+        ``compare`` for ``jarfix report``."""
+        if mode not in MODES:
+            raise ValueError(f"unknown report mode {mode!r}; choose from {', '.join(MODES)}")
+        self.mode = mode
         self.changes: list[pd.DataFrame] = []
         self.keypoint_rows: list[pd.DataFrame] = []
         self.track_rows: list[dict] = []
@@ -119,8 +131,12 @@ class ReportBuilder:
         labels = np.array([NO_REASON, *REASONS[1:]], dtype=object)
         if entry.compared:
             labels[:] = COMPARED
-        status = (TrackStatus(Outcome.UNCHANGED, str(entry.excluded[(track.video, track.track_id)]).strip())
-                  if (track.video, track.track_id) in entry.excluded else TrackStatus(Outcome.REFINED))
+        if (track.video, track.track_id) in entry.excluded:
+            status = TrackStatus(Outcome.UNCHANGED, str(entry.excluded[(track.video, track.track_id)]).strip())
+        elif entry.compared and not changed.any():
+            status = TrackStatus(Outcome.UNCHANGED, SAME)
+        else:
+            status = TrackStatus(Outcome.FLAGGED if self.mode == "flag" else Outcome.REFINED)
         ident = {"file": entry.file_name, "video": plain(track.video), "track": plain(track.track_id)}
 
         rows, ks = np.nonzero(changed)
@@ -178,8 +194,12 @@ class ReportBuilder:
     def summary(self) -> dict:
         changes = pd.concat(self.changes, ignore_index=True) if self.changes else _empty_changes()
         run = {"files": len(self.files), **_totals(changes, self.track_rows, self.samples)}
-        return {"run": run, "files": self.files, "notes": self.notes,
+        notes = ([FLAG_NOTE] if self.mode == "flag" else []) + list(self.notes)
+        return {"mode": self.mode, "applied": self.mode != "flag", "run": run, "files": self.files, "notes": notes,
                 "definitions": {
+                    "mode": "the run's --mode (fix, smooth, flag), or compare for jarfix report",
+                    "applied": "whether the changes listed are in the files written: false for --mode flag, "
+                               "where they are those fix mode would make and the files were written unchanged",
                     "changed": "x or y moved (by at least the writer's rounding, or any difference for "
                                "compared files); only annotated keypoints (v > 0) count",
                     "swaps_fixed": "frames (poses) in which at least one keypoint was changed for a left/right swap",
@@ -218,7 +238,7 @@ def _empty_changes() -> pd.DataFrame:
 
 
 def _totals(changes: pd.DataFrame, track_rows: list[dict], samples: dict[str, list[np.ndarray]]) -> dict:
-    unchanged = [r for r in track_rows if r["status"].outcome is not Outcome.REFINED]
+    unchanged = [r for r in track_rows if r["status"].outcome is Outcome.UNCHANGED]  # not flagged ones
     why: dict[str, int] = {}
     for r in unchanged:
         key = r["status"].why

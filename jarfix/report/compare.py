@@ -106,15 +106,28 @@ def pair_files(before: Path, after: Path) -> list[tuple[str, Path, Path]]:
     return [(j.name, j.source, j.target) for j in jobs]
 
 
+def unpaired_files(before: Path, after: Path) -> list[str]:
+    """The *.json files below the folder AFTER (relative paths, sorted) that have no file of the same
+    relative path below BEFORE: pair_files leaves them out (none when the two are files)."""
+    if not (before.is_dir() and after.is_dir()):
+        return []
+    paired = {j.name for j in files.plan_jobs(before, after)}
+    return [j.name for j in files.plan_jobs(after, before) if j.name not in paired]
+
+
 def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str, out_dir: str | os.PathLike,
                images_root: str | os.PathLike | None = None, images: str | os.PathLike | None = None,
                max_plotted_tracks: int = 12) -> dict:
     """``jarfix report BEFORE AFTER --out DIR``: two files, two folders or two archives compared."""
-    builder = ReportBuilder()
+    builder = ReportBuilder(mode="compare")
     with ExitStack() as stack:
         b_root = stack.enter_context(_opened(Path(before)))
         a_root = stack.enter_context(_opened(Path(after)))
-        for name, b, a in pair_files(b_root, a_root):
+        pairs = pair_files(b_root, a_root)
+        extra = unpaired_files(b_root, a_root)
+        if extra:  # not an error (BEFORE's files missing from AFTER are): said in the summary and on the page
+            builder.notes.append(f"AFTER holds {len(extra)} file(s) not in BEFORE, left out (first: {extra[0]})")
+        for name, b, a in pairs:
             shown = name if b_root == Path(before) else f"{before}:{name}"
             try:
                 builder.add(compare_files(b, a, fmt, images=images, file_name=shown))

@@ -22,6 +22,8 @@ CHANGE_ROWS = 20
 MAX_CROPS = 8
 MAX_PLOTTED_KEYPOINTS = 3
 STAT_KEYS = ("mean", "p95", "max")
+FLAG_NOTE = ("mode flag: nothing was applied: the changes listed are those fix mode would make; "
+             "the files were written unchanged")  # summary.json's first note and the page's banner
 
 
 @dataclass
@@ -163,8 +165,11 @@ def page(summary: dict, changes: pd.DataFrame, tracks: pd.DataFrame, kept: list[
         "max_disp_px": "max disp. (px)", "max_disp_pct": "max disp. (%)", "swap_frames": "swaps (frames)",
         "vel_p95_px_before": "vel. p95 before", "vel_p95_px_after": "vel. p95 after"}) if len(worst) else worst
     text = ("file", "video", "track", "status")
-    notes = summary["notes"] + [f"{f['file']}: {n}" for f in summary["files"] for n in f["notes"]]
+    applied = summary.get("applied", True)
+    notes = [n for n in summary["notes"] if applied or n != FLAG_NOTE]  # not applied: the banner says it
+    notes += [f"{f['file']}: {n}" for f in summary["files"] for n in f["notes"]]
     context = {
+        "banner": None if applied else FLAG_NOTE,
         "definitions": summary["definitions"], "notes": notes[:TABLE_ROWS],
         "totals": _table(totals), "reasons": _table(reasons, ("reason",)),
         "motion": _table(_motion_table(run), ("measure",)),

@@ -37,13 +37,16 @@ def track_figure(frames: np.ndarray, before: np.ndarray, after: np.ndarray, mask
                  changed: np.ndarray, names: list[str], title: str) -> Figure:
     """One row per keypoint (names: their order in ``before``/``after``, T x k x 2): x and y over frames
     before and after, changed points circled, and the velocity components before and after (as in Fig. 9
-    of the JAR paper). Velocity is the difference between labelled frames divided by the frame gap."""
+    of the JAR paper). Velocity is the difference between labelled frames divided by the frame gap; a
+    sample with no sample next to it (a keypoint annotated in two consecutive poses only, or between
+    gaps) is drawn as a marker, and a keypoint with none says so in its velocity panels."""
     rows = len(names)
     height = 2.3 * rows + 0.9
     fig = Figure(figsize=(15, height))
     fig.subplots_adjust(left=0.06, right=0.99, bottom=0.5 / height, top=1 - 0.4 / height, wspace=0.3, hspace=0.1)
     axes = fig.subplots(rows, 4, squeeze=False, sharex=True)
     gap = np.diff(frames).astype(float)
+    legend = None  # the first velocity panel with samples holds the velocity legend
     for r, name in enumerate(names):
         m, c = mask[:, r], changed[:, r]
         for col, axis in enumerate("xy"):
@@ -55,12 +58,20 @@ def track_figure(frames: np.ndarray, before: np.ndarray, after: np.ndarray, mask
             if axis == "y":
                 ax.invert_yaxis()  # image y grows downwards: up on the plot is up in the frame
         ok = m[1:] & m[:-1]
+        lone = ok & ~np.r_[False, ok[:-1]] & ~np.r_[ok[1:], False]  # no sample either side: no line to draw
         for col, axis in enumerate("xy"):
             ax = axes[r, 2 + col]
             for xy, colour, lw, alpha, label in ((before, BEFORE, 2.2, 0.55, "before"), (after, AFTER, 1.1, 1, "after")):
-                v = np.diff(xy[:, r, col]) / gap
-                ax.plot(frames[1:], np.where(ok, v, np.nan), "-", color=colour, lw=lw, alpha=alpha, label=label)
-            ax.axhline(0, color="0.7", lw=0.6)
+                v = np.where(ok, np.diff(xy[:, r, col]) / gap, np.nan)
+                ax.plot(frames[1:], v, "-", color=colour, lw=lw, alpha=alpha, label=label)
+                ax.plot(frames[1:][lone], v[lone], "o", color=colour, ms=7 if label == "before" else 4, alpha=alpha)
+            if not ok.any():
+                ax.text(0.5, 0.5, f"no velocity: {name} is not annotated\nin two consecutive poses", ha="center",
+                        va="center", transform=ax.transAxes, fontsize=9, color="0.35")
+                ax.set_yticks([])
+            else:
+                legend = ax if legend is None else legend
+                ax.axhline(0, color="0.7", lw=0.6)
             ax.set_ylabel(f"v{axis} (px/frame)")
     for ax in axes[-1]:
         ax.set_xlabel("frame")
@@ -68,7 +79,8 @@ def track_figure(frames: np.ndarray, before: np.ndarray, after: np.ndarray, mask
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=8)
     axes[0, 0].legend(fontsize=8, loc="best")
-    axes[0, 2].legend(fontsize=8, loc="best")
+    if legend is not None:
+        legend.legend(fontsize=8, loc="best")
     fig.suptitle(title, fontsize=11, y=1 - 0.1 / height, va="top")
     return fig
 

@@ -252,3 +252,101 @@ def test_coco_round(tmp_path):
     row = pd.read_csv(tmp_path / "rep" / "changes.csv").iloc[0]
     assert row["keypoint"] == "right_elbow" and row["image"] == "v/000002.jpg"
     assert row["displacement_px"] == pytest.approx(np.hypot(3, 3), abs=1e-3)
+
+
+def test_after_folder_with_extra_files_is_noted(tmp_path):
+    doc = make_example.make_document(seed=1, num_frames=12, sparse=False)
+    for name in ("a.json",):
+        _write(tmp_path / "before" / name, doc)
+    for name in ("a.json", "extra.json", "sub/more.json", ".hidden.json"):
+        _write(tmp_path / "after" / name, doc)
+    summary = compare.run_report(tmp_path / "before", tmp_path / "after", "posetrack", tmp_path / "rep")
+    note = "AFTER holds 2 file(s) not in BEFORE, left out (first: extra.json)"
+    assert summary["notes"] == [note] and summary["run"]["files"] == 1
+    assert json.loads((tmp_path / "rep" / "summary.json").read_text())["notes"] == [note]
+    assert note in (tmp_path / "rep" / "report.html").read_text()
+    # the same folders the other way round are still refused; files and matching folders get no note
+    with pytest.raises(InputError, match="2 file.s. of BEFORE are missing here"):
+        compare.run_report(tmp_path / "after", tmp_path / "before", "posetrack", tmp_path / "rep2")
+    (tmp_path / "after" / "extra.json").unlink()
+    shutil.rmtree(tmp_path / "after" / "sub")
+    assert compare.run_report(tmp_path / "before", tmp_path / "after", "posetrack", tmp_path / "rep3")["notes"] == []
+
+
+def test_compared_tracks_without_changes_read_unchanged(run, tmp_path, example_file):
+    same_why = "no keypoint differs (compared files)"
+    root = run[0]
+    tracks = pd.read_csv(root / "compared" / "tracks.csv")
+    changed = tracks.groupby(["file", "track"])["changed"].sum()
+    status = tracks.groupby(["file", "track"])["status"].agg(set)
+    assert (changed == 0).sum() == 2  # the second track of each file was left alone
+    for key in changed.index:
+        assert status[key] == ({"refined"} if changed[key] else {f"unchanged: {same_why}"}), key
+    summary = json.loads((root / "compared" / "summary.json").read_text())
+    assert summary["run"]["tracks_unchanged"] == 2 and summary["run"]["unchanged_why"] == {same_why: 2}
+    assert summary["mode"] == "compare" and summary["applied"] is True
+    # a file compared with itself: every track unchanged
+    same = compare.run_report(example_file, example_file, "posetrack", tmp_path / "rep")
+    assert set(pd.read_csv(tmp_path / "rep" / "tracks.csv")["status"]) == {f"unchanged: {same_why}"}
+    assert same["run"]["tracks_unchanged"] == same["run"]["tracks"] == 2 and same["run"]["tracks_changed"] == 0
+
+
+def test_flag_mode_report_says_nothing_was_applied(tmp_path, example_file):
+    """What jarfix posetrack IN OUT --mode flag --report DIR does: fix mode's decisions, the input
+    written unchanged (apply=False), the builder told the mode."""
+    from jarfix import files, pipeline, runner
+
+    options = runner.RunOptions("posetrack", pipeline.Settings(mode="fix"), apply=False, report=True)  # as cli.py
+    [outcome] = runner.process_batch(files.plan_jobs(example_file, tmp_path / "out.json"), options)
+    assert (tmp_path / "out.json").read_bytes() == example_file.read_bytes()
+    reports = {}
+    for mode in ("flag", "fix"):
+        report = builder.ReportBuilder(mode=mode)
+        report.add(*outcome.report_entry)
+        reports[mode] = report.write(tmp_path / mode)
+    flag, fix = reports["flag"], reports["fix"]
+    assert flag["run"]["keypoints_changed"] == fix["run"]["keypoints_changed"] > 0  # what fix would change
+    assert flag["mode"] == "flag" and flag["applied"] is False and flag["notes"][0] == builder.FLAG_NOTE
+    assert fix["mode"] == "fix" and fix["applied"] is True and builder.FLAG_NOTE not in fix["notes"]
+    assert json.loads((tmp_path / "flag" / "summary.json").read_text())["applied"] is False
+    assert set(pd.read_csv(tmp_path / "flag" / "tracks.csv")["status"]) == {"flagged"}
+    assert set(pd.read_csv(tmp_path / "fix" / "tracks.csv")["status"]) == {"refined"}
+    assert flag["run"]["tracks_unchanged"] == 0 and flag["run"]["unchanged_why"] == {}  # flagged is not left alone
+    page = (tmp_path / "flag" / "report.html").read_text()
+    assert page.count(builder.FLAG_NOTE) == 1 and "class='banner'" in page
+    assert builder.FLAG_NOTE not in (tmp_path / "fix" / "report.html").read_text()
+    with pytest.raises(ValueError, match="unknown report mode"):
+        builder.ReportBuilder(mode="flagged")
+
+
+def _drawn(ax) -> bool:
+    """Whether the panel shows anything but axes: a marker at a finite point, a line between two
+    consecutive finite points, or a text."""
+    for line in ax.get_lines():
+        if line.get_transform() != ax.transData:
+            continue  # the zero line (axhline, in axes coordinates along x) is not data
+        finite = np.isfinite(np.asarray(line.get_ydata(), float))
+        if line.get_marker() not in (None, "", "None", " ") and finite.any():
+            return True
+        if line.get_linestyle() not in ("None", "", " ") and (finite[1:] & finite[:-1]).any():
+            return True
+    return bool(ax.texts)
+
+
+def test_velocity_panels_are_never_empty():
+    """A plotted keypoint with one velocity sample (annotated in two poses, as track 1's right ankle of
+    000001_bonn_train.json) gets a marker; one with none says so; the others draw their lines."""
+    from jarfix.report import plots
+
+    frames = np.array([0, 1, 2, 3, 4, 8, 9])
+    before = np.stack([np.arange(7.0) * 3, np.arange(7.0)], -1)[:, None, :].repeat(3, 1)
+    after = before + 0.5
+    mask = np.ones((7, 3), bool)
+    mask[:5, 1] = False  # keypoint 1: annotated in frames 8 and 9 only: one velocity sample
+    mask[[0, 2, 4, 6], 2] = False  # keypoint 2: never in two consecutive poses: no velocity
+    fig = plots.track_figure(frames, before, after, mask, mask, ["a", "b", "c"], "t")
+    axes = np.array(fig.axes).reshape(3, 4)
+    assert all(_drawn(ax) for ax in axes.ravel())
+    assert not axes[0, 2].texts and not axes[1, 2].texts and "no velocity" in axes[2, 2].texts[0].get_text()
+    lone = [line for line in axes[1, 2].get_lines() if line.get_marker() == "o"]
+    assert [len(line.get_xdata()) for line in lone] == [1, 1] and lone[0].get_xdata()[0] == 9
