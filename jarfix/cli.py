@@ -73,7 +73,7 @@ def refine_command(args) -> int:
     if args.report:
         from jarfix.report.builder import ReportBuilder
 
-        builder = ReportBuilder()
+        builder = ReportBuilder(mode=args.mode)
     if files.archive_kind(src) and not src.is_dir():
         if not files.archive_kind(dst) or dst.is_dir():
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))

@@ -257,7 +257,10 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
         if bar is not None:
             bar.close()
         if own_pool is not None:
-            own_pool.terminate()
+            if finished:  # the workers leave when told: a SIGTERM that reaches a worker just forked, before
+                own_pool.close()  # Python's after-fork set-up, is lost, and terminate() then waits on it forever
+            else:
+                own_pool.terminate()
             own_pool.join()
             if not finished:  # stopped: a killed worker may have been writing
                 housekeeping.remove_temporaries(j.target for j in jobs)
