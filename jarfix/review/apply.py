@@ -11,6 +11,7 @@ output, and rejecting everything without it gives the input.
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,20 @@ class Choice:
     accept_kinds: tuple[str, ...] | None = None  # accept these kinds (with min_confidence), reject the rest
     min_confidence: float | None = None  # accept those at least this confident (with accept_kinds), reject the rest
     smoothing: str | None = None  # "apply"/"skip"; None: apply with accept_all, skip with reject_all, else the file's
+
+    def __post_init__(self):
+        floor = self.min_confidence
+        if floor is not None and (isinstance(floor, bool) or not isinstance(floor, (int, float))
+                                  or not (math.isfinite(floor) and 0 <= floor <= 1)):
+            raise InputError(f"--min-confidence {_option_value(floor)}: give a number from 0 to 1 (a proposal's "
+                             "confidence)")
+
+
+def _option_value(value) -> str:
+    """``value`` as it was most likely typed: 7, 1.5, nan, inf."""
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return str(value)
 
 
 def accepted(doc: dict, choice: Choice) -> list[bool]:
@@ -72,18 +87,20 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     from jarfix import files, outputs
     from jarfix.adapters import adapter_for
 
+    source = str(decisions_path)
     doc = decisions.read(decisions_path)
     src, dst = Path(input_path), Path(output_path)
     jobs = decisions.input_files(src)
-    decisions.check_input(doc, jobs, decisions_path)
+    names = decisions.check_input(doc, jobs, decisions_path, folder=src.is_dir())
     planned = files.plan_jobs(src, dst)
     outputs.check_not_overwritten([j.target for j in planned], [decisions_path, *(j.source for j in planned)])
     targets = [j.target for j in planned]
-    settings = decisions.settings_from_record(doc["settings"], str(decisions_path))
+    settings = decisions.settings_from_record(doc["settings"], source)
     fmt = doc["input"]["format"]
-    annsets, _ = props.run_fix([j.source for j in jobs], fmt, settings, doc["profile"], doc["explicit"], progress)
+    annsets, _ = props.run_fix([j.source for j in jobs], fmt, settings, doc["profile"], doc["explicit"], progress,
+                               check=lambda read: decisions.check_root(doc, read, source))
     found = props.find_proposals([a.tracks for a in annsets])
-    check_same_proposals(doc["proposals"], props.records(found, annsets, [j.name for j in jobs]), str(decisions_path))
+    check_same_proposals(doc["proposals"], props.records(found, annsets, names), source)
     take = accepted(doc, choice)
     smoothing = smoothing_applied(doc, choice)
     keep = [[props.smoothing_mask(t) if smoothing else np.zeros(t.reason.shape, bool) for t in a.tracks]

@@ -19,12 +19,16 @@ to be exactly those recorded, so that a decision can never land on another chang
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import os
+import re
+from importlib import resources
 from pathlib import Path
 
-from jarfix import __version__, files, profiles
+from jarfix import __version__, argtypes, files, profiles
+from jarfix.angles import decomposition
 from jarfix.settings import Settings
 from jarfix.errors import InputError
 from jarfix.jsonio import load_json, write_text_atomic
@@ -42,17 +46,142 @@ def settings_record(settings: Settings) -> dict:
     return {k: v for k, v in dataclasses.asdict(settings).items() if k not in NOT_RECORDED}
 
 
+# Every recorded setting's check: its type and range, the command line's own limits where it has an option
+# (--fps, --window, --stride and the fix options of jarfix.cli: argtypes.at_least), else the values that
+# jarfix computes with. A value outside them is refused, naming the decisions file and its JSON path.
+MAX_FRAMES = 2 ** 53  # a count of frames (window, stride, ...): jarfix reads no frame number beyond 2^53
+
+
+def _choice(*allowed):
+    def check(value):
+        if isinstance(value, str) and value in allowed:
+            return value
+        raise ValueError(f"must be {' or '.join(map(repr, allowed))}, got {_shown(value)}")
+    return check
+
+
+def _number(kind, minimum, exclusive: bool = False, maximum=None, optional: bool = False, off=None):
+    """A JSON number of ``kind`` (an integer for int; not true/false) from ``minimum`` (above it with
+    ``exclusive``: argtypes.at_least, the options' own check) to ``maximum``; ``optional``: null allowed;
+    ``off``: a value allowed besides the range."""
+    in_range = argtypes.at_least(minimum, kind, exclusive)
+
+    def check(value):
+        if value is None and optional:
+            return None
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and isinstance(value, float)):
+            what = "an integer" if kind is int else "a number"
+            raise ValueError(f"must be {what}{' or null' if optional else ''}, got {_shown(value)}")
+        if off is not None and value == off:
+            return kind(value)
+        try:
+            checked = in_range(repr(value))
+            if maximum is not None and checked > maximum:
+                raise argparse.ArgumentTypeError(f"{value!r} must be at most {maximum}")
+        except argparse.ArgumentTypeError as e:
+            raise ValueError(f"{e}{f' (or {off}: off)' if off is not None else ''}") from None
+        return checked
+    return check
+
+
+def _root(value):
+    """null, or a keypoint (name or index) or a virtual root of jarfix.angles.skeleton; checked against each
+    file's keypoints when the files are read (check_root)."""
+    if value is None or isinstance(value, str) or (isinstance(value, int) and not isinstance(value, bool)
+                                                   and value >= 0):
+        return value
+    raise ValueError(f"must be null, a keypoint name or a keypoint index, got {_shown(value)}")
+
+
+def _weights(value):
+    """The name of a refiner shipped in jarfix/weights (<name>.npz)."""
+    if isinstance(value, str) and re.fullmatch(r"[A-Za-z0-9_]+", value) and \
+            resources.files("jarfix").joinpath("weights", value + ".npz").is_file():
+        return value
+    raise ValueError(f"must name a refiner shipped in jarfix/weights, got {_shown(value)}")
+
+
+def _shown(value) -> str:
+    text = json.dumps(value, ensure_ascii=False)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+_AT_LEAST_0 = _number(float, 0.0)  # the fix options' limit on the command line (jarfix.cli, _add_fix_options)
+SETTING_CHECKS = {  # each recorded Settings field (all but NOT_RECORDED)
+    "method": _choice("jar"),  # review proposes fix mode's corrections of the jar method only
+    "mode": _choice("fix"),
+    "fps": _number(float, 0.0, exclusive=True, optional=True),  # --fps
+    "window": _number(int, 2, maximum=MAX_FRAMES, optional=True),  # --window
+    "stride": _number(int, 1, maximum=MAX_FRAMES, optional=True),  # --stride
+    "angle_kind": _choice(*decomposition.KINDS),
+    "root": _root,
+    "min_poses": _number(int, 0),  # --min-poses
+    "outlier_threshold": _AT_LEAST_0, "outlier_threshold_alone": _AT_LEAST_0, "temporal_threshold": _AT_LEAST_0,
+    "temporal_threshold_alone": _AT_LEAST_0, "accept_ratio": _AT_LEAST_0, "swap_accept_ratio": _AT_LEAST_0,
+    "adaptive": _AT_LEAST_0, "swap_margin": _AT_LEAST_0, "smooth_cap": _AT_LEAST_0,
+    "temporal_window": _number(int, 1, maximum=MAX_FRAMES),  # frames of a running median
+    "skeleton_gap": _number(int, 0, maximum=MAX_FRAMES),  # frames; 0: never
+    "profile": _choice(*profiles.PROFILES),
+    # the detector's final smoothing: 0 or null off; below 1e-5 its banded solve is not reliably regular
+    "final_smoothing": _number(float, 1e-5, maximum=1.0, optional=True, off=0),
+    "confidence_floor": _number(float, 0.0, maximum=1.0),  # a detector confidence, 0 to 1
+    "prediction_weight": _number(float, 0.0, maximum=1000.0),  # against confidences of at most 1
+    "refiner_weights": _weights,
+}
+NOT_EXPLICIT = ("method", "mode", "profile")  # not given on top of a profile: the profile is "profile"
+
+
+def check_setting(name: str, value, source: str, where: str):
+    """``value`` of the setting ``name`` as SETTING_CHECKS allows it, else InputError at ``where``.``name``."""
+    try:
+        return SETTING_CHECKS[name](value)
+    except ValueError as e:
+        raise InputError(str(e), source, f"{where}.{name}") from None
+
+
+def _unknown(name: str, source: str, where: str) -> InputError:
+    if name in NOT_RECORDED:
+        return InputError(f"{name!r} is not recorded: proposals are made on CPU with the shipped refiner", source,
+                          f"{where}.{name}")
+    return InputError(f"unknown setting {name!r} (made by another jarfix version?)", source, where)
+
+
 def settings_from_record(record, source: str) -> Settings:
     if not isinstance(record, dict):
         raise InputError("must be an object", source, "settings")
-    known = {f.name for f in dataclasses.fields(Settings)} - set(NOT_RECORDED)
-    unknown = sorted(set(record) - known)
+    unknown = sorted(set(record) - set(SETTING_CHECKS))
     if unknown:
-        raise InputError(f"unknown setting {unknown[0]!r} (made by another jarfix version?)", source, "settings")
-    settings = Settings(**record)
-    if settings.method != "jar" or settings.mode != "fix":
-        raise InputError("proposals come from method jar, mode fix only", source, "settings")
-    return settings
+        raise _unknown(unknown[0], source, "settings")
+    return Settings(**{name: check_setting(name, value, source, "settings") for name, value in record.items()})
+
+
+def explicit_from_record(record, source: str) -> dict:
+    """The settings given on top of the profile, each checked as in ``settings``."""
+    if not isinstance(record, dict):
+        raise InputError("must be an object of settings", source, "explicit")
+    for name in record:
+        if name in NOT_EXPLICIT:
+            raise InputError(f"cannot be given on top of the profile (the decisions file's \"{name}\" is "
+                             f"{'at the top level' if name == 'profile' else 'in settings'})", source,
+                             f"explicit.{name}")
+        if name not in SETTING_CHECKS:
+            raise _unknown(name, source, "explicit")
+    return {name: check_setting(name, value, source, "explicit") for name, value in record.items()}
+
+
+def check_root(doc: dict, annsets: list, source: str) -> None:
+    """The recorded base point (``root``) must be one of every file's keypoints (or a virtual root they have)."""
+    from jarfix.angles.skeleton import build_tree
+
+    where = "explicit" if "root" in doc["explicit"] else "settings"
+    root = doc[where].get("root")
+    if root is None:
+        return
+    for annset in annsets:
+        try:
+            build_tree(annset.layout, root=root)
+        except ValueError as e:
+            raise InputError(f"{e} (in {annset.source})", source, f"{where}.root") from None
 
 
 def input_files(src: Path) -> list[files.Job]:
@@ -115,24 +244,51 @@ def read(path: str | os.PathLike) -> dict:
     settings_from_record(doc.get("settings"), source)
     if doc.get("profile") not in profiles.CHOICES:
         raise InputError(f"must be one of {', '.join(profiles.CHOICES)}, got {doc.get('profile')!r}", source, "profile")
-    explicit = doc.get("explicit")
-    if not isinstance(explicit, dict) or set(explicit) - {f.name for f in dataclasses.fields(Settings)}:
-        raise InputError("must be an object of settings", source, "explicit")
+    doc["explicit"] = explicit_from_record(doc.get("explicit"), source)
     return doc
 
 
-def check_input(doc: dict, jobs: list[files.Job], decisions_path: str | os.PathLike) -> None:
-    """Refuse decisions made for another input (another file, another version of it, other files)."""
+def _short(digest: str) -> str:
+    return f"{digest[:12]}..."
+
+
+def check_input(doc: dict, jobs: list[files.Job], decisions_path: str | os.PathLike, folder: bool) -> list[str]:
+    """Refuse decisions made for another input (another file, another version of it, other files); the
+    names the decisions give the input's files, in ``jobs``' order. One file (not ``folder``) is matched by
+    its SHA-256 whatever its name (a renamed copy is the same input); a folder's files by their relative
+    names and their SHA-256."""
     source = str(decisions_path)
-    recorded = {f["name"]: f["sha256"] for f in doc["input"]["files"]}
+    listed = doc["input"]["files"]
+    recorded = {f["name"]: f["sha256"] for f in listed}
+    made_for = doc["input"].get("path")
+    single = len(listed) == 1 and listed[0]["name"] == made_for  # review's record of one file (not a folder)
+    if not folder:
+        job = jobs[0]
+        got = files.file_sha256(job.source)
+        if len(listed) != 1:
+            which = next((name for name, digest in recorded.items() if digest == got), None)
+            raise InputError(f"made for a folder of {len(listed)} files ({made_for}), not for one file"
+                             + (f" (this file is its {which}: apply to the folder)" if which else ""), source)
+        (name, digest), = recorded.items()
+        if got != digest:
+            raise InputError(f"made for another input: {job.source} has sha256 {_short(got)}, the decisions were "
+                             f"made for {name} with sha256 {_short(digest)} (another file, or another version of "
+                             "it)", source)
+        return [name]
     here = {j.name: j for j in jobs}
     missing, extra = sorted(set(recorded) - set(here)), sorted(set(here) - set(recorded))
+    if single and missing:
+        raise InputError(f"made for one file ({made_for}), not for a folder", source)
     if missing or extra:
-        what = f"{len(missing)} of its files are not in the input (first {missing[0]})" if missing else \
-            f"the input has {len(extra)} file(s) it does not cover (first {extra[0]})"
-        raise InputError(f"made for another input ({doc['input'].get('path')}): {what}", source)
-    for name, digest in recorded.items():
-        got = files.file_sha256(here[name].source)
-        if got != digest:
-            raise InputError(f"made for another input: {here[name].source} has sha256 {got[:12]}..., the decisions "
-                             f"were made for {name} with sha256 {digest[:12]}...", source)
+        what = ([f"{len(missing)} of its {len(recorded)} file(s) are not in the input (first {missing[0]})"]
+                if missing else []) + \
+               ([f"the input has {len(extra)} file(s) it does not cover (first {extra[0]})"] if extra else [])
+        raise InputError(f"made for another input ({made_for}): {'; '.join(what)}", source)
+    differ = [(name, files.file_sha256(here[name].source), digest) for name, digest in recorded.items()]
+    differ = [d for d in differ if d[1] != d[2]]
+    if differ:
+        name, got, digest = differ[0]
+        more = f" ({len(differ)} of its {len(recorded)} files differ)" if len(differ) > 1 else ""
+        raise InputError(f"made for another input: {here[name].source} has sha256 {_short(got)}, the decisions "
+                         f"were made for {name} with sha256 {_short(digest)}{more}", source)
+    return [j.name for j in jobs]

@@ -14,7 +14,8 @@ keypoints' trajectories on the frame grid (gaps filled linearly) over the run wi
 acceptance test thresholds (accept_ratio, swap_accept_ratio; jarfix.decide), taken here for the
 proposal alone: 1 for a jump removed entirely, near 0 for a change that hardly helps. It is 0 where the
 trajectory cannot tell: at a track's first or last annotated pose after a gap (sparse labelling), where
-fix mode judged the keypoint by the joint-angle model alone.
+fix mode judged the keypoint by the joint-angle model alone; and where the proposal alone, against the
+trajectory as read, does not make it smoother (clipped at 0).
 """
 from __future__ import annotations
 
@@ -106,15 +107,19 @@ def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[
     return [as_record(p, annsets[p.file].tracks[p.track], i, names[p.file]) for i, p in enumerate(proposals)]
 
 
-def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False) -> list:
+def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False,
+            check=None) -> list:
     """Read the files and refine their tracks as `jarfix posetrack|coco` does (nothing written): each
     file with its profile (jarfix.profiles: ``profile``, or chosen per file for "auto"), ``explicit``
-    settings on top. The AnnotationSets, their tracks holding ``original``, ``keypoints`` and ``reason``,
-    and the profile of each file."""
+    settings on top; ``check(annsets)``, if given, runs between the reading and the refining. The
+    AnnotationSets, their tracks holding ``original``, ``keypoints`` and ``reason``, and the profile of
+    each file."""
     from jarfix import runner
     from jarfix.adapters import adapter_for
 
     adapter = adapter_for(fmt)
     annsets = [adapter.read(path) for path in paths]
+    if check is not None:
+        check(annsets)
     refined = runner.refine_files(annsets, settings, profile, tuple(explicit.items()), progress=progress)
     return annsets, [name for name, _, _ in refined]
