@@ -16,10 +16,9 @@ from pathlib import Path
 
 from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
 from jarfix.errors import InputError
-from jarfix.settings import DEFAULT_WINDOW
+from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW
 
 EXIT_USER_ERROR = 2
-MAX_WINDOW = 100_000  # frames: a longer refiner window is no video's (and its arrays would not fit)
 
 
 FIX_OPTIONS = {  # Settings field: help

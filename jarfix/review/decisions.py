@@ -29,7 +29,7 @@ from pathlib import Path
 
 from jarfix import __version__, argtypes, files, profiles
 from jarfix.angles import decomposition
-from jarfix.settings import Settings
+from jarfix.settings import MAX_WINDOW, Settings
 from jarfix.errors import InputError
 from jarfix.jsonio import load_json, write_text_atomic
 
@@ -111,8 +111,8 @@ SETTING_CHECKS = {  # each recorded Settings field (all but NOT_RECORDED)
     "method": _choice("jar"),  # review proposes fix mode's corrections of the jar method only
     "mode": _choice("fix"),
     "fps": _number(float, 0.0, exclusive=True, optional=True),  # --fps
-    "window": _number(int, 2, maximum=MAX_FRAMES, optional=True),  # --window
-    "stride": _number(int, 1, maximum=MAX_FRAMES, optional=True),  # --stride
+    "window": _number(int, 2, maximum=MAX_WINDOW, optional=True),  # --window
+    "stride": _number(int, 1, maximum=MAX_WINDOW, optional=True),  # --stride
     "angle_kind": _choice(*decomposition.KINDS),
     "root": _root,
     "min_poses": _number(int, 0),  # --min-poses

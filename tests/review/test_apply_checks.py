@@ -11,7 +11,7 @@ from conftest import ROOT
 from jarfix import cli
 from jarfix.cli import main
 from jarfix.review import decisions, review
-from jarfix.settings import Settings
+from jarfix.settings import MAX_WINDOW, Settings
 
 EXAMPLE = ROOT / "examples" / "walk_posetrack18.json"
 
@@ -126,7 +126,7 @@ def test_the_decisions_file_has_the_command_lines_limits(option, capsys):
 
 def test_valid_extremes_review_and_apply(tmp_path, capsys):
     """Values at the edges of what is allowed work: review writes them, apply takes them (no traceback)."""
-    settings = Settings(window=2 ** 53, stride=2 ** 53, temporal_window=1, skeleton_gap=0, min_poses=0,
+    settings = Settings(window=MAX_WINDOW, stride=MAX_WINDOW, temporal_window=1, skeleton_gap=0, min_poses=0,
                         fps=1e-300, adaptive=1e300, angle_kind="relative", root="torso")
     explicit = {"final_smoothing": 1e-5, "prediction_weight": 1000.0, "confidence_floor": 1.0, "temporal_window": 2}
     for i, (s, e) in enumerate(((settings, {}), (Settings(), explicit), (Settings(root=0), {"final_smoothing": 1.0}))):
