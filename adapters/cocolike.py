@@ -178,6 +178,9 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
             bad = next((j for j, v in enumerate(kp) if not _is_number(v)), None)
             if bad is not None:
                 raise InputError(f"value {bad} is {kp[bad]!r}, not a number", source, path)
+            far = next((j for j, v in enumerate(kp) if j % 3 < 2 and abs(v) > MAX_COORDINATE), None)
+            if far is not None:  # an integer beyond 64 bits, which numpy could not put in a number array
+                raise InputError(f"value {far} is {kp[far]!r}: a coordinate beyond {MAX_COORDINATE:.0e} px", source, path)
         raise InputError("keypoints are not numbers", source, prefix)
     arr = arr.astype(np.float64, copy=False).reshape(len(rows), num, 3)
     far = np.abs(arr[..., :2]) > MAX_COORDINATE

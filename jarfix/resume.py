@@ -218,3 +218,8 @@ class ArchiveWork:
 
     def remove(self) -> None:
         shutil.rmtree(self.folder, ignore_errors=True)
+
+    def remove_if_empty(self) -> None:
+        """Remove the work folder if no file lies below it (no member was finished)."""
+        if self.folder.is_dir() and not any(p.is_file() for p in self.folder.rglob("*")):
+            self.remove()

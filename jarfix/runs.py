@@ -117,14 +117,18 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         digest = files.file_sha256(src)
         work = resume.ArchiveWork(dst)
         limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
-        with archives.opened(src, limits, work=work.open(args.resume, src)) as archive:
-            totals.notes.extend(archive.notes)
-            run_jobs(archive.jobs(dst), args, totals, builder,
-                     resume.Manifest(work.manifest, work.members, settings, args.resume))
-            if totals.failed:
-                totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
-                return
-            archive.pack(dst)
+        try:
+            with archives.opened(src, limits, work=work.open(args.resume, src)) as archive:
+                totals.notes.extend(archive.notes)
+                run_jobs(archive.jobs(dst), args, totals, builder,
+                         resume.Manifest(work.manifest, work.members, settings, args.resume))
+                if totals.failed:
+                    totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
+                    return
+                archive.pack(dst)
+        except InputError:  # refused (before unpacking, say): a work folder with nothing finished goes
+            work.remove_if_empty()
+            raise
         sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,
                                                  list(totals.notes), input_sha256=digest,
                                                  output_sha256=files.file_sha256(dst)), files=totals.files,

@@ -163,8 +163,11 @@ def test_flag_mode_writes_the_input_and_reports_what_fix_would_change(tmp_path, 
     out, rep = tmp_path / "out.json", tmp_path / "report"
     code, stdout, _ = run(["posetrack", example_file, out, "--mode", "flag", "--report", rep], capsys)
     assert code == 0 and "flagged (nothing changed in the output)" in stdout
-    assert json.loads(out.read_text()) == json.loads(example_file.read_text())
-    summary = json.loads((rep / "summary.json").read_text())["run"]
+    assert out.read_bytes() == example_file.read_bytes()
+    whole = json.loads((rep / "summary.json").read_text())
+    assert whole["mode"] == "flag" and whole["applied"] is False
+    assert "flagged" in (rep / "tracks.csv").read_text()
+    summary = whole["run"]
     fixed, fix_rep = tmp_path / "fixed.json", tmp_path / "fix_report"
     run(["posetrack", example_file, fixed, "--report", fix_rep], capsys)
     assert summary["keypoints_changed"] == json.loads((fix_rep / "summary.json").read_text())["run"]["keypoints_changed"] > 0

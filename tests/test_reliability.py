@@ -542,6 +542,8 @@ def test_archives_that_cannot_be_unpacked_or_copied_are_named_not_a_traceback(tm
         code, _, err = run(["posetrack", tmp_path / name, tmp_path / f"out_{name}", "--quiet"], capsys)
         assert code == 2 and "Traceback" not in err and where in err and len(error_lines(err)) == 1, err
         assert not (tmp_path / f"out_{name}").exists()
+        # refused before unpacking: no work folder stays; crc.zip's finished member is kept for --resume
+        assert (tmp_path / f"out_{name}.partial").exists() == (name == "crc.zip")
 
 
 def test_a_layout_of_one_keypoint_is_left_unchanged_by_jar_and_filtered_by_the_others(tmp_path, capsys, doc):
