@@ -44,6 +44,22 @@ def _reject_constant(name: str):
     raise ValueError(f"{name} is not a valid JSON number")
 
 
+_CONSTANT = re.compile(r'(?<=[\[:,\s])-?(NaN|Infinity)(?=[\s,\]}])')
+
+
+def _where_constant(text: str, message: str) -> str:
+    """" at line L column C" of the first NaN/Infinity outside a string that the parser refused, if found."""
+    if "is not a valid JSON number" not in message:
+        return ""
+    for m in _CONSTANT.finditer(text):
+        before = text[:m.start()]
+        if before.count('"') - before.count('\\"') & 1:  # inside a string (as far as quotes tell)
+            continue
+        line = before.count("\n") + 1
+        return f" (at line {line} column {m.start() - before.rfind(chr(10))})"
+    return ""
+
+
 def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     """Parse a JSON file strictly (no NaN/Infinity) and return (document, style).
 
@@ -82,7 +98,7 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     except json.JSONDecodeError as e:
         raise InputError(f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", path) from None
     except ValueError as e:  # NaN / Infinity, an integer of more digits than Python reads
-        raise InputError(str(e).splitlines()[0], path) from None
+        raise InputError(str(e).splitlines()[0] + _where_constant(text, str(e)), path) from None
     except RecursionError:
         raise InputError("invalid JSON: nested too deeply", path) from None
     return doc, {**detect_style(text), "raw": raw}
