@@ -13,7 +13,7 @@ import os
 from jarfix.jsonio import load_json
 from jarfix.tracks import AnnotationSet
 
-from jarfix.adapters import cocolike
+from jarfix.adapters import cocolike, writeback
 
 CONVENTIONS = cocolike.Conventions(
     video_keys=("video_id", "vid_id"), frame_keys=("frame_id", "frame_index"),
@@ -26,4 +26,4 @@ def read(path: str | os.PathLike, images: str | os.PathLike | None = None) -> An
     return cocolike.read_document(str(path), "coco", doc, style, CONVENTIONS, images)
 
 
-write = cocolike.write_set
+write = writeback.write_set

@@ -1,8 +1,7 @@
 """What PoseTrack and COCO-video documents share: images, annotations, categories with keypoints.
 
 Reading validates the document, groups annotations into per-person tracks and keeps the document
-itself for write-back. Writing puts back only the keypoint coordinates that changed; every other
-value, key order and list order stay as they were.
+itself (and its bytes) for the write-back (jarfix.adapters.writeback).
 """
 from __future__ import annotations
 
@@ -15,10 +14,9 @@ from typing import Any, Hashable, Sequence
 import numpy as np
 
 from jarfix.errors import InputError
-from jarfix.jsonio import collector_paused, dump_json, load_json, serialize, write_text_atomic
-from jarfix.jsonsplice import member_spans, spliced
+from jarfix.jsonio import collector_paused, load_json
 from jarfix.linking import link_poses
-from jarfix.tracks import COORD_DECIMALS, AnnotationSet, Layout, Track
+from jarfix.tracks import AnnotationSet, Layout, Track
 
 
 
@@ -37,7 +35,7 @@ MAX_FLOAT = 1.7976931348623157e308
 MAX_COORDINATE = 1e7  # px: a keypoint further out is no image position (and would overflow the geometry)
 
 
-def _is_number(v: Any) -> bool:
+def is_number(v: Any) -> bool:
     return type(v) in (int, float)
 
 
@@ -175,7 +173,7 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
                 raise InputError(f"must be a list, got {type(kp).__name__}", source, path)
             if len(kp) != 3 * num:
                 raise InputError(f"expected {3 * num} numbers ({num} keypoints x 3), got {len(kp)}", source, path)
-            bad = next((j for j, v in enumerate(kp) if not _is_number(v)), None)
+            bad = next((j for j, v in enumerate(kp) if not is_number(v)), None)
             if bad is not None:
                 raise InputError(f"value {bad} is {kp[bad]!r}, not a number", source, path)
             far = next((j for j, v in enumerate(kp) if j % 3 < 2 and abs(v) > MAX_COORDINATE), None)
@@ -324,7 +322,7 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
     if any("keypoint_scores" in annotations[i] for i in rows):
         for i in rows:
             scores = annotations[i].get("keypoint_scores")
-            if not (isinstance(scores, list) and len(scores) == num and all(_is_number(v) for v in scores)):
+            if not (isinstance(scores, list) and len(scores) == num and all(is_number(v) for v in scores)):
                 raise InputError(f"expected {num} numbers in 'keypoint_scores'", source, f"{prefix}[{i}].keypoint_scores")
         lists = [annotations[i]["keypoint_scores"] for i in rows]
         try:
@@ -362,121 +360,3 @@ def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, so
         out.append(Track(vid, tid, f, kps[order], np.asarray([rows[o] for o in order]), layout, linked,
                          confidence=None if scores is None else scores[order]))
     return out
-
-
-def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = False) -> int:
-    """Write the tracks' coordinates into the annotations where they moved (an x or a y of its own:
-    the other keeps its value and spelling). Returns the keypoints changed."""
-    changed_total = 0
-    for track in tracks:
-        if len(track) == 0:
-            continue
-        old = track.original
-        coordinates = track.moved_coordinates()
-        written = np.where(coordinates, np.round(track.keypoints[..., :2], COORD_DECIMALS), old[..., :2])
-        changed = coordinates.any(axis=-1)
-        changed_total += int(changed.sum())
-        _write_changed(annotations, track.annotations, written, coordinates)
-        if recompute_bbox:
-            annotated = old[..., 2] > 0
-            for r in np.flatnonzero(changed.any(axis=1)).tolist():
-                _rescale_box(annotations[track.annotations[r]], old[r, annotated[r], :2], written[r, annotated[r]])
-    return changed_total
-
-
-def _write_changed(annotations: list, rows_of: np.ndarray, new_xy: np.ndarray, changed: np.ndarray) -> None:
-    """The ``changed`` (T, K, 2) coordinates of ``new_xy`` (T, K, 2) into the annotations (row t of the
-    track: ``annotations[rows_of[t]]``), as Python floats. A pose whose coordinates all changed (the
-    usual case: smoothing moves them all) takes two slice assignments, not two per keypoint."""
-    k = changed.shape[1]
-    rest = changed.copy()  # what is written coordinate by coordinate
-    every = np.flatnonzero(changed.all(axis=(1, 2)))
-    for r, x, y in zip(every.tolist(), new_xy[every, :, 0].tolist(), new_xy[every, :, 1].tolist()):
-        kp = annotations[rows_of[r]]["keypoints"]
-        if len(kp) == 3 * k:
-            kp[0::3], kp[1::3] = x, y
-            rest[r] = False
-    rows, cols, axes = np.nonzero(rest)
-    for r, j, c, v in zip(rows.tolist(), cols.tolist(), axes.tolist(), new_xy[rows, cols, axes].tolist()):
-        annotations[rows_of[r]]["keypoints"][3 * j + c] = v
-
-
-def _rescale_box(ann: dict, old_xy: np.ndarray, new_xy: np.ndarray) -> None:
-    """Move and scale the box as the keypoints' extent moved, keeping the annotator's margin (a box
-    whose keypoints' extent did not move stays as it was)."""
-    box = ann.get("bbox")
-    if not (isinstance(box, list) and len(box) == 4 and all(_is_number(v) for v in box)) or len(old_xy) < 2:
-        return
-    lo0, hi0 = old_xy.min(0), old_xy.max(0)
-    lo1, hi1 = new_xy.min(0), new_xy.max(0)
-    if (lo0 == lo1).all() and (hi0 == hi1).all():
-        return
-    scale = np.where(hi0 - lo0 > 0, (hi1 - lo1) / np.maximum(hi0 - lo0, 1e-9), 1.0)
-    x0 = lo1[0] + (box[0] - lo0[0]) * scale[0]
-    y0 = lo1[1] + (box[1] - lo0[1]) * scale[1]
-    w, h = box[2] * scale[0], box[3] * scale[1]
-    ann["bbox"] = [round(float(v), 2) for v in (x0, y0, w, h)]
-    if _is_number(ann.get("area")):
-        ann["area"] = round(float(ann["area"] * scale[0] * scale[1]), 2)
-
-
-WRITTEN_MEMBERS = ("keypoints", "bbox", "area")  # what the write-back can change in an annotation
-
-
-def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bool = False,
-              apply: bool = True) -> int:
-    """Write ``annset`` back with its tracks' keypoints; returns the number of keypoints changed.
-    With ``apply=False``, or where nothing changed, the file's own bytes are written. A file that
-    json.dumps writes as it was read is written by it; any other (jarfix.jsonsplice) gets the changed
-    numbers written into its own bytes, every other byte as read."""
-    doc, raw = annset.document, annset.style.get("raw")
-    annotations = doc if isinstance(doc, list) else doc["annotations"]
-    changed = sum(int(t.moved().sum()) for t in annset.tracks)
-    if raw is not None and (not apply or changed == 0):
-        write_text_atomic(path, raw)
-        return changed
-    if not apply:
-        dump_json(doc, path, annset.style)
-        return changed
-    try:
-        as_read = raw is None or serialize(doc, annset.style) == raw
-    except InputError:  # json.dumps cannot write it (1e999, a lone surrogate): the bytes can still be kept
-        as_read = False
-    before = None if as_read else _members_before(annotations, annset.tracks)
-    apply_tracks(annotations, annset.tracks, recompute_bbox)
-    out = None if as_read else _spliced(raw, doc, annotations, before)
-    if out is None:
-        dump_json(doc, path, annset.style)
-    else:
-        write_text_atomic(path, out)
-    return changed
-
-
-def _members_before(annotations: list, tracks: list[Track]) -> dict[int, dict]:
-    """The WRITTEN_MEMBERS of each annotation whose keypoints are about to change, as they are now."""
-    before = {}
-    for track in tracks:
-        if len(track):
-            for i in track.annotations[track.moved_coordinates().any(axis=(1, 2))].tolist():
-                ann = annotations[i]
-                before[i] = {m: list(v) if isinstance(v, list) else v for m in WRITTEN_MEMBERS
-                             if (v := ann.get(m)) is not None}
-    return before
-
-
-def _spliced(raw: bytes, doc: Any, annotations: list, before: dict[int, dict]) -> bytes | None:
-    """``raw`` with the changed members of the annotations written in (jarfix.jsonsplice); None where
-    the bytes do not hold the annotations as the document does."""
-    spans = member_spans(raw, None if isinstance(doc, list) else "annotations", WRITTEN_MEMBERS)
-    if spans is None or len(spans) != len(annotations):
-        return None
-    edits = []
-    for i, members in before.items():
-        where = spans[i]
-        for m, old in members.items():
-            new = annotations[i].get(m)
-            if new != old:
-                if where is None or m not in where:
-                    return None
-                edits.append((*where[m], old, new))
-    return spliced(raw, edits)

@@ -8,7 +8,7 @@ import os
 from jarfix.jsonio import load_json
 from jarfix.tracks import AnnotationSet
 
-from jarfix.adapters import cocolike
+from jarfix.adapters import cocolike, writeback
 
 CONVENTIONS = cocolike.Conventions(
     video_keys=("vid_id", "video_id"), frame_keys=("frame_id", "frame_index"), track_keys=("track_id",),
@@ -21,4 +21,4 @@ def read(path: str | os.PathLike, images: str | os.PathLike | None = None) -> An
     return cocolike.read_document(str(path), "posetrack", doc, style, CONVENTIONS, images)
 
 
-write = cocolike.write_set
+write = writeback.write_set

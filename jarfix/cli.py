@@ -228,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--format", default="posetrack", choices=("posetrack", "coco"))
     r.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
     r.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against")
-    r.add_argument("--max-plots", type=int, default=12, help="tracks plotted in report.html (default: %(default)s)")
+    r.add_argument("--max-plots", type=argtypes.at_least(0), default=12, help="tracks plotted in report.html (default: %(default)s)")
     _add_review_commands(sub)
     return parser
 

@@ -65,7 +65,7 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
 
     The style records how the file was laid out, so that :func:`dump_json` writes it back alike, and
     holds the file's bytes (``raw``), which a writer can keep where nothing changed
-    (jarfix.adapters.cocolike.write_set).
+    (jarfix.adapters.writeback.write_set).
     """
     path = str(path)
     try:

@@ -33,7 +33,7 @@ import numpy as np
 
 from jarfix import pipeline, profiles
 from jarfix.baselines import filters
-from jarfix.adapters import cocolike, coco, posetrack
+from jarfix.adapters import coco, posetrack, writeback
 from jarfix.benchmark import corruption, metrics, mocap
 from jarfix.benchmark.oracle import replacement_oracle
 
@@ -195,7 +195,7 @@ def _oks_ap(loaded: Loaded, outs) -> float:
     result = []
     for d, s in enumerate(loaded.sets):
         anns = [dict(a, keypoints=list(a["keypoints"])) if "keypoints" in a else a for a in s.document["annotations"]]
-        cocolike.apply_tracks(anns, [c for c, di in zip(outputs, loaded.doc_of) if di == d])
+        writeback.apply_tracks(anns, [c for c, di in zip(outputs, loaded.doc_of) if di == d])
         gt["images"] += s.document["images"]
         gt["annotations"] += s.document["annotations"]
         result += anns

@@ -43,7 +43,7 @@ from jarfix.report.statistics import column_stats, motion, plain, stats
 from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Outcome, Track, TrackStatus
 
 REPORT_FILES = ("summary.json", "tracks.csv", "changes.csv", "report.html")  # what ReportBuilder.write writes
-WRITE_TOLERANCE = MOVE_TOLERANCE  # what cocolike.apply_tracks writes back as moved
+WRITE_TOLERANCE = MOVE_TOLERANCE  # what jarfix.adapters.writeback writes back as moved
 COMPARED = "changed (compared files)"
 NO_REASON = "changed (no reason recorded)"
 SAME = "no keypoint differs (compared files)"  # why a track of two compared files is unchanged

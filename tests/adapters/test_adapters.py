@@ -167,7 +167,7 @@ def test_posetrack21_person_ids_roundtrip(tmp_path, example_doc):
 
 
 def test_changed_coordinates_are_written_into_whole_and_partly_changed_poses_alike():
-    from jarfix.adapters.cocolike import _write_changed
+    from jarfix.adapters.writeback import _write_changed
 
     rng = np.random.default_rng(0)
     t, k = 6, 4
