@@ -15,15 +15,16 @@ from jarfix.jsonsplice import member_spans, spliced
 from jarfix.tracks import COORD_DECIMALS, AnnotationSet, Track
 
 
-def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = False) -> int:
+def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = False, moves: list | None = None) -> int:
     """Write the tracks' coordinates into the annotations where they moved (an x or a y of its own:
-    the other keeps its value and spelling). Returns the keypoints changed."""
+    the other keeps its value and spelling; ``moves``: each track's Track.moved_coordinates, if known).
+    Returns the keypoints changed."""
     changed_total = 0
-    for track in tracks:
+    for n, track in enumerate(tracks):
         if len(track) == 0:
             continue
         old = track.original
-        coordinates = track.moved_coordinates()
+        coordinates = track.moved_coordinates() if moves is None else moves[n]
         written = np.where(coordinates, np.round(track.keypoints[..., :2], COORD_DECIMALS), old[..., :2])
         changed = coordinates.any(axis=-1)
         changed_total += int(changed.sum())
@@ -82,7 +83,8 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
     numbers written into its own bytes, every other byte as read."""
     doc, raw = annset.document, annset.style.get("raw")
     annotations = doc if isinstance(doc, list) else doc["annotations"]
-    changed = sum(int(t.moved().sum()) for t in annset.tracks)
+    moves = [t.moved_coordinates() for t in annset.tracks]
+    changed = sum(int(m.any(axis=-1).sum()) for m in moves)
     if raw is not None and (not apply or changed == 0):
         write_text_atomic(path, raw)
         return changed
@@ -93,8 +95,8 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
         as_read = raw is None or serialize(doc, annset.style) == raw
     except InputError:  # json.dumps cannot write it (1e999, a lone surrogate): the bytes can still be kept
         as_read = False
-    before = None if as_read else _members_before(annotations, annset.tracks)
-    apply_tracks(annotations, annset.tracks, recompute_bbox)
+    before = None if as_read else _members_before(annotations, annset.tracks, moves)
+    apply_tracks(annotations, annset.tracks, recompute_bbox, moves)
     out = None if as_read else _spliced(raw, doc, annotations, before)
     if out is None:
         dump_json(doc, path, annset.style)
@@ -103,12 +105,13 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
     return changed
 
 
-def _members_before(annotations: list, tracks: list[Track]) -> dict[int, dict]:
-    """The WRITTEN_MEMBERS of each annotation whose keypoints are about to change, as they are now."""
+def _members_before(annotations: list, tracks: list[Track], moves: list) -> dict[int, dict]:
+    """The WRITTEN_MEMBERS of each annotation whose keypoints are about to change (``moves``: each
+    track's Track.moved_coordinates), as they are now."""
     before = {}
-    for track in tracks:
+    for track, moved in zip(tracks, moves):
         if len(track):
-            for i in track.annotations[track.moved_coordinates().any(axis=(1, 2))].tolist():
+            for i in track.annotations[moved.any(axis=(1, 2))].tolist():
                 ann = annotations[i]
                 before[i] = {m: list(v) if isinstance(v, list) else v for m in WRITTEN_MEMBERS
                              if (v := ann.get(m)) is not None}
