@@ -53,23 +53,39 @@ def _write_changed(annotations: list, rows_of: np.ndarray, new_xy: np.ndarray, c
         annotations[rows_of[r]]["keypoints"][3 * j + c] = v
 
 
+BOX_DECIMALS = 2  # a rescaled bbox and area are written with this many decimals
+
+
 def _rescale_box(ann: dict, old_xy: np.ndarray, new_xy: np.ndarray) -> None:
-    """Move and scale the box as the keypoints' extent moved, keeping the annotator's margin (a box
-    whose keypoints' extent did not move stays as it was)."""
-    box = ann.get("bbox")
+    """Move and scale the box as the keypoints' extent moved, keeping the annotator's margin. A value that
+    moves less than the written precision keeps its value and spelling (a box whose keypoints' extent
+    did not move stays as it was), and a box beyond a float's range is left alone."""
+    box, area = ann.get("bbox"), ann.get("area")
     if not (isinstance(box, list) and len(box) == 4 and all(is_number(v) for v in box)) or len(old_xy) < 2:
         return
     lo0, hi0 = old_xy.min(0), old_xy.max(0)
     lo1, hi1 = new_xy.min(0), new_xy.max(0)
     if (lo0 == lo1).all() and (hi0 == hi1).all():
         return
-    scale = np.where(hi0 - lo0 > 0, (hi1 - lo1) / np.maximum(hi0 - lo0, 1e-9), 1.0)
-    x0 = lo1[0] + (box[0] - lo0[0]) * scale[0]
-    y0 = lo1[1] + (box[1] - lo0[1]) * scale[1]
-    w, h = box[2] * scale[0], box[3] * scale[1]
-    ann["bbox"] = [round(float(v), 2) for v in (x0, y0, w, h)]
-    if is_number(ann.get("area")):
-        ann["area"] = round(float(ann["area"] * scale[0] * scale[1]), 2)
+    try:
+        x, y, w, h = (float(v) for v in box)
+        area_before = float(area) if is_number(area) else None
+    except OverflowError:  # an integer beyond a float
+        return
+    with np.errstate(over="ignore", invalid="ignore"):
+        scale = np.where(hi0 - lo0 > 0, (hi1 - lo1) / np.maximum(hi0 - lo0, 1e-9), 1.0)
+        rescaled = [lo1[0] + (x - lo0[0]) * scale[0], lo1[1] + (y - lo0[1]) * scale[1], w * scale[0], h * scale[1]]
+        area_after = None if area_before is None else area_before * scale[0] * scale[1]
+    if not np.isfinite(rescaled).all() or (area_after is not None and not np.isfinite(area_after)):
+        return
+    ann["bbox"] = [_written(before, after) for before, after in zip(box, rescaled)]
+    if area_after is not None:
+        ann["area"] = _written(area, area_after)
+
+
+def _written(before, after: float):
+    """``after`` as written (BOX_DECIMALS), or ``before`` itself where that would not show."""
+    return before if abs(after - float(before)) < 0.5 * 10.0 ** -BOX_DECIMALS else round(float(after), BOX_DECIMALS)
 
 
 WRITTEN_MEMBERS = ("keypoints", "bbox", "area")  # what the write-back can change in an annotation

@@ -16,6 +16,7 @@ import math
 import os
 import re
 import stat
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -38,6 +39,37 @@ def collector_paused() -> Iterator[None]:
     finally:
         if was:
             gc.enable()
+
+
+MAX_NESTING = 1024  # levels of JSON nesting read: orjson's limit, and json's with the room below
+
+
+def _loads_nested(text: str, levels: int, **options) -> Any:
+    """json.loads(text, **options) reading ``levels`` levels of nesting and no more, as orjson does,
+    however deep the caller's stack is (json takes its recursion from Python's limit: about 985
+    levels here otherwise). The limit is found by parsing ``levels`` (and one more) nested empty
+    lists from this same frame, so at the depth of the real parse: a few milliseconds at most."""
+    was = sys.getrecursionlimit()
+    probe = "[" * levels + "]" * levels
+    limit = was
+    try:
+        while limit < was + 4 * levels:
+            try:
+                json.loads(probe)
+                break
+            except RecursionError:
+                limit += 8
+                sys.setrecursionlimit(limit)
+        while limit > was:
+            try:
+                json.loads("[" + probe + "]")
+            except RecursionError:
+                break
+            limit -= 1
+            sys.setrecursionlimit(limit)
+        return json.loads(text, **options)
+    finally:
+        sys.setrecursionlimit(was)
 
 
 def _reject_constant(name: str):
@@ -94,7 +126,7 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
         raise InputError("file is empty", path)
     try:
         with collector_paused():
-            doc = json.loads(text, parse_constant=_reject_constant)
+            doc = _loads_nested(text, MAX_NESTING, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
         raise InputError(f"invalid JSON at line {e.lineno} column {e.colno}: {e.msg}", path) from None
     except ValueError as e:  # NaN / Infinity, an integer of more digits than Python reads

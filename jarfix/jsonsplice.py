@@ -90,8 +90,19 @@ def member_spans(raw: bytes, container: str | None, members: tuple[str, ...]) ->
     return found
 
 
+def _reads_as(text: bytes, value: Any) -> bool:
+    """Whether the JSON ``text`` holds ``value``: by orjson, else by json (which reads integers beyond 64
+    bits exactly, where orjson makes them floats, and 1e999 as inf, where orjson refuses it)."""
+    try:
+        if orjson.loads(text) == value:
+            return True
+    except orjson.JSONDecodeError:
+        pass
+    return json.loads(text) == value
+
+
 def _number_text(value: Any) -> bytes:
-    return json.dumps(value, allow_nan=False).encode()
+    return json.dumps(value, allow_nan=False).encode()  # ValueError for inf: no JSON number
 
 
 def spliced(raw: bytes, edits: list[tuple[int, int, Any, Any]]) -> bytes | None:
@@ -99,13 +110,17 @@ def spliced(raw: bytes, edits: list[tuple[int, int, Any, Any]]) -> bytes | None:
     becomes ``new`` (a number, or a list of numbers, of which only the elements that changed are
     rewritten, each keeping the spaces around it). None where raw[start:end] does not read as ``old``
     (then the caller writes the document another way)."""
+    try:
+        return _spliced(raw, edits)
+    except ValueError:  # raw[start:end] is no JSON, or a new value is none (inf)
+        return None
+
+
+def _spliced(raw: bytes, edits: list[tuple[int, int, Any, Any]]) -> bytes | None:
     pieces, at = [], 0
     for start, end, old, new in sorted(edits, key=lambda e: e[0]):
         text = raw[start:end]
-        try:
-            if orjson.loads(text) != old:
-                return None
-        except orjson.JSONDecodeError:
+        if not _reads_as(text, old):
             return None
         pieces.append(raw[at:start])
         at = end

@@ -145,3 +145,52 @@ def test_spliced_rewrites_only_what_changed_and_refuses_bytes_that_do_not_match(
     assert spliced(raw, [(6, 22, [1, 2.5, 10.0], [1, 3.25, 10])]) == b'{"a": [ 1 ,3.25, 1E1 ], "b": -0}'
     assert spliced(raw, [(29, 31, 0, 7.5)]) == b'{"a": [ 1 ,2.50, 1E1 ], "b": 7.5}'
     assert spliced(raw, [(6, 22, [1, 2.5, 11.0], [1, 2.5, 12.0])]) is None  # the bytes say otherwise
+
+
+def _recompute_bbox(tmp_path, doc, separators):
+    src = tmp_path / "in.json"
+    src.write_text(json.dumps(doc, separators=separators))
+    _run(["posetrack", src, tmp_path / "out.json", "--recompute-bbox"])
+    return src.read_bytes(), (tmp_path / "out.json").read_bytes()
+
+
+@pytest.mark.parametrize("separators", [(",", ":"), (",", ": ")])  # written by json.dumps, and spliced
+def test_recompute_bbox_keeps_what_does_not_move_and_leaves_a_box_it_cannot_rescale(tmp_path, separators):
+    doc = json.loads(EXAMPLE.read_text())
+    for a in doc["annotations"]:
+        a["bbox"] = [int(round(v)) for v in a["bbox"]]
+        a["area"] = 123456789012345678901234567890  # beyond 64 bits: orjson would read a float
+    raw, out = _recompute_bbox(tmp_path, doc, separators)
+    got = json.loads(out)["annotations"]
+    boxes = [(a["bbox"], b["bbox"]) for a, b in zip(doc["annotations"], got)]
+    assert any(x != y for x, y in boxes)  # some boxes moved
+    for before, after in boxes:  # a value that did not move keeps its type (298 stays 298, not 298.0)
+        assert all(type(v) is type(w) for v, w in zip(before, after) if v == w)
+    if separators == (",", ": "):  # spliced: every byte outside the numbers of keypoints, bbox and area kept
+        pattern = re.compile(rb'("(?:keypoints|bbox)"\s*:\s*\[[^\]]*\]|"area"\s*:\s*[-0-9.eE+]+)')
+        assert pattern.split(raw)[0::2] == pattern.split(out)[0::2]
+
+
+def test_nesting_is_read_to_1024_levels_whichever_parser_reads_the_file(tmp_path):
+    text = json.dumps(json.loads(EXAMPLE.read_text()), separators=(",", ":"))[:-1]
+    for extra, json_reads_it in ((1023, False), (1023, True), (1024, False), (1024, True)):
+        # 19 digits in a row (here in a string) make jarfix.jsonio hand the file to json rather than orjson
+        tail = ',"sha":"1234567890123456789"}' if json_reads_it else "}"
+        src = tmp_path / "deep.json"
+        src.write_text(text + ',"deep":' + "[" * extra + "]" * extra + tail)
+        code = main(["posetrack", str(src), str(tmp_path / "o.json"), "--quiet"])
+        assert code == (0 if extra == 1023 else 2), (extra, json_reads_it)
+
+
+def test_a_box_that_rescaling_would_take_beyond_a_float_is_left_as_it_is():
+    from jarfix.adapters.writeback import _rescale_box
+
+    old_xy = np.array([[0.0, 0.0], [10.0, 10.0]])
+    for box, area in (([1.0, 1.0, 1.7e308, 5.0], 3.0), ([1.0, 1.0, 5.0, 5.0], 10 ** 400)):
+        ann = {"bbox": list(box), "area": area}
+        with np.errstate(all="raise"):  # no overflow warning either
+            _rescale_box(ann, old_xy, old_xy * 2)
+        assert ann == {"bbox": box, "area": area}
+    ann = {"bbox": [1, 2, 5, 5], "area": 25}
+    _rescale_box(ann, old_xy, old_xy + [0.0, 3.0])  # moved down by 3 px: x, width, height and area keep their spelling
+    assert ann == {"bbox": [1, 5.0, 5, 5], "area": 25} and type(ann["bbox"][0]) is int
