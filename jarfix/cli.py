@@ -229,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
     r.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against")
     r.add_argument("--max-plots", type=argtypes.at_least(0), default=12, help="tracks plotted in report.html (default: %(default)s)")
+    r.add_argument("--quiet", action="store_true", help="no closing line")
     _add_review_commands(sub)
     return parser
 
@@ -309,11 +310,19 @@ def apply_command(args) -> int:
 
 
 def report_command(args) -> int:
+    from jarfix.report.builder import REPORT_FILES
     from jarfix.report.compare import run_report
 
+    folder = Path(args.out)
+    if folder.exists() and not folder.is_dir():
+        raise InputError("--out must name a folder", str(folder))
+    compared = [p for side in (Path(args.before), Path(args.after))
+                for p in (sorted(side.rglob("*.json")) if side.is_dir() else [side])]
+    outputs.check_not_overwritten([folder / name for name in REPORT_FILES], compared)
     summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)
-    print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {Path(args.out) / 'report.html'}")
+    if not args.quiet:
+        print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {folder / 'report.html'}")
     return 0
 
 

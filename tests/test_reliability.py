@@ -136,6 +136,10 @@ def test_review_apply_and_report_overwrite_no_input(tmp_path, capsys, doc, monke
         assert not Path("out").exists()
     code, _, err = run(["posetrack", "a.json", "o.json", "--report", "a.json", "--quiet"], capsys)
     assert code == 2 and "--report must name a folder" in err and not Path("o.json").exists()
+    code, _, err = run(["report", "in", "in", "--out", "in", "--quiet"], capsys)  # comparing: its files are inputs
+    assert code == 2 and "overwrite" in err and Path("in/summary.json").read_text() == text
+    code, _, err = run(["report", "a.json", "a.json", "--out", "a.json"], capsys)
+    assert code == 2 and "--out must name a folder" in err and Path("a.json").read_text() == text
 
 
 # 2 and 7. ------------------------------------------------- a malformed file is named, the others done
