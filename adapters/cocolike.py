@@ -111,7 +111,9 @@ def _frame_number(img: dict, value: Any, conv: Conventions, source: str, i: int)
     """An image's frame number where its video has them: an integer (5.0 counts as 5)."""
     key = next((k for k in conv.frame_keys if k in img), conv.frame_keys[0])
     if value is None:
-        raise InputError(f"missing '{key}' (other images of the video have one)", source, f"images[{i}]")
+        what = f"'{key}' is null" if key in img else f"missing '{key}'"
+        raise InputError(f"{what} (other images of the video have a frame number)", source,
+                         f"images[{i}].{key}" if key in img else f"images[{i}]")
     if type(value) is float and value.is_integer():
         return int(value)
     if type(value) is not int:
@@ -321,7 +323,9 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
     num = kps.shape[1]
     if any("keypoint_scores" in annotations[i] for i in rows):
         for i in rows:
-            scores = annotations[i].get("keypoint_scores")
+            if "keypoint_scores" not in annotations[i]:
+                raise InputError("missing 'keypoint_scores' (other annotations have them)", source, f"{prefix}[{i}]")
+            scores = annotations[i]["keypoint_scores"]
             if not (isinstance(scores, list) and len(scores) == num and all(is_number(v) for v in scores)):
                 raise InputError(f"expected {num} numbers in 'keypoint_scores'", source, f"{prefix}[{i}].keypoint_scores")
         lists = [annotations[i]["keypoint_scores"] for i in rows]

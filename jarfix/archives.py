@@ -136,7 +136,9 @@ def _is_annotation(path: str) -> bool:
 
 def _normalised(name: str, archive: Path) -> str:
     path = posixpath.normpath(name.replace("\\", "/")).lstrip("/") if name else ""
-    if not path or path == "." or path.startswith("../") or path == ".." or os.path.isabs(name):
+    if path == "." and not os.path.isabs(name):  # the root folder itself ("./", as tar -C DIR . writes it)
+        return path
+    if not path or path.startswith("../") or path == ".." or os.path.isabs(name):
         raise InputError(f"archive member {name!r} points outside the archive", str(archive))
     return path
 
@@ -158,7 +160,7 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
     try:
         if kind == ".zip":
             with zipfile.ZipFile(archive) as z:
-                members = [_zip_member(i, archive) for i in z.infolist()]
+                members = [_zip_member(i, archive, z) for i in z.infolist()]
         else:
             with tarfile.open(archive, "r:" + TAR_MODES[kind]) as t:
                 members = [_tar_member(i, archive) for i in t.getmembers()]
@@ -171,6 +173,8 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
             raise InputError(f"member name given twice (also {seen[m.path]!r}): refused, one would hide the other",
                              where)
         seen[m.path] = m.name
+        if m.path == "." and m.is_file:
+            raise InputError("a file member named as the archive's root folder", where)
         if any(len(part.encode("utf-8", "surrogateescape")) > MAX_NAME_BYTES for part in m.path.split("/")):
             raise InputError(f"member name with a part longer than {MAX_NAME_BYTES} bytes: it cannot be unpacked", where)
         if m.size > limits.max_member_bytes:
@@ -188,10 +192,21 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
     return members
 
 
-def _zip_member(info: zipfile.ZipInfo, archive: Path) -> Member:
+MAX_LINK_BYTES = 4096  # a symbolic link member's target (PATH_MAX)
+
+
+def _zip_member(info: zipfile.ZipInfo, archive: Path, z: zipfile.ZipFile) -> Member:
     path = _normalised(info.filename, archive)
     if info.flag_bits & 0x1:
         raise InputError("member is encrypted", f"{archive}:{info.filename}")
+    if stat.S_ISLNK(info.external_attr >> 16):  # a symbolic link (Info-ZIP's zip -y): its data is its target
+        target = z.read(info)[:MAX_LINK_BYTES + 1].decode("utf-8", "surrogateescape") \
+            if info.file_size <= MAX_LINK_BYTES else ""
+        inside = posixpath.normpath(posixpath.join(posixpath.dirname(path), target))
+        if not target or target.startswith("/") or inside == ".." or inside.startswith("../"):
+            raise InputError(f"archive member refused (a link to {target!r}, out of the archive)",
+                             f"{archive}:{info.filename}")
+        return Member(info.filename, path, 0, False, info)  # copied as it is, never read as a file
     return Member(info.filename, path, info.file_size, not info.is_dir(), info)
 
 

@@ -92,6 +92,9 @@ def refine_command(args) -> int:
                                        resume.output_settings(runs.run_options(args)), args.resume)
         runs.run_jobs(jobs, args, totals, builder, manifest)
     if builder is not None:
+        if totals.failed:  # the report covers the files written: it says which are not among them
+            builder.notes.append(f"{len(totals.failed)} file(s) failed and are not in this report: "
+                                 + "; ".join(totals.failed[:5]) + (" ..." if len(totals.failed) > 5 else ""))
         builder.write(args.report, images_root=args.images_root)
         totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
     _print_summary(totals, args)
@@ -162,6 +165,9 @@ def _Formatter(prog: str) -> argparse.HelpFormatter:  # noqa: N802 (argparse cal
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):  # an abbreviated option is another option's: review --images was --images-root
+        super().__init__(*args, **{"allow_abbrev": False, **kwargs})
+
     def error(self, message):  # one line (argparse's usage runs over twenty): exit status 2
         self.exit(EXIT_USER_ERROR, f"jarfix: error: {message} (usage: {self.prog} -h)\n")
 

@@ -122,11 +122,15 @@ class Manifest:
             self.path.unlink(missing_ok=True)
             return
         tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.writelines(_line(e) for e in kept)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
+        try:
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.writelines(_line(e) for e in kept)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.path)
+        except OSError as e:  # a full disk, say: the manifest as it was stays, and no half-written copy
+            tmp.unlink(missing_ok=True)
+            raise OSError(e.errno, f"cannot rewrite the manifest ({e.strerror})", str(self.path)) from None
 
     def record(self, job: Job, outcome: FileOutcome, files: int = 1, profiles: list | None = None) -> None:
         """Append the entry of a file whose output is in place (one write: a kill leaves whole lines).

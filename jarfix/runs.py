@@ -9,7 +9,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from jarfix import archives, files, resume, runner
+from jarfix import archives, files, housekeeping, resume, runner
 from jarfix.errors import InputError
 
 
@@ -115,6 +115,7 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
             totals.profiles.update({(profile, why): count for profile, why, count in entry.profiles})
             return
         digest = files.file_sha256(src)
+        housekeeping.remove_stale()  # the temporary folders of killed runs (jarfix report unpacks archives there)
         work = resume.ArchiveWork(dst)
         limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
         try:
@@ -126,7 +127,7 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
                     totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
                     return
                 archive.pack(dst)
-        except InputError:  # refused (before unpacking, say): a work folder with nothing finished goes
+        except (InputError, KeyboardInterrupt):  # refused or stopped: a work folder with nothing finished goes
             work.remove_if_empty()
             raise
         sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,

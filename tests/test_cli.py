@@ -185,6 +185,8 @@ def test_worker_processes_write_what_one_process_writes(tmp_path, capsys):
         out, rep = tmp_path / f"out{jobs}", tmp_path / f"report{jobs}"
         code, stdout, stderr = run(["posetrack", src, out, "--jobs", jobs, "--report", rep], capsys)
         assert code == 2 and "broken.json" in stderr and "Traceback" not in stderr
+        notes = json.loads((rep / "summary.json").read_text())["notes"]
+        assert any("1 file(s) failed and are not in this report" in n and "broken.json" in n for n in notes), notes
         outputs[jobs] = ({p.name: p.read_text() for p in out.iterdir()}, stdout.replace(str(rep), "REPORT"),
                          (rep / "changes.csv").read_text(), json.loads((rep / "summary.json").read_text())["run"])
     assert sorted(outputs[1][0]) == [f"video{seed}.json" for seed in range(5)]

@@ -20,7 +20,8 @@ def _annotation_list(doc) -> list:
     return doc if isinstance(doc, list) else doc.get("annotations", [])
 
 
-def _pair_annotations(before: list, after: list, before_path: str, after_path: str) -> np.ndarray:
+def _pair_annotations(before: list, after: list, before_path: str, after_path: str,
+                      prefix: str = "annotations") -> np.ndarray:
     """For each annotation of BEFORE, the index of its partner in AFTER: by 'id', else by position."""
     b_ids = [a.get("id") for a in before]
     a_ids = [a.get("id") for a in after]
@@ -37,6 +38,12 @@ def _pair_annotations(before: list, after: list, before_path: str, after_path: s
     if len(before) != len(after):
         raise InputError(f"{len(after)} annotations, but {before_path} has {len(before)} (without ids they are "
                          "paired by position)", after_path, "annotations")
+    # paired by position, the partners must at least show the same image (a results list sorted otherwise)
+    moved = next((i for i, (b, a) in enumerate(zip(before, after)) if b.get("image_id") != a.get("image_id")), None)
+    if moved is not None:
+        raise InputError(f"image_id {after[moved].get('image_id')!r}, where {before_path} has "
+                         f"{before[moved].get('image_id')!r}: without ids the annotations are paired by position, "
+                         "and these are in another order", after_path, f"{prefix}[{moved}]")
     return np.arange(len(before))
 
 
@@ -50,7 +57,7 @@ def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike,
     after = adapter.read(after_path, images=images)
     b_path, a_path = str(before_path), str(after_path)
     b_anns, a_anns = _annotation_list(before.document), _annotation_list(after.document)
-    partner = _pair_annotations(b_anns, a_anns, b_path, a_path)
+    partner = _pair_annotations(b_anns, a_anns, b_path, a_path, "" if isinstance(after.document, list) else "annotations")
     rows: list[np.ndarray | None] = [None] * len(a_anns)
     for t in after.tracks:
         for r, i in enumerate(t.annotations):

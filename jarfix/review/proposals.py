@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jarfix.errors import InputError
 from jarfix.tracks import COORD_DECIMALS, MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, Track
 from jarfix.trajectory import frame_grid, numbered_runs, roughness, run_totals
 
@@ -107,6 +108,18 @@ def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[
     return [as_record(p, annsets[p.file].tracks[p.track], i, names[p.file]) for i, p in enumerate(proposals)]
 
 
+def _read_for_review(adapter, path):
+    """The annotation file at ``path``; a results list is refused (review shows frames, which a results
+    list leaves to its ground truth: refine it with jarfix coco RESULTS OUT --images GT.json)."""
+    try:
+        return adapter.read(path)
+    except InputError as e:
+        if "a results list needs --images" in str(e):
+            raise InputError("jarfix review takes annotation files, not a results list (refine it with "
+                             "jarfix coco RESULTS OUT --images GT.json)", str(path)) from None
+        raise
+
+
 def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False,
             check=None) -> list:
     """Read the files and refine their tracks as `jarfix posetrack|coco` does (nothing written): each
@@ -118,7 +131,7 @@ def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progr
     from jarfix.adapters import adapter_for
 
     adapter = adapter_for(fmt)
-    annsets = [adapter.read(path) for path in paths]
+    annsets = [_read_for_review(adapter, path) for path in paths]
     if check is not None:
         check(annsets)
     refined = runner.refine_files(annsets, settings, profile, tuple(explicit.items()), progress=progress)
