@@ -205,21 +205,32 @@ def _read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventio
     if not isinstance(doc, dict):
         raise InputError(f"top level must be an object with 'images' and 'annotations', got {type(doc).__name__}",
                          source)
+    if not any(key in doc for key in ("images", "annotations", "categories")):  # a dataset's metadata, splits, ...
+        return passed_through(source, fmt, doc, style, "not an annotation file (no 'images', 'annotations' or "
+                                                      "'categories')")
     image_list = require_list(doc, "images", source)
     annotations = require_list(doc, "annotations", source)
     categories = require_list(doc, "categories", source)
+    if not any(isinstance(c, dict) and "keypoints" in c for c in categories) and \
+            not any(isinstance(a, dict) and "keypoints" in a for a in annotations):
+        return passed_through(source, fmt, doc, style, "no keypoints in this file (boxes only?)")
     return build_set(source, fmt, doc, style, image_list, annotations, categories, conv)
+
+
+def passed_through(source: str, fmt: str, doc: Any, style: dict, why: str) -> AnnotationSet:
+    """A JSON file with nothing to refine: no tracks, so it is written back as it was read, and says why."""
+    return AnnotationSet(source, fmt, doc, Layout(()), [], style, [f"{why}: copied unchanged"])
 
 
 def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conventions,
                   images: str | os.PathLike | None) -> AnnotationSet:
+    if not any(isinstance(r, dict) for r in results):  # a list of names, numbers, ... (a split file, say)
+        return passed_through(source, fmt, results, style, "not an annotation file (a list that holds no objects)")
     bad = next((i for i, r in enumerate(results) if not isinstance(r, dict)), None)
     if bad is not None:
         raise InputError(f"a results list must hold objects, got {type(results[bad]).__name__}", source, f"[{bad}]")
-    if not any("keypoints" in r for r in results):
-        # Box detections or an empty list: nothing to refine, so it is written back as it was.
-        return AnnotationSet(source, fmt, results, Layout(()), [], style,
-                             ["no keypoints in this results list: passed through unchanged"])
+    if not any("keypoints" in r for r in results):  # box detections: nothing to refine
+        return passed_through(source, fmt, results, style, "no keypoints in this results list")
     if images is None:
         raise InputError("a results list needs --images GT.json to know its frames and keypoint layout", source)
     gt, _ = load_json(images)

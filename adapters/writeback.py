@@ -98,7 +98,7 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
     json.dumps writes as it was read is written by it; any other (jarfix.jsonsplice) gets the changed
     numbers written into its own bytes, every other byte as read."""
     doc, raw = annset.document, annset.style.get("raw")
-    annotations = doc if isinstance(doc, list) else doc["annotations"]
+    annotations = doc if isinstance(doc, list) else doc.get("annotations", [])
     moves = [t.moved_coordinates() for t in annset.tracks]
     changed = sum(int(m.any(axis=-1).sum()) for m in moves)
     if raw is not None and (not apply or changed == 0):

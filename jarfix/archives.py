@@ -131,7 +131,8 @@ class Archive:
 
 
 def _is_annotation(path: str) -> bool:
-    return path.endswith(".json") and not posixpath.basename(path).startswith(".")
+    """A JSON member that is no hidden file and in no hidden folder (as jarfix.files.json_files)."""
+    return path.endswith(".json") and not any(part.startswith(".") for part in path.split("/") if part != ".")
 
 
 def _normalised(name: str, archive: Path) -> str:
@@ -261,6 +262,10 @@ def opened(archive: Path, limits: Limits = Limits(), work: Path | None = None) -
         _extract(archive, wanted, folder / "in", files.archive_kind(archive))
         notes = [f"{archive}:{m.name}: a nested archive, copied unchanged (its files are not refined)"
                  for m in members if m.is_file and files.archive_kind(m.path)]
+        hidden = [m for m in members if m.is_file and m.path.endswith(".json") and not _is_annotation(m.path)]
+        if hidden:
+            notes.append(f"{archive}: {len(hidden)} hidden JSON member(s) copied unchanged (names starting with "
+                         f"'.'; first: {hidden[0].name})")
         yield Archive(archive, members, folder, notes)
     finally:
         shutil.rmtree(folder if work is None else folder / "in", ignore_errors=True)

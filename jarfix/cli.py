@@ -82,7 +82,11 @@ def refine_command(args) -> int:
         _check_report_folder(args, [src, dst])
         runs.refine_archive(src, dst, args, totals, builder)
     else:
-        jobs = files.plan_jobs(src, dst)
+        hidden: list = []
+        jobs = files.plan_jobs(src, dst, hidden)
+        if hidden:
+            totals.notes.append(f"{len(hidden)} hidden file(s) or folder(s) below {src} left out (names starting "
+                                f"with '.'; first: {hidden[0].relative_to(src)})")
         outputs.check_jobs(jobs, args.in_place)
         _check_report_folder(args, [p for j in jobs for p in (j.source, j.target)])
         manifest = None

@@ -42,13 +42,36 @@ class Job:
         return path
 
 
-def plan_jobs(src: Path, dst: Path) -> list[Job]:
-    """One job per JSON file: a single file, or every *.json below a folder, mirrored under ``dst``."""
+def json_files(folder: Path) -> tuple[list[Path], list[Path]]:
+    """The *.json files below ``folder``, in path order, and the hidden ones left out (a file or folder
+    whose name starts with "."; a hidden folder is left out whole, and listed itself). Links to
+    folders are followed, each real folder once."""
+    found, hidden, seen = [], [], set()
+    for root, dirs, names in os.walk(folder, followlinks=True):
+        st = os.stat(root)
+        if (st.st_dev, st.st_ino) in seen:  # a link back up the tree, or a second name of a folder
+            dirs[:] = []
+            continue
+        seen.add((st.st_dev, st.st_ino))
+        hidden.extend(Path(root) / d for d in dirs if d.startswith("."))
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        for name in names:
+            path = Path(root) / name
+            if name.endswith(".json") and path.is_file():
+                (hidden if name.startswith(".") else found).append(path)
+    return sorted(found), sorted(hidden)
+
+
+def plan_jobs(src: Path, dst: Path, hidden: list | None = None) -> list[Job]:
+    """One job per JSON file: a single file, or every *.json below a folder (hidden ones left out, and
+    appended to ``hidden`` if given), mirrored under ``dst``."""
     if archive_kind(dst) and not dst.is_dir():
         what = "a folder is written to a folder" if src.is_dir() else "a JSON file is written as a JSON file"
         raise InputError(f"{what}, not into an archive: give a name without {archive_kind(dst)}", str(dst))
     if src.is_dir():
-        files = sorted(p for p in src.rglob("*.json") if p.is_file() and not p.name.startswith("."))
+        files, left_out = json_files(src)
+        if hidden is not None:
+            hidden.extend(left_out)
         if not files:
             raise InputError("no *.json files below this folder", str(src))
         if dst.exists() and not dst.is_dir():

@@ -38,6 +38,8 @@ def choose(annset: AnnotationSet, requested: str = AUTO) -> tuple[str, str]:
     """The profile for a file, and why (one phrase for the summary and the report)."""
     if requested != AUTO:
         return requested, f"--profile {requested}"
+    if not annset.tracks:
+        return "annotations", "no tracks: nothing to refine"
     if isinstance(annset.document, list):
         return "detector", "a COCO results list"
     if annset.confidences == "pose scores":

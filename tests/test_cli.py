@@ -32,7 +32,7 @@ def _mutations():
     return {
         "empty": ("", "empty"),
         "malformed": ('{"images": [', "invalid JSON at line 1"),
-        "top_level_list": ("[1, 2]", "[0]: a results list must hold objects"),
+        "top_level_list": ('[1, {"image_id": 1}]', "[0]: a results list must hold objects"),
         "results_without_images": ('[{"image_id": 1, "keypoints": [1, 2, 2]}]', "needs --images GT.json"),
         "top_level_string": ('"x"', "top level must be an object"),
         "no_images": (m(lambda d: d.pop("images")), "missing 'images'"),
@@ -228,3 +228,34 @@ def test_the_command_loads_openblas_with_one_thread_unless_the_user_says(preset)
     out = subprocess.run([sys.executable, "-c", _BLAS_THREADS], capture_output=True, text=True, env=env, check=True)
     threads = 1 if preset is None else min(int(preset), len(os.sched_getaffinity(0)))  # OpenBLAS: at most the cores
     assert out.stdout.split() == [f"[{threads}]", "Track"]
+
+
+def test_json_files_that_are_no_annotation_files_are_copied_unchanged_and_said_so(tmp_path, capsys, example_file):
+    """A dataset folder holds metadata and split files beside its annotations: they are copied, not failed
+    (an archive holding them could never be written otherwise); hidden files and folders are left out;
+    links to folders are followed."""
+    src = tmp_path / "data"
+    (src / "train").mkdir(parents=True)
+    (src / ".cache").mkdir()
+    (src / "train" / "video.json").write_bytes(example_file.read_bytes())
+    (src / ".cache" / "video.json").write_bytes(example_file.read_bytes())
+    (src / "train" / ".video.json").write_bytes(example_file.read_bytes())
+    others = {"splits.json": '["video1", "video2"]\n', "metadata.json": '{"name": "ours", "version": 2}',
+              "boxes.json": '{"images": [{"id": 1}], "annotations": [{"id": 1, "image_id": 1, "bbox": [1, 2, 3, 4]}],'
+                            ' "categories": [{"id": 1, "name": "person"}]}'}
+    for name, text in others.items():
+        (src / name).write_text(text)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "video.json").write_bytes(example_file.read_bytes())
+    (src / "linked").symlink_to(elsewhere)
+    (src / "train" / "up").symlink_to(src)  # a loop: walked once
+    out = tmp_path / "out"
+    code, stdout, stderr = run(["posetrack", src, out], capsys)
+    assert code == 0, stderr
+    written = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+    assert written == ["boxes.json", "linked/video.json", "metadata.json", "splits.json", "train/video.json"]
+    for name, text in others.items():
+        assert (out / name).read_text() == text and f"{name}: " in stdout and "copied unchanged" in stdout
+    assert "2 hidden file(s) or folder(s)" in stdout
+    assert (out / "linked" / "video.json").read_bytes() == (out / "train" / "video.json").read_bytes()

@@ -17,7 +17,9 @@ from jarfix.tracks import SMOOTHED, UNCHANGED
 
 
 def _annotation_list(doc) -> list:
-    return doc if isinstance(doc, list) else doc.get("annotations", [])
+    """The annotations (objects) of a document or results list; none of a file with nothing to refine."""
+    annotations = doc if isinstance(doc, list) else doc.get("annotations", [])
+    return annotations if all(isinstance(a, dict) for a in annotations) else []
 
 
 def _pair_annotations(before: list, after: list, before_path: str, after_path: str,
