@@ -238,8 +238,10 @@ def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conve
         raise InputError("top level must be an object with 'images' and 'categories'", str(images))
     image_list = require_list(gt, "images", str(images))
     categories = require_list(gt, "categories", str(images))
-    return build_set(source, fmt, results, style, image_list, results, categories, conv, prefix="",
-                     ids_required=False, images_source=str(images))
+    annset = build_set(source, fmt, results, style, image_list, results, categories, conv, prefix="",
+                       ids_required=False, images_source=str(images))
+    annset.image_names = {img.get("id"): str(img.get("file_name", "")) for img in image_list if isinstance(img, dict)}
+    return annset
 
 
 def build_set(

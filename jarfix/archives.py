@@ -16,6 +16,7 @@ import os
 import posixpath
 import shutil
 import stat
+import struct
 import tarfile
 import zipfile
 import zlib
@@ -95,8 +96,9 @@ class Archive:
         with zipfile.ZipFile(self.source) as zin, zipfile.ZipFile(raw, "w") as zout:
             for m in self.members:
                 info = m.info
-                new = zipfile.ZipInfo(info.filename, date_time=info.date_time)
+                new = zipfile.ZipInfo(m.name, date_time=info.date_time)
                 new.external_attr, new.comment, new.create_system = info.external_attr, info.comment, info.create_system
+                new.extra = _kept_extra(info.extra)  # the exact times (Info-ZIP's), ids; zipfile writes zip64's
                 new.compress_type = info.compress_type
                 if info.is_dir():
                     zout.writestr(new, b"")
@@ -194,21 +196,45 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
 
 
 MAX_LINK_BYTES = 4096  # a symbolic link member's target (PATH_MAX)
+ZIP64_EXTRA = 0x0001  # the extra field zipfile writes itself
+
+
+def _kept_extra(extra: bytes) -> bytes:
+    """A zip member's extra fields without the zip64 one (zipfile adds its own where it needs one)."""
+    kept, at = [], 0
+    while at + 4 <= len(extra):
+        tag, size = struct.unpack("<HH", extra[at:at + 4])
+        if tag != ZIP64_EXTRA:
+            kept.append(extra[at:at + 4 + size])
+        at += 4 + size
+    return b"".join(kept)
+
+
+def _zip_name(info: zipfile.ZipInfo) -> str:
+    """The member's name. Info-ZIP on Linux stores UTF-8 names without the UTF-8 flag, which zipfile then
+    reads as cp437: those are read back as UTF-8 (written out, the name's bytes are the same)."""
+    if info.flag_bits & 0x800 or info.filename.isascii():
+        return info.filename
+    try:
+        return info.filename.encode("cp437").decode("utf-8")
+    except (UnicodeEncodeError, UnicodeDecodeError):
+        return info.filename
 
 
 def _zip_member(info: zipfile.ZipInfo, archive: Path, z: zipfile.ZipFile) -> Member:
-    path = _normalised(info.filename, archive)
+    name = _zip_name(info)
+    path = _normalised(name, archive)
     if info.flag_bits & 0x1:
-        raise InputError("member is encrypted", f"{archive}:{info.filename}")
+        raise InputError("member is encrypted", f"{archive}:{name}")
     if stat.S_ISLNK(info.external_attr >> 16):  # a symbolic link (Info-ZIP's zip -y): its data is its target
         target = z.read(info)[:MAX_LINK_BYTES + 1].decode("utf-8", "surrogateescape") \
             if info.file_size <= MAX_LINK_BYTES else ""
         inside = posixpath.normpath(posixpath.join(posixpath.dirname(path), target))
         if not target or target.startswith("/") or inside == ".." or inside.startswith("../"):
             raise InputError(f"archive member refused (a link to {target!r}, out of the archive)",
-                             f"{archive}:{info.filename}")
-        return Member(info.filename, path, 0, False, info)  # copied as it is, never read as a file
-    return Member(info.filename, path, info.file_size, not info.is_dir(), info)
+                             f"{archive}:{name}")
+        return Member(name, path, 0, False, info)  # copied as it is, never read as a file
+    return Member(name, path, info.file_size, not info.is_dir(), info)
 
 
 def _tar_member(info: tarfile.TarInfo, archive: Path) -> Member:

@@ -707,3 +707,31 @@ def test_read_only_folder_names_the_output(tmp_path, capsys, doc):
     os.chmod(ro, 0o500)
     code, _, err = run(["posetrack", src, ro / "o.json", "--method", "none"], capsys)
     assert code == 2 and f"{ro / 'o.json'}: cannot write (Permission denied)" in err
+
+
+def test_a_zip_written_by_info_zip_keeps_its_member_names_and_exact_times(tmp_path, capsys, doc):
+    """Info-ZIP (zip on Linux) stores UTF-8 names without the UTF-8 flag, and the exact time in an extra
+    field (the DOS time has a 2-second step): both come out as they went in."""
+    import struct
+
+    src = tmp_path / "in.zip"
+    stamp = struct.pack("<HHBI", 0x5455, 5, 1, 1714557601)  # 'UT': mtime 2024-05-01 10:00:01 UTC
+    with zipfile.ZipFile(src, "w") as z:
+        for name, data in (("vidéo.json", json.dumps(doc)), ("notes.txt", "hi")):
+            info = zipfile.ZipInfo(name, date_time=(2024, 5, 1, 10, 0, 0))
+            info.extra = stamp
+            z.writestr(info, data)
+    raw = bytearray(src.read_bytes())
+    for signature, flag_at in ((b"PK\x03\x04", 7), (b"PK\x01\x02", 9)):  # clear the UTF-8 flag, as Info-ZIP does
+        at = raw.find(signature)
+        while at >= 0:
+            raw[at + flag_at] &= ~0x08 & 0xFF  # bit 11 of the little-endian flags: bit 3 of their high byte
+            at = raw.find(signature, at + 4)
+    src.write_bytes(bytes(raw))
+    with zipfile.ZipFile(src) as z:
+        assert z.namelist()[0] != "vidéo.json"  # zipfile reads it as cp437
+    code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--quiet"], capsys)
+    assert code == 0, err
+    with zipfile.ZipFile(tmp_path / "out.zip") as z:
+        assert z.namelist() == ["vidéo.json", "notes.txt"]
+        assert all(stamp in info.extra for info in z.infolist())

@@ -350,3 +350,21 @@ def test_velocity_panels_are_never_empty():
     assert not axes[0, 2].texts and not axes[1, 2].texts and "no velocity" in axes[2, 2].texts[0].get_text()
     lone = [line for line in axes[1, 2].get_lines() if line.get_marker() == "o"]
     assert [len(line.get_xdata()) for line in lone] == [1, 1] and lone[0].get_xdata()[0] == 9
+
+
+def test_a_results_lists_report_names_each_changed_frames_image_from_its_ground_truth(tmp_path, capsys):
+    from jarfix.cli import main
+
+    gt = coco_video_doc(num_frames=30)
+    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": list(a["keypoints"]), "score": 0.9}
+               for a in gt["annotations"]]
+    results[12]["keypoints"][15] += 60.0  # one wrong keypoint
+    _write(tmp_path / "gt.json", gt)
+    _write(tmp_path / "res.json", results)
+    code = main(["coco", str(tmp_path / "res.json"), str(tmp_path / "out.json"), "--images", str(tmp_path / "gt.json"),
+                 "--report", str(tmp_path / "rep"), "--quiet"])
+    assert code == 0
+    changes = pd.read_csv(tmp_path / "rep" / "changes.csv")
+    names = {img["id"]: img["file_name"] for img in gt["images"]}
+    assert len(changes) and changes["image"].notna().all()
+    assert set(changes["image"]) <= set(names.values())
