@@ -330,9 +330,10 @@ def build_set(
 def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, source: str,
                          prefix: str) -> tuple[np.ndarray | None, str | None]:
     """Per-keypoint detector confidences (len(rows), K) and where they came from: the annotations'
-    ``keypoint_scores`` (all of them must have K numbers), else the visibility values where they are
-    not the annotation flags 0/1/2 (a results list), else None. Annotations only with a pose
-    ``score`` give no per-keypoint confidences (they still mark the file as detector output)."""
+    ``keypoint_scores`` (all of them must have K numbers), else PoseTrack's ``scores`` where every
+    annotation has K numbers there (its ground truth holds empty lists), else the visibility values
+    where they are not the annotation flags 0/1/2 (a results list), else None. Annotations only with
+    a pose ``score`` give no per-keypoint confidences (they still mark the file as detector output)."""
     num = kps.shape[1]
     if any("keypoint_scores" in annotations[i] for i in rows):
         for i in rows:
@@ -341,23 +342,30 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
             scores = annotations[i]["keypoint_scores"]
             if not (isinstance(scores, list) and len(scores) == num and all(is_number(v) for v in scores)):
                 raise InputError(f"expected {num} numbers in 'keypoint_scores'", source, f"{prefix}[{i}].keypoint_scores")
-        lists = [annotations[i]["keypoint_scores"] for i in rows]
-        try:
-            scores = np.array(lists, float)
-        except OverflowError:  # an integer beyond a float's range
-            scores = np.array([[v if abs(v) <= MAX_FLOAT else np.inf for v in one] for one in lists], float)
-        far = ~np.isfinite(scores)
-        if far.any():
-            r, k = np.argwhere(far)[0]
-            raise InputError(f"value {k} is beyond what a 64-bit float holds", source,
-                             f"{prefix}[{rows[r]}].keypoint_scores")
-        return scores, "keypoint_scores"
+        return _confidences(annotations, rows, "keypoint_scores", source, prefix), "keypoint_scores"
+    if rows and all(isinstance(s := annotations[i].get("scores"), list) and len(s) == num
+                    and all(is_number(v) for v in s) for i in rows):
+        return _confidences(annotations, rows, "scores", source, prefix), "scores (PoseTrack's per-keypoint scores)"
     v = kps[..., 2]
     if np.any((v != 0) & (v != 1) & (v != 2)):
         return np.clip(v, 0.0, None), "visibility values (detector confidences)"
     if any("score" in annotations[i] for i in rows):
         return None, "pose scores"
     return None, None
+
+
+def _confidences(annotations: list, rows: list[int], key: str, source: str, prefix: str) -> np.ndarray:
+    """The (len(rows), K) numbers of each annotation's ``key`` (checked to be K numbers), all finite."""
+    lists = [annotations[i][key] for i in rows]
+    try:
+        scores = np.array(lists, float)
+    except OverflowError:  # an integer beyond a float's range
+        scores = np.array([[v if abs(v) <= MAX_FLOAT else np.inf for v in one] for one in lists], float)
+    far = ~np.isfinite(scores)
+    if far.any():
+        r, k = np.argwhere(far)[0]
+        raise InputError(f"value {k} is beyond what a 64-bit float holds", source, f"{prefix}[{rows[r]}].{key}")
+    return scores
 
 
 def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix) -> list[Track]:

@@ -62,6 +62,21 @@ def test_confidences_are_read_from_keypoint_scores_or_visibility_values(tmp_path
         coco.read(_write(tmp_path, "bad.json", doc))
 
 
+def test_posetracks_per_keypoint_scores_are_confidences_where_every_annotation_has_them(tmp_path):
+    doc = coco_video_doc(num_frames=12)
+    for n, a in enumerate(doc["annotations"]):
+        a["scores"] = [0.02 * n] * 13  # PoseTrack's prediction files
+    s = coco.read(_write(tmp_path, "p.json", doc))
+    assert s.confidences.startswith("scores") and profiles.choose(s)[0] == "detector"
+    np.testing.assert_allclose(s.tracks[0].confidence[:, 0], 0.02 * np.arange(12))
+    for a in doc["annotations"]:
+        a["scores"] = []  # PoseTrack's ground truth: no confidences
+    s = coco.read(_write(tmp_path, "gt.json", doc))
+    assert s.confidences is None and profiles.choose(s)[0] == "annotations"
+    doc["annotations"][0]["scores"] = [0.5] * 13  # some only: not the detector's
+    assert coco.read(_write(tmp_path, "mixed.json", doc)).confidences is None
+
+
 def test_settings_for_applies_the_bundle_then_the_users_options():
     s = profiles.settings_for(pipeline.Settings(fps=25.0), "detector", {"accept_ratio": 0.5})
     assert s.profile == "detector" and s.fps == 25.0 and s.accept_ratio == 0.5
