@@ -6,6 +6,7 @@ itself (and its bytes) for the write-back (jarfix.adapters.writeback).
 from __future__ import annotations
 
 import os
+import sys
 from collections import defaultdict
 from itertools import chain
 from dataclasses import dataclass
@@ -13,7 +14,7 @@ from typing import Any, Hashable, Sequence
 
 import numpy as np
 
-from jarfix.errors import InputError
+from jarfix.errors import InputError, ResultsNeedImages
 from jarfix.jsonio import collector_paused, load_json
 from jarfix.linking import link_poses
 from jarfix.tracks import AnnotationSet, Layout, Track
@@ -31,7 +32,7 @@ class Conventions:
 
 
 MAX_FRAME = 2 ** 53  # frame numbers beyond this do not survive a float: refused
-MAX_FLOAT = 1.7976931348623157e308
+MAX_FLOAT = sys.float_info.max
 MAX_COORDINATE = 1e7  # px: a keypoint further out is no image position (and would overflow the geometry)
 
 
@@ -181,6 +182,9 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
             far = next((j for j, v in enumerate(kp) if j % 3 < 2 and abs(v) > MAX_COORDINATE), None)
             if far is not None:  # an integer beyond 64 bits, which numpy could not put in a number array
                 raise InputError(f"value {far} is {kp[far]!r}: a coordinate beyond {MAX_COORDINATE:.0e} px", source, path)
+            huge = next((j for j, v in enumerate(kp) if type(v) is int and abs(v) >= 2 ** 63), None)
+            if huge is not None:  # a visibility flag as large
+                raise InputError(f"value {huge} is {kp[huge]!r}: beyond a 64-bit number", source, path)
         raise InputError("keypoints are not numbers", source, prefix)
     arr = arr.astype(np.float64, copy=False).reshape(len(rows), num, 3)
     far = np.abs(arr[..., :2]) > MAX_COORDINATE
@@ -232,7 +236,7 @@ def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conve
     if not any("keypoints" in r for r in results):  # box detections: nothing to refine
         return passed_through(source, fmt, results, style, "no keypoints in this results list")
     if images is None:
-        raise InputError("a results list needs --images GT.json to know its frames and keypoint layout", source)
+        raise ResultsNeedImages("a results list needs --images GT.json to know its frames and keypoint layout", source)
     gt, _ = load_json(images)
     if not isinstance(gt, dict):
         raise InputError("top level must be an object with 'images' and 'categories'", str(images))
@@ -345,7 +349,7 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
         return _confidences(annotations, rows, "keypoint_scores", source, prefix), "keypoint_scores"
     if rows and all(isinstance(s := annotations[i].get("scores"), list) and len(s) == num
                     and all(is_number(v) for v in s) for i in rows):
-        return _confidences(annotations, rows, "scores", source, prefix), "scores (PoseTrack's per-keypoint scores)"
+        return _confidences(annotations, rows, "scores", source, prefix), "per-keypoint 'scores'"
     v = kps[..., 2]
     if np.any((v != 0) & (v != 1) & (v != 2)):
         return np.clip(v, 0.0, None), "visibility values (detector confidences)"
@@ -355,7 +359,7 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
 
 
 def _confidences(annotations: list, rows: list[int], key: str, source: str, prefix: str) -> np.ndarray:
-    """The (len(rows), K) numbers of each annotation's ``key`` (checked to be K numbers), all finite."""
+    """The (len(rows), K) numbers of each annotation's ``key`` (the caller checked that there are K), all finite."""
     lists = [annotations[i][key] for i in rows]
     try:
         scores = np.array(lists, float)

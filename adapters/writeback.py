@@ -113,7 +113,7 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
         as_read = False
     before = None if as_read else _members_before(annotations, annset.tracks, moves)
     apply_tracks(annotations, annset.tracks, recompute_bbox, moves)
-    out = None if as_read else _spliced(raw, doc, annotations, before)
+    out = None if as_read else _with_changed_members(raw, doc, annotations, before)
     if out is None:
         dump_json(doc, path, annset.style)
     else:
@@ -134,7 +134,7 @@ def _members_before(annotations: list, tracks: list[Track], moves: list) -> dict
     return before
 
 
-def _spliced(raw: bytes, doc: Any, annotations: list, before: dict[int, dict]) -> bytes | None:
+def _with_changed_members(raw: bytes, doc: Any, annotations: list, before: dict[int, dict]) -> bytes | None:
     """``raw`` with the changed members of the annotations written in (jarfix.jsonsplice); None where
     the bytes do not hold the annotations as the document does."""
     spans = member_spans(raw, None if isinstance(doc, list) else "annotations", WRITTEN_MEMBERS)

@@ -84,7 +84,7 @@ class Archive:
                     self._pack_zip(raw)
                 else:
                     self._pack_tar(raw, TAR_MODES[kind])
-            except (zipfile.BadZipFile, tarfile.TarError, EOFError, zlib.error, lzma.LZMAError) as e:
+            except DAMAGED as e:
                 # a member streamed from the input (one jarfix did not read: not JSON) is damaged
                 raise InputError(f"cannot copy a member: {_one_line(e)}", str(self.source)) from None
 
@@ -94,6 +94,7 @@ class Archive:
 
     def _pack_zip(self, raw) -> None:
         with zipfile.ZipFile(self.source) as zin, zipfile.ZipFile(raw, "w") as zout:
+            zout.comment = zin.comment
             for m in self.members:
                 info = m.info
                 new = zipfile.ZipInfo(m.name, date_time=info.date_time)
@@ -115,7 +116,7 @@ class Archive:
         mode = "w:" + compression if compression in ("bz2", "xz") else "w"
         try:
             with tarfile.open(self.source, "r:" + TAR_MODES[self.kind]) as tin, \
-                    tarfile.open(fileobj=sink, mode=mode, format=tin.format) as tout:
+                    tarfile.open(fileobj=sink, mode=mode, format=tin.format, pax_headers=tin.pax_headers) as tout:
                 for m in self.members:
                     info = m.info
                     refined = self._refined(m)
@@ -134,7 +135,7 @@ class Archive:
 
 def _is_annotation(path: str) -> bool:
     """A JSON member that is no hidden file and in no hidden folder (as jarfix.files.json_files)."""
-    return path.endswith(".json") and not any(part.startswith(".") for part in path.split("/") if part != ".")
+    return path.endswith(".json") and not any(part.startswith(".") for part in path.split("/"))
 
 
 def _normalised(name: str, archive: Path) -> str:
@@ -151,6 +152,8 @@ def _one_line(e: BaseException) -> str:
     return text[0] if text else type(e).__name__
 
 
+# what reading a damaged archive raises (zipfile's, tarfile's, and the decompressors' own errors)
+DAMAGED = (zipfile.BadZipFile, tarfile.TarError, EOFError, zlib.error, lzma.LZMAError, gzip.BadGzipFile)
 MAX_NAME_BYTES = 255  # a file name's longest part on Linux file systems
 
 
@@ -167,7 +170,7 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
         else:
             with tarfile.open(archive, "r:" + TAR_MODES[kind]) as t:
                 members = [_tar_member(i, archive) for i in t.getmembers()]
-    except (zipfile.BadZipFile, tarfile.TarError, EOFError, OSError, ValueError, NotImplementedError) as e:
+    except (*DAMAGED, OSError, ValueError, NotImplementedError) as e:
         raise InputError(f"cannot read the archive as {kind} ({_one_line(e)})", str(archive)) from None
     seen: dict[str, str] = {}
     for m in members:
@@ -234,7 +237,8 @@ def _zip_member(info: zipfile.ZipInfo, archive: Path, z: zipfile.ZipFile) -> Mem
             raise InputError(f"archive member refused (a link to {target!r}, out of the archive)",
                              f"{archive}:{name}")
         return Member(name, path, 0, False, info)  # copied as it is, never read as a file
-    return Member(name, path, info.file_size, not info.is_dir(), info)
+    folder = info.is_dir() or name.endswith("\\")  # a Windows tool's folder entry ends in a backslash
+    return Member(name, path, info.file_size, not folder, info)
 
 
 def _tar_member(info: tarfile.TarInfo, archive: Path) -> Member:
@@ -271,7 +275,7 @@ def _extract(archive: Path, members: list[Member], folder: Path, kind: str) -> N
             with tarfile.open(archive, "r:" + TAR_MODES[kind]) as t:
                 for m in members:
                     copy(t.extractfile(m.info), m)
-    except (zipfile.BadZipFile, tarfile.TarError, EOFError, ValueError, NotImplementedError, RuntimeError) as e:
+    except (*DAMAGED, ValueError, NotImplementedError, RuntimeError) as e:
         raise InputError(f"cannot unpack the archive ({_one_line(e)})", str(archive)) from None
 
 

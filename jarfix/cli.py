@@ -79,7 +79,8 @@ def refine_command(args) -> int:
         if (files.archive_kind(dst) == ".zip") != (files.archive_kind(src) == ".zip"):  # tar packs any compression
             raise InputError("output of a zip archive must be a .zip, of a tar archive a tar archive (.tar, .tar.gz, "
                              "...)", str(dst))
-        _check_report_folder(args, [src, dst])
+        if args.report:
+            _check_report_folder("--report", args.report, [src, dst], args.images)
         runs.refine_archive(src, dst, args, totals, builder)
     else:
         hidden: list = []
@@ -88,7 +89,8 @@ def refine_command(args) -> int:
             totals.notes.append(f"{len(hidden)} hidden file(s) or folder(s) below {src} left out (names starting "
                                 f"with '.'; first: {hidden[0].relative_to(src)})")
         outputs.check_jobs(jobs, args.in_place)
-        _check_report_folder(args, [p for j in jobs for p in (j.source, j.target)])
+        if args.report:
+            _check_report_folder("--report", args.report, [p for j in jobs for p in (j.source, j.target)], args.images)
         manifest = None
         if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
             output = dst if src.is_dir() else jobs[0].target
@@ -105,16 +107,16 @@ def refine_command(args) -> int:
     return EXIT_USER_ERROR if totals.failed else 0
 
 
-def _check_report_folder(args, protected: list) -> None:
-    """--report DIR: a folder (or none yet), whose files replace none of the run's inputs and outputs."""
-    if not args.report:
-        return
+def _check_report_folder(option: str, folder, protected: list, images: str | None = None) -> None:
+    """A report's folder (``option``: --report or --out): a folder, or none yet, whose files replace none
+    of the run's inputs and outputs (``protected``) nor the ``--images`` ground truth."""
     from jarfix.report.builder import REPORT_FILES
 
-    folder = Path(args.report)
+    folder = Path(folder)
     if folder.exists() and not folder.is_dir():
-        raise InputError("--report must name a folder", str(folder))
-    outputs.check_not_overwritten([folder / name for name in REPORT_FILES], protected)
+        raise InputError(f"{option} must name a folder", str(folder))
+    outputs.check_not_overwritten([folder / name for name in REPORT_FILES],
+                                  list(protected) + ([Path(images)] if images else []))
 
 
 def _print_summary(totals: runs.RunTotals, args) -> None:
@@ -320,15 +322,12 @@ def apply_command(args) -> int:
 
 
 def report_command(args) -> int:
-    from jarfix.report.builder import REPORT_FILES
     from jarfix.report.compare import run_report
 
     folder = Path(args.out)
-    if folder.exists() and not folder.is_dir():
-        raise InputError("--out must name a folder", str(folder))
     compared = [p for side in (Path(args.before), Path(args.after))
-                for p in (sorted(side.rglob("*.json")) if side.is_dir() else [side])]
-    outputs.check_not_overwritten([folder / name for name in REPORT_FILES], compared)
+                for p in (files.json_files(side)[0] if side.is_dir() else [side])]
+    _check_report_folder("--out", folder, compared, args.images)
     summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)
     if not args.quiet:

@@ -14,3 +14,7 @@ class InputError(Exception):
     def __str__(self) -> str:
         where = ": ".join(p for p in (self.file, self.path) if p)
         return f"{where}: {self.message}" if where else self.message
+
+
+class ResultsNeedImages(InputError):
+    """A COCO results list read without the ground truth that gives its frames (``--images``)."""

@@ -54,10 +54,11 @@ def json_files(folder: Path) -> tuple[list[Path], list[Path]]:
             continue
         seen.add((st.st_dev, st.st_ino))
         hidden.extend(Path(root) / d for d in dirs if d.startswith("."))
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        # real folders before links: a folder that a link also reaches keeps its own name in the output
+        dirs[:] = sorted((d for d in dirs if not d.startswith(".")), key=lambda d: (os.path.islink(os.path.join(root, d)), d))
         for name in names:
             path = Path(root) / name
-            if name.endswith(".json") and path.is_file():
+            if name.endswith(".json") and (path.is_file() or path.is_symlink()):  # a broken link fails at its read
                 (hidden if name.startswith(".") else found).append(path)
     return sorted(found), sorted(hidden)
 
@@ -74,6 +75,12 @@ def plan_jobs(src: Path, dst: Path, hidden: list | None = None) -> list[Job]:
             hidden.extend(left_out)
         if not files:
             raise InputError("no *.json files below this folder", str(src))
+        into = Path(os.path.realpath(dst))
+        if not Path(os.path.realpath(src)).is_relative_to(into):  # a link inside the input that leads into the
+            # output: the run would read what it writes
+            looped = next((p for p in files if Path(os.path.realpath(p)).is_relative_to(into)), None)
+            if looped is not None:
+                raise InputError(f"reached through a link, this input lies in the output folder {dst}", str(looped))
         if dst.exists() and not dst.is_dir():
             raise InputError("output must be a folder when the input is a folder", str(dst))
         return [Job(p, dst / p.relative_to(src), str(p.relative_to(src))) for p in files]

@@ -46,27 +46,25 @@ MAX_NESTING = 1024  # levels of JSON nesting read: orjson's limit, and json's wi
 
 def _loads_nested(text: str, levels: int, **options) -> Any:
     """json.loads(text, **options) reading ``levels`` levels of nesting and no more, as orjson does,
-    however deep the caller's stack is (json takes its recursion from Python's limit: about 985
-    levels here otherwise). The limit is found by parsing ``levels`` (and one more) nested empty
-    lists from this same frame, so at the depth of the real parse: a few milliseconds at most."""
+    however deep the caller's stack and whatever recursion limit it set (json takes its recursion
+    from Python's limit: about 985 levels here by default). The limit is found by a bisection over
+    parses of ``levels`` nested empty lists from this same frame, at the depth of the real parse."""
     was = sys.getrecursionlimit()
     probe = "[" * levels + "]" * levels
-    limit = was
+    depth, frame = 0, sys._getframe()
+    while frame is not None:
+        depth, frame = depth + 1, frame.f_back
+    low, high = depth + 1, max(was, depth + 4 * levels)  # the probe fails at ``low``, parses at ``high``
     try:
-        while limit < was + 4 * levels:
+        while high - low > 1:  # the smallest limit at which it parses: one level more then fails
+            middle = (low + high) // 2
+            sys.setrecursionlimit(middle)
             try:
                 json.loads(probe)
-                break
+                high = middle
             except RecursionError:
-                limit += 8
-                sys.setrecursionlimit(limit)
-        while limit > was:
-            try:
-                json.loads("[" + probe + "]")
-            except RecursionError:
-                break
-            limit -= 1
-            sys.setrecursionlimit(limit)
+                low = middle
+        sys.setrecursionlimit(high)
         return json.loads(text, **options)
     finally:
         sys.setrecursionlimit(was)

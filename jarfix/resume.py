@@ -210,7 +210,8 @@ class ArchiveWork:
             raise InputError("the input lies in the output's work folder, which the run empties: move it away",
                              str(source))
         if self.folder.exists():
-            others = sorted(p.name for p in self.folder.iterdir() if p.name not in ("in", "out", self.manifest.name))
+            ours = ("in", "out", self.manifest.name, self.manifest.name + ".tmp")  # .tmp: a rewrite that was killed
+            others = sorted(p.name for p in self.folder.iterdir() if p.name not in ours)
             if others:
                 raise InputError(f"the archive's work folder holds files jarfix did not write ({others[0]}): "
                                  "move them away", str(self.folder))

@@ -147,6 +147,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
         annset.notes.append(f"profile {profile}: {why}")
         try:
             changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
+            annset.style.pop("raw", None)  # the file's bytes, kept for the write: not sent on with the report
             written = files.file_sha256(job.target)
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))

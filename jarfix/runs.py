@@ -118,8 +118,9 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         housekeeping.remove_stale()  # the temporary folders of killed runs (jarfix report unpacks archives there)
         work = resume.ArchiveWork(dst)
         limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
+        folder = work.open(args.resume, src)  # refused before it is touched: nothing of the user's is removed
         try:
-            with archives.opened(src, limits, work=work.open(args.resume, src)) as archive:
+            with archives.opened(src, limits, work=folder) as archive:
                 totals.notes.extend(archive.notes)
                 run_jobs(archive.jobs(dst), args, totals, builder,
                          resume.Manifest(work.manifest, work.members, settings, args.resume))

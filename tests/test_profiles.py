@@ -67,7 +67,7 @@ def test_posetracks_per_keypoint_scores_are_confidences_where_every_annotation_h
     for n, a in enumerate(doc["annotations"]):
         a["scores"] = [0.02 * n] * 13  # PoseTrack's prediction files
     s = coco.read(_write(tmp_path, "p.json", doc))
-    assert s.confidences.startswith("scores") and profiles.choose(s)[0] == "detector"
+    assert "'scores'" in s.confidences and profiles.choose(s)[0] == "detector"
     np.testing.assert_allclose(s.tracks[0].confidence[:, 0], 0.02 * np.arange(12))
     for a in doc["annotations"]:
         a["scores"] = []  # PoseTrack's ground truth: no confidences

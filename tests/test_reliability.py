@@ -735,3 +735,48 @@ def test_a_zip_written_by_info_zip_keeps_its_member_names_and_exact_times(tmp_pa
     with zipfile.ZipFile(tmp_path / "out.zip") as z:
         assert z.namelist() == ["vidéo.json", "notes.txt"]
         assert all(stamp in info.extra for info in z.infolist())
+
+
+def test_links_never_let_a_run_read_its_output_or_a_report_replace_what_it_compares(tmp_path, capsys, doc, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    text = json.dumps(doc)
+    for folder in ("in", "out", "ext"):
+        Path(folder).mkdir()
+    Path("in/a.json").write_text(text)
+    Path("out/old.json").write_text(text)
+    Path("in/outlink").symlink_to("../out")
+    code, _, err = run(["posetrack", "in", "out", "--quiet"], capsys)
+    assert code == 2 and "reached through a link" in err and sorted(os.listdir("out")) == ["old.json"]
+    Path("in/outlink").unlink()
+    Path("ext/summary.json").write_text('{"dataset": "ours"}')
+    Path("in/l1").symlink_to("../ext")
+    assert run(["posetrack", "in", "out", "--quiet"], capsys)[0] == 0
+    code, _, err = run(["report", "in", "out", "--out", "ext", "--quiet"], capsys)  # in/l1/summary.json is compared
+    assert code == 2 and "overwrite" in err and Path("ext/summary.json").read_text() == '{"dataset": "ours"}'
+    Path("gt").mkdir()
+    Path("gt/summary.json").write_text(text)  # a ground truth that a report's summary.json would replace
+    code, _, err = run(["report", "in/a.json", "out/a.json", "--images", "gt/summary.json", "--out", "gt"], capsys)
+    assert code == 2 and "overwrite" in err and Path("gt/summary.json").read_text() == text
+    Path("in/broken.json").symlink_to("../missing.json")  # a broken link is a file that cannot be read: listed
+    code, _, err = run(["posetrack", "in", "out2", "--quiet"], capsys)
+    assert code == 2 and "broken.json" in err
+
+
+def test_an_archives_own_metadata_and_a_windows_folder_entry_are_kept(tmp_path, capsys, doc):
+    text = json.dumps(doc)
+    with zipfile.ZipFile(tmp_path / "win.zip", "w") as z:
+        folder = zipfile.ZipInfo("sub\\")
+        folder.external_attr = 0x10  # MS-DOS directory flag
+        z.writestr(folder, b"")
+        z.writestr("sub\\a.json", text)
+        z.comment = b"made on Windows"
+    assert run(["posetrack", tmp_path / "win.zip", tmp_path / "out.zip", "--quiet"], capsys)[0] == 0
+    with zipfile.ZipFile(tmp_path / "out.zip") as z:
+        assert z.comment == b"made on Windows" and z.namelist() == ["sub\\", "sub\\a.json"]
+    with tarfile.open(tmp_path / "pax.tar", "w", format=tarfile.PAX_FORMAT, pax_headers={"comment": "abc123"}) as t:
+        info = tarfile.TarInfo("a.json")
+        info.size = len(text)
+        t.addfile(info, __import__("io").BytesIO(text.encode()))
+    assert run(["posetrack", tmp_path / "pax.tar", tmp_path / "out.tar", "--quiet"], capsys)[0] == 0
+    with tarfile.open(tmp_path / "out.tar") as t:
+        assert t.pax_headers == {"comment": "abc123"}

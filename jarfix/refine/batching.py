@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from jarfix.refine.windows import default_model, refine_angles_many
-from jarfix.settings import DEFAULT_STRIDE, DEFAULT_WINDOW
+from jarfix.settings import DEFAULT_STRIDE
 
 REFINER_BATCH = 256  # windows per forward pass: bounds the attention's memory (4 heads x 100 x 100 each)
 
@@ -77,8 +77,7 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
     else:  # all lengths in one pass of the model (its GRUs step through them together)
         refined = [r.angles for r in refine_angles_many([(x, ok) for _, x, ok in groups], model=refiner_model(settings),
                                                          window=settings.window,
-                                                         stride=min(settings.stride or DEFAULT_STRIDE,
-                                                                    settings.window or DEFAULT_WINDOW),
+                                                         stride=min(settings.stride or DEFAULT_STRIDE, window),
                                                          device=settings.device, batch_size=REFINER_BATCH)]
     for (members, _, _), r in zip(groups, refined):
         for i, start, stop in members:

@@ -40,12 +40,14 @@ def _pair_annotations(before: list, after: list, before_path: str, after_path: s
     if len(before) != len(after):
         raise InputError(f"{len(after)} annotations, but {before_path} has {len(before)} (without ids they are "
                          "paired by position)", after_path, "annotations")
-    # paired by position, the partners must at least show the same image (a results list sorted otherwise)
-    moved = next((i for i, (b, a) in enumerate(zip(before, after)) if b.get("image_id") != a.get("image_id")), None)
-    if moved is not None:
-        raise InputError(f"image_id {after[moved].get('image_id')!r}, where {before_path} has "
-                         f"{before[moved].get('image_id')!r}: without ids the annotations are paired by position, "
-                         "and these are in another order", after_path, f"{prefix}[{moved}]")
+    # paired by position, the partners must at least show the same image, with the same detector score (a
+    # results list sorted otherwise, or two people of one image swapped)
+    for i, (b, a) in enumerate(zip(before, after)):
+        for key in ("image_id", "score"):
+            if b.get(key) != a.get(key):
+                raise InputError(f"{key} {a.get(key)!r}, where {before_path} has {b.get(key)!r}: without ids the "
+                                 "annotations are paired by position, and these are in another order", after_path,
+                                 f"{prefix}[{i}]")
     return np.arange(len(before))
 
 

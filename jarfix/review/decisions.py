@@ -29,7 +29,7 @@ from pathlib import Path
 
 from jarfix import __version__, argtypes, files, profiles
 from jarfix.angles import decomposition
-from jarfix.settings import MAX_WINDOW, Settings
+from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, Settings
 from jarfix.errors import InputError
 from jarfix.jsonio import load_json, write_text_atomic
 
@@ -49,7 +49,7 @@ def settings_record(settings: Settings) -> dict:
 # Every recorded setting's check: its type and range, the command line's own limits where it has an option
 # (--fps, --window, --stride and the fix options of jarfix.cli: argtypes.at_least), else the values that
 # jarfix computes with. A value outside them is refused, naming the decisions file and its JSON path.
-MAX_FRAMES = 2 ** 53  # a count of frames (window, stride, ...): jarfix reads no frame number beyond 2^53
+MAX_FRAMES = 2 ** 53  # a count of frames (a running median's, the skeleton gap): no frame number is beyond 2^53
 
 
 def _choice(*allowed):
@@ -64,7 +64,7 @@ def _number(kind, minimum, exclusive: bool = False, maximum=None, optional: bool
     """A JSON number of ``kind`` (an integer for int; not true/false) from ``minimum`` (above it with
     ``exclusive``: argtypes.at_least, the options' own check) to ``maximum``; ``optional``: null allowed;
     ``off``: a value allowed besides the range."""
-    in_range = argtypes.at_least(minimum, kind, exclusive)
+    in_range = argtypes.at_least(minimum, kind, exclusive, maximum)
 
     def check(value):
         if value is None and optional:
@@ -76,8 +76,6 @@ def _number(kind, minimum, exclusive: bool = False, maximum=None, optional: bool
             return kind(value)
         try:
             checked = in_range(repr(value))
-            if maximum is not None and checked > maximum:
-                raise argparse.ArgumentTypeError(f"{value!r} must be at most {maximum}")
         except argparse.ArgumentTypeError as e:
             raise ValueError(f"{e}{f' (or {off}: off)' if off is not None else ''}") from None
         return checked
@@ -152,7 +150,11 @@ def settings_from_record(record, source: str) -> Settings:
     unknown = sorted(set(record) - set(SETTING_CHECKS))
     if unknown:
         raise _unknown(unknown[0], source, "settings")
-    return Settings(**{name: check_setting(name, value, source, "settings") for name, value in record.items()})
+    settings = Settings(**{name: check_setting(name, value, source, "settings") for name, value in record.items()})
+    if settings.stride and settings.stride > (settings.window or DEFAULT_WINDOW):  # as jarfix.cli refuses it
+        raise InputError(f"{settings.stride} is more than the window ({settings.window or DEFAULT_WINDOW} frames)",
+                         source, "settings.stride")
+    return settings
 
 
 def explicit_from_record(record, source: str) -> dict:

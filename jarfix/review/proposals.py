@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jarfix.errors import InputError
+from jarfix.errors import InputError, ResultsNeedImages
 from jarfix.tracks import COORD_DECIMALS, MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, Track
 from jarfix.trajectory import frame_grid, numbered_runs, roughness, run_totals
 
@@ -113,11 +113,9 @@ def _read_for_review(adapter, path):
     list leaves to its ground truth: refine it with jarfix coco RESULTS OUT --images GT.json)."""
     try:
         return adapter.read(path)
-    except InputError as e:
-        if "a results list needs --images" in str(e):
-            raise InputError("jarfix review takes annotation files, not a results list (refine it with "
-                             "jarfix coco RESULTS OUT --images GT.json)", str(path)) from None
-        raise
+    except ResultsNeedImages:
+        raise InputError("jarfix review takes annotation files, not a results list (refine it with "
+                         "jarfix coco RESULTS OUT --images GT.json)", str(path)) from None
 
 
 def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False,

@@ -368,3 +368,24 @@ def test_a_results_lists_report_names_each_changed_frames_image_from_its_ground_
     names = {img["id"]: img["file_name"] for img in gt["images"]}
     assert len(changes) and changes["image"].notna().all()
     assert set(changes["image"]) <= set(names.values())
+
+
+def test_results_lists_paired_by_position_must_hold_the_same_detections_in_the_same_order(tmp_path, capsys):
+    from jarfix.cli import main
+
+    gt = coco_video_doc(num_frames=12)
+    results = []
+    for a in gt["annotations"]:  # two people in every frame, told apart by their scores
+        for score, shift in ((0.9, 0.0), (0.8, 150.0)):
+            kp = [v + shift if i % 3 == 0 else v for i, v in enumerate(a["keypoints"])]
+            results.append({"image_id": a["image_id"], "category_id": 1, "keypoints": kp, "score": score})
+    _write(tmp_path / "gt.json", gt)
+    _write(tmp_path / "before.json", results)
+    swapped = list(results)
+    swapped[4], swapped[5] = swapped[5], swapped[4]  # the two people of one frame
+    _write(tmp_path / "after.json", swapped)
+    args = ["report", str(tmp_path / "before.json"), str(tmp_path / "after.json"), "--images", str(tmp_path / "gt.json"),
+            "--out", str(tmp_path / "rep"), "--quiet"]
+    assert main(args) == 2 and "[4]: score 0.8, where" in capsys.readouterr().err and not (tmp_path / "rep").exists()
+    _write(tmp_path / "after.json", results)
+    assert main(args) == 0
