@@ -60,6 +60,8 @@ def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike,
     before = adapter.read(before_path, images=images)
     after = adapter.read(after_path, images=images)
     b_path, a_path = str(before_path), str(after_path)
+    if not before.tracks and before.style.get("raw") != after.style.get("raw"):  # nothing of it is compared
+        before.notes = [n.replace(": copied unchanged", f": differs in {a_path}, not compared") for n in before.notes]
     b_anns, a_anns = _annotation_list(before.document), _annotation_list(after.document)
     partner = _pair_annotations(b_anns, a_anns, b_path, a_path, "" if isinstance(after.document, list) else "annotations")
     rows: list[np.ndarray | None] = [None] * len(a_anns)

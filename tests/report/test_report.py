@@ -389,3 +389,15 @@ def test_results_lists_paired_by_position_must_hold_the_same_detections_in_the_s
     assert main(args) == 2 and "[4]: score 0.8, where" in capsys.readouterr().err and not (tmp_path / "rep").exists()
     _write(tmp_path / "after.json", results)
     assert main(args) == 0
+
+
+def test_comparing_a_file_that_is_no_annotation_file_says_whether_the_two_differ(tmp_path, capsys):
+    from jarfix.cli import main
+
+    for side, name in (("a", "x"), ("b", "y")):
+        (tmp_path / side).mkdir()
+        (tmp_path / side / "meta.json").write_text(json.dumps({"name": name}))
+        (tmp_path / side / "same.json").write_text(json.dumps({"name": "z"}))
+    assert main(["report", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "rep"), "--quiet"]) == 0
+    text = (tmp_path / "rep" / "summary.json").read_text()
+    assert "differs in" in text and "not compared" in text and "copied unchanged" in text  # same.json: the same
