@@ -115,6 +115,9 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
     apply_tracks(annotations, annset.tracks, recompute_bbox, moves)
     out = None if as_read else _with_changed_members(raw, doc, annotations, before)
     if out is None:
+        if not as_read:  # the splice could not be checked against the document (not seen in testing): said
+            annset.notes.append("written in json.dumps' layout: the changed numbers could not be placed in the "
+                                "file's own bytes")
         dump_json(doc, path, annset.style)
     else:
         write_text_atomic(path, out)

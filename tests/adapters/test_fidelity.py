@@ -194,3 +194,19 @@ def test_a_box_that_rescaling_would_take_beyond_a_float_is_left_as_it_is():
     ann = {"bbox": [1, 2, 5, 5], "area": 25}
     _rescale_box(ann, old_xy, old_xy + [0.0, 3.0])  # moved down by 3 px: x, width, height and area keep their spelling
     assert ann == {"bbox": [1, 5.0, 5, 5], "area": 25} and type(ann["bbox"][0]) is int
+
+
+def test_where_the_changed_numbers_cannot_be_placed_in_the_files_bytes_the_summary_says_so(tmp_path, monkeypatch):
+    from jarfix.adapters import writeback
+
+    src = tmp_path / "in.json"
+    src.write_bytes(_layouts(json.loads(EXAMPLE.read_text()))["indent 0"])
+    s = posetrack.read(src)
+    s.tracks[0].keypoints[3, 5, :2] += 3.0
+    monkeypatch.setattr(writeback, "member_spans", lambda *args: None)  # as if the bytes did not match
+    assert posetrack.write(s, tmp_path / "out.json") == 1
+    assert any("json.dumps' layout" in n for n in s.notes)
+    out, before = json.loads((tmp_path / "out.json").read_text()), json.loads(src.read_text())
+    changed = [(i, j) for i, (a, b) in enumerate(zip(before["annotations"], out["annotations"]))
+               for j, (u, v) in enumerate(zip(a["keypoints"], b["keypoints"])) if u != v]
+    assert len(changed) == 2 and changed[0][0] == int(s.tracks[0].annotations[3])  # x and y of that keypoint
