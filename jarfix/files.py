@@ -63,6 +63,22 @@ def json_files(folder: Path) -> tuple[list[Path], list[Path]]:
     return sorted(found), sorted(hidden)
 
 
+def link_into(folder: Path, target: Path) -> Path | None:
+    """A link below ``folder`` through which its walk (json_files') reaches ``target`` or a folder in it,
+    where ``folder`` itself is not in ``target``; else None."""
+    into = Path(os.path.realpath(target))
+    if not folder.is_dir() or Path(os.path.realpath(folder)).is_relative_to(into):
+        return None
+    for root, dirs, _ in os.walk(folder, followlinks=True):
+        for d in list(dirs):
+            path = Path(root) / d
+            if d.startswith("."):
+                dirs.remove(d)
+            elif path.is_symlink() and Path(os.path.realpath(path)).is_relative_to(into):
+                return path
+    return None
+
+
 def plan_jobs(src: Path, dst: Path, hidden: list | None = None) -> list[Job]:
     """One job per JSON file: a single file, or every *.json below a folder (hidden ones left out, and
     appended to ``hidden`` if given), mirrored under ``dst``."""
@@ -75,12 +91,9 @@ def plan_jobs(src: Path, dst: Path, hidden: list | None = None) -> list[Job]:
             hidden.extend(left_out)
         if not files:
             raise InputError("no *.json files below this folder", str(src))
-        into = Path(os.path.realpath(dst))
-        if not Path(os.path.realpath(src)).is_relative_to(into):  # a link inside the input that leads into the
-            # output: the run would read what it writes
-            looped = next((p for p in files if Path(os.path.realpath(p)).is_relative_to(into)), None)
-            if looped is not None:
-                raise InputError(f"reached through a link, this input lies in the output folder {dst}", str(looped))
+        link = link_into(src, dst)
+        if link is not None:  # the run (or the next) would read what it writes
+            raise InputError(f"a link inside the input leads into the output folder {dst}", str(link))
         if dst.exists() and not dst.is_dir():
             raise InputError("output must be a folder when the input is a folder", str(dst))
         return [Job(p, dst / p.relative_to(src), str(p.relative_to(src))) for p in files]

@@ -746,8 +746,13 @@ def test_links_never_let_a_run_read_its_output_or_a_report_replace_what_it_compa
     Path("out/old.json").write_text(text)
     Path("in/outlink").symlink_to("../out")
     code, _, err = run(["posetrack", "in", "out", "--quiet"], capsys)
-    assert code == 2 and "reached through a link" in err and sorted(os.listdir("out")) == ["old.json"]
+    assert code == 2 and "a link inside the input leads into the output" in err and sorted(os.listdir("out")) == ["old.json"]
     Path("in/outlink").unlink()
+    Path("rv").mkdir()
+    Path("in/rvlink").symlink_to("../rv")  # the same for review's folder
+    code, _, err = run(["review", "in", "rv", "--quiet"], capsys)
+    assert code == 2 and "leads into the review folder" in err and not os.listdir("rv")
+    Path("in/rvlink").unlink()
     Path("ext/summary.json").write_text('{"dataset": "ours"}')
     Path("in/l1").symlink_to("../ext")
     assert run(["posetrack", "in", "out", "--quiet"], capsys)[0] == 0

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from jarfix import outputs
+from jarfix import files, outputs
 from jarfix.errors import InputError
 from jarfix.jsonio import write_text_atomic
 
@@ -22,6 +22,9 @@ def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, 
     jobs = decisions.input_files(src)
     if out.exists() and not out.is_dir():
         raise InputError("must be a folder", str(out))
+    link = files.link_into(src, out)
+    if link is not None:  # a later review or apply would read the decisions and the page as inputs
+        raise InputError(f"a link inside the input leads into the review folder {out}", str(link))
     outputs.check_not_overwritten([out / "decisions.json", out / "review.html"], [j.source for j in jobs])
     explicit = dict(explicit or {})
     annsets, chosen = proposals.run_fix([j.source for j in jobs], fmt, settings, profile, explicit, progress)
