@@ -244,7 +244,7 @@ def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conve
     categories = require_list(gt, "categories", str(images))
     annset = build_set(source, fmt, results, style, image_list, results, categories, conv, prefix="",
                        ids_required=False, images_source=str(images))
-    annset.image_names = {img.get("id"): str(img.get("file_name", "")) for img in image_list if isinstance(img, dict)}
+    annset.images = image_list
     return annset
 
 
@@ -343,12 +343,10 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
         for i in rows:
             if "keypoint_scores" not in annotations[i]:
                 raise InputError("missing 'keypoint_scores' (other annotations have them)", source, f"{prefix}[{i}]")
-            scores = annotations[i]["keypoint_scores"]
-            if not (isinstance(scores, list) and len(scores) == num and all(is_number(v) for v in scores)):
+            if not _numbers(annotations[i]["keypoint_scores"], num):
                 raise InputError(f"expected {num} numbers in 'keypoint_scores'", source, f"{prefix}[{i}].keypoint_scores")
         return _confidences(annotations, rows, "keypoint_scores", source, prefix), "keypoint_scores"
-    if rows and all(isinstance(s := annotations[i].get("scores"), list) and len(s) == num
-                    and all(is_number(v) for v in s) for i in rows):
+    if rows and all(_numbers(annotations[i].get("scores"), num) for i in rows):
         return _confidences(annotations, rows, "scores", source, prefix), "per-keypoint 'scores'"
     v = kps[..., 2]
     if np.any((v != 0) & (v != 1) & (v != 2)):
@@ -356,6 +354,11 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
     if any("score" in annotations[i] for i in rows):
         return None, "pose scores"
     return None, None
+
+
+def _numbers(value: Any, count: int) -> bool:
+    """Whether ``value`` is a list of ``count`` numbers."""
+    return isinstance(value, list) and len(value) == count and all(is_number(v) for v in value)
 
 
 def _confidences(annotations: list, rows: list[int], key: str, source: str, prefix: str) -> np.ndarray:

@@ -326,7 +326,7 @@ def report_command(args) -> int:
 
     folder = Path(args.out)
     compared = [p for side in (Path(args.before), Path(args.after))
-                for p in (files.json_files(side)[0] if side.is_dir() else [side])]
+                for p in (files.json_files(side).files if side.is_dir() else [side])]
     _check_report_folder("--out", folder, compared, args.images)
     summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)

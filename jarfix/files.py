@@ -5,6 +5,7 @@ import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from jarfix.errors import InputError
 
@@ -42,11 +43,18 @@ class Job:
         return path
 
 
-def json_files(folder: Path) -> tuple[list[Path], list[Path]]:
-    """The *.json files below ``folder``, in path order, and the hidden ones left out (a file or folder
-    whose name starts with "."; a hidden folder is left out whole, and listed itself). Links to
-    folders are followed, each real folder once."""
-    found, hidden, seen = [], [], set()
+class Found(NamedTuple):
+    """What :func:`json_files` finds below a folder."""
+
+    files: list[Path]  # the *.json files, in path order
+    hidden: list[Path]  # left out: files and folders whose names start with "." (a hidden folder whole)
+    links: list[Path]  # the links to folders met on the way
+
+
+def json_files(folder: Path) -> Found:
+    """The *.json files below ``folder``, the hidden ones left out, and the links to folders, which are
+    followed, each real folder once."""
+    found, hidden, links, seen = [], [], [], set()
     for root, dirs, names in os.walk(folder, followlinks=True):
         st = os.stat(root)
         if (st.st_dev, st.st_ino) in seen:  # a link back up the tree, or a second name of a folder
@@ -54,29 +62,26 @@ def json_files(folder: Path) -> tuple[list[Path], list[Path]]:
             continue
         seen.add((st.st_dev, st.st_ino))
         hidden.extend(Path(root) / d for d in dirs if d.startswith("."))
+        dirs[:] = [d for d in dirs if not d.startswith(".")]
+        linked = {d for d in dirs if os.path.islink(os.path.join(root, d))}
+        links.extend(Path(root) / d for d in sorted(linked))
         # real folders before links: a folder that a link also reaches keeps its own name in the output
-        dirs[:] = sorted((d for d in dirs if not d.startswith(".")), key=lambda d: (os.path.islink(os.path.join(root, d)), d))
+        dirs.sort(key=lambda d: (d in linked, d))
         for name in names:
             path = Path(root) / name
             if name.endswith(".json") and (path.is_file() or path.is_symlink()):  # a broken link fails at its read
                 (hidden if name.startswith(".") else found).append(path)
-    return sorted(found), sorted(hidden)
+    return Found(sorted(found), sorted(hidden), links)
 
 
-def link_into(folder: Path, target: Path) -> Path | None:
-    """A link below ``folder`` through which its walk (json_files') reaches ``target`` or a folder in it,
-    where ``folder`` itself is not in ``target``; else None."""
+def link_into(folder: Path, target: Path, links: list[Path] | None = None) -> Path | None:
+    """A link below ``folder`` (``links``: json_files' of it, if known) that leads into ``target`` or a
+    folder in it, where ``folder`` itself is not in ``target``; else None."""
     into = Path(os.path.realpath(target))
     if not folder.is_dir() or Path(os.path.realpath(folder)).is_relative_to(into):
         return None
-    for root, dirs, _ in os.walk(folder, followlinks=True):
-        for d in list(dirs):
-            path = Path(root) / d
-            if d.startswith("."):
-                dirs.remove(d)
-            elif path.is_symlink() and Path(os.path.realpath(path)).is_relative_to(into):
-                return path
-    return None
+    links = json_files(folder).links if links is None else links
+    return next((link for link in links if Path(os.path.realpath(link)).is_relative_to(into)), None)
 
 
 def plan_jobs(src: Path, dst: Path, hidden: list | None = None) -> list[Job]:
@@ -86,12 +91,13 @@ def plan_jobs(src: Path, dst: Path, hidden: list | None = None) -> list[Job]:
         what = "a folder is written to a folder" if src.is_dir() else "a JSON file is written as a JSON file"
         raise InputError(f"{what}, not into an archive: give a name without {archive_kind(dst)}", str(dst))
     if src.is_dir():
-        files, left_out = json_files(src)
+        found = json_files(src)
+        files = found.files
         if hidden is not None:
-            hidden.extend(left_out)
+            hidden.extend(found.hidden)
         if not files:
             raise InputError("no *.json files below this folder", str(src))
-        link = link_into(src, dst)
+        link = link_into(src, dst, found.links)
         if link is not None:  # the run (or the next) would read what it writes
             raise InputError(f"a link inside the input leads into the output folder {dst}", str(link))
         if dst.exists() and not dst.is_dir():

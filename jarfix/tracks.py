@@ -146,7 +146,7 @@ class AnnotationSet:
     style: dict = field(default_factory=dict)  # how the file was formatted, for writing back alike
     notes: list[str] = field(default_factory=list)
     confidences: str | None = None  # where per-keypoint detector confidences came from, if any
-    image_names: dict | None = None  # image id -> file_name where the images are in another file (a results list's)
+    images: list | None = None  # the images where they are in another file (a results list's ground truth)
 
     @property
     def num_poses(self) -> int:

@@ -95,8 +95,8 @@ class ReportBuilder:
         annset = entry.annset
         doc = annset.document
         annotations = doc if isinstance(doc, list) else doc.get("annotations", [])
-        image_names = annset.image_names if annset.image_names is not None else {} if isinstance(doc, list) else {
-            img.get("id"): str(img.get("file_name", "")) for img in doc.get("images", []) if isinstance(img, dict)}
+        images = annset.images if annset.images is not None else [] if isinstance(doc, list) else doc.get("images", [])
+        image_names = {img.get("id"): str(img.get("file_name", "")) for img in images if isinstance(img, dict)}
         samples: dict[str, list[np.ndarray]] = {}
         changes, kp_rows, track_rows = [_empty_changes()], [], []
         for track in annset.tracks:

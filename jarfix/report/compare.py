@@ -119,13 +119,13 @@ def pair_files(before: Path, after: Path) -> list[tuple[str, Path, Path]]:
     return [(j.name, j.source, j.target) for j in jobs]
 
 
-def unpaired_files(before: Path, after: Path) -> list[str]:
-    """The *.json files below the folder AFTER (relative paths, sorted) that have no file of the same
-    relative path below BEFORE: pair_files leaves them out (none when the two are files)."""
-    if not (before.is_dir() and after.is_dir()):
+def unpaired_files(after: Path, paired: set[str]) -> list[str]:
+    """The *.json files below the folder AFTER (relative paths, sorted) that are not among the ``paired``
+    names of pair_files (none when AFTER is a file)."""
+    if not after.is_dir():
         return []
-    paired = {j.name for j in files.plan_jobs(before, after)}
-    return [j.name for j in files.plan_jobs(after, before) if j.name not in paired]
+    names = (str(p.relative_to(after)) for p in files.json_files(after).files)
+    return [name for name in names if name not in paired]
 
 
 def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str, out_dir: str | os.PathLike,
@@ -137,7 +137,7 @@ def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str, ou
         b_root = stack.enter_context(_opened(Path(before)))
         a_root = stack.enter_context(_opened(Path(after)))
         pairs = pair_files(b_root, a_root)
-        extra = unpaired_files(b_root, a_root)
+        extra = unpaired_files(a_root, {name for name, _, _ in pairs})
         if extra:  # not an error (BEFORE's files missing from AFTER are): said in the summary and on the page
             builder.notes.append(f"AFTER holds {len(extra)} file(s) not in BEFORE, left out (first: {extra[0]})")
         for name, b, a in pairs:
