@@ -33,7 +33,10 @@ FIX_OPTIONS = {  # Settings field: help
     "adaptive": "thresholds rise to this many times a keypoint's median distance in its track (0: off)",
     "smooth_cap": "the annotations profile moves other keypoints by at most this fraction of the size "
                   "(the detector profile smooths every keypoint instead)",
+    "apply_threshold": "apply a correction (outlier, swap) only at this confidence or above, its probability of "
+                       "repairing a real error; the others are listed as suggestions (0: apply all, 1: none)",
 }
+MAXIMUM = {"apply_threshold": 1.0}  # FIX_OPTIONS with an upper bound
 
 
 def _settings(args) -> pipeline.Settings:
@@ -191,7 +194,8 @@ def _add_fix_options(p: argparse.ArgumentParser) -> None:
     for name, text in FIX_OPTIONS.items():
         default = getattr(pipeline.Settings, name)
         detector = profiles.PROFILES["detector"].get(name, default)
-        p.add_argument("--" + name.replace("_", "-"), type=argtypes.at_least(type(default)(0), type(default)),
+        p.add_argument("--" + name.replace("_", "-"),
+                       type=argtypes.at_least(type(default)(0), type(default), maximum=MAXIMUM.get(name)),
                        default=None, help=f"{text} (default: {default}" + (f"; detector profile: {detector})" if detector != default else ")"))
 
 
@@ -265,7 +269,7 @@ def _add_review_commands(sub) -> None:
     a.add_argument("decisions", metavar="DECISIONS.json")
     a.add_argument("output", help="where the file (or the folder, mirrored) goes")
     which = a.add_mutually_exclusive_group()
-    which.add_argument("--accept-all", action="store_true", help="accept every proposal (and apply the smoothing)")
+    which.add_argument("--accept-all", action="store_true", help="accept every proposal fix mode applies, not its suggestions (and apply the smoothing)")
     which.add_argument("--reject-all", action="store_true", help="reject every proposal (and skip the smoothing)")
     a.add_argument("--accept", metavar="KINDS", help="accept the proposals of these kinds (outliers,swaps), "
                    "reject the others")
@@ -286,7 +290,9 @@ def review_command(args) -> int:
     if not args.quiet:
         doc = done["decisions"]
         kinds = [p["kind"] for p in doc["proposals"]]
-        print(f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)) and "
+        suggested = sum(not p.get("applied", True) for p in doc["proposals"])
+        print(f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)), "
+              f"{suggested} of them suggestions (below the confidence threshold: fix mode leaves them), and "
               f"{doc['smoothing_keypoints']} smoothed keypoint(s); open {Path(args.out_dir) / 'review.html'}, "
               f"then: jarfix apply {args.input} DECISIONS.json OUT")
         if args.images_root is not None:

@@ -29,6 +29,7 @@ class TrackResult:
     keypoints_changed: int = 0
     outliers: int = 0
     swaps: int = 0
+    suggestions: int = 0  # keypoints whose correction was below the confidence threshold: listed, not applied
 
     @property
     def left_unchanged(self) -> bool:
@@ -63,8 +64,17 @@ def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
         if len(parts) > 1:
             track.keypoints = np.concatenate([s.keypoints for s in parts])
             track.reason = np.concatenate([s.reason for s in parts])
+            if any(s.trust is not None for s in parts):  # a segment left unchanged suggests nothing
+                track.suggested = np.concatenate([_or(s.suggested, np.nan, s.keypoints[..., :2].shape) for s in parts])
+                track.suggested_reason = np.concatenate([_or(s.suggested_reason, UNCHANGED, s.reason.shape)
+                                                         for s in parts]).astype(np.int8)
+                track.trust = np.concatenate([_or(s.trust, np.nan, s.reason.shape) for s in parts])
         results.append(_merged(track, mine))
     return results
+
+
+def _or(values: np.ndarray | None, fill, shape) -> np.ndarray:
+    return np.full(shape, fill) if values is None else values
 
 
 def _merged(track: Track, parts: list[TrackResult]) -> TrackResult:
@@ -73,7 +83,8 @@ def _merged(track: Track, parts: list[TrackResult]) -> TrackResult:
     done = [p for p in parts if not p.left_unchanged]
     return TrackResult(track.video, track.track_id, len(track), done[0].status if done else parts[0].status,
                        keypoints_changed=sum(p.keypoints_changed for p in parts),
-                       outliers=sum(p.outliers for p in parts), swaps=sum(p.swaps for p in parts))
+                       outliers=sum(p.outliers for p in parts), swaps=sum(p.swaps for p in parts),
+                       suggestions=sum(p.suggestions for p in parts))
 
 
 def _refine_segments(tracks: list[Track], settings: Settings) -> list[TrackResult]:
@@ -89,8 +100,8 @@ def _refine_segments(tracks: list[Track], settings: Settings) -> list[TrackResul
         proposals = fix.propose([tracks[i] for i in todo], settings)
     else:
         proposals = [_classic(tracks[i], settings) for i in todo]
-    for i, (xy, reason) in zip(todo, proposals):
-        results[i] = _apply(tracks[i], xy, reason, settings)
+    for i, (xy, reason, *suggestions) in zip(todo, proposals):
+        results[i] = _apply(tracks[i], xy, reason, settings, *suggestions)
     return results
 
 
@@ -111,14 +122,17 @@ def _classic(track: Track, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
     return xy, np.full(track.mask.shape, SMOOTHED, dtype=np.int8)
 
 
-def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings) -> TrackResult:
+def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings, suggested: np.ndarray | None = None,
+           suggested_reason: np.ndarray | None = None, trust: np.ndarray | None = None) -> TrackResult:
     proposed = track.moved_coordinates(xy)  # the keypoints' moves: an x or a y of its own
     moved = proposed.any(axis=-1)
     reason = np.where(moved, reason, UNCHANGED).astype(np.int8)
     if settings.mode != "flag":
         track.keypoints[..., :2] = np.where(proposed, xy, track.xy)
     track.reason = reason
+    track.suggested, track.suggested_reason, track.trust = suggested, suggested_reason, trust
+    suggestions = 0 if suggested is None else int((track.mask & np.isfinite(suggested[..., 0])).sum())
     swaps = int((reason == SWAP).any(axis=1).sum())
     return TrackResult(track.video, track.track_id, len(track), TrackStatus(Outcome.REFINED if settings.mode != "flag" else Outcome.FLAGGED),
                        keypoints_changed=int(moved.sum()) if settings.mode != "flag" else 0,
-                       outliers=int((reason == OUTLIER).sum()), swaps=swaps)
+                       outliers=int((reason == OUTLIER).sum()), swaps=swaps, suggestions=suggestions)

@@ -29,6 +29,7 @@ PROFILES: dict[str, dict] = {  # name: the Settings fields it sets (the rest kee
         "final_smoothing": 4e-4,  # Whittaker smoother of all keypoints (jarfix.decide.detector.final_smoothing)
         "confidence_floor": 0.1,  # below this detector confidence a keypoint is weak evidence (OpenPose's and Pose2Sim's own cut)
         "refiner_weights": "refiner_detector",  # trained on detector-like noise (scripts/train.py --noise detector)
+        "apply_threshold": 0.0,  # the confidence model is fitted on human annotations: every correction applied
     },
 }
 CHOICES = (AUTO, *PROFILES)

@@ -70,7 +70,7 @@ def _user_error(job: files.Job, e: Exception) -> str:
 
 def _refine_chunk(tracks: list, settings: pipeline.Settings):
     results = pipeline.refine_tracks(tracks, settings)
-    return results, [(t.keypoints, t.reason) for t in tracks]
+    return results, [(t.keypoints, t.reason, t.suggested, t.suggested_reason, t.trust) for t in tracks]
 
 
 def refine_in_chunks(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1,
@@ -91,8 +91,9 @@ def refine_in_chunks(tracks: list, settings: pipeline.Settings, pool=None, worke
     with tqdm(total=int(poses[-1]), desc="poses", unit="pose", disable=True if not progress else None,
               file=sys.stderr) as bar:
         for chunk, (chunk_results, arrays) in zip(chunks, done):
-            for i, (keypoints, reason) in zip(chunk, arrays):
+            for i, (keypoints, reason, *suggestions) in zip(chunk, arrays):
                 tracks[i].keypoints, tracks[i].reason = keypoints, reason
+                tracks[i].suggested, tracks[i].suggested_reason, tracks[i].trust = suggestions
             results.extend(chunk_results)
             bar.update(sum(len(tracks[i]) for i in chunk))
     return results
@@ -145,6 +146,10 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
                            pool, workers, progress)
     for (job, annset, digest), (profile, why, mine) in zip(loaded, refined):
         annset.notes.append(f"profile {profile}: {why}")
+        suggested = sum(r.suggestions for r in mine)
+        if suggested:
+            annset.notes.append(f"{suggested} keypoint(s) of corrections below the confidence threshold "
+                                "(--apply-threshold) left as labelled: suggestions, shown by jarfix review")
         try:
             changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
             annset.style.pop("raw", None)  # the file's bytes, kept for the write: not sent on with the report

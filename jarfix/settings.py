@@ -38,6 +38,9 @@ class Settings:
     skeleton_gap: int = 8
     swap_margin: float = 0.04  # fraction of person size a swap must explain better
     smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
+    # fix mode applies a correction (outlier, swap) only at this confidence or above (its probability of
+    # repairing a real error, jarfix.decide.confidence); the others are listed as suggestions. 0: apply all
+    apply_threshold: float = 0.5
     # set by a profile (jarfix.profiles; the defaults are the annotations profile's)
     profile: str = "annotations"
     final_smoothing: float | None = None  # detector: smooth every keypoint (jarfix.decide.detector); None: capped jitter step

@@ -96,6 +96,12 @@ class Track:
     original: np.ndarray | None = field(default=None, repr=False)  # keypoints as read, for write-back
     reason: np.ndarray | None = field(default=None, repr=False)  # frames x K codes from REASONS
     confidence: np.ndarray | None = field(default=None, repr=False)  # frames x K detector scores, if the file has them
+    # after fix mode: frames x K x 2 the corrections left as suggestions (below Settings.apply_threshold;
+    # NaN where none) with their reason codes (frames x K, UNCHANGED where none), and frames x K each
+    # correction's confidence, applied or not (NaN where none; jarfix.decide.confidence)
+    suggested: np.ndarray | None = field(default=None, repr=False)
+    suggested_reason: np.ndarray | None = field(default=None, repr=False)
+    trust: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self):
         if self.original is None:

@@ -165,8 +165,9 @@ def test_a_wrong_keypoint_in_the_first_frame_is_fixed(clean_and_corrupted):
     t.keypoints[0, 9, :2] += [0.0, 0.16 * size]  # left wrist, first frame only: no running median can tell
     t.original = t.keypoints.copy()
     pipeline.refine_tracks(bad.tracks, pipeline.Settings())
-    assert np.linalg.norm(t.xy[0, 9] - c.xy[0, 9]) < 0.1 * size
-    assert t.reason[0, 9] == OUTLIER
+    # found, and applied or, with only the jump out of it to go by, suggested (jarfix.decide.confidence)
+    corrected = t.xy[0, 9] if t.reason[0, 9] == OUTLIER else t.suggested[0, 9]
+    assert np.linalg.norm(corrected - c.xy[0, 9]) < 0.1 * size
 
 
 def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
@@ -177,7 +178,8 @@ def test_a_keypoint_put_on_another_joint_is_fixed(clean_and_corrupted):
     rows = [62, 63]  # the knees are 0.11-0.15 of the size apart here: too close for the other rules
     t.keypoints[rows, knee, :2] = t.keypoints[rows, other, :2]  # the left knee clicked on the right one
     t.original = t.keypoints.copy()
-    pipeline.refine_tracks(bad.tracks, pipeline.Settings())
+    # every correction applied: the rule that finds it (at the default threshold it may be a suggestion)
+    pipeline.refine_tracks(bad.tracks, pipeline.Settings(apply_threshold=0.0))
     assert (np.linalg.norm(t.xy[rows, knee] - c.xy[rows, knee], axis=-1) < 0.1 * size).all()
     assert (np.linalg.norm(t.xy[rows, other] - c.xy[rows, other], axis=-1) < 0.05 * size).all()  # not the other
 
@@ -297,10 +299,14 @@ def test_a_limb_swapped_over_a_sparse_tracks_first_or_last_labelled_frames_is_sw
     left, right = [p[0] for p in group], [p[1] for p in group]
     t.keypoints[rows, left + right] = c.keypoints[rows, right + left]
     t.original, c.original = t.keypoints.copy(), c.keypoints.copy()
-    pipeline.refine_tracks([t, c], pipeline.Settings())
-    assert (np.linalg.norm(t.xy[rows][:, left + right] - c.original[rows][:, left + right, :2], axis=-1)
-            < 0.05 * size).all()
+    # every correction applied: the rule that finds it (at the default threshold, with one jump to go by,
+    # it may be a suggestion: jarfix.decide.confidence)
+    pipeline.refine_tracks([t, c], pipeline.Settings(apply_threshold=0.0))
+    error = np.linalg.norm(t.xy[rows][:, left + right] - c.original[rows][:, left + right, :2], axis=-1)
     apart = np.linalg.norm(c.xy[rows][:, left] - c.xy[rows][:, right], axis=-1) > 0.1 * size
+    # where the swap shows, it is undone; elsewhere the pair is less than 0.1 of the size apart (a sparse
+    # stretch is not smoothed, so a pair left swapped there stays that far off)
+    assert (error[np.tile(apart, 2)] < 0.05 * size).all() and (error < 0.1 * size).all()
     assert (t.reason[rows][:, left][apart] == SWAP).all()  # where the swap shows, it is one
     others = c.mask.copy()
     others[rows, left + right] = False

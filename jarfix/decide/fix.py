@@ -34,6 +34,9 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
      parent plus its limb vector instead (jarfix.decide.skeletal);
    - crossed pairs: an outlier whose prediction lies on its left/right counterpart is swapped with it;
    - acceptance: a run of corrections is kept only if it makes the trajectory less rough;
+   - confidence: each run of corrections gets its probability of repairing a real error
+     (jarfix.decide.confidence); those below ``apply_threshold`` are left as labelled and returned
+     as suggestions;
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
      track, by at most ``smooth_cap`` of the person's size.
 Thresholds are fractions of the person's size; they were chosen with scripts/bench.py
@@ -46,14 +49,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree, build_tree
-from jarfix.decide import detector
+from jarfix.decide import confidence, detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
 from jarfix.decide.persistent import PLACE_SWAP_ACCEPT, PLACE_SWAP_MARGIN, Persistent, persistent_evidence
 from jarfix.decide.swaps import (aligned, bracketing_swaps, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps,
                                  overshooting_swaps, swap_groups)
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
-from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
+from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Track, track_size
 from jarfix.trajectory import frame_grid, trajectory_median, vector_length
 
 
@@ -71,8 +74,10 @@ class _Job:
     evidence: Persistent | None = None  # persistent_evidence of xy, once computed
 
 
-def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
-    """New coordinates (T, K, 2) and reason codes (T, K) for each track; see the module docstring."""
+def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, ...]]:
+    """New coordinates (T, K, 2) and reason codes (T, K) for each track, with the corrections left as
+    suggestions (T, K, 2, NaN where none; None in smooth mode), their reason codes (T, K) and every
+    correction's confidence (T, K, NaN where none); see the module docstring."""
     from threadpoolctl import threadpool_limits
 
     # one BLAS thread: the refiner's and the solvers' matrices are small, and BLAS threads waiting
@@ -81,7 +86,7 @@ def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]
         return _propose(tracks, settings)
 
 
-def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]]:
+def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, ...]]:
     jobs = []
     for t in tracks:
         xy, mask, rows = frame_grid(t.xy, t.mask, t.frames)
@@ -108,10 +113,10 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
     return [_fix_output(j, a, settings) for j, a in zip(jobs, seconds)]
 
 
-def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]:
+def _smooth_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, ...]:
     out = np.where(j.mask[..., None] & np.isfinite(a.rebuilt), a.rebuilt, j.xy)
     reason = np.where(vector_length(out - j.xy) > settings.outlier_threshold * j.size, OUTLIER, SMOOTHED)
-    return out[j.rows], reason[j.rows].astype(np.int8)
+    return out[j.rows], reason[j.rows].astype(np.int8), None, None, None
 
 
 def _mirrored(xy: np.ndarray, which: np.ndarray, layout) -> np.ndarray:
@@ -203,14 +208,24 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     base = evidence.centre(fixed, mask & ~outliers, a.base) if a.tree.virtual else None
     fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
                               base, a.tree, evidence.typical_positions(fixed))
+    # each correction's confidence (jarfix.decide.confidence): those below the threshold are left as
+    # they were, suggested, not applied (a false correction is worse than a missed one)
+    trust = confidence.trust(j.xy, mask, fixed, outliers, swapped, pred, size, j.tree, layout, key=id(j.track))
+    doubt = (outliers | swapped) & ~(trust >= settings.apply_threshold)
+    suggestion = np.where(doubt[..., None], fixed, np.nan)
+    suggested_reason = np.where(doubt & swapped, SWAP, np.where(doubt, OUTLIER, UNCHANGED)).astype(np.int8)
+    if doubt.any():
+        fixed = np.where(doubt[..., None], j.xy, fixed)
+        outliers, swapped = outliers & ~doubt, swapped & ~doubt
     if settings.final_smoothing:  # the detector profile: every keypoint is noisy
         weight = detector.sample_weights(j.confidence, mask, outliers | j.weak)
         data, weight = detector.with_predictions(fixed, weight, pred, settings.prediction_weight)
         out = detector.final_smoothing(data, mask, weight, size, settings.final_smoothing)
     else:
         out = smooth_jitter(fixed, mask, settings.frame_rate, settings.smooth_cap * size)
-        out = np.where((outliers | swapped)[..., None], fixed, out)  # corrected points are not smoothed further
+        # corrected points are not smoothed further, suggested ones stay as labelled
+        out = np.where((outliers | swapped | doubt)[..., None], fixed, out)
     reason = np.full(mask.shape, SMOOTHED, dtype=np.int8)
     reason[outliers] = OUTLIER
     reason[swapped] = SWAP
-    return out[j.rows], reason[j.rows]
+    return out[j.rows], reason[j.rows], suggestion[j.rows], suggested_reason[j.rows], trust[j.rows]

@@ -50,8 +50,10 @@ def _option_value(value) -> str:
 def accepted(doc: dict, choice: Choice) -> list[bool]:
     """For each proposal of ``doc``: is it applied."""
     recs = doc["proposals"]
-    if choice.accept_all or choice.reject_all:
-        return [choice.accept_all] * len(recs)
+    if choice.reject_all:
+        return [False] * len(recs)
+    if choice.accept_all:  # what fix mode applies: its suggestions stay for a person or --min-confidence
+        return [p.get("applied", True) for p in recs]
     if choice.accept_kinds is not None or choice.min_confidence is not None:
         kinds = set(choice.accept_kinds or props.KINDS)
         floor = choice.min_confidence if choice.min_confidence is not None else -np.inf
@@ -108,6 +110,11 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     for p, yes in zip(found, take):
         if yes:
             keep[p.file][p.track][p.rows] |= p.changed
+            if not p.applied:  # a suggestion: its corrected coordinates, which fix mode left out
+                track = annsets[p.file].tracks[p.track]
+                rows = track.keypoints[p.rows]
+                rows[..., :2] = np.where(p.changed[..., None], track.suggested[p.rows], rows[..., :2])
+                track.keypoints[p.rows] = rows
     changed = 0
     for annset, masks, target in zip(annsets, keep, targets):
         for track, k in zip(annset.tracks, masks):

@@ -125,6 +125,7 @@ SETTING_CHECKS = {  # each recorded Settings field (all but NOT_RECORDED)
     "confidence_floor": _number(float, 0.0, maximum=1.0),  # a detector confidence, 0 to 1
     "prediction_weight": _number(float, 0.0, maximum=1000.0),  # against confidences of at most 1
     "refiner_weights": _weights,
+    "apply_threshold": _number(float, 0.0, maximum=1.0),  # a correction's confidence, 0 to 1
 }
 NOT_EXPLICIT = ("method", "mode", "profile")  # not given on top of a profile: the profile is "profile"
 

@@ -7,8 +7,14 @@ which keypoints were changed for one reason, ``outlier`` or ``swap``, with every
 for that reason in those poses: a swap's two sides are accepted or rejected together. The other
 changed keypoints (reason ``smoothed``) are the **smoothing**, taken or left as a whole.
 
-A proposal's **confidence** is how much it smooths the trajectories it changes: 1 - (roughness
-after / roughness before), the roughness being the summed |second difference| of the changed
+Fix mode applies a correction only where its confidence (its probability of repairing a real
+error, jarfix.decide.confidence) is at least ``Settings.apply_threshold``; the others are left as
+labelled and kept as **suggestions** (``Track.suggested``). Both are proposals here (``applied``
+says which), the most likely first: a person sees the likely errors before the doubtful ones.
+
+A proposal's **confidence** is its corrections' mean confidence from fix mode. Where fix mode gave
+none (a run without the confidence model), it is how much it smooths the trajectories it changes:
+1 - (roughness after / roughness before), the roughness being the summed |second difference| of the changed
 keypoints' trajectories on the frame grid (gaps filled linearly) over the run widened by
 ``CONTEXT_FRAMES`` frames (jarfix.trajectory.roughness and run_totals). It is the measure fix mode's
 acceptance test thresholds (accept_ratio, swap_accept_ratio; jarfix.decide), taken here for the
@@ -39,19 +45,22 @@ class Proposal:
     rows: np.ndarray  # the track's rows (poses) of the run, consecutive
     changed: np.ndarray  # (len(rows), K) keypoints this proposal changes
     confidence: float
+    applied: bool = True  # fix mode applies it (False: a suggestion, below the confidence threshold)
 
     @property
     def keypoints(self) -> np.ndarray:
         return np.flatnonzero(self.changed.any(axis=0))
 
 
-def confidence(track: Track, rows: np.ndarray, changed: np.ndarray) -> float:
-    """See the module docstring: 1 - roughness with the change / without, for the changed keypoints."""
+def confidence(track: Track, rows: np.ndarray, changed: np.ndarray, corrected: np.ndarray | None = None) -> float:
+    """See the module docstring: 1 - roughness with the change / without, for the changed keypoints
+    (``corrected``: the track's coordinates with the change, by default its ``keypoints``)."""
+    corrected = track.keypoints[..., :2] if corrected is None else corrected
     ks = np.flatnonzero(changed.any(axis=0))
     mask = track.original[:, ks, 2] > 0
     before = track.original[:, ks, :2]
     after = before.copy()
-    after[rows] = np.where(changed[:, ks, None], track.keypoints[rows][:, ks, :2], before[rows])
+    after[rows] = np.where(changed[:, ks, None], corrected[rows][:, ks, :2], before[rows])
     grid_before, grid_mask, grid_rows = frame_grid(before, mask, track.frames)
     grid_after, _, _ = frame_grid(after, mask, track.frames)
     run = np.zeros(len(grid_mask), bool)
@@ -64,18 +73,33 @@ def confidence(track: Track, rows: np.ndarray, changed: np.ndarray) -> float:
     return float(np.clip(1.0 - rough_after / rough, 0.0, 1.0))
 
 
+def _confidence(track: Track, rows: np.ndarray, changed: np.ndarray, after: np.ndarray) -> float:
+    """fix mode's confidence of the run's corrections (their mean), else :func:`confidence`."""
+    if track.trust is not None:
+        trust = track.trust[rows][changed]
+        if np.isfinite(trust).all():
+            return float(trust.mean())
+    return confidence(track, rows, changed, after)
+
+
 def find_proposals(files: list[list[Track]]) -> list[Proposal]:
-    """The proposals of the refined tracks of each file (see the module docstring), most confident first."""
+    """The proposals of the refined tracks of each file, applied and suggested (see the module
+    docstring), most confident first."""
     out = []
     for fi, tracks in enumerate(files):
         for ti, track in enumerate(tracks):
-            for kind, code in KINDS.items():
-                selected = track.reason == code
-                numbered, n = numbered_runs(selected.any(axis=1))
-                for run in range(1, n + 1):
-                    rows = np.flatnonzero(numbered == run)
-                    out.append(Proposal(kind, fi, ti, rows, selected[rows], confidence(track, rows, selected[rows])))
-    out.sort(key=lambda p: (-round(p.confidence, 3), p.file, p.track, int(p.rows[0]), p.kind))
+            sources = [(True, track.reason, track.keypoints[..., :2])]
+            if track.suggested is not None:
+                sources.append((False, track.suggested_reason, track.suggested))
+            for applied, reason, after in sources:
+                for kind, code in KINDS.items():
+                    selected = reason == code
+                    numbered, n = numbered_runs(selected.any(axis=1))
+                    for run in range(1, n + 1):
+                        rows = np.flatnonzero(numbered == run)
+                        out.append(Proposal(kind, fi, ti, rows, selected[rows],
+                                            _confidence(track, rows, selected[rows], after), applied))
+    out.sort(key=lambda p: (-round(p.confidence, 3), p.file, p.track, int(p.rows[0]), p.kind, not p.applied))
     return out
 
 
@@ -95,13 +119,13 @@ def as_record(p: Proposal, track: Track, index: int, file_name: str) -> dict:
     r, k = np.nonzero(p.changed)
     rows = p.rows[r]
     before = track.original[rows, k, :2]
-    after = np.round(track.keypoints[rows, k, :2], COORD_DECIMALS)
+    after = np.round((track.keypoints[..., :2] if p.applied else track.suggested)[rows, k], COORD_DECIMALS)
     changes = [[int(track.frames[row]), names[kk], float(bx), float(by), float(ax), float(ay)]
                for row, kk, (bx, by), (ax, ay) in zip(rows, k, before, after)]
     return {"id": index, "kind": p.kind, "file": file_name, "video": _plain(track.video),
             "track": _plain(track.track_id),
             "frames": [int(f) for f in track.frames[p.rows]], "keypoints": [names[kk] for kk in p.keypoints],
-            "confidence": round(p.confidence, 3), "changes": changes, "decision": None}
+            "confidence": round(p.confidence, 3), "applied": p.applied, "changes": changes, "decision": None}
 
 
 def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[dict]:

@@ -1,0 +1,180 @@
+"""How likely a correction is to repair a real error: evidence that tells fast motion from a mistake.
+
+Each keypoint's run of corrections (consecutive labelled samples it moves in, for one reason) is
+described by what separates the two on real and motion-capture tracks (docs/precision.md):
+
+- ``jump``: the jumps into and out of the run against the keypoint's own local speed (the steps
+  between its labelled samples around the run): a fast wrist moves far every frame, an error only
+  at the run's ends;
+- ``reversal``: an error moves away and back (the jump out undoes the jump in); fast motion carries
+  on or turns;
+- ``coherence``: fast motion moves a limb together, so the keypoint's jumps are matched by its
+  skeleton neighbours' (the elbow with the wrist); an error moves one keypoint alone;
+- ``limb``: how much the correction brings the keypoint's limbs back to their lengths in the track;
+- ``gain``: how much of the jumps into and out of the run the correction removes;
+- ``residual``: how far the labels lie from the joint-angle model's prediction (pass 2), and
+  ``residual_speed``, that residual against the keypoint's local speed per labelled step;
+- ``move``, ``length``, ``at_end``, ``speed``, ``gap``: the size of the correction, the run's
+  samples, whether it holds a track's first or last sample, the local speed and the labelling's gap.
+
+A logistic model over these (fitted on the tuning part of the benchmark, the weights in
+``WEIGHTS``) gives each run its probability of being a real error: the confidence of the
+correction. Fix mode applies the corrections at or above ``Settings.apply_threshold`` and keeps the
+others as suggestions (jarfix.decide.fix).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from jarfix.trajectory import vector_length
+
+FEATURES = ("jump", "reversal", "coherence", "limb", "gain", "move", "length", "at_end", "speed", "gap",
+            "residual", "residual_speed")
+RECORD: list | None = None  # set to a list by scripts/fit_confidence.py: (key, kind, runs, features) of every track
+SPEED_REACH = 8  # labelled samples either side of a run whose steps give the keypoint's local speed
+TINY = 1e-3  # fraction of the person's size: the floor of a length in a ratio
+
+# fitted by scripts/fit_confidence.py on the tuning part (docs/precision.md); one row per kind of
+# correction (outlier, swap): the intercept, then one weight per feature of FEATURES
+WEIGHTS = {
+    "outlier": np.array([-1.729, 0.7899, -0.1339, 0.9295, 2.785, 2.167, 0.4804,
+                  0.3075, -0.8676, 0.4066, 0.4808, -0.3119, -0.1044]),
+    "swap": np.array([-3.087, 1.006, -0.07898, -0.06084, 0.5675, 0.9186, 2.034,
+                  1.142, -0.4703, 0.947, 0.6964, -0.6526, 1.967]),
+}
+SCALE = {
+    "outlier": (np.array([1.394, 0.7507, -0.2606, 0.06859, 0.7426, 0.2016, 0.5904,
+                   0.1069, -3.89, 0.1703, 0.1913, 1.243]),
+         np.array([1.041, 0.4387, 0.4906, 0.1259, 0.3372, 0.142, 0.6754,
+                   0.309, 1.137, 0.4532, 0.1558, 1.256])),
+    "swap": (np.array([0.5132, 0.671, -0.3482, 0.01502, 0.3771, 0.09985, 0.2054,
+                   0.02922, -3.519, 0.1476, 0.09037, 0.1222]),
+         np.array([0.9404, 0.4744, 0.6109, 0.06139, 0.4757, 0.1226, 0.4563,
+                   0.1684, 0.818, 0.4276, 0.1249, 1.251])),
+}
+
+
+def neighbours(tree, k: int) -> list[int]:
+    """The keypoints joined to keypoint ``k`` by a limb of the kinematic ``tree``."""
+    n = tree.num_keypoints
+    out = [int(c) for p, c in tree.limbs if p == k and c < n] + [int(p) for p, c in tree.limbs if c == k and p < n]
+    return out
+
+
+def correction_runs(changed: np.ndarray, mask: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """(keypoint, grid rows) of each run of consecutive labelled samples of a keypoint in ``changed``."""
+    runs = []
+    for k in np.flatnonzero(changed.any(axis=0)):
+        rows = np.flatnonzero(mask[:, k])
+        on = changed[rows, k]
+        edges = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0]))
+        for a, b in zip(edges[::2], edges[1::2]):
+            runs.append((int(k), rows[a:b]))
+    return runs
+
+
+def _step(xy, k, r0, r1):
+    return xy[r1, k] - xy[r0, k]
+
+
+def run_features(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: np.ndarray, size: float,
+                 tree, pred: np.ndarray) -> tuple[list[tuple[int, np.ndarray]], np.ndarray]:
+    """The runs of ``changed`` (:func:`correction_runs`) and their (R, len(FEATURES)) features (see the
+    module docstring), from the labels ``xy``, the corrected ``fixed`` and the joint-angle model's
+    predictions ``pred`` on the frame grid."""
+    runs = correction_runs(changed, mask)
+    out = np.zeros((len(runs), len(FEATURES)))
+    size = max(float(size), 1e-9)
+    for i, (k, run) in enumerate(runs):
+        rows = np.flatnonzero(mask[:, k])
+        a, b = np.searchsorted(rows, run[0]), np.searchsorted(rows, run[-1])
+        prev = rows[a - 1] if a > 0 else None
+        nxt = rows[b + 1] if b + 1 < len(rows) else None
+        # local speed: steps between labelled samples outside the run, within SPEED_REACH samples
+        around = np.r_[rows[max(a - SPEED_REACH, 0):a], rows[b + 1:b + 1 + SPEED_REACH]]
+        steps = []
+        for r0, r1 in zip(around[:-1], around[1:]):
+            if r1 - r0 > 0 and not (r0 < run[0] < r1):
+                steps.append(vector_length(_step(xy, k, r0, r1)) / (r1 - r0))
+        speed = float(np.median(steps)) / size if steps else 0.0
+        gaps = np.diff(rows)
+        gap = float(np.median(gaps)) if len(gaps) else 1.0
+        jumps_in, jumps_out, exp, fixed_jumps, coh = [], [], [], [], []
+        v_in = v_out = None
+        nb = neighbours(tree, k)
+        for r0, r1, which in ((prev, run[0], "in"), (run[-1], nxt, "out")):
+            if r0 is None or r1 is None:
+                continue
+            v = _step(xy, k, r0, r1)
+            (jumps_in if which == "in" else jumps_out).append(vector_length(v) / size)
+            if which == "in":
+                v_in = v
+            else:
+                v_out = v
+            exp.append(speed * (r1 - r0))
+            fixed_jumps.append(vector_length(_step(fixed, k, r0, r1)) / size)
+            # the neighbours' steps over the same samples (as labelled)
+            for n in nb:
+                if mask[r0, n] and mask[r1, n]:
+                    w = _step(xy, n, r0, r1)
+                    coh.append(vector_length(v - w) / max(vector_length(v), TINY * size))
+        jump_list = jumps_in + jumps_out
+        jump = float(np.mean(jump_list)) if jump_list else 0.0
+        expected = float(np.mean(exp)) if exp else 0.0
+        if v_in is not None and v_out is not None:
+            denom = max(vector_length(v_in) * vector_length(v_out), (TINY * size) ** 2)
+            reversal = float(-(v_in @ v_out) / denom)
+        else:
+            reversal = 0.0
+        coherence = float(np.min(coh)) if coh else 1.0
+        # limb lengths against their medians over the track, before and after the correction
+        limb_before, limb_after = [], []
+        for n in nb:
+            both = mask[:, k] & mask[:, n]
+            if both.sum() < 3:
+                continue
+            typical = np.median(vector_length(xy[both, k] - xy[both, n]))
+            at = run[both[run]]
+            if not len(at):
+                continue
+            limb_before.append(np.mean(np.abs(vector_length(xy[at, k] - xy[at, n]) - typical)))
+            limb_after.append(np.mean(np.abs(vector_length(fixed[at, k] - fixed[at, n]) - typical)))
+        limb = (float(np.mean(limb_before)) - float(np.mean(limb_after))) / size if limb_before else 0.0
+        before = sum(jump_list)
+        gain = 1.0 - sum(fixed_jumps) / before if before > TINY else 0.0
+        move = float(np.mean(vector_length(fixed[run, k] - xy[run, k]))) / size
+        off = vector_length(xy[run, k] - pred[run, k])
+        residual = float(np.mean(off[np.isfinite(off)])) / size if np.isfinite(off).any() else 0.0
+        out[i] = (np.log((jump + TINY) / (expected + 0.01)), reversal, np.log(coherence + 0.05), limb,
+                  gain, move, np.log(len(run)), float(prev is None or nxt is None), np.log(speed + TINY),
+                  np.log(gap), residual, np.log((residual + TINY) / (speed * gap + 0.01)))
+    return runs, out
+
+
+def trust(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, outliers: np.ndarray, swapped: np.ndarray,
+          pred: np.ndarray, size: float, tree, layout, key=None) -> np.ndarray:
+    """(G, K) the confidence of each corrected keypoint (its run's :func:`probability`; a swap's two
+    sides share the mean of theirs, so that they are applied or left together), NaN elsewhere.
+    ``key``: what RECORD's entries name the track by."""
+    out = np.full(mask.shape, np.nan)
+    for kind, changed in (("outlier", outliers), ("swap", swapped)):
+        if not changed.any():
+            continue
+        runs, features = run_features(xy, mask, fixed, changed, size, tree, pred)
+        if RECORD is not None:
+            RECORD.append((key, kind, runs, features))
+        for (k, run), p in zip(runs, probability(features, kind)):
+            out[run, k] = p
+    if swapped.any():
+        mirror = layout.mirror()
+        pair = swapped & swapped[:, mirror]
+        out = np.where(pair, (out + out[:, mirror]) / 2, out)
+    return out
+
+
+def probability(features: np.ndarray, kind: str) -> np.ndarray:
+    """(R,) the logistic model's probability that each run of ``kind`` is a real error."""
+    mean, spread = SCALE[kind]
+    w = WEIGHTS[kind]
+    z = w[0] + ((features - mean) / spread) @ w[1:]
+    return 1.0 / (1.0 + np.exp(-z))
