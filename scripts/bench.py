@@ -61,9 +61,10 @@ class Loaded:
         return sum(len(t) for t in self.tracks)
 
 
-def load_set(data: Path, name: str, limit: int | None) -> Loaded:
+def load_set(data: Path, name: str, limit: int | None, files: list[Path] | None = None) -> Loaded:
+    """The files of set ``name`` (all of its folder, or ``files``: e.g. a part of jarfix.benchmark.split), at most ``limit``."""
     folder, adapter = SETS[name]
-    files = sorted((data / folder).glob("*.json"))[:limit]
+    files = (sorted((data / folder).glob("*.json")) if files is None else files)[:limit]
     sets, tracks, sizes, doc_of = [], [], [], []
     for f in files:
         s = adapter.read(f)

@@ -1,0 +1,286 @@
+"""The precision benchmark: false corrections on clean real motion, precision at a realistic error rate.
+
+Usage: python scripts/bench_precision.py [--data ../shared/data] [--part validation|tune] [--seeds 5,6,7]
+                                         [--methods jar,jar@smooth_cap=0] [--sections mocap,real,clean,check]
+                                         [--cameras 4] [--quick] [--json out.json] [--markdown out.md]
+                                         [--docs docs/precision.md]
+
+Every set is a part of the fixed split (jarfix/benchmark/split.py): tune rules on ``--part tune`` with
+seeds 0-2, report ``--part validation`` with seeds 5, 6, 7. Sections (definitions:
+jarfix/benchmark/precision.py, docs/precision.md):
+
+- mocap: the motion-capture trials of the part, seen by ``--cameras`` seeded cameras per trial and
+  seed, labelled with click noise of 1.5 % and 2.5 % of size, densely and every 4th frame, with no
+  drawn error and with 1 per 100 labelled poses: false corrections per 1,000 keypoints, precision,
+  recall, per trial group (split.MOCAP_GROUPS) and by local speed tercile;
+- real: Penn Action, Bonn dense and Bonn sparse videos of the part with 1 drawn error per 100 poses:
+  the share of moves > 10 % of size (and of proposals) that are the drawn errors;
+- clean: the same videos as published: proposals (outlier, swapped keypoints) per 1,000 labelled keypoints;
+- calibration (with mocap or real): the proposals' confidence bins against the share that are drawn errors;
+- check: video 000001's corrections against its independent labelling (not split: it is one video).
+
+``--quick`` (the inner loop): 2.5 % noise only, 2 cameras, the first seed, at most 60 Penn Action
+videos, no AP or plot; under a minute.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench  # noqa: E402  (the sets, the method syntax, the tables)
+
+from jarfix import pipeline  # noqa: E402
+from jarfix.adapters import posetrack  # noqa: E402
+from jarfix.benchmark import corruption, mocap, precision, split  # noqa: E402
+from jarfix.review import proposals  # noqa: E402
+
+REAL_SETS = {"penn": lambda data, part: split.penn_action(data, part),
+             "bonn-dense": lambda data, part: split.bonn(data, "dense", part),
+             "bonn-sparse": lambda data, part: split.bonn(data, "sparse", part)}
+DENSITIES = {"dense": 1, "sparse": precision.SPARSE_STEP}
+CHECK_FILES = {"published": "posetrack18_samples/000001_bonn_train.json",
+               "dense": "bonn_posetrack18/dense/000001_bonn_train.json",
+               "sparse": "bonn_posetrack18/sparse/000001_bonn_train.json"}
+CHECK_PAIRS = (("published", "dense"), ("dense", "published"), ("sparse", "published"))  # refined, judged against
+
+
+def refine(tracks, settings, method):
+    """Copies of ``tracks`` refined by ``method`` (bench.py's syntax), holding ``original``,
+    ``keypoints`` and ``reason``; and the seconds it took."""
+    work = bench.copies(tracks)
+    t0 = time.perf_counter()
+    pipeline.refine_tracks(work, bench._with(settings, method))
+    return work, time.perf_counter() - t0
+
+
+def outcomes_of(clean, given, work, sizes, records):
+    """Per track, precision.keypoint_outcomes of the refined ``work`` tracks."""
+    return [precision.keypoint_outcomes(c.xy, g.xy, w.xy, w.reason, c.mask, s,
+                                        np.zeros(c.mask.shape, bool) if r is None else r.corrupted)
+            for c, g, w, s, r in zip(clean, given, work, sizes, records)]
+
+
+def proposal_rows(work, records):
+    """(confidence, real) of every proposal of the refined tracks."""
+    found = proposals.find_proposals([work])
+    return [(p.confidence, precision.proposal_is_real(p.changed, records[p.track].corrupted[p.rows])) for p in found]
+
+
+def pooled(rows_by_key: dict, key, counts: dict) -> None:
+    rows_by_key[key] = precision.add(rows_by_key.get(key, {}), counts)
+
+
+def _corrupt(tracks, sizes, seed, rate):
+    if rate == 0:
+        return tracks, [None] * len(tracks)
+    return corruption.corrupt_tracks(tracks, seed=seed, sizes=sizes, rate=rate)
+
+
+def mocap_section(args, methods, settings):
+    """The mocap tables (by group, by speed) and the calibration pairs (confidence, real)."""
+    paths = split.mocap(args.data, args.part)
+    s = copy.copy(settings)
+    s.fps = mocap.FPS / precision.FRAME_STEP
+    by_group, by_speed, edges_seen, calib = {}, {}, {}, {m: [] for m in methods}
+    for seed in args.seeds:
+        truth = mocap.mocap_tracks(paths, seed=seed, cameras=args.cameras)
+        for noise in args.noise:
+            for density, step in DENSITIES.items():
+                lab = precision.labelled_mocap(truth, noise, seed, step, groups=split.MOCAP_GROUPS)
+                edges, tercile = precision.speed_terciles(lab.speed, [t.mask for t in lab.truth])
+                edges_seen.setdefault(density, []).append(edges)
+                for rate in (0.0, precision.REALISTIC_RATE):
+                    given, records = _corrupt(lab.labels, lab.size, seed, rate)
+                    for m in methods:
+                        work, _ = refine(given, s, m)
+                        outs = outcomes_of(lab.labels, given, work, lab.size, records)
+                        base = (m, f"{100 * noise:.1f}", density, f"{100 * rate:.0f}")
+                        for o, g, tc in zip(outs, lab.group, tercile):
+                            counts = precision.tally(o)
+                            pooled(by_group, base + (g,), counts)
+                            pooled(by_group, base + ("all",), counts)
+                            for i, name in enumerate(("slow", "middle", "fast")):
+                                pooled(by_speed, base + (name,), precision.tally(o, tc == i))
+                        if rate:
+                            calib[m] += [(c, r, f"mocap {density} {base[1]} %") for c, r in proposal_rows(work, records)]
+    head = ("method", "noise_%", "labelled", "errors_per_100_poses")
+    groups = _table(by_group, head + ("group",))
+    speeds = _table(by_speed, head + ("speed",))
+    cuts = {d: np.mean(e, axis=0).round(2).tolist() for d, e in edges_seen.items()}
+    return groups, speeds, cuts, calib
+
+
+def _table(counts_by_key: dict, names) -> list[dict]:
+    rows = []
+    for key, counts in counts_by_key.items():
+        rows.append({**dict(zip(names, key)), "keypoints": counts["keypoints"], "drawn": counts["corrupted"],
+                     **precision.rates(counts)})
+    return rows
+
+
+def load_real(args):
+    out = {}
+    for name in args.sets:
+        files = REAL_SETS[name](args.data, args.part)
+        out[name] = bench.load_set(args.data, name, args.penn_limit if name == "penn" else None, files)
+        print(f"# {name} ({args.part}): {len(out[name].sets)} files, {out[name].poses} poses", flush=True)
+    return out
+
+
+def real_section(args, methods, settings, loaded):
+    """Realistic-rate rows per set (pooled over the seeds) and the calibration pairs."""
+    rows, calib = [], {m: [] for m in methods}
+    for name, ld in loaded.items():
+        for m in methods:
+            total = {}
+            for seed in args.seeds:
+                given, records = corruption.corrupt_tracks(ld.tracks, seed=seed, sizes=ld.sizes,
+                                                           rate=precision.REALISTIC_RATE)
+                work, _ = refine(given, settings, m)
+                for o in outcomes_of(ld.tracks, given, work, ld.sizes, records):
+                    total = precision.add(total, precision.tally(o))
+                calib[m] += [(c, r, name) for c, r in proposal_rows(work, records)]
+            r = precision.rates(total)
+            rows.append({"set": name, "method": m, "keypoints": total["keypoints"], "drawn": total["corrupted"],
+                         "moved": total["moved"], "moves_drawn_%": r["precision_moved_%"],
+                         "proposals_drawn_%": r["precision_proposed_%"],
+                         "other_moves_per_1000": r["false_moved_per_1000"], "recall_%": r["recall_%"]})
+            print(bench._fmt(rows[-1]), flush=True)
+    return rows, calib
+
+
+def clean_section(args, methods, settings, loaded):
+    """Proposals per 1,000 labelled keypoints on the sets as published, and the poses per second."""
+    rows = []
+    for name, ld in loaded.items():
+        for m in methods:
+            work, seconds = refine(ld.tracks, settings, m)
+            n = sum(int(t.mask.sum()) for t in ld.tracks)
+            outlier = sum(int(((w.reason == precision.OUTLIER) & t.mask).sum()) for w, t in zip(work, ld.tracks))
+            swap = sum(int(((w.reason == precision.SWAP) & t.mask).sum()) for w, t in zip(work, ld.tracks))
+            moved = sum(int(o["moved"].sum()) for o in outcomes_of(ld.tracks, ld.tracks, work, ld.sizes,
+                                                                    [None] * len(work)))
+            rows.append({"set": name, "method": m, "keypoints": n, "outliers_per_1000": 1000 * outlier / n,
+                         "swapped_per_1000": 1000 * swap / n, "moved>10%_per_1000": 1000 * moved / n,
+                         "proposals": len(proposals.find_proposals([work])), "poses_per_s": ld.poses / seconds})
+            print(bench._fmt(rows[-1]), flush=True)
+    return rows
+
+
+def calibration_rows(calib: dict) -> list[dict]:
+    rows = []
+    for m, pairs in calib.items():
+        for source in ("mocap", "real"):
+            mine = [(c, r) for c, r, where in pairs if where.startswith("mocap") == (source == "mocap")]
+            if mine:
+                c, r = zip(*mine)
+                rows += [{"method": m, "data": source, **row} for row in precision.calibration(c, r)]
+    return rows
+
+
+def check_000001(data: Path, method: str = "jar") -> list[dict]:
+    """Video 000001's outlier and swap corrections, each labelling refined as `jarfix posetrack` does
+    (profile chosen per file), judged against the other labelling (CHECK_PAIRS)."""
+    settings = bench._with(pipeline.Settings(), method)
+    rows = []
+    for mine, theirs in CHECK_PAIRS:
+        annsets, _ = proposals.run_fix([data / CHECK_FILES[mine]], "posetrack", settings, "auto", {})
+        tracks = annsets[0].tracks
+        conf = {}
+        for p in proposals.find_proposals([tracks]):
+            for r, k in zip(*np.nonzero(p.changed)):
+                conf[p.track, int(p.rows[r]), int(k)] = p.confidence
+        other = posetrack.read(data / CHECK_FILES[theirs]).tracks
+        for row in precision.independent_check(tracks, other, conf):
+            rows.append({"labelling": mine, "against": theirs, "method": method, **row})
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=bench.DEFAULT_DATA)
+    parser.add_argument("--part", choices=("tune", "validation"), default="validation")
+    parser.add_argument("--seeds", default=None, help="comma-separated (default: 5,6,7 on validation, 0,1,2 on tune)")
+    parser.add_argument("--methods", default="jar", help="bench.py's syntax: jar, jar@smooth_cap=0+adaptive=3, ...")
+    parser.add_argument("--sections", default="mocap,real,clean,check")
+    parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse")
+    parser.add_argument("--cameras", type=int, default=4, help="seeded cameras per motion-capture trial and seed")
+    parser.add_argument("--quick", action="store_true", help="the inner loop: 2.5 %% noise, 2 cameras, one seed, "
+                                                             "60 Penn Action videos")
+    parser.add_argument("--json", type=Path)
+    parser.add_argument("--markdown", type=Path)
+    parser.add_argument("--docs", type=Path, help="rewrite the tables section of this file (docs/precision.md)")
+    args = parser.parse_args()
+    args.seeds = [int(s) for s in (args.seeds or ("5,6,7" if args.part == "validation" else "0,1,2")).split(",")]
+    args.noise = precision.CLICK_NOISE
+    args.penn_limit = None
+    args.sets = args.sets.split(",")
+    if args.quick:
+        args.seeds, args.noise, args.cameras, args.penn_limit = args.seeds[:1], precision.CLICK_NOISE[-1:], 2, 60
+    methods = args.methods.split(",")
+    sections = args.sections.split(",")
+    settings = pipeline.Settings()
+    tables: dict[str, list[dict]] = {}
+    seconds = {}
+    calib = {m: [] for m in methods}
+    t0 = time.perf_counter()
+    if "mocap" in sections:
+        groups, speeds, cuts, c = mocap_section(args, methods, settings)
+        tables["mocap by group"], tables["mocap by speed"] = groups, speeds
+        tables["mocap speed terciles"] = [{"labelled": d, "cut points (% of size per frame)": str(e)}
+                                          for d, e in cuts.items()]
+        for m in methods:
+            calib[m] += c[m]
+        for r in groups:
+            if r["group"] == "all":
+                print(bench._fmt(r), flush=True)
+        seconds["mocap"] = time.perf_counter() - t0
+    if "real" in sections or "clean" in sections:
+        loaded = load_real(args)
+        if "real" in sections:
+            t1 = time.perf_counter()
+            tables["real, 1 drawn error per 100 poses"], c = real_section(args, methods, settings, loaded)
+            for m in methods:
+                calib[m] += c[m]
+            seconds["real"] = time.perf_counter() - t1
+        if "clean" in sections:
+            t1 = time.perf_counter()
+            tables["clean, as published"] = clean_section(args, methods, settings, loaded)
+            seconds["clean"] = time.perf_counter() - t1
+    if any(calib.values()):
+        tables["calibration"] = calibration_rows(calib)
+    if "check" in sections:
+        t1 = time.perf_counter()
+        rows = [r for m in methods for r in check_000001(args.data, m)]
+        tables["000001 against the other labelling"] = rows
+        tables["000001 summary"] = [{"method": m, "labelling": a, "corrected keypoints": len(mine),
+                                     "farther": sum(r["farther"] for r in mine)}
+                                    for m in methods for a, _ in CHECK_PAIRS
+                                    for mine in [[r for r in rows if r["method"] == m and r["labelling"] == a]]]
+        for r in tables["000001 summary"]:
+            print(bench._fmt(r), flush=True)
+        seconds["check"] = time.perf_counter() - t1
+    seconds["total"] = time.perf_counter() - t0
+    tables["seconds"] = [{"section": k, "seconds": v} for k, v in seconds.items()]
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(tables, indent=1, default=str))
+    text = "\n\n".join(f"### {k}\n\n{bench.markdown(v)}" for k, v in tables.items() if v)
+    if args.markdown:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(text + "\n")
+    if args.docs:
+        command = "python scripts/bench_precision.py " + " ".join(sys.argv[1:])
+        bench.update_docs(args.docs, f"Command: `{command}`\n\nMachine: {bench.machine()}\n\n{text}")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
