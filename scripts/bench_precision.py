@@ -19,8 +19,8 @@ jarfix/benchmark/precision.py, docs/precision.md):
 - calibration (with mocap or real): the proposals' confidence bins against the share that are drawn errors;
 - check: video 000001's corrections against its independent labelling (not split: it is one video).
 
-``--quick`` (the inner loop): 2.5 % noise only, 2 cameras, the first seed, at most 60 Penn Action
-videos, no AP or plot; under a minute.
+``--quick`` (the inner loop): 2.5 % noise only, 2 cameras, the first seed, every 4th Penn Action
+video of the part (60 of validation's 240); about 20 s of CPU time.
 """
 from __future__ import annotations
 
@@ -111,7 +111,8 @@ def mocap_section(args, methods, settings):
                         if rate:
                             calib[m] += [(c, r, f"mocap {density} {base[1]} %") for c, r in proposal_rows(work, records)]
     head = ("method", "noise_%", "labelled", "errors_per_100_poses")
-    groups = _table(by_group, head + ("group",))
+    order = [*split.MOCAP_GROUPS, "other", "all", "slow", "middle", "fast"]
+    groups = _table(dict(sorted(by_group.items(), key=lambda kv: (kv[0][:-1], order.index(kv[0][-1])))), head + ("group",))
     speeds = _table(by_speed, head + ("speed",))
     cuts = {d: np.mean(e, axis=0).round(2).tolist() for d, e in edges_seen.items()}
     return groups, speeds, cuts, calib
@@ -128,8 +129,8 @@ def _table(counts_by_key: dict, names) -> list[dict]:
 def load_real(args):
     out = {}
     for name in args.sets:
-        files = REAL_SETS[name](args.data, args.part)
-        out[name] = bench.load_set(args.data, name, args.penn_limit if name == "penn" else None, files)
+        files = REAL_SETS[name](args.data, args.part)[::args.penn_every if name == "penn" else 1]
+        out[name] = bench.load_set(args.data, name, None, files)
         print(f"# {name} ({args.part}): {len(out[name].sets)} files, {out[name].poses} poses", flush=True)
     return out
 
@@ -185,6 +186,62 @@ def calibration_rows(calib: dict) -> list[dict]:
     return rows
 
 
+CLEAN_TODAY = {"penn": 2.94, "bonn-dense": 4.10, "bonn-sparse": 4.68}  # outlier + swapped keypoints per 1,000 before the precision work
+
+
+def _pick(rows, **match):
+    return [r for r in rows if all(str(r.get(k)) == str(v) for k, v in match.items())]
+
+
+def headline(tables: dict, methods, part: str) -> list[dict]:
+    """The figures the precision work is judged by, next to their goals (docs/precision.md)."""
+    out = []
+
+    def row(m, figure, value, goal):
+        out.append({"method": m, "figure": figure, "value": value, "goal": goal})
+
+    groups, real = tables.get("mocap by group", []), tables.get("real, 1 drawn error per 100 poses", [])
+    clean, calib = tables.get("clean, as published", []), tables.get("calibration", [])
+    for m in methods:
+        for density, goal in (("dense", 0.3), ("sparse", 1.0)):
+            mine = _pick(groups, method=m, **{"noise_%": "2.5", "labelled": density, "errors_per_100_poses": "0"})
+            for key, what in (("false_moved_per_1000", "moves > 10 %"), ("false_proposed_per_1000", "proposals")):
+                if mine:
+                    worst = max((r for r in mine if r["group"] != "all"), key=lambda r: r[key])
+                    total = next(r for r in mine if r["group"] == "all")
+                    row(m, f"mocap, 2.5 % noise, {density}, no error: false {what} per 1,000",
+                        f"{total[key]:.2f} (worst: {worst['group']} {worst[key]:.2f})", f"<= {goal} every group")
+        for density in ("dense", "sparse"):
+            mine = _pick(groups, method=m, group="all", labelled=density, errors_per_100_poses="1", **{"noise_%": "2.5"})
+            for r in mine:
+                row(m, f"mocap, 2.5 % noise, {density}, 1 error per 100 poses: precision of moves / proposals, recall",
+                    f"{r['precision_moved_%']:.1f} / {r['precision_proposed_%']:.1f} %, recall {r['recall_%']:.1f} %",
+                    ">= 90 %")
+        for r in _pick(real, method=m):
+            row(m, f"{r['set']} ({part}), 1 error per 100 poses: moves > 10 % that are the drawn errors",
+                f"{r['moves_drawn_%']:.1f} %", ">= 90 %")
+        for r in _pick(clean, method=m):
+            n = r["outliers_per_1000"] + r["swapped_per_1000"]
+            row(m, f"{r['set']} as published: outlier + swapped keypoints per 1,000", f"{n:.2f}",
+                f"<= {CLEAN_TODAY[r['set']] / 2:.2f} (half of {CLEAN_TODAY[r['set']]:.2f})")
+        summary = _pick(tables.get("000001 summary", []), method=m)
+        if summary:
+            row(m, "000001: corrections that move a keypoint away from the other labelling",
+                f"{sum(r['farther'] for r in summary)} of {sum(r['corrected keypoints'] for r in summary)}", "0")
+        for data in ("mocap", "real"):
+            high = [r for r in _pick(calib, method=m, data=data) if float(r["confidence"].split("-")[0]) >= 0.5]
+            if high:
+                n, k = sum(r["proposals"] for r in high), sum(r["real"] for r in high)
+                row(m, f"calibration, {data}: proposals of confidence >= 0.5 that are drawn errors",
+                    f"{100 * k / max(n, 1):.1f} % of {n}", ">= 95 %")
+    return out
+
+
+def render(tables: dict, methods, part: str) -> str:
+    tables = {"headline": headline(tables, methods, part), **tables}
+    return "\n\n".join(f"### {k}\n\n{bench.markdown(v)}" for k, v in tables.items() if v and k != "meta")
+
+
 def check_000001(data: Path, method: str = "jar") -> list[dict]:
     """Video 000001's outlier and swap corrections, each labelling refined as `jarfix posetrack` does
     (profile chosen per file), judged against the other labelling (CHECK_PAIRS)."""
@@ -213,17 +270,25 @@ def main() -> None:
     parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse")
     parser.add_argument("--cameras", type=int, default=4, help="seeded cameras per motion-capture trial and seed")
     parser.add_argument("--quick", action="store_true", help="the inner loop: 2.5 %% noise, 2 cameras, one seed, "
-                                                             "60 Penn Action videos")
+                                                             "every 4th Penn Action video")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--markdown", type=Path)
     parser.add_argument("--docs", type=Path, help="rewrite the tables section of this file (docs/precision.md)")
+    parser.add_argument("--from-json", type=Path, help="only render --markdown / --docs from an earlier --json output")
     args = parser.parse_args()
+    if args.from_json:
+        tables = json.loads(args.from_json.read_text())
+        meta = tables["meta"][0]
+        text = render(tables, meta["methods"].split(","), meta["part"])
+        _write(args, text, meta["command"], meta["machine"])
+        print(text)
+        return
     args.seeds = [int(s) for s in (args.seeds or ("5,6,7" if args.part == "validation" else "0,1,2")).split(",")]
     args.noise = precision.CLICK_NOISE
-    args.penn_limit = None
+    args.penn_every = 1
     args.sets = args.sets.split(",")
     if args.quick:
-        args.seeds, args.noise, args.cameras, args.penn_limit = args.seeds[:1], precision.CLICK_NOISE[-1:], 2, 60
+        args.seeds, args.noise, args.cameras, args.penn_every = args.seeds[:1], precision.CLICK_NOISE[-1:], 2, 4
     methods = args.methods.split(",")
     sections = args.sections.split(",")
     settings = pipeline.Settings()
@@ -269,17 +334,23 @@ def main() -> None:
         seconds["check"] = time.perf_counter() - t1
     seconds["total"] = time.perf_counter() - t0
     tables["seconds"] = [{"section": k, "seconds": v} for k, v in seconds.items()]
+    tables["seconds"].append({"section": "total, CPU time of this process", "seconds": time.process_time()})
+    command = "python scripts/bench_precision.py " + " ".join(sys.argv[1:])
+    tables["meta"] = [{"command": command, "machine": bench.machine(), "methods": ",".join(methods), "part": args.part}]
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(tables, indent=1, default=str))
-    text = "\n\n".join(f"### {k}\n\n{bench.markdown(v)}" for k, v in tables.items() if v)
+    text = render(tables, methods, args.part)
+    _write(args, text, command, tables["meta"][0]["machine"])
+    print(text)
+
+
+def _write(args, text: str, command: str, machine: str) -> None:
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(text + "\n")
     if args.docs:
-        command = "python scripts/bench_precision.py " + " ".join(sys.argv[1:])
-        bench.update_docs(args.docs, f"Command: `{command}`\n\nMachine: {bench.machine()}\n\n{text}")
-    print(text)
+        bench.update_docs(args.docs, f"Command: `{command}`\n\nMachine: {machine}\n\n{text}")
 
 
 if __name__ == "__main__":

@@ -147,3 +147,16 @@ def test_no_correction_on_000001_moves_a_keypoint_away_from_the_other_labelling(
     rows = bench_precision.check_000001(shared_data)
     farther = [(r["labelling"], r["frame"], r["keypoint"]) for r in rows if r["farther"]]
     assert farther == []
+
+
+def test_the_headline_takes_the_worst_group_and_pools_the_confident_proposals():
+    rows = [{"method": "jar", "noise_%": "2.5", "labelled": "dense", "errors_per_100_poses": "0", "group": g,
+             "false_moved_per_1000": v, "false_proposed_per_1000": 2 * v} for g, v in (("walk", 0.1), ("dance", 0.9),
+                                                                                      ("all", 0.4))]
+    calib = bench_precision.calibration_rows({"jar": [(0.2, False, "penn"), (0.6, True, "penn"), (0.95, False, "penn"),
+                                                      (0.99, True, "mocap dense 2.5 %")]})
+    lines = {r["figure"]: r["value"] for r in bench_precision.headline(
+        {"mocap by group": rows, "calibration": calib}, ["jar"], "validation")}
+    assert lines["mocap, 2.5 % noise, dense, no error: false moves > 10 % per 1,000"] == "0.40 (worst: dance 0.90)"
+    assert lines["calibration, real: proposals of confidence >= 0.5 that are drawn errors"] == "50.0 % of 2"
+    assert lines["calibration, mocap: proposals of confidence >= 0.5 that are drawn errors"] == "100.0 % of 1"
