@@ -283,6 +283,9 @@ def main() -> None:
         _write(args, text, meta["command"], meta["machine"])
         print(text)
         return
+    if not args.data.is_dir():
+        print(f"{args.data}: no such data folder (give --data, e.g. ../shared/data)", file=sys.stderr)
+        sys.exit(2)
     args.seeds = [int(s) for s in (args.seeds or ("5,6,7" if args.part == "validation" else "0,1,2")).split(",")]
     args.noise = precision.CLICK_NOISE
     args.penn_every = 1

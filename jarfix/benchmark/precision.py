@@ -160,7 +160,7 @@ def rates(counts: dict[str, int]) -> dict[str, float]:
 def speed_terciles(speeds: list[np.ndarray], masks: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
     """The two cut points of the local speeds of the annotated keypoints (their 1/3 and 2/3
     quantiles) and, per track, each keypoint's tercile (0 slow, 1, 2 fast; -1 where the speed is unknown)."""
-    pooled = np.concatenate([s[m] for s, m in zip(speeds, masks)])
+    pooled = np.concatenate([s[m] for s, m in zip(speeds, masks)] + [np.zeros(0)])
     pooled = pooled[np.isfinite(pooled)]
     edges = np.quantile(pooled, [1 / 3, 2 / 3]) if len(pooled) else np.array([np.nan, np.nan])
     return edges, [np.where(np.isfinite(s), np.digitize(s, edges), -1) for s in speeds]
