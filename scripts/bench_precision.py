@@ -175,11 +175,20 @@ def clean_section(args, methods, settings, loaded):
     return rows
 
 
+CALIBRATION_DATA = ("mocap dense", "mocap sparse", "real")
+
+
+def _calibration_data(where: str) -> str:
+    """"mocap dense" or "mocap sparse" for a motion-capture proposal ("mocap dense 2.5 %"), else "real"."""
+    return " ".join(where.split()[:2]) if where.startswith("mocap") else "real"
+
+
 def calibration_rows(calib: dict) -> list[dict]:
+    """The calibration table of each method's (confidence, real, where) proposals, by CALIBRATION_DATA."""
     rows = []
     for m, pairs in calib.items():
-        for source in ("mocap", "real"):
-            mine = [(c, r) for c, r, where in pairs if where.startswith("mocap") == (source == "mocap")]
+        for source in CALIBRATION_DATA:
+            mine = [(c, r) for c, r, where in pairs if _calibration_data(where) == source]
             if mine:
                 c, r = zip(*mine)
                 rows += [{"method": m, "data": source, **row} for row in precision.calibration(c, r)]
@@ -228,7 +237,7 @@ def headline(tables: dict, methods, part: str) -> list[dict]:
         if summary:
             row(m, "000001: corrections that move a keypoint away from the other labelling",
                 f"{sum(r['farther'] for r in summary)} of {sum(r['corrected keypoints'] for r in summary)}", "0")
-        for data in ("mocap", "real"):
+        for data in CALIBRATION_DATA:
             high = [r for r in _pick(calib, method=m, data=data) if float(r["confidence"].split("-")[0]) >= 0.5]
             if high:
                 n, k = sum(r["proposals"] for r in high), sum(r["real"] for r in high)

@@ -13,7 +13,8 @@ question a dataset's maintainer asks, on data where almost everything is right:
 
 Per keypoint (:func:`keypoint_outcomes`), against the labels fix mode was given:
 
-- **proposed**: fix mode gave it reason ``outlier`` or ``swap`` (what a person reviews, jarfix.review);
+- **proposed**: fix mode gave it reason ``outlier`` or ``swap`` (what a person reviews, jarfix.review;
+  **swapped**: reason ``swap``);
 - **moved**: fix mode moved it by more than :data:`MOVE_TOL` (10 %) of the person's size (the drawn
   errors move a keypoint by at least that much; smoothing is capped at 3 %);
 - **restored** (drawn errors only): back within 10 % of size of its label before the error.
@@ -45,7 +46,8 @@ SPARSE_STEP = 4  # every 4th frame labelled, as PoseTrack's sparse part
 FRAME_STEP = 2  # the 60 fps motion capture taken at 30 fps
 REALISTIC_RATE = 0.01  # drawn errors per labelled pose
 CONFIDENCE_EDGES = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)  # calibration bins (the last one closed)
-COUNTS = ("keypoints", "corrupted", "proposed", "proposed_true", "moved", "moved_true", "restored")
+COUNTS = ("keypoints", "corrupted", "proposed", "proposed_true", "swapped", "swapped_true", "moved", "moved_true",
+          "restored")
 CORRECTION_REASONS = (OUTLIER, SWAP)
 
 
@@ -126,10 +128,11 @@ def keypoint_outcomes(clean_xy, input_xy, output_xy, reason, mask, size, corrupt
     mask = np.asarray(mask, bool)
     corrupted = np.asarray(corrupted, bool) & mask
     proposed = mask & np.isin(reason, CORRECTION_REASONS)
+    swapped = mask & (np.asarray(reason) == SWAP)
     moved = mask & (relative_error(input_xy, output_xy, size) > MOVE_TOL)
     restored = corrupted & (relative_error(clean_xy, output_xy, size) <= MOVE_TOL)
     return {"keypoints": mask, "corrupted": corrupted, "proposed": proposed, "proposed_true": proposed & corrupted,
-            "moved": moved, "moved_true": moved & corrupted, "restored": restored}
+            "swapped": swapped, "swapped_true": swapped & corrupted, "moved": moved, "moved_true": moved & corrupted, "restored": restored}
 
 
 def tally(outcomes: dict[str, np.ndarray], which: np.ndarray | None = None) -> dict[str, int]:
@@ -146,11 +149,12 @@ def _share(num: int, den: int, scale: float = 100.0) -> float:
 
 
 def rates(counts: dict[str, int]) -> dict[str, float]:
-    """Per 1,000 labelled keypoints: false proposals and false moves (of keypoints without a drawn
-    error); precision of the proposals and of the moves (% that carry a drawn error); recall (% of
+    """Per 1,000 labelled keypoints: false proposals (and the swaps among them) and false moves (of
+    keypoints without a drawn error); precision of the proposals and of the moves (% that carry a drawn error); recall (% of
     the drawn-error keypoints restored). NaN where the denominator is 0."""
     c = counts
     return {"false_proposed_per_1000": _share(c["proposed"] - c["proposed_true"], c["keypoints"], 1000),
+            "of_them_swapped_per_1000": _share(c["swapped"] - c["swapped_true"], c["keypoints"], 1000),
             "false_moved_per_1000": _share(c["moved"] - c["moved_true"], c["keypoints"], 1000),
             "precision_proposed_%": _share(c["proposed_true"], c["proposed"]),
             "precision_moved_%": _share(c["moved_true"], c["moved"]),

@@ -81,11 +81,12 @@ def test_outcomes_count_proposals_moves_and_restored_keypoints():
     mask[0, 0] = False
     o = precision.keypoint_outcomes(clean, given, out, reason, mask, np.full(10, 100.0), corrupted)
     counts = precision.tally(o)
-    assert counts == {"keypoints": 169, "corrupted": 1, "proposed": 3, "proposed_true": 1, "moved": 2,
-                      "moved_true": 1, "restored": 1}
+    assert counts == {"keypoints": 169, "corrupted": 1, "proposed": 3, "proposed_true": 1, "swapped": 1,
+                      "swapped_true": 0, "moved": 2, "moved_true": 1, "restored": 1}
     r = precision.rates(counts)
     assert r["false_proposed_per_1000"] == pytest.approx(2000 / 169)
     assert r["false_moved_per_1000"] == pytest.approx(1000 / 169)
+    assert r["of_them_swapped_per_1000"] == pytest.approx(1000 / 169)
     assert r["precision_proposed_%"] == pytest.approx(100 / 3) and r["precision_moved_%"] == 50.0
     assert r["recall_%"] == 100.0
     assert precision.tally(o, np.arange(10)[:, None] < 5)["proposed"] == 1
@@ -159,4 +160,5 @@ def test_the_headline_takes_the_worst_group_and_pools_the_confident_proposals():
         {"mocap by group": rows, "calibration": calib}, ["jar"], "validation")}
     assert lines["mocap, 2.5 % noise, dense, no error: false moves > 10 % per 1,000"] == "0.40 (worst: dance 0.90)"
     assert lines["calibration, real: proposals of confidence >= 0.5 that are drawn errors"] == "50.0 % of 2"
-    assert lines["calibration, mocap: proposals of confidence >= 0.5 that are drawn errors"] == "100.0 % of 1"
+    assert lines["calibration, mocap dense: proposals of confidence >= 0.5 that are drawn errors"] == "100.0 % of 1"
+    assert not any("mocap sparse" in figure for figure in lines)
