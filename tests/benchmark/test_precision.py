@@ -142,8 +142,6 @@ def test_independent_check_judges_each_correction_against_the_nearest_other_pers
     assert len(precision.independent_check([mine], [near])) == 3
 
 
-@pytest.mark.xfail(strict=True, reason="today's fix mode drags a raised or punching wrist away from the other "
-                                       "labelling on 6 keypoints of 000001 (docs/precision.md)")
 def test_no_correction_on_000001_moves_a_keypoint_away_from_the_other_labelling(shared_data):
     rows = bench_precision.check_000001(shared_data)
     farther = [(r["labelling"], r["frame"], r["keypoint"]) for r in rows if r["farther"]]

@@ -1,12 +1,11 @@
 """The confidence of fix mode's corrections (jarfix.decide.confidence): fast coherent motion is not
-an error; corrections below Settings.apply_threshold are kept as suggestions, not applied."""
+an error; corrections below Settings.apply_threshold are kept as suggestions, not applied. (Video
+000001 against its independent labelling: tests/benchmark/test_precision.py.)"""
 import dataclasses
 import json
 
 import numpy as np
-import pytest
 
-from conftest import SHARED_DATA
 from jarfix import pipeline
 from jarfix.adapters import posetrack
 from jarfix.angles.skeleton import build_tree
@@ -15,9 +14,6 @@ from jarfix.decide import confidence
 from jarfix.settings import Settings
 from jarfix.tracks import OUTLIER, SWAP, UNCHANGED
 from jarfix.trajectory import vector_length
-
-PAIR = ("posetrack18_samples/000001_bonn_train.json", "bonn_posetrack18/dense/000001_bonn_train.json",
-        "bonn_posetrack18/sparse/000001_bonn_train.json")
 
 
 def _example_tracks(tmp_path):
@@ -74,30 +70,3 @@ def test_corrections_below_the_threshold_are_suggestions_left_as_labelled(tmp_pa
         assert np.array_equal(b.suggested_reason[suggested], a.reason[corrected])
         assert (b.suggested_reason[~suggested] == UNCHANGED).all()
         assert np.isfinite(a.trust[corrected]).all() and ((0 <= a.trust[corrected]) & (a.trust[corrected] <= 1)).all()
-
-
-def _other_person(track, others):
-    def gap(o):
-        common, ia, ib = np.intersect1d(track.frames, o.frames, return_indices=True)
-        ok = track.mask[ia] & (o.original[ib, :, 2] > 0)
-        return np.median(vector_length(track.original[ia, :, :2] - o.original[ib, :, :2])[ok]) if ok.any() else np.inf
-    return min(others, key=gap)
-
-
-def test_000001_no_correction_moves_a_keypoint_away_from_the_independent_labelling():
-    if not all((SHARED_DATA / p).is_file() for p in PAIR):
-        pytest.skip("../shared/data is not present")
-    sets = {p: posetrack.read(SHARED_DATA / p) for p in PAIR}
-    other = {PAIR[0]: PAIR[1], PAIR[1]: PAIR[0], PAIR[2]: PAIR[0]}
-    for path, annset in sets.items():
-        pipeline.refine_tracks(annset.tracks, Settings())
-        for t in annset.tracks:
-            o = _other_person(t, sets[other[path]].tracks)
-            rows, ks = np.nonzero((t.reason == OUTLIER) | (t.reason == SWAP))
-            for r, k in zip(rows, ks):
-                j = np.flatnonzero(o.frames == t.frames[r])
-                if not len(j) or o.original[j[0], k, 2] <= 0:
-                    continue
-                ref = o.original[j[0], k, :2]
-                assert vector_length(t.xy[r, k] - ref) < vector_length(t.original[r, k, :2] - ref), \
-                    (path, t.track_id, int(t.frames[r]), t.layout.names[k])
