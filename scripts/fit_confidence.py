@@ -1,9 +1,10 @@
 """Fit the confidence model of fix mode's corrections (jarfix.decide.confidence) on the tuning part.
 
 Fix mode runs with every correction applied (``apply_threshold`` 0) on the tuning part of the
-benchmark data (jarfix.benchmark.split; seeds 0-2 only): clean motion capture with click noise of
-2.5 % of the person's size per coordinate, every frame and every 4th frame labelled, with no errors
-and with 1 error per 100 poses drawn by the benchmark's corruption; Penn Action's and Bonn
+benchmark data (jarfix.benchmark.split; seeds 0-2 only): clean motion capture labelled as the
+precision benchmark does (jarfix.benchmark.precision.labelled_mocap: 30 fps, click noise of 1.5 and
+2.5 % of the person's size per coordinate, every frame and every 4th frame labelled, 2 cameras),
+with no errors and with 1 error per 100 poses drawn by the benchmark's corruption; Penn Action's and Bonn
 PoseTrack's (dense and sparse) tuning videos with 1 error per 100 poses. Each run of corrections of a
 keypoint is labelled a real error where most of its samples were corrupted; one logistic model per
 kind (outlier, swap) is fitted on the runs' features, weighted by their samples, and printed as the
@@ -22,33 +23,16 @@ import numpy as np
 
 from jarfix import pipeline
 from jarfix.adapters import coco, posetrack
-from jarfix.benchmark import corruption, mocap, split
+from jarfix.benchmark import corruption, mocap, precision, split
 from jarfix.decide import confidence
 from jarfix.settings import Settings
 from jarfix.trajectory import frame_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 0.01  # drawn errors per pose: a realistic rate (a dataset has well under 1 wrong keypoint in 100)
-CLICK = 0.025  # click noise, fraction of the person's size per coordinate
-MOCAP_FRAMES = 600
+MOCAP_FRAMES = 1200  # of the 60 fps trials: 600 frames at the benchmark's 30 fps
+MOCAP_CAMERAS = 2
 PENN_VIDEOS = 100
-
-
-def clicked(tracks, seed: int, share: float = CLICK):
-    """Copies of clean tracks labelled as a person would: Gaussian click noise of ``share`` of the size."""
-    out = []
-    for i, t in enumerate(tracks):
-        rng = np.random.default_rng([seed, i, 7])
-        kp = t.keypoints.copy()
-        kp[..., :2] += np.where(t.mask[..., None], rng.normal(size=t.xy.shape) * share * np.nanmedian(t.person_size()), 0)
-        out.append(dataclasses.replace(t, keypoints=kp))
-    return out
-
-
-def every(tracks, n: int):
-    """Copies of tracks with every ``n``-th frame labelled (the others not in the track)."""
-    return [dataclasses.replace(t, frames=t.frames[::n], keypoints=t.keypoints[::n].copy(),
-                                annotations=t.annotations[::n], original=None, reason=None) for t in tracks]
 
 
 def runs_of(tracks, records, settings) -> list[tuple[str, np.ndarray, float, int]]:
@@ -90,15 +74,16 @@ def logistic(x: np.ndarray, y: np.ndarray, weight: np.ndarray, ridge: float = 1.
 
 def collect(data: Path, seeds) -> list:
     settings = dataclasses.replace(Settings(), apply_threshold=0.0)
-    at60 = dataclasses.replace(settings, fps=60.0)
+    at30 = dataclasses.replace(settings, fps=mocap.FPS / precision.FRAME_STEP)
     found = []
     for seed in seeds:
-        truth = mocap.mocap_tracks(split.mocap(data, "tune"), seed=seed, max_frames=MOCAP_FRAMES)
-        for n in (1, 4):
-            noisy = clicked(every(truth, n) if n > 1 else truth, seed)
-            found += runs_of(noisy, None, at60)
-            bad, records = corruption.corrupt_tracks(noisy, seed=seed, rate=RATE)
-            found += runs_of(bad, records, at60)
+        truth = mocap.mocap_tracks(split.mocap(data, "tune"), seed=seed, cameras=MOCAP_CAMERAS, max_frames=MOCAP_FRAMES)
+        for noise in precision.CLICK_NOISE:
+            for step in (1, precision.SPARSE_STEP):
+                lab = precision.labelled_mocap(truth, noise, seed, step)
+                found += runs_of(lab.labels, None, at30)
+                bad, records = corruption.corrupt_tracks(lab.labels, seed=seed, sizes=lab.size, rate=RATE)
+                found += runs_of(bad, records, at30)
         sets = [(split.penn_action(data, "tune")[:PENN_VIDEOS], coco)]
         sets += [(split.bonn(data, d, "tune"), posetrack) for d in ("dense", "sparse")]
         for files, adapter in sets:
