@@ -217,8 +217,14 @@ def test_a_wrong_keypoint_repeated_on_consecutive_labelled_frames_is_fixed(tmp_p
     size = track_size(t)
     t.keypoints[rows, 9, :2] += [0.25 * size, 0.1 * size]
     err, good = _refined_errors(t, c, size, rows, 9)
+    if at_start:  # only the jump out of it to go by: applied, or suggested (jarfix.decide.confidence)
+        suggested = np.isfinite(t.suggested[rows, 9, 0])
+        err[rows, 9] = np.where(suggested, np.linalg.norm(t.suggested[rows, 9] - c.xy[rows, 9], axis=-1) / size,
+                                err[rows, 9])
+        assert ((t.reason[rows, 9] == OUTLIER) | suggested).all()
+    else:
+        assert (t.reason[rows, 9] == OUTLIER).all()
     assert (err[rows, 9] < 0.1).all()
-    assert (t.reason[rows, 9] == OUTLIER).all()
     assert (err[good] <= 0.05).mean() > 0.99
 
 

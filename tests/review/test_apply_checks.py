@@ -160,7 +160,8 @@ def test_a_renamed_copy_of_the_reviewed_file_is_the_same_input(tmp_path, capsys,
     shutil.copy(EXAMPLE, copy)
     assert run(["posetrack", EXAMPLE, tmp_path / "fix.json", "--quiet"], capsys)[0] == 0
     code, out, err = run(["apply", copy, tmp_path / "d.json", tmp_path / "out.json", "--accept-all"], capsys)
-    assert code == 0 and "8 of 8 proposal(s) applied" in out, err
+    applied = sum(p["applied"] for p in reviewed["proposals"])  # what fix mode applies; the rest are suggestions
+    assert code == 0 and f"{applied} of 8 proposal(s) applied" in out, err
     assert (tmp_path / "out.json").read_bytes() == (tmp_path / "fix.json").read_bytes()
     # the same name, other bytes: refused, saying which file and both hashes
     (tmp_path / "walk_posetrack18.json").write_bytes(EXAMPLE.read_bytes() + b" ")
