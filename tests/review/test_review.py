@@ -260,3 +260,24 @@ def test_a_folder_reviews_and_applies_as_a_whole(tmp_path, capsys):
     (src / "a.json").write_text((src / "a.json").read_text() + " ")
     code, _, err = run(["apply", src, tmp_path / "d.json", tmp_path / "out2"], capsys)
     assert code == 2 and "a.json" in one_error_line(err) and not (tmp_path / "out2").exists()
+
+
+def test_suggestions_are_proposals_that_apply_writes_when_accepted(tmp_path, capsys):
+    # --apply-threshold 1: fix mode applies nothing, every correction is a suggestion to review
+    code, out, _ = run(["review", EXAMPLE, tmp_path / "r", "--apply-threshold", "1"], capsys)
+    assert code == 0 and "8 proposal(s) (6 outlier(s), 2 swap(s)), 8 of them suggestions" in out
+    dec = tmp_path / "r" / "decisions.json"
+    doc = json.loads(dec.read_text())
+    assert [p["applied"] for p in doc["proposals"]] == [False] * 8
+    confidence = [p["confidence"] for p in doc["proposals"]]
+    assert confidence == sorted(confidence, reverse=True)  # the most likely first
+    # accepting every suggestion writes their corrected coordinates
+    assert run(["apply", EXAMPLE, dec, tmp_path / "all.json", "--min-confidence", "0", "--quiet"], capsys)[0] == 0
+    assert changed_keypoints(EXAMPLE, tmp_path / "all.json") == expected_changes(EXAMPLE, doc, set(range(8)))
+    # --accept-all takes what fix mode applies (here nothing): the fix output
+    assert run(["posetrack", EXAMPLE, tmp_path / "fix.json", "--apply-threshold", "1", "--quiet"], capsys)[0] == 0
+    assert run(["apply", EXAMPLE, dec, tmp_path / "fixed.json", "--accept-all", "--quiet"], capsys)[0] == 0
+    assert (tmp_path / "fixed.json").read_bytes() == (tmp_path / "fix.json").read_bytes()
+    # the fix summary names the corrections left as suggestions
+    code, out, _ = run(["posetrack", EXAMPLE, tmp_path / "fix2.json", "--apply-threshold", "1"], capsys)
+    assert code == 0 and "below the confidence threshold (--apply-threshold) left as labelled" in out
