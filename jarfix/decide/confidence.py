@@ -85,23 +85,27 @@ def run_features(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: n
     runs = correction_runs(changed, mask)
     out = np.zeros((len(runs), len(FEATURES)))
     size = max(float(size), 1e-9)
+    labelled, typical_of, gap_of, nb_of = {}, {}, {}, {}  # per keypoint, per limb: once per track
     for i, (k, run) in enumerate(runs):
-        rows = np.flatnonzero(mask[:, k])
+        if k not in labelled:
+            labelled[k] = np.flatnonzero(mask[:, k])
+            gaps = np.diff(labelled[k])
+            gap_of[k] = float(np.median(gaps)) if len(gaps) else 1.0
+        rows, gap = labelled[k], gap_of[k]
         a, b = np.searchsorted(rows, run[0]), np.searchsorted(rows, run[-1])
         prev = rows[a - 1] if a > 0 else None
         nxt = rows[b + 1] if b + 1 < len(rows) else None
         # local speed: steps between labelled samples outside the run, within SPEED_REACH samples
         around = np.r_[rows[max(a - SPEED_REACH, 0):a], rows[b + 1:b + 1 + SPEED_REACH]]
-        steps = []
-        for r0, r1 in zip(around[:-1], around[1:]):
-            if r1 - r0 > 0 and not (r0 < run[0] < r1):
-                steps.append(vector_length(_step(xy, k, r0, r1)) / (r1 - r0))
-        speed = float(np.median(steps)) / size if steps else 0.0
-        gaps = np.diff(rows)
-        gap = float(np.median(gaps)) if len(gaps) else 1.0
+        r0, r1 = around[:-1], around[1:]
+        outside = (r1 > r0) & ~((r0 < run[0]) & (run[0] < r1))
+        steps = vector_length(xy[r1[outside], k] - xy[r0[outside], k]) / (r1 - r0)[outside]
+        speed = float(np.median(steps)) / size if len(steps) else 0.0
         jumps_in, jumps_out, exp, fixed_jumps, coh = [], [], [], [], []
         v_in = v_out = None
-        nb = neighbours(tree, k)
+        if k not in nb_of:
+            nb_of[k] = neighbours(tree, k)
+        nb = nb_of[k]
         for r0, r1, which in ((prev, run[0], "in"), (run[-1], nxt, "out")):
             if r0 is None or r1 is None:
                 continue
@@ -119,32 +123,37 @@ def run_features(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: n
                     w = _step(xy, n, r0, r1)
                     coh.append(vector_length(v - w) / max(vector_length(v), TINY * size))
         jump_list = jumps_in + jumps_out
-        jump = float(np.mean(jump_list)) if jump_list else 0.0
-        expected = float(np.mean(exp)) if exp else 0.0
+        jump = _mean(jump_list)
+        expected = _mean(exp)
         if v_in is not None and v_out is not None:
             denom = max(vector_length(v_in) * vector_length(v_out), (TINY * size) ** 2)
             reversal = float(-(v_in @ v_out) / denom)
         else:
             reversal = 0.0
-        coherence = float(np.min(coh)) if coh else 1.0
+        coherence = min(coh) if coh else 1.0
         # limb lengths against their medians over the track, before and after the correction
         limb_before, limb_after = [], []
         for n in nb:
-            both = mask[:, k] & mask[:, n]
-            if both.sum() < 3:
+            both = mask[run, k] & mask[run, n]
+            if (k, n) not in typical_of:
+                common = mask[:, k] & mask[:, n]
+                typical_of[k, n] = (np.median(vector_length(xy[common, k] - xy[common, n]))
+                                    if common.sum() >= 3 else None)
+            typical = typical_of[k, n]
+            if typical is None:
                 continue
-            typical = np.median(vector_length(xy[both, k] - xy[both, n]))
-            at = run[both[run]]
+            at = run[both]
             if not len(at):
                 continue
-            limb_before.append(np.mean(np.abs(vector_length(xy[at, k] - xy[at, n]) - typical)))
-            limb_after.append(np.mean(np.abs(vector_length(fixed[at, k] - fixed[at, n]) - typical)))
-        limb = (float(np.mean(limb_before)) - float(np.mean(limb_after))) / size if limb_before else 0.0
+            limb_before.append(float(np.abs(vector_length(xy[at, k] - xy[at, n]) - typical).sum()) / len(at))
+            limb_after.append(float(np.abs(vector_length(fixed[at, k] - fixed[at, n]) - typical).sum()) / len(at))
+        limb = (_mean(limb_before) - _mean(limb_after)) / size
         before = sum(jump_list)
         gain = 1.0 - sum(fixed_jumps) / before if before > TINY else 0.0
-        move = float(np.mean(vector_length(fixed[run, k] - xy[run, k]))) / size
+        move = float(vector_length(fixed[run, k] - xy[run, k]).sum()) / len(run) / size
         off = vector_length(xy[run, k] - pred[run, k])
-        residual = float(np.mean(off[np.isfinite(off)])) / size if np.isfinite(off).any() else 0.0
+        off = off[np.isfinite(off)]
+        residual = float(off.sum()) / len(off) / size if len(off) else 0.0
         out[i] = (np.log((jump + TINY) / (expected + 0.01)), reversal, np.log(coherence + 0.05), limb,
                   gain, move, np.log(len(run)), float(prev is None or nxt is None), np.log(speed + TINY),
                   np.log(gap), residual, np.log((residual + TINY) / (speed * gap + 0.01)))
@@ -170,6 +179,10 @@ def trust(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, outliers: np.ndar
         pair = swapped & swapped[:, mirror]
         out = np.where(pair, (out + out[:, mirror]) / 2, out)
     return out
+
+
+def _mean(values: list) -> float:
+    return float(sum(values)) / len(values) if values else 0.0
 
 
 def probability(features: np.ndarray, kind: str) -> np.ndarray:
