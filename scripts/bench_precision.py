@@ -12,7 +12,8 @@ jarfix/benchmark/precision.py, docs/precision.md):
 - mocap: the motion-capture trials of the part, seen by ``--cameras`` seeded cameras per trial and
   seed, labelled with click noise of 1.5 % and 2.5 % of size, densely and every 4th frame, with no
   drawn error and with 1 per 100 labelled poses: false corrections per 1,000 keypoints, precision,
-  recall, per trial group (split.MOCAP_GROUPS) and by local speed tercile;
+  recall, per trial group (split.MOCAP_GROUPS; the tuning part's trials by their description) and by
+  local speed tercile;
 - real: Penn Action, Bonn dense and Bonn sparse videos of the part with 1 drawn error per 100 poses:
   the share of moves > 10 % of size (and of proposals) that are the drawn errors;
 - clean: the same videos as published: proposals (outlier, swapped keypoints) per 1,000 labelled keypoints;
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import csv
 import json
 import sys
 import time
@@ -49,6 +51,27 @@ CHECK_FILES = {"published": "posetrack18_samples/000001_bonn_train.json",
                "dense": "bonn_posetrack18/dense/000001_bonn_train.json",
                "sparse": "bonn_posetrack18/sparse/000001_bonn_train.json"}
 CHECK_PAIRS = (("published", "dense"), ("dense", "published"), ("sparse", "published"))  # refined, judged against
+
+
+GROUP_WORDS = ("walk", "punch", "swordplay", "dance")  # a trial's group: the first of these its description names
+
+
+def trial_groups(data: Path) -> dict[str, list[str]]:
+    """split.MOCAP_GROUPS, and the other trials (the tuning part) grouped alike by their description in
+    mocap_cmu_bvh/CMU_data.csv (a trial whose description names none of GROUP_WORDS is "other"); only
+    the trials with a BVH file in that folder."""
+    groups = {g: list(trials) for g, trials in split.MOCAP_GROUPS.items()}
+    known = {t for trials in groups.values() for t in trials}
+    folder = data / "mocap_cmu_bvh"
+    present = {p.stem for p in folder.glob("*.bvh")}
+    if (folder / "CMU_data.csv").exists():
+        with (folder / "CMU_data.csv").open(newline="") as f:
+            for row in csv.DictReader(f):
+                trial = f"{int(row['Subject']):03d}_{int(row['Trial #']):02d}"
+                if trial in present and trial not in known:
+                    words = row["Motion Description"].lower()
+                    groups.setdefault(next((w for w in GROUP_WORDS if w in words), "other"), []).append(trial)
+    return groups
 
 
 def refine(tracks, settings, method):
@@ -89,11 +112,12 @@ def mocap_section(args, methods, settings):
     s = copy.copy(settings)
     s.fps = mocap.FPS / precision.FRAME_STEP
     by_group, by_speed, edges_seen, calib = {}, {}, {}, {m: [] for m in methods}
+    groups = trial_groups(args.data)
     for seed in args.seeds:
         truth = mocap.mocap_tracks(paths, seed=seed, cameras=args.cameras)
         for noise in args.noise:
             for density, step in DENSITIES.items():
-                lab = precision.labelled_mocap(truth, noise, seed, step, groups=split.MOCAP_GROUPS)
+                lab = precision.labelled_mocap(truth, noise, seed, step, groups=groups)
                 edges, tercile = precision.speed_terciles(lab.speed, [t.mask for t in lab.truth])
                 edges_seen.setdefault(density, []).append(edges)
                 for rate in (0.0, precision.REALISTIC_RATE):
@@ -111,7 +135,7 @@ def mocap_section(args, methods, settings):
                         if rate:
                             calib[m] += [(c, r, f"mocap {density} {base[1]} %") for c, r in proposal_rows(work, records)]
     head = ("method", "noise_%", "labelled", "errors_per_100_poses")
-    order = [*split.MOCAP_GROUPS, "other", "all", "slow", "middle", "fast"]
+    order = [*groups, "other", "all"]
     groups = _table(dict(sorted(by_group.items(), key=lambda kv: (kv[0][:-1], order.index(kv[0][-1])))), head + ("group",))
     speeds = _table(by_speed, head + ("speed",))
     cuts = {d: np.mean(e, axis=0).round(2).tolist() for d, e in edges_seen.items()}

@@ -162,3 +162,16 @@ def test_the_headline_takes_the_worst_group_and_pools_the_confident_proposals():
     assert lines["calibration, real: proposals of confidence >= 0.5 that are drawn errors"] == "50.0 % of 2"
     assert lines["calibration, mocap dense: proposals of confidence >= 0.5 that are drawn errors"] == "100.0 % of 1"
     assert not any("mocap sparse" in figure for figure in lines)
+
+
+def test_the_tuning_trials_are_grouped_by_their_description(tmp_path):
+    folder = tmp_path / "mocap_cmu_bvh"
+    folder.mkdir()
+    for trial in ("002_02", "002_04", "005_09", "002_05"):
+        (folder / f"{trial}.bvh").write_text("")
+    (folder / "CMU_data.csv").write_text(
+        '"Subject","Trial #","Motion Description"\n2,2,"walk"\n2,4,"jump, balance"\n5,9,"dance - glissade devant"\n'
+        '2,5,"punch/strike"\n7,1,"walk"\n')
+    groups = bench_precision.trial_groups(tmp_path)
+    assert groups["walk"] == ["002_01", "003_02", "002_02"] and groups["dance"][-1] == "005_09"
+    assert groups["other"] == ["002_04"] and groups["punch"] == ["002_05"]  # a validation trial stays where it is
