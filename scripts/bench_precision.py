@@ -219,7 +219,9 @@ def calibration_rows(calib: dict) -> list[dict]:
     return rows
 
 
-CLEAN_TODAY = {"penn": 2.94, "bonn-dense": 4.10, "bonn-sparse": 4.68}  # outlier + swapped keypoints per 1,000 before the precision work
+# outlier + swapped keypoints per 1,000 on the clean sets before the precision work, per part of the split
+CLEAN_TODAY = {"validation": {"penn": 2.94, "bonn-dense": 4.10, "bonn-sparse": 4.68},
+               "tune": {"penn": 1.98, "bonn-dense": 3.37, "bonn-sparse": 3.19}}
 
 
 def _pick(rows, **match):
@@ -255,8 +257,9 @@ def headline(tables: dict, methods, part: str) -> list[dict]:
                 f"{r['moves_drawn_%']:.1f} %", ">= 90 %")
         for r in _pick(clean, method=m):
             n = r["outliers_per_1000"] + r["swapped_per_1000"]
-            row(m, f"{r['set']} as published: outlier + swapped keypoints per 1,000", f"{n:.2f}",
-                f"<= {CLEAN_TODAY[r['set']] / 2:.2f} (half of {CLEAN_TODAY[r['set']]:.2f})")
+            today = CLEAN_TODAY[part][r["set"]]
+            row(m, f"{r['set']} ({part}) as published: outlier + swapped keypoints per 1,000", f"{n:.2f}",
+                f"<= {today / 2:.2f} (half of {today:.2f})")
         summary = _pick(tables.get("000001 summary", []), method=m)
         if summary:
             row(m, "000001: corrections that move a keypoint away from the other labelling",
