@@ -68,6 +68,7 @@ def refine_command(args) -> int:
     runs.check_bulk_options(args, in_place=files.same_path(src, dst))
     args.settings, args.explicit = _settings(args), _explicit(args)
     totals = runs.RunTotals()
+    reads = [Path(args.images)] if args.images else []  # files the run reads besides its inputs: never written
     builder = None
     if args.report:
         from jarfix.report.builder import ReportBuilder
@@ -81,22 +82,26 @@ def refine_command(args) -> int:
                              "...)", str(dst))
         if args.report:
             _check_report_folder("--report", args.report, [src, dst], args.images)
-        runs.refine_archive(src, dst, args, totals, builder)
+        outputs.check_reads_kept({dst: "output", **resume.written_beside(dst)}, [src, *reads])
+        with housekeeping.output_lock(dst):  # before the first write: the manifest's, the work folder's
+            runs.refine_archive(src, dst, args, totals, builder)
     else:
         hidden: list = []
         jobs = files.plan_jobs(src, dst, hidden)
         if hidden:
             totals.notes.append(f"{len(hidden)} hidden file(s) or folder(s) below {src} left out (names starting "
                                 f"with '.'; first: {hidden[0].relative_to(src)})")
-        outputs.check_jobs(jobs, args.in_place)
+        outputs.check_jobs(jobs, args.in_place, {p: "the --images ground truth" for p in reads})
         if args.report:
             _check_report_folder("--report", args.report, [p for j in jobs for p in (j.source, j.target)], args.images)
-        manifest = None
-        if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
-            output = dst if src.is_dir() else jobs[0].target
-            manifest = resume.Manifest(resume.sidecar_path(output), dst if src.is_dir() else output.parent,
-                                       resume.output_settings(runs.run_options(args)), args.resume)
-        runs.run_jobs(jobs, args, totals, builder, manifest)
+        output = dst if src.is_dir() else jobs[0].target
+        outputs.check_reads_kept(resume.written_beside(output), [*(j.source for j in jobs), *reads])
+        with housekeeping.output_lock(output):  # before the first write: the manifest's
+            manifest = None
+            if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
+                manifest = resume.Manifest(resume.sidecar_path(output), dst if src.is_dir() else output.parent,
+                                           resume.output_settings(runs.run_options(args)), args.resume)
+            runs.run_jobs(jobs, args, totals, builder, manifest)
     if builder is not None:
         if totals.failed:  # the report covers the files written: it says which are not among them
             builder.notes.append(f"{len(totals.failed)} file(s) failed and are not in this report: "

@@ -6,10 +6,16 @@ way out and the exit status is 128 + the signal (143). Worker processes are kill
 their parent stops them or dies, even by SIGKILL (Linux: PR_SET_PDEATHSIG); a stopping parent
 removes the temporary files they were writing. Temporary folders
 are named ``jarfix-tmp-<pid>-XXXXXXXX``: one whose process is gone (a SIGKILL) is removed by the next run.
+
+One run at a time writes an output: :func:`output_lock` holds an flock on ``.NAME.jarfix-lock`` beside
+it for the run (the kernel drops it when the process dies, however it dies: a lock file left by a killed
+run blocks nothing).
 """
 from __future__ import annotations
 
 import ctypes
+import errno
+import fcntl
 import os
 import re
 import shutil
@@ -19,6 +25,8 @@ import tempfile
 import threading
 from contextlib import contextmanager
 from pathlib import Path
+
+from jarfix.errors import InputError
 
 PREFIX = "jarfix-tmp-"
 _OWNED = re.compile(re.escape(PREFIX) + r"(\d+)-[a-z0-9_]{8}")  # tempfile.mkdtemp's 8 random characters
@@ -129,3 +137,86 @@ def remove_stale(root: str | None = None) -> list[Path]:
             shutil.rmtree(entry.path, ignore_errors=True)
             removed.append(Path(entry.path))
     return removed
+
+
+LOCK_SUFFIX = ".jarfix-lock"
+# a folder where no lock file can be made (read-only, full) is one no run can write into either: the run
+# goes on unlocked, and a write it needs fails naming its output
+_UNLOCKABLE = (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT)
+
+
+def lock_path(output: Path) -> Path:
+    """The lock of an output folder, file or archive: hidden, beside it (an archive's ``OUT.partial/`` too)."""
+    return output.parent / f".{output.name}{LOCK_SUFFIX}"
+
+
+def _holder(path: Path) -> str:
+    try:
+        pid = path.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        return ""
+    return f" (pid {pid})" if pid.isdigit() else ""
+
+
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and those above it that do not exist yet, deepest first."""
+    missing = []
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return missing
+
+
+@contextmanager
+def output_lock(output: Path):
+    """Hold the lock of ``output`` for the block, or refuse (InputError) while another process holds it.
+    The lock file records the holder's pid for that message and is removed on the way out (Ctrl-C and
+    SIGTERM included), while still held: a run that opened it meanwhile sees another file and tries again.
+    Folders made for the lock are removed again if the run left them empty."""
+    path = lock_path(Path(output))
+    made = _missing_folders(path.parent)
+    fd = None
+    try:
+        while fd is None:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+            except OSError as e:
+                if e.errno in _UNLOCKABLE:
+                    break
+                raise OSError(e.errno, f"cannot lock the output ({e.strerror})", str(output)) from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                fd = None
+                raise InputError(f"another jarfix run{_holder(path)} is writing this output: wait for it to end, "
+                                 "or give another output", str(output)) from None
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(path))
+            except FileNotFoundError:  # removed by the run that held it, after this one opened it
+                same = False
+            if not same:
+                os.close(fd)
+                fd = None
+        if fd is None:
+            yield None
+            return
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+        except OSError:  # the pid only helps the message of a run refused meanwhile
+            pass
+        yield path
+    finally:
+        if fd is not None:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+            os.close(fd)  # releases the flock
+        for folder in made:
+            try:
+                folder.rmdir()
+            except OSError:  # the run wrote into it (or another did)
+                break

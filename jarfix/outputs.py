@@ -18,13 +18,17 @@ def _identity(path: Path):
         return os.path.realpath(path)
 
 
-def check_jobs(jobs, in_place: bool) -> None:
+def check_jobs(jobs, in_place: bool, reads: dict | None = None) -> None:
     """Refuse a run whose output files overwrite one of its inputs (without ``in_place``: then only
-    a job's own input), or where two jobs would write the same file."""
+    a job's own input) or another file it reads (``reads``: path -> what it is, e.g. the ``--images``
+    ground truth), or where two jobs would write the same file."""
     inputs = {_identity(j.source): j for j in jobs}
+    others = {_identity(Path(p)): what for p, what in (reads or {}).items()}
     targets: dict = {}
     for job in jobs:
         target = _identity(job.target)
+        if target in others:
+            raise InputError(f"output would overwrite {others[target]}, which this run reads", str(job.target))
         if target in targets:
             raise InputError(f"two inputs would be written to the same file ({targets[target].name} and {job.name})",
                              str(job.target))
@@ -45,3 +49,14 @@ def check_not_overwritten(outputs, protected) -> None:
         hit = kept.get(_identity(Path(out)))
         if hit is not None:
             raise InputError(f"would overwrite {hit}, which this run reads or writes", str(out))
+
+
+def check_reads_kept(written: dict, reads) -> None:
+    """Refuse where a file a run writes for itself (``written``: path -> what it is, e.g. its manifest)
+    is one of the files it reads (``reads``): named like it, or another name of it."""
+    kept = {_identity(Path(p)): Path(p) for p in reads}
+    for path, what in written.items():
+        hit = kept.get(_identity(Path(path)))
+        if hit is not None:
+            raise InputError(f"this run would replace it with its {what} ({Path(path).name}): rename it, or give "
+                             "another output", str(hit))

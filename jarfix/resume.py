@@ -28,7 +28,7 @@ from pathlib import Path
 
 import jarfix
 from jarfix.errors import InputError
-from jarfix.housekeeping import remove_temporaries
+from jarfix.housekeeping import lock_path, remove_temporaries
 from jarfix.files import Job, file_sha256
 from jarfix.runner import FileOutcome, RunOptions
 
@@ -52,6 +52,14 @@ def output_settings(options: RunOptions) -> dict:
 def sidecar_path(output: Path) -> Path:
     """The manifest of an output folder, file or archive: hidden, beside it."""
     return output.parent / f".{output.name}{SIDECAR_SUFFIX}"
+
+
+def written_beside(output: Path) -> dict[Path, str]:
+    """What a run writes beside its output besides the output (path -> what it is): the manifest, its
+    rewrite and the run's lock (jarfix.housekeeping.output_lock)."""
+    manifest = sidecar_path(output)
+    return {manifest: "manifest", manifest.with_name(manifest.name + ".tmp"): "manifest",
+            lock_path(output): "lock"}
 
 
 @dataclass
@@ -82,7 +90,10 @@ class Manifest:
 
     def __init__(self, path: Path, root: Path, settings: dict, resume: bool):
         self.path, self.root, self.settings = path, root, settings
-        self.previous = read_entries(path, settings) if resume else {}
+        entries, self._lines = read_entries(path, settings, counted=True)
+        self.previous = entries if resume else {}
+        # what earlier runs wrote, whatever their settings: an output of theirs whose input now fails is removed
+        self.written = {name: entry.output_sha256 for name, entry in entries.items()}
         self._fd: int | None = None
         self._last_sync = 0.0
 
@@ -117,7 +128,10 @@ class Manifest:
 
     def _restart(self, kept: list[Entry]) -> None:
         """Rewrite an existing manifest with ``kept`` alone (a temporary file, then a rename), so that it
-        does not grow run after run; none kept: remove it."""
+        does not grow run after run; none kept: remove it. A manifest that holds ``kept`` and nothing else
+        is left as it is (a resumed run with nothing to do writes nothing: a read-only output is fine)."""
+        if len(kept) == self._lines:  # kept: entries of the manifest, which holds that many lines
+            return
         if not kept:
             self.path.unlink(missing_ok=True)
             return
@@ -149,6 +163,23 @@ class Manifest:
         except OSError as e:  # the output is in place; only --resume would redo it
             raise OSError(e.errno, f"cannot record {job.name} as finished ({e.strerror})", str(self.path)) from None
 
+    def remove_stale_output(self, job: Job, shown: str | None = None) -> str | None:
+        """A job that failed: its output, if an earlier run wrote it (its hash is the recorded one), no
+        longer stands for its input and is removed; an output jarfix did not write there is left. Returns
+        the note that says which (None: no output)."""
+        shown = shown or str(job.target)
+        if not job.target.is_file():
+            return None
+        try:
+            ours = self.written.get(self.key(job)) == file_sha256(job.target)
+            if ours:
+                job.target.unlink()
+        except OSError:
+            ours = False
+        if ours:
+            return f"{shown}: the output of an earlier run removed (this run failed on it: it would not be current)"
+        return f"{shown}: not written by jarfix, left as it was (this run failed on it)"
+
     def close(self) -> None:
         if self._fd is not None:
             os.fsync(self._fd)
@@ -161,16 +192,18 @@ def _line(entry: Entry) -> str:
     return json.dumps({f.name: getattr(entry, f.name) for f in fields(entry)}, separators=(",", ":")) + "\n"
 
 
-def read_entries(path: Path, settings: dict | None = None) -> dict[str, Entry]:
+def read_entries(path: Path, settings: dict | None = None, counted: bool = False):
     """The entries of a manifest by file, the last one of a file winning; lines that do not parse
     (the torn last line of a killed run) are left out. Entries with ``settings`` share that one dict
-    (a manifest of a million files would otherwise hold a million copies)."""
+    (a manifest of a million files would otherwise hold a million copies). ``counted``: also the
+    number of lines of the file, (entries, lines)."""
     entries = {}
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        return entries
-    for line in text.splitlines():
+        return (entries, 0) if counted else entries
+    lines = text.splitlines()
+    for line in lines:
         try:
             entry = Entry(**json.loads(line))
         except (ValueError, TypeError):
@@ -178,7 +211,7 @@ def read_entries(path: Path, settings: dict | None = None) -> dict[str, Entry]:
         if entry.settings == settings:
             entry.settings = settings
         entries[entry.file] = entry
-    return entries
+    return (entries, len(lines)) if counted else entries
 
 
 def outcome_of(job: Job, entry: Entry) -> FileOutcome:
@@ -199,16 +232,18 @@ class ArchiveWork:
         self.members = self.folder / "out"
         self.manifest = self.folder / "manifest.jsonl"
 
-    def open(self, resume: bool, source: Path) -> Path:
+    def open(self, resume: bool, source: Path, reads=()) -> Path:
         """The work folder, emptied unless resuming (what a killed run left in ``in/`` is always removed).
         Refused where emptying it could remove what jarfix did not write there: a link, a folder that
-        holds other files, a folder the input ``source`` lies in."""
+        holds other files, a folder the input ``source`` or another file the run ``reads`` lies in."""
         if self.folder.is_symlink() or (self.folder.exists() and not self.folder.is_dir()):
             raise InputError("is in the way of the archive's work folder (a link or a file): move it away",
                              str(self.folder))
-        if Path(os.path.realpath(source)).is_relative_to(os.path.realpath(self.folder)):
-            raise InputError("the input lies in the output's work folder, which the run empties: move it away",
-                             str(source))
+        for path in (source, *reads):
+            if Path(os.path.realpath(path)).is_relative_to(os.path.realpath(self.folder)):
+                what = "the input lies" if path == source else "lies"
+                raise InputError(f"{what} in the output's work folder, which the run empties: move it away",
+                                 str(path))
         if self.folder.exists():
             ours = ("in", "out", self.manifest.name, self.manifest.name + ".tmp")  # .tmp: a rewrite that was killed
             others = sorted(p.name for p in self.folder.iterdir() if p.name not in ours)

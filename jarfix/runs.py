@@ -73,12 +73,15 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
     # after it), the report gets the files in the jobs' order (held until the ones before them are in)
     queue = list(todo.values())
     position = {job.name: i for i, job in enumerate(queue)}
-    held, following, failed = {}, 0, {}
+    held, following, failed, stale = {}, 0, {}, {}
     try:
         for outcome in _engine(queue, run_options(args, report=builder is not None), args):
             if outcome.error is not None:
                 failed[order[outcome.name]] = outcome.error
                 tqdm.write(f"jarfix: error: {outcome.error}", file=sys.stderr)
+                job = todo[outcome.name]
+                if manifest is not None and job.shown_target is None:  # an archive's members: its own business
+                    stale[order[outcome.name]] = manifest.remove_stale_output(job)
             else:
                 if manifest is not None:
                     manifest.record(todo[outcome.name], outcome)
@@ -95,6 +98,7 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
         if manifest is not None:
             manifest.close()
         totals.failed.extend(failed[i] for i in sorted(failed))
+        totals.notes.extend(stale[i] for i in sorted(stale) if stale[i] is not None)
     for i in sorted(done):
         totals.add_file_notes(jobs[i].name, done[i])
 
@@ -118,7 +122,8 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         housekeeping.remove_stale()  # the temporary folders of killed runs (jarfix report unpacks archives there)
         work = resume.ArchiveWork(dst)
         limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
-        folder = work.open(args.resume, src)  # refused before it is touched: nothing of the user's is removed
+        reads = [Path(args.images)] if args.images else []
+        folder = work.open(args.resume, src, reads)  # refused before it is touched: nothing of the user's is removed
         try:
             with archives.opened(src, limits, work=folder) as archive:
                 totals.notes.extend(archive.notes)
@@ -126,9 +131,12 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
                          resume.Manifest(work.manifest, work.members, settings, args.resume))
                 if totals.failed:
                     totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
+                    stale = sidecar.remove_stale_output(whole)
+                    if stale is not None:
+                        totals.notes.append(stale)
                     return
                 archive.pack(dst)
-        except (InputError, KeyboardInterrupt):  # refused or stopped: a work folder with nothing finished goes
+        except BaseException:  # refused, failed (a full disk) or stopped: a work folder with nothing finished goes
             work.remove_if_empty()
             raise
         sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,

@@ -785,3 +785,249 @@ def test_an_archives_own_metadata_and_a_windows_folder_entry_are_kept(tmp_path, 
     assert run(["posetrack", tmp_path / "pax.tar", tmp_path / "out.tar", "--quiet"], capsys)[0] == 0
     with tarfile.open(tmp_path / "out.tar") as t:
         assert t.pax_headers == {"comment": "abc123"}
+
+
+# 7. --------------------------------------------------------------- one run at a time per output
+
+# a run that stops once its first file is written and recorded, until the test lets it go on
+PAUSED_RUN = """
+import sys, time
+from pathlib import Path
+from jarfix import cli, resume
+marks = Path(sys.argv[1])
+real = resume.Manifest.record
+def record(self, *args, **kwargs):
+    real(self, *args, **kwargs)
+    (marks / "started").touch()
+    while not (marks / "go").exists():
+        time.sleep(0.02)
+resume.Manifest.record = record
+sys.exit(cli.main(sys.argv[2:]))
+"""
+
+
+def _paused_run(tmp_path, args):
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    proc = subprocess.Popen([sys.executable, "-c", PAUSED_RUN, str(marks), *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "TMPDIR": str(tmp_path / "TMP")})
+    deadline = time.monotonic() + 120
+    while not (marks / "started").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    return proc, marks
+
+
+def _tree(folder: Path) -> dict:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("kind", ["folder", "archive"])
+def test_a_second_run_into_the_same_output_is_refused_and_the_first_comes_out_as_a_lone_run(tmp_path, capsys, kind):
+    src = tmp_path / "in"
+    src.mkdir()
+    for seed in range(3):
+        (src / f"v{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed, num_frames=20)))
+    if kind == "archive":
+        src = _zip(tmp_path / "in.zip", {p.name: p.read_bytes() for p in sorted(src.iterdir())})
+    out, lone = (tmp_path / "o", tmp_path / "lone") if kind == "folder" else (tmp_path / "o.zip", tmp_path / "lone.zip")
+    proc, marks = _paused_run(tmp_path, ["posetrack", src, out, "--jobs", "1", "--quiet"])
+    try:
+        code, _, err = run(["posetrack", src, out, "--jobs", "1", "--method", "savgol", "--quiet"], capsys)
+        assert code == 2 and error_lines(err) == [
+            f"jarfix: error: {out}: another jarfix run (pid {proc.pid}) is writing this output: wait for it to end, "
+            "or give another output"], err
+        code, _, err = run(["posetrack", src, out, "--jobs", "1", "--resume", "--quiet"], capsys)
+        assert code == 2 and "another jarfix run" in err
+    finally:
+        (marks / "go").touch()
+        stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert run(["posetrack", src, lone, "--jobs", "1", "--quiet"], capsys)[0] == 0
+    if kind == "folder":
+        assert _tree(out) == _tree(lone)
+    else:
+        assert out.read_bytes() == lone.read_bytes() and not out.with_name("o.zip.partial").exists()
+    assert not list(tmp_path.glob("*jarfix-lock"))  # released, and removed
+
+
+def test_a_lock_left_by_a_killed_run_blocks_nothing(tmp_path, capsys, doc):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    out = tmp_path / "out" / "o.json"
+    killed = subprocess.run([sys.executable, "-c", f"""
+import os, signal
+from pathlib import Path
+from jarfix import housekeeping
+with housekeeping.output_lock(Path({str(out)!r})):
+    os.kill(os.getpid(), signal.SIGKILL)
+"""], capture_output=True, text=True, timeout=120)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    lock = tmp_path / "out" / ".o.json.jarfix-lock"
+    assert lock.read_text().strip().isdigit()  # the killed run's pid, no longer locked
+    code, _, err = run(["posetrack", src, out, "--method", "none", "--quiet"], capsys)
+    assert code == 0, err
+    assert out.read_bytes() == src.read_bytes() and not lock.exists()
+    (tmp_path / "bad.json").write_text("{")  # a failed run leaves no folder made for its lock
+    code, _, err = run(["posetrack", tmp_path / "bad.json", tmp_path / "new" / "deeper" / "o.json"], capsys)
+    assert code == 2 and "bad.json" in err and sorted(os.listdir(tmp_path)) == ["TMP", "a.json", "bad.json", "out"]
+
+
+# 8. --------------------------------------------------------------- no file a run reads is written or deleted
+
+def _results_and_truth(tmp_path) -> tuple[Path, Path]:
+    truth = coco_video_doc()
+    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
+               for a in truth["annotations"]]
+    (tmp_path / "r.json").write_text(json.dumps(results))
+    (tmp_path / "gt.json").write_text(json.dumps(truth))
+    return tmp_path / "r.json", tmp_path / "gt.json"
+
+
+def test_no_output_replaces_the_images_ground_truth(tmp_path, capsys):
+    results, truth = _results_and_truth(tmp_path)
+    before = truth.read_bytes()
+    code, _, err = run(["coco", results, truth, "--images", truth], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "--images ground truth" in err and str(truth) in err
+    (tmp_path / "in").mkdir()
+    results.rename(tmp_path / "in" / "gt.json")  # a folder run whose output lands on the --images file
+    (tmp_path / "out").mkdir()
+    truth.rename(tmp_path / "out" / "gt.json")
+    code, _, err = run(["coco", tmp_path / "in", tmp_path / "out", "--images", tmp_path / "out" / "gt.json"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "--images ground truth" in err
+    assert (tmp_path / "out" / "gt.json").read_bytes() == before and os.listdir(tmp_path / "out") == ["gt.json"]
+    src = _zip(tmp_path / "r.zip", {"r.json": (tmp_path / "in" / "gt.json").read_bytes()})
+    kept = tmp_path / "o.zip.partial" / "in" / "gt.json"  # where an archive run unpacks (and then removes) its input
+    kept.parent.mkdir(parents=True)
+    kept.write_bytes(before)
+    code, _, err = run(["coco", src, tmp_path / "o.zip", "--images", kept, "--resume"], capsys)
+    assert code == 2 and error_lines(err) == [f"jarfix: error: {kept}: lies in the output's work folder, which the run "
+                                              "empties: move it away"] and kept.read_bytes() == before
+
+
+@pytest.mark.parametrize("name", [".o.json.jarfix-manifest.jsonl", ".o.json.jarfix-manifest.jsonl.tmp",
+                                  ".o.json.jarfix-lock"])
+def test_an_input_named_like_the_outputs_manifest_or_lock_is_refused_not_deleted(tmp_path, capsys, doc, monkeypatch,
+                                                                                   name):
+    monkeypatch.chdir(tmp_path)
+    Path(name).write_text(json.dumps(doc))
+    before = Path(name).read_bytes()
+    resume_option = []
+    if name.endswith(".tmp"):  # written where --resume rewrites the manifest of an earlier run into o.json
+        Path("a.json").write_bytes(before)
+        assert run(["posetrack", "a.json", "o.json", "--quiet"], capsys)[0] == 0
+        Path("o.json").unlink()
+        resume_option = ["--resume"]
+    code, _, err = run(["posetrack", name, "o.json", *resume_option], capsys)
+    assert code == 2 and error_lines(err) == [f"jarfix: error: {name}: this run would replace it with its "
+                                              f"{'lock' if 'lock' in name else 'manifest'} ({name}): rename it, or "
+                                              "give another output"], err
+    assert Path(name).read_bytes() == before and not Path("o.json").exists()
+    Path("gt.json").write_text("{}")  # as the --images file
+    code, _, err = run(["coco", "gt.json", "o.json", "--images", name], capsys)
+    assert code == 2 and Path(name).read_bytes() == before
+
+
+def test_a_review_folder_inside_its_input_is_refused(tmp_path, capsys, doc):
+    src = tmp_path / "IN"
+    src.mkdir()
+    (src / "a.json").write_text(json.dumps(doc))
+    for out in (src / "rev", src):
+        code, _, err = run(["review", src, out, "--quiet"], capsys)
+        assert code == 2 and error_lines(err) == [f"jarfix: error: {out}: review folder lies inside the input folder: "
+                                                  "its decisions.json would then be read as an input"]
+        assert os.listdir(src) == ["a.json"]
+
+
+# 9. --------------------------------------------------------------- an output no longer current is not left as current
+
+def test_the_output_of_an_input_that_now_fails_is_removed_or_said_so(tmp_path, capsys, doc):
+    src, out = tmp_path / "in", tmp_path / "out"
+    src.mkdir()
+    for name in ("a", "b", "c"):
+        (src / f"{name}.json").write_text(json.dumps(doc))
+    assert run(["posetrack", src, out, "--method", "none", "--quiet"], capsys)[0] == 0
+    (src / "a.json").write_text("{")  # now invalid: its output out/a.json is no longer its output
+    (src / "b.json").write_text("[")
+    (out / "b.json").write_text("mine")  # not jarfix's any more: left, and said so
+    for resume_option in ([], ["--resume"]):
+        code, stdout, err = run(["posetrack", src, out, "--method", "none", *resume_option], capsys)
+        assert code == 2 and len(error_lines(err)) == 2
+        assert not (out / "a.json").exists() and (out / "b.json").read_text() == "mine"
+        assert (out / "c.json").read_bytes() == (src / "c.json").read_bytes()
+        if not resume_option:
+            assert (f"note: {out / 'a.json'}: the output of an earlier run removed (this run failed on it: it would "
+                    "not be current)") in stdout
+        assert f"note: {out / 'b.json'}: not written by jarfix, left as it was (this run failed on it)" in stdout
+
+
+def test_an_archive_that_now_fails_does_not_keep_its_earlier_output(tmp_path, capsys, doc):
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode(), "b.json": json.dumps(doc).encode()})
+    assert run(["posetrack", src, tmp_path / "o.zip", "--method", "none", "--quiet"], capsys)[0] == 0
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode(), "b.json": b"{"})
+    code, stdout, err = run(["posetrack", src, tmp_path / "o.zip", "--method", "none"], capsys)
+    assert code == 2 and "b.json" in err and not (tmp_path / "o.zip").exists()
+    assert f"{tmp_path / 'o.zip'}: the output of an earlier run removed" in stdout
+
+
+# 10. -------------------------------------------------------------- a full disk, a read-only output
+
+def test_a_full_disk_while_unpacking_leaves_no_work_folder(tmp_path, capsys, doc, monkeypatch):
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode()})
+    real_open = open
+
+    def full(path, mode="r", *args, **kwargs):
+        if "w" in mode and "o.zip.partial" in str(path):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real_open(path, mode, *args, **kwargs)
+    monkeypatch.setattr(archives, "open", full, raising=False)
+    code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--method", "none"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "No space left on device" in err
+    assert sorted(os.listdir(tmp_path)) == ["TMP", "in.zip"]
+
+
+def _read_only(monkeypatch, folder: Path) -> None:
+    """``folder`` as on a read-only file system (root writes into a folder without write permission)."""
+    import builtins
+    import tempfile
+
+    inside = str(folder.resolve()) + os.sep
+
+    def refuse(path):
+        if os.path.abspath(os.fspath(path)).startswith(inside):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), os.fspath(path))
+
+    def guarded(real, writes):
+        def call(path, *args, **kwargs):
+            if writes(args, kwargs):
+                refuse(path)
+            return real(path, *args, **kwargs)
+        return call
+    monkeypatch.setattr(builtins, "open", guarded(builtins.open, lambda a, k: any(c in (a[0] if a else k.get(
+        "mode", "r")) for c in "wax+")))
+    monkeypatch.setattr(os, "open", guarded(os.open, lambda a, k: (a[0] if a else k["flags"]) & (
+        os.O_WRONLY | os.O_RDWR | os.O_CREAT)))
+    for name in ("unlink", "mkdir", "rmdir", "remove"):
+        monkeypatch.setattr(os, name, guarded(getattr(os, name), lambda a, k: True))
+    for name in ("replace", "rename"):
+        monkeypatch.setattr(os, name, guarded(getattr(os, name), lambda a, k: refuse(a[0]) or True))
+    real_mkstemp = tempfile.mkstemp
+    monkeypatch.setattr(tempfile, "mkstemp", lambda *a, **k: (refuse(Path(k.get("dir") or ".") / "x"),
+                                                              real_mkstemp(*a, **k))[1])
+
+
+@pytest.mark.parametrize("kind", ["file", "folder", "archive"])
+def test_resume_with_nothing_left_to_do_writes_nothing(tmp_path, capsys, doc, monkeypatch, kind):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "a.json").write_text(json.dumps(doc))
+    src, out = {"file": (tmp_path / "in" / "a.json", ro / "o.json"), "folder": (tmp_path / "in", ro / "out"),
+                "archive": (_zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode()}), ro / "o.zip")}[kind]
+    assert run(["posetrack", src, out, "--method", "none", "--quiet"], capsys)[0] == 0
+    before = _tree(ro)
+    with monkeypatch.context() as m:
+        _read_only(m, ro)
+        code, stdout, err = run(["posetrack", src, out, "--method", "none", "--resume"], capsys)
+    assert code == 0 and err == "" and "1 file(s) skipped" in stdout
+    assert _tree(ro) == before

@@ -22,6 +22,9 @@ def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, 
     jobs = decisions.input_files(src)
     if out.exists() and not out.is_dir():
         raise InputError("must be a folder", str(out))
+    if src.is_dir() and Path(os.path.realpath(out)).is_relative_to(os.path.realpath(src)):
+        raise InputError("review folder lies inside the input folder: its decisions.json would then be read as an "
+                         "input", str(out))
     link = files.link_into(src, out)
     if link is not None:  # a later review or apply would read the decisions and the page as inputs
         raise InputError(f"a link inside the input leads into the review folder {out}", str(link))
