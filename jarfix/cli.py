@@ -83,7 +83,7 @@ def refine_command(args) -> int:
         if args.report:
             _check_report_folder("--report", args.report, [src, dst], args.images)
         outputs.check_reads_kept({dst: "output", **resume.written_beside(dst)}, [src, *reads])
-        with housekeeping.output_lock(dst):  # before the first write: the manifest's, the work folder's
+        with housekeeping.output_lock(dst, [src, *reads]):  # before the first write (the manifest, the work folder)
             runs.refine_archive(src, dst, args, totals, builder)
     else:
         hidden: list = []
@@ -95,8 +95,9 @@ def refine_command(args) -> int:
         if args.report:
             _check_report_folder("--report", args.report, [p for j in jobs for p in (j.source, j.target)], args.images)
         output = dst if src.is_dir() else jobs[0].target
-        outputs.check_reads_kept(resume.written_beside(output), [*(j.source for j in jobs), *reads])
-        with housekeeping.output_lock(output):  # before the first write: the manifest's
+        read = [*(j.source for j in jobs), *reads]
+        outputs.check_reads_kept(resume.written_beside(output), read)
+        with housekeeping.output_lock(output, read):  # before the first write: the manifest's
             manifest = None
             if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
                 manifest = resume.Manifest(resume.sidecar_path(output), dst if src.is_dir() else output.parent,
@@ -315,8 +316,10 @@ def apply_command(args) -> int:
     src, dst = Path(args.input), Path(args.output)
     files.check_paths(src, dst, in_place=False)
     choice = Choice(args.accept_all, args.reject_all, kinds, args.min_confidence, args.smoothing)
-    done = apply_decisions(src, args.decisions, dst, choice, recompute_bbox=args.recompute_bbox,
-                           progress=not args.quiet)
+    read = [Path(args.decisions), *(files.json_files(src).files if src.is_dir() else [src])]
+    with housekeeping.output_lock(dst, read):
+        done = apply_decisions(src, args.decisions, dst, choice, recompute_bbox=args.recompute_bbox,
+                               progress=not args.quiet)
     if not args.quiet:
         decided_here = args.accept_all or args.reject_all or kinds is not None or args.min_confidence is not None
         left_out = f" ({done['undecided']} undecided: left out)" if done["undecided"] and not decided_here else ""
@@ -333,8 +336,9 @@ def report_command(args) -> int:
     compared = [p for side in (Path(args.before), Path(args.after))
                 for p in (files.json_files(side).files if side.is_dir() else [side])]
     _check_report_folder("--out", folder, compared, args.images)
-    summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
-                                images=args.images, max_plotted_tracks=args.max_plots)
+    with housekeeping.output_lock(folder, compared + ([Path(args.images)] if args.images else [])):
+        summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
+                             images=args.images, max_plotted_tracks=args.max_plots)
     if not args.quiet:
         print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {folder / 'report.html'}")
     return 0

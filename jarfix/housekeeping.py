@@ -146,7 +146,9 @@ _UNLOCKABLE = (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUO
 
 
 def lock_path(output: Path) -> Path:
-    """The lock of an output folder, file or archive: hidden, beside it (an archive's ``OUT.partial/`` too)."""
+    """The lock of an output folder, file or archive: hidden, beside it (an archive's ``OUT.partial/`` too),
+    links resolved (two names of one output share its lock; ``.`` is locked in its parent folder)."""
+    output = Path(os.path.realpath(output))
     return output.parent / f".{output.name}{LOCK_SUFFIX}"
 
 
@@ -168,12 +170,16 @@ def _missing_folders(folder: Path) -> list[Path]:
 
 
 @contextmanager
-def output_lock(output: Path):
-    """Hold the lock of ``output`` for the block, or refuse (InputError) while another process holds it.
-    The lock file records the holder's pid for that message and is removed on the way out (Ctrl-C and
-    SIGTERM included), while still held: a run that opened it meanwhile sees another file and tries again.
-    Folders made for the lock are removed again if the run left them empty."""
+def output_lock(output: Path, reads=()):
+    """Hold the lock of ``output`` for the block, or refuse (InputError) while another process holds it,
+    or where the lock file would be one of the files the run ``reads``. The lock file records the
+    holder's pid for that message and is removed on the way out (Ctrl-C and SIGTERM included), while
+    still held: a run that opened it meanwhile sees another file and tries again. Folders made for the
+    lock are removed again if the run left them empty."""
+    from jarfix.outputs import check_reads_kept
+
     path = lock_path(Path(output))
+    check_reads_kept({path: "lock"}, reads)
     made = _missing_folders(path.parent)
     fd = None
     try:

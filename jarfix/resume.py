@@ -28,7 +28,7 @@ from pathlib import Path
 
 import jarfix
 from jarfix.errors import InputError
-from jarfix.housekeeping import lock_path, remove_temporaries
+from jarfix.housekeeping import remove_temporaries
 from jarfix.files import Job, file_sha256
 from jarfix.runner import FileOutcome, RunOptions
 
@@ -55,11 +55,10 @@ def sidecar_path(output: Path) -> Path:
 
 
 def written_beside(output: Path) -> dict[Path, str]:
-    """What a run writes beside its output besides the output (path -> what it is): the manifest, its
-    rewrite and the run's lock (jarfix.housekeeping.output_lock)."""
+    """What a run writes beside its output besides the output and its lock (path -> what it is): the
+    manifest and its rewrite."""
     manifest = sidecar_path(output)
-    return {manifest: "manifest", manifest.with_name(manifest.name + ".tmp"): "manifest",
-            lock_path(output): "lock"}
+    return {manifest: "manifest", manifest.with_name(manifest.name + ".tmp"): "manifest"}
 
 
 @dataclass

@@ -851,6 +851,22 @@ def test_a_second_run_into_the_same_output_is_refused_and_the_first_comes_out_as
     assert not list(tmp_path.glob("*jarfix-lock"))  # released, and removed
 
 
+@pytest.mark.parametrize("command", ["review", "apply", "report"])
+def test_review_apply_and_report_take_their_outputs_lock_too(tmp_path, capsys, doc, command):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    assert run(["review", src, tmp_path / "rev", "--quiet"], capsys)[0] == 0
+    out = tmp_path / "out"
+    args = {"review": ["review", src, out], "apply": ["apply", src, tmp_path / "rev" / "decisions.json", out],
+            "report": ["report", src, src, "--out", out]}[command]
+    with housekeeping.output_lock(out):
+        code, _, err = run([*args, "--quiet"], capsys)
+        assert code == 2 and error_lines(err) == [f"jarfix: error: {out}: another jarfix run (pid {os.getpid()}) is "
+                                                  "writing this output: wait for it to end, or give another output"]
+        assert not out.exists()
+    assert run([*args, "--quiet"], capsys)[0] == 0 and sorted(os.listdir(tmp_path)) == ["TMP", "a.json", "out", "rev"]
+
+
 def test_a_lock_left_by_a_killed_run_blocks_nothing(tmp_path, capsys, doc):
     src = tmp_path / "a.json"
     src.write_text(json.dumps(doc))

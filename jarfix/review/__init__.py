@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from jarfix import files, outputs
+from jarfix import files, housekeeping, outputs
 from jarfix.errors import InputError
 from jarfix.jsonio import write_text_atomic
 
@@ -29,7 +29,14 @@ def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, 
     if link is not None:  # a later review or apply would read the decisions and the page as inputs
         raise InputError(f"a link inside the input leads into the review folder {out}", str(link))
     outputs.check_not_overwritten([out / "decisions.json", out / "review.html"], [j.source for j in jobs])
-    explicit = dict(explicit or {})
+    with housekeeping.output_lock(out, [j.source for j in jobs]):  # one review at a time writes this folder
+        return _review(src, out, jobs, fmt, settings, profile, dict(explicit or {}), images_root, progress)
+
+
+def _review(src: Path, out: Path, jobs: list, fmt: str, settings, profile: str, explicit: dict, images_root,
+            progress: bool) -> dict:
+    from jarfix.review import decisions, page, proposals
+
     annsets, chosen = proposals.run_fix([j.source for j in jobs], fmt, settings, profile, explicit, progress)
     found = proposals.find_proposals([a.tracks for a in annsets])
     smoothed = sum(int(proposals.smoothing_mask(t).sum()) for a in annsets for t in a.tracks)
