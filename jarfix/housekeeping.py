@@ -169,6 +169,37 @@ def _missing_folders(folder: Path) -> list[Path]:
     return missing
 
 
+def _acquire(path: Path, output: Path) -> int | None:
+    """An open ``path`` holding its flock; None where no lock can be had (a folder no run can write
+    into, a file system without locks). Refused (InputError) while another process holds it."""
+    while True:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)  # a link there: refused
+        except OSError as e:
+            if e.errno in _UNLOCKABLE:
+                return None
+            if e.errno == errno.ELOOP:
+                raise InputError(f"a link is in the way of its lock ({path.name}): move it away", str(output)) from None
+            raise OSError(e.errno, f"cannot lock the output ({e.strerror})", str(output)) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise InputError(f"another jarfix run{_holder(path)} is writing this output: wait for it to end, "
+                             "or give another output", str(output)) from None
+        except OSError:  # a file system without locks (some network ones): nothing to hold
+            os.close(fd)
+            path.unlink(missing_ok=True)
+            return None
+        try:
+            if os.path.samestat(os.fstat(fd), os.stat(path)):
+                return fd
+        except FileNotFoundError:  # removed by the run that held it, after this one opened it
+            pass
+        os.close(fd)  # that run removed it: try again with the file there now
+
+
 @contextmanager
 def output_lock(output: Path, reads=()):
     """Hold the lock of ``output`` for the block, or refuse (InputError) while another process holds it,
@@ -183,41 +214,18 @@ def output_lock(output: Path, reads=()):
     made = _missing_folders(path.parent)
     fd = None
     try:
-        while fd is None:
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-            except OSError as e:
-                if e.errno in _UNLOCKABLE:
-                    break
-                raise OSError(e.errno, f"cannot lock the output ({e.strerror})", str(output)) from None
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                fd = None
-                raise InputError(f"another jarfix run{_holder(path)} is writing this output: wait for it to end, "
-                                 "or give another output", str(output)) from None
-            try:
-                same = os.path.samestat(os.fstat(fd), os.stat(path))
-            except FileNotFoundError:  # removed by the run that held it, after this one opened it
-                same = False
-            if not same:
-                os.close(fd)
-                fd = None
-        if fd is None:
-            yield None
-            return
-        try:
-            os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n".encode("ascii"))
-        except OSError:  # the pid only helps the message of a run refused meanwhile
-            pass
-        yield path
-    finally:
+        fd = _acquire(path, Path(output))
         if fd is not None:
             try:
-                os.unlink(path)
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+            except OSError:  # the pid only helps the message of a run refused meanwhile
+                pass
+        yield None if fd is None else path
+    finally:
+        if fd is not None:  # removed while held
+            try:
+                path.unlink()
             except OSError:
                 pass
             os.close(fd)  # releases the flock

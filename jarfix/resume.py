@@ -131,18 +131,21 @@ class Manifest:
         is left as it is (a resumed run with nothing to do writes nothing: a read-only output is fine)."""
         if len(kept) == self._lines:  # kept: entries of the manifest, which holds that many lines
             return
-        if not kept:
-            self.path.unlink(missing_ok=True)
-            return
         tmp = self.path.with_name(self.path.name + ".tmp")
         try:
+            if not kept:
+                self.path.unlink(missing_ok=True)
+                return
             with open(tmp, "w", encoding="utf-8") as f:
                 f.writelines(_line(e) for e in kept)
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, self.path)
         except OSError as e:  # a full disk, say: the manifest as it was stays, and no half-written copy
-            tmp.unlink(missing_ok=True)
+            try:
+                tmp.unlink(missing_ok=True)
+            except OSError:  # a read-only folder, where none was written
+                pass
             raise OSError(e.errno, f"cannot rewrite the manifest ({e.strerror})", str(self.path)) from None
 
     def record(self, job: Job, outcome: FileOutcome, files: int = 1, profiles: list | None = None) -> None:

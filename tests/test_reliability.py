@@ -884,6 +884,12 @@ with housekeeping.output_lock(Path({str(out)!r})):
     code, _, err = run(["posetrack", src, out, "--method", "none", "--quiet"], capsys)
     assert code == 0, err
     assert out.read_bytes() == src.read_bytes() and not lock.exists()
+    (tmp_path / "keep.txt").write_text("keep")
+    lock.symlink_to(tmp_path / "keep.txt")  # a link where the lock goes is refused, never written through
+    code, _, err = run(["posetrack", src, out, "--quiet"], capsys)
+    assert code == 2 and "a link is in the way of its lock" in err and (tmp_path / "keep.txt").read_text() == "keep"
+    lock.unlink()
+    (tmp_path / "keep.txt").unlink()
     (tmp_path / "bad.json").write_text("{")  # a failed run leaves no folder made for its lock
     code, _, err = run(["posetrack", tmp_path / "bad.json", tmp_path / "new" / "deeper" / "o.json"], capsys)
     assert code == 2 and "bad.json" in err and sorted(os.listdir(tmp_path)) == ["TMP", "a.json", "bad.json", "out"]
@@ -1046,4 +1052,12 @@ def test_resume_with_nothing_left_to_do_writes_nothing(tmp_path, capsys, doc, mo
         _read_only(m, ro)
         code, stdout, err = run(["posetrack", src, out, "--method", "none", "--resume"], capsys)
     assert code == 0 and err == "" and "1 file(s) skipped" in stdout
+    assert _tree(ro) == before
+    (tmp_path / "in" / "a.json").write_text(json.dumps(doc, indent=1))  # now there is something to do
+    if kind == "archive":
+        _zip(src, {"a.json": json.dumps(doc, indent=1).encode()})
+    with monkeypatch.context() as m:
+        _read_only(m, ro)
+        code, _, err = run(["posetrack", src, out, "--method", "none", "--resume", "--quiet"], capsys)
+    assert code == 2 and len(err.splitlines()) == 1 and "Read-only file system" in err and ".tmp" not in err, err
     assert _tree(ro) == before
