@@ -6,7 +6,7 @@ import os
 
 # One BLAS thread for the command, set before numpy and scipy load their OpenBLAS: each starts a
 # thread per core as it loads, and those threads spin on the other cores for a while, 0.2-0.4
-# CPU-seconds of a run (docs/BENCHMARKS.md, "The ninth session"). The command's matrices are small
+# CPU-seconds of a run (docs/speed.md). The command's matrices are small
 # and already run under a one-thread limit (jarfix.decide.fix), so nothing it computes changes.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

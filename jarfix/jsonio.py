@@ -31,7 +31,7 @@ from jarfix.errors import InputError
 def collector_paused() -> Iterator[None]:
     """Python's cyclic garbage collector off for the block (then as it was). A parsed document holds
     no cycles, but its millions of new lists and dicts set off collections that each walk the
-    document so far: 0.4 of the 0.7 s that orjson takes on a 47 MB file (docs/BENCHMARKS.md)."""
+    document so far: 0.4 of the 0.7 s that orjson takes on a 47 MB file (docs/speed.md)."""
     was = gc.isenabled()
     gc.disable()
     try:

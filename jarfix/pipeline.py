@@ -49,7 +49,7 @@ def split_at_gaps(track: Track, gap: int) -> list[Track]:
 def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
     """Refine ``tracks`` in place: ``keypoints`` get the corrected coordinates, ``reason`` why.
     A track is refined in segments split at gaps no refiner window bridges, so that its cost
-    depends on its poses, not on its frame numbers (docs/PIPELINE.md)."""
+    depends on its poses, not on its frame numbers (docs/pipeline.md)."""
     if settings.method not in METHODS:
         raise ValueError(f"unknown method {settings.method!r}; choose from {', '.join(METHODS)}")
     gap = settings.window or DEFAULT_WINDOW

@@ -11,7 +11,7 @@
 
 The profile of a file is chosen from the file itself (:func:`choose`) unless the user names one;
 the options a user sets explicitly override the profile's values. The measurements behind the
-values: docs/PIPELINE.md.
+values: docs/pipeline.md.
 """
 from __future__ import annotations
 

@@ -28,7 +28,7 @@ from jarfix.errors import InputError
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
 # a large file's chunks per worker: with 4, one worker ran the last chunk alone for 2 s of a
-# 100,000-pose file's 10 (docs/BENCHMARKS.md)
+# 100,000-pose file's 10 (docs/speed.md)
 CHUNKS_PER_WORKER = 8
 
 
@@ -162,7 +162,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     return outcomes
 
 
-ALLOCATOR_TOP_PAD = 64 << 20  # bytes; 16 and 32 MB gave more page faults than 64 (docs/BENCHMARKS.md)
+ALLOCATOR_TOP_PAD = 64 << 20  # bytes; 16 and 32 MB gave more page faults than 64 (docs/speed.md)
 _M_TOP_PAD = -2  # glibc's mallopt parameter
 
 
@@ -170,7 +170,7 @@ def pad_the_heap(top_pad: int = ALLOCATOR_TOP_PAD) -> None:
     """glibc's malloc grows the heap by ``top_pad`` bytes beyond each request and keeps that much free
     at its top, instead of 128 kB. Without it, the heap was trimmed and grown again all through a
     run, each time page-faulting its memory back in: twice the page faults and 0.1-0.2 s more system
-    time on the Penn Action folder (docs/BENCHMARKS.md, "The ninth session"). Linux only; a
+    time on the Penn Action folder (docs/speed.md). Linux only; a
     MALLOC_TOP_PAD_ the user set is left alone."""
     if not sys.platform.startswith("linux") or "MALLOC_TOP_PAD_" in os.environ or top_pad <= 0:
         return
@@ -235,7 +235,7 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
     finished = False
     # the objects alive now (the libraries, mostly) out of the garbage collector's full passes for the
     # run, here and in the forked workers, whose passes would also copy the pages they touch: 2-3 % of
-    # the CPU time (docs/BENCHMARKS.md, "The ninth session")
+    # the CPU time (docs/speed.md)
     gc.freeze()
     pad_the_heap()
     try:

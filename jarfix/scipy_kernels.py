@@ -3,7 +3,7 @@
 Importing scipy.linalg or scipy.special costs 0.3-0.4 CPU-seconds, mostly in scipy's array-API
 layer, which imports most of numpy's submodules (numpy.f2py, numpy.testing, ...): 5 % of the CPU
 time of correcting the Penn Action folder, and all of it before the workers start, so 8 % of its
-wall time (docs/BENCHMARKS.md, issue 15). The default path needs one LAPACK routine (dpbsv, the
+wall time (docs/speed.md). The default path needs one LAPACK routine (dpbsv, the
 banded Cholesky solve of the limb lengths and of the detector profile's smoother) and one ufunc
 (erf, the refiner's GELU). Each is taken from the scipy extension module that defines it, loaded
 on its own: the very object that scipy.linalg and scipy.special hand out (tests/test_scipy_kernels.py

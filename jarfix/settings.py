@@ -6,7 +6,7 @@ from dataclasses import dataclass
 DEFAULT_FPS = 30.0  # PoseTrack and Penn Action videos are about 25-30 fps
 DEFAULT_WINDOW = 100  # frames: the shipped refiner's window; also the reach of pass 2's re-refined stretches
 MAX_WINDOW = 100_000  # frames: the longest --window and --stride (no video's window; its arrays would not fit)
-DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
+DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/model.md)
 
 
 @dataclass
@@ -18,14 +18,14 @@ class Settings:
     stride: int | None = None
     device: str = "cpu"
     threads: int | None = None  # torch threads of the refiner (--device cuda); None: the cores not already busy
-    angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/PIPELINE.md
+    angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/pipeline.md
     # None: the shipped BiGRU-Attention refiner; else an object with ``window`` and
     # ``__call__(angles, observed) -> refined`` on (N, T) arrays, e.g. the SmoothNet baseline for comparisons
     # (jarfix.baselines.smoothnet.SmoothNetRefiner)
     refiner: object | None = None
     root: str | None = None  # base point of the kinematic tree; None: the nose where annotated, else the torso
-    min_poses: int = 4  # shorter tracks are left unchanged: too little motion to judge (4: docs/PIPELINE.md, tenth round)
-    outlier_threshold: float = 0.08  # fraction of person size (see docs/PIPELINE.md)
+    min_poses: int = 4  # shorter tracks are left unchanged: too little motion to judge (4: docs/pipeline.md)
+    outlier_threshold: float = 0.08  # fraction of person size (see docs/pipeline.md)
     outlier_threshold_alone: float = 0.2  # this far from its prediction, trajectory evidence is not needed
     temporal_threshold: float = 0.05  # ... and this far from its own running median (both must hold)
     temporal_window: int = 13  # frames of that running median
@@ -42,7 +42,7 @@ class Settings:
     profile: str = "annotations"
     final_smoothing: float | None = None  # detector: smooth every keypoint (jarfix.decide.detector); None: capped jitter step
     confidence_floor: float = 0.0  # detector confidences below this are weak evidence (0: confidences unused)
-    prediction_weight: float = 0.0  # final smoothing: weight of the joint-angle prediction (0: off; docs/PIPELINE.md)
+    prediction_weight: float = 0.0  # final smoothing: weight of the joint-angle prediction (0: off; docs/pipeline.md)
     refiner_weights: str = "refiner"  # the shipped refiner's weights: jarfix/weights/<name>.npz (.pt for torch)
 
     @property

@@ -7,7 +7,7 @@ scripts/analyse_track_ends.py looks at a track's ends; this looks at all of a se
 of the size off, never a candidate, a candidate not replaced, and one more: the track is too short
 for the pipeline to judge (fewer annotated poses than ``min_poses``: left unchanged by design). For
 missed swaps it also says which parts of the swapped limb are still wrong and which were swapped
-back (docs/PIPELINE.md, eighth round).
+back.
 """
 from __future__ import annotations
 

@@ -4,7 +4,7 @@
 
 The default pipeline runs on each track of the set, corrupted as in scripts/bench.py (the labelled
 protocol), with ``jarfix.decide.fix.candidates`` and ``jarfix.decide.fix.replace`` wrapped to see
-their inputs and outputs. Two tables come out (docs/PIPELINE.md, seventh round):
+their inputs and outputs. Two tables come out:
 
 1. every missed corrupted frame in a track's first or last 2 labelled frames, by kind of error and
    by why it was missed: replaced but still more than 10 % of the size off, never a candidate, or

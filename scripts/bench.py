@@ -5,7 +5,7 @@ Usage: python scripts/bench.py [--data ../shared/data] [--methods jar,savgol,...
                                [--protocol labelled|old]
                                [--json out/bench.json] [--markdown out/bench.md] [--speed]
 
-Sections (see docs/BENCHMARKS.md for what each figure means):
+Sections (see docs/accuracy.md for what each figure means):
 - outliers: real annotations, 5 % of each track's frames corrupted (jarfix.benchmark.corruption,
   ``--protocol``); restored share, damage, mean errors, keypoints lost, OKS AP (pycocotools)
   against the original; and the restored share broken down (table "breakdown") by kind of error,
@@ -490,7 +490,7 @@ def main() -> None:
     parser.add_argument("--speed", action="store_true", help="also time the CLI end to end per method")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--markdown", type=Path)
-    parser.add_argument("--docs", type=Path, help="rewrite the tables section of this file (docs/BENCHMARKS.md)")
+    parser.add_argument("--docs", type=Path, help="rewrite the tables section of this file (docs/accuracy.md)")
     parser.add_argument("--plot", type=Path, help="draw restored against damage per set into this PNG")
     parser.add_argument("--plot-from", type=Path, help="only draw --plot from an earlier --json output")
     args = parser.parse_args()

@@ -1,4 +1,4 @@
-"""Bulk runs of the CLI on a real folder (docs/BENCHMARKS.md, "Bulk runs"):
+"""Bulk runs of the CLI on a real folder (docs/speed.md, "Large runs"):
 
 - ``resume``: one clean run; then, for SIGINT and SIGKILL, a run stopped in the middle (once
   --stop-at output files exist, so mostly while a batch is being written) and resumed with

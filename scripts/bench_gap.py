@@ -1,4 +1,4 @@
-"""Memory and time of a file whose last image lies 10^9 frames after the others (issue 11):
+"""Memory and time of a file whose last image lies 10^9 frames after the others (docs/speed.md):
 python scripts/bench_gap.py [FILE] [--methods jar savgol ...]. Each run is a fresh `jarfix` process
 measured by its peak resident memory (wait4) and wall time."""
 from __future__ import annotations

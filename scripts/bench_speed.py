@@ -1,4 +1,4 @@
-"""The whole command against the json.load + json.dump floor, side by side (issue 15).
+"""The whole command against the json.load + json.dump floor, side by side (docs/speed.md).
 
 Usage: python scripts/bench_speed.py [FOLDER] [--repeat N] [--big-poses N] [--jobs N]
 (default: ../shared/data/penn_action/dev, 5 repeats, a 100,000-pose file).

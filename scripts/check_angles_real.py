@@ -6,7 +6,7 @@ For every file and track, both angle kinds, with the default root (the paper's n
 centre where the nose is not annotated) and with the torso root: the largest distance between an
 annotated keypoint and its reconstruction, and whether the reconstruction marks exactly the
 annotated keypoints. ``--roots`` also prints the base point comparison behind the root choice
-(docs/ANGLES.md); ``--limbs`` how far the estimated limb lengths move from the observed ones.
+(docs/pipeline.md); ``--limbs`` how far the estimated limb lengths move from the observed ones.
 """
 from __future__ import annotations
 

@@ -232,8 +232,8 @@ def train(args):
         cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden, heads=args.heads)
         model = jm.AngleRefiner(cfg).to(args.device)
     scfg = mixture_config(args.noise, args.window)
-    scfg.p_persistent = args.persistent  # runs of constant-offset outliers (issue 13)
-    # distillation (issue 15): a smaller network also taught the outputs of a larger, shipped one
+    scfg.p_persistent = args.persistent  # runs of constant-offset outliers
+    # distillation: a smaller network also taught the outputs of a larger, shipped one
     teacher = jm.load(args.teacher, args.device).eval() if args.teacher else None
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     budget = args.max_minutes * 60  # the LR schedule follows the elapsed share of the time budget,

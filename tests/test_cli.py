@@ -220,8 +220,8 @@ print(jarfix.Track.__name__)
 
 @pytest.mark.parametrize("preset", [None, "2"])
 def test_the_command_loads_openblas_with_one_thread_unless_the_user_says(preset):
-    # OpenBLAS's threads spin on the other cores as they start (docs/BENCHMARKS.md, "The ninth
-    # session"), and the command only multiplies small matrices under a one-thread limit anyway
+    # OpenBLAS's threads spin on the other cores as they start (docs/speed.md), and the command only
+    # multiplies small matrices under a one-thread limit anyway
     env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     if preset is not None:
         env["OPENBLAS_NUM_THREADS"] = preset

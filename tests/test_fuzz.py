@@ -1,4 +1,4 @@
-"""Fuzzing the command line with mutated documents (issue 11): every run ends with exit status 0
+"""Fuzzing the command line with mutated documents: every run ends with exit status 0
 or 2, never a traceback, never a changed input, and ``--method none`` writes back what it read.
 
 The documents are the shipped example, a COCO-video document and a results list, mutated by a seeded generator:

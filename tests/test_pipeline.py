@@ -249,7 +249,7 @@ def test_detector_profile_smooths_jitter_and_still_fixes_outliers_and_swaps(clea
 
 def test_a_wrong_keypoint_held_over_8_labelled_frames_is_fixed_and_its_neighbours_left_alone(tmp_path):
     # a run of 8 is longer than half the 13-frame running median: it moves the median with it, and
-    # the good frames next to it then look wrong; the run's opposite entry and exit jumps (issue 13)
+    # the good frames next to it then look wrong; the run's opposite entry and exit jumps
     # find it, and the running median that judges the other frames leaves it out
     doc = make_example.make_document(seed=4, num_frames=120, sparse=False, errors=False)
     t, c = _first_track_twice(tmp_path, doc)

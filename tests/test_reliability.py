@@ -145,7 +145,7 @@ def test_review_apply_and_report_overwrite_no_input(tmp_path, capsys, doc, monke
 # 2 and 7. ------------------------------------------------- a malformed file is named, the others done
 
 def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
-    """name: (file text, JSON path the error must name): every kind of issue 11 (2 and 7)."""
+    """name: (file text, JSON path the error must name): every kind of malformed input."""
     def m(fn):
         d = copy.deepcopy(doc)
         fn(d)

@@ -30,7 +30,7 @@ VIRTUAL_ROOTS = {
     "mid_hip": ("left_hip", "right_hip"),
 }
 # Used when the paper's root is not annotated (Bonn PoseTrack has no nose); chosen by measurement on
-# real data, see docs/ANGLES.md.
+# real data, see docs/pipeline.md.
 FALLBACK_ROOT = "torso"
 # The keypoint the head hangs from / the shoulders hang from when it exists: the first one present.
 HEAD_HUBS = ("head_bottom", "neck", "upper_neck", "nose", "head")

@@ -203,7 +203,7 @@ class _MambaStack(nn.Module):
 # Sizes chosen for ~70-100k parameters each (see ARCHITECTURES / n_params).
 def build(name: str) -> nn.Module:
     """One of :data:`ARCHITECTURES`, freshly initialised (call torch.manual_seed first)."""
-    if name == "BiGRU-Attention":   # the size of docs/MODELS_COMPARED.md's runs (shipped until hidden 32 / 2 heads)
+    if name == "BiGRU-Attention":   # the size compared in docs/model.md (the shipped refiner is hidden 32 / 2 heads)
         return AngleRefiner(RefinerConfig(hidden=48, heads=4))
     spec = {
         "TCN": lambda: _Residual(_TCN(48), 48, False),

@@ -4,7 +4,7 @@ The protocol follows the JAR paper's noise model (section III-C, step 3): 5 % of
 each track are erroneous, and each erroneous frame brings a few secondary frames next to it that
 carry the same error. Two protocols (``protocol``):
 
-- ``labelled`` (the default, issue 13): the secondary frames are the neighbouring *labelled* rows
+- ``labelled`` (the default): the secondary frames are the neighbouring *labelled* rows
   of the track, whatever the gap in frame numbers (an annotator labelling every 4th frame repeats a
   mistake on the next labelled frames), a run of up to ``max_run`` (8) rows in all (the count of
   secondary rows drawn from |N(0, max_run / 3)|, clipped); a displacement drifts from row to row

@@ -3,13 +3,13 @@
 - Confidence: a keypoint the detector scores below ``confidence_floor`` is weak evidence, left out
   for the refiner from the first pass on (as an unobserved sample) and judged an outlier on its
   joint-angle prediction alone (:func:`weak_evidence`, :func:`weak_outliers`).
-- Predictions (off in the profile: measured in docs/PIPELINE.md): each keypoint can first be
+- Predictions (off in the profile: measured in docs/pipeline.md): each keypoint can first be
   pulled towards its joint-angle prediction (:func:`with_predictions`, ``prediction_weight``).
 - Final smoothing: every keypoint, not only the ones judged wrong, goes through a Whittaker
   smoother (penalised least squares on the third differences, weights = confidences, 0 for the
   outliers found) whose strength follows each keypoint's own noise level in the track, estimated
   from its second differences (:func:`final_smoothing`). A heavily jittered hip is smoothed more
-  than a steady nose; a low-confidence sample counts less. Measurements: docs/PIPELINE.md.
+  than a steady nose; a low-confidence sample counts less. Measurements: docs/pipeline.md.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ import numpy as np
 from jarfix.scipy_kernels import banded_cholesky_solve
 from jarfix.trajectory import vector_length, zero_nans
 
-ORDER = 3  # penalised differences: 3 (jerk) kept fast motion better than 2 and 4 (docs/PIPELINE.md)
+ORDER = 3  # penalised differences: 3 (jerk) kept fast motion better than 2 and 4 (docs/pipeline.md)
 MIN_NOISE = 1e-3  # fraction of the person's size: the noise estimate's floor (keeps the solve regular)
 
 

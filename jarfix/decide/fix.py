@@ -37,7 +37,7 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
    - jitter: the other keypoints move towards a light Savitzky-Golay smoothing of the corrected
      track, by at most ``smooth_cap`` of the person's size.
 Thresholds are fractions of the person's size; they were chosen with scripts/bench.py
-(docs/PIPELINE.md).
+(docs/pipeline.md).
 """
 from __future__ import annotations
 
@@ -76,7 +76,7 @@ def propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray]
     from threadpoolctl import threadpool_limits
 
     # one BLAS thread: the refiner's and the solvers' matrices are small, and BLAS threads waiting
-    # on a busy core made the numpy refiner 30x slower on a 2-core machine (docs/BENCHMARKS.md)
+    # on a busy core made the numpy refiner 30x slower on a 2-core machine (docs/speed.md)
     with threadpool_limits(limits=1, user_api="blas"):
         return _propose(tracks, settings)
 
@@ -97,7 +97,7 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, np.ndarray
         j.median = trajectory_median(j.xy, j.mask, settings.temporal_window)
         jumpy = deviation(j.xy, j.mask, j.median) > settings.temporal_threshold * j.size
         j.evidence = persistent_evidence(j.xy, j.mask, j.tree)
-        # not the paired jumps: as suspects they cost 10 % of the run time for 0-0.8 points (docs/PIPELINE.md)
+        # not the paired jumps: as suspects they cost 10 % of the run time for 0-0.8 points (docs/pipeline.md)
         persistent = persistent_candidates(j.evidence, j.mask, j.size, settings)
         suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | persistent | j.weak))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
@@ -171,7 +171,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     # the same jumps in the labels: the swaps above can carry a swapped run on past its end, where the
     # reconstruction that followed it still crosses over; those are undone with it, if that makes the
     # pair's trajectories PLACE_SWAP_ACCEPT times less rough (undoing a right swap beside a stretch
-    # that only one jump bounds was the risk; docs/PIPELINE.md). Without earlier swaps the keypoints
+    # that only one jump bounds was the risk; docs/pipeline.md). Without earlier swaps the keypoints
     # above were the labels, and their jumps have been judged.
     if earlier:
         toggle = overshooting_swaps(jump_swaps(j.xy, mask, layout, size), swapped, mask, layout)
@@ -199,7 +199,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     outliers &= ~kept
     # a torso-centre base point moves with the body (a head base point is smoothed over 50 frames and
     # lags at a track's ends), and put where the good keypoints say, a wrong torso keypoint does not
-    # move it (measured: docs/PIPELINE.md)
+    # move it (measured: docs/pipeline.md)
     base = evidence.centre(fixed, mask & ~outliers, a.base) if a.tree.virtual else None
     fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
                               base, a.tree, evidence.typical_positions(fixed))

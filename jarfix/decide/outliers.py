@@ -129,7 +129,7 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndar
     far_at_end &= near_ends(mask, END_FRAMES)
     found = mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | persistent)
     # paired jumps where the joint-angle model puts the keypoint where it is are judged as strictly as
-    # the others: with the lenient test they moved good keypoints (docs/PIPELINE.md, ninth round)
+    # the others: with the lenient test they moved good keypoints (docs/pipeline.md)
     return found, pred, persistent & (skeleton | far)
 
 
@@ -167,7 +167,7 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
     kinematic ``tree``, the outliers so decided are then placed :func:`through_skeleton` where their
     trajectory is weak. The test is on the trajectory: a held or straight line is never rougher than
     a limb that moves with its parent, so judged on the skeleton's placement the outliers where it
-    helps most were rejected (docs/PIPELINE.md). ``typical``: each keypoint at its typical place in
+    helps most were rejected (docs/pipeline.md). ``typical``: each keypoint at its typical place in
     the pose, for :func:`trajectory_replacement` beyond a keypoint's good samples."""
     replacement = trajectory_replacement(fixed, mask, outliers, pred, base, typical)
     outliers = outliers & (vector_length(replacement - fixed) > settings.outlier_threshold * size)

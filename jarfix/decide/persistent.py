@@ -1,4 +1,4 @@
-"""Evidence against errors that persist over several labelled frames (issue 13, docs/PIPELINE.md).
+"""Evidence against errors that persist over several labelled frames (docs/pipeline.md).
 
 A wrong keypoint repeated over several labelled frames moves a 13-frame running median with it, and
 the refiner follows it; at a track's ends a running median cannot tell at all. The evidence here
@@ -9,7 +9,7 @@ stay put while the person moves: each limb vector (a displaced joint changes all
 once) and each keypoint's place relative to the pose's centre; and the jumps of that place
 between labelled samples: a run of wrong samples starts and ends with jumps of opposite direction,
 however long it is (:func:`paired_jumps`). Thresholds are fractions of the person's size, chosen
-with scripts/bench.py on corruption seeds 1-2 (docs/PIPELINE.md).
+with scripts/bench.py on corruption seeds 1-2 (docs/pipeline.md).
 """
 from __future__ import annotations
 
@@ -183,7 +183,7 @@ def towards_typical_place(mask: np.ndarray, gaps: np.ndarray, replacement: np.nd
     at its typical place in the pose (:meth:`Persistent.typical_positions`; NaN: left as it is).
     What is held from the nearest good sample is the most recent evidence but goes stale over a run
     of up to 8 labelled samples; the typical place (a median over 17 of them) does not, but is an
-    average pose (docs/PIPELINE.md, twelfth round)."""
+    average pose (docs/pipeline.md)."""
     beyond = beyond_good_samples(gaps, mask & ~gaps) & np.isfinite(typical).all(axis=-1)
     if not beyond.any():
         return replacement

@@ -1,5 +1,5 @@
 """Replacing wrong keypoints through the skeleton where their own trajectory is weak evidence
-(issue 13, docs/PIPELINE.md).
+(docs/pipeline.md).
 
 Beyond a keypoint's first or last good sample its own trajectory can only be held constant, and
 across a long gap (a sparsely labelled track: three wrong labelled frames are 16 frames of video)

@@ -20,7 +20,7 @@ LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 
 def track_lengths(lengths: np.ndarray, observed: np.ndarray, block: int = LENGTH_BLOCK) -> np.ndarray:
     """Limb lengths (G, L) by eq. 6 (jarfix.angles.limbs), solved on block medians of ``block`` frames and
-    interpolated back: lengths change slowly, and the solve costs a tenth (docs/PIPELINE.md)."""
+    interpolated back: lengths change slowly, and the solve costs a tenth (docs/pipeline.md)."""
     g, num = lengths.shape
     nb = -(-g // block)
     padded = np.full((nb * block, num), np.nan)

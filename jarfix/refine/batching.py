@@ -24,7 +24,7 @@ def refiner_model(settings):
 
 def _idle_cores() -> int:
     """Threads for the refiner: the cores not already busy. Its GRUs take many small steps, and
-    threads that wait on a loaded core made it 10x slower on a busy 2-core machine (docs/MODEL.md)."""
+    threads that wait on a loaded core made it 10x slower on a busy 2-core machine (docs/speed.md)."""
     import os
 
     cores = os.cpu_count() or 1

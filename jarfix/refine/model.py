@@ -30,7 +30,7 @@ class WeightsError(RuntimeError):
 @dataclass
 class RefinerConfig:
     window: int = 100        # frames per window (the model accepts any length, trained on this)
-    hidden: int = 32         # GRU hidden size per direction (the shipped refiner's; docs/MODEL.md)
+    hidden: int = 32         # GRU hidden size per direction (the shipped refiner's; docs/model.md)
     layers: int = 2          # stacked bidirectional GRU layers (paper: 2)
     heads: int = 2           # self-attention heads over the 2*hidden GRU features
     dropout: float = 0.0

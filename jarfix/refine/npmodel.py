@@ -5,7 +5,7 @@ the weights exported next to it (``weights/refiner.npz``, written by :func:`jarf
 Why a second implementation: importing torch takes about 1.2 s, a quarter of a typical run of the
 command, and on this network's shapes (hidden 48, windows of 100) torch's CPU GRU is slower than
 this one, which keeps the hidden state features-major so that every gate is one contiguous block
-(docs/BENCHMARKS.md). ``tests/refine/test_npmodel.py`` checks it against the torch model to 1e-5 rad.
+(docs/model.md). ``tests/refine/test_npmodel.py`` checks it against the torch model to 1e-5 rad.
 Run under a BLAS thread limit (jarfix.runner does): OpenBLAS threads on these many small matrix
 products made them 30x slower on a busy 2-core machine.
 """

@@ -80,7 +80,7 @@ def refine_angles(angles, observed=None, model=None, window: int | None = None,
     Unobserved samples are filled by linear interpolation and flagged 0 for the model; their refined
     value is returned too (the caller decides whether to use it).  Sequences shorter than the window
     are refined as one shorter window (``short="shorter"``, default, better on synthetic data, see
-    docs/MODEL.md) or reflection-padded to the window (``short="reflect"``).
+    docs/model.md) or reflection-padded to the window (``short="reflect"``).
     """
     x = np.asarray(angles, np.float64)
     if x.ndim == 1:

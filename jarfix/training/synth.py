@@ -7,7 +7,7 @@ Everything here works on plain numpy arrays, in **radians**, shaped (batch, wind
   ``jarfix/weights/fourier_ranges.json`` (``python -m jarfix.training.synth --fit DIR`` recomputes them), so
   the generator needs no external data.
 * :func:`generate` draws clean windows (a mixture of Fourier gait curves as in the paper and of the
-  extensions listed in docs/MODEL.md), corrupts them with jitter and outliers as in Section III-C,
+  extensions listed in docs/model.md), corrupts them with jitter and outliers as in Section III-C,
   drops samples (``observed`` flag) and fills the gaps by linear interpolation.
 """
 from __future__ import annotations
@@ -162,7 +162,7 @@ def load_ranges() -> dict:
 
 @dataclass
 class SynthConfig:
-    """Knobs of the generator; defaults are the mixture used for training (see docs/MODEL.md)."""
+    """Knobs of the generator; defaults are the mixture used for training (see docs/model.md)."""
 
     window: int = 100
     # mixture weights of the clean-motion families
@@ -178,7 +178,7 @@ class SynthConfig:
     outlier_3sigma_deg: float = 135.0    # 3σ of the outlier noise is up to this (paper)
     secondary_3sigma: float = 6.0        # count of secondary abnormal frames ~ |N(0, σ)|, 3σ < 6
     p_missing: float = 0.6               # share of windows with missing samples
-    p_persistent: float = 0.0            # share of windows with runs of constant-offset outliers (issue 13)
+    p_persistent: float = 0.0            # share of windows with runs of constant-offset outliers
     persistent_max_run: int = 8          # ... of 1 to this many consecutive observed samples
     paper_only: bool = False             # only the paper's data: Fourier, T=100, nothing missing
     noise: str = "annotation"            # or "detector": jarfix.training.detector_noise (every sample jittered)

@@ -1,4 +1,4 @@
-"""scripts/train.py's distillation option (issue 15): the teacher's term is what the loss says."""
+"""scripts/train.py's distillation option: the teacher's term is what the loss says."""
 import argparse
 import importlib.util
 import json
