@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
-from jarfix.errors import InputError
+from jarfix.errors import InputError, shown
 from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW
 
 EXIT_USER_ERROR = 2
@@ -123,20 +123,25 @@ def _print_summary(totals: runs.RunTotals, args) -> None:
     if args.quiet:
         return
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
-    print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
+    _say(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
     if args.resume:
-        print(f"resume: {totals.skipped} file(s) skipped (finished earlier, same input and settings), "
+        _say(f"resume: {totals.skipped} file(s) skipped (finished earlier, same input and settings), "
               f"{totals.files - totals.skipped} done now ({totals.redone} of them redone: input, settings or output "
               "changed)")
     for (profile, why), count in totals.profiles.items():
-        print(f"profile {profile}: {count} file(s) ({why})")
+        _say(f"profile {profile}: {count} file(s) ({why})")
     for note in totals.notes:
-        print(f"note: {note}")
+        _say(f"note: {note}")
     if totals.failed:
-        print(f"{len(totals.failed)} file(s) failed:", file=sys.stderr)
+        _say(f"{len(totals.failed)} file(s) failed:", file=sys.stderr)
         for f in totals.failed:
-            print(f"  {f}", file=sys.stderr)
+            _say(f"  {f}", file=sys.stderr)
+
+
+def _say(text: str, file=None) -> None:
+    """A line of the command's output: the names in it from the input printed escaped (errors.shown)."""
+    print(shown(text), file=file)
 
 
 DESCRIPTION = """\
@@ -286,12 +291,15 @@ def review_command(args) -> int:
     if not args.quiet:
         doc = done["decisions"]
         kinds = [p["kind"] for p in doc["proposals"]]
-        print(f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)) and "
+        _say(f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)) and "
               f"{doc['smoothing_keypoints']} smoothed keypoint(s); open {Path(args.out_dir) / 'review.html'}, "
               f"then: jarfix apply {args.input} DECISIONS.json OUT")
         if args.images_root is not None:
-            print(f"note: {done['frames_found']} of the proposals' {done['frames']} frame(s) found below "
-                  f"{args.images_root}")
+            _say(f"note: {done['frames_found']} of the proposals' {done['frames']} frame(s) found below "
+                 f"{args.images_root}")
+            if done["frames_outside"]:
+                _say(f"note: {len(done['frames_outside'])} frame(s) named outside {args.images_root} (an absolute "
+                     f"path, or one that climbs out with ..) not shown (first: {done['frames_outside'][0]})")
     return 0
 
 
@@ -315,7 +323,7 @@ def apply_command(args) -> int:
     if not args.quiet:
         decided_here = args.accept_all or args.reject_all or kinds is not None or args.min_confidence is not None
         left_out = f" ({done['undecided']} undecided: left out)" if done["undecided"] and not decided_here else ""
-        print(f"{done['files']} file(s): {done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, "
+        _say(f"{done['files']} file(s): {done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, "
               f"smoothing {'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) "
               f"changed in {dst}")
     return 0
@@ -331,7 +339,7 @@ def report_command(args) -> int:
     summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)
     if not args.quiet:
-        print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {folder / 'report.html'}")
+        _say(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {folder / 'report.html'}")
     return 0
 
 
@@ -342,11 +350,11 @@ def main(argv: list[str] | None = None) -> int:
         with housekeeping.sigterm_stops():
             return command.get(args.command, refine_command)(args)
     except InputError as e:
-        print(f"jarfix: error: {e}", file=sys.stderr)
+        _say(f"jarfix: error: {e}", file=sys.stderr)
         return EXIT_USER_ERROR
     except OSError as e:
         where = f"{e.filename}: " if e.filename else ""
-        print(f"jarfix: error: {where}{e.strerror or e}", file=sys.stderr)
+        _say(f"jarfix: error: {where}{e.strerror or e}", file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt as e:
         print("jarfix: interrupted" if not isinstance(e, housekeeping.Stopped) else f"jarfix: stopped ({e})",

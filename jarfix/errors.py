@@ -1,6 +1,8 @@
 """User-facing input errors: one line that names the file and, where it helps, the JSON path."""
 from __future__ import annotations
 
+import re
+
 
 class InputError(Exception):
     """Bad input from the user. The CLI prints it as one line and exits with status 2."""
@@ -18,3 +20,25 @@ class InputError(Exception):
 
 class ResultsNeedImages(InputError):
     """A COCO results list read without the ground truth that gives its frames (``--images``)."""
+
+
+# A name from the input (a file, an archive member, a JSON path, an id) printed on a terminal or written
+# into a report's text: C0/C1 control characters, line and paragraph separators and the format characters
+# (bidirectional overrides among them) could clear the screen, set the window title or forge a line; a
+# file name's undecodable bytes (surrogateescape, U+DC80-U+DCFF) cannot be encoded at all. Each is shown as
+# its escape: \x1b, \n, \u202e, and \xff for the byte 0xFF.
+_UNSAFE = re.compile(r"[\x00-\x1f\x7f-\x9f\u00ad\u061c\u180e\u200b-\u200f\u2028-\u202e\u2060-\u206f\ufeff"
+                     r"\ufff9-\ufffb\ud800-\udfff]")
+
+
+def _escape(match: re.Match) -> str:
+    c = ord(match.group())
+    if 0xDC80 <= c <= 0xDCFF:  # os.fsdecode's stand-in for an undecodable byte
+        return f"\\x{c - 0xDC00:02x}"
+    return {9: "\\t", 10: "\\n", 13: "\\r"}.get(c) or (f"\\x{c:02x}" if c <= 0xFF else f"\\u{c:04x}")
+
+
+def shown(text) -> str:
+    """``text`` (any value: str() of it) safe to print or to write as UTF-8: the characters that could
+    act on a terminal, or cannot be encoded, escaped."""
+    return _UNSAFE.sub(_escape, str(text))

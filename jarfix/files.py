@@ -25,6 +25,17 @@ def archive_kind(path: str | os.PathLike) -> str | None:
     return next((s for s in ARCHIVE_SUFFIXES if name.endswith(s)), None)
 
 
+def below(root: str | os.PathLike, name: str) -> Path | None:
+    """``root``/``name`` for a name from the input (an image's file_name), or None where the name would
+    leave ``root``: an absolute path, or one whose ``..`` climbs above it. The name is judged as written
+    (the links the user made below ``root`` are followed as usual)."""
+    name = str(name)
+    normal = os.path.normpath(name.replace("\\", "/"))  # a Windows path's .. climbs too
+    if not name or os.path.isabs(normal) or normal == ".." or normal.startswith("../") or "\0" in name:
+        return None
+    return Path(root) / name
+
+
 @dataclass(frozen=True)
 class Job:
     source: Path  # the file to read

@@ -149,6 +149,12 @@ def _other_notation(out: bytes) -> bool:
 _LONE_SURROGATE = re.compile("[\ud800-\udfff]")
 
 
+def surrogates_escaped(text: str) -> str:
+    """JSON text of json.dumps(..., ensure_ascii=False) with its lone surrogates written as \\udcff escapes:
+    UTF-8 can encode it, and json reads the same strings back (a file name's undecodable bytes)."""
+    return _LONE_SURROGATE.sub(lambda m: f"\\u{ord(m.group()):04x}", text)
+
+
 def json_path(parts: list) -> str:
     """``annotations[3].keypoints[4]`` from ["annotations", 3, "keypoints", 4]."""
     out = ""

@@ -6,6 +6,9 @@ from dataclasses import dataclass
 DEFAULT_FPS = 30.0  # PoseTrack and Penn Action videos are about 25-30 fps
 DEFAULT_WINDOW = 100  # frames: the shipped refiner's window; also the reach of pass 2's re-refined stretches
 MAX_WINDOW = 100_000  # frames: the longest --window and --stride (no video's window; its arrays would not fit)
+# pixels: a frame image the report crops is decoded whole; larger ones (a decompression bomb) are skipped with a
+# note. 8K video is 33 million; PIL warns from 89 million
+MAX_IMAGE_PIXELS = 90_000_000
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
 
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from jarfix.errors import shown
 from jarfix.report.html import FLAG_NOTE, Kept, page
 from jarfix.report.statistics import column_stats, motion, plain, stats
 from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Outcome, Track, TrackStatus
@@ -220,14 +222,32 @@ class ReportBuilder:
         changes = changes.sort_values(["displacement_px", "file", "frame"], ascending=[False, True, True],
                                       kind="stable", ignore_index=True)
         keypoints = (pd.concat(self.keypoint_rows, ignore_index=True) if self.keypoint_rows else pd.DataFrame())
-        changes.drop(columns="kept_index").to_csv(out / "changes.csv", index=False, float_format="%.3f")
-        keypoints.to_csv(out / "tracks.csv", index=False, float_format="%.4f")
+        csv_cells(changes.drop(columns="kept_index")).to_csv(out / "changes.csv", index=False, float_format="%.3f")
+        csv_cells(keypoints).to_csv(out / "tracks.csv", index=False, float_format="%.4f")
         with open(out / "summary.json", "w") as f:
             json.dump(summary, f, indent=2, default=str)
             f.write("\n")
         html = page(summary, changes, pd.DataFrame(self.track_rows), self.kept, images_root, max_plotted_tracks)
         (out / "report.html").write_text(html, encoding="utf-8")
         return summary
+
+
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")  # a cell a spreadsheet would run as a formula
+_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+
+
+def _csv_cell(value):
+    if not isinstance(value, str):
+        return value
+    text = shown(value)  # names from the input: control characters escaped, undecodable bytes shown as \xff
+    return "'" + text if text.startswith(FORMULA_START) and not _NUMBER.fullmatch(text) else text
+
+
+def csv_cells(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` with its text cells safe in a spreadsheet: one that would start a formula (=, +, -, @) gets a
+    leading ', control characters are escaped; numbers (negative coordinates) stay numbers."""
+    text = [c for c in df.columns if pd.api.types.is_string_dtype(df[c].dtype)]  # object or str columns
+    return df.assign(**{c: df[c].map(_csv_cell) for c in text}) if text else df
 
 
 def _empty_changes() -> pd.DataFrame:

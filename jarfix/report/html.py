@@ -13,6 +13,8 @@ import jinja2
 import numpy as np
 import pandas as pd
 
+from jarfix import files
+from jarfix.errors import shown
 from jarfix.report import plots
 from jarfix.report.statistics import plain
 from jarfix.tracks import Track
@@ -114,29 +116,41 @@ def _track_plot(k: Kept, title: str) -> Image:
     return _img(fig, title)
 
 
-def _crops(changes: pd.DataFrame, kept: list[Kept], images_root) -> list[Image] | None:
-    """Crops of the most-changed frames (None: no images root given, or nothing changed)."""
+def _crops(changes: pd.DataFrame, kept: list[Kept], images_root, notes: list[str]) -> list[Image] | None:
+    """Crops of the most-changed frames (None: no images root given, or nothing changed); the frames left
+    out for their name (outside ``images_root``) or their size are said in ``notes``."""
     if images_root is None or changes.empty:
         return None
     frames = (changes.groupby(["kept_index", "frame"], sort=False)["displacement_px"].sum()
               .sort_values(ascending=False, kind="stable"))
-    out, tried = [], 0
+    out, tried, outside, large = [], 0, [], []
     for (i, frame), total in frames.items():
         if len(out) >= MAX_CROPS or tried >= 4 * MAX_CROPS:
             break
         k = kept[int(i)]
         r = int(np.searchsorted(k.track.frames, frame))
-        path = Path(images_root) / k.images[r]
         tried += 1
-        if not k.images[r] or not path.is_file():
+        path = files.below(images_root, k.images[r]) if k.images[r] else None
+        if k.images[r] and path is None:
+            outside.append(k.images[r])
+        if path is None or not path.is_file():
             continue
         t = k.track
-        fig = plots.crop_figure(path, t.original[r, :, :2], t.keypoints[r, :, :2], t.original[r, :, 2] > 0,
-                                k.changed[r], t.layout.skeleton)
+        try:
+            fig = plots.crop_figure(path, t.original[r, :, :2], t.keypoints[r, :, :2], t.original[r, :, 2] > 0,
+                                    k.changed[r], t.layout.skeleton)
+        except plots.ImageTooLarge as e:
+            large.append(f"{k.images[r]} ({e})")
+            continue
         if fig is not None:
             caption = (f"{k.file_name}, video {t.video}, track {t.track_id}, frame {frame} ({k.images[r]}): "
                        f"{int(k.changed[r].sum())} keypoint(s), {total:.0f} px in all")
             out.append(_img(fig, caption, photo=True))
+    if outside:
+        notes.append(f"{len(outside)} frame image(s) named outside {images_root} (an absolute path, or one that "
+                     f"climbs out with ..) not shown (first: {outside[0]})")
+    if large:
+        notes.append(f"{len(large)} frame image(s) too large to crop, not shown (first: {large[0]})")
     return out
 
 
@@ -188,7 +202,7 @@ def page(summary: dict, changes: pd.DataFrame, tracks: pd.DataFrame, kept: list[
             plots=[_track_plot(kept[int(row.kept_index)],
                                f"{row.file} | video {row.video} | track {row.track}: {row.changed} keypoints changed")
                    for row in plotted.itertuples(index=False)],
-            crops=_crops(changes, kept, images_root))
+            crops=_crops(changes, kept, images_root, context["notes"]))
     return _template().render(context)
 
 
@@ -197,5 +211,5 @@ def _template() -> jinja2.Template:
     # Escaping is explicit (the esc filter, html.escape) where text goes into the page: every value of
     # the context is plain text, and the data: URIs of the images need none.
     env = jinja2.Environment(autoescape=False, trim_blocks=True, lstrip_blocks=True, undefined=jinja2.StrictUndefined)
-    env.filters["esc"] = html.escape
+    env.filters["esc"] = lambda text: html.escape(shown(text))  # names from the input: control characters too
     return env.from_string(resources.files("jarfix.report").joinpath("templates", "report.html").read_text(encoding="utf-8"))

@@ -8,9 +8,13 @@ from __future__ import annotations
 import base64
 import io
 import os
+import warnings
 
 import numpy as np
 from matplotlib.figure import Figure
+
+from jarfix.errors import shown
+from jarfix.settings import MAX_IMAGE_PIXELS
 
 BEFORE, AFTER = "#d62728", "#2ca02c"
 DPI = 80
@@ -54,7 +58,7 @@ def track_figure(frames: np.ndarray, before: np.ndarray, after: np.ndarray, mask
             ax.plot(frames[m], before[m, r, col], ".-", color=BEFORE, lw=2.2, ms=4, alpha=0.55, label="before")
             ax.plot(frames[m], after[m, r, col], ".-", color=AFTER, lw=1.1, ms=2.5, label="after")
             ax.plot(frames[c], before[c, r, col], "o", mfc="none", mec=BEFORE, ms=8, mew=1.5, label="changed")
-            ax.set_ylabel(f"{name}\n{axis} (px)")
+            ax.set_ylabel(f"{shown(name)}\n{axis} (px)", parse_math=False)  # a name is text, never mathtext
             if axis == "y":
                 ax.invert_yaxis()  # image y grows downwards: up on the plot is up in the frame
         ok = m[1:] & m[:-1]
@@ -66,8 +70,8 @@ def track_figure(frames: np.ndarray, before: np.ndarray, after: np.ndarray, mask
                 ax.plot(frames[1:], v, "-", color=colour, lw=lw, alpha=alpha, label=label)
                 ax.plot(frames[1:][lone], v[lone], "o", color=colour, ms=7 if label == "before" else 4, alpha=alpha)
             if not ok.any():
-                ax.text(0.5, 0.5, f"no velocity: {name} is not annotated\nin two consecutive poses", ha="center",
-                        va="center", transform=ax.transAxes, fontsize=9, color="0.35")
+                ax.text(0.5, 0.5, f"no velocity: {shown(name)} is not annotated\nin two consecutive poses", ha="center",
+                        va="center", transform=ax.transAxes, fontsize=9, color="0.35", parse_math=False)
                 ax.set_yticks([])
             else:
                 legend = ax if legend is None else legend
@@ -81,7 +85,7 @@ def track_figure(frames: np.ndarray, before: np.ndarray, after: np.ndarray, mask
     axes[0, 0].legend(fontsize=8, loc="best")
     if legend is not None:
         legend.legend(fontsize=8, loc="best")
-    fig.suptitle(title, fontsize=11, y=1 - 0.1 / height, va="top")
+    fig.suptitle(shown(title), fontsize=11, y=1 - 0.1 / height, va="top", parse_math=False)
     return fig
 
 
@@ -101,24 +105,36 @@ def histogram_figure(disp_px: np.ndarray, disp_pct: np.ndarray) -> Figure:
     return fig
 
 
+class ImageTooLarge(Exception):
+    """A frame image over MAX_IMAGE_PIXELS: not decoded (a decompression bomb, or a scan no report needs)."""
+
+
 def crop_figure(image_path: str | os.PathLike, before: np.ndarray, after: np.ndarray, mask: np.ndarray,
                 changed: np.ndarray, skeleton, margin: float = 0.25) -> Figure | None:
     """The frame around the person, keypoints before (red) and after (green), an arrow per changed
-    keypoint. None when the image cannot be read."""
-    try:
-        from PIL import Image
-        with Image.open(image_path) as im:
-            im = im.convert("RGB")
-            pts = np.concatenate([before[mask], after[mask]])
-            lo, hi = pts.min(0), pts.max(0)
-            pad = margin * max(float((hi - lo).max()), 40.0)
-            box = (max(0, int(lo[0] - pad)), max(0, int(lo[1] - pad)),
-                   min(im.width, int(hi[0] + pad) + 1), min(im.height, int(hi[1] + pad) + 1))
-            if box[2] <= box[0] or box[3] <= box[1]:
-                return None
-            crop = np.asarray(im.crop(box))
-    except (OSError, ValueError):
-        return None
+    keypoint. None when the image cannot be read; ImageTooLarge over MAX_IMAGE_PIXELS."""
+    from PIL import Image
+
+    with warnings.catch_warnings():  # PIL warns from 89 megapixels and refuses from twice that; ours decides
+        warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+        try:
+            with Image.open(image_path) as im:  # reads the header: nothing decoded yet
+                if im.width * im.height > MAX_IMAGE_PIXELS:
+                    raise ImageTooLarge(f"{im.width}x{im.height} pixels, more than the limit of "
+                                        f"{MAX_IMAGE_PIXELS:,}")
+                im = im.convert("RGB")
+                pts = np.concatenate([before[mask], after[mask]])
+                lo, hi = pts.min(0), pts.max(0)
+                pad = margin * max(float((hi - lo).max()), 40.0)
+                box = (max(0, int(lo[0] - pad)), max(0, int(lo[1] - pad)),
+                       min(im.width, int(hi[0] + pad) + 1), min(im.height, int(hi[1] + pad) + 1))
+                if box[2] <= box[0] or box[3] <= box[1]:
+                    return None
+                crop = np.asarray(im.crop(box))
+        except Image.DecompressionBombError:  # over twice PIL's limit, so over ours too: refused at the header
+            raise ImageTooLarge(f"more than the limit of {MAX_IMAGE_PIXELS:,} pixels") from None
+        except (OSError, ValueError):
+            return None
     # the view: the crop, widened only where keypoints lie outside the image
     x0, y0 = min(box[0], lo[0] - 8), min(box[1], lo[1] - 8)
     x1, y1 = max(box[2], hi[0] + 8), max(box[3], hi[1] + 8)

@@ -37,4 +37,5 @@ def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, 
     decisions.write(doc, out / "decisions.json")
     write_text_atomic(out / "review.html", page.render(data))
     frames = [path for v in data["views"] for path in v["images"]]
-    return {"decisions": doc, "frames": len(frames), "frames_found": sum(path is not None for path in frames)}
+    return {"decisions": doc, "frames": len(frames), "frames_found": sum(path is not None for path in frames),
+            "frames_outside": page.outside_root(data)}

@@ -31,7 +31,7 @@ from jarfix import __version__, argtypes, files, profiles
 from jarfix.angles import decomposition
 from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, Settings
 from jarfix.errors import InputError
-from jarfix.jsonio import load_json, write_text_atomic
+from jarfix.jsonio import load_json, surrogates_escaped, write_text_atomic
 
 FORMAT = "jarfix-decisions"
 VERSION = 1
@@ -214,7 +214,8 @@ def write(doc: dict, path: str | os.PathLike) -> None:
     head = json.dumps({k: v for k, v in doc.items() if k != "proposals"}, indent=1, ensure_ascii=False,
                       allow_nan=False)
     rows = ",\n  ".join(json.dumps(p, ensure_ascii=False, allow_nan=False) for p in doc["proposals"])
-    write_text_atomic(path, head[:-2] + ',\n "proposals": [' + (f"\n  {rows}\n " if rows else "") + "]\n}\n")
+    write_text_atomic(path, surrogates_escaped(head[:-2] + ',\n "proposals": [' + (f"\n  {rows}\n " if rows else "")
+                                               + "]\n}\n"))
 
 
 def read(path: str | os.PathLike) -> dict:

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 from jinja2 import Environment, PackageLoader, select_autoescape
 
+from jarfix import files
+from jarfix.errors import shown
 from jarfix.review.proposals import Proposal
 from jarfix.tracks import AnnotationSet, Track
 
@@ -41,10 +43,17 @@ def _images(annset: AnnotationSet, track: Track, rows: np.ndarray, images_root, 
     names = [file_names.get(doc["annotations"][track.annotations[r]].get("image_id")) for r in rows]
     paths = []
     for name in names:
-        path = Path(images_root) / str(name) if name and images_root is not None else None
+        path = files.below(images_root, name) if name and images_root is not None else None  # None: outside it
         paths.append(Path(os.path.relpath(path.resolve(), out_dir.resolve())).as_posix()
                      if path is not None and path.is_file() else None)
     return [None if n is None else str(n) for n in names], paths
+
+
+def outside_root(data: dict) -> list[str]:
+    """The frame image names of :func:`page_data`'s views that would leave its ``images_root`` (not shown)."""
+    if data["images_root"] is None:
+        return []
+    return [n for v in data["views"] for n in v["names"] if n and files.below(data["images_root"], n) is None]
 
 
 def view(annset: AnnotationSet, p: Proposal, images_root, out_dir: Path) -> dict:
@@ -81,7 +90,16 @@ def page_data(doc: dict, annsets: list[AnnotationSet], proposals: list[Proposal]
 
 def render(data: dict) -> str:
     """review.html for :func:`page_data`'s ``data``."""
-    text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     env = Environment(loader=PackageLoader("jarfix.review", "templates"), autoescape=select_autoescape())
+    env.filters["shown"] = shown  # names from the input in the page's text: control characters escaped
     doc = data["decisions"]
-    return env.get_template("review.html").render(data_json=text, input=doc["input"], count=len(doc["proposals"]))
+    return env.get_template("review.html").render(data_json=script_json(data), input=doc["input"],
+                                                  count=len(doc["proposals"]))
+
+
+def script_json(data) -> str:
+    """``data`` as JSON to embed in a <script> element: no field can end the element or open a comment in
+    it (``</script>``, ``<!--<script>``), since <, > and & are written as \\u003c, \\u003e and \\u0026 (and
+    every non-ASCII character escaped too); JSON.parse reads the same strings back."""
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
