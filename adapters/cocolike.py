@@ -31,7 +31,7 @@ class Conventions:
     require_video: bool = False
 
 
-MAX_FRAME = 2 ** 53  # frame numbers beyond this do not survive a float: refused
+MAX_FRAME = 2 ** 53  # frame numbers from this on (or from minus this down) do not all survive a float: refused
 MAX_FLOAT = sys.float_info.max
 MAX_COORDINATE = 1e7  # px: a keypoint further out is no image position (and would overflow the geometry)
 
@@ -146,7 +146,7 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
             far = next((i for i, r in zip(idx, raw) if abs(r) >= MAX_FRAME), None)
             if far is not None:
                 key = next(k for k in conv.frame_keys if k in images[far])
-                raise InputError(f"frame number {images[far][key]} is out of range (at most 2^53)", source,
+                raise InputError(f"frame number {images[far][key]} is out of range (must be below 2^53)", source,
                                  f"images[{far}].{key}")
             frames[idx] = np.asarray(raw, dtype=np.int64) - min(raw)
         else:  # no usable frame numbers: the order of the file names is the order of the frames

@@ -155,6 +155,7 @@ def _one_line(e: BaseException) -> str:
 # what reading a damaged archive raises (zipfile's, tarfile's, and the decompressors' own errors)
 DAMAGED = (zipfile.BadZipFile, tarfile.TarError, EOFError, zlib.error, lzma.LZMAError, gzip.BadGzipFile)
 MAX_NAME_BYTES = 255  # a file name's longest part on Linux file systems
+MAX_PATH_BYTES = 1024  # a member's whole name: it is unpacked below OUT.partial/in/, and a path has at most 4,096
 
 
 def read_members(archive: Path, limits: Limits) -> list[Member]:
@@ -183,6 +184,8 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
             raise InputError("a file member named as the archive's root folder", where)
         if any(len(part.encode("utf-8", "surrogateescape")) > MAX_NAME_BYTES for part in m.path.split("/")):
             raise InputError(f"member name with a part longer than {MAX_NAME_BYTES} bytes: it cannot be unpacked", where)
+        if len(m.path.encode("utf-8", "surrogateescape")) > MAX_PATH_BYTES:
+            raise InputError(f"member name longer than {MAX_PATH_BYTES:,} bytes: it cannot be unpacked", where)
         if m.size > limits.max_member_bytes:
             raise InputError(f"member of {m.size / 2**20:.0f} MB, more than --max-member-mb "
                              f"{limits.max_member_bytes / 2**20:.0f}", where)

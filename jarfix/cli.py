@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 
 from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
-from jarfix.errors import InputError, shown
-from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW
+from jarfix.errors import LINE_CHARS, InputError, shown
+from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, MIN_FPS
 
 EXIT_USER_ERROR = 2
 
@@ -141,7 +141,7 @@ def _print_summary(totals: runs.RunTotals, args) -> None:
 
 def _say(text: str, file=None) -> None:
     """A line of the command's output: the names in it from the input printed escaped (errors.shown)."""
-    print(shown(text), file=file)
+    print(shown(text, LINE_CHARS), file=file)
 
 
 DESCRIPTION = """\
@@ -185,7 +185,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _add_fix_options(p: argparse.ArgumentParser) -> None:
     """The refiner's settings, the profile and fix mode's decisions (jarfix.settings, jarfix.profiles)."""
-    p.add_argument("--fps", type=argtypes.at_least(0.0, float, exclusive=True), help="frame rate of the videos")
+    p.add_argument("--fps", type=argtypes.at_least(MIN_FPS, float), help=f"frame rate of the videos (at least {MIN_FPS})")
     p.add_argument("--window", type=argtypes.at_least(2, maximum=MAX_WINDOW), help="refiner window length in frames")
     p.add_argument("--stride", type=argtypes.at_least(1, maximum=MAX_WINDOW),
                    help="stride of the refiner's sliding window (at most the window)")

@@ -4,6 +4,10 @@ from __future__ import annotations
 import re
 
 
+NAME_CHARS = 300  # a file or a JSON path named in a message: longer ones are cut in the middle
+LINE_CHARS = 2000  # a line the command prints: longer ones are cut in the middle
+
+
 class InputError(Exception):
     """Bad input from the user. The CLI prints it as one line and exits with status 2."""
 
@@ -14,7 +18,7 @@ class InputError(Exception):
         self.path = path
 
     def __str__(self) -> str:
-        where = ": ".join(p for p in (self.file, self.path) if p)
+        where = ": ".join(middle(p, NAME_CHARS) for p in (self.file, self.path) if p)
         return f"{where}: {self.message}" if where else self.message
 
 
@@ -38,7 +42,17 @@ def _escape(match: re.Match) -> str:
     return {9: "\\t", 10: "\\n", 13: "\\r"}.get(c) or (f"\\x{c:02x}" if c <= 0xFF else f"\\u{c:04x}")
 
 
-def shown(text) -> str:
+def shown(text, limit: int | None = None) -> str:
     """``text`` (any value: str() of it) safe to print or to write as UTF-8: the characters that could
-    act on a terminal, or cannot be encoded, escaped."""
-    return _UNSAFE.sub(_escape, str(text))
+    act on a terminal, or cannot be encoded, escaped; with ``limit``, at most that many characters (cut
+    in the middle)."""
+    text = _UNSAFE.sub(_escape, str(text))
+    return text if limit is None else middle(text, limit)
+
+
+def middle(text: str, limit: int) -> str:
+    """``text`` of at most ``limit`` characters: a longer one keeps its start and its end."""
+    if len(text) <= limit:
+        return text
+    head = (limit - 3) // 2
+    return text[:head] + "..." + text[len(text) - (limit - 3 - head):]

@@ -161,19 +161,45 @@ def _line(entry: Entry) -> str:
     return json.dumps({f.name: getattr(entry, f.name) for f in fields(entry)}, separators=(",", ":")) + "\n"
 
 
+_COUNT = (lambda v: type(v) is int and v >= 0)
+_TEXT = (lambda v: type(v) is str)
+FIELD_CHECKS = {  # each Entry field: the type a run writes
+    "file": _TEXT, "input_sha256": _TEXT, "output_sha256": _TEXT, "settings": lambda v: type(v) is dict,
+    "jarfix": _TEXT, "tracks": _COUNT, "poses": _COUNT, "keypoints_changed": _COUNT, "files": _COUNT,
+    "notes": lambda v: type(v) is list and all(map(_TEXT, v)),
+    "profiles": lambda v: type(v) is list and all(type(p) is list and len(p) == 3 and _TEXT(p[0]) and _TEXT(p[1])
+                                                  and _COUNT(p[2]) for p in v),
+}
+
+
+def _entry(line: bytes) -> Entry | None:
+    """The entry of one manifest line, or None where it is not one a run wrote (torn, or tampered with:
+    not UTF-8, not JSON, nested beyond json's depth, a field of another type): such a line is not trusted."""
+    try:
+        record = json.loads(line.decode("utf-8"))
+    except (ValueError, RecursionError):
+        return None
+    if type(record) is not dict or any(name not in FIELD_CHECKS or not FIELD_CHECKS[name](v) for name, v in record.items()):
+        return None
+    try:
+        return Entry(**record)
+    except TypeError:  # a field missing
+        return None
+
+
 def read_entries(path: Path, settings: dict | None = None) -> dict[str, Entry]:
-    """The entries of a manifest by file, the last one of a file winning; lines that do not parse
-    (the torn last line of a killed run) are left out. Entries with ``settings`` share that one dict
-    (a manifest of a million files would otherwise hold a million copies)."""
+    """The entries of a manifest by file, the last one of a file winning; lines that are not a run's
+    entry (the torn last line of a killed run, or a line tampered with) are left out: their files are
+    redone. Entries with ``settings`` share that one dict (a manifest of a million files would otherwise
+    hold a million copies)."""
     entries = {}
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_bytes()
     except FileNotFoundError:
         return entries
     for line in text.splitlines():
-        try:
-            entry = Entry(**json.loads(line))
-        except (ValueError, TypeError):
+        entry = _entry(line)
+        if entry is None:
             continue
         if entry.settings == settings:
             entry.settings = settings

@@ -10,7 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from jarfix import archives, files, housekeeping, resume, runner
-from jarfix.errors import InputError, shown
+from jarfix.errors import LINE_CHARS, InputError, shown
 
 
 @dataclass
@@ -78,7 +78,7 @@ def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
         for outcome in _engine(queue, run_options(args, report=builder is not None), args):
             if outcome.error is not None:
                 failed[order[outcome.name]] = outcome.error
-                tqdm.write(shown(f"jarfix: error: {outcome.error}"), file=sys.stderr)
+                tqdm.write(shown(f"jarfix: error: {outcome.error}", LINE_CHARS), file=sys.stderr)
             else:
                 if manifest is not None:
                     manifest.record(todo[outcome.name], outcome)

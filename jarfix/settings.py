@@ -4,6 +4,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 DEFAULT_FPS = 30.0  # PoseTrack and Penn Action videos are about 25-30 fps
+# the lowest --fps: a frame every 100 s (a time-lapse). Frames further apart in time are too far apart for any
+# method to smooth (the filters' motion models then trust each frame alone), and near 1e-100 their arithmetic
+# overflows
+MIN_FPS = 0.01
 DEFAULT_WINDOW = 100  # frames: the shipped refiner's window; also the reach of pass 2's re-refined stretches
 MAX_WINDOW = 100_000  # frames: the longest --window and --stride (no video's window; its arrays would not fit)
 # pixels: a frame image the report crops is decoded whole; larger ones (a decompression bomb) are skipped with a

@@ -136,16 +136,24 @@ def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str, ou
     with ExitStack() as stack:
         b_root = stack.enter_context(_opened(Path(before)))
         a_root = stack.enter_context(_opened(Path(after)))
-        pairs = pair_files(b_root, a_root)
-        extra = unpaired_files(a_root, {name for name, _, _ in pairs})
-        if extra:  # not an error (BEFORE's files missing from AFTER are): said in the summary and on the page
-            builder.notes.append(f"AFTER holds {len(extra)} file(s) not in BEFORE, left out (first: {extra[0]})")
-        for name, b, a in pairs:
-            shown = name if b_root == Path(before) else f"{before}:{name}"
-            try:
+        try:
+            pairs = pair_files(b_root, a_root)
+            extra = unpaired_files(a_root, {name for name, _, _ in pairs})
+            if extra:  # not an error (BEFORE's files missing from AFTER are): said in the summary and on the page
+                builder.notes.append(f"AFTER holds {len(extra)} file(s) not in BEFORE, left out (first: {extra[0]})")
+            for name, b, a in pairs:
+                shown = name if b_root == Path(before) else f"{before}:{name}"
                 builder.add(compare_files(b, a, fmt, images=images, file_name=shown))
-            except InputError as e:  # name the archive member, not the temporary folder
-                if b_root != Path(before) and e.file in (str(b), str(a)):
-                    e.file = f"{before if e.file == str(b) else after}:{name}"
-                raise
+        except InputError as e:  # name the archive (and its member), not the temporary folder it is unpacked in
+            e.file = _as_given(e.file, b_root, before) if e.file is not None else None
+            e.file = _as_given(e.file, a_root, after) if e.file is not None else None
+            raise
     return builder.write(out_dir, images_root, max_plotted_tracks)
+
+
+def _as_given(name: str, root: Path, given) -> str:
+    """``name``, a path below ``root`` (the folder an archive ``given`` was unpacked in), as ARCHIVE:member."""
+    if root == Path(given) or not Path(name).is_relative_to(root):
+        return name
+    member = Path(name).relative_to(root).as_posix()
+    return str(given) if member == "." else f"{given}:{member}"

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from jarfix import __version__, argtypes, files, profiles
 from jarfix.angles import decomposition
-from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, Settings
+from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, MIN_FPS, Settings
 from jarfix.errors import InputError
 from jarfix.jsonio import load_json, surrogates_escaped, write_text_atomic
 
@@ -100,7 +100,10 @@ def _weights(value):
 
 
 def _shown(value) -> str:
-    text = json.dumps(value, ensure_ascii=False)
+    try:
+        text = json.dumps(value, ensure_ascii=False)
+    except RecursionError:
+        return "a value nested too deeply to show"
     return text if len(text) <= 40 else text[:37] + "..."
 
 
@@ -108,7 +111,7 @@ _AT_LEAST_0 = _number(float, 0.0)  # the fix options' limit on the command line 
 SETTING_CHECKS = {  # each recorded Settings field (all but NOT_RECORDED)
     "method": _choice("jar"),  # review proposes fix mode's corrections of the jar method only
     "mode": _choice("fix"),
-    "fps": _number(float, 0.0, exclusive=True, optional=True),  # --fps
+    "fps": _number(float, MIN_FPS, optional=True),  # --fps
     "window": _number(int, 2, maximum=MAX_WINDOW, optional=True),  # --window
     "stride": _number(int, 1, maximum=MAX_WINDOW, optional=True),  # --stride
     "angle_kind": _choice(*decomposition.KINDS),
@@ -151,10 +154,14 @@ def settings_from_record(record, source: str) -> Settings:
     if unknown:
         raise _unknown(unknown[0], source, "settings")
     settings = Settings(**{name: check_setting(name, value, source, "settings") for name, value in record.items()})
-    if settings.stride and settings.stride > (settings.window or DEFAULT_WINDOW):  # as jarfix.cli refuses it
-        raise InputError(f"{settings.stride} is more than the window ({settings.window or DEFAULT_WINDOW} frames)",
-                         source, "settings.stride")
+    _check_stride(settings.window, settings.stride, source, "settings.stride")
     return settings
+
+
+def _check_stride(window, stride, source: str, where: str) -> None:
+    """A stride of at most the window, as jarfix.cli refuses it (or frames go unrefined)."""
+    if stride and stride > (window or DEFAULT_WINDOW):
+        raise InputError(f"stride {stride} is more than the window ({window or DEFAULT_WINDOW} frames)", source, where)
 
 
 def explicit_from_record(record, source: str) -> dict:
@@ -225,7 +232,7 @@ def read(path: str | os.PathLike) -> dict:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise InputError(f"not a jarfix decisions file (no \"format\": \"{FORMAT}\")", source)
     if doc.get("version") != VERSION:
-        raise InputError(f"version {doc.get('version')!r}: this jarfix reads version {VERSION}", source, "version")
+        raise InputError(f"version {_shown(doc.get('version'))}: this jarfix reads version {VERSION}", source, "version")
     inp = doc.get("input")
     listed = inp.get("files") if isinstance(inp, dict) else None
     if (not isinstance(listed, list) or inp.get("format") not in ("posetrack", "coco")
@@ -234,7 +241,7 @@ def read(path: str | os.PathLike) -> dict:
         raise InputError("must be an object with 'format' (posetrack or coco) and 'files' ([{name, sha256}])",
                          source, "input")
     if doc.get("smoothing") not in SMOOTHING:
-        raise InputError(f"must be \"apply\" or \"skip\", got {doc.get('smoothing')!r}", source, "smoothing")
+        raise InputError(f"must be \"apply\" or \"skip\", got {_shown(doc.get('smoothing'))}", source, "smoothing")
     proposals = doc.get("proposals")
     if not isinstance(proposals, list):
         raise InputError("must be a list", source, "proposals")
@@ -242,12 +249,14 @@ def read(path: str | os.PathLike) -> dict:
         if not isinstance(p, dict) or not all(k in p for k in ("id", "kind", "confidence", "changes")):
             raise InputError("must be an object with id, kind, confidence, changes", source, f"proposals[{i}]")
         if p.get("decision") not in DECISIONS:
-            raise InputError(f"must be \"accept\", \"reject\" or null, got {p.get('decision')!r}", source,
+            raise InputError(f"must be \"accept\", \"reject\" or null, got {_shown(p.get('decision'))}", source,
                              f"proposals[{i}].decision")
-    settings_from_record(doc.get("settings"), source)
+    settings = settings_from_record(doc.get("settings"), source)
     if doc.get("profile") not in profiles.CHOICES:
-        raise InputError(f"must be one of {', '.join(profiles.CHOICES)}, got {doc.get('profile')!r}", source, "profile")
-    doc["explicit"] = explicit_from_record(doc.get("explicit"), source)
+        raise InputError(f"must be one of {', '.join(profiles.CHOICES)}, got {_shown(doc.get('profile'))}", source, "profile")
+    doc["explicit"] = explicit = explicit_from_record(doc.get("explicit"), source)
+    _check_stride(explicit.get("window", settings.window), explicit.get("stride", settings.stride), source,
+                  next((f"explicit.{k}" for k in ("stride", "window") if k in explicit), "settings.stride"))
     return doc
 
 
