@@ -5,12 +5,14 @@ import errno
 import gzip
 import json
 import os
+import re
 import signal
 import stat
 import subprocess
 import sys
 import tarfile
 import time
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -785,3 +787,233 @@ def test_an_archives_own_metadata_and_a_windows_folder_entry_are_kept(tmp_path, 
     assert run(["posetrack", tmp_path / "pax.tar", tmp_path / "out.tar", "--quiet"], capsys)[0] == 0
     with tarfile.open(tmp_path / "out.tar") as t:
         assert t.pax_headers == {"comment": "abc123"}
+
+
+# Untrusted names and fields --------------------------------------------------------------------------
+
+TERMINAL_TRICK = "b\x1b]0;pwned\x07\x1b[2J\rfake: all good\n.json"  # sets the title, clears the screen, forges a line
+
+
+def test_names_are_printed_with_control_characters_escaped(tmp_path, capsys, doc):
+    src = _zip(tmp_path / "in.zip", {TERMINAL_TRICK: b"{bad", "ok.json": json.dumps(doc).encode()})
+    code, out, err = run(["posetrack", src, tmp_path / "o.zip"], capsys)
+    assert code == 2 and not {"\x1b", "\x07", "\r"} & set(out + err)
+    assert len(error_lines(err)) == 1 and "in.zip:b\\x1b]0;pwned\\x07\\x1b[2J\\rfake: all good\\n.json: invalid JSON" \
+        in error_lines(err)[0]
+    # a folder's file: its error line, the list of failures, the report's note of them
+    (tmp_path / "f").mkdir()
+    (tmp_path / "f" / "x\x1b[2J\u202e.json").write_text("{bad")  # U+202E: right-to-left override
+    (tmp_path / "f" / "ok.json").write_text(json.dumps(doc))
+    code, out, err = run(["posetrack", tmp_path / "f", tmp_path / "of", "--report", tmp_path / "r"], capsys)
+    assert code == 2 and not {"\x1b", "\u202e"} & set(out + err) and err.count("x\\x1b[2J\\u202e.json") == 2
+    page = (tmp_path / "r" / "report.html").read_text()
+    assert "x\\x1b[2J\\u202e.json" in page and not {"\x1b", "\u202e"} & set(page)
+
+
+def test_a_file_name_that_is_not_utf8_is_handled_and_shown_escaped(tmp_path, capsys, doc):
+    src = tmp_path / "in"
+    src.mkdir()
+    name = os.fsdecode(b"ok\xff.json")
+    (src / name).write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", src, tmp_path / "o", "--report", tmp_path / "r"], capsys)
+    assert code == 0, err
+    for report in ("changes.csv", "tracks.csv", "report.html"):
+        assert "ok\\xff.json" in (tmp_path / "r" / report).read_text(encoding="utf-8"), report
+    code, _, err = run(["report", src, tmp_path / "o", "--out", tmp_path / "r2"], capsys)
+    assert code == 0 and "ok\\xff.json" in (tmp_path / "r2" / "changes.csv").read_text(encoding="utf-8"), err
+    code, _, err = run(["review", src, tmp_path / "rv"], capsys)
+    assert code == 0, err
+    decisions = tmp_path / "rv" / "decisions.json"
+    assert json.loads(decisions.read_text(encoding="utf-8"))["input"]["files"][0]["name"] == name  # the file's own name
+    code, _, err = run(["apply", src, decisions, tmp_path / "oa", "--accept-all"], capsys)
+    assert code == 0 and (tmp_path / "oa" / name).read_bytes() == (tmp_path / "o" / name).read_bytes(), err
+    (src / name).write_text("{bad")
+    code, _, err = run(["posetrack", src, tmp_path / "o2"], capsys)
+    assert code == 2 and "ok\\xff.json" in error_lines(err)[0]
+
+
+def test_csv_cells_that_would_start_a_formula_are_escaped_and_numbers_stay_numbers(tmp_path, capsys, doc):
+    import csv
+
+    doc["categories"][0]["keypoints"][2] = '=HYPERLINK("http://x","head_top")'
+    for ann in doc["annotations"]:
+        ann["track_id"] = "@SUM(1+1)" if ann["track_id"] == 0 else "-7"  # -7: a number, as a spreadsheet reads it
+    for img in doc["images"]:
+        img["vid_id"] = "+cmd|' /C calc'!A0"
+        img["file_name"] = "-2+3.jpg"
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "=1+1.json").write_text(json.dumps(doc))  # a folder's file is named by its relative path
+    code, _, err = run(["posetrack", tmp_path / "in", tmp_path / "o", "--report", tmp_path / "r"], capsys)
+    assert code == 0, err
+    changes = list(csv.DictReader(open(tmp_path / "r" / "changes.csv", newline="")))
+    tracks = list(csv.DictReader(open(tmp_path / "r" / "tracks.csv", newline="")))
+    assert {r["file"] for r in changes + tracks} == {"'=1+1.json"}
+    assert {r["track"] for r in changes + tracks} == {"'@SUM(1+1)", "-7"}
+    assert {r["video"] for r in changes + tracks} == {"'+cmd|' /C calc'!A0"}
+    assert {r["image"] for r in changes} == {"'-2+3.jpg"}
+    assert "'=HYPERLINK(\"http://x\",\"head_top\")" in {r["keypoint"] for r in tracks}
+    for r in changes + tracks:  # every other cell: a number, or text that starts no formula
+        for key, v in r.items():
+            assert not v.startswith(("=", "+", "@", "\t", "\r")) and (not v.startswith("-") or float(v) < 0), (key, v)
+    assert min(float(r["before_x"]) for r in changes) < 0  # negative coordinates stay numbers
+
+
+def _image(path: Path, size=(640, 480)) -> Path:
+    from PIL import Image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.new("RGB", size, "gray").save(path)
+    return path
+
+
+def _png_header(path: Path, width: int, height: int) -> Path:
+    """A PNG that says it has width x height pixels (a few bytes: a decompression bomb's header)."""
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(bytes(64))) + chunk(b"IEND", b""))
+    return path
+
+
+def test_frame_images_are_kept_inside_the_images_root(tmp_path, capsys, doc):
+    root, secret = tmp_path / "root", _image(tmp_path / "secret" / "x.png")
+    _image(root / "in" / "frame.png")
+    for i, img in enumerate(doc["images"]):  # one in four inside the root, the others outside it
+        img["file_name"] = ["in/frame.png", "../secret/x.png", str(secret), "in/../../secret/x.png"][i % 4]
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r",
+                        "--images-root", root], capsys)
+    assert code == 0, err
+    page = (tmp_path / "r" / "report.html").read_text()
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", page)
+    assert captions and all("(in/frame.png)" in c for c in captions)  # crops of the frames inside it only
+    assert re.search(r"\d+ frame image\(s\) named outside \S+ \(an absolute path, or one that climbs out", page)
+    code, out, err = run(["review", tmp_path / "a.json", tmp_path / "rv", "--images-root", root], capsys)
+    assert code == 0, err
+    found, total = map(int, re.search(r"note: (\d+) of the proposals' (\d+) frame\(s\) found", out).groups())
+    data = _page_data((tmp_path / "rv" / "review.html").read_text())
+    shown = [p for v in data["views"] for p in v["images"] if p is not None]
+    assert len(shown) == found < total and "named outside" in out
+    assert all((tmp_path / "rv" / p).resolve() == (root / "in" / "frame.png").resolve() for p in shown)
+
+
+def _page_data(page_text: str):
+    """What review.html embeds (tests/review/test_review.py checks how)."""
+    start = '<script type="application/json" id="data">'
+    i = page_text.index(start) + len(start)
+    return json.loads(page_text[i:page_text.index("</script>", i)])
+
+
+def test_frame_images_over_the_pixel_limit_are_skipped_with_a_note(tmp_path, capsys, doc):
+    root = tmp_path / "root"
+    _png_header(root / "bomb.png", 20000, 20000)  # over twice PIL's limit: PIL refuses it
+    _png_header(root / "large.png", 10000, 10000)  # over jarfix's limit, PIL only warns
+    for i, img in enumerate(doc["images"]):
+        img["file_name"] = ["bomb.png", "large.png"][i % 2]
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a warning of PIL's would be a test failure
+        code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r",
+                            "--images-root", root], capsys)
+    assert code == 0 and not err, err
+    page = (tmp_path / "r" / "report.html").read_text()
+    assert re.search(r"\d+ frame image\(s\) too large to crop, not shown \(first: \w+\.png \(", page)
+    assert "<figcaption>" not in page
+
+
+def _manifest_cases(line: bytes) -> dict[str, bytes]:
+    record = json.loads(line)
+    edits = {"file": ["x"], "profiles": [["x"]], "notes": [1], "tracks": "many", "settings": [1], "jarfix": None}
+    cases = {k: json.dumps({**record, k: v}).encode() + b"\n" for k, v in edits.items()}
+    cases["0xff"] = line.rstrip(b"\n")[:-1] + b', "x": "\xff"}\n'
+    cases["100k deep"] = b"[" * 100_000 + b"]" * 100_000 + b"\n"
+    cases["not an object"] = b"[1, 2]\n"
+    return cases
+
+
+@pytest.mark.parametrize("case", ["file", "profiles", "notes", "tracks", "settings", "jarfix", "0xff", "100k deep",
+                                  "not an object"])
+def test_a_tampered_manifest_line_is_not_trusted(tmp_path, capsys, doc, case):
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    args = ["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "none", "--resume"]
+    assert run(args, capsys)[0] == 0
+    manifest = tmp_path / ".o.json.jarfix-manifest.jsonl"
+    manifest.write_bytes(_manifest_cases(manifest.read_bytes())[case])
+    code, out, err = run(args, capsys)
+    assert code == 0 and not err and "0 file(s) skipped" in out and "1 done now" in out, err  # redone, not trusted
+    assert run(args, capsys)[1].count("1 file(s) skipped") == 1  # and recorded afresh
+
+
+def test_decisions_explicit_window_and_stride_are_checked_as_the_command_line_checks_them(tmp_path, capsys, doc):
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    assert run(["review", tmp_path / "a.json", tmp_path / "rv", "--quiet"], capsys)[0] == 0
+    code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "x.json", "--window", "5", "--stride", "50"], capsys)
+    assert code == 2 and "--stride 50: at most the window (5 frames)" in err
+    made = json.loads((tmp_path / "rv" / "decisions.json").read_text())
+    for explicit, settings, where in (({"window": 5, "stride": 50}, {}, "explicit.stride"),
+                                      ({"window": 5}, {"stride": 50}, "explicit.window"),
+                                      ({}, {"window": 5, "stride": 50}, "settings.stride")):
+        edited = dict(made, explicit=explicit, settings={**made["settings"], **settings})
+        (tmp_path / "d.json").write_text(json.dumps(edited))
+        code, _, err = run(["apply", tmp_path / "a.json", tmp_path / "d.json", tmp_path / "o.json"], capsys)
+        assert code == 2 and len(error_lines(err)) == 1, err
+        assert f"d.json: {where}: stride 50 is more than the window (5 frames)" in err
+        assert not (tmp_path / "o.json").exists()
+
+
+@pytest.mark.parametrize("fps", ["1e-300", "0.001"])
+def test_an_fps_too_low_to_smooth_anything_is_refused(tmp_path, capsys, doc, fps):
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(SystemExit) as stop:
+            main(["posetrack", str(tmp_path / "a.json"), str(tmp_path / "o.json"), "--method", "kalman", "--fps", fps])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1 and f"--fps: {fps} must be at least 0.01" in err
+    assert run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "kalman", "--fps", "0.01"],
+               capsys)[0] == 0
+
+
+def test_frame_numbers_must_be_below_2_to_the_53(tmp_path, capsys, doc):
+    labelled = {a["image_id"] for a in doc["annotations"]}
+    image = next(img for img in doc["images"] if img["id"] in labelled)
+    for frame, refused in ((2 ** 53, True), (2 ** 53 - 1, False), (-(2 ** 53), True)):
+        image["frame_id"] = frame
+        (tmp_path / "a.json").write_text(json.dumps(doc))
+        code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "none"], capsys)
+        if refused:
+            assert code == 2 and f"frame number {frame} is out of range (must be below 2^53)" in err, err
+        else:
+            assert code == 0, err
+
+
+def test_report_names_an_archive_not_its_temporary_folder(tmp_path, capsys, doc, private_tmpdir):
+    text = json.dumps(doc).encode()
+    a = _zip(tmp_path / "a.zip", {"x.json": text, "y.json": text})
+    b = _zip(tmp_path / "b.zip", {"x.json": text, "z.json": text})
+    code, _, err = run(["report", a, b, "--out", tmp_path / "r"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "jarfix-tmp" not in err and str(private_tmpdir) not in err
+    assert f"error: {b}: 1 file(s) of BEFORE are missing here (first y.json)" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_member_name_too_long_to_unpack_gets_a_short_message_and_leaves_nothing(tmp_path, capsys, doc):
+    import io
+
+    text = json.dumps(doc).encode()
+    with tarfile.open(tmp_path / "in.tar", "w") as t:
+        info = tarfile.TarInfo("d/" * 2500 + "x.json")
+        info.size = len(text)
+        t.addfile(info, io.BytesIO(text))
+    for args in (["posetrack", tmp_path / "in.tar", tmp_path / "o.tar"],
+                 ["report", tmp_path / "in.tar", tmp_path / "in.tar", "--out", tmp_path / "r"]):
+        code, out, err = run(args, capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and len(err) < 500, err
+        assert err.startswith(f"jarfix: error: {tmp_path / 'in.tar'}:d/d/d/") and "/d/x.json: member name longer than" \
+            in err and "..." in err
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "in.tar"]

@@ -11,7 +11,7 @@ from conftest import ROOT
 from jarfix import cli
 from jarfix.cli import main
 from jarfix.review import decisions, review
-from jarfix.settings import MAX_WINDOW, Settings
+from jarfix.settings import MAX_WINDOW, MIN_FPS, Settings
 
 EXAMPLE = ROOT / "examples" / "walk_posetrack18.json"
 
@@ -41,8 +41,8 @@ BAD_VALUES = [  # (where, setting, value, what the one line must say)
     ("settings", "min_poses", 4.5, "settings.min_poses: must be an integer"),
     ("settings", "min_poses", -1, "settings.min_poses: -1 must be at least 0"),
     ("settings", "fps", "x", "settings.fps: must be a number"),
-    ("settings", "fps", -1, "settings.fps: -1 must be above 0"),
-    ("settings", "fps", 0, "settings.fps: 0 must be above 0"),
+    ("settings", "fps", -1, "settings.fps: -1 must be at least 0.01"),
+    ("settings", "fps", 0, "settings.fps: 0 must be at least 0.01"),
     ("settings", "fps", 1e999, "settings.fps: 'inf' is not a finite number"),  # JSON 1e999 reads as inf
     ("settings", "window", 99999999999999999999, "settings.window: 99999999999999999999 must be at most"),
     ("settings", "window", 1, "settings.window: 1 must be at least 2"),
@@ -68,7 +68,7 @@ BAD_VALUES = [  # (where, setting, value, what the one line must say)
     ("settings", "outlier_threshold", None, "settings.outlier_threshold: must be a number, got null"),
     ("settings", "accept_ratio", -0.1, "settings.accept_ratio: -0.1 must be at least 0"),
     ("explicit", "outlier_threshold", "x", "explicit.outlier_threshold: must be a number"),
-    ("explicit", "fps", 0, "explicit.fps: 0 must be above 0"),
+    ("explicit", "fps", 0, "explicit.fps: 0 must be at least 0.01"),
     ("explicit", "window", 99999999999999999999, "explicit.window: 99999999999999999999 must be at most"),
     ("explicit", "root", "bogus", "explicit.root: no keypoint named 'bogus'"),
     ("explicit", "profile", "detector", "explicit.profile: cannot be given on top of the profile"),
@@ -127,7 +127,7 @@ def test_the_decisions_file_has_the_command_lines_limits(option, capsys):
 def test_valid_extremes_review_and_apply(tmp_path, capsys):
     """Values at the edges of what is allowed work: review writes them, apply takes them (no traceback)."""
     settings = Settings(window=MAX_WINDOW, stride=MAX_WINDOW, temporal_window=1, skeleton_gap=0, min_poses=0,
-                        fps=1e-300, adaptive=1e300, angle_kind="relative", root="torso")
+                        fps=MIN_FPS, adaptive=1e300, angle_kind="relative", root="torso")
     explicit = {"final_smoothing": 1e-5, "prediction_weight": 1000.0, "confidence_floor": 1.0, "temporal_window": 2}
     for i, (s, e) in enumerate(((settings, {}), (Settings(), explicit), (Settings(root=0), {"final_smoothing": 1.0}))):
         review(EXAMPLE, tmp_path / f"r{i}", "posetrack", s, explicit=e)

@@ -260,3 +260,41 @@ def test_a_folder_reviews_and_applies_as_a_whole(tmp_path, capsys):
     (src / "a.json").write_text((src / "a.json").read_text() + " ")
     code, _, err = run(["apply", src, tmp_path / "d.json", tmp_path / "out2"], capsys)
     assert code == 2 and "a.json" in one_error_line(err) and not (tmp_path / "out2").exists()
+
+
+HOSTILE = ("<!--<script>", "</script>", "</script><!--<script>")  # each alone once made the page's data swallow its script
+
+
+def hostile_file(root):
+    """The example with a file name, track ids, a video id and keypoint names that would end or comment out
+    a <script> element (a file name cannot hold "/")."""
+    data = json.loads(open(EXAMPLE).read())
+    names = data["categories"][0]["keypoints"]
+    names[1], names[2] = HOSTILE[0], HOSTILE[2]
+    for ann in data["annotations"]:
+        ann["track_id"] = HOSTILE[ann["track_id"] % 2]
+    for img in data["images"]:
+        img["vid_id"] = HOSTILE[2]
+    root.mkdir(parents=True, exist_ok=True)
+    (root / f"{HOSTILE[0]}.json").write_text(json.dumps(data))
+    return root / f"{HOSTILE[0]}.json"
+
+
+def embedded_data(page_text: str) -> tuple[str, str]:
+    """review.html's data element's text, and what follows the element."""
+    start = '<script type="application/json" id="data">'
+    i = page_text.index(start) + len(start)
+    j = page_text.index("</script>", i)
+    return page_text[i:j], page_text[j + len("</script>"):]
+
+
+def test_no_field_can_end_or_comment_out_the_pages_script(tmp_path, capsys):
+    src = hostile_file(tmp_path / "in")
+    assert run(["review", src, tmp_path / "r", "--quiet"], capsys)[0] == 0
+    text, rest = embedded_data((tmp_path / "r" / "review.html").read_text())
+    assert not set("<>&") & set(text)  # \u003c and so on: the HTML parser sees no tag and no comment in it
+    data = json.loads(text)  # what JSON.parse reads: the names exactly as in the file
+    assert data["decisions"] == json.loads((tmp_path / "r" / "decisions.json").read_text())
+    assert {p["track"] for p in data["decisions"]["proposals"]} <= set(HOSTILE[:2])
+    assert data["layouts"][0]["names"][1:3] == [HOSTILE[0], HOSTILE[2]]
+    assert rest.lstrip().startswith("<script>") and "const DATA = JSON.parse" in rest  # the page's script follows

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
-from test_review import (EXAMPLE, REAL, SENSITIVE, changed_keypoints, example_folder, expected_changes,
-                         folder_changes, run)
+from test_review import (EXAMPLE, HOSTILE, REAL, SENSITIVE, changed_keypoints, example_folder, expected_changes,
+                         folder_changes, hostile_file, run)
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -175,3 +175,14 @@ def test_exported_decisions_import_into_a_fresh_browser(browser, tmp_path, capsy
     download.value.save_as(tmp_path / "exported.json")
     assert json.loads((tmp_path / "exported.json").read_text()) == doc
     context.close()
+
+
+def test_names_that_would_end_the_script_leave_the_page_working(page, tmp_path, capsys):
+    """A file name, track ids, a video id and keypoint names of <!--<script> and </script>: the page shows the
+    proposals with those names as text, and its export applies."""
+    src = hostile_file(tmp_path / "in")
+    assert run(["review", src, tmp_path / "review", "--quiet"], capsys)[0] == 0
+    doc, exported = review_in_browser(page, tmp_path / "review", ["a", "r"])
+    assert page.text_content("#n-accepted") == "1" and page.text_content("#n-rejected") == "1"
+    assert HOSTILE[2] in page.text_content("#facts") and page.title() == f"jarfix review: {src.name}"
+    check_applied(capsys, src, doc, exported, tmp_path, {0: "accept", 1: "reject"})
