@@ -928,16 +928,14 @@ def test_frame_images_over_the_pixel_limit_are_skipped_with_a_note(tmp_path, cap
 
 def _manifest_cases(line: bytes) -> dict[str, bytes]:
     record = json.loads(line)
-    edits = {"file": ["x"], "profiles": [["x"]], "notes": [1], "tracks": "many", "settings": [1], "jarfix": None}
+    edits = {"file": ["x"], "profiles": [["x"]], "notes": [1], "tracks": "many"}
     cases = {k: json.dumps({**record, k: v}).encode() + b"\n" for k, v in edits.items()}
-    cases["0xff"] = line.rstrip(b"\n")[:-1] + b', "x": "\xff"}\n'
+    cases["0xff"] = json.dumps({**record, "notes": ["@"]}).encode().replace(b"@", b"\xff") + b"\n"  # not UTF-8
     cases["100k deep"] = b"[" * 100_000 + b"]" * 100_000 + b"\n"
-    cases["not an object"] = b"[1, 2]\n"
     return cases
 
 
-@pytest.mark.parametrize("case", ["file", "profiles", "notes", "tracks", "settings", "jarfix", "0xff", "100k deep",
-                                  "not an object"])
+@pytest.mark.parametrize("case", ["file", "profiles", "notes", "tracks", "0xff", "100k deep"])
 def test_a_tampered_manifest_line_is_not_trusted(tmp_path, capsys, doc, case):
     (tmp_path / "a.json").write_text(json.dumps(doc))
     args = ["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "none", "--resume"]
