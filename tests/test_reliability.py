@@ -1015,3 +1015,13 @@ def test_a_member_name_too_long_to_unpack_gets_a_short_message_and_leaves_nothin
         assert err.startswith(f"jarfix: error: {tmp_path / 'in.tar'}:d/d/d/") and "/d/x.json: member name longer than" \
             in err and "..." in err
         assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "in.tar"]
+
+
+def test_keypoint_names_are_text_in_the_reports_plots(tmp_path, capsys, doc):
+    """Matplotlib reads $...$ as mathtext, and a name that is no valid mathtext stopped the report."""
+    names = doc["categories"][0]["keypoints"]
+    doc["categories"][0]["keypoints"] = [f"{n}$\\bad{{$" for n in names]
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r"], capsys)
+    assert code == 0, err
+    assert "$\\bad{$" in (tmp_path / "r" / "report.html").read_text()  # in the tables, as written
