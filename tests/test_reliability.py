@@ -998,6 +998,12 @@ def test_report_names_an_archive_not_its_temporary_folder(tmp_path, capsys, doc,
     assert code == 2 and len(error_lines(err)) == 1 and "jarfix-tmp" not in err and str(private_tmpdir) not in err
     assert f"error: {b}: 1 file(s) of BEFORE are missing here (first y.json)" in err
     assert not (tmp_path / "r").exists()
+    doc["annotations"][0]["id"] = 123456789  # a message that names the other file too
+    c = _zip(tmp_path / "c.zip", {"x.json": json.dumps(doc).encode(), "y.json": text})
+    code, _, err = run(["report", a, c, "--out", tmp_path / "r"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "jarfix-tmp" not in err and str(private_tmpdir) not in err
+    assert f"error: {c}:x.json: annotations: annotation ids differ from the BEFORE file: 1 id(s) of {a}:x.json " \
+           "are missing here" in err
 
 
 def test_a_member_name_too_long_to_unpack_gets_a_short_message_and_leaves_nothing(tmp_path, capsys, doc):

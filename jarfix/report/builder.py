@@ -232,7 +232,7 @@ class ReportBuilder:
         return summary
 
 
-FORMULA_START = ("=", "+", "-", "@", "\t", "\r")  # a cell a spreadsheet would run as a formula
+FORMULA_START = ("=", "+", "-", "@")  # a cell a spreadsheet would run as a formula (a leading tab or CR: shown escapes)
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 
 

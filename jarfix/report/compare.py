@@ -145,15 +145,17 @@ def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str, ou
                 shown = name if b_root == Path(before) else f"{before}:{name}"
                 builder.add(compare_files(b, a, fmt, images=images, file_name=shown))
         except InputError as e:  # name the archive (and its member), not the temporary folder it is unpacked in
-            e.file = _as_given(e.file, b_root, before) if e.file is not None else None
-            e.file = _as_given(e.file, a_root, after) if e.file is not None else None
+            for root, given in ((b_root, before), (a_root, after)):
+                if root != Path(given):
+                    e.file = _as_given(e.file, root, given)
+                    e.message = e.message.replace(f"{root}{os.sep}", f"{given}:").replace(str(root), str(given))
             raise
     return builder.write(out_dir, images_root, max_plotted_tracks)
 
 
-def _as_given(name: str, root: Path, given) -> str:
-    """``name``, a path below ``root`` (the folder an archive ``given`` was unpacked in), as ARCHIVE:member."""
-    if root == Path(given) or not Path(name).is_relative_to(root):
+def _as_given(name: str | None, root: Path, given) -> str | None:
+    """``name``, a path below ``root`` (the folder the archive ``given`` was unpacked in), as ARCHIVE:member."""
+    if name is None or not Path(name).is_relative_to(root):
         return name
     member = Path(name).relative_to(root).as_posix()
     return str(given) if member == "." else f"{given}:{member}"
