@@ -136,16 +136,26 @@ def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str, ou
     with ExitStack() as stack:
         b_root = stack.enter_context(_opened(Path(before)))
         a_root = stack.enter_context(_opened(Path(after)))
-        pairs = pair_files(b_root, a_root)
-        extra = unpaired_files(a_root, {name for name, _, _ in pairs})
-        if extra:  # not an error (BEFORE's files missing from AFTER are): said in the summary and on the page
-            builder.notes.append(f"AFTER holds {len(extra)} file(s) not in BEFORE, left out (first: {extra[0]})")
-        for name, b, a in pairs:
-            shown = name if b_root == Path(before) else f"{before}:{name}"
-            try:
+        try:
+            pairs = pair_files(b_root, a_root)
+            extra = unpaired_files(a_root, {name for name, _, _ in pairs})
+            if extra:  # not an error (BEFORE's files missing from AFTER are): said in the summary and on the page
+                builder.notes.append(f"AFTER holds {len(extra)} file(s) not in BEFORE, left out (first: {extra[0]})")
+            for name, b, a in pairs:
+                shown = name if b_root == Path(before) else f"{before}:{name}"
                 builder.add(compare_files(b, a, fmt, images=images, file_name=shown))
-            except InputError as e:  # name the archive member, not the temporary folder
-                if b_root != Path(before) and e.file in (str(b), str(a)):
-                    e.file = f"{before if e.file == str(b) else after}:{name}"
-                raise
+        except InputError as e:  # name the archive (and its member), not the temporary folder it is unpacked in
+            for root, given in ((b_root, before), (a_root, after)):
+                if root != Path(given):
+                    e.file = _as_given(e.file, root, given)
+                    e.message = e.message.replace(f"{root}{os.sep}", f"{given}:").replace(str(root), str(given))
+            raise
     return builder.write(out_dir, images_root, max_plotted_tracks)
+
+
+def _as_given(name: str | None, root: Path, given) -> str | None:
+    """``name``, a path below ``root`` (the folder the archive ``given`` was unpacked in), as ARCHIVE:member."""
+    if name is None or not Path(name).is_relative_to(root):
+        return name
+    member = Path(name).relative_to(root).as_posix()
+    return str(given) if member == "." else f"{given}:{member}"
