@@ -267,6 +267,7 @@ def build_set(
     layouts = read_layouts(categories, where)
     image_index = index_images(images, where)
     videos, frames = frame_positions(images, conv, where)
+    sizes = image_sizes(images)
     default_cat = next(iter(layouts)) if len(layouts) == 1 else None
 
     rows_by_cat: dict[Hashable, list[int]] = defaultdict(list)
@@ -327,7 +328,8 @@ def build_set(
                              f"{prefix}[{i}]")
         scores, found = keypoint_confidences(annotations, rows, kps, source, prefix)
         confidences = confidences or found
-        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix))
+        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix,
+                                    sizes[img_rows]))
     return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes, confidences)
 
 
@@ -375,7 +377,17 @@ def _confidences(annotations: list, rows: list[int], key: str, source: str, pref
     return scores
 
 
-def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix) -> list[Track]:
+def image_sizes(images: list) -> np.ndarray:
+    """(len(images), 2): each image's ``width`` and ``height`` where both are positive finite numbers, else NaN."""
+    out = np.full((len(images), 2), np.nan)
+    for i, img in enumerate(images):
+        w, h = img.get("width"), img.get("height")
+        if is_number(w) and is_number(h) and 0 < w < MAX_FLOAT and 0 < h < MAX_FLOAT:
+            out[i] = w, h
+    return out
+
+
+def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix, sizes) -> list[Track]:
     groups: dict[tuple, list[int]] = defaultdict(list)
     for r, key in enumerate(zip(video, track_ids)):
         groups[key].append(r)
@@ -390,5 +402,5 @@ def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, so
             raise InputError(f"track {tid!r} has two annotations in one frame (also {prefix}[{a}])", source,
                              f"{prefix}[{b}]")
         out.append(Track(vid, tid, f, kps[order], np.asarray([rows[o] for o in order]), layout, linked,
-                         confidence=None if scores is None else scores[order]))
+                         confidence=None if scores is None else scores[order], image_size=sizes[order]))
     return out

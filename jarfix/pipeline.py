@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jarfix.baselines import filters
-from jarfix.decide import fix
+from jarfix.decide import bounds, fix
 from jarfix.settings import DEFAULT_WINDOW, Settings
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Outcome, Track, TrackStatus, track_size
 
@@ -42,7 +42,8 @@ def split_at_gaps(track: Track, gap: int) -> list[Track]:
         return [track]
     return [Track(track.video, track.track_id, track.frames[a:b], track.keypoints[a:b].copy(), track.annotations[a:b],
                   track.layout, track.linked, original=track.original[a:b].copy(),
-                  confidence=None if track.confidence is None else track.confidence[a:b])
+                  confidence=None if track.confidence is None else track.confidence[a:b],
+                  image_size=None if track.image_size is None else track.image_size[a:b])
             for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(track)])]
 
 
@@ -112,6 +113,8 @@ def _classic(track: Track, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings) -> TrackResult:
+    xy = bounds.bounded(xy, track.xy, track.mask, track_size(track), track.confidence, settings.confidence_floor,
+                        track.image_size)  # every method's proposals keep the bounds (jarfix.decide.bounds)
     proposed = track.moved_coordinates(xy)  # the keypoints' moves: an x or a y of its own
     moved = proposed.any(axis=-1)
     reason = np.where(moved, reason, UNCHANGED).astype(np.int8)

@@ -96,6 +96,7 @@ class Track:
     original: np.ndarray | None = field(default=None, repr=False)  # keypoints as read, for write-back
     reason: np.ndarray | None = field(default=None, repr=False)  # frames x K codes from REASONS
     confidence: np.ndarray | None = field(default=None, repr=False)  # frames x K detector scores, if the file has them
+    image_size: np.ndarray | None = field(default=None, repr=False)  # frames x 2: each frame's image width, height (NaN: unknown)
 
     def __post_init__(self):
         if self.original is None:

@@ -109,10 +109,30 @@ def whittaker(xy: np.ndarray, weight: np.ndarray, lam: np.ndarray, order: int = 
     return out
 
 
+def between_weighted(out: np.ndarray, xy: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(G, K, 2): ``out`` where a sample has weight; a sample without, between two weighted samples of
+    its keypoint, on the straight line between their ``out``; before the first or after the last
+    weighted sample, ``xy`` (a smoother's polynomial carried beyond its data goes anywhere: a weak
+    ear 50 frames past the last weighted one ended 2,000 px off a 1,088 px image)."""
+    res = xy.copy()
+    rows = np.arange(len(xy))
+    for j in range(xy.shape[1]):
+        have = np.flatnonzero(weight[:, j] > 0)
+        if not have.size:
+            continue
+        inside = (rows >= have[0]) & (rows <= have[-1])
+        for c in range(2):
+            res[inside, j, c] = np.interp(rows[inside], have, out[have, j, c])
+        res[have, j] = out[have, j]
+    return res
+
+
 def final_smoothing(xy: np.ndarray, mask: np.ndarray, weight: np.ndarray, size: float, strength: float) -> np.ndarray:
     """Every annotated keypoint smoothed by :func:`whittaker` with lam = (noise / (strength x size))^2:
     ``strength`` is the third difference per frame, as a fraction of the person's size, that the
-    smoother lets through as motion at the keypoint's own noise level."""
+    smoother lets through as motion at the keypoint's own noise level. The samples without weight
+    (outliers, weak evidence) are interpolated between their weighted neighbours, never extrapolated
+    (:func:`between_weighted`)."""
     noise = np.maximum(np.nan_to_num(noise_level(np.nan_to_num(xy), weight)), MIN_NOISE * size)
-    out = whittaker(xy, weight, (noise / (strength * size)) ** 2)
+    out = between_weighted(whittaker(xy, weight, (noise / (strength * size)) ** 2), xy, weight)
     return np.where(mask[..., None], out, xy)
