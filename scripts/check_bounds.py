@@ -82,6 +82,8 @@ def main(argv=None) -> int:
     parser.add_argument("--mode", default="fix")
     args = parser.parse_args(argv)
     data = args.data.resolve()
+    if not data.is_dir():
+        parser.error(f"no data folder {data} (--data)")
     start = time.perf_counter()
     rows = []
     with tempfile.TemporaryDirectory(prefix="check_bounds_") as tmp:
