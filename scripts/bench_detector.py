@@ -58,7 +58,7 @@ def method_rows(p2s, method: str, settings) -> dict:
         out = ((new < lo[:, None]) & (new < start)) | ((new > hi[:, None]) & (new > start))
         row["beyond_pose"] += int((moved & out.any(-1)).sum())
         w = t.image_size[:, None]
-        off = ((new < 0) & (new < start)) | ((new > w) & (new > start))
+        off = (start >= 0) & (start <= w) & ((new < 0) | (new > w))
         row["out_of_image"] += int((moved & off.any(-1)).sum())
         confident = mask & (np.nan_to_num(t.confidence) > CONFIDENT)
         row["confident"] += int(confident.sum())

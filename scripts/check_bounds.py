@@ -5,9 +5,9 @@
 Runs ``jarfix posetrack`` / ``jarfix coco`` (profile auto) on every PoseTrack and COCO folder of the
 data folder, and on each results list (``*/detections/camNN.json`` with its ``camNN_images.json``),
 then reads each input and its output and counts, per file, the keypoints that end
-- outside the image (where the file gives its size) and further out than they were;
-- more than POSE_MARGIN person sizes outside the box of their pose's trusted input keypoints, and
-  further out than they were;
+- outside the image (where the file gives its size) where they were inside it (per coordinate);
+- more than POSE_MARGIN person sizes outside the box of the trusted input keypoints of their pose
+  and its NEIGHBOURS either side, and further out than they were;
 - moved while weak (below the profile's confidence floor) before the first or after the last
   trusted sample of their keypoint in the track;
 and the largest move in person sizes. Exit status 0 when all counts are 0, 1 otherwise.
@@ -65,8 +65,8 @@ def violations(before, after, method: str) -> dict:
         out["beyond_pose"] += int((further(lo[:, None], hi[:, None]) & moved).sum())
         if t.image_size is not None:
             w = t.image_size[:, None]
-            out["out_of_image"] += int((further(np.where(np.isnan(w), -np.inf, 0.0), np.where(np.isnan(w), np.inf, w))
-                                        & moved).sum())
+            off = (start >= 0) & (start <= w) & ((new < 0) | (new > w))
+            out["out_of_image"] += int((moved & off.any(-1)).sum())
         if t.confidence is not None and floor > 0:
             out["weak_extrapolated"] += int((moved & ~good & bounds.beyond_trusted(good)).sum())
         if moved.any():

@@ -47,20 +47,23 @@ def check_bounds(before: Track, after: Track, floor: float) -> None:
     start, new, mask = before.xy, after.xy, before.mask
     np.testing.assert_array_equal(new[~mask], start[~mask])  # an unannotated keypoint never moves
     size = track_size(before)
+    pts = []  # each pose's trusted keypoints (its annotated ones where none is trusted)
+    for r in range(len(before)):
+        good = mask[r] & (before.confidence[r] >= floor) if floor > 0 else mask[r]
+        pts.append(start[r][good if good.any() else mask[r]])
     for r in range(len(before)):
         m = mask[r]
+        near = np.concatenate(pts[max(0, r - bounds.NEIGHBOURS):r + bounds.NEIGHBOURS + 1])
         if not m.any():
             continue
-        good = m & (before.confidence[r] >= floor) if floor > 0 else m
-        pts = start[r][good if good.any() else m]
-        lo = pts.min(axis=0) - bounds.POSE_MARGIN * size - 1e-6
-        hi = pts.max(axis=0) + bounds.POSE_MARGIN * size + 1e-6
+        lo = near.min(axis=0) - bounds.POSE_MARGIN * size - 1e-6
+        hi = near.max(axis=0) + bounds.POSE_MARGIN * size + 1e-6
         further = ((new[r] < lo) & (new[r] < start[r])) | ((new[r] > hi) & (new[r] > start[r]))
         assert not (further.any(-1) & m).any(), f"beyond the pose's extent in row {r}"
         w = before.image_size[r]
-        if np.isfinite(w).all():
-            off = ((new[r] < 0) & (new[r] < start[r])) | ((new[r] > w) & (new[r] > start[r]))
-            assert not (off.any(-1) & m).any(), f"moved out of the image in row {r}"
+        inside = (start[r] >= 0) & (start[r] <= w)
+        off = inside & ((new[r] < 0) | (new[r] > w))
+        assert not (off.any(-1) & m).any(), f"moved out of the image in row {r}"
     if floor > 0:
         trusted = mask & (before.confidence >= floor)
         for k in range(K):
@@ -98,7 +101,18 @@ def test_bounded_clips_to_the_image_and_the_pose_but_not_past_the_input():
     mask = np.ones((1, 3), bool)
     proposed = np.array([[[-50.0, 10.0], [20.0, 500.0], [-8.0, 15.0]]])
     out = bounds.bounded(proposed, start, mask, size=10.0, image_size=np.array([[100.0, 100.0]]))
-    np.testing.assert_allclose(out, [[[0.0, 10.0], [20.0, 30.0], [-5.0, 15.0]]])
+    # x -50 stops at the image's edge, y 500 at the pose's box (-5..20) grown by one size, x -8 is free
+    np.testing.assert_allclose(out, [[[0.0, 10.0], [20.0, 30.0], [-8.0, 15.0]]])
+
+
+def test_a_collapsed_pose_is_bounded_by_its_neighbours():
+    # the last pose has every keypoint at 0, 0: its correction back to the body is not blocked
+    start = np.array([[[100.0, 100.0], [200.0, 300.0]]] * 3 + [[[0.0, 0.0], [0.0, 0.0]]])
+    mask = np.ones((4, 2), bool)
+    proposed = start.copy()
+    proposed[3] = start[2]
+    out = bounds.bounded(proposed, start, mask, size=50.0)
+    np.testing.assert_allclose(out, proposed)
 
 
 def test_final_smoothing_does_not_extrapolate_samples_without_weight():
