@@ -109,22 +109,18 @@ def whittaker(xy: np.ndarray, weight: np.ndarray, lam: np.ndarray, order: int = 
     return out
 
 
-def between_weighted(out: np.ndarray, xy: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """(G, K, 2): ``out`` where a sample has weight; a sample without, between two weighted samples of
-    its keypoint, on the straight line between their ``out``; before the first or after the last
-    weighted sample, ``xy`` (a smoother's polynomial carried beyond its data goes anywhere: a weak
-    ear 50 frames past the last weighted one ended 2,000 px off a 1,088 px image)."""
-    res = xy.copy()
-    rows = np.arange(len(xy))
-    for j in range(xy.shape[1]):
-        have = np.flatnonzero(weight[:, j] > 0)
-        if not have.size:
-            continue
-        inside = (rows >= have[0]) & (rows <= have[-1])
-        for c in range(2):
-            res[inside, j, c] = np.interp(rows[inside], have, out[have, j, c])
-        res[have, j] = out[have, j]
-    return res
+def within_weighted(out: np.ndarray, xy: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(G, K, 2): ``out`` from the first to the last weighted sample of each keypoint (the samples
+    without weight between them interpolated by the smoother), ``xy`` before and after (a smoother's
+    polynomial carried beyond its data goes anywhere: a weak ear 50 frames past its last weighted
+    sample ended 2,000 px off a 1,088 px image). Linear interpolation between the weighted
+    neighbours instead restored fewer outliers on motion capture (docs/detector.md)."""
+    have = weight > 0
+    rows = np.arange(len(xy))[:, None]
+    first = np.where(have.any(axis=0), have.argmax(axis=0), len(xy))
+    last = len(xy) - 1 - have[::-1].argmax(axis=0)
+    inside = (rows >= first) & (rows <= last)
+    return np.where(inside[..., None], out, xy)
 
 
 def final_smoothing(xy: np.ndarray, mask: np.ndarray, weight: np.ndarray, size: float, strength: float) -> np.ndarray:
@@ -132,7 +128,7 @@ def final_smoothing(xy: np.ndarray, mask: np.ndarray, weight: np.ndarray, size: 
     ``strength`` is the third difference per frame, as a fraction of the person's size, that the
     smoother lets through as motion at the keypoint's own noise level. The samples without weight
     (outliers, weak evidence) are interpolated between their weighted neighbours, never extrapolated
-    (:func:`between_weighted`)."""
+    (:func:`within_weighted`)."""
     noise = np.maximum(np.nan_to_num(noise_level(np.nan_to_num(xy), weight)), MIN_NOISE * size)
-    out = between_weighted(whittaker(xy, weight, (noise / (strength * size)) ** 2), xy, weight)
+    out = within_weighted(whittaker(xy, weight, (noise / (strength * size)) ** 2), xy, weight)
     return np.where(mask[..., None], out, xy)

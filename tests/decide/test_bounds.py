@@ -128,7 +128,8 @@ def test_final_smoothing_does_not_extrapolate_samples_without_weight():
     mask = np.ones((g, 1), bool)
     out = detector.final_smoothing(xy, mask, weight, size=200.0, strength=4e-4)
     np.testing.assert_array_equal(out[30:], xy[30:])  # beyond the last weighted sample: as they were
-    np.testing.assert_allclose(out[10], (out[9] + out[11]) / 2)  # between weighted ones: on the line between them
+    # between weighted ones: interpolated, near the line between its neighbours (noise 1 px)
+    np.testing.assert_allclose(out[10], (out[9] + out[11]) / 2, atol=0.5)
 
 
 def test_results_list_keypoints_stay_on_the_image(shared_data, tmp_path):
