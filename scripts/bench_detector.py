@@ -1,6 +1,7 @@
 """Real detector output as a benchmark: the pose2sim_multi results lists, every camera, every detection.
 
     nice python scripts/bench_detector.py [--data ../shared/data] [--methods jar,savgol,...] [--markdown out.md]
+                                          [--mocap-seeds 3,21]
 
 Each camera's untracked results list (``detections/camNN.json``: OpenPose output, spurious people
 included) is read with its ``camNN_images.json`` and linked into tracks as the command does, then
@@ -13,6 +14,10 @@ fix mode. Scored:
   (jarfix.decide.bounds' definitions: further out than they were), and the share of confident
   keypoints (score > 0.3) moved by more than 10 % of the person's size; of those, the share that the
   move brings closer to the reference (participant 2's detections only, where it has one).
+
+With ``--mocap-seeds``: the same methods on the validation trials of the motion capture
+(jarfix.benchmark.split) with detector-like noise, per seed: MPJPE and acceleration error in px and
+in % of the person's size (the median box of the true keypoints).
 """
 from __future__ import annotations
 
@@ -27,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402  (scripts/bench.py: the pose2sim loading and the method runner)
 
 from jarfix import pipeline, profiles  # noqa: E402
-from jarfix.benchmark import metrics  # noqa: E402
+from jarfix.benchmark import metrics, mocap, split  # noqa: E402
 from jarfix.decide import bounds  # noqa: E402
 from jarfix.tracks import track_size  # noqa: E402
 
@@ -90,6 +95,27 @@ def method_rows(p2s, method: str, settings) -> dict:
     return row
 
 
+def mocap_rows(data: Path, methods, settings, seed: int) -> list[dict]:
+    """MPJPE and acceleration error of each method on the validation trials with detector-like noise."""
+    truth = mocap.mocap_tracks(split.mocap(data, "validation"), seed=seed, max_frames=1200)
+    noisy, _ = mocap.detector_noise(truth, seed=seed)
+    size = float(np.mean([track_size(t) for t in truth]))
+    rows = []
+    for m in methods:
+        outs = bench.run_method(m, noisy, settings)[0]
+        mp = metrics.mpjpe(bench._cat(outs), bench._cat([t.xy for t in truth]), bench._cat([t.mask for t in truth]))
+        acc = float(np.mean([metrics.acceleration_error(o, t.xy, t.frames, t.mask) for o, t in zip(outs, truth)]))
+        rows.append({"seed": seed, "method": m, "MPJPE_px": mp, "MPJPE_pct": 100 * mp / size,
+                     "accel_err_px": acc, "accel_err_pct": 100 * acc / size})
+        print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in rows[-1].items()), flush=True)
+    return rows
+
+
+MOCAP_COLUMNS = (("seed", "seed", "{}"), ("method", "method", "{}"), ("MPJPE_px", "MPJPE px", "{:.2f}"),
+                 ("MPJPE_pct", "MPJPE % size", "{:.2f}"), ("accel_err_px", "accel. err. px", "{:.3f}"),
+                 ("accel_err_pct", "accel. err. % size", "{:.3f}"))
+
+
 COLUMNS = (("method", "method", "{}"), ("MPJPE_px", "MPJPE px", "{:.2f}"), ("accel_err_px", "accel. err. px", "{:.2f}"),
            ("changed", "changed", "{}"), ("largest_move_sizes", "largest move (sizes)", "{:.2f}"),
            ("beyond_pose", "beyond pose", "{}"), ("out_of_image", "out of image", "{}"),
@@ -97,9 +123,9 @@ COLUMNS = (("method", "method", "{}"), ("MPJPE_px", "MPJPE px", "{:.2f}"), ("acc
            ("big_moves_closer", "of those, closer to ref. (p. 2)", "{}"))
 
 
-def markdown(rows: list[dict]) -> str:
-    lines = ["| " + " | ".join(c[1] for c in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-    lines += ["| " + " | ".join(fmt.format(r[k]) for k, _, fmt in COLUMNS) + " |" for r in rows]
+def markdown(rows: list[dict], columns=COLUMNS) -> str:
+    lines = ["| " + " | ".join(c[1] for c in columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(fmt.format(r[k]) for k, _, fmt in columns) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
 
@@ -108,6 +134,7 @@ def main(argv=None) -> int:
     parser.add_argument("--data", type=Path, default=bench.DEFAULT_DATA)
     parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--markdown", type=Path)
+    parser.add_argument("--mocap-seeds", default="", help="comma-separated seeds of the motion-capture rows")
     args = parser.parse_args(argv)
     if not (args.data / bench.POSE2SIM).is_dir():
         parser.error(f"no {bench.POSE2SIM} below {args.data} (--data)")
@@ -120,6 +147,11 @@ def main(argv=None) -> int:
     keypoints = rows[0]["keypoints"]
     text = (f"{len(p2s.cams)} cameras, {rows[0]['tracks']} linked tracks, {keypoints} annotated keypoints, "
             f"{rows[0]['confident']} of them confident (score > {CONFIDENT})\n\n" + markdown(rows))
+    seeds = [int(x) for x in args.mocap_seeds.split(",") if x]
+    if seeds:
+        mocap_settings = profiles.settings_for(pipeline.Settings(fps=60.0), "detector")
+        found = [r for seed in seeds for r in mocap_rows(args.data, args.methods.split(","), mocap_settings, seed)]
+        text += "\nMotion capture, validation trials, detector-like noise\n\n" + markdown(found, MOCAP_COLUMNS)
     print(text)
     if args.markdown:
         args.markdown.write_text(text)

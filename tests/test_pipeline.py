@@ -78,8 +78,9 @@ def test_smooth_mode_rebuilds_every_annotated_keypoint(clean_and_corrupted):
 def _poses(track, rows):
     """A copy of ``track`` with only the poses ``rows`` (an index array or a slice)."""
     short = copy.deepcopy(track)
-    for name in ("frames", "keypoints", "annotations", "original", "reason"):
-        setattr(short, name, getattr(short, name)[rows].copy())
+    for name in ("frames", "keypoints", "annotations", "original", "reason", "confidence", "image_size"):
+        if getattr(short, name) is not None:
+            setattr(short, name, getattr(short, name)[rows].copy())
     return short
 
 
