@@ -9,7 +9,9 @@
   smoother (penalised least squares on the third differences, weights = confidences, 0 for the
   outliers found) whose strength follows each keypoint's own noise level in the track, estimated
   from its second differences (:func:`final_smoothing`). A heavily jittered hip is smoothed more
-  than a steady nose; a low-confidence sample counts less. Measurements: docs/PIPELINE.md.
+  than a steady nose; a low-confidence sample counts less. A sample without weight is interpolated
+  between weighted ones, never extrapolated past them (:func:`within_weighted`). Measurements:
+  docs/PIPELINE.md, docs/detector.md.
 """
 from __future__ import annotations
 
