@@ -17,7 +17,7 @@ import numpy as np
 from jarfix.errors import InputError, ResultsNeedImages
 from jarfix.jsonio import collector_paused, load_json
 from jarfix.linking import link_poses
-from jarfix.tracks import AnnotationSet, Layout, Track
+from jarfix.tracks import AnnotationSet, Layout, Track, image_sizes
 
 
 
@@ -267,7 +267,6 @@ def build_set(
     layouts = read_layouts(categories, where)
     image_index = index_images(images, where)
     videos, frames = frame_positions(images, conv, where)
-    sizes = image_sizes(images)
     default_cat = next(iter(layouts)) if len(layouts) == 1 else None
 
     rows_by_cat: dict[Hashable, list[int]] = defaultdict(list)
@@ -329,7 +328,7 @@ def build_set(
         scores, found = keypoint_confidences(annotations, rows, kps, source, prefix)
         confidences = confidences or found
         tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix,
-                                    sizes[img_rows]))
+                                    image_sizes(images)[img_rows]))
     return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes, confidences)
 
 
@@ -375,16 +374,6 @@ def _confidences(annotations: list, rows: list[int], key: str, source: str, pref
         r, k = np.argwhere(far)[0]
         raise InputError(f"value {k} is beyond what a 64-bit float holds", source, f"{prefix}[{rows[r]}].{key}")
     return scores
-
-
-def image_sizes(images: list) -> np.ndarray:
-    """(len(images), 2): each image's ``width`` and ``height`` where both are positive finite numbers, else NaN."""
-    out = np.full((len(images), 2), np.nan)
-    for i, img in enumerate(images):
-        w, h = img.get("width"), img.get("height")
-        if is_number(w) and is_number(h) and 0 < w < MAX_FLOAT and 0 < h < MAX_FLOAT:
-            out[i] = w, h
-    return out
 
 
 def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix, sizes) -> list[Track]:

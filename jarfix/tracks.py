@@ -21,6 +21,7 @@ COCO17 = (
 )
 
 
+FLOAT_MAX = float(np.finfo(float).max)
 COORD_DECIMALS = 3  # changed coordinates are written back with this many decimals
 MOVE_TOLERANCE = 0.5 * 10.0 ** -COORD_DECIMALS  # px: a smaller move would not show in the file: unchanged
 
@@ -152,6 +153,17 @@ class AnnotationSet:
     @property
     def num_poses(self) -> int:
         return sum(len(t) for t in self.tracks)
+
+
+def image_sizes(images: list) -> np.ndarray:
+    """(len(images), 2): each COCO/PoseTrack image's ``width`` and ``height`` where both are positive
+    finite numbers, else NaN (unknown: no image bound, jarfix.decide.bounds)."""
+    out = np.full((len(images), 2), np.nan)
+    for i, img in enumerate(images):
+        w, h = img.get("width"), img.get("height")
+        if type(w) in (int, float) and type(h) in (int, float) and 0 < w <= FLOAT_MAX and 0 < h <= FLOAT_MAX:
+            out[i] = w, h
+    return out
 
 
 def track_size(track: Track) -> float:
