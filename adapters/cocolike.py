@@ -17,7 +17,7 @@ import numpy as np
 from jarfix.errors import InputError, ResultsNeedImages
 from jarfix.jsonio import collector_paused, load_json
 from jarfix.linking import link_poses
-from jarfix.tracks import AnnotationSet, Layout, Track
+from jarfix.tracks import AnnotationSet, Layout, Track, image_sizes
 
 
 
@@ -327,7 +327,8 @@ def build_set(
                              f"{prefix}[{i}]")
         scores, found = keypoint_confidences(annotations, rows, kps, source, prefix)
         confidences = confidences or found
-        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix))
+        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix,
+                                    image_sizes(images)[img_rows]))
     return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes, confidences)
 
 
@@ -375,7 +376,7 @@ def _confidences(annotations: list, rows: list[int], key: str, source: str, pref
     return scores
 
 
-def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix) -> list[Track]:
+def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix, sizes) -> list[Track]:
     groups: dict[tuple, list[int]] = defaultdict(list)
     for r, key in enumerate(zip(video, track_ids)):
         groups[key].append(r)
@@ -390,5 +391,5 @@ def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, so
             raise InputError(f"track {tid!r} has two annotations in one frame (also {prefix}[{a}])", source,
                              f"{prefix}[{b}]")
         out.append(Track(vid, tid, f, kps[order], np.asarray([rows[o] for o in order]), layout, linked,
-                         confidence=None if scores is None else scores[order]))
+                         confidence=None if scores is None else scores[order], image_size=sizes[order]))
     return out
