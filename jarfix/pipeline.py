@@ -12,7 +12,7 @@ import numpy as np
 
 from jarfix.baselines import filters
 from jarfix.decide import fix
-from jarfix.settings import DEFAULT_WINDOW, Settings
+from jarfix.settings import DEFAULT_WINDOW, GRID_FRAMES_PER_POSE, Settings
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Outcome, Track, TrackStatus, track_size
 
 CLASSIC = tuple(filters.FILTERS)
@@ -35,15 +35,40 @@ class TrackResult:
         return self.status.outcome is Outcome.UNCHANGED
 
 
+def segment_bounds(frames: np.ndarray, gap: int, per_pose: int = GRID_FRAMES_PER_POSE) -> np.ndarray:
+    """The first index of each segment of a track labelled at ``frames`` (increasing): split at gaps
+    of at least ``gap`` frames, then every segment whose frame grid would exceed ``per_pose`` frames
+    per pose at its widest gaps, again and again, until none does. The grid of every segment, and so
+    the memory and time of its refinement, is at most ``per_pose`` times its poses."""
+    steps = np.diff(np.asarray(frames, dtype=np.int64))
+    cut = np.zeros(len(frames), bool)
+    cut[0] = True
+    cut[1:] = steps >= gap
+    todo = _segments(cut)
+    while todo:
+        a, b = todo.pop()
+        if frames[b - 1] - frames[a] + 1 <= per_pose * (b - a):
+            continue
+        inner = steps[a:b - 1]
+        cut[a + 1:b] = inner == inner.max()
+        todo.extend(_segments(cut[a:b], a))
+    return np.flatnonzero(cut)
+
+
+def _segments(cut: np.ndarray, offset: int = 0) -> list[tuple[int, int]]:
+    starts = np.flatnonzero(cut)
+    return list(zip((starts + offset).tolist(), (np.r_[starts[1:], len(cut)] + offset).tolist()))
+
+
 def split_at_gaps(track: Track, gap: int) -> list[Track]:
-    """The track's segments between gaps of at least ``gap`` frames (the track itself if none)."""
-    cuts = np.flatnonzero(np.diff(track.frames) >= gap) + 1
-    if not cuts.size:
+    """The track's segments (:func:`segment_bounds`; the track itself if it is one)."""
+    starts = segment_bounds(track.frames, gap)
+    if len(starts) == 1:
         return [track]
     return [Track(track.video, track.track_id, track.frames[a:b], track.keypoints[a:b].copy(), track.annotations[a:b],
                   track.layout, track.linked, original=track.original[a:b].copy(),
                   confidence=None if track.confidence is None else track.confidence[a:b])
-            for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(track)])]
+            for a, b in zip(starts, np.r_[starts[1:], len(track)])]
 
 
 def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:

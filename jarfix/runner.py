@@ -13,6 +13,7 @@ import ctypes
 import gc
 import math
 import multiprocessing
+import multiprocessing.pool
 import os
 import sys
 from dataclasses import dataclass, field, replace
@@ -212,6 +213,25 @@ def largest_first(batches: list[list[files.Job]]) -> list[int]:
     return sorted(range(len(batches)), key=lambda i: -sizes[i])
 
 
+def stop_pool(pool) -> None:
+    """Terminate a fork pool whose workers may have been killed (a SIGTERM to the process group, as
+    ``timeout`` sends): Pool.terminate() takes its queues' locks, and a worker killed while holding
+    one (an idle worker waits for a task holding the task queue's) never releases it, so the run
+    waited on it forever. The workers are killed first, no new ones are started, and the queues get
+    fresh locks."""
+    pool._worker_handler._state = multiprocessing.pool.TERMINATE  # not replaced behind our back
+    for worker in list(pool._pool):
+        if worker.exitcode is None:
+            worker.kill()
+    for worker in list(pool._pool):
+        worker.join(timeout=5)
+    context = multiprocessing.get_context("fork")
+    for queue, name in ((pool._inqueue, "_rlock"), (pool._inqueue, "_wlock"), (pool._outqueue, "_wlock")):
+        if getattr(queue, name, None) is not None:
+            setattr(queue, name, context.Lock())
+    pool.terminate()
+
+
 def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
         progress: bool = True, pool=None) -> Iterator[FileOutcome]:
     """Process ``jobs`` and yield one outcome per file as its batch finishes (the batches' order is not
@@ -261,7 +281,7 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
             if finished:  # the workers leave when told: a SIGTERM that reaches a worker just forked, before
                 own_pool.close()  # Python's after-fork set-up, is lost, and terminate() then waits on it forever
             else:
-                own_pool.terminate()
+                stop_pool(own_pool)
             own_pool.join()
             if not finished:  # stopped: a killed worker may have been writing
                 housekeeping.remove_temporaries(j.target for j in jobs)

@@ -6,6 +6,9 @@ from dataclasses import dataclass
 DEFAULT_FPS = 30.0  # PoseTrack and Penn Action videos are about 25-30 fps
 DEFAULT_WINDOW = 100  # frames: the shipped refiner's window; also the reach of pass 2's re-refined stretches
 MAX_WINDOW = 100_000  # frames: the longest --window and --stride (no video's window; its arrays would not fit)
+# a track's segment is split further where its frame grid would exceed this many frames per pose: twice
+# PoseTrack's labelling of every 4th frame (the widest of any track under ../shared/data: 3.5)
+GRID_FRAMES_PER_POSE = 8
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/MODEL.md)
 
 
