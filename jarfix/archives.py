@@ -2,7 +2,8 @@
 
 Every member is checked before anything is unpacked: a name that leaves the archive, a link out of
 it, a device, a name given twice, a member larger than the size limit or compressed more than the
-ratio limit (a zip bomb) refuse the whole archive. Only the JSON members are unpacked (into one
+ratio limit (a zip bomb) refuse the whole archive, and so do more members than the count limit, or
+JSON members that would unpack to more than the total limit (:class:`Limits`). Only the JSON members are unpacked (into one
 temporary folder named ``jarfix-tmp-<pid>-XXXXXXXX``, removed afterwards, or by the next run if this one was
 killed); the output archive streams every other member from the input unchanged, in the input's
 order, with the input's times and modes, so the same input gives the same bytes.
@@ -18,6 +19,7 @@ import shutil
 import stat
 import struct
 import tarfile
+import tempfile
 import zipfile
 import zlib
 from contextlib import contextmanager
@@ -32,6 +34,8 @@ from jarfix.jsonio import atomic_target
 MAX_MEMBER_MB = 1024  # default --max-member-mb: the largest public keypoint files are a few hundred MB
 MAX_RATIO = 100.0  # default --max-ratio: JSON compresses 5-20x; a bomb 1000x and more
 RATIO_FLOOR = 1 << 20  # members smaller than this (bytes) are not judged by their ratio
+MAX_MEMBERS = 100_000  # default --max-members: a file each in the work folder
+UNPACKED_FLOOR = 64 << 20  # bytes: JSON members unpacking to less than this are not judged by the archive's ratio
 CHUNK = 1 << 20
 TAR_MODES = {".tar": "", ".tar.gz": "gz", ".tgz": "gz", ".tar.bz2": "bz2", ".tar.xz": "xz"}
 
@@ -40,6 +44,10 @@ TAR_MODES = {".tar": "", ".tar.gz": "gz", ".tgz": "gz", ".tar.bz2": "bz2", ".tar
 class Limits:
     max_member_bytes: int = MAX_MEMBER_MB << 20
     max_ratio: float = MAX_RATIO
+    # the JSON members' total (--max-unpacked-mb); None: --max-ratio times the archive's size, and at
+    # most half the free space of the disk they are unpacked on (the refined members go there too)
+    max_unpacked_bytes: int | None = None
+    max_members: int = MAX_MEMBERS
 
 
 @dataclass
@@ -166,10 +174,14 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
     try:
         if kind == ".zip":
             with zipfile.ZipFile(archive) as z:
+                _check_count(len(z.infolist()), archive, limits)
                 members = [_zip_member(i, archive, z) for i in z.infolist()]
         else:
             with tarfile.open(archive, "r:" + TAR_MODES[kind]) as t:
-                members = [_tar_member(i, archive) for i in t.getmembers()]
+                members = []
+                for info in t:  # counted as they are read: a tar's list is only known at its end
+                    _check_count(len(members) + 1, archive, limits)
+                    members.append(_tar_member(info, archive))
     except (*DAMAGED, OSError, ValueError, NotImplementedError) as e:
         raise InputError(f"cannot read the archive as {kind} ({_one_line(e)})", str(archive)) from None
     seen: dict[str, str] = {}
@@ -196,6 +208,42 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
             raise InputError("member is a file, and other members' names make it a folder: it cannot be unpacked",
                              f"{archive}:{m.name}")
     return members
+
+
+def _check_count(count: int, archive: Path, limits: Limits) -> None:
+    if count > limits.max_members:
+        raise InputError(f"more than --max-members {limits.max_members} members", str(archive))
+
+
+def check_unpacked(archive: Path, members: list[Member], limits: Limits, folder: Path) -> None:
+    """Refuse an archive whose JSON members (``members``) unpack to more than the limit (Limits.max_unpacked_bytes)
+    into ``folder``, before anything is unpacked."""
+    total = sum(m.size for m in members)
+    if limits.max_unpacked_bytes is not None:
+        if total > limits.max_unpacked_bytes:
+            raise InputError(f"its JSON members unpack to {_mb(total)}, more than --max-unpacked-mb "
+                             f"{limits.max_unpacked_bytes >> 20}", str(archive))
+        return
+    packed = max(archive.stat().st_size, 1)
+    if total > max(UNPACKED_FLOOR, limits.max_ratio * packed):
+        raise InputError(f"its JSON members unpack to {_mb(total)}, {total / packed:.0f}x the archive's size, more "
+                         f"than --max-ratio {limits.max_ratio:g} (a zip bomb? --max-unpacked-mb allows more)",
+                         str(archive))
+    free = shutil.disk_usage(_existing(folder)).free
+    if total > free // 2:
+        raise InputError(f"its JSON members unpack to {_mb(total)}, more than half the free disk space "
+                         f"({_mb(free)}) where they are unpacked and refined (--max-unpacked-mb allows more)",
+                         str(archive))
+
+
+def _mb(size: int) -> str:
+    return f"{size / 2**20:.1f} MB"
+
+
+def _existing(folder: Path) -> Path:
+    while not folder.exists() and folder.parent != folder:
+        folder = folder.parent
+    return folder
 
 
 MAX_LINK_BYTES = 4096  # a symbolic link member's target (PATH_MAX)
@@ -287,6 +335,7 @@ def opened(archive: Path, limits: Limits = Limits(), work: Path | None = None) -
     wanted = [m for m in members if m.is_file and _is_annotation(m.path)]
     if not wanted:
         raise InputError("no *.json members in this archive", str(archive))
+    check_unpacked(archive, wanted, limits, work if work is not None else Path(tempfile.gettempdir()))
     folder = housekeeping.temp_folder() if work is None else work
     try:
         _extract(archive, wanted, folder / "in", files.archive_kind(archive))

@@ -225,6 +225,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="archives: refuse a member larger than this (default: %(default)s)")
         p.add_argument("--max-ratio", type=argtypes.at_least(1.0, float), default=archives.MAX_RATIO,
                        help="archives: refuse a member compressed more than this many times (default: %(default)s)")
+        p.add_argument("--max-unpacked-mb", type=argtypes.at_least(1), default=None, metavar="MB",
+                       help="archives: refuse JSON members that unpack to more than this in all (default: "
+                            "--max-ratio times the archive's size, at most half the free disk space)")
+        p.add_argument("--max-members", type=argtypes.at_least(1), default=archives.MAX_MEMBERS, metavar="N",
+                       help="archives: refuse an archive of more members than this (default: %(default)s)")
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "

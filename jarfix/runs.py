@@ -117,7 +117,8 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         digest = files.file_sha256(src)
         housekeeping.remove_stale()  # the temporary folders of killed runs (jarfix report unpacks archives there)
         work = resume.ArchiveWork(dst)
-        limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
+        limits = archives.Limits(args.max_member_mb << 20, args.max_ratio,
+                                 None if args.max_unpacked_mb is None else args.max_unpacked_mb << 20, args.max_members)
         folder = work.open(args.resume, src)  # refused before it is touched: nothing of the user's is removed
         try:
             with archives.opened(src, limits, work=folder) as archive:

@@ -785,3 +785,142 @@ def test_an_archives_own_metadata_and_a_windows_folder_entry_are_kept(tmp_path, 
     assert run(["posetrack", tmp_path / "pax.tar", tmp_path / "out.tar", "--quiet"], capsys)[0] == 0
     with tarfile.open(tmp_path / "out.tar") as t:
         assert t.pax_headers == {"comment": "abc123"}
+
+
+# 6. ------------------------------------------------- limits on disk, memory and time for any input
+
+def test_an_archive_that_unpacks_to_too_much_is_refused_before_unpacking(tmp_path, capsys, monkeypatch):
+    """Members of 1 MiB skip the ratio check: their total is limited (by the archive's size, the
+    free disk space, or --max-unpacked-mb), and so is their count."""
+    src = _zip(tmp_path / "b.zip", {f"m{i}.json": bytes(1 << 20) for i in range(200)})
+
+    def no_unpacking(*args, **kwargs):
+        raise AssertionError("unpacked")
+    with monkeypatch.context() as m:
+        m.setattr(archives, "_extract", no_unpacking)
+        code, _, err = run(["posetrack", src, tmp_path / "o.zip"], capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and "b.zip" in err and "--max-unpacked-mb" in err, err
+        code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-ratio", "1e6", "--max-unpacked-mb", "100"],
+                           capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and "--max-unpacked-mb 100" in err, err
+        code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-members", "199"], capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and "--max-members 199" in err, err
+        m.setattr(archives.shutil, "disk_usage", lambda path: shutil_usage(300 << 20))
+        code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-ratio", "1e6"], capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and "free disk space" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "b.zip"]
+    # allowed, it is unpacked (and its members, zeros, are bad JSON)
+    code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-unpacked-mb", "200", "--quiet"], capsys)
+    assert code == 2 and "b.zip:m0.json" in err
+
+
+def shutil_usage(free: int):
+    import shutil
+
+    return shutil._ntuple_diskusage(free * 2, free, free)
+
+
+def test_a_tar_of_too_many_members_is_refused_as_it_is_listed(tmp_path, capsys, doc):
+    src = tmp_path / "in.tar"
+    with tarfile.open(src, "w") as t:
+        for i in range(30):
+            info = tarfile.TarInfo(f"{i}.json")
+            info.size = 2
+            t.addfile(info, __import__("io").BytesIO(b"{}"))
+    code, _, err = run(["posetrack", src, tmp_path / "o.tar", "--max-members", "20"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "--max-members 20" in err and "in.tar" in err
+
+
+def test_a_sparse_track_costs_its_poses_not_its_frame_span():
+    """Any spacing of frames: every segment's frame grid is at most GRID_FRAMES_PER_POSE x its poses,
+    and a segment within that is not split (every track under ../shared/data is)."""
+    from jarfix.settings import GRID_FRAMES_PER_POSE
+
+    rng = np.random.default_rng(5)
+    for spacing in [rng.integers(1, 100, 3000), np.full(3000, 99), np.r_[np.ones(500, int), np.full(50, 60)],
+                    np.full(500, 4), rng.choice([1, 4, 40, 99, 5000], 2000)]:
+        frames = np.r_[0, np.cumsum(spacing)]
+        starts = pipeline.segment_bounds(frames, DEFAULT_WINDOW)
+        ends = np.r_[starts[1:], len(frames)]
+        spans = frames[ends - 1] - frames[starts] + 1
+        assert (spans <= GRID_FRAMES_PER_POSE * (ends - starts)).all()
+        assert (np.diff(frames)[starts[1:] - 1] >= 1).all() and starts[0] == 0
+        within = np.diff(frames)[np.setdiff1d(np.arange(len(frames) - 1), starts[1:] - 1)]
+        assert (within < DEFAULT_WINDOW).all()
+    assert pipeline.segment_bounds(np.arange(0, 400, 4), DEFAULT_WINDOW).tolist() == [0]  # PoseTrack's every 4th frame
+    assert pipeline.segment_bounds(np.r_[np.arange(0, 40), 100 + np.arange(0, 40)], DEFAULT_WINDOW).tolist() == [0]
+
+
+def _wide_track(path: Path, poses: int, step: int) -> Path:
+    d = coco_video_doc(poses)
+    for i, img in enumerate(d["images"]):
+        img["frame_id"] = i * step
+    path.write_text(json.dumps(d))
+    return path
+
+
+MEASURED = """import resource, sys, time
+from jarfix.cli import main
+start = time.monotonic()
+code = main(sys.argv[1:])
+print(code, time.monotonic() - start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss << 10)
+"""
+
+
+def test_six_thousand_poses_99_frames_apart_take_seconds_and_little_memory(tmp_path):
+    src = _wide_track(tmp_path / "wide.json", 6000, 99)
+    done = subprocess.run([sys.executable, "-c", MEASURED, "coco", str(src), str(tmp_path / "o.json"), "--jobs", "1",
+                           "--quiet"], capture_output=True, text=True, timeout=60)
+    code, seconds, peak = done.stdout.split()
+    assert code == "0" and float(seconds) < 10 and int(peak) < 500 << 20, (seconds, peak)
+
+
+@pytest.mark.skipif(runner.available_cores() < 2 or not sys.platform.startswith("linux"), reason="needs 2 cores")
+def test_sigterm_to_the_process_group_at_any_moment_ends_the_run(tmp_path, doc):
+    """As ``timeout`` sends it: to the main process and its workers, at start-up, inside one large file's
+    refinement (its workers idle) and inside its write; each ends the run within 5 s, 143, no debris."""
+    big = _wide_track(tmp_path / "big.json", 6000, 1)
+    tmp = tmp_path / "TMPDIR"
+    tmp.mkdir()
+    launcher = """import os, sys, time
+from pathlib import Path
+from jarfix import jsonio
+from jarfix.decide import fix
+mark, at = Path(sys.argv.pop(1)), sys.argv.pop(1)
+real_propose, real_write = fix.propose, jsonio.write_text_atomic
+def propose(*args, **kwargs):
+    if at == "refine":
+        mark.touch()
+    return real_propose(*args, **kwargs)
+def write(*args, **kwargs):
+    if at == "write":
+        mark.touch()
+        time.sleep(30)
+    return real_write(*args, **kwargs)
+fix.propose, jsonio.write_text_atomic = propose, write
+from jarfix.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+    for n, at in enumerate(["start", "refine", "write"]):
+        out, mark = tmp_path / f"o{n}", tmp_path / f"mark{n}"
+        out.mkdir()
+        p = subprocess.Popen([sys.executable, "-c", launcher, str(mark), at, "coco", str(big), str(out / "o.json"),
+                              "--jobs", "2", "--quiet"], start_new_session=True, env={**os.environ, "TMPDIR": str(tmp)},
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 30
+        while at != "start" and not mark.exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.2)
+        os.killpg(p.pid, signal.SIGTERM)
+        try:
+            code = p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+            pytest.fail(f"still running 5 s after a SIGTERM at {at}")
+        assert code in (143, -signal.SIGTERM), (at, code, p.stderr.read())
+        p.stderr.close()
+        assert list(out.iterdir()) == [] and list(tmp.iterdir()) == [], at
+        time.sleep(0.2)
+        with pytest.raises(ProcessLookupError):  # its workers are gone too
+            os.killpg(p.pid, 0)
