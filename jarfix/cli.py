@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
+from jarfix import archives, argtypes, files, housekeeping, jsonio, outputs, pipeline, profiles, resume, runner, runs
 from jarfix.errors import InputError
 from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW
 
@@ -57,7 +57,7 @@ def _explicit(args) -> tuple:
 
 
 def refine_command(args) -> int:
-    if args.jobs is not None and not args.dask and args.jobs > runner.available_cores():
+    if args.jobs is not None and args.dask in (None, "local") and args.jobs > runner.available_cores():
         raise InputError(f"--jobs {args.jobs}: this process may use {runner.available_cores()} core(s); "
                          "give at most that many worker processes")
     src = Path(args.input)
@@ -117,6 +117,7 @@ def _check_report_folder(option: str, folder, protected: list, images: str | Non
         raise InputError(f"{option} must name a folder", str(folder))
     outputs.check_not_overwritten([folder / name for name in REPORT_FILES],
                                   list(protected) + ([Path(images)] if images else []))
+    jsonio.check_writable_folder(folder)  # before the work, not after it
 
 
 def _print_summary(totals: runs.RunTotals, args) -> None:

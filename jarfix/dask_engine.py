@@ -11,10 +11,11 @@ not once per task. dask is imported only here, on ``--dask``.
 from __future__ import annotations
 
 import logging
+import shutil
 from contextlib import contextmanager
 from typing import Callable, Iterable, Iterator
 
-from jarfix import runner
+from jarfix import housekeeping, runner
 from jarfix.errors import InputError
 
 LOCAL = "local"
@@ -50,17 +51,27 @@ def _distributed():
 @contextmanager
 def connected(scheduler: str, workers: int | None) -> Iterator[DaskPool]:
     """A pool on the scheduler at ``scheduler`` (tcp://host:port), or on a local cluster of ``workers``
-    single-threaded worker processes (``local``; default: one per core, as --jobs)."""
+    single-threaded worker processes (``local``; default: one per core, as --jobs) whose scratch space
+    is inside this run's own temporary folder (removed at the end, or by the next run if this one is killed)."""
     distributed = _distributed()
     if scheduler == LOCAL:
-        cluster = distributed.LocalCluster(n_workers=workers or runner.default_workers(), threads_per_worker=1,
-                                           processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+        import dask
+
+        scratch = housekeeping.temp_folder()
         try:
-            with distributed.Client(cluster) as client:
-                yield DaskPool(client)
+            with dask.config.set({"temporary-directory": str(scratch)}):  # the scheduler's scratch space too
+                cluster = distributed.LocalCluster(n_workers=workers or runner.default_workers(), threads_per_worker=1,
+                                                   processes=True, dashboard_address=None,
+                                                   silence_logs=logging.ERROR, local_directory=str(scratch))
+            try:
+                with distributed.Client(cluster) as client:
+                    yield DaskPool(client)
+            finally:
+                cluster.close()
         finally:
-            cluster.close()
+            shutil.rmtree(scratch, ignore_errors=True)
         return
+    check_scheduler(scheduler)
     try:
         client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
     except (OSError, TimeoutError, ValueError) as e:
@@ -72,6 +83,42 @@ def connected(scheduler: str, workers: int | None) -> Iterator[DaskPool]:
 
 
 CONNECT_TIMEOUT_S = 30
+PROBE_TIMEOUT_S = 5  # a scheduler answers its identity in milliseconds
+
+
+def check_scheduler(scheduler: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Refuse ``scheduler`` unless a Dask scheduler answers there within ``timeout`` seconds: the
+    client's own handshake waits for an answer without a limit (an HTTP server never gives one), and
+    reads a banner (``SSH-2.0...``) as the length of a message to allocate."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def identity():
+        comm = await connect(scheduler, timeout=timeout)
+        try:
+            await comm.write({"op": "identity"})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        info = asyncio.run(asyncio.wait_for(identity(), timeout))
+    except (asyncio.TimeoutError, TimeoutError):
+        raise InputError(f"no Dask scheduler answered within {timeout:g} s (is it one?)", scheduler) from None
+    except OSError as e:
+        raise InputError(f"cannot reach the Dask scheduler ({_one_line(e)})", scheduler) from None
+    except ValueError as e:  # not an address
+        raise InputError(f"not a Dask scheduler's address ({_one_line(e)})", scheduler) from None
+    except Exception as e:  # noqa: BLE001 - whatever the other end sent, it is not Dask's protocol
+        raise InputError(f"does not speak Dask's protocol ({type(e).__name__})", scheduler) from None
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        raise InputError("does not speak Dask's protocol (no scheduler's identity)", scheduler)
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return text[0] if text else type(e).__name__
 
 
 def run(jobs, options: runner.RunOptions, scheduler: str, workers: int | None = None,

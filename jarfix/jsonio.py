@@ -273,6 +273,31 @@ def write_text_atomic(path: str | os.PathLike, text: str | bytes) -> None:
                 f.write(text)
 
 
+def check_writable_folder(folder: str | os.PathLike) -> None:
+    """Raise the OSError (naming ``folder``) that writing a file into ``folder`` would meet, before any
+    work: a file is created in it and removed, and the folders made for that are removed again."""
+    folder = Path(folder)
+    made = []
+    try:
+        missing = folder
+        while not missing.exists() and missing.parent != missing:
+            made.append(missing)
+            missing = missing.parent
+        for part in reversed(made):
+            part.mkdir()
+        fd, probe = tempfile.mkstemp(prefix=".jarfix-write-check.", suffix=".tmp", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise OSError(e.errno, f"cannot write into this folder ({e.strerror or e})", str(folder)) from None
+    finally:
+        for part in made:
+            try:
+                part.rmdir()
+            except OSError:
+                pass
+
+
 @contextmanager
 def atomic_target(path: Path, mode: int | None = None) -> Iterator[str]:
     """A temporary file next to ``path`` to write into: renamed onto ``path`` when the block succeeds,

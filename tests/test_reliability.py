@@ -924,3 +924,111 @@ sys.exit(main(sys.argv[1:]))
         time.sleep(0.2)
         with pytest.raises(ProcessLookupError):  # its workers are gone too
             os.killpg(p.pid, 0)
+
+
+def _server(reply: bytes | None):
+    """A TCP server on 127.0.0.1 (a thread) that sends ``reply`` to whoever connects (None: an HTTP
+    server, which waits for a request line); its address."""
+    import http.server
+    import socketserver
+    import threading
+
+    class Banner(socketserver.BaseRequestHandler):
+        def handle(self):
+            self.request.sendall(reply)
+            time.sleep(10)
+
+    server = (http.server.ThreadingHTTPServer if reply is None else socketserver.ThreadingTCPServer)(
+        ("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler if reply is None else Banner)
+    server.daemon_threads = True
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server, f"tcp://127.0.0.1:{server.server_address[1]}"
+
+
+@pytest.mark.parametrize("reply", [None, b"SSH-2.0-OpenSSH_9.6\r\n"], ids=["http", "banner"])
+def test_a_dask_address_that_does_not_speak_dask_is_refused_in_seconds(tmp_path, capsys, doc, reply):
+    pytest.importorskip("distributed")
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    server, address = _server(reply)
+    try:
+        start = time.monotonic()
+        code, _, err = run(["posetrack", src, tmp_path / "o.json", "--dask", address, "--quiet"], capsys)
+        assert time.monotonic() - start < 15
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert code == 2 and len(error_lines(err)) == 1 and address in err and "Traceback" not in err, err
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_jobs_are_bounded_by_the_cores_under_dask_local_too(tmp_path, capsys, doc):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--dask", "local", "--jobs",
+                        str(runner.available_cores() + 1)], capsys)
+    assert code == 2 and "core(s)" in err and len(error_lines(err)) == 1
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_a_local_dask_clusters_scratch_space_is_inside_jarfixs_own_temporary_folder(tmp_path, capsys, doc,
+                                                                                     monkeypatch, private_tmpdir):
+    distributed = pytest.importorskip("distributed")
+    from jarfix import dask_engine
+
+    seen = []
+    real = distributed.LocalCluster
+
+    def cluster(*args, **kwargs):
+        seen.append(kwargs.get("local_directory"))
+        return real(*args, **kwargs)
+    monkeypatch.setattr(distributed, "LocalCluster", cluster)
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    monkeypatch.setenv("TMPDIR", str(private_tmpdir))  # where dask puts its scratch space by default
+    monkeypatch.setattr(dask_engine.housekeeping, "remove_stale", lambda root=None: [])
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--dask", "local", "--jobs", "1", "--quiet"], capsys)
+    assert code == 0, err
+    assert len(seen) == 1 and seen[0] and Path(seen[0]).name.startswith(housekeeping.PREFIX)
+    assert Path(seen[0]).parent == private_tmpdir and not Path(seen[0]).exists()
+
+
+LIMITED_FILE_SIZE = """import resource, signal, sys
+from jarfix.cli import main
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write beyond the limit fails (EFBIG), as on a full disk
+limit = int(sys.argv.pop(1))
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_a_report_that_does_not_fit_names_its_file_and_leaves_no_part_of_it(tmp_path, doc):
+    a, b, out = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "r"
+    a.write_text(json.dumps(doc))
+    assert main(["posetrack", str(a), str(b), "--quiet"]) == 0
+    done = subprocess.run([sys.executable, "-c", LIMITED_FILE_SIZE, str(100_000), "report", str(a), str(b), "--out",
+                           str(out)], capture_output=True, text=True, timeout=120)
+    lines = error_lines(done.stderr)
+    assert done.returncode == 2 and len(lines) == 1 and str(out / "changes.csv") in lines[0], done.stderr
+    assert ".tmp" not in lines[0] and "Traceback" not in done.stderr
+    assert not out.exists() or [p.name for p in out.iterdir()] == []  # neither a part of it nor a temporary file
+
+
+def test_a_report_folder_that_cannot_be_written_is_found_before_the_work(tmp_path, capsys, doc, monkeypatch):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the work was started")
+    monkeypatch.setattr(pipeline, "refine_tracks", no_work)
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--report", src / "r"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and str(src / "r") in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "a.json"]
+    if os.geteuid() != 0:  # root writes into read-only folders
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        os.chmod(ro, 0o500)
+        code, _, err = run(["posetrack", src, tmp_path / "o.json", "--report", ro / "r"], capsys)
+        assert code == 2 and "Permission denied" in err
+    jsonio.check_writable_folder(tmp_path / "new" / "r")  # the folders made for the check are removed again
+    assert not (tmp_path / "new").exists()

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from jarfix.jsonio import write_text_atomic
 from jarfix.report.html import FLAG_NOTE, Kept, page
 from jarfix.report.statistics import column_stats, motion, plain, stats
 from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Outcome, Track, TrackStatus
@@ -220,13 +221,12 @@ class ReportBuilder:
         changes = changes.sort_values(["displacement_px", "file", "frame"], ascending=[False, True, True],
                                       kind="stable", ignore_index=True)
         keypoints = (pd.concat(self.keypoint_rows, ignore_index=True) if self.keypoint_rows else pd.DataFrame())
-        changes.drop(columns="kept_index").to_csv(out / "changes.csv", index=False, float_format="%.3f")
-        keypoints.to_csv(out / "tracks.csv", index=False, float_format="%.4f")
-        with open(out / "summary.json", "w") as f:
-            json.dump(summary, f, indent=2, default=str)
-            f.write("\n")
+        # each file atomically (jarfix.jsonio.write_text_atomic): a full disk names it and leaves no part of it
+        write_text_atomic(out / "changes.csv", changes.drop(columns="kept_index").to_csv(index=False, float_format="%.3f"))
+        write_text_atomic(out / "tracks.csv", keypoints.to_csv(index=False, float_format="%.4f"))
+        write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
         html = page(summary, changes, pd.DataFrame(self.track_rows), self.kept, images_root, max_plotted_tracks)
-        (out / "report.html").write_text(html, encoding="utf-8")
+        write_text_atomic(out / "report.html", html)
         return summary
 
 
