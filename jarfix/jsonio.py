@@ -90,6 +90,26 @@ def _where_constant(text: str, message: str) -> str:
     return ""
 
 
+# bytes: a larger file is parsed by json, not orjson: orjson holds its own parse of the whole file
+# beside the document it builds (1.58 GB at the peak for a 200 MB file, json 1.19 GB: scripts/bench_memory.py)
+LARGE_FILE_BYTES = 64 << 20
+
+
+def _loads_large(body: bytes) -> Any:
+    """The document orjson.loads(body) gives, by json, for a file that is valid UTF-8 (else
+    orjson.JSONDecodeError, as orjson): what orjson refuses, json refuses too (NaN, Infinity, more
+    nesting than MAX_NESTING) or reads as orjson does not (a lone surrogate escape), and load_json then
+    reads it again by json's path, as for any file orjson refuses."""
+    try:
+        body.decode("utf-8")  # orjson's check, without keeping the text
+    except UnicodeDecodeError as e:
+        raise orjson.JSONDecodeError(str(e), "", 0) from None
+    doc = _loads_nested(body, MAX_NESTING, parse_constant=_reject_constant)
+    if body.find(b"\\u") >= 0 and find_value(doc, lambda v: type(v) is str and _LONE_SURROGATE.search(v)) is not None:
+        raise orjson.JSONDecodeError("lone surrogate", "", 0)
+    return doc
+
+
 def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     """Parse a JSON file strictly (no NaN/Infinity) and return (document, style).
 
@@ -107,8 +127,8 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
     if raw.translate(_DIGITS_AS_ZERO).find(b"0" * 19) < 0:  # else an integer orjson could read as a float
         try:
             with collector_paused():
-                doc = orjson.loads(body)  # the bytes: no decoded copy of the file beside the document
-        except orjson.JSONDecodeError:
+                doc = orjson.loads(body) if len(body) < LARGE_FILE_BYTES else _loads_large(body)
+        except (orjson.JSONDecodeError, ValueError, RecursionError):
             pass  # json parses it, or says why not
         else:  # valid UTF-8 (orjson checked): the first 16 kB hold the first 4,096 characters
             head = body[:16384].decode("utf-8", "ignore")

@@ -106,8 +106,9 @@ CHUNK_POSES = 10_000  # poses per chunk in one process: a progress step every fe
 def refine(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1,
            progress: bool = False) -> list[pipeline.TrackResult]:
     """pipeline.refine_tracks, a large batch in chunks (shared out to ``pool`` if given, with a
-    progress bar over the poses if ``progress``); the result is the same either way."""
-    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES and (pool is not None or progress):
+    progress bar over the poses if ``progress``), so that its temporaries are those of a chunk (about
+    11 kB a pose); the result is the same either way."""
+    if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES:
         return refine_in_chunks(tracks, settings, pool, workers, progress)
     return pipeline.refine_tracks(tracks, settings)
 
