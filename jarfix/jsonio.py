@@ -91,7 +91,7 @@ def _where_constant(text: str, message: str) -> str:
 
 
 # bytes: a larger file is parsed by json, not orjson: orjson holds its own parse of the whole file
-# beside the document it builds (1.58 GB at the peak for a 200 MB file, json 1.19 GB: scripts/bench_memory.py)
+# beside the document it builds (for a 200 MB file, 1.58 GB at the peak of the parse against json's 1.19 GB)
 LARGE_FILE_BYTES = 64 << 20
 
 
