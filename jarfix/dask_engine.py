@@ -94,6 +94,12 @@ def check_scheduler(scheduler: str, timeout: float = PROBE_TIMEOUT_S) -> None:
 
     from distributed.comm import connect
 
+    try:
+        asyncio.get_running_loop()
+        return  # called inside a running event loop (a notebook's): the client's own connection decides
+    except RuntimeError:
+        pass
+
     async def identity():
         comm = await connect(scheduler, timeout=timeout)
         try:
