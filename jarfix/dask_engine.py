@@ -83,7 +83,7 @@ def connected(scheduler: str, workers: int | None) -> Iterator[DaskPool]:
 
 
 CONNECT_TIMEOUT_S = 30
-PROBE_TIMEOUT_S = 5  # a scheduler answers its identity in milliseconds
+PROBE_TIMEOUT_S = 5  # seconds to connect, and as many to answer: a scheduler answers its identity in milliseconds
 
 
 def check_scheduler(scheduler: str, timeout: float = PROBE_TIMEOUT_S) -> None:
@@ -100,8 +100,10 @@ def check_scheduler(scheduler: str, timeout: float = PROBE_TIMEOUT_S) -> None:
     except RuntimeError:
         pass
 
+    reach = min(timeout, CONNECT_TIMEOUT_S)  # connect() tries again until then: a refused port is said so
+
     async def identity():
-        comm = await connect(scheduler, timeout=timeout)
+        comm = await connect(scheduler, timeout=reach)  # its handshake then waits without a limit
         try:
             await comm.write({"op": "identity"})
             return await comm.read()
@@ -109,9 +111,9 @@ def check_scheduler(scheduler: str, timeout: float = PROBE_TIMEOUT_S) -> None:
             comm.abort()
 
     try:
-        info = asyncio.run(asyncio.wait_for(identity(), timeout))
+        info = asyncio.run(asyncio.wait_for(identity(), reach + timeout))
     except (asyncio.TimeoutError, TimeoutError):
-        raise InputError(f"no Dask scheduler answered within {timeout:g} s (is it one?)", scheduler) from None
+        raise InputError(f"no Dask scheduler answered within {reach + timeout:g} s (is it one?)", scheduler) from None
     except OSError as e:
         raise InputError(f"cannot reach the Dask scheduler ({_one_line(e)})", scheduler) from None
     except ValueError as e:  # not an address
