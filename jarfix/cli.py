@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
+from jarfix import archives, argtypes, files, housekeeping, jsonio, outputs, pipeline, profiles, resume, runner, runs
 from jarfix.errors import LINE_CHARS, InputError, shown
 from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, MIN_FPS
 
@@ -57,7 +57,7 @@ def _explicit(args) -> tuple:
 
 
 def refine_command(args) -> int:
-    if args.jobs is not None and not args.dask and args.jobs > runner.available_cores():
+    if args.jobs is not None and args.dask in (None, "local") and args.jobs > runner.available_cores():
         raise InputError(f"--jobs {args.jobs}: this process may use {runner.available_cores()} core(s); "
                          "give at most that many worker processes")
     src = Path(args.input)
@@ -123,6 +123,7 @@ def _check_report_folder(option: str, folder, protected: list, images: str | Non
         raise InputError(f"{option} must name a folder", str(folder))
     outputs.check_not_overwritten([folder / name for name in REPORT_FILES],
                                   list(protected) + ([Path(images)] if images else []))
+    jsonio.check_writable_folder(folder)  # before the work, not after it
 
 
 def _print_summary(totals: runs.RunTotals, args) -> None:
@@ -236,6 +237,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="archives: refuse a member larger than this (default: %(default)s)")
         p.add_argument("--max-ratio", type=argtypes.at_least(1.0, float), default=archives.MAX_RATIO,
                        help="archives: refuse a member compressed more than this many times (default: %(default)s)")
+        p.add_argument("--max-unpacked-mb", type=argtypes.at_least(1), default=None, metavar="MB",
+                       help="archives: refuse JSON members that unpack to more than this in all (default: "
+                            "--max-ratio times the archive's size, at most half the free disk space)")
+        p.add_argument("--max-members", type=argtypes.at_least(1), default=archives.MAX_MEMBERS, metavar="N",
+                       help="archives: refuse an archive of more members than this (default: %(default)s)")
         p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
         p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "

@@ -121,7 +121,8 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         digest = files.file_sha256(src)
         housekeeping.remove_stale()  # the temporary folders of killed runs (jarfix report unpacks archives there)
         work = resume.ArchiveWork(dst)
-        limits = archives.Limits(args.max_member_mb << 20, args.max_ratio)
+        limits = archives.Limits(args.max_member_mb << 20, args.max_ratio,
+                                 None if args.max_unpacked_mb is None else args.max_unpacked_mb << 20, args.max_members)
         reads = [Path(args.images)] if args.images else []
         folder = work.open(args.resume, src, reads)  # refused before it is touched: nothing of the user's is removed
         try:

@@ -13,6 +13,9 @@ MAX_WINDOW = 100_000  # frames: the longest --window and --stride (no video's wi
 # pixels: a frame image the report crops is decoded whole; larger ones (a decompression bomb) are skipped with a
 # note. 8K video is 33 million; PIL warns from 89 million
 MAX_IMAGE_PIXELS = 90_000_000
+# a track's segment is split further where its frame grid would exceed this many frames per pose: twice
+# PoseTrack's labelling of every 4th frame (the widest of any track under ../shared/data: 3.5)
+GRID_FRAMES_PER_POSE = 8
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/model.md)
 
 
