@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from jarfix import archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
+from jarfix import __version__, archives, argtypes, files, housekeeping, outputs, pipeline, profiles, resume, runner, runs
 from jarfix.errors import InputError
 from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW
 
@@ -52,8 +52,22 @@ def _settings(args) -> pipeline.Settings:
 
 
 def _explicit(args) -> tuple:
-    """The fix options the user gave: they override the profile's values."""
-    return tuple((name, getattr(args, name)) for name in FIX_OPTIONS if getattr(args, name) is not None)
+    """The fix options the user gave: they override the profile's values (--no-smooth: api.NO_SMOOTHING)."""
+    given = tuple((name, getattr(args, name)) for name in FIX_OPTIONS if getattr(args, name) is not None)
+    if not args.no_smooth:
+        return given
+    if args.smooth_cap is not None:
+        raise InputError(f"--no-smooth is --smooth-cap 0: leave out --smooth-cap {args.smooth_cap:g}")
+    from jarfix.api import NO_SMOOTHING
+
+    return given + tuple(NO_SMOOTHING.items())
+
+
+def _check_images_root(args) -> None:
+    root = getattr(args, "images_root", None)
+    if root is not None and not Path(root).is_dir():
+        raise InputError("--images-root: no such folder" if not Path(root).exists() else "--images-root: not a folder",
+                         root)
 
 
 def refine_command(args) -> int:
@@ -65,6 +79,9 @@ def refine_command(args) -> int:
         raise InputError("give an output path, or --in-place to overwrite the input")
     dst = Path(args.output) if args.output is not None else src
     files.check_paths(src, dst, args.in_place)
+    _check_images_root(args)
+    # a file named alone must be an annotation file (in a folder or an archive, other JSON is copied)
+    args.named_file = not src.is_dir() and not files.archive_kind(src)
     runs.check_bulk_options(args, in_place=files.same_path(src, dst))
     args.settings, args.explicit = _settings(args), _explicit(args)
     totals = runs.RunTotals()
@@ -125,6 +142,9 @@ def _print_summary(totals: runs.RunTotals, args) -> None:
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
+    if args.method == "jar" and args.mode != "smooth" and totals.files and not totals.skipped:
+        print(f"of them: {totals.corrected} corrected (outliers, swaps), {totals.smoothed} smoothed"
+              + (" (--no-smooth: none)" if args.no_smooth else " (--no-smooth leaves these unchanged)"))
     if args.resume:
         print(f"resume: {totals.skipped} file(s) skipped (finished earlier, same input and settings), "
               f"{totals.files - totals.skipped} done now ({totals.redone} of them redone: input, settings or output "
@@ -144,6 +164,18 @@ Correct the keypoint annotations of people in video datasets (PoseTrack18/21, CO
 wrong keypoints and left/right swaps are fixed, jitter is smoothed, and everything else in the
 files is kept as it was."""
 
+FIX_EPILOG = """\
+more options (docs/options.md): the thresholds --outlier-threshold, --temporal-threshold,
+  --outlier-threshold-alone, --temporal-threshold-alone, --swap-margin, --accept-ratio,
+  --swap-accept-ratio, --adaptive, --smooth-cap, --min-poses; --window, --stride, --device,
+  --max-member-mb, --max-ratio
+
+examples:
+  jarfix posetrack video.json fixed.json --report report/
+  jarfix posetrack video.json fixed.json --no-smooth     fix the errors only
+  jarfix coco results.json fixed.json --images gt.json   a COCO results list and its frames
+  jarfix coco dataset.zip fixed.zip --mode flag          an archive: report only, change nothing"""
+
 EXAMPLES = """\
 examples:
   jarfix posetrack video.json fixed.json                 one PoseTrack file
@@ -155,15 +187,6 @@ examples:
   jarfix report before.json after.json --out report/     what changed between two files
   jarfix review annotations/ review/                     propose the corrections; decide them in review/review.html
   jarfix apply annotations/ decisions.json fixed/        then write exactly the accepted ones"""
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("jarfix")
-    except PackageNotFoundError:  # run from a checkout that is not installed
-        return "unknown"
 
 
 def _Formatter(prog: str) -> argparse.HelpFormatter:  # noqa: N802 (argparse calls it like a class)
@@ -178,59 +201,61 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USER_ERROR, f"jarfix: error: {message} (usage: {self.prog} -h)\n")
 
 
+HIDDEN = argparse.SUPPRESS  # options left out of --help (one screen): docs/options.md describes them all
+
+
 def _add_fix_options(p: argparse.ArgumentParser) -> None:
     """The refiner's settings, the profile and fix mode's decisions (jarfix.settings, jarfix.profiles)."""
-    p.add_argument("--fps", type=argtypes.at_least(0.0, float, exclusive=True), help="frame rate of the videos")
-    p.add_argument("--window", type=argtypes.at_least(2, maximum=MAX_WINDOW), help="refiner window length in frames")
-    p.add_argument("--stride", type=argtypes.at_least(1, maximum=MAX_WINDOW),
-                   help="stride of the refiner's sliding window (at most the window)")
-    p.add_argument("--profile", default=profiles.AUTO, choices=profiles.CHOICES,
-                   help="annotations: change only wrong keypoints, smooth the rest lightly; detector (pose-"
-                        "estimator output): every keypoint is noisy, confidences are used; auto (default): "
-                        "detector for a results list or a file with per-keypoint confidences")
+    p.add_argument("--profile", default=profiles.AUTO, choices=profiles.CHOICES, metavar="P",
+                   help="auto (default), annotations (people's labels) or detector (model output)")
+    p.add_argument("--no-smooth", action="store_true", help="fix the errors only, smooth nothing")
+    p.add_argument("--fps", type=argtypes.at_least(0.0, float, exclusive=True), help="frame rate (default: 30)")
+    p.add_argument("--window", type=argtypes.at_least(2, maximum=MAX_WINDOW), help=HIDDEN)
+    p.add_argument("--stride", type=argtypes.at_least(1, maximum=MAX_WINDOW), help=HIDDEN)
+    for name in FIX_OPTIONS:
+        default = getattr(pipeline.Settings, name)
+        p.add_argument("--" + name.replace("_", "-"), type=argtypes.at_least(type(default)(0), type(default)),
+                       default=None, help=HIDDEN)
+
+
+def fix_options_help() -> str:
+    """The fix-mode options with their defaults, as docs/options.md lists them (tests compare the two)."""
+    rows = []
     for name, text in FIX_OPTIONS.items():
         default = getattr(pipeline.Settings, name)
         detector = profiles.PROFILES["detector"].get(name, default)
-        p.add_argument("--" + name.replace("_", "-"), type=argtypes.at_least(type(default)(0), type(default)),
-                       default=None, help=f"{text} (default: {default}" + (f"; detector profile: {detector})" if detector != default else ")"))
+        rows.append(f"| `--{name.replace('_', '-')}` | {text} | {default} | "
+                    f"{detector if detector != default else 'the same'} |")
+    return "\n".join(rows)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jarfix", description=DESCRIPTION, epilog=EXAMPLES,
                      formatter_class=_Formatter)
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for fmt, what in (("posetrack", "PoseTrack18/21 files"), ("coco", "COCO-style keypoint files")):
         p = sub.add_parser(fmt, help=f"refine {what}", description=f"Refine the keypoints of {what}.",
-                           epilog=EXAMPLES, formatter_class=_Formatter)
-        p.add_argument("input", help="a JSON file, a folder (every *.json below it) or an archive")
-        p.add_argument("output", nargs="?", help="where the corrected file, folder or archive goes")
-        p.add_argument("--method", default=pipeline.Settings.method, choices=pipeline.METHODS,
-                       help="refinement method (default: %(default)s)")
-        p.add_argument("--mode", default=pipeline.Settings.mode, choices=pipeline.MODES,
-                       help="fix: change only wrong keypoints and jitter; smooth: full reconstruction; "
-                            "flag: change nothing, report only (default: %(default)s)")
-        p.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
-        p.add_argument("--device", default=pipeline.Settings.device, type=argtypes.device,
-                       help="cpu (default), cuda or cuda:N")
-        p.add_argument("--jobs", type=argtypes.at_least(1), default=None, metavar="N",
-                       help="worker processes (default: one per core, at most 8; 1: none; at most one per core); "
-                            "with --dask local, the local cluster's workers")
-        p.add_argument("--resume", action="store_true", help="skip the files an earlier run into the same OUT "
-                       "finished with the same input and settings (recorded in a manifest beside the output)")
-        p.add_argument("--dask", metavar="SCHEDULER", help="run the tasks on a Dask cluster: tcp://HOST:PORT, or "
-                       "'local' for a cluster of --jobs worker processes on this machine (needs jarfix[dask])")
+                           epilog=FIX_EPILOG, formatter_class=_Formatter, usage=f"%(prog)s IN [OUT] [options]")
+        p.add_argument("input", metavar="IN", help="a JSON file, a folder or an archive")
+        p.add_argument("output", metavar="OUT", nargs="?", help="where the corrected one goes")
+        p.add_argument("--method", default=pipeline.Settings.method, choices=pipeline.METHODS, metavar="M",
+                       help="jar (default), a classic filter (savgol, ...) or none")
+        p.add_argument("--mode", default=pipeline.Settings.mode, choices=pipeline.MODES, metavar="M",
+                       help="fix (default): wrong keypoints and jitter; smooth: all; flag: report only")
         _add_fix_options(p)
-        p.add_argument("--max-member-mb", type=argtypes.at_least(1), default=archives.MAX_MEMBER_MB, metavar="MB",
-                       help="archives: refuse a member larger than this (default: %(default)s)")
-        p.add_argument("--max-ratio", type=argtypes.at_least(1.0, float), default=archives.MAX_RATIO,
-                       help="archives: refuse a member compressed more than this many times (default: %(default)s)")
-        p.add_argument("--in-place", action="store_true", help="allow the output to be the input")
+        p.add_argument("--images", metavar="GT.json", help="the ground truth giving a results list's frames")
+        p.add_argument("--report", metavar="DIR", help="write a quality report into DIR")
+        p.add_argument("--images-root", metavar="DIR", help="the report shows crops of the images there")
         p.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
-        p.add_argument("--report", metavar="DIR", help="write a quality report (summary.json, tracks.csv, "
-                       "changes.csv, report.html) into DIR")
-        p.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against: the "
-                       "report then shows crops of the changed frames")
+        p.add_argument("--in-place", action="store_true", help="allow OUT to be IN (OUT may be left out)")
+        p.add_argument("--jobs", type=argtypes.at_least(1), default=None, metavar="N",
+                       help="worker processes (default: one per core, up to 8)")
+        p.add_argument("--resume", action="store_true", help="skip the files an earlier run into OUT finished")
+        p.add_argument("--dask", metavar="SCHEDULER", help="run on a Dask cluster: tcp://HOST:PORT or local")
+        p.add_argument("--device", default=pipeline.Settings.device, type=argtypes.device, help=HIDDEN)
+        p.add_argument("--max-member-mb", type=argtypes.at_least(1), default=archives.MAX_MEMBER_MB, help=HIDDEN)
+        p.add_argument("--max-ratio", type=argtypes.at_least(1.0, float), default=archives.MAX_RATIO, help=HIDDEN)
         p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     r = sub.add_parser("report", help="compare two annotation files (or folders) and report what changed",
                        description="Report what changed between BEFORE and AFTER (files, folders or archives).")
@@ -253,7 +278,8 @@ def _add_review_commands(sub) -> None:
                                    "a folder of them.")
     v.add_argument("input", help="a JSON file or a folder (every *.json below it)")
     v.add_argument("out_dir", help="folder for review.html and decisions.json")
-    v.add_argument("--format", default="posetrack", choices=("posetrack", "coco"))
+    v.add_argument("--format", choices=("posetrack", "coco"), help="the files' format (default: detected)")
+    v.add_argument("--images", metavar="GT.json", help="the ground truth giving a results list's frames")
     v.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against: the page "
                    "then draws the skeletons over the frames")
     _add_fix_options(v)
@@ -273,6 +299,8 @@ def _add_review_commands(sub) -> None:
                    "reject the others (with --accept: both must hold)")
     a.add_argument("--smoothing", choices=("apply", "skip"), help="write the smoothing of the other keypoints or "
                    "not (default: the decisions file's; apply with --accept-all, skip with --reject-all)")
+    a.add_argument("--images", metavar="GT.json", help="the results list's ground truth (default: the one "
+                   "review was given, as the decisions file records it)")
     a.add_argument("--recompute-bbox", action="store_true", help="move bbox/area with changed keypoints")
     a.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
 
@@ -281,8 +309,10 @@ def review_command(args) -> int:
     from jarfix.review import review
 
     args.mode, args.method, args.device = "fix", "jar", "cpu"
-    done = review(args.input, args.out_dir, args.format, _settings(args), args.profile, dict(_explicit(args)),
-                  images_root=args.images_root, progress=not args.quiet)
+    _check_images_root(args)
+    done = review(args.input, args.out_dir, args.format or _detected_format(args.input, args.images),
+                  _settings(args), args.profile, dict(_explicit(args)), images_root=args.images_root,
+                  progress=not args.quiet, images=args.images)
     if not args.quiet:
         doc = done["decisions"]
         kinds = [p["kind"] for p in doc["proposals"]]
@@ -311,7 +341,7 @@ def apply_command(args) -> int:
     files.check_paths(src, dst, in_place=False)
     choice = Choice(args.accept_all, args.reject_all, kinds, args.min_confidence, args.smoothing)
     done = apply_decisions(src, args.decisions, dst, choice, recompute_bbox=args.recompute_bbox,
-                           progress=not args.quiet)
+                           progress=not args.quiet, images=args.images)
     if not args.quiet:
         decided_here = args.accept_all or args.reject_all or kinds is not None or args.min_confidence is not None
         left_out = f" ({done['undecided']} undecided: left out)" if done["undecided"] and not decided_here else ""
@@ -321,16 +351,41 @@ def apply_command(args) -> int:
     return 0
 
 
+def _detected_format(path, images=None) -> str:
+    """The format of IN's first annotation file (a folder's files are reviewed as one format)."""
+    from jarfix import api
+    from jarfix.jsonio import load_json
+
+    src = Path(path)
+    candidates = files.json_files(src).files if src.is_dir() else [src]
+    for candidate in candidates:
+        try:
+            doc = load_json(candidate)[0]
+        except (InputError, OSError):
+            continue  # the review's own read says what is wrong with it
+        found = api.detect_format(doc)
+        if found is None and isinstance(doc, list) and images is not None:
+            found = api.detect_format(load_json(images)[0])
+        if found is not None:
+            return found
+    return "posetrack"
+
+
 def report_command(args) -> int:
     from jarfix.report.compare import run_report
 
     folder = Path(args.out)
+    _check_images_root(args)
     compared = [p for side in (Path(args.before), Path(args.after))
                 for p in (files.json_files(side).files if side.is_dir() else [side])]
     _check_report_folder("--out", folder, compared, args.images)
     summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
                                 images=args.images, max_plotted_tracks=args.max_plots)
     if not args.quiet:
+        for entry in summary["files"]:  # how two labellings were paired, and how far apart they are
+            for note in entry.get("notes", []):
+                if note.startswith("annotation ids differ: "):
+                    print(f"{entry.get('file')}: {note}")
         print(f"{summary['run']['keypoints_changed']} keypoint(s) changed; report: {folder / 'report.html'}")
     return 0
 

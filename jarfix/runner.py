@@ -23,7 +23,6 @@ import numpy as np
 from tqdm import tqdm
 
 from jarfix import files, housekeeping, pipeline, profiles, progress as progress_bar
-from jarfix.adapters import adapter_for
 from jarfix.errors import InputError
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
@@ -44,6 +43,7 @@ class RunOptions:
     recompute_bbox: bool = False
     apply: bool = True  # False (flag mode): write the input unchanged
     report: bool = False  # send each file's AnnotationSet back for the report
+    named_file: bool = False  # the one file named on the command line: refused if it is no annotation file
 
 
 @dataclass
@@ -59,6 +59,8 @@ class FileOutcome:
     report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
     input_sha256: str | None = None  # of the input as read and the output as written (jarfix.resume)
     output_sha256: str | None = None
+    corrected: int = 0  # keypoints moved (or, in flag mode, to be moved) as outliers or swaps
+    smoothed: int = 0  # ... by the smoothing only
 
 
 def _user_error(job: files.Job, e: Exception) -> str:
@@ -113,16 +115,22 @@ def refine(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 
 
 def refine_files(annsets: list, settings: pipeline.Settings, profile: str = profiles.AUTO, explicit: tuple = (),
                  pool=None, workers: int = 1, progress: bool = False) -> list[tuple[str, str, list]]:
-    """Refine the tracks of each file with its profile's settings (jarfix.profiles: chosen per file unless
+    """Refine the tracks of each file with its profile's settings (jarfix.api.fix_all: chosen per file unless
     ``profile`` names one, ``explicit`` settings on top), the files of one profile together. Per file:
     (profile, why, its tracks' TrackResults)."""
-    chosen = [profiles.choose(annset, profile) for annset in annsets]
-    results_of = {}
-    for name in dict.fromkeys(p for p, _ in chosen):  # the files of one profile together
-        tracks = [t for annset, (p, _) in zip(annsets, chosen) if p == name for t in annset.tracks]
-        results_of.update(zip(map(id, tracks), refine(tracks, profiles.settings_for(settings, name, dict(explicit)),
-                                                      pool, workers, progress)))
-    return [(p, why, [results_of[id(t)] for t in annset.tracks]) for annset, (p, why) in zip(annsets, chosen)]
+    from jarfix import api
+
+    done = api.fix_all(annsets, profile, settings=settings, pool=pool, workers=workers, progress=progress,
+                       **dict(explicit))
+    return [(f.profile, f.profile_reason, f.results) for f in done]
+
+
+def moved_by_reason(tracks: list) -> tuple[int, int]:
+    """The keypoints the tracks' refinement moved as corrections (outliers, swaps), and by smoothing only."""
+    from jarfix.tracks import OUTLIER, SMOOTHED, SWAP
+
+    return (sum(int(np.isin(t.reason, (OUTLIER, SWAP)).sum()) for t in tracks),
+            sum(int((t.reason == SMOOTHED).sum()) for t in tracks))
 
 
 def process_batch(batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1,
@@ -130,7 +138,8 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
     to ``pool`` if given, with a progress bar over the poses if ``progress``), write each file back.
     A file that cannot be read or written gets an error and is not written; the others go on."""
-    adapter = adapter_for(options.fmt)
+    from jarfix import api
+
     outcomes, loaded = [], []
     for job in batch:
         try:
@@ -138,7 +147,8 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
         except OSError:
             digest = None  # unreadable: the read says so
         try:
-            loaded.append((job, adapter.read(job.source, images=options.images), digest))
+            loaded.append((job, api.read(job.source, options.fmt, images=options.images,
+                                         annotations_only=options.named_file), digest))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
     refined = refine_files([annset for _, annset, _ in loaded], options.settings, options.profile, options.explicit,
@@ -146,7 +156,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     for (job, annset, digest), (profile, why, mine) in zip(loaded, refined):
         annset.notes.append(f"profile {profile}: {why}")
         try:
-            changed = adapter.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
+            changed = api.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
             annset.style.pop("raw", None)  # the file's bytes, kept for the write: not sent on with the report
             written = files.file_sha256(job.target)
         except (InputError, OSError) as e:
@@ -158,7 +168,8 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
 
             entry = (job.name, annset, excluded_from_results(mine))
         outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
-                                    list(annset.notes), profile, why, entry, digest, written))
+                                    list(annset.notes), profile, why, entry, digest, written,
+                                    *moved_by_reason(annset.tracks)))
     return outcomes
 
 

@@ -22,6 +22,8 @@ class RunTotals:
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     profiles: dict = field(default_factory=dict)  # (profile, why) -> files
+    corrected: int = 0  # keypoints moved as outliers or swaps (files done in this run)
+    smoothed: int = 0  # keypoints moved by the smoothing only (files done in this run)
     skipped: int = 0  # --resume: finished by an earlier run
     redone: int = 0  # --resume: done again, since the input, the settings or the output changed
 
@@ -30,6 +32,8 @@ class RunTotals:
         self.tracks += outcome.tracks
         self.poses += outcome.poses
         self.keypoints_changed += outcome.keypoints_changed
+        self.corrected += outcome.corrected
+        self.smoothed += outcome.smoothed
 
     def add_file_notes(self, name: str, outcome: runner.FileOutcome) -> None:
         """The file's profile (counted) and its other notes, in the order of the files."""
@@ -40,7 +44,8 @@ class RunTotals:
 
 def run_options(args, report: bool = False) -> runner.RunOptions:
     return runner.RunOptions(args.command, args.settings, args.profile, args.explicit, images=args.images,
-                             recompute_bbox=args.recompute_bbox, apply=args.mode != "flag", report=report)
+                             recompute_bbox=args.recompute_bbox, apply=args.mode != "flag", report=report,
+                             named_file=getattr(args, "named_file", False))
 
 
 def _engine(jobs: list[files.Job], options: runner.RunOptions, args):

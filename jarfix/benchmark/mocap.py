@@ -23,13 +23,9 @@ import numpy as np
 
 from jarfix.benchmark.corruption import DEFAULT_PROTOCOL, Corruption, corrupt_tracks
 from jarfix.benchmark.metrics import COCO_SIGMAS
-from jarfix.tracks import COCO17, Layout, Track
+from jarfix.tracks import COCO17, COCO_SKELETON, Layout, Track
 from jarfix.trajectory import running_median
 
-# COCO's keypoint skeleton (person_keypoints category), 0-based
-COCO_SKELETON = ((15, 13), (13, 11), (16, 14), (14, 12), (11, 12), (5, 11), (6, 12), (5, 6),
-                 (5, 7), (6, 8), (7, 9), (8, 10), (1, 2), (0, 1), (0, 2), (1, 3), (2, 4),
-                 (3, 5), (4, 6))
 COCO_LAYOUT = Layout(COCO17, COCO_SKELETON)
 FPS = 60.0
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap_cmu_bvh"

@@ -13,9 +13,10 @@ from jarfix.jsonio import write_text_atomic
 
 def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, settings, profile: str = "auto",
            explicit: dict | None = None, images_root: str | os.PathLike | None = None,
-           progress: bool = False) -> dict:
+           progress: bool = False, images: str | os.PathLike | None = None) -> dict:
     """Write OUT_DIR/decisions.json and OUT_DIR/review.html for an annotation file or a folder of them;
-    returns the decisions and how many of the proposals' frames were found below ``images_root``."""
+    returns the decisions and how many of the proposals' frames were found below ``images_root``.
+    ``images``: the ground truth of results lists (recorded in the decisions, for jarfix apply)."""
     from jarfix.review import decisions, page, proposals
 
     src, out = Path(input_path), Path(out_dir)
@@ -25,13 +26,15 @@ def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, 
     link = files.link_into(src, out)
     if link is not None:  # a later review or apply would read the decisions and the page as inputs
         raise InputError(f"a link inside the input leads into the review folder {out}", str(link))
-    outputs.check_not_overwritten([out / "decisions.json", out / "review.html"], [j.source for j in jobs])
+    outputs.check_not_overwritten([out / "decisions.json", out / "review.html"],
+                                  [j.source for j in jobs] + ([Path(images)] if images else []))
     explicit = dict(explicit or {})
-    annsets, chosen = proposals.run_fix([j.source for j in jobs], fmt, settings, profile, explicit, progress)
+    annsets, chosen = proposals.run_fix([j.source for j in jobs], fmt, settings, profile, explicit, progress,
+                                        images=images)
     found = proposals.find_proposals([a.tracks for a in annsets])
     smoothed = sum(int(proposals.smoothing_mask(t).sum()) for a in annsets for t in a.tracks)
     records = proposals.records(found, annsets, [j.name for j in jobs])
-    doc = decisions.new_document(src, jobs, fmt, settings, profile, explicit, chosen, records, smoothed)
+    doc = decisions.new_document(src, jobs, fmt, settings, profile, explicit, chosen, records, smoothed, images)
     data = page.page_data(doc, annsets, found, images_root, out)
     out.mkdir(parents=True, exist_ok=True)
     decisions.write(doc, out / "decisions.json")

@@ -81,11 +81,12 @@ def check_same_proposals(recorded: list[dict], derived: list[dict], source: str)
 
 
 def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.PathLike, output_path: str | os.PathLike,
-                    choice: Choice = Choice(), recompute_bbox: bool = False, progress: bool = False) -> dict:
+                    choice: Choice = Choice(), recompute_bbox: bool = False, progress: bool = False,
+                    images: str | os.PathLike | None = None) -> dict:
     """Write ``output_path`` (a file, or a folder mirroring an input folder); returns counts of what was
-    applied. Nothing is written unless the decisions are for this input and its proposals are theirs."""
-    from jarfix import files, outputs
-    from jarfix.adapters import adapter_for
+    applied. Nothing is written unless the decisions are for this input and its proposals are theirs.
+    ``images``: the ground truth of results lists (default: the one the decisions record)."""
+    from jarfix import api, files, outputs
 
     source = str(decisions_path)
     doc = decisions.read(decisions_path)
@@ -97,8 +98,9 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     targets = [j.target for j in planned]
     settings = decisions.settings_from_record(doc["settings"], source)
     fmt = doc["input"]["format"]
+    gt = decisions.images_file(doc, images, decisions_path)
     annsets, _ = props.run_fix([j.source for j in jobs], fmt, settings, doc["profile"], doc["explicit"], progress,
-                               check=lambda read: decisions.check_root(doc, read, source))
+                               check=lambda read: decisions.check_root(doc, read, source), images=gt)
     found = props.find_proposals([a.tracks for a in annsets])
     check_same_proposals(doc["proposals"], props.records(found, annsets, names), source)
     take = accepted(doc, choice)
@@ -112,7 +114,7 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     for annset, masks, target in zip(annsets, keep, targets):
         for track, k in zip(annset.tracks, masks):
             track.keypoints[..., :2] = np.where(k[..., None], track.keypoints[..., :2], track.original[..., :2])
-        changed += adapter_for(fmt).write(annset, target, recompute_bbox=recompute_bbox)
+        changed += api.write(annset, target, recompute_bbox=recompute_bbox)
     decided = [p.get("decision") for p in doc["proposals"]]
     return {"files": len(jobs), "proposals": len(found), "accepted": int(sum(take)),
             "undecided": decided.count(None), "smoothing": smoothing, "keypoints_changed": changed}

@@ -3,7 +3,8 @@
 
     {"format": "jarfix-decisions", "version": 1, "jarfix": "0.1.0",
      "input": {"path": "IN.json", "format": "posetrack",     # IN: one file, or a folder of them
-               "files": [{"name": "IN.json", "sha256": "...", "profile": "annotations"}]},  # relative names
+               "files": [{"name": "IN.json", "sha256": "...", "profile": "annotations"}],  # relative names
+               "images": {"path": "GT.json", "sha256": "..."}},  # a results list's ground truth (only then)
      "settings": {...},            # the fix settings the proposals were made with, before the profile
      "profile": "auto",            # as asked (auto: chosen per file, each file's "profile" above)
      "explicit": {},               # settings given on top of the profile
@@ -198,13 +199,15 @@ def input_files(src: Path) -> list[files.Job]:
 
 
 def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: Settings, profile: str, explicit: dict,
-                 chosen: list[str], proposals: list[dict], smoothing_keypoints: int) -> dict:
+                 chosen: list[str], proposals: list[dict], smoothing_keypoints: int, images=None) -> dict:
     """``settings``: before the profiles; ``profile``: as asked (auto: chosen per file, ``chosen``);
-    ``explicit``: the settings given on top of the profile."""
-    return {"format": FORMAT, "version": VERSION, "jarfix": __version__,
-            "input": {"path": src.name, "format": fmt,
-                      "files": [{"name": j.name, "sha256": files.file_sha256(j.source), "profile": c}
-                                for j, c in zip(jobs, chosen)]},
+    ``explicit``: the settings given on top of the profile; ``images``: the ground truth of results lists."""
+    inp = {"path": src.name, "format": fmt,
+           "files": [{"name": j.name, "sha256": files.file_sha256(j.source), "profile": c}
+                     for j, c in zip(jobs, chosen)]}
+    if images is not None:
+        inp["images"] = {"path": str(images), "sha256": files.file_sha256(images)}
+    return {"format": FORMAT, "version": VERSION, "jarfix": __version__, "input": inp,
             "settings": settings_record(settings), "profile": profile, "explicit": dict(explicit),
             "smoothing": "skip", "smoothing_keypoints": int(smoothing_keypoints), "proposals": proposals}
 
@@ -232,6 +235,10 @@ def read(path: str | os.PathLike) -> dict:
                        for f in listed)):
         raise InputError("must be an object with 'format' (posetrack or coco) and 'files' ([{name, sha256}])",
                          source, "input")
+    gt = inp.get("images")
+    if gt is not None and not (isinstance(gt, dict) and isinstance(gt.get("path"), str)
+                               and isinstance(gt.get("sha256"), str)):
+        raise InputError("must be an object with 'path' and 'sha256'", source, "input.images")
     if doc.get("smoothing") not in SMOOTHING:
         raise InputError(f"must be \"apply\" or \"skip\", got {doc.get('smoothing')!r}", source, "smoothing")
     proposals = doc.get("proposals")
@@ -294,3 +301,20 @@ def check_input(doc: dict, jobs: list[files.Job], decisions_path: str | os.PathL
         raise InputError(f"made for another input: {here[name].source} has sha256 {_short(got)}, the decisions "
                          f"were made for {name} with sha256 {_short(digest)}{more}", source)
     return [j.name for j in jobs]
+
+
+def images_file(doc: dict, given: str | os.PathLike | None, decisions_path) -> str | None:
+    """The ground truth of results lists the decisions were made with: ``given`` (apply's --images) or the
+    recorded path; refused if its SHA-256 is not the recorded one."""
+    gt = doc["input"].get("images")
+    if gt is None:
+        return None if given is None else str(given)
+    path = str(given) if given is not None else gt["path"]
+    if not Path(path).is_file():
+        raise InputError(f"the ground truth {path} the decisions were made with is not there: give it with --images",
+                         str(decisions_path), "input.images")
+    got = files.file_sha256(path)
+    if got != gt["sha256"]:
+        raise InputError(f"made with another ground truth: {path} has sha256 {_short(got)}, the decisions were made "
+                         f"with sha256 {_short(gt['sha256'])}", str(decisions_path), "input.images")
+    return path

@@ -35,10 +35,11 @@ def _xy(a: np.ndarray, mask: np.ndarray) -> list:
 def _images(annset: AnnotationSet, track: Track, rows: np.ndarray, images_root, out_dir: Path) -> tuple[list, list]:
     """The rows' image file names, and their paths relative to ``out_dir`` (None where not found)."""
     doc = annset.document
-    if isinstance(doc, list):
-        return [None] * len(rows), [None] * len(rows)
-    file_names = {img.get("id"): img.get("file_name") for img in doc.get("images", []) if isinstance(img, dict)}
-    names = [file_names.get(doc["annotations"][track.annotations[r]].get("image_id")) for r in rows]
+    # a results list's images are its ground truth's (AnnotationSet.images)
+    images, annotations = (annset.images or [], doc) if isinstance(doc, list) else (doc.get("images", []),
+                                                                                      doc["annotations"])
+    file_names = {img.get("id"): img.get("file_name") for img in images if isinstance(img, dict)}
+    names = [file_names.get(annotations[track.annotations[r]].get("image_id")) for r in rows]
     paths = []
     for name in names:
         path = Path(images_root) / str(name) if name and images_root is not None else None

@@ -108,28 +108,26 @@ def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[
     return [as_record(p, annsets[p.file].tracks[p.track], i, names[p.file]) for i, p in enumerate(proposals)]
 
 
-def _read_for_review(adapter, path):
-    """The annotation file at ``path``; a results list is refused (review shows frames, which a results
-    list leaves to its ground truth: refine it with jarfix coco RESULTS OUT --images GT.json)."""
+def _read_for_review(path, fmt: str, images=None):
+    """The annotation file at ``path`` (a results list with ``images``, its ground truth)."""
+    from jarfix import api
+
     try:
-        return adapter.read(path)
+        return api.read(path, fmt, images=images)
     except ResultsNeedImages:
-        raise InputError("jarfix review takes annotation files, not a results list (refine it with "
-                         "jarfix coco RESULTS OUT --images GT.json)", str(path)) from None
+        raise InputError("a results list needs --images GT.json (its ground truth) to be reviewed", str(path)) from None
 
 
 def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False,
-            check=None) -> list:
+            check=None, images=None) -> list:
     """Read the files and refine their tracks as `jarfix posetrack|coco` does (nothing written): each
     file with its profile (jarfix.profiles: ``profile``, or chosen per file for "auto"), ``explicit``
-    settings on top; ``check(annsets)``, if given, runs between the reading and the refining. The
-    AnnotationSets, their tracks holding ``original``, ``keypoints`` and ``reason``, and the profile of
-    each file."""
+    settings on top; ``check(annsets)``, if given, runs between the reading and the refining; ``images``:
+    the ground truth of results lists. The AnnotationSets, their tracks holding ``original``,
+    ``keypoints`` and ``reason``, and the profile of each file."""
     from jarfix import runner
-    from jarfix.adapters import adapter_for
 
-    adapter = adapter_for(fmt)
-    annsets = [_read_for_review(adapter, path) for path in paths]
+    annsets = [_read_for_review(path, fmt, images) for path in paths]
     if check is not None:
         check(annsets)
     refined = runner.refine_files(annsets, settings, profile, tuple(explicit.items()), progress=progress)
