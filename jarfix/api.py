@@ -46,26 +46,29 @@ POSETRACK_KEYPOINTS = ("head_bottom", "head_top")
 
 
 def detect_format(document: Any) -> str | None:
-    """The format of a parsed JSON document: ``"posetrack"``, ``"coco"`` or None (no annotation
-    document: a results list, whose format is its ground truth's, or any other JSON).
+    """The format of a parsed JSON document: ``"posetrack"``, ``"coco"`` or None (no keypoint annotation
+    document: a results list, whose format is its ground truth's, a file of boxes only, any other JSON).
 
     A document is PoseTrack's where its images carry ``is_labeled`` or ``nframes``, its annotations
     ``bbox_head``, or its keypoints ``head_bottom``/``head_top``; any other object with ``images`` and
-    ``annotations`` is COCO-style.
+    keypoints (in ``categories`` or ``annotations``: a results list's ground truth too) is COCO-style.
 
     Examples
     --------
-    >>> detect_format({"images": [{"id": 1, "video_id": 3, "frame_id": 0}], "annotations": []})
+    >>> person = {"id": 1, "name": "person", "keypoints": ["head", "left_shoulder", "right_shoulder"]}
+    >>> detect_format({"images": [{"id": 1, "video_id": 3, "frame_id": 0}], "annotations": [], "categories": [person]})
     'coco'
-    >>> detect_format({"images": [{"id": 1, "vid_id": "3", "nframes": 9}], "annotations": []})
+    >>> detect_format({"images": [{"id": 1, "vid_id": "3", "nframes": 9}], "annotations": [], "categories": [person]})
     'posetrack'
     """
-    if not isinstance(document, dict) or not all(isinstance(document.get(k), list) for k in ("images", "annotations")):
+    if not isinstance(document, dict) or not isinstance(document.get("images"), list):
         return None
 
     def dicts(key):
         return (d for d in document.get(key) or () if isinstance(d, dict))
 
+    if not any("keypoints" in d for key in ("categories", "annotations") for d in dicts(key)):
+        return None  # boxes only: nothing to refine, in either format
     if any(k in image for image in dicts("images") for k in POSETRACK_IMAGE_KEYS) or \
             any("bbox_head" in a for a in dicts("annotations")) or \
             any(isinstance(c.get("keypoints"), list) and any(n in c["keypoints"] for n in POSETRACK_KEYPOINTS)

@@ -57,6 +57,20 @@ def coco_video_doc(num_frames: int = 20, with_tracks: bool = True) -> dict:
                             "skeleton": skeleton}]}
 
 
+def results_list(doc: dict, rng) -> list:
+    """The document's poses as a detector's COCO results list: noise added, confidences in the visibility slots."""
+    import numpy as np
+
+    results = []
+    for a in doc["annotations"]:
+        kp = np.reshape(a["keypoints"], (-1, 3)).astype(float)
+        kp[:, :2] += rng.normal(0, 2, kp[:, :2].shape)
+        kp[:, 2] = np.round(rng.uniform(0.05, 1.0, len(kp)), 3)
+        results.append({"image_id": a["image_id"], "category_id": 1, "keypoints": kp.ravel().tolist(),
+                        "score": float(kp[:, 2].mean())})
+    return results
+
+
 def run_script(name: str, *args) -> str:
     """scripts/<name> run as its own process with ``args``; its standard output (it must succeed)."""
     return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *map(str, args)],

@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 from conftest import coco_video_doc
+from conftest import results_list as _results_list
 
 from jarfix import pipeline, profiles
 from jarfix.decide import detector
@@ -14,18 +15,6 @@ def _write(tmp_path, name, doc):
     path = tmp_path / name
     path.write_text(json.dumps(doc))
     return path
-
-
-def _results_list(doc, rng):
-    """The document's poses as a detector's results list: confidences in the visibility slots."""
-    results = []
-    for a in doc["annotations"]:
-        kp = np.reshape(a["keypoints"], (-1, 3)).astype(float)
-        kp[:, :2] += rng.normal(0, 2, kp[:, :2].shape)
-        kp[:, 2] = np.round(rng.uniform(0.05, 1.0, len(kp)), 3)
-        results.append({"image_id": a["image_id"], "category_id": 1, "keypoints": kp.ravel().tolist(),
-                        "score": float(kp[:, 2].mean())})
-    return results
 
 
 def test_profile_is_chosen_from_the_file(tmp_path):

@@ -75,15 +75,15 @@ def _pose_distance(a: np.ndarray | None, b: np.ndarray | None) -> float:
 
 def pair_labellings(before: AnnotationSet, after: AnnotationSet, b_anns: list, a_anns: list) -> tuple[np.ndarray, str]:
     """Two labellings of the same frames (annotation ids that differ): for each annotation of BEFORE, its
-    partner in AFTER (-1 for none), and how they were paired. Images are matched by id where the files
-    share image ids, else by file name. People: where both files give track ids, each track of BEFORE is
+    partner in AFTER (-1 for none), and how they were paired. Images are matched by file name where both
+    files give every image one, else by id. People: where both files give track ids, each track of BEFORE is
     matched with one of AFTER (two annotators number their people independently: Hungarian assignment on
     the median distance of their poses over the images both label), and an annotation pairs with its
     matched track's on the same image; the others pair with the nearest pose of their image (Hungarian
     assignment on the mean distance of the keypoints both have)."""
     b_ids, b_names = _image_keys(before, b_anns)
     a_ids, a_names = _image_keys(after, a_anns)
-    by_name = not set(b_ids) & set(a_ids) and None not in b_names and None not in a_names
+    by_name = None not in b_names and None not in a_names  # a frame's file name outlives its id
     b_keys, a_keys = (b_names, a_names) if by_name else (b_ids, a_ids)
     b_kps, a_kps = _keypoints_of(before, len(b_anns)), _keypoints_of(after, len(a_anns))
     b_tracks, a_tracks = [a.get("track_id") for a in b_anns], [a.get("track_id") for a in a_anns]

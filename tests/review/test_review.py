@@ -81,7 +81,8 @@ def test_accept_all_is_the_fix_output_and_reject_all_the_input(case, capsys):
 
 
 def test_example_proposals_are_the_outliers_and_swaps_most_confident_first(tmp_path, capsys):
-    code, out, _ = run(["review", EXAMPLE, tmp_path, "--images-root", tmp_path / "nowhere"], capsys)
+    (tmp_path / "no_images").mkdir()  # a folder without the frames
+    code, out, _ = run(["review", EXAMPLE, tmp_path, "--images-root", tmp_path / "no_images"], capsys)
     assert "8 proposal(s) (6 outlier(s), 2 swap(s))" in out and "0 of the proposals' 8 frame(s) found" in out
     doc = json.loads((tmp_path / "decisions.json").read_text())
     kinds = [p["kind"] for p in doc["proposals"]]
