@@ -311,7 +311,8 @@ def fix(document: "AnnotationSet | str | os.PathLike", profile: str = profiles.A
     Parameters
     ----------
     document : AnnotationSet, str or path-like
-        What :func:`read` returned, or a file to read (its format detected).
+        What :func:`read` returned (its tracks are refined in place: each keeps the keypoints as read in
+        ``original``), or a file to read (its format detected).
     profile : {"auto", "annotations", "detector"}, default "auto"
         "annotations": change only wrong keypoints, smooth the rest by at most 3 % of the person's size;
         "detector": pose-estimator output, confidences used, every keypoint smoothed; "auto": detector

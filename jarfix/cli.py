@@ -142,7 +142,7 @@ def _print_summary(totals: runs.RunTotals, args) -> None:
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     print(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
           f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
-    if args.method == "jar" and args.mode != "smooth" and totals.files and not totals.skipped:
+    if args.method == "jar" and args.mode != "smooth" and totals.files:
         print(f"of them: {totals.corrected} corrected (outliers, swaps), {totals.smoothed} smoothed"
               + (" (--no-smooth: none)" if args.no_smooth else " (--no-smooth leaves these unchanged)"))
     if args.resume:

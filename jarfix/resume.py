@@ -67,6 +67,8 @@ class Entry:
     notes: list[str] = field(default_factory=list)
     files: int = 1  # an archive's entry: its annotation files
     profiles: list = field(default_factory=list)  # [profile, why, files] (jarfix.profiles), for the summary
+    corrected: int = 0  # keypoints moved as outliers or swaps, and by the smoothing only (the summary's split)
+    smoothed: int = 0
 
 
 @dataclass
@@ -137,7 +139,7 @@ class Manifest:
         ``files`` and ``profiles``: an archive's, else those of the one file."""
         entry = Entry(self.key(job), outcome.input_sha256, outcome.output_sha256, self.settings, jarfix.__version__,
                       outcome.tracks, outcome.poses, outcome.keypoints_changed, list(outcome.notes), files,
-                      profiles or [[outcome.profile, outcome.profile_reason, 1]])
+                      profiles or [[outcome.profile, outcome.profile_reason, 1]], outcome.corrected, outcome.smoothed)
         if self._fd is None:  # the first file done: a run that writes nothing leaves no manifest
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
@@ -185,7 +187,8 @@ def outcome_of(job: Job, entry: Entry) -> FileOutcome:
     """A skipped file's outcome, as the run that finished it reported it (for the summary)."""
     profile, why, _ = entry.profiles[0] if entry.profiles else ("", "", 1)
     return FileOutcome(job.name, None, entry.tracks, entry.poses, entry.keypoints_changed, list(entry.notes),
-                       profile, why, input_sha256=entry.input_sha256, output_sha256=entry.output_sha256)
+                       profile, why, input_sha256=entry.input_sha256, output_sha256=entry.output_sha256,
+                       corrected=entry.corrected, smoothed=entry.smoothed)
 
 
 class ArchiveWork:

@@ -22,8 +22,8 @@ class RunTotals:
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     profiles: dict = field(default_factory=dict)  # (profile, why) -> files
-    corrected: int = 0  # keypoints moved as outliers or swaps (files done in this run)
-    smoothed: int = 0  # keypoints moved by the smoothing only (files done in this run)
+    corrected: int = 0  # keypoints moved as outliers or swaps (skipped files: as their manifest entries say)
+    smoothed: int = 0  # keypoints moved by the smoothing only
     skipped: int = 0  # --resume: finished by an earlier run
     redone: int = 0  # --resume: done again, since the input, the settings or the output changed
 
@@ -116,6 +116,7 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
             entry = plan.skipped[0][1]
             totals.files, totals.skipped = entry.files, entry.files
             totals.tracks, totals.poses, totals.keypoints_changed = entry.tracks, entry.poses, entry.keypoints_changed
+            totals.corrected, totals.smoothed = entry.corrected, entry.smoothed
             totals.notes.extend(entry.notes)
             totals.profiles.update({(profile, why): count for profile, why, count in entry.profiles})
             return
@@ -138,7 +139,8 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
             raise
         sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,
                                                  list(totals.notes), input_sha256=digest,
-                                                 output_sha256=files.file_sha256(dst)), files=totals.files,
+                                                 output_sha256=files.file_sha256(dst), corrected=totals.corrected,
+                                                 smoothed=totals.smoothed), files=totals.files,
                        profiles=[[profile, why, count] for (profile, why), count in totals.profiles.items()])
         work.remove()
     finally:

@@ -181,10 +181,10 @@ def test_compare_refuses_files_that_do_not_match(tmp_path):
     other_ids = json.loads(json.dumps(doc))
     other_ids["annotations"][2]["id"] = 99
     after = _write(tmp_path / "ids.json", other_ids)
-    with pytest.raises(InputError) as e:
-        compare.compare_files(before, after, "coco")
-    assert str(e.value).startswith(str(after)) and "annotation ids differ" in str(e.value)
-    assert "first 3" in str(e.value) and "\n" not in str(e.value)
+    # ids that differ: another labelling, paired by image and person (test_cli_checks.py)
+    entry = compare.compare_files(before, after, "coco")
+    assert entry.annset.tracks[0].reason.sum() == 0
+    assert any(n.startswith("annotation ids differ: paired by image (file name) and person") for n in entry.annset.notes)
 
     fewer = json.loads(json.dumps(doc))
     fewer["categories"][0]["keypoints"] = fewer["categories"][0]["keypoints"][:12]
@@ -370,7 +370,7 @@ def test_a_results_lists_report_names_each_changed_frames_image_from_its_ground_
     assert set(changes["image"]) <= set(names.values())
 
 
-def test_results_lists_paired_by_position_must_hold_the_same_detections_in_the_same_order(tmp_path, capsys):
+def test_results_lists_in_another_order_are_paired_by_the_nearest_pose(tmp_path, capsys):
     from jarfix.cli import main
 
     gt = coco_video_doc(num_frames=12)
@@ -386,7 +386,10 @@ def test_results_lists_paired_by_position_must_hold_the_same_detections_in_the_s
     _write(tmp_path / "after.json", swapped)
     args = ["report", str(tmp_path / "before.json"), str(tmp_path / "after.json"), "--images", str(tmp_path / "gt.json"),
             "--out", str(tmp_path / "rep"), "--quiet"]
-    assert main(args) == 2 and "[4]: score 0.8, where" in capsys.readouterr().err and not (tmp_path / "rep").exists()
+    # in another order: paired by image and the nearest pose, so the two people of the frame are not crossed
+    assert main(args[:-1]) == 0
+    out = capsys.readouterr().out
+    assert "paired by image (file name) and person, nearest pose (24)" in out and "0 keypoint(s) changed" in out
     _write(tmp_path / "after.json", results)
     assert main(args) == 0
 
