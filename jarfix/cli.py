@@ -262,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("before")
     r.add_argument("after")
     r.add_argument("--out", required=True, metavar="DIR", help="folder for the report")
-    r.add_argument("--format", default="posetrack", choices=("posetrack", "coco"))
+    r.add_argument("--format", choices=("posetrack", "coco"), help="the files' format (default: detected)")
     r.add_argument("--images", help="ground-truth JSON giving the frames of a results list")
     r.add_argument("--images-root", metavar="DIR", help="folder the images' file_name resolve against")
     r.add_argument("--max-plots", type=argtypes.at_least(0), default=12, help="tracks plotted in report.html (default: %(default)s)")

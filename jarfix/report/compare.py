@@ -10,8 +10,7 @@ from typing import Iterator
 
 import numpy as np
 
-from jarfix import archives, files
-from jarfix.adapters import adapter_for
+from jarfix import api, archives, files
 from jarfix.errors import InputError
 from jarfix.report.builder import ReportBuilder, ReportEntry
 from jarfix.tracks import SMOOTHED, UNCHANGED, AnnotationSet
@@ -164,14 +163,13 @@ def _distances(apart: list) -> str:
             f"(90th percentile {np.percentile(d, 90):.1f} px)")
 
 
-def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike, fmt: str, *,
+def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike, fmt: str | None, *,
                   images: str | os.PathLike | None = None, file_name: str | None = None) -> ReportEntry:
     """A report entry for two versions of one file (``jarfix report BEFORE AFTER``): the tracks of BEFORE
     with ``original`` from BEFORE and ``keypoints`` from AFTER (annotations paired by id, else position).
     Raises InputError (naming the file) when the two do not match."""
-    adapter = adapter_for(fmt)
-    before = adapter.read(before_path, images=images)
-    after = adapter.read(after_path, images=images)
+    before = api.read(before_path, fmt, images=images)  # fmt None: detected
+    after = api.read(after_path, fmt or (before.format if before.tracks else None), images=images)
     b_path, a_path = str(before_path), str(after_path)
     if not before.tracks and before.style.get("raw") != after.style.get("raw"):  # nothing of it is compared
         before.notes = [n.replace(": copied unchanged", f": differs in {a_path}, not compared") for n in before.notes]
@@ -253,7 +251,7 @@ def unpaired_files(after: Path, paired: set[str]) -> list[str]:
     return [name for name in names if name not in paired]
 
 
-def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str, out_dir: str | os.PathLike,
+def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str | None, out_dir: str | os.PathLike,
                images_root: str | os.PathLike | None = None, images: str | os.PathLike | None = None,
                max_plotted_tracks: int = 12) -> dict:
     """``jarfix report BEFORE AFTER --out DIR``: two files, two folders or two archives compared."""
