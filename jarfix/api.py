@@ -23,6 +23,7 @@ import numpy as np
 
 from jarfix import profiles
 from jarfix.errors import InputError
+from jarfix.formats import FORMATS, detect_format, read
 from jarfix.settings import DEFAULT_FPS, Settings
 from jarfix.tracks import (COCO17, COCO_SKELETON, COORD_DECIMALS, OUTLIER, REASONS, SMOOTHED, SWAP, AnnotationSet,
                            Layout, Track)
@@ -30,7 +31,6 @@ from jarfix.tracks import (COCO17, COCO_SKELETON, COORD_DECIMALS, OUTLIER, REASO
 __all__ = ["FORMATS", "LAYOUTS", "Change", "Fixed", "Refined", "detect_format", "fix", "fix_all", "read",
            "refine_arrays", "write"]
 
-FORMATS = ("posetrack", "coco")
 POSETRACK18 = ("nose", "head_bottom", "head_top", *COCO17[3:])
 PENN13 = ("head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
           "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")
@@ -40,96 +40,6 @@ LAYOUTS = {  # the skeleton layouts refine_arrays knows by name (0-based edges)
     "penn13": Layout(PENN13, ((0, 1), (0, 2), (1, 3), (3, 5), (2, 4), (4, 6), (1, 7), (2, 8), (7, 8), (7, 9),
                               (9, 11), (8, 10), (10, 12), (1, 2))),
 }
-# what only PoseTrack's files carry: its images' labelling fields, its annotations' head box, its head keypoints
-POSETRACK_IMAGE_KEYS = ("is_labeled", "nframes")
-POSETRACK_KEYPOINTS = ("head_bottom", "head_top")
-
-
-def detect_format(document: Any) -> str | None:
-    """The format of a parsed JSON document: ``"posetrack"``, ``"coco"`` or None (no keypoint annotation
-    document: a results list, whose format is its ground truth's, a file of boxes only, any other JSON).
-
-    A document is PoseTrack's where its images carry ``is_labeled`` or ``nframes``, its annotations
-    ``bbox_head``, or its keypoints ``head_bottom``/``head_top``; any other object with ``images`` and
-    keypoints (in ``categories`` or ``annotations``: a results list's ground truth too) is COCO-style.
-
-    Examples
-    --------
-    >>> person = {"id": 1, "name": "person", "keypoints": ["head", "left_shoulder", "right_shoulder"]}
-    >>> detect_format({"images": [{"id": 1, "video_id": 3, "frame_id": 0}], "annotations": [], "categories": [person]})
-    'coco'
-    >>> detect_format({"images": [{"id": 1, "vid_id": "3", "nframes": 9}], "annotations": [], "categories": [person]})
-    'posetrack'
-    """
-    if not isinstance(document, dict) or not isinstance(document.get("images"), list):
-        return None
-
-    def dicts(key):
-        return (d for d in document.get(key) or () if isinstance(d, dict))
-
-    if not any("keypoints" in d for key in ("categories", "annotations") for d in dicts(key)):
-        return None  # boxes only: nothing to refine, in either format
-    if any(k in image for image in dicts("images") for k in POSETRACK_IMAGE_KEYS) or \
-            any("bbox_head" in a for a in dicts("annotations")) or \
-            any(isinstance(c.get("keypoints"), list) and any(n in c["keypoints"] for n in POSETRACK_KEYPOINTS)
-                for c in dicts("categories")):
-        return "posetrack"
-    return "coco"
-
-
-_NAMES = {"posetrack": "a PoseTrack file", "coco": "a COCO-style file"}
-
-
-def read(path: str | os.PathLike, format: str | None = None, *, images: str | os.PathLike | None = None,
-         annotations_only: bool = False) -> AnnotationSet:
-    """Read an annotation file.
-
-    Parameters
-    ----------
-    path : str or path-like
-        A PoseTrack18/21 file, a COCO-style keypoint file, or a COCO results list.
-    format : {"posetrack", "coco"}, optional
-        Read it as this format; a file that is plainly the other format is refused. Default: detected
-        (:func:`detect_format`; a results list follows its ground truth, ``images``).
-    images : str or path-like, optional
-        The ground truth giving a results list's frames and keypoint layout.
-    annotations_only : bool, default False
-        Refuse a JSON file that is no annotation file (else it is read with no tracks, to be copied).
-
-    Returns
-    -------
-    AnnotationSet
-        The parsed document (kept for byte-exact writing) and its tracks, one per person and video.
-
-    Raises
-    ------
-    jarfix.errors.InputError
-        One line naming the file (and the JSON path) and what is wrong.
-
-    Examples
-    --------
-    >>> doc = read("examples/walk_posetrack18.json")
-    >>> doc.format, len(doc.tracks), doc.num_poses
-    ('posetrack', 2, 92)
-    """
-    from jarfix.adapters import adapter_for, cocolike
-    from jarfix.jsonio import load_json
-
-    if format is not None and format not in FORMATS:
-        raise InputError(f"unknown format {format!r} (posetrack or coco)")
-    document, style = load_json(path)
-    found = detect_format(document)
-    if found is None and format is None and isinstance(document, list) and images is not None:
-        found = detect_format(load_json(images)[0])
-    if format is not None and found is not None and found != format:
-        raise InputError(f"{_NAMES[found]}, not {_NAMES[format]}: use jarfix {found}", str(path))
-    fmt = format or found or "coco"
-    annset = cocolike.read_document(str(path), fmt, document, style, adapter_for(fmt).CONVENTIONS, images)
-    if annotations_only and not annset.tracks and annset.notes and annset.notes[-1].endswith("copied unchanged"):
-        raise InputError(annset.notes[-1].removesuffix(": copied unchanged") + ": nothing to refine", str(path))
-    return annset
-
-
 def write(data: "AnnotationSet | Fixed", path: str | os.PathLike, *, recompute_bbox: bool = False,
           apply: bool = True) -> int:
     """Write a document back with its tracks' corrected keypoints, every other byte as it was read.
@@ -290,17 +200,13 @@ def fix_all(documents: Sequence[AnnotationSet], profile: str = profiles.AUTO, *,
         raise InputError(f"unknown profile {profile!r}; choose from {', '.join(profiles.CHOICES)}")
     base = settings if settings is not None else Settings()
     explicit = _options(smooth, options)
-    chosen = [profiles.choose(annset, profile) for annset in documents]
-    results_of = {}
-    for name in dict.fromkeys(p for p, _ in chosen):  # the documents of one profile together
-        tracks = [t for annset, (p, _) in zip(documents, chosen) if p == name for t in annset.tracks]
+    for name in profiles.PROFILES:  # the options are checked before anything is refined
         try:
-            run = profiles.settings_for(base, name, explicit)
+            profiles.settings_for(base, name, explicit)
         except ValueError as e:
             raise InputError(str(e)) from None
-        results_of.update(zip(map(id, tracks), runner.refine(tracks, run, pool, workers, progress)))
-    return [Fixed(annset, p, why, [results_of[id(t)] for t in annset.tracks])
-            for annset, (p, why) in zip(documents, chosen)]
+    done = runner.refine_files(list(documents), base, profile, tuple(explicit.items()), pool, workers, progress)
+    return [Fixed(annset, p, why, results) for annset, (p, why, results) in zip(documents, done)]
 
 
 def fix(document: "AnnotationSet | str | os.PathLike", profile: str = profiles.AUTO, *, smooth: bool = True,

@@ -310,7 +310,9 @@ def review_command(args) -> int:
 
     args.mode, args.method, args.device = "fix", "jar", "cpu"
     _check_images_root(args)
-    done = review(args.input, args.out_dir, args.format or _detected_format(args.input, args.images),
+    from jarfix.formats import detect_file
+
+    done = review(args.input, args.out_dir, args.format or detect_file(args.input, args.images) or "posetrack",
                   _settings(args), args.profile, dict(_explicit(args)), images_root=args.images_root,
                   progress=not args.quiet, images=args.images)
     if not args.quiet:
@@ -349,26 +351,6 @@ def apply_command(args) -> int:
               f"smoothing {'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) "
               f"changed in {dst}")
     return 0
-
-
-def _detected_format(path, images=None) -> str:
-    """The format of IN's first annotation file (a folder's files are reviewed as one format)."""
-    from jarfix import api
-    from jarfix.jsonio import load_json
-
-    src = Path(path)
-    candidates = files.json_files(src).files if src.is_dir() else [src]
-    for candidate in candidates:
-        try:
-            doc = load_json(candidate)[0]
-        except (InputError, OSError):
-            continue  # the review's own read says what is wrong with it
-        found = api.detect_format(doc)
-        if found is None and isinstance(doc, list) and images is not None:
-            found = api.detect_format(load_json(images)[0])
-        if found is not None:
-            return found
-    return "posetrack"
 
 
 def report_command(args) -> int:

@@ -115,14 +115,16 @@ def refine(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 
 
 def refine_files(annsets: list, settings: pipeline.Settings, profile: str = profiles.AUTO, explicit: tuple = (),
                  pool=None, workers: int = 1, progress: bool = False) -> list[tuple[str, str, list]]:
-    """Refine the tracks of each file with its profile's settings (jarfix.api.fix_all: chosen per file unless
+    """Refine the tracks of each file with its profile's settings (jarfix.profiles: chosen per file unless
     ``profile`` names one, ``explicit`` settings on top), the files of one profile together. Per file:
-    (profile, why, its tracks' TrackResults)."""
-    from jarfix import api
-
-    done = api.fix_all(annsets, profile, settings=settings, pool=pool, workers=workers, progress=progress,
-                       **dict(explicit))
-    return [(f.profile, f.profile_reason, f.results) for f in done]
+    (profile, why, its tracks' TrackResults). jarfix.api.fix_all is this for the Python API."""
+    chosen = [profiles.choose(annset, profile) for annset in annsets]
+    results_of = {}
+    for name in dict.fromkeys(p for p, _ in chosen):  # the files of one profile together
+        tracks = [t for annset, (p, _) in zip(annsets, chosen) if p == name for t in annset.tracks]
+        results_of.update(zip(map(id, tracks), refine(tracks, profiles.settings_for(settings, name, dict(explicit)),
+                                                      pool, workers, progress)))
+    return [(p, why, [results_of[id(t)] for t in annset.tracks]) for annset, (p, why) in zip(annsets, chosen)]
 
 
 def moved_by_reason(tracks: list) -> tuple[int, int]:
@@ -138,7 +140,8 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
     to ``pool`` if given, with a progress bar over the poses if ``progress``), write each file back.
     A file that cannot be read or written gets an error and is not written; the others go on."""
-    from jarfix import api
+    from jarfix.adapters.writeback import write_set
+    from jarfix.formats import read
 
     outcomes, loaded = [], []
     for job in batch:
@@ -147,8 +150,8 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
         except OSError:
             digest = None  # unreadable: the read says so
         try:
-            loaded.append((job, api.read(job.source, options.fmt, images=options.images,
-                                         annotations_only=options.named_file), digest))
+            loaded.append((job, read(job.source, options.fmt, images=options.images,
+                                     annotations_only=options.named_file), digest))
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
     refined = refine_files([annset for _, annset, _ in loaded], options.settings, options.profile, options.explicit,
@@ -156,7 +159,7 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
     for (job, annset, digest), (profile, why, mine) in zip(loaded, refined):
         annset.notes.append(f"profile {profile}: {why}")
         try:
-            changed = api.write(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
+            changed = write_set(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
             annset.style.pop("raw", None)  # the file's bytes, kept for the write: not sent on with the report
             written = files.file_sha256(job.target)
         except (InputError, OSError) as e:

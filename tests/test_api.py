@@ -18,9 +18,12 @@ EXAMPLE = ROOT / "examples" / "walk_posetrack18.json"
 
 
 def test_the_docstring_examples_run(monkeypatch):
+    from jarfix import formats
+
     monkeypatch.chdir(ROOT)
-    failed, attempted = doctest.testmod(api, optionflags=doctest.ELLIPSIS)
-    assert attempted >= 8 and failed == 0
+    for module in (api, formats):
+        failed, attempted = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        assert attempted >= 4 and failed == 0, module
 
 
 def test_the_readme_python_section_runs_and_writes_what_the_command_writes(tmp_path, capsys):

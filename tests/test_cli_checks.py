@@ -41,6 +41,10 @@ def test_the_subcommand_must_match_the_file(tmp_path, capsys, example_file):
     code, out, err = run_cli(["posetrack", folder, tmp_path / "out", "--jobs", "1"], capsys)
     assert code == 2 and (tmp_path / "out" / "video.json").is_file() and not (tmp_path / "out" / "penn.json").exists()
     assert "penn.json: a COCO-style file" in err
+    # a file the format cannot be told from is read as the command says, and its errors are its own
+    bad = _write(tmp_path / "bad.json", {"images": [], "annotations": 3})
+    code, _, err = run_cli(["coco", bad, tmp_path / "o3.json"], capsys)
+    assert code == 2 and "annotations: 'annotations' must be a list, got int" in _one_error(err, bad)
 
 
 @pytest.mark.parametrize("text", ["[1, 2, 3]\n", '{"foo": 1}\n'])

@@ -10,7 +10,8 @@ from typing import Iterator
 
 import numpy as np
 
-from jarfix import api, archives, files
+from jarfix import archives, files
+from jarfix.formats import read
 from jarfix.errors import InputError
 from jarfix.report.builder import ReportBuilder, ReportEntry
 from jarfix.tracks import SMOOTHED, UNCHANGED, AnnotationSet
@@ -168,8 +169,8 @@ def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike,
     """A report entry for two versions of one file (``jarfix report BEFORE AFTER``): the tracks of BEFORE
     with ``original`` from BEFORE and ``keypoints`` from AFTER (annotations paired by id, else position).
     Raises InputError (naming the file) when the two do not match."""
-    before = api.read(before_path, fmt, images=images)  # fmt None: detected
-    after = api.read(after_path, fmt or (before.format if before.tracks else None), images=images)
+    before = read(before_path, fmt, images=images)  # fmt None: detected
+    after = read(after_path, fmt or (before.format if before.tracks else None), images=images)
     b_path, a_path = str(before_path), str(after_path)
     if not before.tracks and before.style.get("raw") != after.style.get("raw"):  # nothing of it is compared
         before.notes = [n.replace(": copied unchanged", f": differs in {a_path}, not compared") for n in before.notes]

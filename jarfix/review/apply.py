@@ -86,7 +86,8 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     """Write ``output_path`` (a file, or a folder mirroring an input folder); returns counts of what was
     applied. Nothing is written unless the decisions are for this input and its proposals are theirs.
     ``images``: the ground truth of results lists (default: the one the decisions record)."""
-    from jarfix import api, files, outputs
+    from jarfix import files, outputs
+    from jarfix.adapters.writeback import write_set
 
     source = str(decisions_path)
     doc = decisions.read(decisions_path)
@@ -114,7 +115,7 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     for annset, masks, target in zip(annsets, keep, targets):
         for track, k in zip(annset.tracks, masks):
             track.keypoints[..., :2] = np.where(k[..., None], track.keypoints[..., :2], track.original[..., :2])
-        changed += api.write(annset, target, recompute_bbox=recompute_bbox)
+        changed += write_set(annset, target, recompute_bbox=recompute_bbox)
     decided = [p.get("decision") for p in doc["proposals"]]
     return {"files": len(jobs), "proposals": len(found), "accepted": int(sum(take)),
             "undecided": decided.count(None), "smoothing": smoothing, "keypoints_changed": changed}

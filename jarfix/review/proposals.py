@@ -110,10 +110,10 @@ def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[
 
 def _read_for_review(path, fmt: str, images=None):
     """The annotation file at ``path`` (a results list with ``images``, its ground truth)."""
-    from jarfix import api
+    from jarfix.formats import read
 
     try:
-        return api.read(path, fmt, images=images)
+        return read(path, fmt, images=images)
     except ResultsNeedImages:
         raise InputError("a results list needs --images GT.json (its ground truth) to be reviewed", str(path)) from None
 
