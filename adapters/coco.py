@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-from jarfix.jsonio import load_json
+from jarfix.adapters.jsonio import load_json
 from jarfix.tracks import AnnotationSet
 
 from jarfix.adapters import cocolike, writeback

@@ -15,8 +15,8 @@ from typing import Any, Hashable, Sequence
 import numpy as np
 
 from jarfix.errors import InputError, ResultsNeedImages
-from jarfix.jsonio import collector_paused, load_json
-from jarfix.linking import link_poses
+from jarfix.adapters.jsonio import collector_paused, load_json
+from jarfix.adapters.linking import link_poses
 from jarfix.tracks import AnnotationSet, Layout, Track, image_sizes
 
 
@@ -158,7 +158,7 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
 def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, prefix: str,
                     booleans: bool = True) -> np.ndarray:
     """(len(rows), num, 3) float array; validated: right length, numbers only, finite. ``booleans``:
-    whether the document can hold true/false (jarfix.jsonio's style says; without any, numpy's
+    whether the document can hold true/false (jarfix.adapters.jsonio's style says; without any, numpy's
     array of the values is checked, not each value's type: 0.1 s on a 100,000-pose file)."""
     lists = [annotations[i]["keypoints"] for i in rows]
     try:
@@ -198,7 +198,7 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
 def read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventions,
                   images: str | os.PathLike | None = None) -> AnnotationSet:
     """An annotation document (an object), or a results list whose frames come from ``images``."""
-    with collector_paused():  # the tracks' new objects hold no cycles either (jarfix.jsonio.collector_paused)
+    with collector_paused():  # the tracks' new objects hold no cycles either (jarfix.adapters.jsonio.collector_paused)
         return _read_document(source, fmt, doc, style, conv, images)
 
 

@@ -1,5 +1,5 @@
 """Writing a document back: the tracks' changed coordinates into its annotations, then the file,
-every byte but the changed numbers as it was read (jarfix.jsonsplice for files json.dumps would lay
+every byte but the changed numbers as it was read (jarfix.adapters.jsonsplice for files json.dumps would lay
 out otherwise)."""
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import numpy as np
 
 from jarfix.adapters.cocolike import is_number
 from jarfix.errors import InputError
-from jarfix.jsonio import dump_json, serialize, write_text_atomic
-from jarfix.jsonsplice import member_spans, spliced
+from jarfix.adapters.jsonio import dump_json, serialize, write_text_atomic
+from jarfix.adapters.jsonsplice import member_spans, spliced
 from jarfix.tracks import COORD_DECIMALS, AnnotationSet, Track
 
 
@@ -95,7 +95,7 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
               apply: bool = True) -> int:
     """Write ``annset`` back with its tracks' keypoints; returns the number of keypoints changed.
     With ``apply=False``, or where nothing changed, the file's own bytes are written. A file that
-    json.dumps writes as it was read is written by it; any other (jarfix.jsonsplice) gets the changed
+    json.dumps writes as it was read is written by it; any other (jarfix.adapters.jsonsplice) gets the changed
     numbers written into its own bytes, every other byte as read."""
     doc, raw = annset.document, annset.style.get("raw")
     annotations = doc if isinstance(doc, list) else doc.get("annotations", [])
@@ -138,7 +138,7 @@ def _members_before(annotations: list, tracks: list[Track], moves: list) -> dict
 
 
 def _with_changed_members(raw: bytes, doc: Any, annotations: list, before: dict[int, dict]) -> bytes | None:
-    """``raw`` with the changed members of the annotations written in (jarfix.jsonsplice); None where
+    """``raw`` with the changed members of the annotations written in (jarfix.adapters.jsonsplice); None where
     the bytes do not hold the annotations as the document does."""
     spans = member_spans(raw, None if isinstance(doc, list) else "annotations", WRITTEN_MEMBERS)
     if spans is None or len(spans) != len(annotations):

@@ -23,10 +23,9 @@ import numpy as np
 
 from jarfix import profiles
 from jarfix.errors import InputError
-from jarfix.formats import FORMATS, detect_format, read
+from jarfix.adapters.formats import FORMATS, detect_format, read
 from jarfix.settings import DEFAULT_FPS, Settings
-from jarfix.tracks import (COCO17, COCO_SKELETON, COORD_DECIMALS, OUTLIER, REASONS, SMOOTHED, SWAP, AnnotationSet,
-                           Layout, Track)
+from jarfix.tracks import (COCO17, COCO_SKELETON, COORD_DECIMALS, OUTLIER, REASONS, SMOOTHED, SWAP, AnnotationSet, Layout, Track)
 
 __all__ = ["FORMATS", "LAYOUTS", "Change", "Fixed", "Refined", "detect_format", "fix", "fix_all", "read",
            "refine_arrays", "write"]
@@ -194,7 +193,7 @@ def fix_all(documents: Sequence[AnnotationSet], profile: str = profiles.AUTO, *,
     -------
     list of Fixed
     """
-    from jarfix import runner
+    from jarfix.batch import runner
 
     if profile not in profiles.CHOICES:
         raise InputError(f"unknown profile {profile!r}; choose from {', '.join(profiles.CHOICES)}")

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jarfix.baselines import filters
+from jarfix import filters
 from jarfix.decide import bounds, fix
 from jarfix.settings import DEFAULT_WINDOW, GRID_FRAMES_PER_POSE, Settings
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Outcome, Track, TrackStatus, track_size

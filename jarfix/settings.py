@@ -31,7 +31,7 @@ class Settings:
     angle_kind: str = "absolute"  # or "relative" (to the parent limb): measured in docs/pipeline.md
     # None: the shipped BiGRU-Attention refiner; else an object with ``window`` and
     # ``__call__(angles, observed) -> refined`` on (N, T) arrays, e.g. the SmoothNet baseline for comparisons
-    # (jarfix.baselines.smoothnet.SmoothNetRefiner)
+    # (jarfix.research.baselines.smoothnet.SmoothNetRefiner)
     refiner: object | None = None
     root: str | None = None  # base point of the kinematic tree; None: the nose where annotated, else the torso
     min_poses: int = 4  # shorter tracks are left unchanged: too little motion to judge (4: docs/pipeline.md)

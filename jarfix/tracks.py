@@ -12,7 +12,7 @@ from typing import Any, Hashable
 
 import numpy as np
 
-from jarfix.trajectory import nanmedian
+from jarfix.numerics.trajectory import nanmedian
 
 COCO17 = (
     "nose", "left_eye", "right_eye", "left_ear", "right_ear",

@@ -21,8 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import analyse_track_ends as ends  # noqa: E402  (the refined tracks and the miss reasons)
 import bench  # noqa: E402  (the sets)
 
-from jarfix import pipeline  # noqa: E402
-from jarfix.tracks import SWAP  # noqa: E402
+from jarfix import pipeline# noqa: E402
+from jarfix.tracks import SWAP# noqa: E402
 
 TOO_SHORT = "track too short to judge"
 REASONS = ("replaced, but more than 10 % off", "never a candidate", "a candidate, not replaced", TOO_SHORT)

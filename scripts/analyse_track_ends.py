@@ -25,13 +25,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402  (scripts/bench.py: the sets and the corruption)
 
-from jarfix import pipeline  # noqa: E402
-from jarfix.benchmark import corruption, metrics  # noqa: E402
-from jarfix.decide import fix  # noqa: E402
-from jarfix.decide.persistent import beyond_good_samples  # noqa: E402
-from jarfix.trajectory import filled_grid, interpolate_columns  # noqa: E402
+from jarfix import pipeline# noqa: E402
+from jarfix.research.benchmark import corruption, metrics# noqa: E402
+from jarfix.decide import fix# noqa: E402
+from jarfix.decide.persistent import beyond_good_samples# noqa: E402
+from jarfix.numerics.trajectory import filled_grid, interpolate_columns# noqa: E402
 
-TOL = 0.10  # restored: within this fraction of the person's size (jarfix.benchmark.metrics.restored_frames)
+TOL = 0.10  # restored: within this fraction of the person's size (jarfix.research.benchmark.metrics.restored_frames)
 KINDS = ("displace", "swap", "snap")
 
 

@@ -6,7 +6,7 @@ Usage: python scripts/bench.py [--data ../shared/data] [--methods jar,savgol,...
                                [--json out/bench.json] [--markdown out/bench.md] [--speed]
 
 Sections (see docs/accuracy.md for what each figure means):
-- outliers: real annotations, 5 % of each track's frames corrupted (jarfix.benchmark.corruption,
+- outliers: real annotations, 5 % of each track's frames corrupted (jarfix.research.benchmark.corruption,
   ``--protocol``); restored share, damage, mean errors, keypoints lost, OKS AP (pycocotools)
   against the original; and the restored share broken down (table "breakdown") by kind of error,
   by the number of labelled frames the error spans, and by position (track end: a track's first or
@@ -32,10 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from jarfix import pipeline, profiles
-from jarfix.baselines import filters
+from jarfix import filters
 from jarfix.adapters import coco, posetrack, writeback
-from jarfix.benchmark import corruption, metrics, mocap
-from jarfix.benchmark.oracle import replacement_oracle
+from jarfix.research.benchmark import corruption, metrics, mocap
+from jarfix.research.benchmark.oracle import replacement_oracle
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data"
@@ -62,7 +62,7 @@ class Loaded:
 
 
 def load_set(data: Path, name: str, limit: int | None, files: list[Path] | None = None) -> Loaded:
-    """The files of set ``name`` (all of its folder, or ``files``: e.g. a part of jarfix.benchmark.split), at most ``limit``."""
+    """The files of set ``name`` (all of its folder, or ``files``: e.g. a part of jarfix.research.benchmark.split), at most ``limit``."""
     folder, adapter = SETS[name]
     files = (sorted((data / folder).glob("*.json")) if files is None else files)[:limit]
     sets, tracks, sizes, doc_of = [], [], [], []
@@ -116,7 +116,7 @@ def _with(settings: pipeline.Settings, method: str) -> pipeline.Settings:
             default = getattr(pipeline.Settings, key)
             setattr(s, key, float(value) if default is None else type(default)(value))
     if s.method == "jar-smoothnet":  # JAR with the SmoothNet-architecture refiner instead of BiGRU-Attention
-        from jarfix.baselines.smoothnet import SmoothNetRefiner
+        from jarfix.research.baselines.smoothnet import SmoothNetRefiner
 
         s.method, s.refiner = "jar", SmoothNetRefiner()
     return s
@@ -375,7 +375,7 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
 def big_file_row(path: Path, poses: int = 100_000, method: str = "jar") -> dict:
     """A PoseTrack file of ``poses`` poses (the shipped example's generator: people walking, 2,000
     frames each, densely labelled) through the CLI: seconds and peak memory (RSS)."""
-    from jarfix.benchmark.example import make_document
+    from jarfix.research.benchmark.example import make_document
 
     doc = None
     people = 0
@@ -485,7 +485,7 @@ def main() -> None:
     parser.add_argument("--sections", default="outliers,jitter,mocap,pose2sim")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--protocol", choices=corruption.PROTOCOLS, default=corruption.DEFAULT_PROTOCOL,
-                        help="corruption protocol (jarfix/benchmark/corruption.py): errors repeated on "
+                        help="corruption protocol (jarfix/research/benchmark/corruption.py): errors repeated on "
                              "neighbouring labelled frames (labelled), or the earlier one (old)")
     parser.add_argument("--limit", type=int, help="at most this many files per set (quick runs)")
     parser.add_argument("--speed", action="store_true", help="also time the CLI end to end per method")

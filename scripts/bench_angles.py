@@ -18,7 +18,7 @@ from jarfix.angles.basepoint import smooth_base
 from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
-from jarfix.benchmark.timing import best_of
+from jarfix.research.benchmark.timing import best_of
 
 
 def poses(rng, tracks: int, frames: int, missing: float):

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import psutil
 
-from jarfix import resume
+from jarfix.batch import resume
 
 ROOT = Path(__file__).resolve().parents[1]
 PENN = ROOT.parent / "shared/data/penn_action/dev"

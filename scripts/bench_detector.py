@@ -16,7 +16,7 @@ fix mode. Scored:
   move brings closer to the reference (participant 2's detections only, where it has one).
 
 With ``--mocap-seeds``: the same methods on the validation trials of the motion capture
-(jarfix.benchmark.split) with detector-like noise, per seed: MPJPE and acceleration error in px and
+(jarfix.research.benchmark.split) with detector-like noise, per seed: MPJPE and acceleration error in px and
 in % of the person's size (the median box of the true keypoints).
 """
 from __future__ import annotations
@@ -31,10 +31,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402  (scripts/bench.py: the pose2sim loading and the method runner)
 
-from jarfix import pipeline, profiles  # noqa: E402
-from jarfix.benchmark import metrics, mocap, split  # noqa: E402
-from jarfix.decide import bounds  # noqa: E402
-from jarfix.tracks import track_size  # noqa: E402
+from jarfix import pipeline, profiles# noqa: E402
+from jarfix.research.benchmark import metrics, mocap, split# noqa: E402
+from jarfix.decide import bounds# noqa: E402
+from jarfix.tracks import track_size# noqa: E402
 
 CONFIDENT = 0.3  # detector score of a confident keypoint
 BIG_MOVE = 0.10  # fraction of the person's size

@@ -10,7 +10,7 @@ import tempfile
 from pathlib import Path
 
 from jarfix.adapters import coco
-from jarfix.benchmark.timing import best_of
+from jarfix.research.benchmark.timing import best_of
 
 
 def main() -> None:

@@ -16,7 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from jarfix.benchmark import example
+from jarfix.research.benchmark import example
 
 FRAMES = 150  # frames of each person's track
 

@@ -5,9 +5,9 @@ Usage: python scripts/bench_precision.py [--data ../shared/data] [--part validat
                                          [--cameras 4] [--quick] [--json out.json] [--markdown out.md]
                                          [--docs docs/precision.md]
 
-Every set is a part of the fixed split (jarfix/benchmark/split.py): tune rules on ``--part tune`` with
+Every set is a part of the fixed split (jarfix/research/benchmark/split.py): tune rules on ``--part tune`` with
 seeds 0-2, report ``--part validation`` with seeds 5, 6, 7. Sections (definitions:
-jarfix/benchmark/precision.py, docs/precision.md):
+jarfix/research/benchmark/precision.py, docs/precision.md):
 
 - mocap: the motion-capture trials of the part, seen by ``--cameras`` seeded cameras per trial and
   seed, labelled with click noise of 1.5 % and 2.5 % of size, densely and every 4th frame, with no
@@ -38,10 +38,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402  (the sets, the method syntax, the tables)
 
-from jarfix import pipeline  # noqa: E402
-from jarfix.adapters import posetrack  # noqa: E402
-from jarfix.benchmark import corruption, mocap, precision, split  # noqa: E402
-from jarfix.review import proposals  # noqa: E402
+from jarfix import pipeline# noqa: E402
+from jarfix.adapters import posetrack# noqa: E402
+from jarfix.research.benchmark import corruption, mocap, precision, split# noqa: E402
+from jarfix.review import proposals# noqa: E402
 
 REAL_SETS = {"penn": lambda data, part: split.penn_action(data, part),
              "bonn-dense": lambda data, part: split.bonn(data, "dense", part),

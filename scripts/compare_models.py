@@ -4,7 +4,7 @@
     python scripts/compare_models.py --seconds 20 --models TCN GRU --test-windows 500   # smoke
     python scripts/compare_models.py --smoothnet-out jarfix/weights   # also (re)write smoothnet.pt
 
-Every model (jarfix.baselines.smoothnet) gets the same input (median-centred angle window + observed flag),
+Every model (jarfix.research.baselines.smoothnet) gets the same input (median-centred angle window + observed flag),
 the same synthetic training stream (synth.generate, mixture config, window 100, numpy seed --seed:
 batch k is identical for every model), the same torch seed for initialisation, the same optimiser
 and schedule as scripts/train.py (AdamW, peak lr 3e-3, 2 % warm-up + cosine, grad clip 1, MSE loss)
@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from jarfix.baselines import smoothnet as B
+from jarfix.research.baselines import smoothnet as B
 from jarfix.refine import model as jm
-from jarfix.training import evaluation as T  # metrics, real-data tracks, refinement helpers
-from jarfix.training import synth
+from jarfix.research.training import evaluation as T# metrics, real-data tracks, refinement helpers
+from jarfix.research.training import synth
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -192,7 +192,7 @@ def main(argv=None):
             if args.smoothnet_out:
                 out = Path(args.smoothnet_out)
                 B.save_smoothnet(model, out / B.SMOOTHNET_FILE)
-                card = {"model": "SmoothNet architecture (Zeng et al. 2022) per angle sequence, jarfix.baselines.smoothnet.SmoothNet",
+                card = {"model": "SmoothNet architecture (Zeng et al. 2022) per angle sequence, jarfix.research.baselines.smoothnet.SmoothNet",
                         "config": model.config.__dict__, "parameters": B.n_params(model),
                         "published_structure": "window 32, hidden 512, residual hidden 512, 3 blocks, dropout 0.5; here smaller (config)",
                         "input": "32-frame window of angles (radians), median of observed samples subtracted; no observed flag",

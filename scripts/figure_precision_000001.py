@@ -23,10 +23,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402
 import bench_precision as bp  # noqa: E402
 
-from jarfix import pipeline  # noqa: E402
-from jarfix.adapters import posetrack  # noqa: E402
-from jarfix.benchmark import precision  # noqa: E402
-from jarfix.review import proposals  # noqa: E402
+from jarfix import pipeline# noqa: E402
+from jarfix.adapters import posetrack# noqa: E402
+from jarfix.research.benchmark import precision# noqa: E402
+from jarfix.review import proposals# noqa: E402
 
 CROP = 130  # px either side of the keypoint
 AGAINST = {mine: theirs for mine, theirs in bp.CHECK_PAIRS}

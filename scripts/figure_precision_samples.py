@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402
 import bench_precision as bp  # noqa: E402
 
-from jarfix import pipeline  # noqa: E402
-from jarfix.review import proposals  # noqa: E402
+from jarfix import pipeline# noqa: E402
+from jarfix.review import proposals# noqa: E402
 
 CONTEXT = 20  # frames either side of a proposal
 

@@ -13,7 +13,7 @@ import copy
 import math
 from pathlib import Path
 
-from jarfix.jsonio import dump_json, load_json
+from jarfix.adapters.jsonio import dump_json, load_json
 
 ROOT = Path(__file__).resolve().parents[1]
 

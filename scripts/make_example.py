@@ -1,5 +1,5 @@
 """Write the small PoseTrack18-style example that the project ships (examples/walk_posetrack18.json);
-see jarfix.benchmark.example.
+see jarfix.research.benchmark.example.
 
     python scripts/make_example.py [OUT.json] [--seed N]
 """
@@ -9,7 +9,7 @@ import argparse
 import json
 from pathlib import Path
 
-from jarfix.benchmark.example import make_document
+from jarfix.research.benchmark.example import make_document
 
 
 def main() -> None:

@@ -23,9 +23,8 @@ import numpy as np
 import torch
 
 from jarfix.refine import model as jm
-from jarfix.training import synth
-from jarfix.training.evaluation import (RAD2, mse_deg2, odd_at_most, pick_savgol, predict_windows, real_angle_tracks,
-                                        refine_by_length, savgol)
+from jarfix.research.training import synth
+from jarfix.research.training.evaluation import (RAD2, mse_deg2, odd_at_most, pick_savgol, predict_windows, real_angle_tracks, refine_by_length, savgol)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -343,7 +342,7 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--noise", default="annotation", choices=("annotation", "detector"),
-                    help="noise model of the training windows (jarfix.training.synth)")
+                    help="noise model of the training windows (jarfix.research.training.synth)")
     ap.add_argument("--init", help="fine-tune these weights (.pt) instead of starting from random ones")
     ap.add_argument("--name", default=Path(jm.WEIGHTS_FILE).stem,
                     help="weights file stem: NAME.pt, NAME.npz and the card NAME_card.json (refiner: model_card.json)")

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from jarfix.benchmark import example as make_example  # the shipped example's generator
+from jarfix.research.benchmark import example as make_example# the shipped example's generator
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"

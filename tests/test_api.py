@@ -18,7 +18,7 @@ EXAMPLE = ROOT / "examples" / "walk_posetrack18.json"
 
 
 def test_the_docstring_examples_run(monkeypatch):
-    from jarfix import formats
+    from jarfix.adapters import formats
 
     monkeypatch.chdir(ROOT)
     for module in (api, formats):

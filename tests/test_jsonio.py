@@ -1,10 +1,10 @@
-"""jarfix.jsonio: orjson reads and writes where it gives exactly json's result, json everywhere else."""
+"""jarfix.adapters.jsonio: orjson reads and writes where it gives exactly json's result, json everywhere else."""
 import json
 import random
 
 import pytest
 
-from jarfix import jsonio
+from jarfix.adapters import jsonio
 from jarfix.errors import InputError
 
 TRICKY = [1e-5, -3.2e-5, 1e-4, 9.99e-5, 1e-7, -0.0, 0.0, 0.1, 1e16, 1.5e300, 5e-324, 2 ** 63 - 1, -2 ** 63, 2 ** 64 - 1,

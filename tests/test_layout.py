@@ -1,5 +1,7 @@
 """The package's shape: no import cycle between its modules, no module over 400 lines."""
 import ast
+import importlib
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,5 +74,64 @@ def test_inference_does_not_import_torch_or_training_code():
         if n not in reached:
             reached.add(n)
             todo.extend(graph[n])
-    research = {n for n in reached if n.startswith(("jarfix.training", "jarfix.benchmark", "jarfix.baselines.smoothnet"))}
+    research = {n for n in reached if n.startswith(("jarfix.research.training", "jarfix.research.benchmark", "jarfix.research.baselines.smoothnet"))}
     assert not research, f"the command reaches research code: {sorted(research)}"
+
+
+# the top level holds the algorithm's core only: running many files is in jarfix/batch/, research code in
+# jarfix/research/, helpers on trajectories in jarfix/numerics/, the command in jarfix/cli/
+MAX_TOP_LEVEL_MODULES = 9
+
+
+def test_the_top_level_of_the_package_is_small():
+    top = sorted(p.stem for p in (ROOT / "jarfix").glob("*.py") if p.stem not in ("__init__", "__main__"))
+    assert len(top) <= MAX_TOP_LEVEL_MODULES, top
+
+
+def test_the_command_imports_no_research_code_at_all():
+    modules = _modules()
+    graph = {name: _imports(path, name, modules) for name, path in modules.items()}
+    reached, todo = set(), ["jarfix.cli", "jarfix.api"]
+    while todo:
+        n = todo.pop()
+        if n not in reached:
+            reached.add(n)
+            todo.extend(graph[n])
+    assert not {n for n in reached if n.startswith("jarfix.research")}
+
+
+DOTTED = re.compile(r"\bjarfix(?:\.[A-Za-z_][A-Za-z_0-9]*)+")
+
+
+def _docs_names() -> set[tuple[str, str]]:
+    """Every ``jarfix.…`` name the README and docs/ mention, with the page."""
+    found = set()
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "scripts" / "README.md"]:
+        text = page.read_text(encoding="utf-8")
+        found.update((page.name, m.group(0).rstrip(".")) for m in DOTTED.finditer(text))
+        for m in re.finditer(r"from (jarfix[\w.]*) import ([\w, ]+)", text):
+            found.update((page.name, f"{m.group(1)}.{n.strip()}") for n in m.group(2).split(",") if n.strip())
+    return found
+
+
+def _resolves(name: str) -> bool:
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        try:
+            for attribute in parts[i:]:
+                obj = getattr(obj, attribute)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+def test_every_name_the_docs_mention_exists():
+    names = _docs_names()
+    assert len(names) > 20  # the pages were read
+    missing = sorted(f"{page}: {name}" for page, name in names if not _resolves(name))
+    assert not missing, missing

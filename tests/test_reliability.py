@@ -20,7 +20,9 @@ import numpy as np
 import pytest
 from conftest import ROOT, coco_video_doc, make_example
 
-from jarfix import archives, housekeeping, jsonio, pipeline, runner
+from jarfix.batch import archives, housekeeping, runner
+from jarfix.adapters import jsonio
+from jarfix import pipeline
 from jarfix.cli import main
 from jarfix.settings import DEFAULT_WINDOW
 
@@ -194,7 +196,7 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
 def _unwritable_by_json_dumps(doc) -> dict[str, str]:
     """Files whose values json.dumps cannot write back (a float beyond the range, a lone surrogate
     escape in a file that holds raw UTF-8, nesting deeper than it recurses): they keep their own
-    bytes (jarfix.jsonsplice)."""
+    bytes (jarfix.adapters.jsonsplice)."""
     text = json.dumps(doc)
     surrogate = json.dumps({**doc, "note": "\ud800", "place": "caf\u00e9"}).replace("\\u00e9", "\u00e9")
     return {"huge_number_in_a_field": text.replace('"is_labeled": true', '"is_labeled": true, "h": 1e999', 1),
@@ -438,7 +440,8 @@ def test_workers_die_with_their_parent(tmp_path, doc):
     script = f"""
 import multiprocessing.pool, os, signal, sys, time
 from pathlib import Path
-from jarfix import cli, jsonio
+from jarfix import cli
+from jarfix.adapters import jsonio
 marks = Path({str(tmp_path)!r})
 real_write, real_imap = jsonio.write_text_atomic, multiprocessing.pool.Pool.imap
 def slow_write(path, text):
@@ -795,7 +798,8 @@ def test_an_archives_own_metadata_and_a_windows_folder_entry_are_kept(tmp_path, 
 PAUSED_RUN = """
 import sys, time
 from pathlib import Path
-from jarfix import cli, resume
+from jarfix import cli
+from jarfix.batch import resume
 marks = Path(sys.argv[1])
 real = resume.Manifest.record
 def record(self, *args, **kwargs):
@@ -876,7 +880,7 @@ def test_a_lock_left_by_a_killed_run_blocks_nothing(tmp_path, capsys, doc):
     killed = subprocess.run([sys.executable, "-c", f"""
 import os, signal
 from pathlib import Path
-from jarfix import housekeeping
+from jarfix.batch import housekeeping
 with housekeeping.output_lock(Path({str(out)!r})):
     os.kill(os.getpid(), signal.SIGKILL)
 """], capture_output=True, text=True, timeout=120)
@@ -1406,7 +1410,7 @@ def test_sigterm_to_the_process_group_at_any_moment_ends_the_run(tmp_path, doc):
     tmp.mkdir()
     launcher = """import os, sys, time
 from pathlib import Path
-from jarfix import jsonio
+from jarfix.adapters import jsonio
 from jarfix.decide import fix
 mark, at = Path(sys.argv.pop(1)), sys.argv.pop(1)
 real_propose, real_write = fix.propose, jsonio.write_text_atomic
@@ -1496,7 +1500,7 @@ def test_jobs_are_bounded_by_the_cores_under_dask_local_too(tmp_path, capsys, do
 def test_a_local_dask_clusters_scratch_space_is_inside_jarfixs_own_temporary_folder(tmp_path, capsys, doc,
                                                                                      monkeypatch, private_tmpdir):
     distributed = pytest.importorskip("distributed")
-    from jarfix import dask_engine
+    from jarfix.batch import dask_engine
 
     seen = []
     real = distributed.LocalCluster

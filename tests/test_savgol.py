@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_filter as scipy_savgol
 
-from jarfix.savgol import savgol_filter
+from jarfix.numerics.savgol import savgol_filter
 
 
 @pytest.mark.parametrize("shape", [(7,), (12, 3), (100, 13, 2)])

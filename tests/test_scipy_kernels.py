@@ -4,12 +4,12 @@ import sys
 import numpy as np
 import pytest
 
-from jarfix import scipy_kernels
+from jarfix.numerics import scipy_kernels
 
 
 def test_the_default_path_imports_neither_scipy_linalg_nor_scipy_special():
     code = ("import sys\n"
-            "from jarfix import scipy_kernels\n"
+            "from jarfix.numerics import scipy_kernels\n"
             "try:\n"
             "    scipy_kernels._extension('scipy.linalg', '_flapack').dpbsv\n"
             "    scipy_kernels._extension('scipy.special', '_special_ufuncs').erf\n"

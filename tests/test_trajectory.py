@@ -3,7 +3,7 @@ import pytest
 
 
 def test_roughness_runs_are_counted_over_labelled_samples():
-    from jarfix.trajectory import run_totals
+    from jarfix.numerics.trajectory import run_totals
 
     observed = np.zeros(40, bool)
     observed[::4] = True
@@ -20,7 +20,7 @@ def test_roughness_runs_are_counted_over_labelled_samples():
 def test_running_median_is_scipys_median_filter():
     from scipy.ndimage import median_filter
 
-    from jarfix.trajectory import running_median
+    from jarfix.numerics.trajectory import running_median
 
     rng = np.random.default_rng(0)
     for n in (1, 2, 3, 5, 8, 40):
@@ -42,7 +42,7 @@ def test_running_median_is_scipys_median_filter():
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # huge values overflow, all-NaN columns: in both
 def test_cheaper_equivalents_give_numpys_bits():
-    from jarfix.trajectory import nanmedian, take_rows, vector_length, zero_nans
+    from jarfix.numerics.trajectory import nanmedian, take_rows, vector_length, zero_nans
 
     rng = np.random.default_rng(1)
     v = rng.normal(size=(30, 5, 2)) * 10.0 ** rng.integers(-200, 200, size=(30, 5, 1))
@@ -64,7 +64,7 @@ def test_cheaper_equivalents_give_numpys_bits():
 
 
 def test_move_axis_is_numpys_moveaxis():
-    from jarfix.trajectory import move_axis
+    from jarfix.numerics.trajectory import move_axis
 
     rng = np.random.default_rng(2)
     for nd in range(1, 5):
@@ -77,7 +77,7 @@ def test_move_axis_is_numpys_moveaxis():
 
 
 def test_trajectory_median_recomputes_only_the_changed_keypoints():
-    from jarfix.trajectory import trajectory_median
+    from jarfix.numerics.trajectory import trajectory_median
 
     rng = np.random.default_rng(2)
     xy, mask = rng.normal(size=(40, 6, 2)), rng.random((40, 6)) < 0.8
@@ -92,7 +92,7 @@ def test_trajectory_median_recomputes_only_the_changed_keypoints():
 def test_runs_and_dilation_are_scipys_label_and_binary_dilation():
     from scipy.ndimage import binary_dilation, label
 
-    from jarfix.trajectory import column_runs, dilated, numbered_runs
+    from jarfix.numerics.trajectory import column_runs, dilated, numbered_runs
 
     rng = np.random.default_rng(0)
     for g in (1, 2, 7, 60, 250):

@@ -5,7 +5,7 @@ is ``PAPER_WINDOW_S`` = 50/30 s and scales with the video's frame rate.
 
 Gaps. The frames of a track need not be consecutive (PoseTrack val-style files are labelled every
 4th frame; people leave the picture). The valid samples are linearly interpolated onto the full
-frame grid, smoothed there (Savitzky-Golay, jarfix.savgol) and read back at the track's frames, so
+frame grid, smoothed there (Savitzky-Golay, jarfix.numerics.savgol) and read back at the track's frames, so
 that the polynomial is fitted over the same span of time as in a dense track. A gap longer than
 half the window splits the track into segments that are smoothed separately: a straight line across
 a long absence is not evidence of motion. A segment shorter than the shortest usable window
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jarfix.savgol import savgol_filter
+from jarfix.numerics.savgol import savgol_filter
 
 PAPER_WINDOW_FRAMES = 50
 ASSUMED_PAPER_FPS = 30.0

@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import move_axis
+from jarfix.numerics.trajectory import move_axis
 
 KINDS = ("absolute", "relative")
 

@@ -37,8 +37,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from jarfix.scipy_kernels import banded_cholesky_solve
-from jarfix.trajectory import nanmedian, running_median
+from jarfix.numerics.scipy_kernels import banded_cholesky_solve
+from jarfix.numerics.trajectory import nanmedian, running_median
 
 DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.05, "smooth": 2.5}
 SMOOTH_SCALE = 0.025  # log change per frame beyond which the smoothness term turns robust

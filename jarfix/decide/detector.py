@@ -19,8 +19,8 @@ import warnings
 
 import numpy as np
 
-from jarfix.scipy_kernels import banded_cholesky_solve
-from jarfix.trajectory import vector_length, zero_nans
+from jarfix.numerics.scipy_kernels import banded_cholesky_solve
+from jarfix.numerics.trajectory import vector_length, zero_nans
 
 ORDER = 3  # penalised differences: 3 (jerk) kept fast motion better than 2 and 4 (docs/pipeline.md)
 MIN_NOISE = 1e-3  # fraction of the person's size: the noise estimate's floor (keeps the solve regular)

@@ -50,11 +50,10 @@ from jarfix.decide import detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
 from jarfix.decide.persistent import PLACE_SWAP_ACCEPT, PLACE_SWAP_MARGIN, Persistent, persistent_evidence
-from jarfix.decide.swaps import (aligned, bracketing_swaps, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps,
-                                 overshooting_swaps, swap_groups)
+from jarfix.decide.swaps import (aligned, bracketing_swaps, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, overshooting_swaps, swap_groups)
 from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, Track, track_size
-from jarfix.trajectory import frame_grid, trajectory_median, vector_length
+from jarfix.numerics.trajectory import frame_grid, trajectory_median, vector_length
 
 
 @dataclass

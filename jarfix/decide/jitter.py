@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from jarfix.savgol import savgol_filter
-from jarfix.trajectory import filled_grid, vector_length
+from jarfix.numerics.savgol import savgol_filter
+from jarfix.numerics.trajectory import filled_grid, vector_length
 
 JITTER_WINDOW_S = 0.37  # Savitzky-Golay window of the jitter step, seconds (order 2): 11 frames at 30 fps
 

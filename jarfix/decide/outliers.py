@@ -11,12 +11,10 @@ import warnings
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_ACCEPT_AT_END, PERSIST_BODY, PERSIST_LIMB,
-                                      Persistent, held_to_base, paired_jumps, towards_typical_place)
+from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_ACCEPT_AT_END, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base, paired_jumps, towards_typical_place)
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
-from jarfix.trajectory import (filled_grid, nanmedian, roughness, run_spans, span_totals, trajectory_median,
-                               vector_length, zero_nans)
+from jarfix.numerics.trajectory import (filled_grid, nanmedian, roughness, run_spans, span_totals, trajectory_median, vector_length, zero_nans)
 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
@@ -59,7 +57,7 @@ def _keypoint_pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarray:
-    """(G, K) distance of each keypoint from its running median (jarfix.trajectory.trajectory_median): large for
+    """(G, K) distance of each keypoint from its running median (jarfix.numerics.trajectory.trajectory_median): large for
     a keypoint that jumps away and back, small for smooth fast motion; 0 where not annotated."""
     return np.where(mask, vector_length(xy - median), 0.0)
 

@@ -18,8 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import (filled_grid, nanmedian, observed_rows, running_median, take_rows, vector_length,
-                               zero_nans)
+from jarfix.numerics.trajectory import (filled_grid, nanmedian, observed_rows, running_median, take_rows, vector_length, zero_nans)
 
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import interpolate_columns, nearest_valid
+from jarfix.numerics.trajectory import interpolate_columns, nearest_valid
 
 
 def gap_spans(good: np.ndarray) -> np.ndarray:

@@ -7,10 +7,9 @@ import warnings
 
 import numpy as np
 
-from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
+from jarfix.decide.persistent import JUMP_RUN# a longer stretch of the rarer assignment is left alone
 from jarfix.tracks import Layout
-from jarfix.trajectory import (column_runs, nanmedian, numbered_runs, roughness, run_spans, span_totals, vector_length,
-                               zero_nans)
+from jarfix.numerics.trajectory import (column_runs, nanmedian, numbered_runs, roughness, run_spans, span_totals, vector_length, zero_nans)
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less

@@ -13,7 +13,7 @@ from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import KinematicTree
 from jarfix.refine.batching import refine_many
 from jarfix.settings import DEFAULT_WINDOW
-from jarfix.trajectory import column_runs, dilated, nanmedian, vector_length
+from jarfix.numerics.trajectory import column_runs, dilated, nanmedian, vector_length
 
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 

@@ -6,7 +6,7 @@ Why a second implementation: importing torch takes about 1.2 s, a quarter of a t
 command, and on this network's shapes (hidden 48, windows of 100) torch's CPU GRU is slower than
 this one, which keeps the hidden state features-major so that every gate is one contiguous block
 (docs/model.md). ``tests/refine/test_npmodel.py`` checks it against the torch model to 1e-5 rad.
-Run under a BLAS thread limit (jarfix.runner does): OpenBLAS threads on these many small matrix
+Run under a BLAS thread limit (jarfix.batch.runner does): OpenBLAS threads on these many small matrix
 products made them 30x slower on a busy 2-core machine.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix.scipy_kernels import erf
+from jarfix.numerics.scipy_kernels import erf
 
 WEIGHTS_FILE = "refiner.npz"
 GRU_COLUMNS = 256  # windows whose GRU steps run together (more made each step slower: cache)

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from jarfix.refine import npmodel
-from jarfix.trajectory import fill_missing
+from jarfix.numerics.trajectory import fill_missing
 
 EPS = 1e-3
 

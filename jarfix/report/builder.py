@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 
 from jarfix.errors import shown
-from jarfix.jsonio import write_text_atomic
+from jarfix.adapters.jsonio import write_text_atomic
 from jarfix.report.html import FLAG_NOTE, Kept, page
 from jarfix.report.statistics import column_stats, motion, plain, stats
 from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Outcome, Track, TrackStatus
@@ -223,7 +223,7 @@ class ReportBuilder:
         changes = changes.sort_values(["displacement_px", "file", "frame"], ascending=[False, True, True],
                                       kind="stable", ignore_index=True)
         keypoints = (pd.concat(self.keypoint_rows, ignore_index=True) if self.keypoint_rows else pd.DataFrame())
-        # each file atomically (jarfix.jsonio.write_text_atomic): a full disk names it and leaves no part of it
+        # each file atomically (jarfix.adapters.jsonio.write_text_atomic): a full disk names it and leaves no part of it
         write_text_atomic(out / "changes.csv",
                           csv_cells(changes.drop(columns="kept_index")).to_csv(index=False, float_format="%.3f"))
         write_text_atomic(out / "tracks.csv", csv_cells(keypoints).to_csv(index=False, float_format="%.4f"))

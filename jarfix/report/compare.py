@@ -10,8 +10,8 @@ from typing import Iterator
 
 import numpy as np
 
-from jarfix import archives, files
-from jarfix.formats import read
+from jarfix.batch import archives, files
+from jarfix.adapters.formats import read
 from jarfix.errors import InputError
 from jarfix.report.builder import ReportBuilder, ReportEntry
 from jarfix.tracks import SMOOTHED, UNCHANGED, AnnotationSet

@@ -13,7 +13,7 @@ import jinja2
 import numpy as np
 import pandas as pd
 
-from jarfix import files
+from jarfix.batch import files
 from jarfix.errors import shown
 from jarfix.report import plots
 from jarfix.report.statistics import plain

@@ -6,9 +6,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from jarfix import files, housekeeping, outputs
+from jarfix.batch import files, housekeeping, outputs
 from jarfix.errors import InputError
-from jarfix.jsonio import write_text_atomic
+from jarfix.adapters.jsonio import write_text_atomic
 
 
 def review(input_path: str | os.PathLike, out_dir: str | os.PathLike, fmt: str, settings, profile: str = "auto",

@@ -86,7 +86,7 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     """Write ``output_path`` (a file, or a folder mirroring an input folder); returns counts of what was
     applied. Nothing is written unless the decisions are for this input and its proposals are theirs.
     ``images``: the ground truth of results lists (default: the one the decisions record)."""
-    from jarfix import files, outputs
+    from jarfix.batch import files, outputs
     from jarfix.adapters.writeback import write_set
 
     source = str(decisions_path)

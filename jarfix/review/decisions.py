@@ -28,11 +28,12 @@ import re
 from importlib import resources
 from pathlib import Path
 
-from jarfix import __version__, argtypes, files, profiles
+from jarfix import __version__, argtypes, profiles
+from jarfix.batch import files
 from jarfix.angles import decomposition
 from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, MIN_FPS, Settings
 from jarfix.errors import InputError
-from jarfix.jsonio import load_json, surrogates_escaped, write_text_atomic
+from jarfix.adapters.jsonio import load_json, surrogates_escaped, write_text_atomic
 
 FORMAT = "jarfix-decisions"
 VERSION = 1

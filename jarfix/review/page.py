@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from jinja2 import Environment, PackageLoader, select_autoescape
 
-from jarfix import files
+from jarfix.batch import files
 from jarfix.errors import shown
 from jarfix.review.proposals import Proposal
 from jarfix.tracks import AnnotationSet, Track

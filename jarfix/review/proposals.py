@@ -10,7 +10,7 @@ changed keypoints (reason ``smoothed``) are the **smoothing**, taken or left as 
 A proposal's **confidence** is how much it smooths the trajectories it changes: 1 - (roughness
 after / roughness before), the roughness being the summed |second difference| of the changed
 keypoints' trajectories on the frame grid (gaps filled linearly) over the run widened by
-``CONTEXT_FRAMES`` frames (jarfix.trajectory.roughness and run_totals). It is the measure fix mode's
+``CONTEXT_FRAMES`` frames (jarfix.numerics.trajectory.roughness and run_totals). It is the measure fix mode's
 acceptance test thresholds (accept_ratio, swap_accept_ratio; jarfix.decide), taken here for the
 proposal alone: 1 for a jump removed entirely, near 0 for a change that hardly helps. It is 0 where the
 trajectory cannot tell: at a track's first or last annotated pose after a gap (sparse labelling), where
@@ -25,7 +25,7 @@ import numpy as np
 
 from jarfix.errors import InputError, ResultsNeedImages
 from jarfix.tracks import COORD_DECIMALS, MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, Track
-from jarfix.trajectory import frame_grid, numbered_runs, roughness, run_totals
+from jarfix.numerics.trajectory import frame_grid, numbered_runs, roughness, run_totals
 
 KINDS = {"outlier": OUTLIER, "swap": SWAP}  # what a person reviews, by the reason codes of jarfix.tracks
 CONTEXT_FRAMES = 2  # frames either side of a run over which its roughness is measured (as fix mode's acceptance test)
@@ -110,7 +110,7 @@ def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[
 
 def _read_for_review(path, fmt: str, images=None):
     """The annotation file at ``path`` (a results list with ``images``, its ground truth)."""
-    from jarfix.formats import read
+    from jarfix.adapters.formats import read
 
     try:
         return read(path, fmt, images=images)
@@ -125,7 +125,7 @@ def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progr
     settings on top; ``check(annsets)``, if given, runs between the reading and the refining; ``images``:
     the ground truth of results lists. The AnnotationSets, their tracks holding ``original``,
     ``keypoints`` and ``reason``, and the profile of each file."""
-    from jarfix import runner
+    from jarfix.batch import runner
 
     annsets = [_read_for_review(path, fmt, images) for path in paths]
     if check is not None:

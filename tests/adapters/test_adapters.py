@@ -195,7 +195,7 @@ def test_a_keypoint_value_that_is_no_number_is_refused_with_or_without_booleans_
     text = json.dumps(doc).replace('"VALUE"', value, 1)
     path = tmp_path / "a.json"
     path.write_text(text)
-    from jarfix.jsonio import load_json
+    from jarfix.adapters.jsonio import load_json
 
     assert load_json(path)[1]["booleans"] is bools  # without any, the values' types are not checked one by one
     with pytest.raises(InputError) as e:

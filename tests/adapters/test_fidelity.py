@@ -8,7 +8,7 @@ import pytest
 
 from jarfix.adapters import posetrack
 from jarfix.cli import main
-from jarfix.jsonsplice import member_spans, spliced
+from jarfix.adapters.jsonsplice import member_spans, spliced
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "walk_posetrack18.json"
 KEYPOINTS = re.compile(rb'"keypoints"\s*:\s*\[([^\]]*)\]')
@@ -174,7 +174,7 @@ def test_recompute_bbox_keeps_what_does_not_move_and_leaves_a_box_it_cannot_resc
 def test_nesting_is_read_to_1024_levels_whichever_parser_reads_the_file(tmp_path):
     text = json.dumps(json.loads(EXAMPLE.read_text()), separators=(",", ":"))[:-1]
     for extra, json_reads_it in ((1023, False), (1023, True), (1024, False), (1024, True)):
-        # 19 digits in a row (here in a string) make jarfix.jsonio hand the file to json rather than orjson
+        # 19 digits in a row (here in a string) make jarfix.adapters.jsonio hand the file to json rather than orjson
         tail = ',"sha":"1234567890123456789"}' if json_reads_it else "}"
         src = tmp_path / "deep.json"
         src.write_text(text + ',"deep":' + "[" * extra + "]" * extra + tail)

@@ -73,7 +73,7 @@ def _wrist_run():
     """A COCO pose drifting 30 px over 90 frames (size 100), and a copy with a wrist 12 % of the size off
     over frames 40-42: (clean, with the run, mask, kinematic tree)."""
     from jarfix.angles.skeleton import build_tree
-    from jarfix.benchmark.mocap import COCO_LAYOUT
+    from jarfix.research.benchmark.mocap import COCO_LAYOUT
 
     g, k = 90, COCO_LAYOUT.num_keypoints
     rng = np.random.default_rng(0)

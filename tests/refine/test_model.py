@@ -6,7 +6,7 @@ import torch
 from scipy.signal import savgol_filter
 
 from jarfix.refine import model as jm
-from jarfix.training import synth
+from jarfix.research.training import synth
 
 RAD2 = (180 / np.pi) ** 2
 

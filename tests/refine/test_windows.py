@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from jarfix.refine import model as jm
-from jarfix.training import synth
+from jarfix.research.training import synth
 from jarfix.refine.windows import refine_angles, window_starts, window_weights
-from jarfix.trajectory import fill_missing
+from jarfix.numerics.trajectory import fill_missing
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 RAD2 = (180 / np.pi) ** 2

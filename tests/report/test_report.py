@@ -294,7 +294,8 @@ def test_compared_tracks_without_changes_read_unchanged(run, tmp_path, example_f
 def test_flag_mode_report_says_nothing_was_applied(tmp_path, example_file):
     """What jarfix posetrack IN OUT --mode flag --report DIR does: fix mode's decisions, the input
     written unchanged (apply=False), the builder told the mode."""
-    from jarfix import files, pipeline, runner
+    from jarfix.batch import files, runner
+    from jarfix import pipeline
 
     options = runner.RunOptions("posetrack", pipeline.Settings(mode="fix"), apply=False, report=True)  # as cli.py
     [outcome] = runner.process_batch(files.plan_jobs(example_file, tmp_path / "out.json"), options)

@@ -8,7 +8,7 @@ import pytest
 
 from conftest import ROOT, SHARED_DATA
 from jarfix.cli import main
-from jarfix import files
+from jarfix.batch import files
 from jarfix.review import decisions
 
 EXAMPLE = ROOT / "examples" / "walk_posetrack18.json"

@@ -1,0 +1,168 @@
+"""A refine run over a file, a folder or an archive: its totals, the engine that runs its files
+(jarfix.batch.runner, or jarfix.batch.dask_engine with --dask) and the manifest that lets --resume skip what an
+earlier run finished (jarfix.batch.resume)."""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from jarfix.batch import archives, files, housekeeping, resume, runner
+from jarfix.errors import LINE_CHARS, InputError, shown
+
+
+@dataclass
+class RunTotals:
+    files: int = 0
+    tracks: int = 0
+    poses: int = 0
+    keypoints_changed: int = 0
+    failed: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    profiles: dict = field(default_factory=dict)  # (profile, why) -> files
+    corrected: int = 0  # keypoints moved as outliers or swaps (skipped files: as their manifest entries say)
+    smoothed: int = 0  # keypoints moved by the smoothing only
+    skipped: int = 0  # --resume: finished by an earlier run
+    redone: int = 0  # --resume: done again, since the input, the settings or the output changed
+
+    def add(self, outcome: runner.FileOutcome) -> None:
+        self.files += 1
+        self.tracks += outcome.tracks
+        self.poses += outcome.poses
+        self.keypoints_changed += outcome.keypoints_changed
+        self.corrected += outcome.corrected
+        self.smoothed += outcome.smoothed
+
+    def add_file_notes(self, name: str, outcome: runner.FileOutcome) -> None:
+        """The file's profile (counted) and its other notes, in the order of the files."""
+        key = (outcome.profile, outcome.profile_reason)
+        self.profiles[key] = self.profiles.get(key, 0) + 1
+        self.notes.extend(f"{name}: {n}" for n in outcome.notes if not n.startswith("profile "))
+
+
+def run_options(args, report: bool = False) -> runner.RunOptions:
+    return runner.RunOptions(args.command, args.settings, args.profile, args.explicit, images=args.images,
+                             recompute_bbox=args.recompute_bbox, apply=args.mode != "flag", report=report,
+                             named_file=getattr(args, "named_file", False))
+
+
+def _engine(jobs: list[files.Job], options: runner.RunOptions, args):
+    if not jobs:
+        return iter(())
+    if args.dask:
+        from jarfix.batch import dask_engine
+
+        return dask_engine.run(jobs, options, args.dask, workers=args.jobs, progress=not args.quiet)
+    return runner.run(jobs, options, workers=args.jobs, progress=not args.quiet)
+
+
+def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
+             manifest: resume.Manifest | None = None) -> None:
+    """Read, refine and write the jobs (jarfix.batch.runner, or jarfix.batch.dask_engine): a file that fails is
+    reported and skipped (nothing written for it); the others go on. With a manifest, the files an
+    earlier run finished are skipped (under --resume) and each file done is recorded."""
+    order = {job.name: i for i, job in enumerate(jobs)}
+    done = {}  # job index: outcome, for the notes and profiles in job order whichever files were skipped
+    todo = {job.name: job for job in jobs}
+    if manifest is not None:
+        plan = manifest.plan(jobs)
+        todo = {job.name: job for job in plan.todo}
+        totals.skipped += len(plan.skipped)
+        totals.redone += plan.redone
+        for job, entry in plan.skipped:
+            done[order[job.name]] = resume.outcome_of(job, entry)
+            totals.add(done[order[job.name]])
+    # outcomes arrive as their batches finish: each file is recorded at once (a run stopped now resumes
+    # after it), the report gets the files in the jobs' order (held until the ones before them are in)
+    queue = list(todo.values())
+    position = {job.name: i for i, job in enumerate(queue)}
+    held, following, failed, stale = {}, 0, {}, {}
+    try:
+        for outcome in _engine(queue, run_options(args, report=builder is not None), args):
+            if outcome.error is not None:
+                failed[order[outcome.name]] = outcome.error
+                tqdm.write(shown(f"jarfix: error: {outcome.error}", LINE_CHARS), file=sys.stderr)
+                job = todo[outcome.name]
+                if manifest is not None and job.shown_target is None:  # an archive's members: its own business
+                    stale[order[outcome.name]] = manifest.remove_stale_output(job)
+            else:
+                if manifest is not None:
+                    manifest.record(todo[outcome.name], outcome)
+                totals.add(outcome)
+                done[order[outcome.name]] = outcome
+            if builder is not None:
+                held[position[outcome.name]] = outcome
+                while following in held:
+                    ready = held.pop(following)
+                    if ready.error is None:
+                        builder.add(*ready.report_entry)
+                    following += 1
+    finally:
+        if manifest is not None:
+            manifest.close()
+        totals.failed.extend(failed[i] for i in sorted(failed))
+        totals.notes.extend(stale[i] for i in sorted(stale) if stale[i] is not None)
+    for i in sorted(done):
+        totals.add_file_notes(jobs[i].name, done[i])
+
+
+def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) -> None:
+    """An archive: its members are refined into the work folder OUT.partial/ (kept, with their
+    manifest, until the archive is written), then packed. Written only when every member succeeded."""
+    settings = resume.output_settings(run_options(args))
+    whole = files.Job(src, dst, str(src))
+    sidecar = resume.Manifest(resume.sidecar_path(dst), dst.parent, settings, args.resume)
+    try:
+        plan = sidecar.plan([whole])
+        if plan.skipped:  # the archive itself was finished with this input and these settings
+            entry = plan.skipped[0][1]
+            totals.files, totals.skipped = entry.files, entry.files
+            totals.tracks, totals.poses, totals.keypoints_changed = entry.tracks, entry.poses, entry.keypoints_changed
+            totals.corrected, totals.smoothed = entry.corrected, entry.smoothed
+            totals.notes.extend(entry.notes)
+            totals.profiles.update({(profile, why): count for profile, why, count in entry.profiles})
+            return
+        digest = files.file_sha256(src)
+        housekeeping.remove_stale()  # the temporary folders of killed runs (jarfix report unpacks archives there)
+        work = resume.ArchiveWork(dst)
+        limits = archives.Limits(args.max_member_mb << 20, args.max_ratio,
+                                 None if args.max_unpacked_mb is None else args.max_unpacked_mb << 20, args.max_members)
+        reads = [Path(args.images)] if args.images else []
+        folder = work.open(args.resume, src, reads)  # refused before it is touched: nothing of the user's is removed
+        try:
+            with archives.opened(src, limits, work=folder) as archive:
+                totals.notes.extend(archive.notes)
+                run_jobs(archive.jobs(dst), args, totals, builder,
+                         resume.Manifest(work.manifest, work.members, settings, args.resume))
+                if totals.failed:
+                    totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
+                    stale = sidecar.remove_stale_output(whole)
+                    if stale is not None:
+                        totals.notes.append(stale)
+                    return
+                archive.pack(dst)
+        except BaseException:  # refused, failed (a full disk) or stopped: a work folder with nothing finished goes
+            work.remove_if_empty()
+            raise
+        sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,
+                                                 list(totals.notes), input_sha256=digest,
+                                                 output_sha256=files.file_sha256(dst), corrected=totals.corrected,
+                                                 smoothed=totals.smoothed), files=totals.files,
+                       profiles=[[profile, why, count] for (profile, why), count in totals.profiles.items()])
+        work.remove()
+    finally:
+        sidecar.close()
+
+
+def check_bulk_options(args, in_place: bool) -> None:
+    if args.resume and in_place:
+        raise InputError("--resume needs an output apart from the input: a file refined in place cannot tell "
+                         "whether it was refined already")
+    if args.resume and args.report:
+        raise InputError("--resume cannot write --report (the skipped files were refined by an earlier run): "
+                         "after the run, compare with: jarfix report IN OUT --out DIR")
+    if args.dask and args.dask != "local" and args.jobs is not None:
+        raise InputError(f"--jobs with --dask {args.dask}: a cluster has the workers it was started with "
+                         "(--jobs sets them for --dask local only)")

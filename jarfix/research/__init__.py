@@ -1,0 +1,2 @@
+"""Research code the command never imports: the baselines compared with, the benchmark
+protocol, training the refiner."""
