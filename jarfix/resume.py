@@ -201,6 +201,7 @@ _TEXT = (lambda v: type(v) is str)
 FIELD_CHECKS = {  # each Entry field: the type a run writes
     "file": _TEXT, "input_sha256": _TEXT, "output_sha256": _TEXT, "settings": lambda v: type(v) is dict,
     "jarfix": _TEXT, "tracks": _COUNT, "poses": _COUNT, "keypoints_changed": _COUNT, "files": _COUNT,
+    "corrected": _COUNT, "smoothed": _COUNT,
     "notes": lambda v: type(v) is list and all(map(_TEXT, v)),
     "profiles": lambda v: type(v) is list and all(type(p) is list and len(p) == 3 and _TEXT(p[0]) and _TEXT(p[1])
                                                   and _COUNT(p[2]) for p in v),

@@ -150,8 +150,7 @@ def test_console_script_has_no_traceback_on_bad_input(tmp_path):
 
 
 def test_cli_roundtrip_on_shared_data(shared_data, tmp_path, capsys):
-    for fmt in ("posetrack", "coco"):
-        src = shared_data / "bonn_posetrack18"
+    for fmt, src in (("posetrack", shared_data / "bonn_posetrack18"), ("coco", shared_data / "pose2sim_multi" / "gt")):
         out = tmp_path / fmt
         code, _, _ = run([fmt, src, out, "--method", "none", "--quiet"], capsys)
         assert code == 0
