@@ -15,9 +15,9 @@ from typing import Any, Hashable, Sequence
 import numpy as np
 
 from jarfix.errors import InputError, ResultsNeedImages
-from jarfix.jsonio import collector_paused, load_json
-from jarfix.linking import link_poses
-from jarfix.tracks import AnnotationSet, Layout, Track
+from jarfix.adapters.jsonio import collector_paused, load_json
+from jarfix.adapters.linking import link_poses
+from jarfix.tracks import AnnotationSet, Layout, Track, image_sizes
 
 
 
@@ -31,7 +31,7 @@ class Conventions:
     require_video: bool = False
 
 
-MAX_FRAME = 2 ** 53  # frame numbers beyond this do not survive a float: refused
+MAX_FRAME = 2 ** 53  # frame numbers from this on (or from minus this down) do not all survive a float: refused
 MAX_FLOAT = sys.float_info.max
 MAX_COORDINATE = 1e7  # px: a keypoint further out is no image position (and would overflow the geometry)
 
@@ -146,7 +146,7 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
             far = next((i for i, r in zip(idx, raw) if abs(r) >= MAX_FRAME), None)
             if far is not None:
                 key = next(k for k in conv.frame_keys if k in images[far])
-                raise InputError(f"frame number {images[far][key]} is out of range (at most 2^53)", source,
+                raise InputError(f"frame number {images[far][key]} is out of range (must be below 2^53)", source,
                                  f"images[{far}].{key}")
             frames[idx] = np.asarray(raw, dtype=np.int64) - min(raw)
         else:  # no usable frame numbers: the order of the file names is the order of the frames
@@ -158,7 +158,7 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
 def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, prefix: str,
                     booleans: bool = True) -> np.ndarray:
     """(len(rows), num, 3) float array; validated: right length, numbers only, finite. ``booleans``:
-    whether the document can hold true/false (jarfix.jsonio's style says; without any, numpy's
+    whether the document can hold true/false (jarfix.adapters.jsonio's style says; without any, numpy's
     array of the values is checked, not each value's type: 0.1 s on a 100,000-pose file)."""
     lists = [annotations[i]["keypoints"] for i in rows]
     try:
@@ -198,7 +198,7 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
 def read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventions,
                   images: str | os.PathLike | None = None) -> AnnotationSet:
     """An annotation document (an object), or a results list whose frames come from ``images``."""
-    with collector_paused():  # the tracks' new objects hold no cycles either (jarfix.jsonio.collector_paused)
+    with collector_paused():  # the tracks' new objects hold no cycles either (jarfix.adapters.jsonio.collector_paused)
         return _read_document(source, fmt, doc, style, conv, images)
 
 
@@ -327,7 +327,8 @@ def build_set(
                              f"{prefix}[{i}]")
         scores, found = keypoint_confidences(annotations, rows, kps, source, prefix)
         confidences = confidences or found
-        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix))
+        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix,
+                                    image_sizes(images)[img_rows]))
     return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes, confidences)
 
 
@@ -375,7 +376,7 @@ def _confidences(annotations: list, rows: list[int], key: str, source: str, pref
     return scores
 
 
-def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix) -> list[Track]:
+def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix, sizes) -> list[Track]:
     groups: dict[tuple, list[int]] = defaultdict(list)
     for r, key in enumerate(zip(video, track_ids)):
         groups[key].append(r)
@@ -390,5 +391,5 @@ def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, so
             raise InputError(f"track {tid!r} has two annotations in one frame (also {prefix}[{a}])", source,
                              f"{prefix}[{b}]")
         out.append(Track(vid, tid, f, kps[order], np.asarray([rows[o] for o in order]), layout, linked,
-                         confidence=None if scores is None else scores[order]))
+                         confidence=None if scores is None else scores[order], image_size=sizes[order]))
     return out

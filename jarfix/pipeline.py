@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jarfix.baselines import filters
-from jarfix.decide import fix
-from jarfix.settings import DEFAULT_WINDOW, Settings
+from jarfix import filters
+from jarfix.decide import bounds, fix
+from jarfix.settings import DEFAULT_WINDOW, GRID_FRAMES_PER_POSE, Settings
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Outcome, Track, TrackStatus, track_size
 
 CLASSIC = tuple(filters.FILTERS)
@@ -36,21 +36,47 @@ class TrackResult:
         return self.status.outcome is Outcome.UNCHANGED
 
 
+def segment_bounds(frames: np.ndarray, gap: int, per_pose: int = GRID_FRAMES_PER_POSE) -> np.ndarray:
+    """The first index of each segment of a track labelled at ``frames`` (increasing): split at gaps
+    of at least ``gap`` frames, then every segment whose frame grid would exceed ``per_pose`` frames
+    per pose at its widest gaps, again and again, until none does. The grid of every segment, and so
+    the memory and time of its refinement, is at most ``per_pose`` times its poses."""
+    steps = np.diff(np.asarray(frames, dtype=np.int64))
+    cut = np.zeros(len(frames), bool)
+    cut[0] = True
+    cut[1:] = steps >= gap
+    todo = _segments(cut)
+    while todo:
+        a, b = todo.pop()
+        if frames[b - 1] - frames[a] + 1 <= per_pose * (b - a):
+            continue
+        inner = steps[a:b - 1]
+        cut[a + 1:b] = inner == inner.max()
+        todo.extend(_segments(cut[a:b], a))
+    return np.flatnonzero(cut)
+
+
+def _segments(cut: np.ndarray, offset: int = 0) -> list[tuple[int, int]]:
+    starts = np.flatnonzero(cut)
+    return list(zip((starts + offset).tolist(), (np.r_[starts[1:], len(cut)] + offset).tolist()))
+
+
 def split_at_gaps(track: Track, gap: int) -> list[Track]:
-    """The track's segments between gaps of at least ``gap`` frames (the track itself if none)."""
-    cuts = np.flatnonzero(np.diff(track.frames) >= gap) + 1
-    if not cuts.size:
+    """The track's segments (:func:`segment_bounds`; the track itself if it is one)."""
+    starts = segment_bounds(track.frames, gap)
+    if len(starts) == 1:
         return [track]
     return [Track(track.video, track.track_id, track.frames[a:b], track.keypoints[a:b].copy(), track.annotations[a:b],
                   track.layout, track.linked, original=track.original[a:b].copy(),
-                  confidence=None if track.confidence is None else track.confidence[a:b])
-            for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(track)])]
+                  confidence=None if track.confidence is None else track.confidence[a:b],
+                  image_size=None if track.image_size is None else track.image_size[a:b])
+            for a, b in zip(starts, np.r_[starts[1:], len(track)])]
 
 
 def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
     """Refine ``tracks`` in place: ``keypoints`` get the corrected coordinates, ``reason`` why.
     A track is refined in segments split at gaps no refiner window bridges, so that its cost
-    depends on its poses, not on its frame numbers (docs/PIPELINE.md)."""
+    depends on its poses, not on its frame numbers (docs/pipeline.md)."""
     if settings.method not in METHODS:
         raise ValueError(f"unknown method {settings.method!r}; choose from {', '.join(METHODS)}")
     gap = settings.window or DEFAULT_WINDOW
@@ -122,8 +148,17 @@ def _classic(track: Track, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
     return xy, np.full(track.mask.shape, SMOOTHED, dtype=np.int8)
 
 
+def _bounded(track: Track, xy: np.ndarray, settings: Settings) -> np.ndarray:
+    return bounds.bounded(xy, track.xy, track.mask, track_size(track), track.confidence, settings.confidence_floor,
+                          track.image_size)
+
+
 def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings, suggested: np.ndarray | None = None,
            suggested_reason: np.ndarray | None = None, trust: np.ndarray | None = None) -> TrackResult:
+    xy = _bounded(track, xy, settings)  # every method's proposals keep the bounds (jarfix.decide.bounds)
+    if suggested is not None:  # and so do the suggestions, which apply writes where they are accepted
+        has = np.isfinite(suggested)
+        suggested = np.where(has, _bounded(track, np.where(has, suggested, track.xy), settings), np.nan)
     proposed = track.moved_coordinates(xy)  # the keypoints' moves: an x or a y of its own
     moved = proposed.any(axis=-1)
     reason = np.where(moved, reason, UNCHANGED).astype(np.int8)

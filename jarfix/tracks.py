@@ -12,15 +12,20 @@ from typing import Any, Hashable
 
 import numpy as np
 
-from jarfix.trajectory import nanmedian
+from jarfix.numerics.trajectory import nanmedian
 
 COCO17 = (
     "nose", "left_eye", "right_eye", "left_ear", "right_ear",
     "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
     "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
 )
+# COCO's keypoint skeleton (person_keypoints category), 0-based
+COCO_SKELETON = ((15, 13), (13, 11), (16, 14), (14, 12), (11, 12), (5, 11), (6, 12), (5, 6),
+                 (5, 7), (6, 8), (7, 9), (8, 10), (1, 2), (0, 1), (0, 2), (1, 3), (2, 4),
+                 (3, 5), (4, 6))
 
 
+FLOAT_MAX = float(np.finfo(float).max)
 COORD_DECIMALS = 3  # changed coordinates are written back with this many decimals
 MOVE_TOLERANCE = 0.5 * 10.0 ** -COORD_DECIMALS  # px: a smaller move would not show in the file: unchanged
 
@@ -96,6 +101,7 @@ class Track:
     original: np.ndarray | None = field(default=None, repr=False)  # keypoints as read, for write-back
     reason: np.ndarray | None = field(default=None, repr=False)  # frames x K codes from REASONS
     confidence: np.ndarray | None = field(default=None, repr=False)  # frames x K detector scores, if the file has them
+    image_size: np.ndarray | None = field(default=None, repr=False)  # frames x 2: each frame's image width, height (NaN: unknown)
     # after fix mode: frames x K x 2 the corrections left as suggestions (below Settings.apply_threshold;
     # NaN where none) with their reason codes (frames x K, UNCHANGED where none), and frames x K each
     # correction's confidence, applied or not (NaN where none; jarfix.decide.confidence)
@@ -157,6 +163,17 @@ class AnnotationSet:
     @property
     def num_poses(self) -> int:
         return sum(len(t) for t in self.tracks)
+
+
+def image_sizes(images: list) -> np.ndarray:
+    """(len(images), 2): each COCO/PoseTrack image's ``width`` and ``height`` where both are positive
+    finite numbers, else NaN (unknown: no image bound, jarfix.decide.bounds)."""
+    out = np.full((len(images), 2), np.nan)
+    for i, img in enumerate(images):
+        w, h = img.get("width"), img.get("height")
+        if type(w) in (int, float) and type(h) in (int, float) and 0 < w <= FLOAT_MAX and 0 < h <= FLOAT_MAX:
+            out[i] = w, h
+    return out
 
 
 def track_size(track: Track) -> float:

@@ -7,7 +7,7 @@ scripts/analyse_track_ends.py looks at a track's ends; this looks at all of a se
 of the size off, never a candidate, a candidate not replaced, and one more: the track is too short
 for the pipeline to judge (fewer annotated poses than ``min_poses``: left unchanged by design). For
 missed swaps it also says which parts of the swapped limb are still wrong and which were swapped
-back (docs/PIPELINE.md, eighth round).
+back.
 """
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import analyse_track_ends as ends  # noqa: E402  (the refined tracks and the miss reasons)
 import bench  # noqa: E402  (the sets)
 
-from jarfix import pipeline  # noqa: E402
-from jarfix.tracks import SWAP  # noqa: E402
+from jarfix import pipeline# noqa: E402
+from jarfix.tracks import SWAP# noqa: E402
 
 TOO_SHORT = "track too short to judge"
 REASONS = ("replaced, but more than 10 % off", "never a candidate", "a candidate, not replaced", TOO_SHORT)

@@ -4,7 +4,7 @@
 
 The default pipeline runs on each track of the set, corrupted as in scripts/bench.py (the labelled
 protocol), with ``jarfix.decide.fix.candidates`` and ``jarfix.decide.fix.replace`` wrapped to see
-their inputs and outputs. Two tables come out (docs/PIPELINE.md, seventh round):
+their inputs and outputs. Two tables come out:
 
 1. every missed corrupted frame in a track's first or last 2 labelled frames, by kind of error and
    by why it was missed: replaced but still more than 10 % of the size off, never a candidate, or
@@ -25,13 +25,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402  (scripts/bench.py: the sets and the corruption)
 
-from jarfix import pipeline  # noqa: E402
-from jarfix.benchmark import corruption, metrics  # noqa: E402
-from jarfix.decide import fix  # noqa: E402
-from jarfix.decide.persistent import beyond_good_samples  # noqa: E402
-from jarfix.trajectory import filled_grid, interpolate_columns  # noqa: E402
+from jarfix import pipeline# noqa: E402
+from jarfix.research.benchmark import corruption, metrics# noqa: E402
+from jarfix.decide import fix# noqa: E402
+from jarfix.decide.persistent import beyond_good_samples# noqa: E402
+from jarfix.numerics.trajectory import filled_grid, interpolate_columns# noqa: E402
 
-TOL = 0.10  # restored: within this fraction of the person's size (jarfix.benchmark.metrics.restored_frames)
+TOL = 0.10  # restored: within this fraction of the person's size (jarfix.research.benchmark.metrics.restored_frames)
 KINDS = ("displace", "swap", "snap")
 
 

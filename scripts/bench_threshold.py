@@ -6,7 +6,7 @@ each correction's confidence (``Track.trust``); a threshold then keeps the corre
 (the others stay as labelled: what fix mode does at that threshold, but for the light smoothing
 beside them, at most 3 % of size). Restored: a drawn-error keypoint back within 10 % of size of its
 clean label; damage: a good keypoint moved more than 5 % (as scripts/bench.py); moves: keypoints
-moved more than 10 %. The videos are the fixed split's (jarfix.benchmark.split).
+moved more than 10 %. The videos are the fixed split's (jarfix.research.benchmark.split).
 
     nice python scripts/bench_threshold.py --data ../shared/data --part validation --seeds 5,6,7 [--rate 0.05]
 """
@@ -21,10 +21,10 @@ import numpy as np
 
 from jarfix import pipeline
 from jarfix.adapters import coco, posetrack
-from jarfix.benchmark import corruption, split
+from jarfix.research.benchmark import corruption, split
 from jarfix.settings import Settings
 from jarfix.tracks import OUTLIER, SWAP
-from jarfix.trajectory import vector_length
+from jarfix.numerics.trajectory import vector_length
 
 ROOT = Path(__file__).resolve().parents[1]
 THRESHOLDS = (0.0, 0.1, 0.3, 0.5, 0.7)

@@ -1,8 +1,8 @@
 """Fit the confidence model of fix mode's corrections (jarfix.decide.confidence) on the tuning part.
 
 Fix mode runs with every correction applied (``apply_threshold`` 0) on the tuning part of the
-benchmark data (jarfix.benchmark.split; seeds 0-2 only): clean motion capture labelled as the
-precision benchmark does (jarfix.benchmark.precision.labelled_mocap: 30 fps, click noise of 1.5 and
+benchmark data (jarfix.research.benchmark.split; seeds 0-2 only): clean motion capture labelled as the
+precision benchmark does (jarfix.research.benchmark.precision.labelled_mocap: 30 fps, click noise of 1.5 and
 2.5 % of the person's size per coordinate, every frame and every 4th frame labelled, 2 cameras),
 with no errors and with 1 error per 100 poses drawn by the benchmark's corruption; Penn Action's and Bonn
 PoseTrack's (dense and sparse) tuning videos with 1 error per 100 poses. Each run of corrections of a
@@ -23,10 +23,10 @@ import numpy as np
 
 from jarfix import pipeline
 from jarfix.adapters import coco, posetrack
-from jarfix.benchmark import corruption, mocap, precision, split
+from jarfix.research.benchmark import corruption, mocap, precision, split
 from jarfix.decide import confidence
 from jarfix.settings import Settings
-from jarfix.trajectory import frame_grid
+from jarfix.numerics.trajectory import frame_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 0.01  # drawn errors per pose: a realistic rate (a dataset has well under 1 wrong keypoint in 100)

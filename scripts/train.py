@@ -23,9 +23,8 @@ import numpy as np
 import torch
 
 from jarfix.refine import model as jm
-from jarfix.training import synth
-from jarfix.training.evaluation import (RAD2, mse_deg2, odd_at_most, pick_savgol, predict_windows, real_angle_tracks,
-                                        refine_by_length, savgol)
+from jarfix.research.training import synth
+from jarfix.research.training.evaluation import (RAD2, mse_deg2, odd_at_most, pick_savgol, predict_windows, real_angle_tracks, refine_by_length, savgol)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -232,8 +231,8 @@ def train(args):
         cfg = jm.RefinerConfig(window=args.window, hidden=args.hidden, heads=args.heads)
         model = jm.AngleRefiner(cfg).to(args.device)
     scfg = mixture_config(args.noise, args.window)
-    scfg.p_persistent = args.persistent  # runs of constant-offset outliers (issue 13)
-    # distillation (issue 15): a smaller network also taught the outputs of a larger, shipped one
+    scfg.p_persistent = args.persistent  # runs of constant-offset outliers
+    # distillation: a smaller network also taught the outputs of a larger, shipped one
     teacher = jm.load(args.teacher, args.device).eval() if args.teacher else None
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     budget = args.max_minutes * 60  # the LR schedule follows the elapsed share of the time budget,
@@ -343,7 +342,7 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--noise", default="annotation", choices=("annotation", "detector"),
-                    help="noise model of the training windows (jarfix.training.synth)")
+                    help="noise model of the training windows (jarfix.research.training.synth)")
     ap.add_argument("--init", help="fine-tune these weights (.pt) instead of starting from random ones")
     ap.add_argument("--name", default=Path(jm.WEIGHTS_FILE).stem,
                     help="weights file stem: NAME.pt, NAME.npz and the card NAME_card.json (refiner: model_card.json)")

@@ -150,8 +150,7 @@ def test_console_script_has_no_traceback_on_bad_input(tmp_path):
 
 
 def test_cli_roundtrip_on_shared_data(shared_data, tmp_path, capsys):
-    for fmt in ("posetrack", "coco"):
-        src = shared_data / "bonn_posetrack18"
+    for fmt, src in (("posetrack", shared_data / "bonn_posetrack18"), ("coco", shared_data / "pose2sim_multi" / "gt")):
         out = tmp_path / fmt
         code, _, _ = run([fmt, src, out, "--method", "none", "--quiet"], capsys)
         assert code == 0
@@ -220,8 +219,8 @@ print(jarfix.Track.__name__)
 
 @pytest.mark.parametrize("preset", [None, "2"])
 def test_the_command_loads_openblas_with_one_thread_unless_the_user_says(preset):
-    # OpenBLAS's threads spin on the other cores as they start (docs/BENCHMARKS.md, "The ninth
-    # session"), and the command only multiplies small matrices under a one-thread limit anyway
+    # OpenBLAS's threads spin on the other cores as they start (docs/speed.md), and the command only
+    # multiplies small matrices under a one-thread limit anyway
     env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     if preset is not None:
         env["OPENBLAS_NUM_THREADS"] = preset

@@ -5,12 +5,14 @@ import errno
 import gzip
 import json
 import os
+import re
 import signal
 import stat
 import subprocess
 import sys
 import tarfile
 import time
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -18,7 +20,9 @@ import numpy as np
 import pytest
 from conftest import ROOT, coco_video_doc, make_example
 
-from jarfix import archives, housekeeping, jsonio, pipeline, runner
+from jarfix.batch import archives, housekeeping, runner
+from jarfix.adapters import jsonio
+from jarfix import pipeline
 from jarfix.cli import main
 from jarfix.settings import DEFAULT_WINDOW
 
@@ -145,7 +149,7 @@ def test_review_apply_and_report_overwrite_no_input(tmp_path, capsys, doc, monke
 # 2 and 7. ------------------------------------------------- a malformed file is named, the others done
 
 def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
-    """name: (file text, JSON path the error must name): every kind of issue 11 (2 and 7)."""
+    """name: (file text, JSON path the error must name): every kind of malformed input."""
     def m(fn):
         d = copy.deepcopy(doc)
         fn(d)
@@ -192,7 +196,7 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
 def _unwritable_by_json_dumps(doc) -> dict[str, str]:
     """Files whose values json.dumps cannot write back (a float beyond the range, a lone surrogate
     escape in a file that holds raw UTF-8, nesting deeper than it recurses): they keep their own
-    bytes (jarfix.jsonsplice)."""
+    bytes (jarfix.adapters.jsonsplice)."""
     text = json.dumps(doc)
     surrogate = json.dumps({**doc, "note": "\ud800", "place": "caf\u00e9"}).replace("\\u00e9", "\u00e9")
     return {"huge_number_in_a_field": text.replace('"is_labeled": true', '"is_labeled": true, "h": 1e999', 1),
@@ -436,7 +440,8 @@ def test_workers_die_with_their_parent(tmp_path, doc):
     script = f"""
 import multiprocessing.pool, os, signal, sys, time
 from pathlib import Path
-from jarfix import cli, jsonio
+from jarfix import cli
+from jarfix.adapters import jsonio
 marks = Path({str(tmp_path)!r})
 real_write, real_imap = jsonio.write_text_atomic, multiprocessing.pool.Pool.imap
 def slow_write(path, text):
@@ -785,3 +790,772 @@ def test_an_archives_own_metadata_and_a_windows_folder_entry_are_kept(tmp_path, 
     assert run(["posetrack", tmp_path / "pax.tar", tmp_path / "out.tar", "--quiet"], capsys)[0] == 0
     with tarfile.open(tmp_path / "out.tar") as t:
         assert t.pax_headers == {"comment": "abc123"}
+
+
+# 7. --------------------------------------------------------------- one run at a time per output
+
+# a run that stops once its first file is written and recorded, until the test lets it go on
+PAUSED_RUN = """
+import sys, time
+from pathlib import Path
+from jarfix import cli
+from jarfix.batch import resume
+marks = Path(sys.argv[1])
+real = resume.Manifest.record
+def record(self, *args, **kwargs):
+    real(self, *args, **kwargs)
+    (marks / "started").touch()
+    while not (marks / "go").exists():
+        time.sleep(0.02)
+resume.Manifest.record = record
+sys.exit(cli.main(sys.argv[2:]))
+"""
+
+
+def _paused_run(tmp_path, args):
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    proc = subprocess.Popen([sys.executable, "-c", PAUSED_RUN, str(marks), *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "TMPDIR": str(tmp_path / "TMP")})
+    deadline = time.monotonic() + 120
+    while not (marks / "started").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    return proc, marks
+
+
+def _tree(folder: Path) -> dict:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("kind", ["folder", "archive"])
+def test_a_second_run_into_the_same_output_is_refused_and_the_first_comes_out_as_a_lone_run(tmp_path, capsys, kind):
+    src = tmp_path / "in"
+    src.mkdir()
+    for seed in range(3):
+        (src / f"v{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed, num_frames=20)))
+    if kind == "archive":
+        src = _zip(tmp_path / "in.zip", {p.name: p.read_bytes() for p in sorted(src.iterdir())})
+    out, lone = (tmp_path / "o", tmp_path / "lone") if kind == "folder" else (tmp_path / "o.zip", tmp_path / "lone.zip")
+    proc, marks = _paused_run(tmp_path, ["posetrack", src, out, "--jobs", "1", "--quiet"])
+    try:
+        code, _, err = run(["posetrack", src, out, "--jobs", "1", "--method", "savgol", "--quiet"], capsys)
+        assert code == 2 and error_lines(err) == [
+            f"jarfix: error: {out}: another jarfix run (pid {proc.pid}) is writing this output: wait for it to end, "
+            "or give another output"], err
+        code, _, err = run(["posetrack", src, out, "--jobs", "1", "--resume", "--quiet"], capsys)
+        assert code == 2 and "another jarfix run" in err
+    finally:
+        (marks / "go").touch()
+        stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert run(["posetrack", src, lone, "--jobs", "1", "--quiet"], capsys)[0] == 0
+    if kind == "folder":
+        assert _tree(out) == _tree(lone)
+    else:
+        assert out.read_bytes() == lone.read_bytes() and not out.with_name("o.zip.partial").exists()
+    assert not list(tmp_path.glob("*jarfix-lock"))  # released, and removed
+
+
+@pytest.mark.parametrize("command", ["review", "apply", "report"])
+def test_review_apply_and_report_take_their_outputs_lock_too(tmp_path, capsys, doc, command):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    assert run(["review", src, tmp_path / "rev", "--quiet"], capsys)[0] == 0
+    out = tmp_path / "out"
+    args = {"review": ["review", src, out], "apply": ["apply", src, tmp_path / "rev" / "decisions.json", out],
+            "report": ["report", src, src, "--out", out]}[command]
+    with housekeeping.output_lock(out):
+        code, _, err = run([*args, "--quiet"], capsys)
+        assert code == 2 and error_lines(err) == [f"jarfix: error: {out}: another jarfix run (pid {os.getpid()}) is "
+                                                  "writing this output: wait for it to end, or give another output"]
+        assert not out.exists()
+    assert run([*args, "--quiet"], capsys)[0] == 0 and sorted(os.listdir(tmp_path)) == ["TMP", "a.json", "out", "rev"]
+
+
+def test_a_lock_left_by_a_killed_run_blocks_nothing(tmp_path, capsys, doc):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    out = tmp_path / "out" / "o.json"
+    killed = subprocess.run([sys.executable, "-c", f"""
+import os, signal
+from pathlib import Path
+from jarfix.batch import housekeeping
+with housekeeping.output_lock(Path({str(out)!r})):
+    os.kill(os.getpid(), signal.SIGKILL)
+"""], capture_output=True, text=True, timeout=120)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    lock = tmp_path / "out" / ".o.json.jarfix-lock"
+    assert lock.read_text().strip().isdigit()  # the killed run's pid, no longer locked
+    code, _, err = run(["posetrack", src, out, "--method", "none", "--quiet"], capsys)
+    assert code == 0, err
+    assert out.read_bytes() == src.read_bytes() and not lock.exists()
+    (tmp_path / "keep.txt").write_text("keep")
+    lock.symlink_to(tmp_path / "keep.txt")  # a link where the lock goes is refused, never written through
+    code, _, err = run(["posetrack", src, out, "--quiet"], capsys)
+    assert code == 2 and "a link is in the way of its lock" in err and (tmp_path / "keep.txt").read_text() == "keep"
+    lock.unlink()
+    (tmp_path / "keep.txt").unlink()
+    (tmp_path / "bad.json").write_text("{")  # a failed run leaves no folder made for its lock
+    code, _, err = run(["posetrack", tmp_path / "bad.json", tmp_path / "new" / "deeper" / "o.json"], capsys)
+    assert code == 2 and "bad.json" in err and sorted(os.listdir(tmp_path)) == ["TMP", "a.json", "bad.json", "out"]
+
+
+# 8. --------------------------------------------------------------- no file a run reads is written or deleted
+
+def _results_and_truth(tmp_path) -> tuple[Path, Path]:
+    truth = coco_video_doc()
+    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
+               for a in truth["annotations"]]
+    (tmp_path / "r.json").write_text(json.dumps(results))
+    (tmp_path / "gt.json").write_text(json.dumps(truth))
+    return tmp_path / "r.json", tmp_path / "gt.json"
+
+
+def test_no_output_replaces_the_images_ground_truth(tmp_path, capsys):
+    results, truth = _results_and_truth(tmp_path)
+    before = truth.read_bytes()
+    code, _, err = run(["coco", results, truth, "--images", truth], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "--images ground truth" in err and str(truth) in err
+    (tmp_path / "in").mkdir()
+    results.rename(tmp_path / "in" / "gt.json")  # a folder run whose output lands on the --images file
+    (tmp_path / "out").mkdir()
+    truth.rename(tmp_path / "out" / "gt.json")
+    code, _, err = run(["coco", tmp_path / "in", tmp_path / "out", "--images", tmp_path / "out" / "gt.json"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "--images ground truth" in err
+    assert (tmp_path / "out" / "gt.json").read_bytes() == before and os.listdir(tmp_path / "out") == ["gt.json"]
+    src = _zip(tmp_path / "r.zip", {"r.json": (tmp_path / "in" / "gt.json").read_bytes()})
+    kept = tmp_path / "o.zip.partial" / "in" / "gt.json"  # where an archive run unpacks (and then removes) its input
+    kept.parent.mkdir(parents=True)
+    kept.write_bytes(before)
+    code, _, err = run(["coco", src, tmp_path / "o.zip", "--images", kept, "--resume"], capsys)
+    assert code == 2 and error_lines(err) == [f"jarfix: error: {kept}: lies in the output's work folder, which the run "
+                                              "empties: move it away"] and kept.read_bytes() == before
+
+
+@pytest.mark.parametrize("name", [".o.json.jarfix-manifest.jsonl", ".o.json.jarfix-manifest.jsonl.tmp",
+                                  ".o.json.jarfix-lock"])
+def test_an_input_named_like_the_outputs_manifest_or_lock_is_refused_not_deleted(tmp_path, capsys, doc, monkeypatch,
+                                                                                   name):
+    monkeypatch.chdir(tmp_path)
+    Path(name).write_text(json.dumps(doc))
+    before = Path(name).read_bytes()
+    resume_option = []
+    if name.endswith(".tmp"):  # written where --resume rewrites the manifest of an earlier run into o.json
+        Path("a.json").write_bytes(before)
+        assert run(["posetrack", "a.json", "o.json", "--quiet"], capsys)[0] == 0
+        Path("o.json").unlink()
+        resume_option = ["--resume"]
+    code, _, err = run(["posetrack", name, "o.json", *resume_option], capsys)
+    assert code == 2 and error_lines(err) == [f"jarfix: error: {name}: this run would replace it with its "
+                                              f"{'lock' if 'lock' in name else 'manifest'} ({name}): rename it, or "
+                                              "give another output"], err
+    assert Path(name).read_bytes() == before and not Path("o.json").exists()
+    Path("gt.json").write_text("{}")  # as the --images file
+    code, _, err = run(["coco", "gt.json", "o.json", "--images", name], capsys)
+    assert code == 2 and Path(name).read_bytes() == before
+
+
+def test_a_review_folder_inside_its_input_is_refused(tmp_path, capsys, doc):
+    src = tmp_path / "IN"
+    src.mkdir()
+    (src / "a.json").write_text(json.dumps(doc))
+    for out in (src / "rev", src):
+        code, _, err = run(["review", src, out, "--quiet"], capsys)
+        assert code == 2 and error_lines(err) == [f"jarfix: error: {out}: review folder lies inside the input folder: "
+                                                  "its decisions.json would then be read as an input"]
+        assert os.listdir(src) == ["a.json"]
+
+
+# 9. --------------------------------------------------------------- an output no longer current is not left as current
+
+def test_the_output_of_an_input_that_now_fails_is_removed_or_said_so(tmp_path, capsys, doc):
+    src, out = tmp_path / "in", tmp_path / "out"
+    src.mkdir()
+    for name in ("a", "b", "c"):
+        (src / f"{name}.json").write_text(json.dumps(doc))
+    assert run(["posetrack", src, out, "--method", "none", "--quiet"], capsys)[0] == 0
+    (src / "a.json").write_text("{")  # now invalid: its output out/a.json is no longer its output
+    (src / "b.json").write_text("[")
+    (out / "b.json").write_text("mine")  # not jarfix's any more: left, and said so
+    for resume_option in ([], ["--resume"]):
+        code, stdout, err = run(["posetrack", src, out, "--method", "none", *resume_option], capsys)
+        assert code == 2 and len(error_lines(err)) == 2
+        assert not (out / "a.json").exists() and (out / "b.json").read_text() == "mine"
+        assert (out / "c.json").read_bytes() == (src / "c.json").read_bytes()
+        if not resume_option:
+            assert (f"note: {out / 'a.json'}: the output of an earlier run removed (this run failed on it: it would "
+                    "not be current)") in stdout
+        assert f"note: {out / 'b.json'}: not written by jarfix, left as it was (this run failed on it)" in stdout
+
+
+def test_an_archive_that_now_fails_does_not_keep_its_earlier_output(tmp_path, capsys, doc):
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode(), "b.json": json.dumps(doc).encode()})
+    assert run(["posetrack", src, tmp_path / "o.zip", "--method", "none", "--quiet"], capsys)[0] == 0
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode(), "b.json": b"{"})
+    code, stdout, err = run(["posetrack", src, tmp_path / "o.zip", "--method", "none"], capsys)
+    assert code == 2 and "b.json" in err and not (tmp_path / "o.zip").exists()
+    assert f"{tmp_path / 'o.zip'}: the output of an earlier run removed" in stdout
+
+
+# 10. -------------------------------------------------------------- a full disk, a read-only output
+
+def test_a_full_disk_while_unpacking_leaves_no_work_folder(tmp_path, capsys, doc, monkeypatch):
+    src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode()})
+    real_open = open
+
+    def full(path, mode="r", *args, **kwargs):
+        if "w" in mode and "o.zip.partial" in str(path):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real_open(path, mode, *args, **kwargs)
+    monkeypatch.setattr(archives, "open", full, raising=False)
+    code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--method", "none"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "No space left on device" in err
+    assert sorted(os.listdir(tmp_path)) == ["TMP", "in.zip"]
+
+
+def _read_only(monkeypatch, folder: Path) -> None:
+    """``folder`` as on a read-only file system (root writes into a folder without write permission)."""
+    import builtins
+    import tempfile
+
+    inside = str(folder.resolve()) + os.sep
+
+    def refuse(path):
+        if os.path.abspath(os.fspath(path)).startswith(inside):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), os.fspath(path))
+
+    def guarded(real, writes):
+        def call(path, *args, **kwargs):
+            if writes(args, kwargs):
+                refuse(path)
+            return real(path, *args, **kwargs)
+        return call
+    monkeypatch.setattr(builtins, "open", guarded(builtins.open, lambda a, k: any(c in (a[0] if a else k.get(
+        "mode", "r")) for c in "wax+")))
+    monkeypatch.setattr(os, "open", guarded(os.open, lambda a, k: (a[0] if a else k["flags"]) & (
+        os.O_WRONLY | os.O_RDWR | os.O_CREAT)))
+    for name in ("unlink", "mkdir", "rmdir", "remove"):
+        monkeypatch.setattr(os, name, guarded(getattr(os, name), lambda a, k: True))
+    for name in ("replace", "rename"):
+        monkeypatch.setattr(os, name, guarded(getattr(os, name), lambda a, k: refuse(a[0]) or True))
+    real_mkstemp = tempfile.mkstemp
+    monkeypatch.setattr(tempfile, "mkstemp", lambda *a, **k: (refuse(Path(k.get("dir") or ".") / "x"),
+                                                              real_mkstemp(*a, **k))[1])
+
+
+@pytest.mark.parametrize("kind", ["file", "folder", "archive"])
+def test_resume_with_nothing_left_to_do_writes_nothing(tmp_path, capsys, doc, monkeypatch, kind):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "a.json").write_text(json.dumps(doc))
+    src, out = {"file": (tmp_path / "in" / "a.json", ro / "o.json"), "folder": (tmp_path / "in", ro / "out"),
+                "archive": (_zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode()}), ro / "o.zip")}[kind]
+    assert run(["posetrack", src, out, "--method", "none", "--quiet"], capsys)[0] == 0
+    before = _tree(ro)
+    with monkeypatch.context() as m:
+        _read_only(m, ro)
+        code, stdout, err = run(["posetrack", src, out, "--method", "none", "--resume"], capsys)
+    assert code == 0 and err == "" and "1 file(s) skipped" in stdout
+    assert _tree(ro) == before
+    (tmp_path / "in" / "a.json").write_text(json.dumps(doc, indent=1))  # now there is something to do
+    if kind == "archive":
+        _zip(src, {"a.json": json.dumps(doc, indent=1).encode()})
+    with monkeypatch.context() as m:
+        _read_only(m, ro)
+        code, _, err = run(["posetrack", src, out, "--method", "none", "--resume", "--quiet"], capsys)
+    assert code == 2 and len(err.splitlines()) == 1 and "Read-only file system" in err and ".tmp" not in err, err
+    assert _tree(ro) == before
+
+
+# Untrusted names and fields --------------------------------------------------------------------------
+
+TERMINAL_TRICK = "b\x1b]0;pwned\x07\x1b[2J\rfake: all good\n.json"  # sets the title, clears the screen, forges a line
+
+
+def test_names_are_printed_with_control_characters_escaped(tmp_path, capsys, doc):
+    src = _zip(tmp_path / "in.zip", {TERMINAL_TRICK: b"{bad", "ok.json": json.dumps(doc).encode()})
+    code, out, err = run(["posetrack", src, tmp_path / "o.zip"], capsys)
+    assert code == 2 and not {"\x1b", "\x07", "\r"} & set(out + err)
+    assert len(error_lines(err)) == 1 and "in.zip:b\\x1b]0;pwned\\x07\\x1b[2J\\rfake: all good\\n.json: invalid JSON" \
+        in error_lines(err)[0]
+    # a folder's file: its error line, the list of failures, the report's note of them
+    (tmp_path / "f").mkdir()
+    (tmp_path / "f" / "x\x1b[2J\u202e.json").write_text("{bad")  # U+202E: right-to-left override
+    (tmp_path / "f" / "ok.json").write_text(json.dumps(doc))
+    code, out, err = run(["posetrack", tmp_path / "f", tmp_path / "of", "--report", tmp_path / "r"], capsys)
+    assert code == 2 and not {"\x1b", "\u202e"} & set(out + err) and err.count("x\\x1b[2J\\u202e.json") == 2
+    page = (tmp_path / "r" / "report.html").read_text()
+    assert "x\\x1b[2J\\u202e.json" in page and not {"\x1b", "\u202e"} & set(page)
+
+
+def test_a_file_name_that_is_not_utf8_is_handled_and_shown_escaped(tmp_path, capsys, doc):
+    src = tmp_path / "in"
+    src.mkdir()
+    name = os.fsdecode(b"ok\xff.json")
+    (src / name).write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", src, tmp_path / "o", "--report", tmp_path / "r"], capsys)
+    assert code == 0, err
+    for report in ("changes.csv", "tracks.csv", "report.html"):
+        assert "ok\\xff.json" in (tmp_path / "r" / report).read_text(encoding="utf-8"), report
+    code, _, err = run(["report", src, tmp_path / "o", "--out", tmp_path / "r2"], capsys)
+    assert code == 0 and "ok\\xff.json" in (tmp_path / "r2" / "changes.csv").read_text(encoding="utf-8"), err
+    code, _, err = run(["review", src, tmp_path / "rv"], capsys)
+    assert code == 0, err
+    decisions = tmp_path / "rv" / "decisions.json"
+    assert json.loads(decisions.read_text(encoding="utf-8"))["input"]["files"][0]["name"] == name  # the file's own name
+    code, _, err = run(["apply", src, decisions, tmp_path / "oa", "--accept-all"], capsys)
+    assert code == 0 and (tmp_path / "oa" / name).read_bytes() == (tmp_path / "o" / name).read_bytes(), err
+    (src / name).write_text("{bad")
+    code, _, err = run(["posetrack", src, tmp_path / "o2"], capsys)
+    assert code == 2 and "ok\\xff.json" in error_lines(err)[0]
+
+
+def test_csv_cells_that_would_start_a_formula_are_escaped_and_numbers_stay_numbers(tmp_path, capsys, doc):
+    import csv
+
+    doc["categories"][0]["keypoints"][2] = '=HYPERLINK("http://x","head_top")'
+    for ann in doc["annotations"]:
+        ann["track_id"] = "@SUM(1+1)" if ann["track_id"] == 0 else "-7"  # -7: a number, as a spreadsheet reads it
+    for img in doc["images"]:
+        img["vid_id"] = "+cmd|' /C calc'!A0"
+        img["file_name"] = "-2+3.jpg"
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "=1+1.json").write_text(json.dumps(doc))  # a folder's file is named by its relative path
+    code, _, err = run(["posetrack", tmp_path / "in", tmp_path / "o", "--report", tmp_path / "r"], capsys)
+    assert code == 0, err
+    changes = list(csv.DictReader(open(tmp_path / "r" / "changes.csv", newline="")))
+    tracks = list(csv.DictReader(open(tmp_path / "r" / "tracks.csv", newline="")))
+    assert {r["file"] for r in changes + tracks} == {"'=1+1.json"}
+    assert {r["track"] for r in changes + tracks} == {"'@SUM(1+1)", "-7"}
+    assert {r["video"] for r in changes + tracks} == {"'+cmd|' /C calc'!A0"}
+    assert {r["image"] for r in changes} == {"'-2+3.jpg"}
+    assert "'=HYPERLINK(\"http://x\",\"head_top\")" in {r["keypoint"] for r in tracks}
+    for r in changes + tracks:  # every other cell: a number, or text that starts no formula
+        for key, v in r.items():
+            assert not v.startswith(("=", "+", "@", "\t", "\r")) and (not v.startswith("-") or float(v) < 0), (key, v)
+    assert min(float(r["before_x"]) for r in changes) < 0  # negative coordinates stay numbers
+
+
+def _image(path: Path, size=(640, 480)) -> Path:
+    from PIL import Image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.new("RGB", size, "gray").save(path)
+    return path
+
+
+def _png_header(path: Path, width: int, height: int) -> Path:
+    """A PNG that says it has width x height pixels (a few bytes: a decompression bomb's header)."""
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(bytes(64))) + chunk(b"IEND", b""))
+    return path
+
+
+def test_frame_images_are_kept_inside_the_images_root(tmp_path, capsys, doc):
+    root, secret = tmp_path / "root", _image(tmp_path / "secret" / "x.png")
+    _image(root / "in" / "frame.png")
+    for i, img in enumerate(doc["images"]):  # one in four inside the root, the others outside it
+        img["file_name"] = ["in/frame.png", "../secret/x.png", str(secret), "in/../../secret/x.png"][i % 4]
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r",
+                        "--images-root", root], capsys)
+    assert code == 0, err
+    page = (tmp_path / "r" / "report.html").read_text()
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", page)
+    assert captions and all("(in/frame.png)" in c for c in captions)  # crops of the frames inside it only
+    assert re.search(r"\d+ frame image\(s\) named outside \S+ \(an absolute path, or one that climbs out", page)
+    code, out, err = run(["review", tmp_path / "a.json", tmp_path / "rv", "--images-root", root], capsys)
+    assert code == 0, err
+    found, total = map(int, re.search(r"note: (\d+) of the proposals' (\d+) frame\(s\) found", out).groups())
+    data = _page_data((tmp_path / "rv" / "review.html").read_text())
+    shown = [p for v in data["views"] for p in v["images"] if p is not None]
+    assert len(shown) == found < total and "named outside" in out
+    assert all((tmp_path / "rv" / p).resolve() == (root / "in" / "frame.png").resolve() for p in shown)
+
+
+def _page_data(page_text: str):
+    """What review.html embeds (tests/review/test_review.py checks how)."""
+    start = '<script type="application/json" id="data">'
+    i = page_text.index(start) + len(start)
+    return json.loads(page_text[i:page_text.index("</script>", i)])
+
+
+def test_frame_images_over_the_pixel_limit_are_skipped_with_a_note(tmp_path, capsys, doc):
+    root = tmp_path / "root"
+    _png_header(root / "bomb.png", 20000, 20000)  # over twice PIL's limit: PIL refuses it
+    _png_header(root / "large.png", 10000, 10000)  # over jarfix's limit, PIL only warns
+    for i, img in enumerate(doc["images"]):
+        img["file_name"] = ["bomb.png", "large.png"][i % 2]
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a warning of PIL's would be a test failure
+        code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r",
+                            "--images-root", root], capsys)
+    assert code == 0 and not err, err
+    page = (tmp_path / "r" / "report.html").read_text()
+    assert re.search(r"\d+ frame image\(s\) too large to crop, not shown \(first: \w+\.png \(", page)
+    assert "<figcaption>" not in page
+
+
+def _manifest_cases(line: bytes) -> dict[str, bytes]:
+    record = json.loads(line)
+    edits = {"file": ["x"], "profiles": [["x"]], "notes": [1], "tracks": "many"}
+    cases = {k: json.dumps({**record, k: v}).encode() + b"\n" for k, v in edits.items()}
+    cases["0xff"] = json.dumps({**record, "notes": ["@"]}).encode().replace(b"@", b"\xff") + b"\n"  # not UTF-8
+    cases["100k deep"] = b"[" * 100_000 + b"]" * 100_000 + b"\n"
+    return cases
+
+
+@pytest.mark.parametrize("case", ["file", "profiles", "notes", "tracks", "0xff", "100k deep"])
+def test_a_tampered_manifest_line_is_not_trusted(tmp_path, capsys, doc, case):
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    args = ["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "none", "--resume"]
+    assert run(args, capsys)[0] == 0
+    manifest = tmp_path / ".o.json.jarfix-manifest.jsonl"
+    manifest.write_bytes(_manifest_cases(manifest.read_bytes())[case])
+    code, out, err = run(args, capsys)
+    assert code == 0 and not err and "0 file(s) skipped" in out and "1 done now" in out, err  # redone, not trusted
+    assert run(args, capsys)[1].count("1 file(s) skipped") == 1  # and recorded afresh
+
+
+def test_decisions_explicit_window_and_stride_are_checked_as_the_command_line_checks_them(tmp_path, capsys, doc):
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    assert run(["review", tmp_path / "a.json", tmp_path / "rv", "--quiet"], capsys)[0] == 0
+    code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "x.json", "--window", "5", "--stride", "50"], capsys)
+    assert code == 2 and "--stride 50: at most the window (5 frames)" in err
+    made = json.loads((tmp_path / "rv" / "decisions.json").read_text())
+    for explicit, settings, where in (({"window": 5, "stride": 50}, {}, "explicit.stride"),
+                                      ({"window": 5}, {"stride": 50}, "explicit.window"),
+                                      ({}, {"window": 5, "stride": 50}, "settings.stride")):
+        edited = dict(made, explicit=explicit, settings={**made["settings"], **settings})
+        (tmp_path / "d.json").write_text(json.dumps(edited))
+        code, _, err = run(["apply", tmp_path / "a.json", tmp_path / "d.json", tmp_path / "o.json"], capsys)
+        assert code == 2 and len(error_lines(err)) == 1, err
+        assert f"d.json: {where}: stride 50 is more than the window (5 frames)" in err
+        assert not (tmp_path / "o.json").exists()
+
+
+@pytest.mark.parametrize("fps", ["1e-300", "0.001"])
+def test_an_fps_too_low_to_smooth_anything_is_refused(tmp_path, capsys, doc, fps):
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(SystemExit) as stop:
+            main(["posetrack", str(tmp_path / "a.json"), str(tmp_path / "o.json"), "--method", "kalman", "--fps", fps])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1 and f"--fps: {fps} must be at least 0.01" in err
+    assert run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "kalman", "--fps", "0.01"],
+               capsys)[0] == 0
+
+
+def test_frame_numbers_must_be_below_2_to_the_53(tmp_path, capsys, doc):
+    labelled = {a["image_id"] for a in doc["annotations"]}
+    image = next(img for img in doc["images"] if img["id"] in labelled)
+    for frame, refused in ((2 ** 53, True), (2 ** 53 - 1, False), (-(2 ** 53), True)):
+        image["frame_id"] = frame
+        (tmp_path / "a.json").write_text(json.dumps(doc))
+        code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "none"], capsys)
+        if refused:
+            assert code == 2 and f"frame number {frame} is out of range (must be below 2^53)" in err, err
+        else:
+            assert code == 0, err
+
+
+def test_report_names_an_archive_not_its_temporary_folder(tmp_path, capsys, doc, private_tmpdir):
+    text = json.dumps(doc).encode()
+    a = _zip(tmp_path / "a.zip", {"x.json": text, "y.json": text})
+    b = _zip(tmp_path / "b.zip", {"x.json": text, "z.json": text})
+    code, _, err = run(["report", a, b, "--out", tmp_path / "r"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "jarfix-tmp" not in err and str(private_tmpdir) not in err
+    assert f"error: {b}: 1 file(s) of BEFORE are missing here (first y.json)" in err
+    assert not (tmp_path / "r").exists()
+    doc["annotations"][0]["id"] = 123456789  # paired by pose, and the note names the members, not the folder
+    c = _zip(tmp_path / "c.zip", {"x.json": json.dumps(doc).encode(), "y.json": text})
+    code, out, err = run(["report", a, c, "--out", tmp_path / "r"], capsys)
+    assert code == 0 and "annotation ids differ" in out
+    assert "jarfix-tmp" not in out + err and str(private_tmpdir) not in out + err
+
+
+def test_a_member_name_too_long_to_unpack_gets_a_short_message_and_leaves_nothing(tmp_path, capsys, doc):
+    import io
+
+    text = json.dumps(doc).encode()
+    with tarfile.open(tmp_path / "in.tar", "w") as t:
+        info = tarfile.TarInfo("d/" * 2500 + "x.json")
+        info.size = len(text)
+        t.addfile(info, io.BytesIO(text))
+    for args in (["posetrack", tmp_path / "in.tar", tmp_path / "o.tar"],
+                 ["report", tmp_path / "in.tar", tmp_path / "in.tar", "--out", tmp_path / "r"]):
+        code, out, err = run(args, capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and len(err) < 500, err
+        assert err.startswith(f"jarfix: error: {tmp_path / 'in.tar'}:d/d/d/") and "/d/x.json: member name longer than" \
+            in err and "..." in err
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "in.tar"]
+
+
+def test_keypoint_names_are_text_in_the_reports_plots(tmp_path, capsys, doc):
+    """Matplotlib reads $...$ as mathtext, and a name that is no valid mathtext stopped the report."""
+    names = doc["categories"][0]["keypoints"]
+    doc["categories"][0]["keypoints"] = [f"{n}$\\bad{{$" for n in names]
+    (tmp_path / "a.json").write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r"], capsys)
+    assert code == 0, err
+    assert "$\\bad{$" in (tmp_path / "r" / "report.html").read_text()  # in the tables, as written
+
+
+# 6. ------------------------------------------------- limits on disk, memory and time for any input
+
+def test_an_archive_that_unpacks_to_too_much_is_refused_before_unpacking(tmp_path, capsys, monkeypatch):
+    """Members of 1 MiB skip the ratio check: their total is limited (by the archive's size, the
+    free disk space, or --max-unpacked-mb), and so is their count."""
+    src = _zip(tmp_path / "b.zip", {f"m{i}.json": bytes(1 << 20) for i in range(200)})
+
+    def no_unpacking(*args, **kwargs):
+        raise AssertionError("unpacked")
+    with monkeypatch.context() as m:
+        m.setattr(archives, "_extract", no_unpacking)
+        code, _, err = run(["posetrack", src, tmp_path / "o.zip"], capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and "b.zip" in err and "--max-unpacked-mb" in err, err
+        code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-ratio", "1e6", "--max-unpacked-mb", "100"],
+                           capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and "--max-unpacked-mb 100" in err, err
+        code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-members", "199"], capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and "--max-members 199" in err, err
+        m.setattr(archives.shutil, "disk_usage", lambda path: shutil_usage(300 << 20))
+        code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-ratio", "1e6"], capsys)
+        assert code == 2 and len(error_lines(err)) == 1 and "free disk space" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "b.zip"]
+    # allowed, it is unpacked (and its members, zeros, are bad JSON)
+    code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-unpacked-mb", "200", "--quiet"], capsys)
+    assert code == 2 and "b.zip:m0.json" in err
+
+
+def shutil_usage(free: int):
+    import shutil
+
+    return shutil._ntuple_diskusage(free * 2, free, free)
+
+
+def test_a_tar_of_too_many_members_is_refused_as_it_is_listed(tmp_path, capsys, doc):
+    src = tmp_path / "in.tar"
+    with tarfile.open(src, "w") as t:
+        for i in range(30):
+            info = tarfile.TarInfo(f"{i}.json")
+            info.size = 2
+            t.addfile(info, __import__("io").BytesIO(b"{}"))
+    code, _, err = run(["posetrack", src, tmp_path / "o.tar", "--max-members", "20"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and "--max-members 20" in err and "in.tar" in err
+
+
+def test_a_sparse_track_costs_its_poses_not_its_frame_span():
+    """Any spacing of frames: every segment's frame grid is at most GRID_FRAMES_PER_POSE x its poses,
+    and a segment within that is not split (every track under ../shared/data is)."""
+    from jarfix.settings import GRID_FRAMES_PER_POSE
+
+    rng = np.random.default_rng(5)
+    for spacing in [rng.integers(1, 100, 3000), np.full(3000, 99), np.r_[np.ones(500, int), np.full(50, 60)],
+                    np.full(500, 4), rng.choice([1, 4, 40, 99, 5000], 2000)]:
+        frames = np.r_[0, np.cumsum(spacing)]
+        starts = pipeline.segment_bounds(frames, DEFAULT_WINDOW)
+        ends = np.r_[starts[1:], len(frames)]
+        spans = frames[ends - 1] - frames[starts] + 1
+        assert (spans <= GRID_FRAMES_PER_POSE * (ends - starts)).all()
+        assert (np.diff(frames)[starts[1:] - 1] >= 1).all() and starts[0] == 0
+        within = np.diff(frames)[np.setdiff1d(np.arange(len(frames) - 1), starts[1:] - 1)]
+        assert (within < DEFAULT_WINDOW).all()
+    assert pipeline.segment_bounds(np.arange(0, 400, 4), DEFAULT_WINDOW).tolist() == [0]  # PoseTrack's every 4th frame
+    assert pipeline.segment_bounds(np.r_[np.arange(0, 40), 100 + np.arange(0, 40)], DEFAULT_WINDOW).tolist() == [0]
+
+
+def _wide_track(path: Path, poses: int, step: int) -> Path:
+    d = coco_video_doc(poses)
+    for i, img in enumerate(d["images"]):
+        img["frame_id"] = i * step
+    path.write_text(json.dumps(d))
+    return path
+
+
+MEASURED = """import resource, sys, time
+from jarfix.cli import main
+start = time.monotonic()
+code = main(sys.argv[1:])
+print(code, time.monotonic() - start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss << 10)
+"""
+
+
+def test_six_thousand_poses_99_frames_apart_take_seconds_and_little_memory(tmp_path):
+    src = _wide_track(tmp_path / "wide.json", 6000, 99)
+    done = subprocess.run([sys.executable, "-c", MEASURED, "coco", str(src), str(tmp_path / "o.json"), "--jobs", "1",
+                           "--quiet"], capture_output=True, text=True, timeout=300)
+    code, seconds, peak = done.stdout.split()
+    # memory, not time, is the check (the frame grid over the span took 3 GB for 3,000 poses); the time
+    # goal (under 10 s) is measured by scripts/bench_memory.py, not here on a shared machine
+    assert code == "0" and int(peak) < 500 << 20, (seconds, peak)
+
+
+@pytest.mark.skipif(runner.available_cores() < 2 or not sys.platform.startswith("linux"), reason="needs 2 cores")
+def test_sigterm_to_the_process_group_at_any_moment_ends_the_run(tmp_path, doc):
+    """As ``timeout`` sends it: to the main process and its workers, at start-up, inside one large file's
+    refinement (its workers idle) and inside its write; each ends the run within 5 s, 143, no debris."""
+    big = _wide_track(tmp_path / "big.json", 6000, 1)
+    tmp = tmp_path / "TMPDIR"
+    tmp.mkdir()
+    launcher = """import os, sys, time
+from pathlib import Path
+from jarfix.adapters import jsonio
+from jarfix.decide import fix
+mark, at = Path(sys.argv.pop(1)), sys.argv.pop(1)
+real_propose, real_write = fix.propose, jsonio.write_text_atomic
+def propose(*args, **kwargs):
+    if at == "refine":
+        mark.touch()
+    return real_propose(*args, **kwargs)
+def write(*args, **kwargs):
+    if at == "write":
+        mark.touch()
+        time.sleep(30)
+    return real_write(*args, **kwargs)
+fix.propose, jsonio.write_text_atomic = propose, write
+from jarfix.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+    for n, at in enumerate(["start", "refine", "write"]):
+        out, mark = tmp_path / f"o{n}", tmp_path / f"mark{n}"
+        out.mkdir()
+        p = subprocess.Popen([sys.executable, "-c", launcher, str(mark), at, "coco", str(big), str(out / "o.json"),
+                              "--jobs", "2", "--quiet"], start_new_session=True, env={**os.environ, "TMPDIR": str(tmp)},
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 30
+        while at != "start" and not mark.exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.2)
+        os.killpg(p.pid, signal.SIGTERM)
+        try:
+            code = p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+            pytest.fail(f"still running 5 s after a SIGTERM at {at}")
+        assert code in (143, -signal.SIGTERM), (at, code, p.stderr.read())
+        p.stderr.close()
+        assert list(out.iterdir()) == [] and list(tmp.iterdir()) == [], at
+        time.sleep(0.2)
+        with pytest.raises(ProcessLookupError):  # its workers are gone too
+            os.killpg(p.pid, 0)
+
+
+def _server(reply: bytes | None):
+    """A TCP server on 127.0.0.1 (a thread) that sends ``reply`` to whoever connects (None: an HTTP
+    server, which waits for a request line); its address."""
+    import http.server
+    import socketserver
+    import threading
+
+    class Banner(socketserver.BaseRequestHandler):
+        def handle(self):
+            self.request.sendall(reply)
+            time.sleep(10)
+
+    server = (http.server.ThreadingHTTPServer if reply is None else socketserver.ThreadingTCPServer)(
+        ("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler if reply is None else Banner)
+    server.daemon_threads = True
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server, f"tcp://127.0.0.1:{server.server_address[1]}"
+
+
+@pytest.mark.parametrize("reply", [None, b"SSH-2.0-OpenSSH_9.6\r\n"], ids=["http", "banner"])
+def test_a_dask_address_that_does_not_speak_dask_is_refused_in_seconds(tmp_path, capsys, doc, reply):
+    pytest.importorskip("distributed")
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    server, address = _server(reply)
+    try:
+        start = time.monotonic()
+        code, _, err = run(["posetrack", src, tmp_path / "o.json", "--dask", address, "--quiet"], capsys)
+        assert time.monotonic() - start < 15
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert code == 2 and len(error_lines(err)) == 1 and address in err and "Traceback" not in err, err
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_jobs_are_bounded_by_the_cores_under_dask_local_too(tmp_path, capsys, doc):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--dask", "local", "--jobs",
+                        str(runner.available_cores() + 1)], capsys)
+    assert code == 2 and "core(s)" in err and len(error_lines(err)) == 1
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_a_local_dask_clusters_scratch_space_is_inside_jarfixs_own_temporary_folder(tmp_path, capsys, doc,
+                                                                                     monkeypatch, private_tmpdir):
+    distributed = pytest.importorskip("distributed")
+    from jarfix.batch import dask_engine
+
+    seen = []
+    real = distributed.LocalCluster
+
+    def cluster(*args, **kwargs):
+        seen.append(kwargs.get("local_directory"))
+        return real(*args, **kwargs)
+    monkeypatch.setattr(distributed, "LocalCluster", cluster)
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+    monkeypatch.setenv("TMPDIR", str(private_tmpdir))  # where dask puts its scratch space by default
+    monkeypatch.setattr(dask_engine.housekeeping, "remove_stale", lambda root=None: [])
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--dask", "local", "--jobs", "1", "--quiet"], capsys)
+    assert code == 0, err
+    assert len(seen) == 1 and seen[0] and Path(seen[0]).name.startswith(housekeeping.PREFIX)
+    assert Path(seen[0]).parent == private_tmpdir and not Path(seen[0]).exists()
+
+
+LIMITED_FILE_SIZE = """import resource, signal, sys
+from jarfix.cli import main
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write beyond the limit fails (EFBIG), as on a full disk
+limit = int(sys.argv.pop(1))
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_a_report_that_does_not_fit_names_its_file_and_leaves_no_part_of_it(tmp_path, doc):
+    a, b, out = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "r"
+    a.write_text(json.dumps(doc))
+    assert main(["posetrack", str(a), str(b), "--quiet"]) == 0
+    done = subprocess.run([sys.executable, "-c", LIMITED_FILE_SIZE, str(100_000), "report", str(a), str(b), "--out",
+                           str(out)], capture_output=True, text=True, timeout=120)
+    lines = error_lines(done.stderr)
+    assert done.returncode == 2 and len(lines) == 1 and str(out / "changes.csv") in lines[0], done.stderr
+    assert ".tmp" not in lines[0] and "Traceback" not in done.stderr
+    assert not out.exists() or [p.name for p in out.iterdir()] == []  # neither a part of it nor a temporary file
+
+
+def test_a_report_folder_that_cannot_be_written_is_found_before_the_work(tmp_path, capsys, doc, monkeypatch):
+    src = tmp_path / "a.json"
+    src.write_text(json.dumps(doc))
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the work was started")
+    monkeypatch.setattr(pipeline, "refine_tracks", no_work)
+    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--report", src / "r"], capsys)
+    assert code == 2 and len(error_lines(err)) == 1 and str(src / "r") in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "a.json"]
+    if os.geteuid() != 0:  # root writes into read-only folders
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        os.chmod(ro, 0o500)
+        code, _, err = run(["posetrack", src, tmp_path / "o.json", "--report", ro / "r"], capsys)
+        assert code == 2 and "Permission denied" in err
+    jsonio.check_writable_folder(tmp_path / "new" / "r")  # the folders made for the check are removed again
+    assert not (tmp_path / "new").exists()

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jarfix.trajectory import vector_length
+from jarfix.numerics.trajectory import vector_length
 
 FEATURES = ("jump", "reversal", "coherence", "limb", "gain", "move", "length", "at_end", "speed", "gap",
             "residual", "residual_speed")

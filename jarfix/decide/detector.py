@@ -3,13 +3,15 @@
 - Confidence: a keypoint the detector scores below ``confidence_floor`` is weak evidence, left out
   for the refiner from the first pass on (as an unobserved sample) and judged an outlier on its
   joint-angle prediction alone (:func:`weak_evidence`, :func:`weak_outliers`).
-- Predictions (off in the profile: measured in docs/PIPELINE.md): each keypoint can first be
+- Predictions (off in the profile: measured in docs/pipeline.md): each keypoint can first be
   pulled towards its joint-angle prediction (:func:`with_predictions`, ``prediction_weight``).
 - Final smoothing: every keypoint, not only the ones judged wrong, goes through a Whittaker
   smoother (penalised least squares on the third differences, weights = confidences, 0 for the
   outliers found) whose strength follows each keypoint's own noise level in the track, estimated
   from its second differences (:func:`final_smoothing`). A heavily jittered hip is smoothed more
-  than a steady nose; a low-confidence sample counts less. Measurements: docs/PIPELINE.md.
+  than a steady nose; a low-confidence sample counts less. A sample without weight is interpolated
+  between weighted ones, never extrapolated past them (:func:`within_weighted`). Measurements:
+  docs/pipeline.md, docs/detector.md.
 """
 from __future__ import annotations
 
@@ -17,10 +19,10 @@ import warnings
 
 import numpy as np
 
-from jarfix.scipy_kernels import banded_cholesky_solve
-from jarfix.trajectory import vector_length, zero_nans
+from jarfix.numerics.scipy_kernels import banded_cholesky_solve
+from jarfix.numerics.trajectory import vector_length, zero_nans
 
-ORDER = 3  # penalised differences: 3 (jerk) kept fast motion better than 2 and 4 (docs/PIPELINE.md)
+ORDER = 3  # penalised differences: 3 (jerk) kept fast motion better than 2 and 4 (docs/pipeline.md)
 MIN_NOISE = 1e-3  # fraction of the person's size: the noise estimate's floor (keeps the solve regular)
 
 
@@ -109,10 +111,26 @@ def whittaker(xy: np.ndarray, weight: np.ndarray, lam: np.ndarray, order: int = 
     return out
 
 
+def within_weighted(out: np.ndarray, xy: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(G, K, 2): ``out`` from the first to the last weighted sample of each keypoint (the samples
+    without weight between them interpolated by the smoother), ``xy`` before and after (a smoother's
+    polynomial carried beyond its data goes anywhere: a weak ear 50 frames past its last weighted
+    sample ended 2,000 px off a 1,088 px image). Linear interpolation between the weighted
+    neighbours instead restored fewer outliers on motion capture (docs/detector.md)."""
+    have = weight > 0
+    rows = np.arange(len(xy))[:, None]
+    first = np.where(have.any(axis=0), have.argmax(axis=0), len(xy))
+    last = len(xy) - 1 - have[::-1].argmax(axis=0)
+    inside = (rows >= first) & (rows <= last)
+    return np.where(inside[..., None], out, xy)
+
+
 def final_smoothing(xy: np.ndarray, mask: np.ndarray, weight: np.ndarray, size: float, strength: float) -> np.ndarray:
     """Every annotated keypoint smoothed by :func:`whittaker` with lam = (noise / (strength x size))^2:
     ``strength`` is the third difference per frame, as a fraction of the person's size, that the
-    smoother lets through as motion at the keypoint's own noise level."""
+    smoother lets through as motion at the keypoint's own noise level. The samples without weight
+    (outliers, weak evidence) are interpolated between their weighted neighbours, never extrapolated
+    (:func:`within_weighted`)."""
     noise = np.maximum(np.nan_to_num(noise_level(np.nan_to_num(xy), weight)), MIN_NOISE * size)
-    out = whittaker(xy, weight, (noise / (strength * size)) ** 2)
+    out = within_weighted(whittaker(xy, weight, (noise / (strength * size)) ** 2), xy, weight)
     return np.where(mask[..., None], out, xy)

@@ -11,12 +11,10 @@ import warnings
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_ACCEPT_AT_END, PERSIST_BODY, PERSIST_LIMB,
-                                      Persistent, held_to_base, paired_jumps, towards_typical_place)
+from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_ACCEPT_AT_END, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base, paired_jumps, towards_typical_place)
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
 from jarfix.refine.analysis import Analysis, local_predictions
-from jarfix.trajectory import (filled_grid, nanmedian, roughness, run_spans, span_totals, trajectory_median,
-                               vector_length, zero_nans)
+from jarfix.numerics.trajectory import (filled_grid, nanmedian, roughness, run_spans, span_totals, trajectory_median, vector_length, zero_nans)
 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
@@ -59,7 +57,7 @@ def _keypoint_pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarray:
-    """(G, K) distance of each keypoint from its running median (jarfix.trajectory.trajectory_median): large for
+    """(G, K) distance of each keypoint from its running median (jarfix.numerics.trajectory.trajectory_median): large for
     a keypoint that jumps away and back, small for smooth fast motion; 0 where not annotated."""
     return np.where(mask, vector_length(xy - median), 0.0)
 
@@ -129,7 +127,7 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndar
     far_at_end &= near_ends(mask, END_FRAMES)
     found = mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | persistent)
     # paired jumps where the joint-angle model puts the keypoint where it is are judged as strictly as
-    # the others: with the lenient test they moved good keypoints (docs/PIPELINE.md, ninth round)
+    # the others: with the lenient test they moved good keypoints (docs/pipeline.md)
     return found, pred, persistent & (skeleton | far)
 
 
@@ -167,7 +165,7 @@ def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.
     kinematic ``tree``, the outliers so decided are then placed :func:`through_skeleton` where their
     trajectory is weak. The test is on the trajectory: a held or straight line is never rougher than
     a limb that moves with its parent, so judged on the skeleton's placement the outliers where it
-    helps most were rejected (docs/PIPELINE.md). ``typical``: each keypoint at its typical place in
+    helps most were rejected (docs/pipeline.md). ``typical``: each keypoint at its typical place in
     the pose, for :func:`trajectory_replacement` beyond a keypoint's good samples."""
     replacement = trajectory_replacement(fixed, mask, outliers, pred, base, typical)
     outliers = outliers & (vector_length(replacement - fixed) > settings.outlier_threshold * size)

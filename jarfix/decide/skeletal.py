@@ -1,5 +1,5 @@
 """Replacing wrong keypoints through the skeleton where their own trajectory is weak evidence
-(issue 13, docs/PIPELINE.md).
+(docs/pipeline.md).
 
 Beyond a keypoint's first or last good sample its own trajectory can only be held constant, and
 across a long gap (a sparsely labelled track: three wrong labelled frames are 16 frames of video)
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.trajectory import interpolate_columns, nearest_valid
+from jarfix.numerics.trajectory import interpolate_columns, nearest_valid
 
 
 def gap_spans(good: np.ndarray) -> np.ndarray:

@@ -13,14 +13,14 @@ from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import KinematicTree
 from jarfix.refine.batching import refine_many
 from jarfix.settings import DEFAULT_WINDOW
-from jarfix.trajectory import column_runs, dilated, nanmedian, vector_length
+from jarfix.numerics.trajectory import column_runs, dilated, nanmedian, vector_length
 
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 
 
 def track_lengths(lengths: np.ndarray, observed: np.ndarray, block: int = LENGTH_BLOCK) -> np.ndarray:
     """Limb lengths (G, L) by eq. 6 (jarfix.angles.limbs), solved on block medians of ``block`` frames and
-    interpolated back: lengths change slowly, and the solve costs a tenth (docs/PIPELINE.md)."""
+    interpolated back: lengths change slowly, and the solve costs a tenth (docs/pipeline.md)."""
     g, num = lengths.shape
     nb = -(-g // block)
     padded = np.full((nb * block, num), np.nan)

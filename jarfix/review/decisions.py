@@ -3,7 +3,8 @@
 
     {"format": "jarfix-decisions", "version": 1, "jarfix": "0.1.0",
      "input": {"path": "IN.json", "format": "posetrack",     # IN: one file, or a folder of them
-               "files": [{"name": "IN.json", "sha256": "...", "profile": "annotations"}]},  # relative names
+               "files": [{"name": "IN.json", "sha256": "...", "profile": "annotations"}],  # relative names
+               "images": {"path": "GT.json", "sha256": "..."}},  # a results list's ground truth (only then)
      "settings": {...},            # the fix settings the proposals were made with, before the profile
      "profile": "auto",            # as asked (auto: chosen per file, each file's "profile" above)
      "explicit": {},               # settings given on top of the profile
@@ -27,11 +28,12 @@ import re
 from importlib import resources
 from pathlib import Path
 
-from jarfix import __version__, argtypes, files, profiles
+from jarfix import __version__, argtypes, profiles
+from jarfix.batch import files
 from jarfix.angles import decomposition
-from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, Settings
+from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, MIN_FPS, Settings
 from jarfix.errors import InputError
-from jarfix.jsonio import load_json, write_text_atomic
+from jarfix.adapters.jsonio import load_json, surrogates_escaped, write_text_atomic
 
 FORMAT = "jarfix-decisions"
 VERSION = 1
@@ -100,7 +102,10 @@ def _weights(value):
 
 
 def _shown(value) -> str:
-    text = json.dumps(value, ensure_ascii=False)
+    try:
+        text = json.dumps(value, ensure_ascii=False)
+    except RecursionError:
+        return "a value nested too deeply to show"
     return text if len(text) <= 40 else text[:37] + "..."
 
 
@@ -108,7 +113,7 @@ _AT_LEAST_0 = _number(float, 0.0)  # the fix options' limit on the command line 
 SETTING_CHECKS = {  # each recorded Settings field (all but NOT_RECORDED)
     "method": _choice("jar"),  # review proposes fix mode's corrections of the jar method only
     "mode": _choice("fix"),
-    "fps": _number(float, 0.0, exclusive=True, optional=True),  # --fps
+    "fps": _number(float, MIN_FPS, optional=True),  # --fps
     "window": _number(int, 2, maximum=MAX_WINDOW, optional=True),  # --window
     "stride": _number(int, 1, maximum=MAX_WINDOW, optional=True),  # --stride
     "angle_kind": _choice(*decomposition.KINDS),
@@ -152,10 +157,14 @@ def settings_from_record(record, source: str) -> Settings:
     if unknown:
         raise _unknown(unknown[0], source, "settings")
     settings = Settings(**{name: check_setting(name, value, source, "settings") for name, value in record.items()})
-    if settings.stride and settings.stride > (settings.window or DEFAULT_WINDOW):  # as jarfix.cli refuses it
-        raise InputError(f"{settings.stride} is more than the window ({settings.window or DEFAULT_WINDOW} frames)",
-                         source, "settings.stride")
+    _check_stride(settings.window, settings.stride, source, "settings.stride")
     return settings
+
+
+def _check_stride(window, stride, source: str, where: str) -> None:
+    """A stride of at most the window, as jarfix.cli refuses it (or frames go unrefined)."""
+    if stride and stride > (window or DEFAULT_WINDOW):
+        raise InputError(f"stride {stride} is more than the window ({window or DEFAULT_WINDOW} frames)", source, where)
 
 
 def explicit_from_record(record, source: str) -> dict:
@@ -199,13 +208,15 @@ def input_files(src: Path) -> list[files.Job]:
 
 
 def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: Settings, profile: str, explicit: dict,
-                 chosen: list[str], proposals: list[dict], smoothing_keypoints: int) -> dict:
+                 chosen: list[str], proposals: list[dict], smoothing_keypoints: int, images=None) -> dict:
     """``settings``: before the profiles; ``profile``: as asked (auto: chosen per file, ``chosen``);
-    ``explicit``: the settings given on top of the profile."""
-    return {"format": FORMAT, "version": VERSION, "jarfix": __version__,
-            "input": {"path": src.name, "format": fmt,
-                      "files": [{"name": j.name, "sha256": files.file_sha256(j.source), "profile": c}
-                                for j, c in zip(jobs, chosen)]},
+    ``explicit``: the settings given on top of the profile; ``images``: the ground truth of results lists."""
+    inp = {"path": src.name, "format": fmt,
+           "files": [{"name": j.name, "sha256": files.file_sha256(j.source), "profile": c}
+                     for j, c in zip(jobs, chosen)]}
+    if images is not None:
+        inp["images"] = {"path": str(images), "sha256": files.file_sha256(images)}
+    return {"format": FORMAT, "version": VERSION, "jarfix": __version__, "input": inp,
             "settings": settings_record(settings), "profile": profile, "explicit": dict(explicit),
             "smoothing": "skip", "smoothing_keypoints": int(smoothing_keypoints), "proposals": proposals}
 
@@ -215,7 +226,8 @@ def write(doc: dict, path: str | os.PathLike) -> None:
     head = json.dumps({k: v for k, v in doc.items() if k != "proposals"}, indent=1, ensure_ascii=False,
                       allow_nan=False)
     rows = ",\n  ".join(json.dumps(p, ensure_ascii=False, allow_nan=False) for p in doc["proposals"])
-    write_text_atomic(path, head[:-2] + ',\n "proposals": [' + (f"\n  {rows}\n " if rows else "") + "]\n}\n")
+    write_text_atomic(path, surrogates_escaped(head[:-2] + ',\n "proposals": [' + (f"\n  {rows}\n " if rows else "")
+                                               + "]\n}\n"))
 
 
 def read(path: str | os.PathLike) -> dict:
@@ -225,7 +237,7 @@ def read(path: str | os.PathLike) -> dict:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise InputError(f"not a jarfix decisions file (no \"format\": \"{FORMAT}\")", source)
     if doc.get("version") != VERSION:
-        raise InputError(f"version {doc.get('version')!r}: this jarfix reads version {VERSION}", source, "version")
+        raise InputError(f"version {_shown(doc.get('version'))}: this jarfix reads version {VERSION}", source, "version")
     inp = doc.get("input")
     listed = inp.get("files") if isinstance(inp, dict) else None
     if (not isinstance(listed, list) or inp.get("format") not in ("posetrack", "coco")
@@ -233,8 +245,12 @@ def read(path: str | os.PathLike) -> dict:
                        for f in listed)):
         raise InputError("must be an object with 'format' (posetrack or coco) and 'files' ([{name, sha256}])",
                          source, "input")
+    gt = inp.get("images")
+    if gt is not None and not (isinstance(gt, dict) and isinstance(gt.get("path"), str)
+                               and isinstance(gt.get("sha256"), str)):
+        raise InputError("must be an object with 'path' and 'sha256'", source, "input.images")
     if doc.get("smoothing") not in SMOOTHING:
-        raise InputError(f"must be \"apply\" or \"skip\", got {doc.get('smoothing')!r}", source, "smoothing")
+        raise InputError(f"must be \"apply\" or \"skip\", got {_shown(doc.get('smoothing'))}", source, "smoothing")
     proposals = doc.get("proposals")
     if not isinstance(proposals, list):
         raise InputError("must be a list", source, "proposals")
@@ -242,12 +258,14 @@ def read(path: str | os.PathLike) -> dict:
         if not isinstance(p, dict) or not all(k in p for k in ("id", "kind", "confidence", "changes")):
             raise InputError("must be an object with id, kind, confidence, changes", source, f"proposals[{i}]")
         if p.get("decision") not in DECISIONS:
-            raise InputError(f"must be \"accept\", \"reject\" or null, got {p.get('decision')!r}", source,
+            raise InputError(f"must be \"accept\", \"reject\" or null, got {_shown(p.get('decision'))}", source,
                              f"proposals[{i}].decision")
-    settings_from_record(doc.get("settings"), source)
+    settings = settings_from_record(doc.get("settings"), source)
     if doc.get("profile") not in profiles.CHOICES:
-        raise InputError(f"must be one of {', '.join(profiles.CHOICES)}, got {doc.get('profile')!r}", source, "profile")
-    doc["explicit"] = explicit_from_record(doc.get("explicit"), source)
+        raise InputError(f"must be one of {', '.join(profiles.CHOICES)}, got {_shown(doc.get('profile'))}", source, "profile")
+    doc["explicit"] = explicit = explicit_from_record(doc.get("explicit"), source)
+    _check_stride(explicit.get("window", settings.window), explicit.get("stride", settings.stride), source,
+                  next((f"explicit.{k}" for k in ("stride", "window") if k in explicit), "settings.stride"))
     return doc
 
 
@@ -295,3 +313,20 @@ def check_input(doc: dict, jobs: list[files.Job], decisions_path: str | os.PathL
         raise InputError(f"made for another input: {here[name].source} has sha256 {_short(got)}, the decisions "
                          f"were made for {name} with sha256 {_short(digest)}{more}", source)
     return [j.name for j in jobs]
+
+
+def images_file(doc: dict, given: str | os.PathLike | None, decisions_path) -> str | None:
+    """The ground truth of results lists the decisions were made with: ``given`` (apply's --images) or the
+    recorded path; refused if its SHA-256 is not the recorded one."""
+    gt = doc["input"].get("images")
+    if gt is None:
+        return None if given is None else str(given)
+    path = str(given) if given is not None else gt["path"]
+    if not Path(path).is_file():
+        raise InputError(f"the ground truth {path} the decisions were made with is not there: give it with --images",
+                         str(decisions_path), "input.images")
+    got = files.file_sha256(path)
+    if got != gt["sha256"]:
+        raise InputError(f"made with another ground truth: {path} has sha256 {_short(got)}, the decisions were made "
+                         f"with sha256 {_short(gt['sha256'])}", str(decisions_path), "input.images")
+    return path

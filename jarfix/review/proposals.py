@@ -16,7 +16,7 @@ A proposal's **confidence** is its corrections' mean confidence from fix mode. W
 none (a run without the confidence model), it is how much it smooths the trajectories it changes:
 1 - (roughness after / roughness before), the roughness being the summed |second difference| of the changed
 keypoints' trajectories on the frame grid (gaps filled linearly) over the run widened by
-``CONTEXT_FRAMES`` frames (jarfix.trajectory.roughness and run_totals). It is the measure fix mode's
+``CONTEXT_FRAMES`` frames (jarfix.numerics.trajectory.roughness and run_totals). It is the measure fix mode's
 acceptance test thresholds (accept_ratio, swap_accept_ratio; jarfix.decide), taken here for the
 proposal alone: 1 for a jump removed entirely, near 0 for a change that hardly helps. It is 0 where the
 trajectory cannot tell: at a track's first or last annotated pose after a gap (sparse labelling), where
@@ -31,7 +31,7 @@ import numpy as np
 
 from jarfix.errors import InputError, ResultsNeedImages
 from jarfix.tracks import COORD_DECIMALS, MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, Track
-from jarfix.trajectory import frame_grid, numbered_runs, roughness, run_totals
+from jarfix.numerics.trajectory import frame_grid, numbered_runs, roughness, run_totals
 
 KINDS = {"outlier": OUTLIER, "swap": SWAP}  # what a person reviews, by the reason codes of jarfix.tracks
 CONTEXT_FRAMES = 2  # frames either side of a run over which its roughness is measured (as fix mode's acceptance test)
@@ -132,28 +132,26 @@ def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[
     return [as_record(p, annsets[p.file].tracks[p.track], i, names[p.file]) for i, p in enumerate(proposals)]
 
 
-def _read_for_review(adapter, path):
-    """The annotation file at ``path``; a results list is refused (review shows frames, which a results
-    list leaves to its ground truth: refine it with jarfix coco RESULTS OUT --images GT.json)."""
+def _read_for_review(path, fmt: str, images=None):
+    """The annotation file at ``path`` (a results list with ``images``, its ground truth)."""
+    from jarfix.adapters.formats import read
+
     try:
-        return adapter.read(path)
+        return read(path, fmt, images=images)
     except ResultsNeedImages:
-        raise InputError("jarfix review takes annotation files, not a results list (refine it with "
-                         "jarfix coco RESULTS OUT --images GT.json)", str(path)) from None
+        raise InputError("a results list needs --images GT.json (its ground truth) to be reviewed", str(path)) from None
 
 
 def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False,
-            check=None) -> list:
+            check=None, images=None) -> list:
     """Read the files and refine their tracks as `jarfix posetrack|coco` does (nothing written): each
     file with its profile (jarfix.profiles: ``profile``, or chosen per file for "auto"), ``explicit``
-    settings on top; ``check(annsets)``, if given, runs between the reading and the refining. The
-    AnnotationSets, their tracks holding ``original``, ``keypoints`` and ``reason``, and the profile of
-    each file."""
-    from jarfix import runner
-    from jarfix.adapters import adapter_for
+    settings on top; ``check(annsets)``, if given, runs between the reading and the refining; ``images``:
+    the ground truth of results lists. The AnnotationSets, their tracks holding ``original``,
+    ``keypoints`` and ``reason``, and the profile of each file."""
+    from jarfix.batch import runner
 
-    adapter = adapter_for(fmt)
-    annsets = [_read_for_review(adapter, path) for path in paths]
+    annsets = [_read_for_review(path, fmt, images) for path in paths]
     if check is not None:
         check(annsets)
     refined = runner.refine_files(annsets, settings, profile, tuple(explicit.items()), progress=progress)

@@ -9,11 +9,11 @@ import numpy as np
 from jarfix import pipeline
 from jarfix.adapters import posetrack
 from jarfix.angles.skeleton import build_tree
-from jarfix.benchmark import example
+from jarfix.research.benchmark import example
 from jarfix.decide import confidence
 from jarfix.settings import Settings
 from jarfix.tracks import OUTLIER, SWAP, UNCHANGED
-from jarfix.trajectory import vector_length
+from jarfix.numerics.trajectory import vector_length
 
 
 def _example_tracks(tmp_path):

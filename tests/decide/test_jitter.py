@@ -2,7 +2,7 @@
 import numpy as np
 
 from jarfix.decide.jitter import dense_samples, smooth_jitter
-from jarfix.trajectory import vector_length
+from jarfix.numerics.trajectory import vector_length
 
 
 def test_sparse_stretches_are_not_smoothed():
