@@ -1,5 +1,7 @@
 """File formats, one module each with a ``read``/``write`` pair (installed as ``jarfix.adapters``)."""
+
 from __future__ import annotations
+
 
 def adapter_for(fmt: str):
     """The adapter module of a format name (posetrack or coco)."""

@@ -6,17 +6,18 @@ carrying ``track_id`` or ``instance_id`` (else people are linked across frames),
 declared in ``categories``. Results: ``[{image_id, category_id, keypoints, score}, ...]``, with the
 frames and the layout taken from the ground-truth document named by ``images``.
 """
+
 from __future__ import annotations
 
 import os
 
+from jarfix.adapters import cocolike, writeback
 from jarfix.adapters.jsonio import load_json
 from jarfix.tracks import AnnotationSet
 
-from jarfix.adapters import cocolike, writeback
-
 CONVENTIONS = cocolike.Conventions(
-    video_keys=("video_id", "vid_id"), frame_keys=("frame_id", "frame_index"),
+    video_keys=("video_id", "vid_id"),
+    frame_keys=("frame_id", "frame_index"),
     track_keys=("track_id", "instance_id"),
 )
 

@@ -3,22 +3,23 @@
 Reading validates the document, groups annotations into per-person tracks and keeps the document
 itself (and its bytes) for the write-back (jarfix.adapters.writeback).
 """
+
 from __future__ import annotations
 
 import os
 import sys
 from collections import defaultdict
-from itertools import chain
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
-from typing import Any, Hashable, Sequence
+from itertools import chain
+from typing import Any
 
 import numpy as np
 
-from jarfix.errors import InputError, ResultsNeedImages
 from jarfix.adapters.jsonio import collector_paused, load_json
 from jarfix.adapters.linking import link_poses
+from jarfix.errors import InputError, ResultsNeedImages
 from jarfix.tracks import AnnotationSet, Layout, Track, image_sizes
-
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class Conventions:
     require_video: bool = False
 
 
-MAX_FRAME = 2 ** 53  # frame numbers from this on (or from minus this down) do not all survive a float: refused
+MAX_FRAME = 2**53  # frame numbers from this on (or from minus this down) do not all survive a float: refused
 MAX_FLOAT = sys.float_info.max
 MAX_COORDINATE = 1e7  # px: a keypoint further out is no image position (and would overflow the geometry)
 
@@ -113,8 +114,11 @@ def _frame_number(img: dict, value: Any, conv: Conventions, source: str, i: int)
     key = next((k for k in conv.frame_keys if k in img), conv.frame_keys[0])
     if value is None:
         what = f"'{key}' is null" if key in img else f"missing '{key}'"
-        raise InputError(f"{what} (other images of the video have a frame number)", source,
-                         f"images[{i}].{key}" if key in img else f"images[{i}]")
+        raise InputError(
+            f"{what} (other images of the video have a frame number)",
+            source,
+            f"images[{i}].{key}" if key in img else f"images[{i}]",
+        )
     if type(value) is float and value.is_integer():
         return int(value)
     if type(value) is not int:
@@ -146,8 +150,11 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
             far = next((i for i, r in zip(idx, raw) if abs(r) >= MAX_FRAME), None)
             if far is not None:
                 key = next(k for k in conv.frame_keys if k in images[far])
-                raise InputError(f"frame number {images[far][key]} is out of range (must be below 2^53)", source,
-                                 f"images[{far}].{key}")
+                raise InputError(
+                    f"frame number {images[far][key]} is out of range (must be below 2^53)",
+                    source,
+                    f"images[{far}].{key}",
+                )
             frames[idx] = np.asarray(raw, dtype=np.int64) - min(raw)
         else:  # no usable frame numbers: the order of the file names is the order of the frames
             order = sorted(idx, key=lambda i: (str(images[i].get("file_name", "")), i))
@@ -155,8 +162,9 @@ def frame_positions(images: list, conv: Conventions, source: str) -> tuple[list,
     return videos, frames
 
 
-def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, prefix: str,
-                    booleans: bool = True) -> np.ndarray:
+def parse_keypoints(
+    annotations: list, rows: list[int], num: int, source: str, prefix: str, booleans: bool = True
+) -> np.ndarray:
     """(len(rows), num, 3) float array; validated: right length, numbers only, finite. ``booleans``:
     whether the document can hold true/false (jarfix.adapters.jsonio's style says; without any, numpy's
     array of the values is checked, not each value's type: 0.1 s on a 100,000-pose file)."""
@@ -164,7 +172,8 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
     try:
         # true/false would pass as 1/0 and ints beyond 64 bits as objects: numbers only
         ok = all(type(kp) is list for kp in lists) and (
-            not booleans or set(map(type, chain.from_iterable(lists))) <= {int, float})
+            not booleans or set(map(type, chain.from_iterable(lists))) <= {int, float}
+        )
         arr = np.array(lists) if ok else None
         ok = ok and arr.ndim == 2 and arr.shape[1] == 3 * num and arr.dtype.kind in "if"
     except (ValueError, TypeError, OverflowError):
@@ -181,8 +190,10 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
                 raise InputError(f"value {bad} is {kp[bad]!r}, not a number", source, path)
             far = next((j for j, v in enumerate(kp) if j % 3 < 2 and abs(v) > MAX_COORDINATE), None)
             if far is not None:  # an integer beyond 64 bits, which numpy could not put in a number array
-                raise InputError(f"value {far} is {kp[far]!r}: a coordinate beyond {MAX_COORDINATE:.0e} px", source, path)
-            huge = next((j for j, v in enumerate(kp) if type(v) is int and abs(v) >= 2 ** 63), None)
+                raise InputError(
+                    f"value {far} is {kp[far]!r}: a coordinate beyond {MAX_COORDINATE:.0e} px", source, path
+                )
+            huge = next((j for j, v in enumerate(kp) if type(v) is int and abs(v) >= 2**63), None)
             if huge is not None:  # a visibility flag as large
                 raise InputError(f"value {huge} is {kp[huge]!r}: beyond a 64-bit number", source, path)
         raise InputError("keypoints are not numbers", source, prefix)
@@ -190,33 +201,41 @@ def parse_keypoints(annotations: list, rows: list[int], num: int, source: str, p
     far = np.abs(arr[..., :2]) > MAX_COORDINATE
     if far.any():
         r, k, c = np.argwhere(far)[0]
-        raise InputError(f"value {3 * k + c} is {lists[r][3 * k + c]!r}: a coordinate beyond {MAX_COORDINATE:.0e} px",
-                         source, f"{prefix}[{rows[r]}].keypoints")
+        raise InputError(
+            f"value {3 * k + c} is {lists[r][3 * k + c]!r}: a coordinate beyond {MAX_COORDINATE:.0e} px",
+            source,
+            f"{prefix}[{rows[r]}].keypoints",
+        )
     return arr
 
 
-def read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventions,
-                  images: str | os.PathLike | None = None) -> AnnotationSet:
+def read_document(
+    source: str, fmt: str, doc: Any, style: dict, conv: Conventions, images: str | os.PathLike | None = None
+) -> AnnotationSet:
     """An annotation document (an object), or a results list whose frames come from ``images``."""
     with collector_paused():  # the tracks' new objects hold no cycles either (jarfix.adapters.jsonio.collector_paused)
         return _read_document(source, fmt, doc, style, conv, images)
 
 
-def _read_document(source: str, fmt: str, doc: Any, style: dict, conv: Conventions,
-                   images: str | os.PathLike | None) -> AnnotationSet:
+def _read_document(
+    source: str, fmt: str, doc: Any, style: dict, conv: Conventions, images: str | os.PathLike | None
+) -> AnnotationSet:
     if isinstance(doc, list):
         return _read_results(source, fmt, doc, style, conv, images)
     if not isinstance(doc, dict):
-        raise InputError(f"top level must be an object with 'images' and 'annotations', got {type(doc).__name__}",
-                         source)
+        raise InputError(
+            f"top level must be an object with 'images' and 'annotations', got {type(doc).__name__}", source
+        )
     if not any(key in doc for key in ("images", "annotations", "categories")):  # a dataset's metadata, splits, ...
-        return passed_through(source, fmt, doc, style, "not an annotation file (no 'images', 'annotations' or "
-                                                      "'categories')")
+        return passed_through(
+            source, fmt, doc, style, "not an annotation file (no 'images', 'annotations' or 'categories')"
+        )
     image_list = require_list(doc, "images", source)
     annotations = require_list(doc, "annotations", source)
     categories = require_list(doc, "categories", source)
-    if not any(isinstance(c, dict) and "keypoints" in c for c in categories) and \
-            not any(isinstance(a, dict) and "keypoints" in a for a in annotations):
+    if not any(isinstance(c, dict) and "keypoints" in c for c in categories) and not any(
+        isinstance(a, dict) and "keypoints" in a for a in annotations
+    ):
         return passed_through(source, fmt, doc, style, "no keypoints in this file (boxes only?)")
     return build_set(source, fmt, doc, style, image_list, annotations, categories, conv)
 
@@ -226,8 +245,9 @@ def passed_through(source: str, fmt: str, doc: Any, style: dict, why: str) -> An
     return AnnotationSet(source, fmt, doc, Layout(()), [], style, [f"{why}: copied unchanged"])
 
 
-def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conventions,
-                  images: str | os.PathLike | None) -> AnnotationSet:
+def _read_results(
+    source: str, fmt: str, results: list, style: dict, conv: Conventions, images: str | os.PathLike | None
+) -> AnnotationSet:
     if not any(isinstance(r, dict) for r in results):  # a list of names, numbers, ... (a split file, say)
         return passed_through(source, fmt, results, style, "not an annotation file (a list that holds no objects)")
     bad = next((i for i, r in enumerate(results) if not isinstance(r, dict)), None)
@@ -242,8 +262,19 @@ def _read_results(source: str, fmt: str, results: list, style: dict, conv: Conve
         raise InputError("top level must be an object with 'images' and 'categories'", str(images))
     image_list = require_list(gt, "images", str(images))
     categories = require_list(gt, "categories", str(images))
-    annset = build_set(source, fmt, results, style, image_list, results, categories, conv, prefix="",
-                       ids_required=False, images_source=str(images))
+    annset = build_set(
+        source,
+        fmt,
+        results,
+        style,
+        image_list,
+        results,
+        categories,
+        conv,
+        prefix="",
+        ids_required=False,
+        images_source=str(images),
+    )
     annset.images = image_list
     return annset
 
@@ -319,21 +350,38 @@ def build_set(
         linked = not any(have)
         if linked:
             track_ids = link_poses(video, frame, kps)
-            notes.append(f"{len(rows)} annotations carry no track id: linked into {len(set(zip(video, track_ids)))} "
-                         "tracks by keypoint similarity (OKS) with Hungarian assignment")
+            notes.append(
+                f"{len(rows)} annotations carry no track id: linked into {len(set(zip(video, track_ids)))} "
+                "tracks by keypoint similarity (OKS) with Hungarian assignment"
+            )
         elif not all(have):
             i = rows[have.index(False)]
-            raise InputError(f"missing '{conv.track_keys[0]}' while other annotations have one", source,
-                             f"{prefix}[{i}]")
+            raise InputError(
+                f"missing '{conv.track_keys[0]}' while other annotations have one", source, f"{prefix}[{i}]"
+            )
         scores, found = keypoint_confidences(annotations, rows, kps, source, prefix)
         confidences = confidences or found
-        tracks.extend(_group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix,
-                                    image_sizes(images)[img_rows]))
+        tracks.extend(
+            _group_tracks(
+                rows,
+                video,
+                frame,
+                track_ids,
+                kps,
+                scores,
+                layout,
+                linked,
+                source,
+                prefix,
+                image_sizes(images)[img_rows],
+            )
+        )
     return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes, confidences)
 
 
-def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, source: str,
-                         prefix: str) -> tuple[np.ndarray | None, str | None]:
+def keypoint_confidences(
+    annotations: list, rows: list[int], kps: np.ndarray, source: str, prefix: str
+) -> tuple[np.ndarray | None, str | None]:
     """Per-keypoint detector confidences (len(rows), K) and where they came from: the annotations'
     ``keypoint_scores`` (all of them must have K numbers), else PoseTrack's ``scores`` where every
     annotation has K numbers there (its ground truth holds empty lists), else the visibility values
@@ -345,7 +393,9 @@ def keypoint_confidences(annotations: list, rows: list[int], kps: np.ndarray, so
             if "keypoint_scores" not in annotations[i]:
                 raise InputError("missing 'keypoint_scores' (other annotations have them)", source, f"{prefix}[{i}]")
             if not _numbers(annotations[i]["keypoint_scores"], num):
-                raise InputError(f"expected {num} numbers in 'keypoint_scores'", source, f"{prefix}[{i}].keypoint_scores")
+                raise InputError(
+                    f"expected {num} numbers in 'keypoint_scores'", source, f"{prefix}[{i}].keypoint_scores"
+                )
         return _confidences(annotations, rows, "keypoint_scores", source, prefix), "keypoint_scores"
     if rows and all(_numbers(annotations[i].get("scores"), num) for i in rows):
         return _confidences(annotations, rows, "scores", source, prefix), "per-keypoint 'scores'"
@@ -388,8 +438,20 @@ def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, so
         dup = np.flatnonzero(np.diff(f) == 0)
         if dup.size:
             a, b = rows[order[dup[0]]], rows[order[dup[0] + 1]]
-            raise InputError(f"track {tid!r} has two annotations in one frame (also {prefix}[{a}])", source,
-                             f"{prefix}[{b}]")
-        out.append(Track(vid, tid, f, kps[order], np.asarray([rows[o] for o in order]), layout, linked,
-                         confidence=None if scores is None else scores[order], image_size=sizes[order]))
+            raise InputError(
+                f"track {tid!r} has two annotations in one frame (also {prefix}[{a}])", source, f"{prefix}[{b}]"
+            )
+        out.append(
+            Track(
+                vid,
+                tid,
+                f,
+                kps[order],
+                np.asarray([rows[o] for o in order]),
+                layout,
+                linked,
+                confidence=None if scores is None else scores[order],
+                image_size=sizes[order],
+            )
+        )
     return out

@@ -1,5 +1,6 @@
 """The file formats jarfix reads, told apart: a document's format detected, a file read in the format given
 (refused where it plainly is the other) or detected (jarfix.api re-exports :func:`read` and :func:`detect_format`)."""
+
 from __future__ import annotations
 
 import os
@@ -39,10 +40,14 @@ def detect_format(document: Any) -> str | None:
 
     if not any("keypoints" in d for key in ("categories", "annotations") for d in dicts(key)):
         return None  # boxes only: nothing to refine, in either format
-    if any(k in image for image in dicts("images") for k in POSETRACK_IMAGE_KEYS) or \
-            any("bbox_head" in a for a in dicts("annotations")) or \
-            any(isinstance(c.get("keypoints"), list) and any(n in c["keypoints"] for n in POSETRACK_KEYPOINTS)
-                for c in dicts("categories")):
+    if (
+        any(k in image for image in dicts("images") for k in POSETRACK_IMAGE_KEYS)
+        or any("bbox_head" in a for a in dicts("annotations"))
+        or any(
+            isinstance(c.get("keypoints"), list) and any(n in c["keypoints"] for n in POSETRACK_KEYPOINTS)
+            for c in dicts("categories")
+        )
+    ):
         return "posetrack"
     return "coco"
 
@@ -50,8 +55,13 @@ def detect_format(document: Any) -> str | None:
 _NAMES = {"posetrack": "a PoseTrack file", "coco": "a COCO-style file"}
 
 
-def read(path: str | os.PathLike, format: str | None = None, *, images: str | os.PathLike | None = None,
-         annotations_only: bool = False) -> AnnotationSet:
+def read(
+    path: str | os.PathLike,
+    format: str | None = None,
+    *,
+    images: str | os.PathLike | None = None,
+    annotations_only: bool = False,
+) -> AnnotationSet:
     """Read an annotation file.
 
     Parameters
@@ -100,14 +110,12 @@ def read(path: str | os.PathLike, format: str | None = None, *, images: str | os
     return annset
 
 
-
-
 def detect_file(path: str | os.PathLike, images: str | os.PathLike | None = None) -> str | None:
     """The format of a file, or of a folder's first annotation file (None if none tells)."""
     from pathlib import Path
 
-    from jarfix.batch import files
     from jarfix.adapters.jsonio import load_json
+    from jarfix.batch import files
 
     src = Path(path)
     for candidate in files.json_files(src).files if src.is_dir() else [src]:

@@ -8,6 +8,7 @@ json's error messages), and :func:`dump_json` keeps orjson's bytes only where js
 the same ones (compact or space-indented layout, no float written in orjson's other notation of
 |x| < 1e-4, ASCII without DEL where the file was ASCII, no null more than the input held: orjson writes NaN as null).
 """
+
 from __future__ import annotations
 
 import gc
@@ -18,9 +19,10 @@ import re
 import stat
 import sys
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import orjson
 
@@ -74,15 +76,15 @@ def _reject_constant(name: str):
     raise ValueError(f"{name} is not a valid JSON number")
 
 
-_CONSTANT = re.compile(r'(?<=[\[:,\s])-?(NaN|Infinity)(?=[\s,\]}])')
+_CONSTANT = re.compile(r"(?<=[\[:,\s])-?(NaN|Infinity)(?=[\s,\]}])")
 
 
 def _where_constant(text: str, message: str) -> str:
-    """" at line L column C" of the first NaN/Infinity outside a string that the parser refused, if found."""
+    """ " at line L column C" of the first NaN/Infinity outside a string that the parser refused, if found."""
     if "is not a valid JSON number" not in message:
         return ""
     for m in _CONSTANT.finditer(text):
-        before = text[:m.start()]
+        before = text[: m.start()]
         if before.count('"') - before.count('\\"') & 1:  # inside a string (as far as quotes tell)
             continue
         line = before.count("\n") + 1
@@ -134,8 +136,12 @@ def load_json(path: str | os.PathLike) -> tuple[Any, dict]:
             head = body[:16384].decode("utf-8", "ignore")
             # "booleans": whether any true/false can be in the document (jarfix.adapters.cocolike then
             # checks every keypoint value's type only where one can)
-            return doc, {**_style(head, body.isascii(), body.endswith(b"\n")), "nulls": raw.count(b"null"),
-                         "booleans": raw.find(b"true") >= 0 or raw.find(b"false") >= 0, "raw": raw}
+            return doc, {
+                **_style(head, body.isascii(), body.endswith(b"\n")),
+                "nulls": raw.count(b"null"),
+                "booleans": raw.find(b"true") >= 0 or raw.find(b"false") >= 0,
+                "raw": raw,
+            }
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -215,7 +221,7 @@ def _style(head: str, ascii_only: bool, trailing_newline: bool) -> dict:
         separators = (",", ": ")
     else:  # the spacing after the first key tells json.dumps' compact layout from its default one
         m = re.match(r'\s*[\[{]\s*(?:\{\s*)?"(?:[^"\\]|\\.)*"(\s*):', head)
-        separators = (", ", ": ") if m is None or head[m.end():m.end() + 1] == " " else (",", ":")
+        separators = (", ", ": ") if m is None or head[m.end() : m.end() + 1] == " " else (",", ":")
     return {
         "indent": indent,
         "separators": separators,
@@ -272,13 +278,16 @@ def _dumped_by_orjson(doc: Any, style: dict) -> bytes | None:
         out = orjson.dumps(doc, option=0 if indent is None else orjson.OPT_INDENT_2)
     except (TypeError, orjson.JSONEncodeError):  # a big integer, a key json would convert: json decides
         return None
-    if (style.get("ensure_ascii", True) and (not out.isascii() or b"\x7f" in out)) \
-            or _other_notation(out) \
-            or out.count(b"null") > style["nulls"]:
+    if (
+        (style.get("ensure_ascii", True) and (not out.isascii() or b"\x7f" in out))
+        or _other_notation(out)
+        or out.count(b"null") > style["nulls"]
+    ):
         return None
     if indent is not None and indent != 2:  # orjson indents by 2: every line's leading spaces rescaled
-        out = b"\n".join(b" " * ((len(line) - len(line.lstrip(b" "))) // 2 * indent) + line.lstrip(b" ")
-                         for line in out.split(b"\n"))
+        out = b"\n".join(
+            b" " * ((len(line) - len(line.lstrip(b" "))) // 2 * indent) + line.lstrip(b" ") for line in out.split(b"\n")
+        )
     return out
 
 

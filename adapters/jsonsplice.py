@@ -8,6 +8,7 @@ writes new values there. Both read the bytes as JSON tokens (strings and bracket
 a key inside a string is never taken for structure; a duplicate key counts by its last occurrence,
 as the parsers do.
 """
+
 from __future__ import annotations
 
 import json

@@ -1,8 +1,9 @@
 """Linking detections into tracks when a file carries no track ids (detector output)."""
+
 from __future__ import annotations
 
 from collections import defaultdict
-from typing import Hashable, Sequence
+from collections.abc import Hashable, Sequence
 
 import numpy as np
 

@@ -1,6 +1,7 @@
 """Writing a document back: the tracks' changed coordinates into its annotations, then the file,
 every byte but the changed numbers as it was read (jarfix.adapters.jsonsplice for files json.dumps would lay
 out otherwise)."""
+
 from __future__ import annotations
 
 import os
@@ -9,13 +10,15 @@ from typing import Any
 import numpy as np
 
 from jarfix.adapters.cocolike import is_number
-from jarfix.errors import InputError
 from jarfix.adapters.jsonio import dump_json, serialize, write_text_atomic
 from jarfix.adapters.jsonsplice import member_spans, spliced
+from jarfix.errors import InputError
 from jarfix.tracks import COORD_DECIMALS, AnnotationSet, Track
 
 
-def apply_tracks(annotations: list, tracks: list[Track], recompute_bbox: bool = False, moves: list | None = None) -> int:
+def apply_tracks(
+    annotations: list, tracks: list[Track], recompute_bbox: bool = False, moves: list | None = None
+) -> int:
     """Write the tracks' coordinates into the annotations where they moved (an x or a y of its own:
     the other keeps its value and spelling; ``moves``: each track's Track.moved_coordinates, if known).
     Returns the keypoints changed."""
@@ -85,14 +88,13 @@ def _rescale_box(ann: dict, old_xy: np.ndarray, new_xy: np.ndarray) -> None:
 
 def _written(before, after: float):
     """``after`` as written (BOX_DECIMALS), or ``before`` itself where that would not show."""
-    return before if abs(after - float(before)) < 0.5 * 10.0 ** -BOX_DECIMALS else round(float(after), BOX_DECIMALS)
+    return before if abs(after - float(before)) < 0.5 * 10.0**-BOX_DECIMALS else round(float(after), BOX_DECIMALS)
 
 
 WRITTEN_MEMBERS = ("keypoints", "bbox", "area")  # what the write-back can change in an annotation
 
 
-def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bool = False,
-              apply: bool = True) -> int:
+def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bool = False, apply: bool = True) -> int:
     """Write ``annset`` back with its tracks' keypoints; returns the number of keypoints changed.
     With ``apply=False``, or where nothing changed, the file's own bytes are written. A file that
     json.dumps writes as it was read is written by it; any other (jarfix.adapters.jsonsplice) gets the changed
@@ -116,8 +118,9 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
     out = None if as_read else _with_changed_members(raw, doc, annotations, before)
     if out is None:
         if not as_read:  # the splice could not be checked against the document (not seen in testing): said
-            annset.notes.append("written in json.dumps' layout: the changed numbers could not be placed in the "
-                                "file's own bytes")
+            annset.notes.append(
+                "written in json.dumps' layout: the changed numbers could not be placed in the file's own bytes"
+            )
         dump_json(doc, path, annset.style)
     else:
         write_text_atomic(path, out)
@@ -132,8 +135,9 @@ def _members_before(annotations: list, tracks: list[Track], moves: list) -> dict
         if len(track):
             for i in track.annotations[moved.any(axis=(1, 2))].tolist():
                 ann = annotations[i]
-                before[i] = {m: list(v) if isinstance(v, list) else v for m in WRITTEN_MEMBERS
-                             if (v := ann.get(m)) is not None}
+                before[i] = {
+                    m: list(v) if isinstance(v, list) else v for m in WRITTEN_MEMBERS if (v := ann.get(m)) is not None
+                }
     return before
 
 

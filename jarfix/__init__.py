@@ -3,11 +3,23 @@
 The Python API (:mod:`jarfix.api`): :func:`read`, :func:`fix` (or :func:`fix_all` for several documents),
 :func:`write`, and :func:`refine_arrays` for keypoints held in numpy arrays.
 """
+
 __version__ = "0.1.0"  # the one place the version is written (pyproject.toml and the command read it)
 
 _TRACKS = ("AnnotationSet", "Layout", "Track")
-_API = ("FORMATS", "LAYOUTS", "Change", "Fixed", "Refined", "detect_format", "fix", "fix_all", "read",
-        "refine_arrays", "write")
+_API = (
+    "FORMATS",
+    "LAYOUTS",
+    "Change",
+    "Fixed",
+    "Refined",
+    "detect_format",
+    "fix",
+    "fix_all",
+    "read",
+    "refine_arrays",
+    "write",
+)
 __all__ = [*_TRACKS, *_API]
 
 

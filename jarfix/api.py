@@ -11,36 +11,93 @@ Examples
 >>> [(c.keypoint, c.reason, c.confidence) for c in fixed.changes][:2]  # doctest: +SKIP
 >>> jarfix.write(fixed, "fixed.json")                            # doctest: +SKIP
 """
+
 from __future__ import annotations
 
 import copy
 import functools
 import os
-from dataclasses import dataclass, field, replace
-from typing import Any, Hashable, Sequence
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from jarfix import profiles
-from jarfix.errors import InputError
 from jarfix.adapters.formats import FORMATS, detect_format, read
+from jarfix.errors import InputError
 from jarfix.settings import DEFAULT_FPS, Settings
-from jarfix.tracks import (COCO17, COCO_SKELETON, COORD_DECIMALS, OUTLIER, REASONS, SMOOTHED, SWAP, AnnotationSet, Layout, Track)
+from jarfix.tracks import (
+    COCO17,
+    COCO_SKELETON,
+    COORD_DECIMALS,
+    OUTLIER,
+    REASONS,
+    SMOOTHED,
+    SWAP,
+    AnnotationSet,
+    Layout,
+    Track,
+)
 
-__all__ = ["FORMATS", "LAYOUTS", "Change", "Fixed", "Refined", "detect_format", "fix", "fix_all", "read",
-           "refine_arrays", "write"]
+__all__ = [
+    "FORMATS",
+    "LAYOUTS",
+    "Change",
+    "Fixed",
+    "Refined",
+    "detect_format",
+    "fix",
+    "fix_all",
+    "read",
+    "refine_arrays",
+    "write",
+]
 
 POSETRACK18 = ("nose", "head_bottom", "head_top", *COCO17[3:])
-PENN13 = ("head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-          "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")
+PENN13 = (
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+)
 LAYOUTS = {  # the skeleton layouts refine_arrays knows by name (0-based edges)
     "coco17": Layout(COCO17, COCO_SKELETON),
     "posetrack18": Layout(POSETRACK18, COCO_SKELETON),
-    "penn13": Layout(PENN13, ((0, 1), (0, 2), (1, 3), (3, 5), (2, 4), (4, 6), (1, 7), (2, 8), (7, 8), (7, 9),
-                              (9, 11), (8, 10), (10, 12), (1, 2))),
+    "penn13": Layout(
+        PENN13,
+        (
+            (0, 1),
+            (0, 2),
+            (1, 3),
+            (3, 5),
+            (2, 4),
+            (4, 6),
+            (1, 7),
+            (2, 8),
+            (7, 8),
+            (7, 9),
+            (9, 11),
+            (8, 10),
+            (10, 12),
+            (1, 2),
+        ),
+    ),
 }
-def write(data: "AnnotationSet | Fixed", path: str | os.PathLike, *, recompute_bbox: bool = False,
-          apply: bool = True) -> int:
+
+
+def write(
+    data: AnnotationSet | Fixed, path: str | os.PathLike, *, recompute_bbox: bool = False, apply: bool = True
+) -> int:
     """Write a document back with its tracks' corrected keypoints, every other byte as it was read.
 
     Parameters
@@ -134,10 +191,19 @@ class Fixed:
         for t, conf in zip(tracks, confidence):
             after = np.round(t.keypoints[..., :2], COORD_DECIMALS)
             for r, k in zip(*np.nonzero(t.reason)):
-                out.append(Change(_plain(t.video), _plain(t.track_id), int(t.frames[r]), int(t.annotations[r]),
-                                  t.layout.names[k], REASONS[t.reason[r, k]], tuple(map(float, t.original[r, k, :2])),
-                                  tuple(map(float, after[r, k])),
-                                  None if np.isnan(conf[r, k]) else round(float(conf[r, k]), 3)))
+                out.append(
+                    Change(
+                        _plain(t.video),
+                        _plain(t.track_id),
+                        int(t.frames[r]),
+                        int(t.annotations[r]),
+                        t.layout.names[k],
+                        REASONS[t.reason[r, k]],
+                        tuple(map(float, t.original[r, k, :2])),
+                        tuple(map(float, after[r, k])),
+                        None if np.isnan(conf[r, k]) else round(float(conf[r, k]), 3),
+                    )
+                )
         return out
 
     @property
@@ -156,8 +222,9 @@ class Fixed:
         from jarfix.adapters import writeback
 
         doc = copy.deepcopy(self.annotations.document)
-        writeback.apply_tracks(doc if isinstance(doc, list) else doc.get("annotations", []),
-                               self.annotations.tracks, self.recompute_bbox)
+        writeback.apply_tracks(
+            doc if isinstance(doc, list) else doc.get("annotations", []), self.annotations.tracks, self.recompute_bbox
+        )
         return doc
 
 
@@ -174,10 +241,21 @@ def _options(smooth: bool, options: dict) -> dict:
     return options
 
 
-def fix_all(documents: Sequence[AnnotationSet], profile: str = profiles.AUTO, *, settings: Settings | None = None,
-            smooth: bool = True, pool=None, workers: int = 1, progress: bool = False, **options) -> list[Fixed]:
-    """:func:`fix` for several documents at once: their tracks go through the refiner together (faster
-    than one by one), each document with its own profile. The documents' tracks are refined in place.
+def fix_all(
+    documents: Sequence[AnnotationSet],
+    profile: str = profiles.AUTO,
+    *,
+    settings: Settings | None = None,
+    smooth: bool = True,
+    pool=None,
+    workers: int = 1,
+    progress: bool = False,
+    **options,
+) -> list[Fixed]:
+    """:func:`fix` for several documents at once.
+
+    Their tracks go through the refiner together (faster than one by one), each document with its own
+    profile. The documents' tracks are refined in place.
 
     Parameters
     ----------
@@ -208,9 +286,19 @@ def fix_all(documents: Sequence[AnnotationSet], profile: str = profiles.AUTO, *,
     return [Fixed(annset, p, why, results) for annset, (p, why, results) in zip(documents, done)]
 
 
-def fix(document: "AnnotationSet | str | os.PathLike", profile: str = profiles.AUTO, *, smooth: bool = True,
-        method: str = "jar", mode: str = "fix", fps: float | None = None, window: int | None = None,
-        stride: int | None = None, images: str | os.PathLike | None = None, **options) -> Fixed:
+def fix(
+    document: AnnotationSet | str | os.PathLike,
+    profile: str = profiles.AUTO,
+    *,
+    smooth: bool = True,
+    method: str = "jar",
+    mode: str = "fix",
+    fps: float | None = None,
+    window: int | None = None,
+    stride: int | None = None,
+    images: str | os.PathLike | None = None,
+    **options,
+) -> Fixed:
     """Fix a whole document: wrong keypoints and left/right swaps put back, jitter smoothed.
 
     Parameters
@@ -278,10 +366,18 @@ class Refined:
         return self.reason != "unchanged"
 
 
-def refine_arrays(keypoints: np.ndarray, mask: np.ndarray | None = None, confidence: np.ndarray | None = None,
-                  layout: "str | Layout | Sequence[str]" = "coco17", fps: float = DEFAULT_FPS,
-                  frames: np.ndarray | None = None, profile: str | None = None, *, smooth: bool = True,
-                  **options) -> Refined:
+def refine_arrays(
+    keypoints: np.ndarray,
+    mask: np.ndarray | None = None,
+    confidence: np.ndarray | None = None,
+    layout: str | Layout | Sequence[str] = "coco17",
+    fps: float = DEFAULT_FPS,
+    frames: np.ndarray | None = None,
+    profile: str | None = None,
+    *,
+    smooth: bool = True,
+    **options,
+) -> Refined:
     """Refine one person's keypoints held in numpy (MMPose, sleap-io, DeepLabCut, ...).
 
     Parameters

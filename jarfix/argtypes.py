@@ -1,4 +1,5 @@
 """Option values the command line accepts: each refuses nonsense with a one-line usage error."""
+
 from __future__ import annotations
 
 import argparse
@@ -19,6 +20,7 @@ def _number(kind, text: str):
 def at_least(minimum, kind=int, exclusive: bool = False, maximum=None):
     """A type for argparse: a finite ``kind`` >= ``minimum`` (> with ``exclusive``), and at most
     ``maximum`` if given."""
+
     def parse(text: str):
         value = _number(kind, text)
         if value < minimum or (exclusive and value == minimum):

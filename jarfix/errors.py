@@ -1,8 +1,8 @@
 """User-facing input errors: one line that names the file and, where it helps, the JSON path."""
+
 from __future__ import annotations
 
 import re
-
 
 NAME_CHARS = 300  # a file or a JSON path named in a message: longer ones are cut in the middle
 LINE_CHARS = 2000  # a line the command prints: longer ones are cut in the middle
@@ -31,8 +31,10 @@ class ResultsNeedImages(InputError):
 # (bidirectional overrides among them) could clear the screen, set the window title or forge a line; a
 # file name's undecodable bytes (surrogateescape, U+DC80-U+DCFF) cannot be encoded at all. Each is shown as
 # its escape: \x1b, \n, \u202e, and \xff for the byte 0xFF.
-_UNSAFE = re.compile(r"[\x00-\x1f\x7f-\x9f\u00ad\u061c\u180e\u200b-\u200f\u2028-\u202e\u2060-\u206f\ufeff"
-                     r"\ufff9-\ufffb\ud800-\udfff]")
+_UNSAFE = re.compile(
+    r"[\x00-\x1f\x7f-\x9f\u00ad\u061c\u180e\u200b-\u200f\u2028-\u202e\u2060-\u206f\ufeff"
+    r"\ufff9-\ufffb\ud800-\udfff]"
+)
 
 
 def _escape(match: re.Match) -> str:
@@ -55,4 +57,4 @@ def middle(text: str, limit: int) -> str:
     if len(text) <= limit:
         return text
     head = (limit - 3) // 2
-    return text[:head] + "..." + text[len(text) - (limit - 3 - head):]
+    return text[:head] + "..." + text[len(text) - (limit - 3 - head) :]

@@ -14,9 +14,10 @@ are the input values (the caller ignores them); they never feed into good ones.
 Thresholds given in pixels by the source tools are scaled to the person: ``px * size / 400``,
 i.e. the source value holds for a person 400 px tall (``size`` = max(w, h) of the person box).
 """
+
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -32,6 +33,7 @@ Filter = Callable[[np.ndarray, np.ndarray, np.ndarray, float, float], np.ndarray
 
 # running medians: mode 'nearest' instead of the zero padding of scipy.signal.medfilt (used by MMPose
 # and Anipose), which drags the first and last window/2 frames towards the image origin.
+
 
 def _grid_filter(xy, mask, frames, smooth: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
     """Run ``smooth`` (acting along axis 0 of a (G, C) array) on the frame grid, sample back."""
@@ -64,6 +66,7 @@ def _savgol(grid: np.ndarray, window: int, polyorder: int) -> np.ndarray:
 
 # --------------------------------------------------------------------------- filters
 
+
 def none(xy, mask, frames, size, fps):
     """Identity: the unfiltered input."""
     return np.array(xy, float, copy=True)
@@ -86,22 +89,24 @@ def median(xy, mask, frames, size, fps, window: int = 11, sigma: float = 4.0):
     """MMPose's ``GaussianFilter`` (window 11, sigma 4; mmpose/core/post_processing/temporal_filters/
     gaussian_filter.py, after akanazawa/human_dynamics smooth_bbox.py): a median filter over
     ``window`` frames, then gaussian_filter1d(sigma). Edges are padded with the nearest value."""
-    return _grid_filter(xy, mask, frames,
-                        lambda g: _gaussian(running_median(g, window), sigma))
+    return _grid_filter(xy, mask, frames, lambda g: _gaussian(running_median(g, window), sigma))
 
 
-def hampel(xy, mask, frames, size, fps, window: int = 7, n_sigmas: float = 3.0,
-           sg_window: int = 11, sg_polyorder: int = 2):
+def hampel(
+    xy, mask, frames, size, fps, window: int = 7, n_sigmas: float = 3.0, sg_window: int = 11, sg_polyorder: int = 2
+):
     """Hampel outlier rejection then Savitzky–Golay, Pose2Sim-style (Pose2Sim/filtering.py
     ``hampel_filter``: window 7, each coordinate separately, an outlier is replaced by the window
     median). Threshold: 3 scaled MADs (1.4826 * MAD), the classic Hampel identifier (Pose2Sim
     uses 2). The Savitzky–Golay step uses MMPose's defaults (11, 2)."""
+
     def smooth(g):
         med = running_median(g, window)
         dev = np.abs(g - med)
         mad = 1.4826 * running_median(dev, window)
         g = np.where((mad > 0) & (dev > n_sigmas * mad), med, g)
         return _savgol(g, sg_window, sg_polyorder)
+
     return _grid_filter(xy, mask, frames, smooth)
 
 
@@ -119,21 +124,26 @@ def anipose(xy, mask, frames, size, fps, window: int = 13, offset_px: float = 25
     from the 13-frame running median reaches 25 px * size / 400 (0.0625 * size) are dropped and
     refilled by linear interpolation over frame time (Anipose's ``spline = false`` branch; its
     default is a cubic spline, the refill :func:`dlc` uses). Good points are left as they are."""
+
     def smooth(g):
         bad = _anipose_bad(g, size, window, offset_px)
         return interpolate_columns(np.arange(len(g), dtype=float), g, ~bad)
+
     # Grid frames filled in between labels may be judged bad too; harmless, as the output is
     # sampled back at labelled rows only.
     return _grid_filter(xy, mask, frames, smooth)
 
 
-def anipose_savgol(xy, mask, frames, size, fps, window: int = 13, offset_px: float = 25.0,
-                   sg_window: int = 11, sg_polyorder: int = 2):
+def anipose_savgol(
+    xy, mask, frames, size, fps, window: int = 13, offset_px: float = 25.0, sg_window: int = 11, sg_polyorder: int = 2
+):
     """:func:`anipose` followed by Savitzky–Golay with MMPose's defaults (11, 2)."""
+
     def smooth(g):
         bad = _anipose_bad(g, size, window, offset_px)
         g = interpolate_columns(np.arange(len(g), dtype=float), g, ~bad)
         return _savgol(g, sg_window, sg_polyorder)
+
     return _grid_filter(xy, mask, frames, smooth)
 
 
@@ -190,8 +200,7 @@ def dlc(xy, mask, frames, size, fps, epsilon: float = 0.1, max_run: int = 6):
     return out
 
 
-def oneeuro(xy, mask, frames, size, fps, min_cutoff: float = 1.0, beta: float = 0.007,
-            d_cutoff: float = 1.0):
+def oneeuro(xy, mask, frames, size, fps, min_cutoff: float = 1.0, beta: float = 0.007, d_cutoff: float = 1.0):
     """One Euro filter (Casiez, Roussel & Vogel, CHI 2012), per coordinate, causal. Defaults are
     the reference implementation's (min_cutoff 1 Hz, beta 0.007, d_cutoff 1 Hz) with time in
     seconds (frame / fps). MMPose's OneEuroFilter uses min_cutoff 0.004, beta 0.7 with time in
@@ -231,8 +240,7 @@ def oneeuro(xy, mask, frames, size, fps, min_cutoff: float = 1.0, beta: float = 
     return out.reshape(T, K, 2)
 
 
-def kalman(xy, mask, frames, size, fps, measurement_std: float = 0.02,
-           acceleration_std: float = 5.0):
+def kalman(xy, mask, frames, size, fps, measurement_std: float = 0.02, acceleration_std: float = 5.0):
     """Constant-velocity Kalman filter with Rauch–Tung–Striebel smoother, one 1D model per
     coordinate, vectorised over keypoints. Noise is scaled to the person: measurement std
     0.02 * size (about the human annotation noise measured between two PoseTrack annotations of
@@ -259,13 +267,15 @@ def kalman(xy, mask, frames, size, fps, measurement_std: float = 0.02,
     P[:, 0, 0] = r
     P[:, 1, 1] = (2.0 * size) ** 2  # up to two person sizes per second
 
-    xf = np.zeros((T, N, 2)); Pf = np.zeros((T, N, 2, 2))
-    xp = np.zeros((T, N, 2)); Pp = np.zeros((T, N, 2, 2))
+    xf = np.zeros((T, N, 2))
+    Pf = np.zeros((T, N, 2, 2))
+    xp = np.zeros((T, N, 2))
+    Pp = np.zeros((T, N, 2, 2))
     Fs = np.zeros((T, 2, 2))
     for i in range(T):
         dt = dts[i]
         F = np.array([[1.0, dt], [0.0, 1.0]])
-        Q = q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+        Q = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
         x = x @ F.T
         P = F @ P @ F.T + Q
         xp[i], Pp[i], Fs[i] = x, P, F

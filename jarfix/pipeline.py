@@ -4,6 +4,7 @@ Every method goes through the same steps so that comparisons are like for like: 
 to judge are left alone, the method proposes new coordinates for the annotated keypoints only, and
 the track's ``keypoints`` and ``reason`` are updated (unannotated keypoints never move).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -50,8 +51,8 @@ def segment_bounds(frames: np.ndarray, gap: int, per_pose: int = GRID_FRAMES_PER
         a, b = todo.pop()
         if frames[b - 1] - frames[a] + 1 <= per_pose * (b - a):
             continue
-        inner = steps[a:b - 1]
-        cut[a + 1:b] = inner == inner.max()
+        inner = steps[a : b - 1]
+        cut[a + 1 : b] = inner == inner.max()
         todo.extend(_segments(cut[a:b], a))
     return np.flatnonzero(cut)
 
@@ -66,11 +67,21 @@ def split_at_gaps(track: Track, gap: int) -> list[Track]:
     starts = segment_bounds(track.frames, gap)
     if len(starts) == 1:
         return [track]
-    return [Track(track.video, track.track_id, track.frames[a:b], track.keypoints[a:b].copy(), track.annotations[a:b],
-                  track.layout, track.linked, original=track.original[a:b].copy(),
-                  confidence=None if track.confidence is None else track.confidence[a:b],
-                  image_size=None if track.image_size is None else track.image_size[a:b])
-            for a, b in zip(starts, np.r_[starts[1:], len(track)])]
+    return [
+        Track(
+            track.video,
+            track.track_id,
+            track.frames[a:b],
+            track.keypoints[a:b].copy(),
+            track.annotations[a:b],
+            track.layout,
+            track.linked,
+            original=track.original[a:b].copy(),
+            confidence=None if track.confidence is None else track.confidence[a:b],
+            image_size=None if track.image_size is None else track.image_size[a:b],
+        )
+        for a, b in zip(starts, np.r_[starts[1:], len(track)])
+    ]
 
 
 def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
@@ -86,14 +97,15 @@ def refine_tracks(tracks: list[Track], settings: Settings) -> list[TrackResult]:
     flat = _refine_segments([s for parts in segments for s in parts], settings)
     results = []
     for track, parts in zip(tracks, segments):
-        mine, flat = flat[:len(parts)], flat[len(parts):]
+        mine, flat = flat[: len(parts)], flat[len(parts) :]
         if len(parts) > 1:
             track.keypoints = np.concatenate([s.keypoints for s in parts])
             track.reason = np.concatenate([s.reason for s in parts])
             if any(s.trust is not None for s in parts):  # a segment left unchanged suggests nothing
                 track.suggested = np.concatenate([_or(s.suggested, np.nan, s.keypoints[..., :2].shape) for s in parts])
-                track.suggested_reason = np.concatenate([_or(s.suggested_reason, UNCHANGED, s.reason.shape)
-                                                         for s in parts]).astype(np.int8)
+                track.suggested_reason = np.concatenate(
+                    [_or(s.suggested_reason, UNCHANGED, s.reason.shape) for s in parts]
+                ).astype(np.int8)
                 track.trust = np.concatenate([_or(s.trust, np.nan, s.reason.shape) for s in parts])
         results.append(_merged(track, mine))
     return results
@@ -107,10 +119,16 @@ def _merged(track: Track, parts: list[TrackResult]) -> TrackResult:
     if len(parts) == 1:
         return parts[0]
     done = [p for p in parts if not p.left_unchanged]
-    return TrackResult(track.video, track.track_id, len(track), done[0].status if done else parts[0].status,
-                       keypoints_changed=sum(p.keypoints_changed for p in parts),
-                       outliers=sum(p.outliers for p in parts), swaps=sum(p.swaps for p in parts),
-                       suggestions=sum(p.suggestions for p in parts))
+    return TrackResult(
+        track.video,
+        track.track_id,
+        len(track),
+        done[0].status if done else parts[0].status,
+        keypoints_changed=sum(p.keypoints_changed for p in parts),
+        outliers=sum(p.outliers for p in parts),
+        swaps=sum(p.swaps for p in parts),
+        suggestions=sum(p.suggestions for p in parts),
+    )
 
 
 def _refine_segments(tracks: list[Track], settings: Settings) -> list[TrackResult]:
@@ -149,12 +167,20 @@ def _classic(track: Track, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _bounded(track: Track, xy: np.ndarray, settings: Settings) -> np.ndarray:
-    return bounds.bounded(xy, track.xy, track.mask, track_size(track), track.confidence, settings.confidence_floor,
-                          track.image_size)
+    return bounds.bounded(
+        xy, track.xy, track.mask, track_size(track), track.confidence, settings.confidence_floor, track.image_size
+    )
 
 
-def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings, suggested: np.ndarray | None = None,
-           suggested_reason: np.ndarray | None = None, trust: np.ndarray | None = None) -> TrackResult:
+def _apply(
+    track: Track,
+    xy: np.ndarray,
+    reason: np.ndarray,
+    settings: Settings,
+    suggested: np.ndarray | None = None,
+    suggested_reason: np.ndarray | None = None,
+    trust: np.ndarray | None = None,
+) -> TrackResult:
     xy = _bounded(track, xy, settings)  # every method's proposals keep the bounds (jarfix.decide.bounds)
     if suggested is not None:  # and so do the suggestions, which apply writes where they are accepted
         has = np.isfinite(suggested)
@@ -168,6 +194,13 @@ def _apply(track: Track, xy: np.ndarray, reason: np.ndarray, settings: Settings,
     track.suggested, track.suggested_reason, track.trust = suggested, suggested_reason, trust
     suggestions = 0 if suggested is None else int((track.mask & np.isfinite(suggested[..., 0])).sum())
     swaps = int((reason == SWAP).any(axis=1).sum())
-    return TrackResult(track.video, track.track_id, len(track), TrackStatus(Outcome.REFINED if settings.mode != "flag" else Outcome.FLAGGED),
-                       keypoints_changed=int(moved.sum()) if settings.mode != "flag" else 0,
-                       outliers=int((reason == OUTLIER).sum()), swaps=swaps, suggestions=suggestions)
+    return TrackResult(
+        track.video,
+        track.track_id,
+        len(track),
+        TrackStatus(Outcome.REFINED if settings.mode != "flag" else Outcome.FLAGGED),
+        keypoints_changed=int(moved.sum()) if settings.mode != "flag" else 0,
+        outliers=int((reason == OUTLIER).sum()),
+        swaps=swaps,
+        suggestions=suggestions,
+    )

@@ -13,6 +13,7 @@ The profile of a file is chosen from the file itself (:func:`choose`) unless the
 the options a user sets explicitly override the profile's values. The measurements behind the
 values: docs/pipeline.md.
 """
+
 from __future__ import annotations
 
 from dataclasses import fields, replace
@@ -27,7 +28,8 @@ PROFILES: dict[str, dict] = {  # name: the Settings fields it sets (the rest kee
         "accept_ratio": 0.9,  # detector outliers sit in jitter: a correction need not remove 70 % of the roughness
         "swap_margin": 0.08,  # a swap must explain the pose better than the detector's jitter does
         "final_smoothing": 4e-4,  # Whittaker smoother of all keypoints (jarfix.decide.detector.final_smoothing)
-        "confidence_floor": 0.1,  # below this detector confidence a keypoint is weak evidence (OpenPose's and Pose2Sim's own cut)
+        # below this detector confidence a keypoint is weak evidence (OpenPose's and Pose2Sim's own cut)
+        "confidence_floor": 0.1,
         "refiner_weights": "refiner_detector",  # trained on detector-like noise (scripts/train.py --noise detector)
         "apply_threshold": 0.0,  # the confidence model is fitted on human annotations: every correction applied
     },

@@ -1,4 +1,5 @@
 """The settings of a run, with every default in one place (the command's options are built from them)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -53,7 +54,9 @@ class Settings:
     apply_threshold: float = 0.5
     # set by a profile (jarfix.profiles; the defaults are the annotations profile's)
     profile: str = "annotations"
-    final_smoothing: float | None = None  # detector: smooth every keypoint (jarfix.decide.detector); None: capped jitter step
+    final_smoothing: float | None = (
+        None  # detector: smooth every keypoint (jarfix.decide.detector); None: capped jitter step
+    )
     confidence_floor: float = 0.0  # detector confidences below this are weak evidence (0: confidences unused)
     prediction_weight: float = 0.0  # final smoothing: weight of the joint-angle prediction (0: off; docs/pipeline.md)
     refiner_weights: str = "refiner"  # the shipped refiner's weights: jarfix/weights/<name>.npz (.pt for torch)

@@ -3,31 +3,65 @@
 Every adapter reads a file into an :class:`AnnotationSet` (the parsed document plus its tracks)
 and writes one back; everything between reading and writing works on :class:`Track` arrays.
 """
+
 from __future__ import annotations
 
 import enum
 import functools
+from collections.abc import Hashable
 from dataclasses import dataclass, field
-from typing import Any, Hashable
+from typing import Any
 
 import numpy as np
 
 from jarfix.numerics.trajectory import nanmedian
 
 COCO17 = (
-    "nose", "left_eye", "right_eye", "left_ear", "right_ear",
-    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-    "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
+    "nose",
+    "left_eye",
+    "right_eye",
+    "left_ear",
+    "right_ear",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
 )
 # COCO's keypoint skeleton (person_keypoints category), 0-based
-COCO_SKELETON = ((15, 13), (13, 11), (16, 14), (14, 12), (11, 12), (5, 11), (6, 12), (5, 6),
-                 (5, 7), (6, 8), (7, 9), (8, 10), (1, 2), (0, 1), (0, 2), (1, 3), (2, 4),
-                 (3, 5), (4, 6))
+COCO_SKELETON = (
+    (15, 13),
+    (13, 11),
+    (16, 14),
+    (14, 12),
+    (11, 12),
+    (5, 11),
+    (6, 12),
+    (5, 6),
+    (5, 7),
+    (6, 8),
+    (7, 9),
+    (8, 10),
+    (1, 2),
+    (0, 1),
+    (0, 2),
+    (1, 3),
+    (2, 4),
+    (3, 5),
+    (4, 6),
+)
 
 
 FLOAT_MAX = float(np.finfo(float).max)
 COORD_DECIMALS = 3  # changed coordinates are written back with this many decimals
-MOVE_TOLERANCE = 0.5 * 10.0 ** -COORD_DECIMALS  # px: a smaller move would not show in the file: unchanged
+MOVE_TOLERANCE = 0.5 * 10.0**-COORD_DECIMALS  # px: a smaller move would not show in the file: unchanged
 
 # Why a keypoint was changed: Track.reason holds one of these codes per frame and keypoint.
 REASONS = ("unchanged", "smoothed", "outlier", "swap")
@@ -56,7 +90,7 @@ class Layout:
         return _mirror(self)
 
     @classmethod
-    def from_category(cls, category: dict) -> "Layout":
+    def from_category(cls, category: dict) -> Layout:
         names = tuple(str(n) for n in category["keypoints"])
         edges = []
         for edge in category.get("skeleton") or []:
@@ -73,7 +107,7 @@ def _mirror(layout: Layout) -> np.ndarray:
     for i, name in enumerate(layout.names):
         for a, b in (("left", "right"), ("right", "left")):
             if name.startswith(a):
-                j = layout.index(b + name[len(a):])
+                j = layout.index(b + name[len(a) :])
                 if j is not None:
                     out[i] = j
     out.setflags(write=False)
@@ -101,7 +135,9 @@ class Track:
     original: np.ndarray | None = field(default=None, repr=False)  # keypoints as read, for write-back
     reason: np.ndarray | None = field(default=None, repr=False)  # frames x K codes from REASONS
     confidence: np.ndarray | None = field(default=None, repr=False)  # frames x K detector scores, if the file has them
-    image_size: np.ndarray | None = field(default=None, repr=False)  # frames x 2: each frame's image width, height (NaN: unknown)
+    image_size: np.ndarray | None = field(
+        default=None, repr=False
+    )  # frames x 2: each frame's image width, height (NaN: unknown)
     # after fix mode: frames x K x 2 the corrections left as suggestions (below Settings.apply_threshold;
     # NaN where none) with their reason codes (frames x K, UNCHANGED where none), and frames x K each
     # correction's confidence, applied or not (NaN where none; jarfix.decide.confidence)

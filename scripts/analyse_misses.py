@@ -9,6 +9,7 @@ for the pipeline to judge (fewer annotated poses than ``min_poses``: left unchan
 missed swaps it also says which parts of the swapped limb are still wrong and which were swapped
 back.
 """
+
 from __future__ import annotations
 
 import collections
@@ -21,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import analyse_track_ends as ends  # noqa: E402  (the refined tracks and the miss reasons)
 import bench  # noqa: E402  (the sets)
 
-from jarfix import pipeline# noqa: E402
-from jarfix.tracks import SWAP# noqa: E402
+from jarfix import pipeline  # noqa: E402
+from jarfix.tracks import SWAP  # noqa: E402
 
 TOO_SHORT = "track too short to judge"
 REASONS = ("replaced, but more than 10 % off", "never a candidate", "a candidate, not replaced", TOO_SHORT)
@@ -59,15 +60,20 @@ def main() -> None:
     finally:
         wrapped.restore()
     total, missed = sum(corrupted.values()), sum(misses.values())
-    print(f"{args.set}, seeds {args.seeds}: {total} corrupted frames, {missed} missed "
-          f"({100 * (1 - missed / max(total, 1)):.1f} % restored)\n")
+    print(
+        f"{args.set}, seeds {args.seeds}: {total} corrupted frames, {missed} missed "
+        f"({100 * (1 - missed / max(total, 1)):.1f} % restored)\n"
+    )
     print("| kind | position | corrupted | missed | " + " | ".join(REASONS) + " |")
     print("|---|---|---|---|" + "---|" * len(REASONS))
     for kind in ends.KINDS:
         for where in ("middle", "track end"):
             counts = [misses[(kind, where, r)] for r in REASONS]
-            print(f"| {kind} | {where} | {corrupted[(kind, where)]} | {sum(counts)} | "
-                  + " | ".join(map(str, counts)) + " |")
+            print(
+                f"| {kind} | {where} | {corrupted[(kind, where)]} | {sum(counts)} | "
+                + " | ".join(map(str, counts))
+                + " |"
+            )
     print(f"\nmissed swaps in tracks long enough to judge, {sum(swaps.values())} frames\n")
     print("| swapped | still wrong | swapped back | frames |\n|---|---|---|---|")
     for (limb, still, back), n in swaps.most_common():

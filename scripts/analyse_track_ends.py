@@ -12,24 +12,26 @@ their inputs and outputs. Two tables come out:
 2. for the corrupted keypoints that JAR replaced beyond their keypoint's first or last good sample,
    the share restored (within 10 % of the size) by JAR's replacement and by other rules.
 """
+
 from __future__ import annotations
 
 import argparse
 import collections
 import sys
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402  (scripts/bench.py: the sets and the corruption)
 
-from jarfix import pipeline# noqa: E402
-from jarfix.research.benchmark import corruption, metrics# noqa: E402
-from jarfix.decide import fix# noqa: E402
-from jarfix.decide.persistent import beyond_good_samples# noqa: E402
-from jarfix.numerics.trajectory import filled_grid, interpolate_columns# noqa: E402
+from jarfix import pipeline  # noqa: E402
+from jarfix.decide import fix  # noqa: E402
+from jarfix.decide.persistent import beyond_good_samples  # noqa: E402
+from jarfix.numerics.trajectory import filled_grid, interpolate_columns  # noqa: E402
+from jarfix.research.benchmark import corruption, metrics  # noqa: E402
 
 TOL = 0.10  # restored: within this fraction of the person's size (jarfix.research.benchmark.metrics.restored_frames)
 KINDS = ("displace", "swap", "snap")
@@ -49,8 +51,16 @@ class Wrapped:
 
         def replace(fixed, mask, outliers, pred, size, settings, persistent, base=None, tree=None, typical=None):
             out, kept = self._replace(fixed, mask, outliers, pred, size, settings, persistent, base, tree, typical)
-            self.calls["replace"] = (fixed.copy(), mask.copy(), kept.copy(), pred.copy(), size,
-                                     None if base is None else base.copy(), tree, out.copy())
+            self.calls["replace"] = (
+                fixed.copy(),
+                mask.copy(),
+                kept.copy(),
+                pred.copy(),
+                size,
+                None if base is None else base.copy(),
+                tree,
+                out.copy(),
+            )
             return out, kept
 
         fix.candidates, fix.replace = candidates, replace
@@ -71,11 +81,15 @@ def miss_reason(reason: np.ndarray, flagged: np.ndarray, wrong: np.ndarray) -> s
 def other_replacements(fixed, mask, kept, pred, base, tree, out) -> dict[str, np.ndarray]:
     """(G, K, 2) replacements of the kept outliers by JAR's rule and by the other rules compared."""
     good = mask & ~kept
-    rules = {"JAR's": out, "the position held": filled_grid(fixed, good),
-             "the refiner's prediction (annotated parent)": pred}
+    rules = {
+        "JAR's": out,
+        "the position held": filled_grid(fixed, good),
+        "the refiner's prediction (annotated parent)": pred,
+    }
     if base is not None:
-        rules["the offset from the base point held, every keypoint"] = (
-            base[:, None] + filled_grid(np.nan_to_num(fixed - base[:, None]), good))
+        rules["the offset from the base point held, every keypoint"] = base[:, None] + filled_grid(
+            np.nan_to_num(fixed - base[:, None]), good
+        )
     hung, hung_held = out.copy(), out.copy()
     frames = np.arange(len(fixed), dtype=float)
     k = mask.shape[1]
@@ -86,8 +100,11 @@ def other_replacements(fixed, mask, kept, pred, base, tree, out) -> dict[str, np
         hung[:, c] = out[:, p] + limb
         samples = good[:, c] & good[:, p]
         if samples.any():
-            held = interpolate_columns(frames, np.where(samples[:, None], fixed[:, c] - fixed[:, p], 0.0),
-                                       np.repeat(samples[:, None], 2, axis=1))
+            held = interpolate_columns(
+                frames,
+                np.where(samples[:, None], fixed[:, c] - fixed[:, p], 0.0),
+                np.repeat(samples[:, None], 2, axis=1),
+            )
             direction = limb / np.maximum(np.linalg.norm(limb, axis=-1, keepdims=True), 1e-9)
             hung_held[:, c] = out[:, p] + direction * np.linalg.norm(held, axis=-1, keepdims=True)
     rules["the replaced parent + refined angle x estimated length"] = hung
@@ -177,8 +194,10 @@ def main() -> None:
     finally:
         wrapped.restore()
     missed = sum(misses.values())
-    print(f"{args.set}, seeds {args.seeds}: {corrupted_end_frames} corrupted frames at track ends, {missed} missed "
-          f"({100 * (1 - missed / max(corrupted_end_frames, 1)):.1f} % restored)\n")
+    print(
+        f"{args.set}, seeds {args.seeds}: {corrupted_end_frames} corrupted frames at track ends, {missed} missed "
+        f"({100 * (1 - missed / max(corrupted_end_frames, 1)):.1f} % restored)\n"
+    )
     reasons = sorted({r for _, r in misses})
     print("| why missed | " + " | ".join(KINDS) + " | all |\n|---|" + "---|" * (len(KINDS) + 1))
     for r in reasons:
@@ -186,7 +205,13 @@ def main() -> None:
         print(f"| {r} | " + " | ".join(map(str, counts)) + f" | {sum(counts)} |")
     kinds = np.array(kinds)
     print(f"\n{len(kinds)} corrupted keypoint-frames replaced beyond their keypoint's first/last good sample\n")
-    print("| replacement | restored % | " + " | ".join(KINDS) + " | median error / size |\n|---|---|" + "---|" * len(KINDS) + "---|")
+    print(
+        "| replacement | restored % | "
+        + " | ".join(KINDS)
+        + " | median error / size |\n|---|---|"
+        + "---|" * len(KINDS)
+        + "---|"
+    )
     for name, err in errors.items():
         err = np.array(err)
         per_kind = [f"{100 * np.mean(err[kinds == kd] <= TOL):.1f}" if (kinds == kd).any() else "-" for kd in KINDS]
@@ -194,9 +219,11 @@ def main() -> None:
     if len(kinds):
         jar = np.array(errors["JAR's"]) <= TOL
         best_other = np.array(errors["the replaced parent + refined angle x held limb length"]) <= TOL
-        print(f"\nJAR's against the refined angle with the held length: both right {int((jar & best_other).sum())}, "
-              f"JAR's only {int((jar & ~best_other).sum())}, the other only {int((~jar & best_other).sum())}, "
-              f"neither {int((~jar & ~best_other).sum())}")
+        print(
+            f"\nJAR's against the refined angle with the held length: both right {int((jar & best_other).sum())}, "
+            f"JAR's only {int((jar & ~best_other).sum())}, the other only {int((~jar & best_other).sum())}, "
+            f"neither {int((~jar & ~best_other).sum())}"
+        )
 
 
 if __name__ == "__main__":

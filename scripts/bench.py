@@ -16,6 +16,7 @@ Sections (see docs/accuracy.md for what each figure means):
   PCK@0.05/0.1 and acceleration error against the true trajectories;
 - speed (--speed): the CLI end to end on a folder, poses per second and peak memory per method.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,8 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix import pipeline, profiles
-from jarfix import filters
+from jarfix import filters, pipeline, profiles
 from jarfix.adapters import coco, posetrack, writeback
 from jarfix.research.benchmark import corruption, metrics, mocap
 from jarfix.research.benchmark.oracle import replacement_oracle
@@ -44,8 +44,7 @@ SETS = {  # name: (folder below data, adapter)
     "bonn-dense": ("bonn_posetrack18/dense", posetrack),
     "bonn-sparse": ("bonn_posetrack18/sparse", posetrack),
 }
-PEERS = ("none", "savgol", "median", "gaussian", "oneeuro", "hampel", "kalman", "dlc", "anipose",
-         "anipose_savgol")
+PEERS = ("none", "savgol", "median", "gaussian", "oneeuro", "hampel", "kalman", "dlc", "anipose", "anipose_savgol")
 
 
 @dataclass
@@ -62,7 +61,8 @@ class Loaded:
 
 
 def load_set(data: Path, name: str, limit: int | None, files: list[Path] | None = None) -> Loaded:
-    """The files of set ``name`` (all of its folder, or ``files``: e.g. a part of jarfix.research.benchmark.split), at most ``limit``."""
+    """The files of set ``name`` (all of its folder, or ``files``: e.g. a part of
+    jarfix.research.benchmark.split), at most ``limit``."""
     folder, adapter = SETS[name]
     files = (sorted((data / folder).glob("*.json")) if files is None else files)[:limit]
     sets, tracks, sizes, doc_of = [], [], [], []
@@ -94,7 +94,7 @@ def run_method(method: str, tracks, settings: pipeline.Settings, corrupted=None)
     if method == "oracle":
         outs = [filters.oracle(t.xy, t.mask, t.frames, c.corrupted) for t, c in zip(work, corrupted)]
     elif method.startswith("oracle:"):  # "oracle:jar", "oracle:jar@skeleton_gap=0": JAR's replacement of the true mask
-        outs = replacement_oracle(work, [c.corrupted for c in corrupted], _with(settings, method[len("oracle:"):]))
+        outs = replacement_oracle(work, [c.corrupted for c in corrupted], _with(settings, method[len("oracle:") :]))
     else:
         pipeline.refine_tracks(work, _with(settings, method))
         outs = [t.xy.copy() for t in work]
@@ -150,8 +150,9 @@ def breakdown_row(name: str, method: str, restored: np.ndarray, groups: dict[str
     return row
 
 
-def outlier_rows(loaded: Loaded, methods, settings, seed: int,
-                 protocol: str = corruption.DEFAULT_PROTOCOL) -> tuple[list[dict], list[dict]]:
+def outlier_rows(
+    loaded: Loaded, methods, settings, seed: int, protocol: str = corruption.DEFAULT_PROTOCOL
+) -> tuple[list[dict], list[dict]]:
     """The outliers table's rows and the breakdown table's rows (the first: frame counts)."""
     clean = loaded.tracks
     bad, records = corruption.corrupt_tracks(clean, seed=seed, sizes=loaded.sizes, protocol=protocol)
@@ -168,16 +169,19 @@ def outlier_rows(loaded: Loaded, methods, settings, seed: int,
         out = _cat(outs)
         err = metrics.relative_error(orig, out, size)
         parts.append(breakdown_row(loaded.name, m, metrics.restored_frames(orig, out, corrupted, size), groups))
-        rows.append({
-            "set": loaded.name, "method": m,
-            "restored_%": 100 * metrics.restored_share(orig, out, corrupted, size),
-            "damage_%": 100 * metrics.damage(orig, out, good, size),
-            "err_good_%": 100 * float(err[good].mean()),
-            "err_corrupted_%": 100 * float(err[corrupted].mean()),
-            "lost": metrics.lost_keypoints(mask, mask & np.isfinite(out).all(-1)),
-            "AP": _oks_ap(loaded, outs),
-            "poses_per_s": loaded.poses / seconds,
-        })
+        rows.append(
+            {
+                "set": loaded.name,
+                "method": m,
+                "restored_%": 100 * metrics.restored_share(orig, out, corrupted, size),
+                "damage_%": 100 * metrics.damage(orig, out, good, size),
+                "err_good_%": 100 * float(err[good].mean()),
+                "err_corrupted_%": 100 * float(err[corrupted].mean()),
+                "lost": metrics.lost_keypoints(mask, mask & np.isfinite(out).all(-1)),
+                "AP": _oks_ap(loaded, outs),
+                "poses_per_s": loaded.poses / seconds,
+            }
+        )
         print(_fmt(rows[-1]), flush=True)
         print(_fmt(parts[-1]), flush=True)
     return rows, parts
@@ -216,15 +220,22 @@ def jitter_rows(loaded: Loaded, methods, settings) -> list[dict]:
             acc_after += np.linalg.norm(a1, axis=-1)[v].sum()
             n += v.sum()
         orig, out, mask = _cat([t.xy for t in loaded.tracks]), _cat(outs), _cat([t.mask for t in loaded.tracks])
-        rows.append({"set": loaded.name, "method": m, "accel_after/before": acc_after / max(acc_before, 1e-9),
-                     "moved_mean_%": metrics.mean_displacement(orig, out, mask, size),
-                     "moved>5%_%": 100 * metrics.damage(orig, out, mask, size)})
+        rows.append(
+            {
+                "set": loaded.name,
+                "method": m,
+                "accel_after/before": acc_after / max(acc_before, 1e-9),
+                "moved_mean_%": metrics.mean_displacement(orig, out, mask, size),
+                "moved>5%_%": 100 * metrics.damage(orig, out, mask, size),
+            }
+        )
         print(_fmt(rows[-1]), flush=True)
     return rows
 
 
-def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None,
-               protocol: str = corruption.DEFAULT_PROTOCOL) -> list[dict]:
+def mocap_rows(
+    data: Path, methods, settings, seed: int, limit: int | None, protocol: str = corruption.DEFAULT_PROTOCOL
+) -> list[dict]:
     paths = mocap.bvh_files(data / "mocap_cmu_bvh")[:limit]
     truth = mocap.mocap_tracks(paths, seed=seed, max_frames=1200)
     noisy, records = mocap.detector_noise(truth, seed=seed, protocol=protocol)
@@ -237,12 +248,17 @@ def mocap_rows(data: Path, methods, settings, seed: int, limit: int | None,
         outs, seconds = run_method(m, noisy, s, records)
         out = _cat(outs)
         acc = np.mean([metrics.acceleration_error(o, t.xy, t.frames, t.mask) for o, t in zip(outs, truth)])
-        rows.append({"set": "mocap", "method": m, "MPJPE_px": metrics.mpjpe(out, gt, mask),
-                     "PCK@0.05_%": 100 * metrics.pck(out, gt, size[:, None], 0.05, mask),
-                     "PCK@0.1_%": 100 * metrics.pck(out, gt, size[:, None], 0.1, mask),
-                     "accel_err_px": float(acc),
-                     "restored_%": 100 * metrics.restored_share(gt, out, _cat([r.corrupted for r in records]),
-                                                                size)})
+        rows.append(
+            {
+                "set": "mocap",
+                "method": m,
+                "MPJPE_px": metrics.mpjpe(out, gt, mask),
+                "PCK@0.05_%": 100 * metrics.pck(out, gt, size[:, None], 0.05, mask),
+                "PCK@0.1_%": 100 * metrics.pck(out, gt, size[:, None], 0.1, mask),
+                "accel_err_px": float(acc),
+                "restored_%": 100 * metrics.restored_share(gt, out, _cat([r.corrupted for r in records]), size),
+            }
+        )
         print(_fmt(rows[-1]), flush=True)
     return rows
 
@@ -265,10 +281,15 @@ class Pose2Sim:
 def load_pose2sim(data: Path) -> Pose2Sim:
     folder = data / POSE2SIM
     cams = sorted(f.stem for f in (folder / "gt").glob("cam*.json"))
-    return Pose2Sim(cams, {c: coco.read(folder / "gt" / f"{c}.json") for c in cams},
-                    {c: coco.read(folder / "tracked" / f"{c}.json") for c in cams},
-                    {c: coco.read(folder / "detections" / f"{c}.json", images=folder / "detections" / f"{c}_images.json")
-                     for c in cams})
+    return Pose2Sim(
+        cams,
+        {c: coco.read(folder / "gt" / f"{c}.json") for c in cams},
+        {c: coco.read(folder / "tracked" / f"{c}.json") for c in cams},
+        {
+            c: coco.read(folder / "detections" / f"{c}.json", images=folder / "detections" / f"{c}_images.json")
+            for c in cams
+        },
+    )
 
 
 def pose2sim_rows(data: Path, methods, settings) -> list[dict]:
@@ -300,9 +321,14 @@ def pose2sim_rows(data: Path, methods, settings) -> list[dict]:
                     masks.append(track.mask & ref.mask[at])
                     frames.append(track.frames)
                 acc = np.mean([metrics.acceleration_error(p, g, f, k) for p, g, f, k in zip(preds, gts, frames, masks)])
-                rows.append({"set": f"pose2sim {label}, {source}", "method": m,
-                             "MPJPE_px": metrics.mpjpe(_cat(preds), _cat(gts), _cat(masks)),
-                             "accel_err_px": float(acc)})
+                rows.append(
+                    {
+                        "set": f"pose2sim {label}, {source}",
+                        "method": m,
+                        "MPJPE_px": metrics.mpjpe(_cat(preds), _cat(gts), _cat(masks)),
+                        "accel_err_px": float(acc),
+                    }
+                )
                 print(_fmt(rows[-1]), flush=True)
     return rows
 
@@ -310,6 +336,7 @@ def pose2sim_rows(data: Path, methods, settings) -> list[dict]:
 def _same_detections(p2s: Pose2Sim, cam: str, track) -> list[int]:
     """Per row of a tracked participant: the index of the same detection in the camera's results
     list (the tracked files hold the detections' own coordinates where the confidence is > 0.1)."""
+
     def key(image, xy, ok):
         return image, tuple(np.round(np.where(ok[:, None], xy, 0.0), 2).ravel())
 
@@ -318,15 +345,19 @@ def _same_detections(p2s: Pose2Sim, cam: str, track) -> list[int]:
         kp = np.reshape(r["keypoints"], (-1, 3))
         index[key(r["image_id"], kp[:, :2], kp[:, 2] > 0.1)] = i
     anns = p2s.tracked[cam].document["annotations"]
-    return [index[key(anns[a]["image_id"], track.original[r, :, :2], track.original[r, :, 2] > 0)]
-            for r, a in enumerate(track.annotations)]
+    return [
+        index[key(anns[a]["image_id"], track.original[r, :, :2], track.original[r, :, 2] > 0)]
+        for r, a in enumerate(track.annotations)
+    ]
 
 
-MEASURED_CLI = ("import sys, resource; from jarfix.cli import main; code = main(sys.argv[1:]); "
-                "peak = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
-                "print('peak_kB', *peak, file=sys.stderr); "
-                "print('worker_peak_kB', resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, file=sys.stderr); "
-                "sys.exit(code)")
+MEASURED_CLI = (
+    "import sys, resource; from jarfix.cli import main; code = main(sys.argv[1:]); "
+    "peak = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
+    "print('peak_kB', *peak, file=sys.stderr); "
+    "print('worker_peak_kB', resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, file=sys.stderr); "
+    "sys.exit(code)"
+)
 
 
 def run_cli(args: list[str]) -> dict:
@@ -344,8 +375,13 @@ def run_cli(args: list[str]) -> dict:
 
     main_mb, worker_mb = kb("peak_kB") / 1024, kb("worker_peak_kB") / 1024
     workers = (os.cpu_count() or 1) if worker_mb > 0 else 0
-    return {"seconds": seconds, "peak_MB": main_mb, "worker_peak_MB": worker_mb,
-            "all_processes_MB_at_most": main_mb + workers * worker_mb, "exit": proc.returncode}
+    return {
+        "seconds": seconds,
+        "peak_MB": main_mb,
+        "worker_peak_MB": worker_mb,
+        "all_processes_MB_at_most": main_mb + workers * worker_mb,
+        "exit": proc.returncode,
+    }
 
 
 def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
@@ -364,10 +400,28 @@ def speed_rows(data: Path, methods, limit: int | None) -> list[dict]:
             runs.insert(1, ("jar", ["--jobs", "1"]))  # the same in one process, for comparison
         for m, extra in runs:
             method, _, mode = m.partition(":")
-            run = run_cli(["coco", str(src), str(Path(tmp) / (m + "".join(extra))), "--method", method,
-                           "--mode", mode or "fix", "--quiet", *extra])
-            rows.append({"set": f"penn ({len(files)} files)", "method": " ".join([m, *extra]), "poses": poses, **run,
-                         "poses_per_s": poses / run["seconds"]})
+            run = run_cli(
+                [
+                    "coco",
+                    str(src),
+                    str(Path(tmp) / (m + "".join(extra))),
+                    "--method",
+                    method,
+                    "--mode",
+                    mode or "fix",
+                    "--quiet",
+                    *extra,
+                ]
+            )
+            rows.append(
+                {
+                    "set": f"penn ({len(files)} files)",
+                    "method": " ".join([m, *extra]),
+                    "poses": poses,
+                    **run,
+                    "poses_per_s": poses / run["seconds"],
+                }
+            )
             print(_fmt(rows[-1]), flush=True)
     return rows
 
@@ -392,8 +446,13 @@ def big_file_row(path: Path, poses: int = 100_000, method: str = "jar") -> dict:
     doc["annotations"] = doc["annotations"][:poses]
     path.write_text(json.dumps(doc))
     run = run_cli(["posetrack", str(path), str(path.with_suffix(".out.json")), "--method", method, "--quiet"])
-    return {"set": f"one file, {poses} poses ({people} people x 2000 frames)", "method": method, "poses": poses,
-            **run, "poses_per_s": poses / run["seconds"]}
+    return {
+        "set": f"one file, {poses} poses ({people} people x 2000 frames)",
+        "method": method,
+        "poses": poses,
+        **run,
+        "poses_per_s": poses / run["seconds"],
+    }
 
 
 SHORT_NAMES = {"jar@accept_ratio=0.9+adaptive=0": "jar loose", "anipose_savgol": "anipose+sg"}
@@ -409,8 +468,9 @@ def plot_outliers(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     sets = list(dict.fromkeys(r["set"] for r in rows))
-    fig, axes = plt.subplots(2, len(sets), figsize=(4.4 * len(sets), 7.6), squeeze=False,
-                             gridspec_kw={"height_ratios": [1, 1.3]})
+    fig, axes = plt.subplots(
+        2, len(sets), figsize=(4.4 * len(sets), 7.6), squeeze=False, gridspec_kw={"height_ratios": [1, 1.3]}
+    )
     for col, name in enumerate(sets):
         mine = [r for r in rows if r["set"] == name and r["method"] != "none"]
         for row, (low, labels) in enumerate(((0, False), (80, True))):
@@ -421,11 +481,21 @@ def plot_outliers(rows: list[dict], path: Path) -> None:
                 if y < low:
                     continue
                 jar = r["method"].startswith("jar")
-                ax.scatter(x, y, s=40 if r["method"] == "jar" else 24, zorder=3,
-                           color="tab:red" if r["method"] == "jar" else ("tab:orange" if jar else "tab:blue"))
+                ax.scatter(
+                    x,
+                    y,
+                    s=40 if r["method"] == "jar" else 24,
+                    zorder=3,
+                    color="tab:red" if r["method"] == "jar" else ("tab:orange" if jar else "tab:blue"),
+                )
                 if labels or y < 80:
-                    ax.annotate(SHORT_NAMES.get(r["method"], r["method"]), (x, y), fontsize=7, xytext=(4, 2),
-                                textcoords="offset points")
+                    ax.annotate(
+                        SHORT_NAMES.get(r["method"], r["method"]),
+                        (x, y),
+                        fontsize=7,
+                        xytext=(4, 2),
+                        textcoords="offset points",
+                    )
             ax.set_xscale("log")
             ax.set_xlim(0.008, 40)
             ax.set_ylim(low, 100.5)
@@ -464,9 +534,11 @@ def machine() -> str:
 
     import torch
 
-    return (f"{platform.machine()}, {os.cpu_count()} cores ({platform.processor() or 'cpu'}), Python "
-            f"{platform.python_version()}, numpy {np.__version__}, torch {torch.__version__}, "
-            f"load average at the end {os.getloadavg()[0]:.1f}")
+    return (
+        f"{platform.machine()}, {os.cpu_count()} cores ({platform.processor() or 'cpu'}), Python "
+        f"{platform.python_version()}, numpy {np.__version__}, torch {torch.__version__}, "
+        f"load average at the end {os.getloadavg()[0]:.1f}"
+    )
 
 
 def update_docs(path: Path, text: str) -> None:
@@ -484,9 +556,13 @@ def main() -> None:
     parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse,mocap,pose2sim")
     parser.add_argument("--sections", default="outliers,jitter,mocap,pose2sim")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--protocol", choices=corruption.PROTOCOLS, default=corruption.DEFAULT_PROTOCOL,
-                        help="corruption protocol (jarfix/research/benchmark/corruption.py): errors repeated on "
-                             "neighbouring labelled frames (labelled), or the earlier one (old)")
+    parser.add_argument(
+        "--protocol",
+        choices=corruption.PROTOCOLS,
+        default=corruption.DEFAULT_PROTOCOL,
+        help="corruption protocol (jarfix/research/benchmark/corruption.py): errors repeated on "
+        "neighbouring labelled frames (labelled), or the earlier one (old)",
+    )
     parser.add_argument("--limit", type=int, help="at most this many files per set (quick runs)")
     parser.add_argument("--speed", action="store_true", help="also time the CLI end to end per method")
     parser.add_argument("--json", type=Path)
@@ -502,8 +578,14 @@ def main() -> None:
     sets = args.sets.split(",")
     sections = args.sections.split(",")
     settings = pipeline.Settings()
-    tables: dict[str, list[dict]] = {"outliers": [], "breakdown": [], "jitter": [], "mocap": [], "pose2sim": [],
-                                     "speed": []}
+    tables: dict[str, list[dict]] = {
+        "outliers": [],
+        "breakdown": [],
+        "jitter": [],
+        "mocap": [],
+        "pose2sim": [],
+        "speed": [],
+    }
     for name in sets:
         if name == "mocap":
             if "mocap" in sections:

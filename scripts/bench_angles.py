@@ -6,19 +6,21 @@ Poses are generated (COCO 17 keypoints, 16 limbs), as 100 tracks of 1000 frames,
 annotated and once with 10 % of the keypoints missing at random (the root included, which is the
 slow path: the base point is estimated there). Prints the best of ``--repeat`` runs, per kind.
 """
+
 from __future__ import annotations
 
 import argparse
 import os
+from functools import partial
 
 import numpy as np
 
-from jarfix.angles.decomposition import decompose, reconstruct
 from jarfix.angles.basepoint import smooth_base
+from jarfix.angles.decomposition import decompose, reconstruct
 from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import build_tree
-from jarfix.tracks import COCO17, Layout
 from jarfix.research.benchmark.timing import best_of
+from jarfix.tracks import COCO17, Layout
 
 
 def poses(rng, tracks: int, frames: int, missing: float):
@@ -38,7 +40,7 @@ def skeleton_track(rng, tree, frames: int) -> np.ndarray:
     pos[:, tree.root] = 300 + np.cumsum(rng.normal(0, 1, (frames, 2)), axis=0)
     for l, (p, c) in enumerate(tree.limbs):
         pos[:, c] = pos[:, p] + lengths[:, l, None] * np.stack([np.cos(angles[:, l]), np.sin(angles[:, l])], -1)
-    return pos[:, :tree.num_keypoints] + rng.normal(0, 2, (frames, tree.num_keypoints, 2))
+    return pos[:, : tree.num_keypoints] + rng.normal(0, 2, (frames, tree.num_keypoints, 2))
 
 
 def main(argv=None) -> None:
@@ -50,19 +52,23 @@ def main(argv=None) -> None:
     rng = np.random.default_rng(0)
     tracks = max(1, args.poses // args.frames)
     n = tracks * args.frames
-    print(f"{n} poses ({tracks} tracks x {args.frames} frames), COCO 17, "
-          f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, best of {args.repeat}")
+    print(
+        f"{n} poses ({tracks} tracks x {args.frames} frames), COCO 17, "
+        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, best of {args.repeat}"
+    )
     for root in (None, "torso"):
         tree = build_tree(Layout(COCO17), root=root)
         for missing in (0.0, 0.1):
             xy, mask = poses(rng, tracks, args.frames, missing)
             for kind in ("absolute", "relative"):
                 dec = decompose(xy, mask, tree, kind=kind)
-                t_dec = best_of(args.repeat, lambda: decompose(xy, mask, tree, kind=kind))
-                t_rec = best_of(args.repeat, lambda: reconstruct(dec, tree))
-                print(f"  root {tree.root_name:6s} missing {missing:4.0%} {kind:9s}: decompose {t_dec:.3f} s, "
-                      f"reconstruct {t_rec:.3f} s, total {t_dec + t_rec:.3f} s "
-                      f"({(t_dec + t_rec) / n * 1e6:.2f} us/pose)")
+                t_dec = best_of(args.repeat, partial(decompose, xy, mask, tree, kind=kind))
+                t_rec = best_of(args.repeat, partial(reconstruct, dec, tree))
+                print(
+                    f"  root {tree.root_name:6s} missing {missing:4.0%} {kind:9s}: decompose {t_dec:.3f} s, "
+                    f"reconstruct {t_rec:.3f} s, total {t_dec + t_rec:.3f} s "
+                    f"({(t_dec + t_rec) / n * 1e6:.2f} us/pose)"
+                )
 
     tree = build_tree(Layout(COCO17))
     xy, mask = poses(rng, tracks, args.frames, 0.1)

@@ -12,6 +12,7 @@
 Usage: python scripts/bench_bulk.py resume|speed|million [--folder DIR] [--work DIR] [--rounds N]
 (needs psutil, which jarfix[dask] brings).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,9 +35,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PENN = ROOT.parent / "shared/data/penn_action/dev"
 CLI = [sys.executable, "-m", "jarfix.cli", "coco"]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
-ENGINES = {"--jobs 1": ["--jobs", "1"], "--jobs 2": ["--jobs", "2"], "--dask local --jobs 1": ["--dask", "local", "--jobs", "1"],
-           "--dask local --jobs 2": ["--dask", "local", "--jobs", "2"],
-           "--dask local --jobs 4": ["--dask", "local", "--jobs", "4"]}
+ENGINES = {
+    "--jobs 1": ["--jobs", "1"],
+    "--jobs 2": ["--jobs", "2"],
+    "--dask local --jobs 1": ["--dask", "local", "--jobs", "1"],
+    "--dask local --jobs 2": ["--dask", "local", "--jobs", "2"],
+    "--dask local --jobs 4": ["--dask", "local", "--jobs", "4"],
+}
 
 
 class MemoryPoll:
@@ -71,18 +76,27 @@ class MemoryPoll:
     def stop(self) -> dict:
         self._stop.set()
         self._thread.join()
-        return {"peak_all_processes_MB": self.peak_total / 2**20, "peak_one_process_MB": self.peak_single / 2**20,
-                "processes": self.processes}
+        return {
+            "peak_all_processes_MB": self.peak_total / 2**20,
+            "peak_one_process_MB": self.peak_single / 2**20,
+            "processes": self.processes,
+        }
 
 
 def cli(src: Path, out: Path, extra: list[str]) -> dict:
     t0 = time.perf_counter()
-    proc = subprocess.Popen(CLI + [str(src), str(out), *extra], env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        CLI + [str(src), str(out), *extra], env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     poll = MemoryPoll(proc.pid)
     stdout, stderr = proc.communicate()
-    return {"seconds": time.perf_counter() - t0, "exit": proc.returncode, "stdout": stdout, "stderr": stderr,
-            **poll.stop()}
+    return {
+        "seconds": time.perf_counter() - t0,
+        "exit": proc.returncode,
+        "stdout": stdout,
+        "stderr": stderr,
+        **poll.stop(),
+    }
 
 
 def tree(folder: Path) -> dict[str, bytes]:
@@ -106,15 +120,24 @@ def stopped_run(src: Path, out: Path, sig: signal.Signals, stop_at: int, extra: 
     """A run sent ``sig`` once ``stop_at`` of its output files exist (SIGKILL: to its whole process
     group, as a batch system kills a job)."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(CLI + [str(src), str(out), "--quiet", *extra], env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, start_new_session=True,
-                            preexec_fn=_default_sigint)
+    proc = subprocess.Popen(
+        CLI + [str(src), str(out), "--quiet", *extra],
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        preexec_fn=_default_sigint,
+    )
     while outputs_present(out) < stop_at and proc.poll() is None:
         time.sleep(0.005)
     os.killpg(proc.pid, sig) if sig == signal.SIGKILL else proc.send_signal(sig)
     proc.communicate()
-    return {"exit": proc.returncode, "seconds_before_stop": time.perf_counter() - t0, "recorded": recorded(out),
-            "outputs_present": outputs_present(out)}
+    return {
+        "exit": proc.returncode,
+        "seconds_before_stop": time.perf_counter() - t0,
+        "recorded": recorded(out),
+        "outputs_present": outputs_present(out),
+    }
 
 
 def resume_bench(args) -> list[dict]:
@@ -131,9 +154,16 @@ def resume_bench(args) -> list[dict]:
         stop = stopped_run(src, out, sig, args.stop_at or files // 2, ["--jobs", str(args.jobs)])
         again = cli(src, out, ["--jobs", str(args.jobs), "--resume"])
         summary = next(line for line in again["stdout"].splitlines() if line.startswith("resume:"))
-        row = {"signal": sig.name, "files": files, **stop, "resumed_seconds": again["seconds"],
-               "resume_summary": summary, "summary_as_clean": again["stdout"].splitlines()[0] == ref["stdout"].splitlines()[0],
-               "byte_identical": tree(out) == tree(clean), "exit_resumed": again["exit"]}
+        row = {
+            "signal": sig.name,
+            "files": files,
+            **stop,
+            "resumed_seconds": again["seconds"],
+            "resume_summary": summary,
+            "summary_as_clean": again["stdout"].splitlines()[0] == ref["stdout"].splitlines()[0],
+            "byte_identical": tree(out) == tree(clean),
+            "exit_resumed": again["exit"],
+        }
         rows.append(row)
         print(json.dumps(row), flush=True)
     return rows
@@ -147,7 +177,7 @@ def speed_bench(args) -> list[dict]:
     times = {n: [] for n in names}
     reference = None
     for r in range(args.rounds):
-        order = names[r % len(names):] + names[:r % len(names)]
+        order = names[r % len(names) :] + names[: r % len(names)]
         for name in order:
             out = work / name.replace(" ", "_").replace("-", "")
             shutil.rmtree(out, ignore_errors=True)
@@ -158,8 +188,11 @@ def speed_bench(args) -> list[dict]:
                 reference = got
             same = None if reference is None else got == reference
             times[name].append(run["seconds"])
-            print(f"round {r} {name}: {run['seconds']:.2f} s, peak all processes {run['peak_all_processes_MB']:.0f} MB, "
-                  f"identical to --jobs 1: {same}", flush=True)
+            print(
+                f"round {r} {name}: {run['seconds']:.2f} s, peak all processes {run['peak_all_processes_MB']:.0f} MB, "
+                f"identical to --jobs 1: {same}",
+                flush=True,
+            )
     rows = [{"engine": n, "seconds": times[n], "median_s": statistics.median(times[n])} for n in names]
     for row in rows:
         print(json.dumps(row), flush=True)

@@ -19,6 +19,7 @@ With ``--mocap-seeds``: the same methods on the validation trials of the motion 
 (jarfix.research.benchmark.split) with detector-like noise, per seed: MPJPE and acceleration error in px and
 in % of the person's size (the median box of the true keypoints).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,10 +32,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402  (scripts/bench.py: the pose2sim loading and the method runner)
 
-from jarfix import pipeline, profiles# noqa: E402
-from jarfix.research.benchmark import metrics, mocap, split# noqa: E402
-from jarfix.decide import bounds# noqa: E402
-from jarfix.tracks import track_size# noqa: E402
+from jarfix import pipeline, profiles  # noqa: E402
+from jarfix.decide import bounds  # noqa: E402
+from jarfix.research.benchmark import metrics, mocap, split  # noqa: E402
+from jarfix.tracks import track_size  # noqa: E402
 
 CONFIDENT = 0.3  # detector score of a confident keypoint
 BIG_MOVE = 0.10  # fraction of the person's size
@@ -47,8 +48,17 @@ def method_rows(p2s, method: str, settings) -> dict:
     t0 = time.perf_counter()
     outs = bench.run_method(method, [t for _, t in linked], settings)[0]
     seconds = time.perf_counter() - t0
-    row = {"method": method, "tracks": len(linked), "keypoints": 0, "changed": 0, "largest_move_sizes": 0.0,
-           "beyond_pose": 0, "out_of_image": 0, "confident": 0, "confident_moved": 0}
+    row = {
+        "method": method,
+        "tracks": len(linked),
+        "keypoints": 0,
+        "changed": 0,
+        "largest_move_sizes": 0.0,
+        "beyond_pose": 0,
+        "out_of_image": 0,
+        "confident": 0,
+        "confident_moved": 0,
+    }
     by_annotation = {}
     for (c, t), new in zip(linked, outs):
         start, mask, size = t.xy, t.mask, track_size(t)
@@ -84,11 +94,13 @@ def method_rows(p2s, method: str, settings) -> dict:
         frames.append(track.frames)
         judged = moved & ref.mask[at]
         big += int(judged.sum())
-        closer += int((judged & (np.linalg.norm(pred - ref.xy[at], axis=-1)
-                                 < np.linalg.norm(start - ref.xy[at], axis=-1))).sum())
+        closer += int(
+            (judged & (np.linalg.norm(pred - ref.xy[at], axis=-1) < np.linalg.norm(start - ref.xy[at], axis=-1))).sum()
+        )
     row["MPJPE_px"] = metrics.mpjpe(bench._cat(preds), bench._cat(gts), bench._cat(masks))
-    row["accel_err_px"] = float(np.mean([metrics.acceleration_error(p, g, f, k)
-                                         for p, g, f, k in zip(preds, gts, frames, masks)]))
+    row["accel_err_px"] = float(
+        np.mean([metrics.acceleration_error(p, g, f, k) for p, g, f, k in zip(preds, gts, frames, masks)])
+    )
     row["confident_moved_pct"] = 100.0 * row["confident_moved"] / max(row["confident"], 1)
     row["big_moves_closer"] = f"{closer}/{big}"
     row["seconds"] = seconds
@@ -105,22 +117,41 @@ def mocap_rows(data: Path, methods, settings, seed: int) -> list[dict]:
         outs = bench.run_method(m, noisy, settings)[0]
         mp = metrics.mpjpe(bench._cat(outs), bench._cat([t.xy for t in truth]), bench._cat([t.mask for t in truth]))
         acc = float(np.mean([metrics.acceleration_error(o, t.xy, t.frames, t.mask) for o, t in zip(outs, truth)]))
-        rows.append({"seed": seed, "method": m, "MPJPE_px": mp, "MPJPE_pct": 100 * mp / size,
-                     "accel_err_px": acc, "accel_err_pct": 100 * acc / size})
+        rows.append(
+            {
+                "seed": seed,
+                "method": m,
+                "MPJPE_px": mp,
+                "MPJPE_pct": 100 * mp / size,
+                "accel_err_px": acc,
+                "accel_err_pct": 100 * acc / size,
+            }
+        )
         print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in rows[-1].items()), flush=True)
     return rows
 
 
-MOCAP_COLUMNS = (("seed", "seed", "{}"), ("method", "method", "{}"), ("MPJPE_px", "MPJPE px", "{:.2f}"),
-                 ("MPJPE_pct", "MPJPE % size", "{:.2f}"), ("accel_err_px", "accel. err. px", "{:.3f}"),
-                 ("accel_err_pct", "accel. err. % size", "{:.3f}"))
+MOCAP_COLUMNS = (
+    ("seed", "seed", "{}"),
+    ("method", "method", "{}"),
+    ("MPJPE_px", "MPJPE px", "{:.2f}"),
+    ("MPJPE_pct", "MPJPE % size", "{:.2f}"),
+    ("accel_err_px", "accel. err. px", "{:.3f}"),
+    ("accel_err_pct", "accel. err. % size", "{:.3f}"),
+)
 
 
-COLUMNS = (("method", "method", "{}"), ("MPJPE_px", "MPJPE px", "{:.2f}"), ("accel_err_px", "accel. err. px", "{:.2f}"),
-           ("changed", "changed", "{}"), ("largest_move_sizes", "largest move (sizes)", "{:.2f}"),
-           ("beyond_pose", "beyond pose", "{}"), ("out_of_image", "out of image", "{}"),
-           ("confident_moved_pct", "confident moved > 10 %", "{:.2f} %"),
-           ("big_moves_closer", "of those, closer to ref. (p. 2)", "{}"))
+COLUMNS = (
+    ("method", "method", "{}"),
+    ("MPJPE_px", "MPJPE px", "{:.2f}"),
+    ("accel_err_px", "accel. err. px", "{:.2f}"),
+    ("changed", "changed", "{}"),
+    ("largest_move_sizes", "largest move (sizes)", "{:.2f}"),
+    ("beyond_pose", "beyond pose", "{}"),
+    ("out_of_image", "out of image", "{}"),
+    ("confident_moved_pct", "confident moved > 10 %", "{:.2f} %"),
+    ("big_moves_closer", "of those, closer to ref. (p. 2)", "{}"),
+)
 
 
 def markdown(rows: list[dict], columns=COLUMNS) -> str:
@@ -145,8 +176,10 @@ def main(argv=None) -> int:
         rows.append(method_rows(p2s, m, settings))
         print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in rows[-1].items()), flush=True)
     keypoints = rows[0]["keypoints"]
-    text = (f"{len(p2s.cams)} cameras, {rows[0]['tracks']} linked tracks, {keypoints} annotated keypoints, "
-            f"{rows[0]['confident']} of them confident (score > {CONFIDENT})\n\n" + markdown(rows))
+    text = (
+        f"{len(p2s.cams)} cameras, {rows[0]['tracks']} linked tracks, {keypoints} annotated keypoints, "
+        f"{rows[0]['confident']} of them confident (score > {CONFIDENT})\n\n" + markdown(rows)
+    )
     seeds = [int(x) for x in args.mocap_seeds.split(",") if x]
     if seeds:
         mocap_settings = profiles.settings_for(pipeline.Settings(fps=60.0), "detector")

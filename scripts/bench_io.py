@@ -2,6 +2,7 @@
 
 Usage: python scripts/bench_io.py [FOLDER] [--repeat N]   (default: ../shared/data/penn_action/dev)
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,7 +16,9 @@ from jarfix.research.benchmark.timing import best_of
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folder", nargs="?", default=str(Path(__file__).resolve().parents[2] / "shared/data/penn_action/dev"))
+    parser.add_argument(
+        "folder", nargs="?", default=str(Path(__file__).resolve().parents[2] / "shared/data/penn_action/dev")
+    )
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
     files = sorted(Path(args.folder).glob("*.json"))
@@ -45,8 +48,10 @@ def main() -> None:
     print(f"{len(files)} files, {poses} poses (best of {args.repeat})")
     print(f"json.load + json.dump : {floor:.3f} s  {poses / floor:,.0f} poses/s")
     print(f"json.load + json.dumps: {floor_dumps:.3f} s  {poses / floor_dumps:,.0f} poses/s")
-    print(f"jarfix read + write   : {ours:.3f} s  {poses / ours:,.0f} poses/s  "
-          f"({ours / floor:.2f}x json.dump, {ours / floor_dumps:.2f}x json.dumps)")
+    print(
+        f"jarfix read + write   : {ours:.3f} s  {poses / ours:,.0f} poses/s  "
+        f"({ours / floor:.2f}x json.dump, {ours / floor_dumps:.2f}x json.dumps)"
+    )
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ Prints, per method: the run's seconds, the peak resident memory of its main proc
 workers, if any) and that peak as a multiple of the file's size. A benchmark, not a test: a 200 MB
 file takes a few minutes on 2 cores.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,10 +39,19 @@ def large_document(size_bytes: int) -> dict:
     first = min(img["id"] for img in base["images"])
     for c in range(max(1, size_bytes // per_copy)):
         shift = c * FRAMES
-        doc["images"] += [{**img, "id": img["id"] + shift, "frame_id": img["frame_id"] + shift,
-                           "nframes": 0} for img in base["images"]]
-        doc["annotations"] += [{**a, "id": len(doc["annotations"]) + n + 1, "image_id": a["image_id"] + shift,
-                                "track_id": a["track_id"] + 2 * c} for n, a in enumerate(base["annotations"])]
+        doc["images"] += [
+            {**img, "id": img["id"] + shift, "frame_id": img["frame_id"] + shift, "nframes": 0}
+            for img in base["images"]
+        ]
+        doc["annotations"] += [
+            {
+                **a,
+                "id": len(doc["annotations"]) + n + 1,
+                "image_id": a["image_id"] + shift,
+                "track_id": a["track_id"] + 2 * c,
+            }
+            for n, a in enumerate(base["annotations"])
+        ]
     for img in doc["images"]:
         img["nframes"] = len(doc["images"])
     assert min(img["id"] for img in doc["images"]) == first
@@ -63,13 +73,30 @@ def main() -> None:
     size = src.stat().st_size
     print(f"{src}: {size / 2**20:.0f} MB")
     for method in args.methods:
-        done = subprocess.run([sys.executable, "-c", MEASURED, "posetrack", str(src), str(folder / f"out-{method}.json"),
-                               "--method", method, "--jobs", args.jobs, "--quiet"], capture_output=True, text=True)
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                MEASURED,
+                "posetrack",
+                str(src),
+                str(folder / f"out-{method}.json"),
+                "--method",
+                method,
+                "--jobs",
+                args.jobs,
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+        )
         if done.returncode != 0 or not done.stdout.strip():
             sys.exit(f"{method}: failed\n{done.stderr}")
         code, seconds, own, workers = done.stdout.split()
-        print(f"--method {method:5s} exit {code}  {float(seconds):6.1f} s  peak {int(own) / 2**20:6.0f} MB "
-              f"({int(own) / size:.1f}x the file)  workers' peak {int(workers) / 2**20:.0f} MB")
+        print(
+            f"--method {method:5s} exit {code}  {float(seconds):6.1f} s  peak {int(own) / 2**20:6.0f} MB "
+            f"({int(own) / size:.1f}x the file)  workers' peak {int(workers) / 2**20:.0f} MB"
+        )
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ jarfix/research/benchmark/precision.py, docs/precision.md):
 ``--quick`` (the inner loop): 2.5 % noise only, 2 cameras, the first seed, every 4th Penn Action
 video of the part (60 of validation's 240); about 20 s of CPU time.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,18 +39,22 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402  (the sets, the method syntax, the tables)
 
-from jarfix import pipeline# noqa: E402
-from jarfix.adapters import posetrack# noqa: E402
-from jarfix.research.benchmark import corruption, mocap, precision, split# noqa: E402
-from jarfix.review import proposals# noqa: E402
+from jarfix import pipeline  # noqa: E402
+from jarfix.adapters import posetrack  # noqa: E402
+from jarfix.research.benchmark import corruption, mocap, precision, split  # noqa: E402
+from jarfix.review import proposals  # noqa: E402
 
-REAL_SETS = {"penn": lambda data, part: split.penn_action(data, part),
-             "bonn-dense": lambda data, part: split.bonn(data, "dense", part),
-             "bonn-sparse": lambda data, part: split.bonn(data, "sparse", part)}
+REAL_SETS = {
+    "penn": lambda data, part: split.penn_action(data, part),
+    "bonn-dense": lambda data, part: split.bonn(data, "dense", part),
+    "bonn-sparse": lambda data, part: split.bonn(data, "sparse", part),
+}
 DENSITIES = {"dense": 1, "sparse": precision.SPARSE_STEP}
-CHECK_FILES = {"published": "posetrack18_samples/000001_bonn_train.json",
-               "dense": "bonn_posetrack18/dense/000001_bonn_train.json",
-               "sparse": "bonn_posetrack18/sparse/000001_bonn_train.json"}
+CHECK_FILES = {
+    "published": "posetrack18_samples/000001_bonn_train.json",
+    "dense": "bonn_posetrack18/dense/000001_bonn_train.json",
+    "sparse": "bonn_posetrack18/sparse/000001_bonn_train.json",
+}
 CHECK_PAIRS = (("published", "dense"), ("dense", "published"), ("sparse", "published"))  # refined, judged against
 
 
@@ -85,9 +90,12 @@ def refine(tracks, settings, method):
 
 def outcomes_of(clean, given, work, sizes, records):
     """Per track, precision.keypoint_outcomes of the refined ``work`` tracks."""
-    return [precision.keypoint_outcomes(c.xy, g.xy, w.xy, w.reason, c.mask, s,
-                                        np.zeros(c.mask.shape, bool) if r is None else r.corrupted)
-            for c, g, w, s, r in zip(clean, given, work, sizes, records)]
+    return [
+        precision.keypoint_outcomes(
+            c.xy, g.xy, w.xy, w.reason, c.mask, s, np.zeros(c.mask.shape, bool) if r is None else r.corrupted
+        )
+        for c, g, w, s, r in zip(clean, given, work, sizes, records)
+    ]
 
 
 def proposal_rows(work, records):
@@ -133,10 +141,14 @@ def mocap_section(args, methods, settings):
                             for i, name in enumerate(("slow", "middle", "fast")):
                                 pooled(by_speed, base + (name,), precision.tally(o, tc == i))
                         if rate:
-                            calib[m] += [(c, r, f"mocap {density} {base[1]} %") for c, r in proposal_rows(work, records)]
+                            calib[m] += [
+                                (c, r, f"mocap {density} {base[1]} %") for c, r in proposal_rows(work, records)
+                            ]
     head = ("method", "noise_%", "labelled", "errors_per_100_poses")
     order = [*groups, "other", "all"]
-    groups = _table(dict(sorted(by_group.items(), key=lambda kv: (kv[0][:-1], order.index(kv[0][-1])))), head + ("group",))
+    groups = _table(
+        dict(sorted(by_group.items(), key=lambda kv: (kv[0][:-1], order.index(kv[0][-1])))), head + ("group",)
+    )
     speeds = _table(by_speed, head + ("speed",))
     cuts = {d: np.mean(e, axis=0).round(2).tolist() for d, e in edges_seen.items()}
     return groups, speeds, cuts, calib
@@ -145,15 +157,21 @@ def mocap_section(args, methods, settings):
 def _table(counts_by_key: dict, names) -> list[dict]:
     rows = []
     for key, counts in counts_by_key.items():
-        rows.append({**dict(zip(names, key)), "keypoints": counts["keypoints"], "drawn": counts["corrupted"],
-                     **precision.rates(counts)})
+        rows.append(
+            {
+                **dict(zip(names, key)),
+                "keypoints": counts["keypoints"],
+                "drawn": counts["corrupted"],
+                **precision.rates(counts),
+            }
+        )
     return rows
 
 
 def load_real(args):
     out = {}
     for name in args.sets:
-        files = REAL_SETS[name](args.data, args.part)[::args.penn_every if name == "penn" else 1]
+        files = REAL_SETS[name](args.data, args.part)[:: args.penn_every if name == "penn" else 1]
         out[name] = bench.load_set(args.data, name, None, files)
         print(f"# {name} ({args.part}): {len(out[name].sets)} files, {out[name].poses} poses", flush=True)
     return out
@@ -166,17 +184,27 @@ def real_section(args, methods, settings, loaded):
         for m in methods:
             total = {}
             for seed in args.seeds:
-                given, records = corruption.corrupt_tracks(ld.tracks, seed=seed, sizes=ld.sizes,
-                                                           rate=precision.REALISTIC_RATE)
+                given, records = corruption.corrupt_tracks(
+                    ld.tracks, seed=seed, sizes=ld.sizes, rate=precision.REALISTIC_RATE
+                )
                 work, _ = refine(given, settings, m)
                 for o in outcomes_of(ld.tracks, given, work, ld.sizes, records):
                     total = precision.add(total, precision.tally(o))
                 calib[m] += [(c, r, name) for c, r in proposal_rows(work, records)]
             r = precision.rates(total)
-            rows.append({"set": name, "method": m, "keypoints": total["keypoints"], "drawn": total["corrupted"],
-                         "moved": total["moved"], "moves_drawn_%": r["precision_moved_%"],
-                         "proposals_drawn_%": r["precision_proposed_%"],
-                         "other_moves_per_1000": r["false_moved_per_1000"], "recall_%": r["recall_%"]})
+            rows.append(
+                {
+                    "set": name,
+                    "method": m,
+                    "keypoints": total["keypoints"],
+                    "drawn": total["corrupted"],
+                    "moved": total["moved"],
+                    "moves_drawn_%": r["precision_moved_%"],
+                    "proposals_drawn_%": r["precision_proposed_%"],
+                    "other_moves_per_1000": r["false_moved_per_1000"],
+                    "recall_%": r["recall_%"],
+                }
+            )
             print(bench._fmt(rows[-1]), flush=True)
     return rows, calib
 
@@ -190,11 +218,21 @@ def clean_section(args, methods, settings, loaded):
             n = sum(int(t.mask.sum()) for t in ld.tracks)
             outlier = sum(int(((w.reason == precision.OUTLIER) & t.mask).sum()) for w, t in zip(work, ld.tracks))
             swap = sum(int(((w.reason == precision.SWAP) & t.mask).sum()) for w, t in zip(work, ld.tracks))
-            moved = sum(int(o["moved"].sum()) for o in outcomes_of(ld.tracks, ld.tracks, work, ld.sizes,
-                                                                    [None] * len(work)))
-            rows.append({"set": name, "method": m, "keypoints": n, "outliers_per_1000": 1000 * outlier / n,
-                         "swapped_per_1000": 1000 * swap / n, "moved>10%_per_1000": 1000 * moved / n,
-                         "proposals": len(proposals.find_proposals([work])), "poses_per_s": ld.poses / seconds})
+            moved = sum(
+                int(o["moved"].sum()) for o in outcomes_of(ld.tracks, ld.tracks, work, ld.sizes, [None] * len(work))
+            )
+            rows.append(
+                {
+                    "set": name,
+                    "method": m,
+                    "keypoints": n,
+                    "outliers_per_1000": 1000 * outlier / n,
+                    "swapped_per_1000": 1000 * swap / n,
+                    "moved>10%_per_1000": 1000 * moved / n,
+                    "proposals": len(proposals.find_proposals([work])),
+                    "poses_per_s": ld.poses / seconds,
+                }
+            )
             print(bench._fmt(rows[-1]), flush=True)
     return rows
 
@@ -203,7 +241,7 @@ CALIBRATION_DATA = ("mocap dense", "mocap sparse", "real")
 
 
 def _calibration_data(where: str) -> str:
-    """"mocap dense" or "mocap sparse" for a motion-capture proposal ("mocap dense 2.5 %"), else "real"."""
+    """ "mocap dense" or "mocap sparse" for a motion-capture proposal ("mocap dense 2.5 %"), else "real"."""
     return " ".join(where.split()[:2]) if where.startswith("mocap") else "real"
 
 
@@ -220,8 +258,10 @@ def calibration_rows(calib: dict) -> list[dict]:
 
 
 # outlier + swapped keypoints per 1,000 on the clean sets before the precision work, per part of the split
-CLEAN_TODAY = {"validation": {"penn": 2.94, "bonn-dense": 4.10, "bonn-sparse": 4.68},
-               "tune": {"penn": 1.98, "bonn-dense": 3.37, "bonn-sparse": 3.19}}
+CLEAN_TODAY = {
+    "validation": {"penn": 2.94, "bonn-dense": 4.10, "bonn-sparse": 4.68},
+    "tune": {"penn": 1.98, "bonn-dense": 3.37, "bonn-sparse": 3.19},
+}
 
 
 def _pick(rows, **match):
@@ -244,32 +284,57 @@ def headline(tables: dict, methods, part: str) -> list[dict]:
                 if mine:
                     worst = max((r for r in mine if r["group"] != "all"), key=lambda r: r[key])
                     total = next(r for r in mine if r["group"] == "all")
-                    row(m, f"mocap, 2.5 % noise, {density}, no error: false {what} per 1,000",
-                        f"{total[key]:.2f} (worst: {worst['group']} {worst[key]:.2f})", f"<= {goal} every group")
+                    row(
+                        m,
+                        f"mocap, 2.5 % noise, {density}, no error: false {what} per 1,000",
+                        f"{total[key]:.2f} (worst: {worst['group']} {worst[key]:.2f})",
+                        f"<= {goal} every group",
+                    )
         for density in ("dense", "sparse"):
-            mine = _pick(groups, method=m, group="all", labelled=density, errors_per_100_poses="1", **{"noise_%": "2.5"})
+            mine = _pick(
+                groups, method=m, group="all", labelled=density, errors_per_100_poses="1", **{"noise_%": "2.5"}
+            )
             for r in mine:
-                row(m, f"mocap, 2.5 % noise, {density}, 1 error per 100 poses: precision of moves / proposals, recall",
+                row(
+                    m,
+                    f"mocap, 2.5 % noise, {density}, 1 error per 100 poses: precision of moves / proposals, recall",
                     f"{r['precision_moved_%']:.1f} / {r['precision_proposed_%']:.1f} %, recall {r['recall_%']:.1f} %",
-                    ">= 90 %")
+                    ">= 90 %",
+                )
         for r in _pick(real, method=m):
-            row(m, f"{r['set']} ({part}), 1 error per 100 poses: moves > 10 % that are the drawn errors",
-                f"{r['moves_drawn_%']:.1f} %", ">= 90 %")
+            row(
+                m,
+                f"{r['set']} ({part}), 1 error per 100 poses: moves > 10 % that are the drawn errors",
+                f"{r['moves_drawn_%']:.1f} %",
+                ">= 90 %",
+            )
         for r in _pick(clean, method=m):
             n = r["outliers_per_1000"] + r["swapped_per_1000"]
             today = CLEAN_TODAY[part][r["set"]]
-            row(m, f"{r['set']} ({part}) as published: outlier + swapped keypoints per 1,000", f"{n:.2f}",
-                f"<= {today / 2:.2f} (half of {today:.2f})")
+            row(
+                m,
+                f"{r['set']} ({part}) as published: outlier + swapped keypoints per 1,000",
+                f"{n:.2f}",
+                f"<= {today / 2:.2f} (half of {today:.2f})",
+            )
         summary = _pick(tables.get("000001 summary", []), method=m)
         if summary:
-            row(m, "000001: corrections that move a keypoint away from the other labelling",
-                f"{sum(r['farther'] for r in summary)} of {sum(r['corrected keypoints'] for r in summary)}", "0")
+            row(
+                m,
+                "000001: corrections that move a keypoint away from the other labelling",
+                f"{sum(r['farther'] for r in summary)} of {sum(r['corrected keypoints'] for r in summary)}",
+                "0",
+            )
         for data in CALIBRATION_DATA:
             high = [r for r in _pick(calib, method=m, data=data) if float(r["confidence"].split("-")[0]) >= 0.5]
             if high:
                 n, k = sum(r["proposals"] for r in high), sum(r["real"] for r in high)
-                row(m, f"calibration, {data}: proposals of confidence >= 0.5 that are drawn errors",
-                    f"{100 * k / max(n, 1):.1f} % of {n}", ">= 95 %")
+                row(
+                    m,
+                    f"calibration, {data}: proposals of confidence >= 0.5 that are drawn errors",
+                    f"{100 * k / max(n, 1):.1f} % of {n}",
+                    ">= 95 %",
+                )
     return out
 
 
@@ -305,8 +370,11 @@ def main() -> None:
     parser.add_argument("--sections", default="mocap,real,clean,check")
     parser.add_argument("--sets", default="penn,bonn-dense,bonn-sparse")
     parser.add_argument("--cameras", type=int, default=4, help="seeded cameras per motion-capture trial and seed")
-    parser.add_argument("--quick", action="store_true", help="the inner loop: 2.5 %% noise, 2 cameras, one seed, "
-                                                             "every 4th Penn Action video")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="the inner loop: 2.5 %% noise, 2 cameras, one seed, every 4th Penn Action video",
+    )
     parser.add_argument("--json", type=Path)
     parser.add_argument("--markdown", type=Path)
     parser.add_argument("--docs", type=Path, help="rewrite the tables section of this file (docs/precision.md)")
@@ -338,8 +406,9 @@ def main() -> None:
     if "mocap" in sections:
         groups, speeds, cuts, c = mocap_section(args, methods, settings)
         tables["mocap by group"], tables["mocap by speed"] = groups, speeds
-        tables["mocap speed terciles"] = [{"labelled": d, "cut points (% of size per frame)": str(e)}
-                                          for d, e in cuts.items()]
+        tables["mocap speed terciles"] = [
+            {"labelled": d, "cut points (% of size per frame)": str(e)} for d, e in cuts.items()
+        ]
         for m in methods:
             calib[m] += c[m]
         for r in groups:
@@ -364,10 +433,12 @@ def main() -> None:
         t1 = time.perf_counter()
         rows = [r for m in methods for r in check_000001(args.data, m)]
         tables["000001 against the other labelling"] = rows
-        tables["000001 summary"] = [{"method": m, "labelling": a, "corrected keypoints": len(mine),
-                                     "farther": sum(r["farther"] for r in mine)}
-                                    for m in methods for a, _ in CHECK_PAIRS
-                                    for mine in [[r for r in rows if r["method"] == m and r["labelling"] == a]]]
+        tables["000001 summary"] = [
+            {"method": m, "labelling": a, "corrected keypoints": len(mine), "farther": sum(r["farther"] for r in mine)}
+            for m in methods
+            for a, _ in CHECK_PAIRS
+            for mine in [[r for r in rows if r["method"] == m and r["labelling"] == a]]
+        ]
         for r in tables["000001 summary"]:
             print(bench._fmt(r), flush=True)
         seconds["check"] = time.perf_counter() - t1

@@ -9,6 +9,7 @@ Prints, per N: the page's size, the time from navigation to the first proposal d
 time per decision (record it, count, move on, draw the next): measured in the page, and as key presses
 sent by Playwright (which adds its round trip).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,9 +30,10 @@ def repeated_page(html: str, n: int) -> str:
     end = html.index("</script>", start)
     data = json.loads(html[start:end])
     views, props = data["views"], data["decisions"]["proposals"]
-    data["views"] = [dict(views[i % len(views)], images=[f"missing/{i}_{j}.jpg" for j in
-                                                          range(len(views[i % len(views)]["rows"]))])
-                     for i in range(n)]
+    data["views"] = [
+        dict(views[i % len(views)], images=[f"missing/{i}_{j}.jpg" for j in range(len(views[i % len(views)]["rows"]))])
+        for i in range(n)
+    ]
     data["decisions"]["proposals"] = [dict(props[i % len(props)], id=i) for i in range(n)]
     return html[:start] + json.dumps(data, separators=(",", ":")).replace("</", "<\\/") + html[end:]
 
@@ -62,9 +64,11 @@ def main() -> None:
                 const t0 = performance.now();
                 for (let i = 0; i < {args.keys}; i++) decide("reject");
                 return (performance.now() - t0) / {args.keys}; }}""")
-            print(f"{n} proposals: page {path.stat().st_size / 1e6:.1f} MB, first proposal drawn after "
-                  f"{loaded:.2f} s; per decision (record, count, draw the next): {in_page:.1f} ms in the page, "
-                  f"{1000 * per_key:.1f} ms as a key press sent by Playwright (means of {args.keys})")
+            print(
+                f"{n} proposals: page {path.stat().st_size / 1e6:.1f} MB, first proposal drawn after "
+                f"{loaded:.2f} s; per decision (record, count, draw the next): {in_page:.1f} ms in the page, "
+                f"{1000 * per_key:.1f} ms as a key press sent by Playwright (means of {args.keys})"
+            )
             page.close()
         browser.close()
 

@@ -17,6 +17,7 @@ jarfix's modules are compiled to bytecode first, as ``pip install`` does (an edi
 it on the first run, unless PYTHONDONTWRITEBYTECODE is set, as on the development machine: then
 every run compiled its ~60 modules again, 0.15-0.2 CPU-s, before the workers start).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -116,15 +117,21 @@ def side_by_side(src: Path, tmp: Path, repeat: int, jobs: int | None, label: str
                 runs[what].append(measure(jarfix_cmd(src, target, jobs)))
     med = {w: {k: statistics.median(x[k] for x in v) for k in ("wall", "cpu", "peak_MB")} for w, v in runs.items()}
     load = os.getloadavg()
-    print(f"\n{label}: {poses:,} poses, {repeat} repeats (pairs alternated), medians; "
-          f"load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"\n{label}: {poses:,} poses, {repeat} repeats (pairs alternated), medians; "
+        f"load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} on {os.cpu_count()} cores"
+    )
     print("| what | wall s | CPU s | peak MB (all processes) | poses/s (wall) | poses/s (CPU) |")
     print("|---|---|---|---|---|---|")
     for w, m in med.items():
-        print(f"| {w} | {m['wall']:.2f} | {m['cpu']:.2f} | {m['peak_MB']:.0f} | {poses / m['wall']:,.0f} | "
-              f"{poses / m['cpu']:,.0f} |")
-    print(f"jarfix / floor: CPU {med['jarfix']['cpu'] / med['floor']['cpu']:.2f}x (goal <= 3), "
-          f"wall {med['jarfix']['wall'] / med['floor']['wall']:.2f}x (goal <= 2)")
+        print(
+            f"| {w} | {m['wall']:.2f} | {m['cpu']:.2f} | {m['peak_MB']:.0f} | {poses / m['wall']:,.0f} | "
+            f"{poses / m['cpu']:,.0f} |"
+        )
+    print(
+        f"jarfix / floor: CPU {med['jarfix']['cpu'] / med['floor']['cpu']:.2f}x (goal <= 3), "
+        f"wall {med['jarfix']['wall'] / med['floor']['wall']:.2f}x (goal <= 2)"
+    )
     print("all runs (wall s / CPU s):", {w: [f"{x['wall']:.2f}/{x['cpu']:.2f}" for x in v] for w, v in runs.items()})
 
 
@@ -135,8 +142,13 @@ def count_poses(folder: Path) -> int:
 def build_big(folder: Path, path: Path, poses: int) -> int:
     """One COCO file of ``poses`` annotations: whole copies of FOLDER's files, ids offset per copy."""
     docs = [json.loads(f.read_text()) for f in sorted(folder.glob("*.json"))]
-    out = {"info": {"description": f"{poses} poses: re-identified copies of {folder}"}, "videos": [], "images": [],
-           "annotations": [], "categories": docs[0]["categories"]}
+    out = {
+        "info": {"description": f"{poses} poses: re-identified copies of {folder}"},
+        "videos": [],
+        "images": [],
+        "annotations": [],
+        "categories": docs[0]["categories"],
+    }
     copy = 0
     while len(out["annotations"]) < poses:
         for d in docs:
@@ -148,8 +160,9 @@ def build_big(folder: Path, path: Path, poses: int) -> int:
             for im in d["images"]:
                 out["images"].append({**im, "id": im["id"] + off, "video_id": im["video_id"] + off})
             for a in d["annotations"]:
-                out["annotations"].append({**a, "id": a["id"] + off, "image_id": a["image_id"] + off,
-                                           "track_id": a["track_id"] + off})
+                out["annotations"].append(
+                    {**a, "id": a["id"] + off, "image_id": a["image_id"] + off, "track_id": a["track_id"] + off}
+                )
         copy += 1
     del out["annotations"][poses:]
     used = {a["image_id"] for a in out["annotations"]}
@@ -162,7 +175,9 @@ def build_big(folder: Path, path: Path, poses: int) -> int:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folder", nargs="?", default=str(Path(__file__).resolve().parents[2] / "shared/data/penn_action/dev"))
+    parser.add_argument(
+        "folder", nargs="?", default=str(Path(__file__).resolve().parents[2] / "shared/data/penn_action/dev")
+    )
     parser.add_argument("--repeat", type=int, default=5, help="0: no folder run")
     parser.add_argument("--big-poses", type=int, default=100_000, help="0: no big file")
     parser.add_argument("--big-repeat", type=int, default=3)
@@ -173,8 +188,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         if args.repeat:
-            side_by_side(folder, tmp, args.repeat, args.jobs, f"{folder} ({len(list(folder.glob('*.json')))} files)",
-                         count_poses(folder))
+            side_by_side(
+                folder,
+                tmp,
+                args.repeat,
+                args.jobs,
+                f"{folder} ({len(list(folder.glob('*.json')))} files)",
+                count_poses(folder),
+            )
         if args.big_poses:
             big_dir = tmp / "big"
             big_dir.mkdir()

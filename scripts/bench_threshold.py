@@ -10,6 +10,7 @@ moved more than 10 %. The videos are the fixed split's (jarfix.research.benchmar
 
     nice python scripts/bench_threshold.py --data ../shared/data --part validation --seeds 5,6,7 [--rate 0.05]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,18 +22,21 @@ import numpy as np
 
 from jarfix import pipeline
 from jarfix.adapters import coco, posetrack
+from jarfix.numerics.trajectory import vector_length
 from jarfix.research.benchmark import corruption, split
 from jarfix.settings import Settings
 from jarfix.tracks import OUTLIER, SWAP
-from jarfix.numerics.trajectory import vector_length
 
 ROOT = Path(__file__).resolve().parents[1]
 THRESHOLDS = (0.0, 0.1, 0.3, 0.5, 0.7)
 
 
 def load(data: Path, name: str, part: str):
-    files, adapter = ((split.penn_action(data, part), coco) if name == "penn"
-                      else (split.bonn(data, name.split("-")[1], part), posetrack))
+    files, adapter = (
+        (split.penn_action(data, part), coco)
+        if name == "penn"
+        else (split.bonn(data, name.split("-")[1], part), posetrack)
+    )
     tracks, sizes = [], []
     for f in files:
         s = adapter.read(f)
@@ -64,23 +68,29 @@ def keypoints(clean, given, sizes, records) -> dict:
         out["restored_uncorrected"] += int((mask & bad & ~corrected & (off < 0.10)).sum())
         out["damaged_uncorrected"] += int((mask & ~bad & ~corrected & (off > 0.05)).sum())
         trust = w.trust if w.trust is not None else np.full(mask.shape, np.nan)  # None: a track left unchanged
-        out["rows"].append(np.c_[trust[corrected], bad[corrected], off[corrected] < 0.10, off[corrected] > 0.05,
-                                 moved[corrected]])
+        out["rows"].append(
+            np.c_[trust[corrected], bad[corrected], off[corrected] < 0.10, off[corrected] > 0.05, moved[corrected]]
+        )
     out["rows"] = np.concatenate(out["rows"]) if out["rows"] else np.zeros((0, 5))
     return out
 
 
 def at_threshold(runs: list[dict], threshold: float) -> dict:
-    tot = {k: sum(r[k] for r in runs) for k in ("keypoints", "drawn", "good", "restored_uncorrected",
-                                                 "damaged_uncorrected")}
+    tot = {
+        k: sum(r[k] for r in runs)
+        for k in ("keypoints", "drawn", "good", "restored_uncorrected", "damaged_uncorrected")
+    }
     rows = np.concatenate([r["rows"] for r in runs])
     on = rows[:, 0] >= threshold
     bad, ok, hurt, moved = (rows[:, j] > 0 for j in range(1, 5))
     big = on & moved
-    return {"threshold": threshold, "corrected_per_1000": 1000 * on.sum() / max(tot["keypoints"], 1),
-            "restored_%": 100 * (tot["restored_uncorrected"] + (on & bad & ok).sum()) / max(tot["drawn"], 1),
-            "damage_%": 100 * (tot["damaged_uncorrected"] + (on & ~bad & hurt).sum()) / max(tot["good"], 1),
-            "moves_drawn_%": 100 * (big & bad).sum() / max(big.sum(), 1)}
+    return {
+        "threshold": threshold,
+        "corrected_per_1000": 1000 * on.sum() / max(tot["keypoints"], 1),
+        "restored_%": 100 * (tot["restored_uncorrected"] + (on & bad & ok).sum()) / max(tot["drawn"], 1),
+        "damage_%": 100 * (tot["damaged_uncorrected"] + (on & ~bad & hurt).sum()) / max(tot["good"], 1),
+        "moves_drawn_%": 100 * (big & bad).sum() / max(big.sum(), 1),
+    }
 
 
 def main() -> None:
@@ -106,9 +116,11 @@ def main() -> None:
         for label, runs in ((f"{args.rate:g}", drawn), ("none", published)):
             for t in THRESHOLDS:
                 r = at_threshold(runs, t)
-                cells = (f"{r['corrected_per_1000']:.2f}",) + ((f"{r['restored_%']:.2f}", f"{r['damage_%']:.2f}",
-                                                                f"{r['moves_drawn_%']:.1f}") if label != "none"
-                                                               else ("", "", ""))
+                cells = (f"{r['corrected_per_1000']:.2f}",) + (
+                    (f"{r['restored_%']:.2f}", f"{r['damage_%']:.2f}", f"{r['moves_drawn_%']:.1f}")
+                    if label != "none"
+                    else ("", "", "")
+                )
                 print(f"| {name} | {label} | {t:g} | " + " | ".join(cells) + " |", flush=True)
 
 

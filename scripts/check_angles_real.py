@@ -8,6 +8,7 @@ annotated keypoint and its reconstruction, and whether the reconstruction marks 
 annotated keypoints. ``--roots`` also prints the base point comparison behind the root choice
 (docs/pipeline.md); ``--limbs`` how far the estimated limb lengths move from the observed ones.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -19,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix.angles.decomposition import decompose, reconstruct
 from jarfix.angles.basepoint import smooth_base
-from jarfix.tracks import track_size
+from jarfix.angles.decomposition import decompose, reconstruct
 from jarfix.angles.skeleton import build_tree
+from jarfix.tracks import track_size
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 SETS = {  # name: (glob under the data folder, adapter module)
@@ -36,10 +37,9 @@ SETS = {  # name: (glob under the data folder, adapter module)
 def read_tracks(path: str, adapter: str) -> list:
     """The tracks of one file, through jarfix.adapters."""
     import importlib
+
     module = importlib.import_module(f"jarfix.adapters.{adapter}")
     return module.read(path).tracks
-
-
 
 
 def sized_tracks(data: Path, name: str, adapter):
@@ -49,6 +49,7 @@ def sized_tracks(data: Path, name: str, adapter):
             size = track_size(track)
             if size > 1.0:
                 yield track, size
+
 
 def files_of(data: Path, name: str) -> list[str]:
     pattern, _ = SETS[name]
@@ -137,8 +138,10 @@ def compare_roots(data: Path, fps: float = 30.0) -> None:
             exists = np.concatenate(present[cand]).mean()
             r = np.concatenate(residuals.get(cand, [np.array([])])) * 100
             if r.size:
-                print(f"{name:26s}{cand:14s}{exists:8.3f}{np.sqrt(np.mean(r ** 2)):8.2f}{np.median(r):8.2f}"
-                      f"{np.percentile(r, 90):8.2f}{r.size:8d}")
+                print(
+                    f"{name:26s}{cand:14s}{exists:8.3f}{np.sqrt(np.mean(r**2)):8.2f}{np.median(r):8.2f}"
+                    f"{np.percentile(r, 90):8.2f}{r.size:8d}"
+                )
             else:
                 print(f"{name:26s}{cand:14s}{exists:8.3f}{'-':>8s}{'-':>8s}{'-':>8s}{0:8d}")
 
@@ -181,6 +184,7 @@ def hidden_root_error(data: Path, seed: int = 0) -> None:
 def compare_limbs(data: Path) -> None:
     """How far the estimated limb lengths move from the observed ones, and how long it takes."""
     from jarfix.angles.limbs import estimate_lengths
+
     print("\nlimb lengths: |estimated - observed| / observed, where observed, %")
     print(f"{'set':26s}{'median':>8s}{'p90':>8s}{'p99':>8s}{'s/track':>9s}{'max s':>8s}")
     for name in SETS:
@@ -198,8 +202,10 @@ def compare_limbs(data: Path) -> None:
                 ok = dec.length_mask & (dec.lengths > 0)
                 changes.append(np.abs(est[ok] - dec.lengths[ok]) / dec.lengths[ok])
         c = np.concatenate(changes) * 100
-        print(f"{name:26s}{np.median(c):8.2f}{np.percentile(c, 90):8.2f}{np.percentile(c, 99):8.2f}"
-              f"{np.mean(times):9.3f}{np.max(times):8.3f}")
+        print(
+            f"{name:26s}{np.median(c):8.2f}{np.percentile(c, 90):8.2f}{np.percentile(c, 99):8.2f}"
+            f"{np.mean(times):9.3f}{np.max(times):8.3f}"
+        )
 
 
 def main(argv=None) -> int:
@@ -217,9 +223,13 @@ def main(argv=None) -> int:
     worst = 0.0
     for name, s in results.items():
         worst = max(worst, s["max_absolute"], s["max_relative"])
-        print(f"{name:26s}{s['tracks']:7d}{s['poses']:7d}{s['max_absolute']:18.2e}{s['max_relative']:18.2e}  {s['roots']}")
-    print(f"max error over all tracks, both kinds, default and torso roots: {worst:.2e} px "
-          f"({time.perf_counter() - t0:.1f} s)")
+        print(
+            f"{name:26s}{s['tracks']:7d}{s['poses']:7d}{s['max_absolute']:18.2e}{s['max_relative']:18.2e}  {s['roots']}"
+        )
+    print(
+        f"max error over all tracks, both kinds, default and torso roots: {worst:.2e} px "
+        f"({time.perf_counter() - t0:.1f} s)"
+    )
     if args.roots:
         compare_roots(args.data)
         hidden_root_error(args.data)

@@ -8,9 +8,11 @@ versions share only the venv's third-party packages). Both commands run on the w
 (every ``*.json`` below it; files of the other format fail in both, and their error lines are
 compared too), once per method (``jar``: the default settings, with ``--report``);
 COCO results lists (``*/detections/camNN.json``) run one by one with their ``camNN_images.json``.
-Compared: exit status, stdout (the summary), stderr (its error lines; the progress bars are left out) and every output file, byte for byte. Exit status 0 when all
+Compared: exit status, stdout (the summary), stderr (its error lines; the progress bars are left out) and every
+output file, byte for byte. Exit status 0 when all
 are identical, 1 otherwise (the differences are listed).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,8 +53,12 @@ def runs(data: Path, methods: list[str]) -> list[tuple[str, list[str]]]:
         if images.is_file():
             for method in methods:
                 extra = [] if method == "jar" else ["--method", method]
-                out.append((f"coco-{method}-{results.parent.parent.name}-{results.stem}",
-                            ["coco", str(results), "{out}.json", "--images", str(images), *extra]))
+                out.append(
+                    (
+                        f"coco-{method}-{results.parent.parent.name}-{results.stem}",
+                        ["coco", str(results), "{out}.json", "--images", str(images), *extra],
+                    )
+                )
     return out
 
 
@@ -75,10 +81,12 @@ def _messages(stderr: bytes, work: Path) -> bytes:
 
 def differing_files(a: Path, b: Path) -> list[str]:
     """Relative paths that differ (or exist on one side only) below a and b."""
-    names = {str(p.relative_to(a)) for p in a.rglob("*") if p.is_file()} | \
-            {str(p.relative_to(b)) for p in b.rglob("*") if p.is_file()}
-    return sorted(n for n in names
-                  if not ((a / n).is_file() and (b / n).is_file() and filecmp.cmp(a / n, b / n, shallow=False)))
+    names = {str(p.relative_to(a)) for p in a.rglob("*") if p.is_file()} | {
+        str(p.relative_to(b)) for p in b.rglob("*") if p.is_file()
+    }
+    return sorted(
+        n for n in names if not ((a / n).is_file() and (b / n).is_file() and filecmp.cmp(a / n, b / n, shallow=False))
+    )
 
 
 def checkout(ref: str, where: Path) -> Path:
@@ -109,8 +117,11 @@ def main(argv=None) -> int:
                 start = time.perf_counter()
                 (tmp / side).mkdir()
                 got[side] = run_all(tree, launcher, tmp / side, plan)
-                print(f"{side} ({args.old if side == 'old' else args.new or 'working tree'}): "
-                      f"{time.perf_counter() - start:.0f} s", flush=True)
+                print(
+                    f"{side} ({args.old if side == 'old' else args.new or 'working tree'}): "
+                    f"{time.perf_counter() - start:.0f} s",
+                    flush=True,
+                )
             bad = []
             for name, _ in plan:
                 if got["old"][name] != got["new"][name]:
@@ -120,9 +131,11 @@ def main(argv=None) -> int:
             for line in bad:
                 print(line)
             failed = sum(1 for r in got["new"].values() if r[0] != 0)
-            print(f"{'IDENTICAL' if not bad else 'DIFFERENT'}: {len(plan)} runs ({failed} with exit status != 0 "
-                  f"in both, from files of the other format), {outputs} output files compared byte for byte; "
-                  f"{len(bad)} difference(s)")
+            print(
+                f"{'IDENTICAL' if not bad else 'DIFFERENT'}: {len(plan)} runs ({failed} with exit status != 0 "
+                f"in both, from files of the other format), {outputs} output files compared byte for byte; "
+                f"{len(bad)} difference(s)"
+            )
             return 1 if bad else 0
         finally:
             for tree in trees.values():

@@ -13,6 +13,7 @@ share of the budget, so slower models take fewer steps — the steps are reporte
 JSON file after each model (--results), so an interrupted run resumes with the models not done.
 Figures: MSE in degrees² against the clean / reference angles, all frames.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from jarfix.research.baselines import smoothnet as B
 from jarfix.refine import model as jm
-from jarfix.research.training import evaluation as T# metrics, real-data tracks, refinement helpers
+from jarfix.research.baselines import smoothnet as B
+from jarfix.research.training import evaluation as T  # metrics, real-data tracks, refinement helpers
 from jarfix.research.training import synth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,8 +56,12 @@ def train_model(model, seconds, batch, seed, lr, window=100, max_steps=10**9):
         opt.step()
         step += 1
     model.eval()
-    return {"steps": step, "train_windows": step * batch, "train_seconds": round(time.time() - t0, 1),
-            "last_train_mse_deg2": loss.item() * T.RAD2}
+    return {
+        "steps": step,
+        "train_windows": step * batch,
+        "train_seconds": round(time.time() - t0, 1),
+        "last_train_mse_deg2": loss.item() * T.RAD2,
+    }
 
 
 class _Sets:
@@ -64,8 +69,10 @@ class _Sets:
 
     def __init__(self, seed, n_test, real=True, stride=25):
         ranges = synth.load_ranges()
-        self.syn = {label: synth.generate(seed + 1, n_test, cfg, ranges)
-                    for label, cfg in (("paper", synth.SynthConfig.paper()), ("mixture", synth.SynthConfig()))}
+        self.syn = {
+            label: synth.generate(seed + 1, n_test, cfg, ranges)
+            for label, cfg in (("paper", synth.SynthConfig.paper()), ("mixture", synth.SynthConfig()))
+        }
         xv, _, cv = synth.generate(seed + 2, 5000, synth.SynthConfig(), ranges)
         self.sg, _ = T.pick_savgol(xv, cv)
         self.real, self.stride = {}, stride
@@ -84,13 +91,16 @@ class _Sets:
 
     def baselines(self):
         out = {}
-        for label, (x, o, c) in self.syn.items():
+        for label, (x, _, c) in self.syn.items():
             out[label] = {"noisy": T.mse_deg2(x, c), "savgol": T.mse_deg2(T.savgol(x, *self.sg), c)}
         for label, (ref, noisy) in self.real.items():
             sgs = [T.savgol(n, T.odd_at_most(self.sg[0], len(n)), self.sg[1]) for n in noisy]
-            out[label] = {"noisy": T.mse_deg2(np.concatenate(noisy), np.concatenate(ref)),
-                          "savgol": T.mse_deg2(np.concatenate(sgs), np.concatenate(ref)),
-                          "tracks": len(ref), "frames": int(sum(map(len, ref)))}
+            out[label] = {
+                "noisy": T.mse_deg2(np.concatenate(noisy), np.concatenate(ref)),
+                "savgol": T.mse_deg2(np.concatenate(sgs), np.concatenate(ref)),
+                "tracks": len(ref),
+                "frames": int(sum(map(len, ref))),
+            }
         out["savgol_params"] = list(map(int, self.sg))
         return out
 
@@ -98,8 +108,7 @@ class _Sets:
         out = {}
         t0 = time.time()
         for label, (x, o, c) in self.syn.items():
-            y = (B.smoothnet_refine_angles(x, o, model=model) if smoothnet
-                 else T.predict_windows(model, x, o, batch=512))
+            y = B.smoothnet_refine_angles(x, o, model=model) if smoothnet else T.predict_windows(model, x, o, batch=512)
             out[label] = T.mse_deg2(y, c)
         for label, (ref, noisy) in self.real.items():
             try:
@@ -129,20 +138,27 @@ def _by_length(fn, seqs):
 def table(res):
     cols = ["paper", "mixture", "penn_action", "bonn_dense"]
     base = res["baselines"]
-    lines = ["| model | parameters | train steps (windows) | paper-only synthetic | mixture synthetic | "
-             "Penn Action real + injected | Bonn PoseTrack dense real + injected |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| model | parameters | train steps (windows) | paper-only synthetic | mixture synthetic | "
+        "Penn Action real + injected | Bonn PoseTrack dense real + injected |",
+        "|---|---|---|---|---|---|---|",
+    ]
     f = lambda v: "–" if v is None else f"{v:.2f}"  # noqa: E731
     for name in ("noisy", "savgol"):
         label = "noisy input" if name == "noisy" else f"Savitzky-Golay {tuple(base['savgol_params'])}"
         lines.append(f"| {label} | – | – | " + " | ".join(f(base.get(c, {}).get(name)) for c in cols) + " |")
     for name, r in res["models"].items():
-        lines.append(f"| {name} | {r['parameters']:,} | {r['train']['steps']:,} ({r['train']['train_windows']:,}) | "
-                     + " | ".join(f(r["test"].get(c)) for c in cols) + " |")
+        lines.append(
+            f"| {name} | {r['parameters']:,} | {r['train']['steps']:,} ({r['train']['train_windows']:,}) | "
+            + " | ".join(f(r["test"].get(c)) for c in cols)
+            + " |"
+        )
     if "shipped" in res:
         r = res["shipped"]
-        lines.append(f"| shipped refiner.pt (BiGRU-Attention, scripts/train.py) | {r['parameters']:,} | "
-                     f"{r['steps']:,} | " + " | ".join(f(r["test"].get(c)) for c in cols) + " |")
+        lines.append(
+            f"| shipped refiner.pt (BiGRU-Attention, scripts/train.py) | {r['parameters']:,} | "
+            f"{r['steps']:,} | " + " | ".join(f(r["test"].get(c)) for c in cols) + " |"
+        )
     return "\n".join(lines)
 
 
@@ -150,8 +166,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--models", nargs="*", default=list(B.ARCHITECTURES) + ["SmoothNet"])
     ap.add_argument("--seconds", type=float, default=150.0, help="training wall time per model")
-    ap.add_argument("--steps", type=int, default=None,
-                    help="train every model for this many steps instead (equal steps, not equal time)")
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="train every model for this many steps instead (equal steps, not equal time)",
+    )
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--lr", type=float, default=3e-3)
@@ -167,18 +187,29 @@ def main(argv=None):
     path = Path(args.results)
     res = json.loads(path.read_text()) if path.is_file() else {}
     res.setdefault("models", {})
-    res["setup"] = {"budget": f"same number of steps ({args.steps})" if args.steps else "same wall time per model",
-                    "seconds": None if args.steps else args.seconds, "steps": args.steps, "batch": args.batch,
-                    "seed": args.seed, "lr": args.lr, "test_windows": args.test_windows,
-                    "cpu": platform.processor() or platform.machine(), "threads": torch.get_num_threads(),
-                    "torch": torch.__version__, "real_stride": 25}
+    res["setup"] = {
+        "budget": f"same number of steps ({args.steps})" if args.steps else "same wall time per model",
+        "seconds": None if args.steps else args.seconds,
+        "steps": args.steps,
+        "batch": args.batch,
+        "seed": args.seed,
+        "lr": args.lr,
+        "test_windows": args.test_windows,
+        "cpu": platform.processor() or platform.machine(),
+        "threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "real_stride": 25,
+    }
     sets = _Sets(args.seed, args.test_windows, real=not args.no_real)
     res["baselines"] = sets.baselines()
     print(json.dumps(res["baselines"]), flush=True)
     if not args.no_shipped and "shipped" not in res:
         m = jm.load_default()
-        res["shipped"] = {"parameters": B.n_params(m), "steps": jm.model_card()["training"]["steps"],
-                          "test": sets.evaluate(m)}
+        res["shipped"] = {
+            "parameters": B.n_params(m),
+            "steps": jm.model_card()["training"]["steps"],
+            "test": sets.evaluate(m),
+        }
     for name in args.models:
         if name in res["models"]:
             print(f"{name}: done already", flush=True)
@@ -186,23 +217,44 @@ def main(argv=None):
         torch.manual_seed(args.seed)
         if name == "SmoothNet":
             model = B.SmoothNet()
-            tr = train_model(model, seconds, args.batch, args.seed, args.lr, window=model.config.window,
-                             max_steps=max_steps)
+            tr = train_model(
+                model, seconds, args.batch, args.seed, args.lr, window=model.config.window, max_steps=max_steps
+            )
             test = sets.evaluate(model, smoothnet=True)
             if args.smoothnet_out:
                 out = Path(args.smoothnet_out)
                 B.save_smoothnet(model, out / B.SMOOTHNET_FILE)
-                card = {"model": "SmoothNet architecture (Zeng et al. 2022) per angle sequence, jarfix.research.baselines.smoothnet.SmoothNet",
-                        "config": model.config.__dict__, "parameters": B.n_params(model),
-                        "published_structure": "window 32, hidden 512, residual hidden 512, 3 blocks, dropout 0.5; here smaller (config)",
-                        "input": "32-frame window of angles (radians), median of observed samples subtracted; no observed flag",
-                        "synthetic_data": {**synth.SynthConfig(window=model.config.window).__dict__},
-                        "training": {**tr, "seed": args.seed, "batch": args.batch,
-                                     "optimizer": f"AdamW peak lr {args.lr}, warm-up + cosine over {args.seconds:.0f} s, grad clip 1.0, MSE (rad²)",
-                                     "cpu": res["setup"]["cpu"], "threads": torch.get_num_threads(), "torch": torch.__version__},
-                        "test_mse_deg2": test, "test_note": "scripts/compare_models.py test sets; whole windows/tracks refined "
-                                                            "with smoothnet_refine_angles (windows 32, stride 16, averaged)",
-                        "baselines_mse_deg2": res["baselines"]}
+                card = {
+                    "model": (
+                        "SmoothNet architecture (Zeng et al. 2022) per angle sequence, "
+                        "jarfix.research.baselines.smoothnet.SmoothNet"
+                    ),
+                    "config": model.config.__dict__,
+                    "parameters": B.n_params(model),
+                    "published_structure": (
+                        "window 32, hidden 512, residual hidden 512, 3 blocks, dropout 0.5; here smaller (config)"
+                    ),
+                    "input": (
+                        "32-frame window of angles (radians), median of observed samples subtracted; no observed flag"
+                    ),
+                    "synthetic_data": {**synth.SynthConfig(window=model.config.window).__dict__},
+                    "training": {
+                        **tr,
+                        "seed": args.seed,
+                        "batch": args.batch,
+                        "optimizer": (
+                            f"AdamW peak lr {args.lr}, warm-up + cosine over {args.seconds:.0f} s, "
+                            "grad clip 1.0, MSE (rad²)"
+                        ),
+                        "cpu": res["setup"]["cpu"],
+                        "threads": torch.get_num_threads(),
+                        "torch": torch.__version__,
+                    },
+                    "test_mse_deg2": test,
+                    "test_note": "scripts/compare_models.py test sets; whole windows/tracks refined "
+                    "with smoothnet_refine_angles (windows 32, stride 16, averaged)",
+                    "baselines_mse_deg2": res["baselines"],
+                }
                 (out / B.SMOOTHNET_CARD).write_text(json.dumps(card, indent=1) + "\n")
         else:
             model = B.build(name)

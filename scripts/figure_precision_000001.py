@@ -11,6 +11,7 @@ the published file against Bonn, Bonn against the published file, on the frames 
 proposals that move a keypoint away from the other labelling come first (by how much farther), then
 the others by how far they move it.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,10 +24,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402
 import bench_precision as bp  # noqa: E402
 
-from jarfix import pipeline# noqa: E402
-from jarfix.adapters import posetrack# noqa: E402
-from jarfix.research.benchmark import precision# noqa: E402
-from jarfix.review import proposals# noqa: E402
+from jarfix import pipeline  # noqa: E402
+from jarfix.adapters import posetrack  # noqa: E402
+from jarfix.research.benchmark import precision  # noqa: E402
+from jarfix.review import proposals  # noqa: E402
 
 CROP = 130  # px either side of the keypoint
 AGAINST = {mine: theirs for mine, theirs in bp.CHECK_PAIRS}
@@ -48,29 +49,52 @@ def panels(data: Path, method: str) -> list[dict]:
             moved = np.linalg.norm(t.keypoints[rows, k, :2] - t.original[rows, k, :2], axis=-1)
             theirs = [_theirs(t, int(row), int(kp), other) for row, kp in zip(rows, k)]
             # the frame the other labelling judges worst where it labels one, else the longest move
-            worse = [np.linalg.norm(t.keypoints[row, kp, :2] - o) - np.linalg.norm(t.original[row, kp, :2] - o)
-                     if o is not None else -np.inf for row, kp, o in zip(rows, k, theirs)]
+            worse = [
+                np.linalg.norm(t.keypoints[row, kp, :2] - o) - np.linalg.norm(t.original[row, kp, :2] - o)
+                if o is not None
+                else -np.inf
+                for row, kp, o in zip(rows, k, theirs)
+            ]
             i = int(np.argmax(worse)) if np.isfinite(max(worse)) else int(np.argmax(moved))
             row, kp, theirs = int(rows[i]), int(k[i]), theirs[i]
             before = None if theirs is None else float(np.linalg.norm(t.original[row, kp, :2] - theirs))
             after = None if theirs is None else float(np.linalg.norm(t.keypoints[row, kp, :2] - theirs))
-            out.append({"labelling": mine, "against": AGAINST[mine], "kind": p.kind, "track": p.track,
-                        "frame": int(t.frames[row]), "frames": [int(f) for f in t.frames[p.rows]],
-                        "keypoint": t.layout.names[kp], "confidence": p.confidence, "moved": float(moved[i]),
-                        "pose": t.original[row, :, :2], "pose_mask": t.original[row, :, 2] > 0,
-                        "skeleton": t.layout.skeleton, "read": t.original[row, kp, :2],
-                        "fixed": t.keypoints[row, kp, :2], "theirs": theirs, "before": before, "after": after,
-                        "image": data / "posetrack18_samples" / image_of[annset.document["annotations"][
-                            int(t.annotations[row])]["image_id"]]})
+            out.append(
+                {
+                    "labelling": mine,
+                    "against": AGAINST[mine],
+                    "kind": p.kind,
+                    "track": p.track,
+                    "frame": int(t.frames[row]),
+                    "frames": [int(f) for f in t.frames[p.rows]],
+                    "keypoint": t.layout.names[kp],
+                    "confidence": p.confidence,
+                    "moved": float(moved[i]),
+                    "pose": t.original[row, :, :2],
+                    "pose_mask": t.original[row, :, 2] > 0,
+                    "skeleton": t.layout.skeleton,
+                    "read": t.original[row, kp, :2],
+                    "fixed": t.keypoints[row, kp, :2],
+                    "theirs": theirs,
+                    "before": before,
+                    "after": after,
+                    "image": data
+                    / "posetrack18_samples"
+                    / image_of[annset.document["annotations"][int(t.annotations[row])]["image_id"]],
+                }
+            )
     worse = [p for p in out if p["after"] is not None and p["after"] > p["before"]]
     rest = [p for p in out if p not in worse]
-    return (sorted(worse, key=lambda p: p["before"] - p["after"])
-            + sorted(rest, key=lambda p: -p["moved"]))
+    return sorted(worse, key=lambda p: p["before"] - p["after"]) + sorted(rest, key=lambda p: -p["moved"])
 
 
 def _theirs(t, row: int, kp: int, other) -> np.ndarray | None:
     """Where the other labelling's nearest person on the row's frame has keypoint ``kp`` (None: nowhere)."""
-    poses = [(o.original[j, :, :2], o.original[j, :, 2] > 0) for o in other for j in np.flatnonzero(o.frames == t.frames[row])]
+    poses = [
+        (o.original[j, :, :2], o.original[j, :, 2] > 0)
+        for o in other
+        for j in np.flatnonzero(o.frames == t.frames[row])
+    ]
     j = precision.nearest_pose(t.original[row, :, :2], t.original[row, :, 2] > 0, poses)
     return poses[j][0][kp] if j is not None and poses[j][1][kp] else None
 
@@ -104,11 +128,16 @@ def draw(entries: list[dict], path: Path, columns: int = 4) -> None:
         ax.set_ylim(min(h, cy + CROP), max(0, cy - CROP))
         judged = "" if e["theirs"] is None else f"\n{e['before']:.0f} -> {e['after']:.0f} px from {e['against']}"
         span = f"{e['frames'][0]}-{e['frames'][-1]}" if len(e["frames"]) > 1 else f"{e['frames'][0]}"
-        ax.set_title(f"{e['labelling']}, track {e['track']}, frames {span}\n{e['keypoint']} {e['kind']} "
-                     f"(frame {e['frame']}), conf {e['confidence']:.2f}{judged}", fontsize=8)
-    handles = [Line2D([], [], ls="", marker="o", mfc="none", mec="tab:red", mew=2, label="as read"),
-               Line2D([], [], ls="", marker="x", color="tab:blue", mew=2, label="fix mode"),
-               Line2D([], [], ls="", marker="+", color="tab:green", mew=2, ms=9, label="the other labelling")]
+        ax.set_title(
+            f"{e['labelling']}, track {e['track']}, frames {span}\n{e['keypoint']} {e['kind']} "
+            f"(frame {e['frame']}), conf {e['confidence']:.2f}{judged}",
+            fontsize=8,
+        )
+    handles = [
+        Line2D([], [], ls="", marker="o", mfc="none", mec="tab:red", mew=2, label="as read"),
+        Line2D([], [], ls="", marker="x", color="tab:blue", mew=2, label="fix mode"),
+        Line2D([], [], ls="", marker="+", color="tab:green", mew=2, ms=9, label="the other labelling"),
+    ]
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -126,10 +155,12 @@ def main() -> None:
     entries = panels(args.data, args.method)
     for e in entries:
         judged = "" if e["theirs"] is None else f"  {e['before']:.1f} -> {e['after']:.1f} px from {e['against']}"
-        print(f"{e['labelling']} track {e['track']} frames {e['frames']} {e['keypoint']} {e['kind']} "
-              f"conf {e['confidence']:.3f} moved {e['moved']:.1f} px{judged}")
+        print(
+            f"{e['labelling']} track {e['track']} frames {e['frames']} {e['keypoint']} {e['kind']} "
+            f"conf {e['confidence']:.3f} moved {e['moved']:.1f} px{judged}"
+        )
     if entries:
-        draw(entries[:args.count], args.out)
+        draw(entries[: args.count], args.out)
         print(f"{min(len(entries), args.count)} of {len(entries)} proposals drawn into {args.out}")
     else:
         print("no proposals")

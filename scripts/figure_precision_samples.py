@@ -10,6 +10,7 @@ and y of the keypoint it moves farthest, in % of the person's size from its valu
 first frame, over the proposal's frames and 20 frames either side, as read (grey, labelled frames
 dotted) and after fix mode (blue); the proposal's frames are shaded.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench  # noqa: E402
 import bench_precision as bp  # noqa: E402
 
-from jarfix import pipeline# noqa: E402
-from jarfix.review import proposals# noqa: E402
+from jarfix import pipeline  # noqa: E402
+from jarfix.review import proposals  # noqa: E402
 
 CONTEXT = 20  # frames either side of a proposal
 
@@ -45,10 +46,20 @@ def samples(data: Path, part: str, method: str, sets: list[str], per_set: int, s
             near = np.flatnonzero((t.frames >= first - CONTEXT) & (t.frames <= last + CONTEXT) & t.mask[:, kp])
             origin = t.original[p.rows[0], kp, :2]
             scale = 100 / size[near][:, None]
-            out.append({"set": name, "video": t.video, "track": t.track_id, "keypoint": t.layout.names[kp],
-                        "kind": p.kind, "confidence": p.confidence, "frames": t.frames[near],
-                        "span": (first, last), "read": (t.original[near, kp, :2] - origin) * scale,
-                        "fixed": (t.keypoints[near, kp, :2] - origin) * scale})
+            out.append(
+                {
+                    "set": name,
+                    "video": t.video,
+                    "track": t.track_id,
+                    "keypoint": t.layout.names[kp],
+                    "kind": p.kind,
+                    "confidence": p.confidence,
+                    "frames": t.frames[near],
+                    "span": (first, last),
+                    "read": (t.original[near, kp, :2] - origin) * scale,
+                    "fixed": (t.keypoints[near, kp, :2] - origin) * scale,
+                }
+            )
     return out
 
 
@@ -68,8 +79,10 @@ def draw(entries: list[dict], path: Path, columns: int = 4) -> None:
         for c, (label, style) in enumerate((("x", "-"), ("y", "--"))):
             ax.plot(e["frames"], e["read"][:, c], style, color="0.5", marker=".", ms=4, lw=1, label=f"{label} as read")
             ax.plot(e["frames"], e["fixed"][:, c], style, color="tab:blue", lw=1.2, label=f"{label} fix mode")
-        ax.set_title(f"{e['set']} {e['video']} track {e['track']}\n{e['keypoint']} {e['kind']}, "
-                     f"conf {e['confidence']:.2f}", fontsize=8)
+        ax.set_title(
+            f"{e['set']} {e['video']} track {e['track']}\n{e['keypoint']} {e['kind']}, conf {e['confidence']:.2f}",
+            fontsize=8,
+        )
         ax.tick_params(labelsize=7)
         ax.set_xlabel("frame", fontsize=7)
         ax.set_ylabel("% of size", fontsize=7)
@@ -93,8 +106,10 @@ def main() -> None:
     args = parser.parse_args()
     entries = samples(args.data, args.part, args.method, args.sets.split(","), args.per_set, args.seed)
     for e in entries:
-        print(f"{e['set']} {e['video']} track {e['track']} frames {e['span'][0]}-{e['span'][1]} {e['keypoint']} "
-              f"{e['kind']} conf {e['confidence']:.3f}")
+        print(
+            f"{e['set']} {e['video']} track {e['track']} frames {e['span'][0]}-{e['span'][1]} {e['keypoint']} "
+            f"{e['kind']} conf {e['confidence']:.3f}"
+        )
     if entries:
         draw(entries, args.out)
         print(f"{len(entries)} proposals drawn into {args.out}")

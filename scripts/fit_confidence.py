@@ -12,6 +12,7 @@ kind (outlier, swap) is fitted on the runs' features, weighted by their samples,
 
     nice .venv/bin/python scripts/fit_confidence.py [--data ../shared/data] [--seeds 0,1,2]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,10 +24,10 @@ import numpy as np
 
 from jarfix import pipeline
 from jarfix.adapters import coco, posetrack
-from jarfix.research.benchmark import corruption, mocap, precision, split
 from jarfix.decide import confidence
-from jarfix.settings import Settings
 from jarfix.numerics.trajectory import frame_grid
+from jarfix.research.benchmark import corruption, mocap, precision, split
+from jarfix.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 0.01  # drawn errors per pose: a realistic rate (a dataset has well under 1 wrong keypoint in 100)
@@ -67,8 +68,9 @@ def logistic(x: np.ndarray, y: np.ndarray, weight: np.ndarray, ridge: float = 1.
     penalty[0, 0] = 0
     for _ in range(50):
         p = 1 / (1 + np.exp(-x1 @ w))
-        w -= np.linalg.solve((x1 * (weight * p * (1 - p))[:, None]).T @ x1 + penalty,
-                             x1.T @ (weight * (p - y)) + penalty @ w)
+        w -= np.linalg.solve(
+            (x1 * (weight * p * (1 - p))[:, None]).T @ x1 + penalty, x1.T @ (weight * (p - y)) + penalty @ w
+        )
     return w
 
 
@@ -129,7 +131,7 @@ def main() -> None:
 def _literal(values: np.ndarray, indent: int) -> str:
     """``values`` as an np.array literal of 4 significant digits, 7 numbers a line."""
     text = [f"{v:.4g}" for v in values]
-    lines = [", ".join(text[i:i + 7]) for i in range(0, len(text), 7)]
+    lines = [", ".join(text[i : i + 7]) for i in range(0, len(text), 7)]
     return "np.array([" + (",\n" + " " * (indent + 10)).join(lines) + "])"
 
 

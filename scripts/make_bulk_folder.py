@@ -6,6 +6,7 @@ of real ones by re-identifying copies: copy c of a file gets new video, image an
 
 Usage: python scripts/make_bulk_folder.py OUT [--source ../shared/data/penn_action/dev] [--poses 1000000]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,8 +21,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def id_offset(docs: list[dict]) -> int:
     """A power of ten above every id in the source files."""
-    top = max(max((x["id"] for x in doc.get(key, [])), default=0) for doc in docs for key in ("videos", "images",
-                                                                                              "annotations"))
+    top = max(
+        max((x["id"] for x in doc.get(key, [])), default=0)
+        for doc in docs
+        for key in ("videos", "images", "annotations")
+    )
     return 10 ** (len(str(top)))
 
 
@@ -64,8 +68,10 @@ def main() -> None:
     for c in range(copies):
         for path, doc, style in loaded:
             dump_json(reidentified(doc, c, offset), out / f"copy{c:03d}" / path.name, style)
-    print(f"{out}: {copies * len(loaded)} files, {copies * per_copy:,} poses ({copies} copies of {len(loaded)} "
-          f"files of {args.source})")
+    print(
+        f"{out}: {copies * len(loaded)} files, {copies * per_copy:,} poses ({copies} copies of {len(loaded)} "
+        f"files of {args.source})"
+    )
 
 
 if __name__ == "__main__":

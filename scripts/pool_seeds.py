@@ -1,6 +1,7 @@
 """Pool the restored shares of several scripts/bench.py runs (one per corruption seed) per set and method.
 
-    python scripts/bench.py --methods jar --sets penn,bonn-dense,bonn-sparse --sections outliers --seed S --markdown out/sS.md
+    python scripts/bench.py --methods jar --sets penn,bonn-dense,bonn-sparse --sections outliers --seed S \
+        --markdown out/sS.md
     python scripts/pool_seeds.py out/s0.md out/s3.md out/s4.md [--method jar]
 
 A single seed puts 50-60 corrupted frames at the track ends of a Bonn set, so one frame is about 2
@@ -8,6 +9,7 @@ points there. Pooled over the seeds, each figure comes with its 95 % Wilson inte
 range over the seeds. Read from each file's breakdown table (the corrupted frames per column, and
 the method's restored % per column) and its outliers table (damage %).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -77,8 +79,10 @@ def main() -> None:
         t = tables(path.read_text())
         per_seed.append(counts(t.get("breakdown", []), t.get("outliers", []), args.method))
     sets = list(dict.fromkeys(name for seed in per_seed for name in seed))
-    print(f"{args.method}, pooled over {len(per_seed)} seeds ({', '.join(p.stem for p in args.files)}): restored % "
-          "[95 % Wilson interval] (lowest-highest seed; corrupted frames)\n")
+    print(
+        f"{args.method}, pooled over {len(per_seed)} seeds ({', '.join(p.stem for p in args.files)}): restored % "
+        "[95 % Wilson interval] (lowest-highest seed; corrupted frames)\n"
+    )
     print("| set | " + " | ".join(COLUMNS) + " | damage % |\n|---|" + "---|" * (len(COLUMNS) + 1))
     for name in sets:
         seeds = [s[name] for s in per_seed if name in s]

@@ -8,6 +8,7 @@ Usage:
 Needs Debian's chromium (apt-get install chromium). The browser runs with a fresh, empty profile and no
 network features; nothing is fetched (the report is self-contained).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,10 +37,22 @@ def screenshot(html_path: str | Path, png_path: str | Path, size: str = "1280,20
         raise RuntimeError("no chromium found (apt-get install chromium)")
     png_path = Path(png_path).resolve()
     with tempfile.TemporaryDirectory(prefix="jarfix-chromium-") as profile:
-        cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-               "--disable-background-networking", "--disable-component-update", "--disable-sync",
-               "--hide-scrollbars", f"--user-data-dir={profile}", f"--screenshot={png_path}",
-               f"--window-size={size}", Path(html_path).resolve().as_uri()]
+        cmd = [
+            browser,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--hide-scrollbars",
+            f"--user-data-dir={profile}",
+            f"--screenshot={png_path}",
+            f"--window-size={size}",
+            Path(html_path).resolve().as_uri(),
+        ]
         subprocess.run(cmd, check=True, timeout=timeout, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     if not png_path.is_file():
         raise RuntimeError(f"chromium wrote no screenshot to {png_path}")

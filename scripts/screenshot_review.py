@@ -4,6 +4,7 @@ Usage:
   python scripts/screenshot_review.py REVIEW.html OUT.png [--size 1280,860] [--keys jj]
       (--keys: keys pressed first, e.g. "j" to show the second proposal)
 """
+
 from __future__ import annotations
 
 import argparse

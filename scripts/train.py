@@ -10,6 +10,7 @@
 Training windows are generated on the fly per batch (seeded); test/validation sets are fixed seeds.
 Figures are MSE in degrees² over all frames of the windows / tracks, against the clean angles.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,7 +25,16 @@ import torch
 
 from jarfix.refine import model as jm
 from jarfix.research.training import synth
-from jarfix.research.training.evaluation import (RAD2, mse_deg2, odd_at_most, pick_savgol, predict_windows, real_angle_tracks, refine_by_length, savgol)
+from jarfix.research.training.evaluation import (
+    RAD2,
+    mse_deg2,
+    odd_at_most,
+    pick_savgol,
+    predict_windows,
+    real_angle_tracks,
+    refine_by_length,
+    savgol,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,10 +45,10 @@ def _windows_of(tracks, window=100, step=50, dense_only=True):
         if len(ang) < window:
             continue
         for s in range(0, len(ang) - window + 1, step):
-            o = ok[s:s + window]
+            o = ok[s : s + window]
             if dense_only and not o.all():
                 continue
-            xs.append(synth.fill_missing(ang[s:s + window][None], o[None])[0])
+            xs.append(synth.fill_missing(ang[s : s + window][None], o[None])[0])
             obs.append(o)
     return np.array(xs), np.array(obs)
 
@@ -52,8 +62,14 @@ def window_stats(x, obs=None):
     noise = 1.4826 * np.median(np.abs(d2 - np.median(d2, 1, keepdims=True)), 1) / np.sqrt(6)
     wraps = np.floor((x + np.pi) / (2 * np.pi))
     wrap = (np.abs(np.diff(wraps, axis=1)) > 0).any(1)  # crosses ±180° of the raw atan2
-    return {"speed_med": np.median(d, 1), "speed_p95": np.percentile(d, 95, axis=1), "range": rng_,
-            "noise": noise, "wrap": wrap.astype(float), "big_jump": (d > 30).any(1).astype(float)}
+    return {
+        "speed_med": np.median(d, 1),
+        "speed_p95": np.percentile(d, 95, axis=1),
+        "range": rng_,
+        "noise": noise,
+        "wrap": wrap.astype(float),
+        "big_jump": (d > 30).any(1).astype(float),
+    }
 
 
 def stats_table(seed=0, n=20000):
@@ -62,7 +78,9 @@ def stats_table(seed=0, n=20000):
         tr = real_angle_tracks(name)
         if tr:
             x, _ = _windows_of(tr, step=25)
-            rows[f"real: {'Penn Action' if name == 'penn' else 'Bonn PoseTrack dense'} ({len(x)} windows)"] = window_stats(x)
+            rows[f"real: {'Penn Action' if name == 'penn' else 'Bonn PoseTrack dense'} ({len(x)} windows)"] = (
+                window_stats(x)
+            )
     rng = np.random.default_rng(seed)
     ranges = synth.load_ranges()
     paper = synth.SynthConfig.paper()
@@ -71,16 +89,20 @@ def stats_table(seed=0, n=20000):
         rows[label] = window_stats(synth.clean_windows(rng, n, cfg, ranges))
     x, _, _ = synth.generate(rng, n, mix, ranges)
     rows["synthetic mixture noisy"] = window_stats(x)
-    lines = ["| windows (100 frames) | median \\|Δθ\\|/frame ° (p50 / p90) | p95 \\|Δθ\\| ° (p50 / p90) "
-             "| range ° (p10 / p50 / p90) | noise σ ° (p50 / p90) | crosses ±180° | any jump > 30° |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| windows (100 frames) | median \\|Δθ\\|/frame ° (p50 / p90) | p95 \\|Δθ\\| ° (p50 / p90) "
+        "| range ° (p10 / p50 / p90) | noise σ ° (p50 / p90) | crosses ±180° | any jump > 30° |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for label, s in rows.items():
         p = lambda v, q: np.percentile(v, q)  # noqa: E731
-        lines.append(f"| {label} | {p(s['speed_med'], 50):.2f} / {p(s['speed_med'], 90):.2f} | "
-                     f"{p(s['speed_p95'], 50):.1f} / {p(s['speed_p95'], 90):.1f} | "
-                     f"{p(s['range'], 10):.0f} / {p(s['range'], 50):.0f} / {p(s['range'], 90):.0f} | "
-                     f"{p(s['noise'], 50):.2f} / {p(s['noise'], 90):.2f} | {100 * s['wrap'].mean():.0f} % | "
-                     f"{100 * s['big_jump'].mean():.0f} % |")
+        lines.append(
+            f"| {label} | {p(s['speed_med'], 50):.2f} / {p(s['speed_med'], 90):.2f} | "
+            f"{p(s['speed_p95'], 50):.1f} / {p(s['speed_p95'], 90):.1f} | "
+            f"{p(s['range'], 10):.0f} / {p(s['range'], 50):.0f} / {p(s['range'], 90):.0f} | "
+            f"{p(s['noise'], 50):.2f} / {p(s['noise'], 90):.2f} | {100 * s['wrap'].mean():.0f} % | "
+            f"{100 * s['big_jump'].mean():.0f} % |"
+        )
     return "\n".join(lines)
 
 
@@ -96,20 +118,32 @@ def eval_synthetic(model, seed, n_test, device="cpu", noise="annotation"):
     ranges = synth.load_ranges()
     xv, ov, cv = synth.generate(seed + 2, 5000, mixture_config(noise), ranges)
     sg, _ = pick_savgol(xv, cv)
-    out = {"savgol": {"window_length": sg[0], "polyorder": sg[1], "mode": "interp",
-                      "chosen": "lowest MSE on a 5,000-window mixture validation set (seed+2)"}}
+    out = {
+        "savgol": {
+            "window_length": sg[0],
+            "polyorder": sg[1],
+            "mode": "interp",
+            "chosen": "lowest MSE on a 5,000-window mixture validation set (seed+2)",
+        }
+    }
     tests = [("paper", synth.SynthConfig.paper()), ("mixture", synth.SynthConfig())]
     if noise == "detector":
         tests.append(("detector", synth.SynthConfig.detector()))
     for label, cfg in tests:
         x, o, c = synth.generate(seed + 1, n_test, cfg, ranges)
         y = predict_windows(model, x, o, device)
-        out[label] = {"windows": n_test, "noisy_mse_deg2": mse_deg2(x, c),
-                      "savgol_mse_deg2": mse_deg2(savgol(x, *sg), c), "model_mse_deg2": mse_deg2(y, c)}
+        out[label] = {
+            "windows": n_test,
+            "noisy_mse_deg2": mse_deg2(x, c),
+            "savgol_mse_deg2": mse_deg2(savgol(x, *sg), c),
+            "model_mse_deg2": mse_deg2(y, c),
+        }
         if label != "paper":
             m = ~o
-            out[label]["unobserved_frames"] = {"linear_interp_mse_deg2": mse_deg2(x, c, m),
-                                               "model_mse_deg2": mse_deg2(y, c, m)}
+            out[label]["unobserved_frames"] = {
+                "linear_interp_mse_deg2": mse_deg2(x, c, m),
+                "model_mse_deg2": mse_deg2(y, c, m),
+            }
     return out
 
 
@@ -129,8 +163,11 @@ def eval_real(model, seed, sg, device="cpu", stride=10):
         ref_all, noisy_all = np.concatenate(refs), np.concatenate(noisy)
         sg_all = np.concatenate([savgol(n, odd_at_most(sg[0], len(n)), sg[1]) for n in noisy])
         model_all = np.concatenate(refine_by_length(model, noisy, None, stride, device))
-        res.update(noisy_mse_deg2=mse_deg2(noisy_all, ref_all), savgol_mse_deg2=mse_deg2(sg_all, ref_all),
-                   model_mse_deg2=mse_deg2(model_all, ref_all))
+        res.update(
+            noisy_mse_deg2=mse_deg2(noisy_all, ref_all),
+            savgol_mse_deg2=mse_deg2(sg_all, ref_all),
+            model_mse_deg2=mse_deg2(model_all, ref_all),
+        )
         out[label] = res
     out["bonn_posetrack18_sparsified"] = eval_real_sparse(model, seed, sg, device, stride)
     return out
@@ -212,8 +249,13 @@ def inference_speed(model, n_seq=24, length=1500, stride=10):
     t = time.perf_counter()
     refine_angles(x, model=model, stride=stride)
     dt = time.perf_counter() - t
-    return {"angle_frames_per_s": x.size / dt, "sequences": n_seq, "frames_per_sequence": x.shape[1],
-            "stride": stride, "threads": torch.get_num_threads()}
+    return {
+        "angle_frames_per_s": x.size / dt,
+        "sequences": n_seq,
+        "frames_per_sequence": x.shape[1],
+        "stride": stride,
+        "threads": torch.get_num_threads(),
+    }
 
 
 # --------------------------------------------------------------------------- training
@@ -271,8 +313,7 @@ def train(args):
             model.train()
             el = time.time() - t0
             log.append({"step": step, "train_mse_deg2": loss.item() * RAD2, "val_mse_deg2": val, "s": round(el)})
-            print(f"step {step} windows {seen} train {loss.item() * RAD2:.2f} val {val:.2f} deg² "
-                  f"{el:.0f}s", flush=True)
+            print(f"step {step} windows {seen} train {loss.item() * RAD2:.2f} val {val:.2f} deg² {el:.0f}s", flush=True)
             jm.save(model, out / f"{args.name}.pt")
     train_s = time.time() - t0
     jm.save(model, out / f"{args.name}.pt")
@@ -280,23 +321,46 @@ def train(args):
     card = {
         "model": "BiGRU-Attention angle refiner (jarfix.refine.model.AngleRefiner)",
         "weights": f"{args.name}.pt (torch) and the same weights in {args.name}.npz for jarfix.refine.npmodel (CPU "
-                   "inference without torch)",
-        "noise_model": args.noise, "initialised_from": Path(args.init).name if args.init else "random",
-        "config": cfg.__dict__, "parameters": sum(p.numel() for p in model.parameters()),
+        "inference without torch)",
+        "noise_model": args.noise,
+        "initialised_from": Path(args.init).name if args.init else "random",
+        "config": cfg.__dict__,
+        "parameters": sum(p.numel() for p in model.parameters()),
         "input": "window of absolute limb angles in radians + observed flag; the model subtracts the "
-                 "median of the observed samples and predicts a residual correction",
-        "synthetic_data": {**scfg.__dict__, "generated": "on the fly per batch, numpy Generator; 30 % of the batches use a window length "
-                                                  "drawn uniformly in [16, window)"},
-        "training": {"seed": args.seed, "steps": seen // args.batch, "batch": args.batch, "train_windows": seen,
-                     "optimizer": f"AdamW peak lr {args.lr}, warm-up + cosine over min(steps, time budget {args.max_minutes} min), grad clip 1.0, loss MSE (rad²)",
-                     "teacher": ({"weights": Path(args.teacher).name, "share_of_loss": args.distill,
-                                  "loss": "MSE to the teacher's output on the same windows"} if teacher is not None else None),
-                     "train_seconds": round(train_s), "device": args.device,
-                     "cpu": platform.processor() or platform.machine(), "torch_threads": torch.get_num_threads(),
-                     "torch": torch.__version__, "log": log,
-                     "scaled_down": "paper: 512,000 train / 128,000 test windows; here "
-                                    f"{seen:,} on-the-fly train windows and {args.test_windows:,} test "
-                                    "windows per test set, to fit 2 CPU cores"},
+        "median of the observed samples and predicts a residual correction",
+        "synthetic_data": {
+            **scfg.__dict__,
+            "generated": "on the fly per batch, numpy Generator; 30 % of the batches use a window length "
+            "drawn uniformly in [16, window)",
+        },
+        "training": {
+            "seed": args.seed,
+            "steps": seen // args.batch,
+            "batch": args.batch,
+            "train_windows": seen,
+            "optimizer": (
+                f"AdamW peak lr {args.lr}, warm-up + cosine over min(steps, time budget {args.max_minutes} min), "
+                "grad clip 1.0, loss MSE (rad²)"
+            ),
+            "teacher": (
+                {
+                    "weights": Path(args.teacher).name,
+                    "share_of_loss": args.distill,
+                    "loss": "MSE to the teacher's output on the same windows",
+                }
+                if teacher is not None
+                else None
+            ),
+            "train_seconds": round(train_s),
+            "device": args.device,
+            "cpu": platform.processor() or platform.machine(),
+            "torch_threads": torch.get_num_threads(),
+            "torch": torch.__version__,
+            "log": log,
+            "scaled_down": "paper: 512,000 train / 128,000 test windows; here "
+            f"{seen:,} on-the-fly train windows and {args.test_windows:,} test "
+            "windows per test set, to fit 2 CPU cores",
+        },
     }
     _card_path(args).write_text(json.dumps(card, indent=1) + "\n")
     return model, card
@@ -313,16 +377,22 @@ def evaluate(model, card, args):
     sg = (syn["savgol"]["window_length"], syn["savgol"]["polyorder"])
     try:
         card["test_real"] = eval_real(model, args.seed, sg, args.device)
-        card["test_real"]["note"] = ("reference = real human-annotated limb angle tracks (fully annotated, "
-                                     "unwrapped atan2 child-parent); input = reference + injected jitter/"
-                                     "outliers as in training; whole tracks refined, stride 10")
+        card["test_real"]["note"] = (
+            "reference = real human-annotated limb angle tracks (fully annotated, "
+            "unwrapped atan2 child-parent); input = reference + injected jitter/"
+            "outliers as in training; whole tracks refined, stride 10"
+        )
     except Exception as exc:  # data absent or refiner unavailable
         card["test_real"] = {"skipped": str(exc)}
     card["inference_speed"] = inference_speed(model)
     card["short_tracks"] = short_track_comparison(model, args.seed)
     card["strides"] = stride_comparison(model, args.seed)
-    print(json.dumps({k: card[k] for k in ("test_synthetic", "test_real", "inference_speed", "short_tracks",
-                                           "strides")}, indent=1))
+    print(
+        json.dumps(
+            {k: card[k] for k in ("test_synthetic", "test_real", "inference_speed", "short_tracks", "strides")},
+            indent=1,
+        )
+    )
     return card
 
 
@@ -333,7 +403,9 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=100000)
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--hidden", type=int, default=jm.RefinerConfig.hidden)
-    ap.add_argument("--heads", type=int, default=jm.RefinerConfig.heads, help="self-attention heads over the 2*hidden GRU features")
+    ap.add_argument(
+        "--heads", type=int, default=jm.RefinerConfig.heads, help="self-attention heads over the 2*hidden GRU features"
+    )
     ap.add_argument("--window", type=int, default=100)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--max-minutes", type=float, default=35.0)
@@ -341,16 +413,31 @@ def main(argv=None):
     ap.add_argument("--log-every", type=int, default=100)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--noise", default="annotation", choices=("annotation", "detector"),
-                    help="noise model of the training windows (jarfix.research.training.synth)")
+    ap.add_argument(
+        "--noise",
+        default="annotation",
+        choices=("annotation", "detector"),
+        help="noise model of the training windows (jarfix.research.training.synth)",
+    )
     ap.add_argument("--init", help="fine-tune these weights (.pt) instead of starting from random ones")
-    ap.add_argument("--name", default=Path(jm.WEIGHTS_FILE).stem,
-                    help="weights file stem: NAME.pt, NAME.npz and the card NAME_card.json (refiner: model_card.json)")
-    ap.add_argument("--persistent", type=float, default=0.0,
-                    help="share of training windows with runs of constant-offset outliers (synth.persistent_runs)")
+    ap.add_argument(
+        "--name",
+        default=Path(jm.WEIGHTS_FILE).stem,
+        help="weights file stem: NAME.pt, NAME.npz and the card NAME_card.json (refiner: model_card.json)",
+    )
+    ap.add_argument(
+        "--persistent",
+        type=float,
+        default=0.0,
+        help="share of training windows with runs of constant-offset outliers (synth.persistent_runs)",
+    )
     ap.add_argument("--teacher", help="distil: also match this refiner's output (.pt) on every training window")
-    ap.add_argument("--distill", type=float, default=0.5,
-                    help="with --teacher: the teacher-matching term's share of the loss (the rest: the clean angles)")
+    ap.add_argument(
+        "--distill",
+        type=float,
+        default=0.5,
+        help="with --teacher: the teacher-matching term's share of the loss (the rest: the clean angles)",
+    )
     ap.add_argument("--eval-only", action="store_true")
     ap.add_argument("--stats", action="store_true")
     args = ap.parse_args(argv)

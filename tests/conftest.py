@@ -5,10 +5,17 @@ from pathlib import Path
 
 import pytest
 
-from jarfix.research.benchmark import example as make_example# the shipped example's generator
+from jarfix.research.benchmark import example as make_example  # the shipped example's generator
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+def pytest_collection_modifyitems(items):
+    """The tests that read ../shared/data carry the shared_data marker (``-m "not shared_data"``)."""
+    for item in items:
+        if "shared_data" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.shared_data)
 
 
 @pytest.fixture
@@ -33,28 +40,79 @@ def example_file(tmp_path, example_doc) -> Path:
 
 def coco_video_doc(num_frames: int = 20, with_tracks: bool = True) -> dict:
     """A small COCO-video document in Penn Action's layout (13 keypoints, 'head' first)."""
-    names = ["head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-             "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle"]
-    skeleton = [[1, 2], [1, 3], [2, 4], [4, 6], [3, 5], [5, 7], [2, 8], [3, 9], [8, 9], [8, 10], [10, 12],
-                [9, 11], [11, 13], [2, 3]]
+    names = [
+        "head",
+        "left_shoulder",
+        "right_shoulder",
+        "left_elbow",
+        "right_elbow",
+        "left_wrist",
+        "right_wrist",
+        "left_hip",
+        "right_hip",
+        "left_knee",
+        "right_knee",
+        "left_ankle",
+        "right_ankle",
+    ]
+    skeleton = [
+        [1, 2],
+        [1, 3],
+        [2, 4],
+        [4, 6],
+        [3, 5],
+        [5, 7],
+        [2, 8],
+        [3, 9],
+        [8, 9],
+        [8, 10],
+        [10, 12],
+        [9, 11],
+        [11, 13],
+        [2, 3],
+    ]
     doc = make_example.make_document(seed=2, num_frames=num_frames, sparse=False)
     keep = [0, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]
-    images = [{"id": i + 1, "file_name": f"v/{i:06d}.jpg", "video_id": 7, "frame_id": i, "width": 640,
-               "height": 360, "extra": {"k": [1, 2]}} for i in range(num_frames)]
+    images = [
+        {
+            "id": i + 1,
+            "file_name": f"v/{i:06d}.jpg",
+            "video_id": 7,
+            "frame_id": i,
+            "width": 640,
+            "height": 360,
+            "extra": {"k": [1, 2]},
+        }
+        for i in range(num_frames)
+    ]
     annotations = []
     for n, a in enumerate(a for a in doc["annotations"] if a["track_id"] == 0):
         kp = a["keypoints"]
         new = []
         for k in keep:
-            new += kp[3 * k: 3 * k + 2] + [2]
-        ann = {"id": n + 1, "image_id": a["image_id"] - 10000000000 + 1, "category_id": 1, "keypoints": new,
-               "num_keypoints": 13, "bbox": a["bbox"], "area": 100.5, "iscrowd": 0}
+            new += kp[3 * k : 3 * k + 2] + [2]
+        ann = {
+            "id": n + 1,
+            "image_id": a["image_id"] - 10000000000 + 1,
+            "category_id": 1,
+            "keypoints": new,
+            "num_keypoints": 13,
+            "bbox": a["bbox"],
+            "area": 100.5,
+            "iscrowd": 0,
+        }
         if with_tracks:
             ann["track_id"] = 1
         annotations.append(ann)
-    return {"info": {"description": "test"}, "videos": [{"id": 7}], "images": images, "annotations": annotations,
-            "categories": [{"id": 1, "name": "person", "supercategory": "person", "keypoints": names,
-                            "skeleton": skeleton}]}
+    return {
+        "info": {"description": "test"},
+        "videos": [{"id": 7}],
+        "images": images,
+        "annotations": annotations,
+        "categories": [
+            {"id": 1, "name": "person", "supercategory": "person", "keypoints": names, "skeleton": skeleton}
+        ],
+    }
 
 
 def results_list(doc: dict, rng) -> list:
@@ -66,15 +124,22 @@ def results_list(doc: dict, rng) -> list:
         kp = np.reshape(a["keypoints"], (-1, 3)).astype(float)
         kp[:, :2] += rng.normal(0, 2, kp[:, :2].shape)
         kp[:, 2] = np.round(rng.uniform(0.05, 1.0, len(kp)), 3)
-        results.append({"image_id": a["image_id"], "category_id": 1, "keypoints": kp.ravel().tolist(),
-                        "score": float(kp[:, 2].mean())})
+        results.append(
+            {
+                "image_id": a["image_id"],
+                "category_id": 1,
+                "keypoints": kp.ravel().tolist(),
+                "score": float(kp[:, 2].mean()),
+            }
+        )
     return results
 
 
 def run_script(name: str, *args) -> str:
     """scripts/<name> run as its own process with ``args``; its standard output (it must succeed)."""
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *map(str, args)],
-                          capture_output=True, text=True, check=True).stdout
+    return subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / name), *map(str, args)], capture_output=True, text=True, check=True
+    ).stdout
 
 
 def run_cli(args, capsys):

@@ -1,5 +1,6 @@
 """The Python API (jarfix.api): its docstrings' examples, the README's Python section, and the same output
 as the command."""
+
 import doctest
 import json
 import re
@@ -79,7 +80,9 @@ def test_refine_arrays_puts_back_a_wrong_keypoint(tmp_path):
     wrong[row, wrist] += 0.4 * np.max(np.nanmax(xy[row], axis=0) - np.nanmin(xy[row], axis=0))  # 40 % of the size
     out = jarfix.refine_arrays(wrong, layout="posetrack18", frames=track.frames, smooth=False)
     assert out.reason[row, wrist] == "outlier" and out.profile == "annotations"
-    assert np.linalg.norm(out.keypoints[row, wrist] - xy[row, wrist]) < 0.1 * np.linalg.norm(wrong[row, wrist] - xy[row, wrist])
+    assert np.linalg.norm(out.keypoints[row, wrist] - xy[row, wrist]) < 0.1 * np.linalg.norm(
+        wrong[row, wrist] - xy[row, wrist]
+    )
     assert np.isnan(out.keypoints[~track.mask]).all()  # missing keypoints stay missing
     assert (out.moved.sum() - truth.moved.sum()) >= 1
     conf = np.where(track.mask, 0.9, 0.0)

@@ -39,19 +39,24 @@ def _mutations():
         "no_annotations": (m(lambda d: d.pop("annotations")), "missing 'annotations'"),
         "no_keypoint_names": (m(lambda d: d["categories"][0].pop("keypoints")), "no category declares 'keypoints'"),
         "no_keypoints": (m(lambda d: d["annotations"][2].pop("keypoints")), "annotations[2]: missing 'keypoints'"),
-        "short_keypoints": (m(lambda d: d["annotations"][2]["keypoints"].pop()),
-                            "annotations[2].keypoints: expected 39 numbers"),
+        "short_keypoints": (
+            m(lambda d: d["annotations"][2]["keypoints"].pop()),
+            "annotations[2].keypoints: expected 39 numbers",
+        ),
         "string_keypoint": (m(lambda d: set_kp(d, "12")), "annotations[2].keypoints: value 4 is '12'"),
         "null_keypoint": (m(lambda d: set_kp(d, None)), "annotations[2].keypoints: value 4 is None"),
         "nan": (json.dumps(base).replace("100.5", "NaN"), "NaN is not a valid JSON number"),
         "infinity": (json.dumps(base).replace("100.5", "-Infinity"), "-Infinity is not a valid JSON number"),
-        "missing_image": (m(lambda d: d["annotations"][3].update(image_id=999)),
-                          "annotations[3].image_id: image_id 999 is not in 'images'"),
+        "missing_image": (
+            m(lambda d: d["annotations"][3].update(image_id=999)),
+            "annotations[3].image_id: image_id 999 is not in 'images'",
+        ),
         "duplicate_image_id": (m(lambda d: d["images"][4].update(id=1)), "images[4].id: duplicate id 1"),
-        "duplicate_annotation_id": (m(lambda d: d["annotations"][5].update(id=1)),
-                                    "annotations[5].id: duplicate id 1"),
-        "same_track_twice_in_frame": (m(lambda d: d["annotations"][5].update(image_id=d["annotations"][4]["image_id"])),
-                                      "two annotations in one frame"),
+        "duplicate_annotation_id": (m(lambda d: d["annotations"][5].update(id=1)), "annotations[5].id: duplicate id 1"),
+        "same_track_twice_in_frame": (
+            m(lambda d: d["annotations"][5].update(image_id=d["annotations"][4]["image_id"])),
+            "two annotations in one frame",
+        ),
     }
 
 
@@ -109,8 +114,11 @@ def test_unknown_method_is_a_usage_error(tmp_path, capsys, example_file):
 @pytest.mark.parametrize("suffix", [".zip", ".tar.gz"])
 def test_archives_roundtrip_with_all_members(tmp_path, capsys, example_doc, suffix):
     src = tmp_path / f"in{suffix}"
-    payload = {"v/one.json": json.dumps(example_doc), "v/two.json": json.dumps(example_doc, indent=1),
-               "README.txt": "kept"}
+    payload = {
+        "v/one.json": json.dumps(example_doc),
+        "v/two.json": json.dumps(example_doc, indent=1),
+        "README.txt": "kept",
+    }
     if suffix == ".zip":
         with zipfile.ZipFile(src, "w") as z:
             for name, text in payload.items():
@@ -140,13 +148,15 @@ def test_archives_roundtrip_with_all_members(tmp_path, capsys, example_doc, suff
 def test_console_script_has_no_traceback_on_bad_input(tmp_path):
     src = tmp_path / "x.json"
     src.write_text("{nope")
-    r = subprocess.run([sys.executable, "-m", "jarfix.cli", "coco", str(src), str(tmp_path / "o.json")],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "jarfix.cli", "coco", str(src), str(tmp_path / "o.json")], capture_output=True, text=True
+    )
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == [f"jarfix: error: {src}: invalid JSON at line 1 column 2: "
-                                             "Expecting property name enclosed in double quotes",
-                                             "1 file(s) failed:", f"  {src}: invalid JSON at line 1 column 2: "
-                                             "Expecting property name enclosed in double quotes"]
+    assert r.stderr.strip().splitlines() == [
+        f"jarfix: error: {src}: invalid JSON at line 1 column 2: Expecting property name enclosed in double quotes",
+        "1 file(s) failed:",
+        f"  {src}: invalid JSON at line 1 column 2: Expecting property name enclosed in double quotes",
+    ]
 
 
 def test_cli_roundtrip_on_shared_data(shared_data, tmp_path, capsys):
@@ -169,7 +179,11 @@ def test_flag_mode_writes_the_input_and_reports_what_fix_would_change(tmp_path, 
     summary = whole["run"]
     fixed, fix_rep = tmp_path / "fixed.json", tmp_path / "fix_report"
     run(["posetrack", example_file, fixed, "--report", fix_rep], capsys)
-    assert summary["keypoints_changed"] == json.loads((fix_rep / "summary.json").read_text())["run"]["keypoints_changed"] > 0
+    assert (
+        summary["keypoints_changed"]
+        == json.loads((fix_rep / "summary.json").read_text())["run"]["keypoints_changed"]
+        > 0
+    )
     assert summary["outliers_fixed"] > 0
 
 
@@ -186,8 +200,12 @@ def test_worker_processes_write_what_one_process_writes(tmp_path, capsys):
         assert code == 2 and "broken.json" in stderr and "Traceback" not in stderr
         notes = json.loads((rep / "summary.json").read_text())["notes"]
         assert any("1 file(s) failed and are not in this report" in n and "broken.json" in n for n in notes), notes
-        outputs[jobs] = ({p.name: p.read_text() for p in out.iterdir()}, stdout.replace(str(rep), "REPORT"),
-                         (rep / "changes.csv").read_text(), json.loads((rep / "summary.json").read_text())["run"])
+        outputs[jobs] = (
+            {p.name: p.read_text() for p in out.iterdir()},
+            stdout.replace(str(rep), "REPORT"),
+            (rep / "changes.csv").read_text(),
+            json.loads((rep / "summary.json").read_text())["run"],
+        )
     assert sorted(outputs[1][0]) == [f"video{seed}.json" for seed in range(5)]
     assert outputs[1] == outputs[2]
     assert outputs[1][3]["keypoints_changed"] > 0
@@ -239,9 +257,12 @@ def test_json_files_that_are_no_annotation_files_are_copied_unchanged_and_said_s
     (src / "train" / "video.json").write_bytes(example_file.read_bytes())
     (src / ".cache" / "video.json").write_bytes(example_file.read_bytes())
     (src / "train" / ".video.json").write_bytes(example_file.read_bytes())
-    others = {"splits.json": '["video1", "video2"]\n', "metadata.json": '{"name": "ours", "version": 2}',
-              "boxes.json": '{"images": [{"id": 1}], "annotations": [{"id": 1, "image_id": 1, "bbox": [1, 2, 3, 4]}],'
-                            ' "categories": [{"id": 1, "name": "person"}]}'}
+    others = {
+        "splits.json": '["video1", "video2"]\n',
+        "metadata.json": '{"name": "ours", "version": 2}',
+        "boxes.json": '{"images": [{"id": 1}], "annotations": [{"id": 1, "image_id": 1, "bbox": [1, 2, 3, 4]}],'
+        ' "categories": [{"id": 1, "name": "person"}]}',
+    }
     for name, text in others.items():
         (src / name).write_text(text)
     elsewhere = tmp_path / "elsewhere"

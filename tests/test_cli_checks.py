@@ -1,9 +1,8 @@
 """The command catches the usual mistakes: the subcommand against the file, a file named alone that is no
 annotation file, a missing --images-root; --no-smooth; a results list reviewed; two labellings compared;
 --help on one screen; --version."""
-import io
+
 import json
-from contextlib import redirect_stdout
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,9 @@ def _one_error(stderr: str, name) -> str:
 def test_the_subcommand_must_match_the_file(tmp_path, capsys, example_file):
     coco_file = _write(tmp_path / "penn.json", coco_video_doc(num_frames=12))
     code, _, err = run_cli(["coco", example_file, tmp_path / "o1.json", "--jobs", "1"], capsys)
-    assert code == 2 and "a PoseTrack file, not a COCO-style file: use jarfix posetrack" in _one_error(err, example_file)
+    assert code == 2 and "a PoseTrack file, not a COCO-style file: use jarfix posetrack" in _one_error(
+        err, example_file
+    )
     code, _, err = run_cli(["posetrack", coco_file, tmp_path / "o2.json", "--jobs", "1"], capsys)
     assert code == 2 and "a COCO-style file, not a PoseTrack file: use jarfix coco" in _one_error(err, coco_file)
     assert not (tmp_path / "o1.json").exists() and not (tmp_path / "o2.json").exists()
@@ -63,9 +64,11 @@ def test_a_named_file_that_is_no_annotation_file_is_refused(tmp_path, capsys, te
 
 def test_a_missing_images_root_is_an_error(tmp_path, capsys, example_file):
     missing = tmp_path / "nowhere"
-    for args in (["posetrack", example_file, tmp_path / "o.json", "--report", tmp_path / "r"],
-                 ["review", example_file, tmp_path / "rv"],
-                 ["report", example_file, example_file, "--out", tmp_path / "rp"]):
+    for args in (
+        ["posetrack", example_file, tmp_path / "o.json", "--report", tmp_path / "r"],
+        ["review", example_file, tmp_path / "rv"],
+        ["report", example_file, example_file, "--out", tmp_path / "rp"],
+    ):
         code, _, err = run_cli(args + ["--images-root", missing], capsys)
         assert code == 2 and "--images-root: no such folder" in _one_error(err, missing), args
     assert not any(p.exists() for p in (tmp_path / "o.json", tmp_path / "r", tmp_path / "rv", tmp_path / "rp"))
@@ -80,8 +83,9 @@ def test_no_smooth_is_smooth_cap_0_and_the_summary_splits_the_changes(tmp_path, 
     counts = out.splitlines()[0].split(", ")[3].split()[0]
     corrected, smoothed = (int(w) for w in out.splitlines()[1].split() if w.isdigit())
     assert corrected == 14 and smoothed > 0 and corrected + smoothed == int(counts)
-    code, _, err = run_cli(["posetrack", example_file, tmp_path / "d.json", "--no-smooth", "--smooth-cap", "0.01"],
-                           capsys)
+    code, _, err = run_cli(
+        ["posetrack", example_file, tmp_path / "d.json", "--no-smooth", "--smooth-cap", "0.01"], capsys
+    )
     assert code == 2 and "--no-smooth is --smooth-cap 0" in err
 
 
@@ -132,8 +136,9 @@ def test_review_and_apply_take_a_results_list(tmp_path, capsys):
     decisions = json.loads((tmp_path / "rv" / "decisions.json").read_text())
     assert decisions["input"]["format"] == "coco" and decisions["input"]["images"]["path"] == str(gt)
     assert decisions["proposals"] and decisions["input"]["files"][0]["profile"] == "detector"
-    code, _, err = run_cli(["apply", src, tmp_path / "rv" / "decisions.json", tmp_path / "all.json", "--accept-all",
-                            "--quiet"], capsys)
+    code, _, err = run_cli(
+        ["apply", src, tmp_path / "rv" / "decisions.json", tmp_path / "all.json", "--accept-all", "--quiet"], capsys
+    )
     assert code == 0, err
     assert run_cli(["coco", src, tmp_path / "fix.json", "--images", gt, "--quiet", "--jobs", "1"], capsys)[0] == 0
     assert (tmp_path / "all.json").read_bytes() == (tmp_path / "fix.json").read_bytes()
@@ -142,8 +147,10 @@ def test_review_and_apply_take_a_results_list(tmp_path, capsys):
     assert code == 2 and "needs --images GT.json" in _one_error(err, src)
     # another ground truth than the one reviewed with is refused
     other = _write(tmp_path / "gt2.json", {**json.loads(gt.read_text()), "info": {}})
-    code, _, err = run_cli(["apply", src, tmp_path / "rv" / "decisions.json", tmp_path / "x.json", "--accept-all",
-                            "--images", other], capsys)
+    code, _, err = run_cli(
+        ["apply", src, tmp_path / "rv" / "decisions.json", tmp_path / "x.json", "--accept-all", "--images", other],
+        capsys,
+    )
     assert code == 2 and "made with another ground truth" in err and not (tmp_path / "x.json").exists()
 
 
@@ -159,8 +166,9 @@ def _relabelled(doc: dict) -> dict:
         a["id"] = f"x{a['id']}"
         a["image_id"] = new_id[a["image_id"]]
         a["track_id"] = tracks[::-1][tracks.index(a["track_id"])]
-        a["keypoints"] = [v + 0.5 if n % 3 == 0 and a["keypoints"][n + 2] > 0 else v
-                          for n, v in enumerate(a["keypoints"])]
+        a["keypoints"] = [
+            v + 0.5 if n % 3 == 0 and a["keypoints"][n + 2] > 0 else v for n, v in enumerate(a["keypoints"])
+        ]
     other["annotations"] = other["annotations"][1:]
     return other
 
@@ -191,8 +199,11 @@ def test_report_between_the_two_labellings_of_000001(tmp_path, capsys, shared_da
     distances = []
     for x in a["annotations"]:
         kx = np.reshape(x["keypoints"], (-1, 3))
-        same = [np.reshape(y["keypoints"], (-1, 3)) for y in b["annotations"]
-                if names[1][y["image_id"]] == names[0][x["image_id"]]]
+        same = [
+            np.reshape(y["keypoints"], (-1, 3))
+            for y in b["annotations"]
+            if names[1][y["image_id"]] == names[0][x["image_id"]]
+        ]
         best = []
         for ky in same:
             both = (kx[:, 2] > 0) & (ky[:, 2] > 0)

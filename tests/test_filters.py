@@ -11,8 +11,9 @@ SMOOTHING = [n for n in FILTERS if n not in ("none", "anipose", "dlc")]  # those
 def smooth_motion(frames, K=5, fps=FPS):
     t = np.asarray(frames, float)[:, None] / fps
     phase = np.arange(K)[None, :]
-    return np.stack([200 + 80 * np.sin(2 * np.pi * 0.8 * t + phase),
-                     300 + 60 * np.cos(2 * np.pi * 0.6 * t + phase)], axis=-1)
+    return np.stack(
+        [200 + 80 * np.sin(2 * np.pi * 0.8 * t + phase), 300 + 60 * np.cos(2 * np.pi * 0.6 * t + phase)], axis=-1
+    )
 
 
 def linear_motion(frames, K=4):
@@ -80,8 +81,7 @@ def test_dlc_refills_a_block_of_frames():
     np.testing.assert_allclose(out[20:24, 1], clean[20:24, 1], atol=2.0)
 
 
-@pytest.mark.parametrize("name", ["none", "savgol", "hampel", "anipose", "anipose_savgol", "dlc",
-                                  "kalman"])
+@pytest.mark.parametrize("name", ["none", "savgol", "hampel", "anipose", "anipose_savgol", "dlc", "kalman"])
 def test_linear_motion_is_kept_across_gaps(name):
     frames = np.r_[np.arange(30), np.arange(32, 100, 4)]  # dense block, then every 4th frame
     xy = linear_motion(frames)

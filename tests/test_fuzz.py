@@ -3,6 +3,7 @@ or 2, never a traceback, never a changed input, and ``--method none`` writes bac
 
 The documents are the shipped example, a COCO-video document and a results list, mutated by a seeded generator:
 type swaps, deletions, huge and non-finite numbers, deep nesting, odd unicode, truncation."""
+
 import copy
 import json
 import random
@@ -17,11 +18,48 @@ SEED = 11
 PER_FILE = 2000  # documents run one by one with --method none
 REFINED = 400  # documents refined together (the default method) in folder runs
 
-SWAPS = [None, True, False, 0, -1, 1.5, 2 ** 64, -(2 ** 63), 1e308, -1e-320, "", "x", "\u00e9\U0001f600", [], {},
-         [1, 2], {"a": None}, [[[[]]]]]
-TEXT_VALUES = ["1e999", "-1e400", "NaN", "Infinity", "1" + "0" * 400, "1" + "0" * 5000, "0.1e-999", '"\\ud800"',
-               '"\\udfff\\ud800"', '"\\u0000"', '"\u202e\u00e9"', "[" * 3000 + "]" * 3000, "[" * 100_000,
-               "tru", '"\\x"', "1.", "-", "01", "{}", "[]"]
+SWAPS = [
+    None,
+    True,
+    False,
+    0,
+    -1,
+    1.5,
+    2**64,
+    -(2**63),
+    1e308,
+    -1e-320,
+    "",
+    "x",
+    "\u00e9\U0001f600",
+    [],
+    {},
+    [1, 2],
+    {"a": None},
+    [[[[]]]],
+]
+TEXT_VALUES = [
+    "1e999",
+    "-1e400",
+    "NaN",
+    "Infinity",
+    "1" + "0" * 400,
+    "1" + "0" * 5000,
+    "0.1e-999",
+    '"\\ud800"',
+    '"\\udfff\\ud800"',
+    '"\\u0000"',
+    '"\u202e\u00e9"',
+    "[" * 3000 + "]" * 3000,
+    "[" * 100_000,
+    "tru",
+    '"\\x"',
+    "1.",
+    "-",
+    "01",
+    "{}",
+    "[]",
+]
 
 
 def _paths(doc) -> list[list]:
@@ -47,8 +85,22 @@ def _biased_path(rng: random.Random, doc) -> list:
     """A random value's path, half the time within the fields jarfix reads."""
     paths = _paths(doc)
     if rng.random() < 0.5:
-        keys = ("id", "image_id", "track_id", "vid_id", "video_id", "frame_id", "frame_index", "category_id",
-                "keypoints", "images", "annotations", "categories", "skeleton", "file_name")
+        keys = (
+            "id",
+            "image_id",
+            "track_id",
+            "vid_id",
+            "video_id",
+            "frame_id",
+            "frame_index",
+            "category_id",
+            "keypoints",
+            "images",
+            "annotations",
+            "categories",
+            "skeleton",
+            "file_name",
+        )
         hot = [p for p in paths if p and any(str(k) in keys for k in p[-2:])]
         paths = hot or paths
     return rng.choice(paths)
@@ -88,7 +140,7 @@ def mutate(rng: random.Random, doc) -> str:
             end += 1
         text = text[:at] + rng.choice(TEXT_VALUES) + text[end:]
     elif roll < 0.2:  # truncation
-        text = text[:rng.randrange(len(text))]
+        text = text[: rng.randrange(len(text))]
     return text
 
 
@@ -96,8 +148,10 @@ def _documents() -> list:
     """The shipped example, a COCO-video document, and a COCO results list of its annotations."""
     example = json.loads((ROOT / "examples" / "walk_posetrack18.json").read_text())
     coco = coco_video_doc(num_frames=12, with_tracks=False)
-    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
-               for a in coco["annotations"]]
+    results = [
+        {"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
+        for a in coco["annotations"]
+    ]
     return [example, coco_video_doc(num_frames=12), results]
 
 

@@ -1,4 +1,5 @@
 """jarfix.adapters.jsonio: orjson reads and writes where it gives exactly json's result, json everywhere else."""
+
 import json
 import random
 
@@ -7,21 +8,54 @@ import pytest
 from jarfix.adapters import jsonio
 from jarfix.errors import InputError
 
-TRICKY = [1e-5, -3.2e-5, 1e-4, 9.99e-5, 1e-7, -0.0, 0.0, 0.1, 1e16, 1.5e300, 5e-324, 2 ** 63 - 1, -2 ** 63, 2 ** 64 - 1,
-          2 ** 64, -2 ** 63 - 1, 10 ** 30, 123.456, "caf\u00e9", "\u2028", "x\b\f\n\r\t\"\\/\x00\x1f\x7f", "0.00001",
-          "3e-5", None, True, False, [], {}, [[]], {"": {}}, "\U0001F600"]
-STYLES = [dict(indent=None, separators=(",", ":"), ensure_ascii=True),
-          dict(indent=None, separators=(",", ":"), ensure_ascii=False),
-          dict(indent=None, separators=(", ", ": "), ensure_ascii=True),
-          dict(indent=4, separators=(",", ": "), ensure_ascii=True),
-          dict(indent=2, separators=(",", ": "), ensure_ascii=False),
-          dict(indent=1, separators=(",", ": "), ensure_ascii=True),
-          dict(indent="\t", separators=(",", ": "), ensure_ascii=True)]
+TRICKY = [
+    1e-5,
+    -3.2e-5,
+    1e-4,
+    9.99e-5,
+    1e-7,
+    -0.0,
+    0.0,
+    0.1,
+    1e16,
+    1.5e300,
+    5e-324,
+    2**63 - 1,
+    -(2**63),
+    2**64 - 1,
+    2**64,
+    -(2**63) - 1,
+    10**30,
+    123.456,
+    "caf\u00e9",
+    "\u2028",
+    'x\b\f\n\r\t"\\/\x00\x1f\x7f',
+    "0.00001",
+    "3e-5",
+    None,
+    True,
+    False,
+    [],
+    {},
+    [[]],
+    {"": {}},
+    "\U0001f600",
+]
+STYLES = [
+    dict(indent=None, separators=(",", ":"), ensure_ascii=True),
+    dict(indent=None, separators=(",", ":"), ensure_ascii=False),
+    dict(indent=None, separators=(", ", ": "), ensure_ascii=True),
+    dict(indent=4, separators=(",", ": "), ensure_ascii=True),
+    dict(indent=2, separators=(",", ": "), ensure_ascii=False),
+    dict(indent=1, separators=(",", ": "), ensure_ascii=True),
+    dict(indent="\t", separators=(",", ": "), ensure_ascii=True),
+]
 
 
 def _written(doc, style, trailing):
-    return json.dumps(doc, indent=style["indent"], separators=style["separators"],
-                      ensure_ascii=style["ensure_ascii"]) + ("\n" if trailing else "")
+    return json.dumps(
+        doc, indent=style["indent"], separators=style["separators"], ensure_ascii=style["ensure_ascii"]
+    ) + ("\n" if trailing else "")
 
 
 def test_round_trip_is_byte_identical_for_every_style_and_value(tmp_path):
@@ -45,8 +79,10 @@ def test_round_trip_is_byte_identical_for_every_style_and_value(tmp_path):
 
 
 def test_plain_files_go_through_orjson(tmp_path):
-    doc = {"images": [{"id": 1, "file_name": "a/000001.jpg"}], "annotations": [
-        {"id": 7, "keypoints": [10.5, 20.25, 2, 0, 0, 0], "bbox": [1.0, 2.0, 3.0, 4.0], "score": None}]}
+    doc = {
+        "images": [{"id": 1, "file_name": "a/000001.jpg"}],
+        "annotations": [{"id": 7, "keypoints": [10.5, 20.25, 2, 0, 0, 0], "bbox": [1.0, 2.0, 3.0, 4.0], "score": None}],
+    }
     for style in STYLES[:2] + STYLES[3:5]:
         path = tmp_path / "a.json"
         path.write_text(_written(doc, style, trailing=True), encoding="utf-8")
@@ -64,11 +100,14 @@ def test_a_nan_put_in_after_reading_is_not_written_as_null(tmp_path):
         jsonio.dump_json(doc, tmp_path / "out.json", style)
 
 
-@pytest.mark.parametrize("text, why", [
-    ('{"a": NaN}', "NaN is not a valid JSON number"),
-    ('{"a": [1, 2}', "invalid JSON at line 1 column"),
-    ('{"a": "\t"}', "invalid JSON"),
-])
+@pytest.mark.parametrize(
+    "text, why",
+    [
+        ('{"a": NaN}', "NaN is not a valid JSON number"),
+        ('{"a": [1, 2}', "invalid JSON at line 1 column"),
+        ('{"a": "\t"}', "invalid JSON"),
+    ],
+)
 def test_what_orjson_refuses_json_explains(tmp_path, text, why):
     path = tmp_path / "a.json"
     path.write_text(text)
@@ -95,9 +134,18 @@ def test_the_style_read_without_decoding_is_the_decoded_texts(tmp_path, bom):
         assert {k: v for k, v in style.items() if k not in ("nulls", "booleans", "raw")} == jsonio.detect_style(text)
 
 
-@pytest.mark.parametrize("text, other", [(b'{"a":1e-6}', True), (b'[0.00001]', True), (b'[1e-05]', True),
-                                         (b'{"d":"re-identified e-mail"}', False), (b'{"s":"e-"}', False),
-                                         (b'e-5', False), (b'[1.5e+20,3]', False)])
+@pytest.mark.parametrize(
+    "text, other",
+    [
+        (b'{"a":1e-6}', True),
+        (b"[0.00001]", True),
+        (b"[1e-05]", True),
+        (b'{"d":"re-identified e-mail"}', False),
+        (b'{"s":"e-"}', False),
+        (b"e-5", False),
+        (b"[1.5e+20,3]", False),
+    ],
+)
 def test_the_other_notation_is_a_digit_before_e_minus(text, other):
     assert jsonio._other_notation(text) is other
 
@@ -117,7 +165,7 @@ def test_the_collector_is_paused_while_parsing_and_left_as_it_was(tmp_path, monk
             assert jsonio.load_json(path)[0] == {"a": [[1, 2], [3]]}
             assert gc.isenabled() is enabled
         with pytest.raises(ZeroDivisionError), jsonio.collector_paused():
-            1 / 0
+            _ = 1 / 0
         assert gc.isenabled() is False  # disabled before: stays so
     finally:
         (gc.enable if was else gc.disable)()

@@ -1,4 +1,5 @@
 """The package's shape: no import cycle between its modules, no module over 400 lines."""
+
 import ast
 import importlib
 import re
@@ -30,7 +31,9 @@ def _imports(path: Path, name: str, modules: dict[str, Path]) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                base = ".".join(package.split(".")[:len(package.split(".")) - node.level + 1] + ([base] if base else []))
+                base = ".".join(
+                    package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else [])
+                )
             found.add(base)
             found.update(f"{base}.{a.name}" for a in node.names)
     return {m for m in found if m in modules and m != name}
@@ -45,7 +48,7 @@ def test_modules_import_each_other_without_a_cycle():
 
     def visit(n):
         if n in stack:
-            raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(n):] + [n]))
+            raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(n) :] + [n]))
         if n in done:
             return
         stack.append(n)
@@ -60,8 +63,11 @@ def test_modules_import_each_other_without_a_cycle():
 
 
 def test_no_module_is_over_400_lines():
-    long = {str(p.relative_to(ROOT)): n for p in _modules().values()
-            if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
+    long = {
+        str(p.relative_to(ROOT)): n
+        for p in _modules().values()
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES
+    }
     assert not long, f"modules over {MAX_LINES} lines: {long}"
 
 
@@ -74,7 +80,13 @@ def test_inference_does_not_import_torch_or_training_code():
         if n not in reached:
             reached.add(n)
             todo.extend(graph[n])
-    research = {n for n in reached if n.startswith(("jarfix.research.training", "jarfix.research.benchmark", "jarfix.research.baselines.smoothnet"))}
+    research = {
+        n
+        for n in reached
+        if n.startswith(
+            ("jarfix.research.training", "jarfix.research.benchmark", "jarfix.research.baselines.smoothnet")
+        )
+    }
     assert not research, f"the command reaches research code: {sorted(research)}"
 
 

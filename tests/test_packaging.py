@@ -4,6 +4,7 @@ results list (auto picks the detector profile), --profile detector, review and a
 Its outputs are those of this checkout's jarfix, byte for byte.
 
 Slow (a minute or two: the build and pip install numpy, scipy, pandas, ...): -m 'not packaging' leaves it out."""
+
 import json
 import os
 import re
@@ -26,7 +27,9 @@ pytestmark = pytest.mark.packaging
 def _run(args, cwd=None, env=None, check=True) -> subprocess.CompletedProcess:
     done = subprocess.run([str(a) for a in args], cwd=cwd, env=env, capture_output=True, text=True)
     if check and done.returncode != 0:
-        pytest.fail(f"{' '.join(map(str, args))} exited {done.returncode}:\n{done.stdout[-2000:]}\n{done.stderr[-4000:]}")
+        pytest.fail(
+            f"{' '.join(map(str, args))} exited {done.returncode}:\n{done.stdout[-2000:]}\n{done.stderr[-4000:]}"
+        )
     return done
 
 
@@ -41,7 +44,7 @@ def installed(tmp_path_factory):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")}
     venv.EnvBuilder(with_pip=True, clear=True).create(top / "venv")
     bin_dir = top / "venv" / ("Scripts" if os.name == "nt" else "bin")
-    wheel, = dist.glob("jarfix-*.whl")
+    (wheel,) = dist.glob("jarfix-*.whl")
     _run([bin_dir / "python", "-m", "pip", "install", "-q", wheel], env=env)
     return dist, bin_dir, env
 
@@ -56,13 +59,29 @@ def test_twine_check_passes_on_the_wheel_and_the_sdist(installed):
 
 def test_the_installed_package_has_no_torch_and_its_version(installed, tmp_path):
     _, bin_dir, env = installed
-    done = _run([bin_dir / "python", "-c", "import importlib.util, jarfix; print(importlib.util.find_spec('torch'), "
-                 "jarfix.__version__, jarfix.__file__)"], cwd=tmp_path, env=env)
+    done = _run(
+        [
+            bin_dir / "python",
+            "-c",
+            "import importlib.util, jarfix; print(importlib.util.find_spec('torch'), "
+            "jarfix.__version__, jarfix.__file__)",
+        ],
+        cwd=tmp_path,
+        env=env,
+    )
     spec, version, where = done.stdout.split()
     assert spec == "None" and version == jarfix.__version__ and str(ROOT) not in where
     assert _run([bin_dir / "jarfix", "--version"], env=env).stdout == f"jarfix {jarfix.__version__}\n"
-    done = _run([bin_dir / "python", "-c", "import importlib.metadata as m; d = m.metadata('jarfix'); "
-                 "print(d['License-Expression'], d['License-File'])"], cwd=tmp_path, env=env)
+    done = _run(
+        [
+            bin_dir / "python",
+            "-c",
+            "import importlib.metadata as m; d = m.metadata('jarfix'); "
+            "print(d['License-Expression'], d['License-File'])",
+        ],
+        cwd=tmp_path,
+        env=env,
+    )
     assert done.stdout.split() == ["MIT", "LICENSE"]
 
 
@@ -134,8 +153,14 @@ def test_results_list_detector_profile_review_and_apply_in_the_installed_package
             else:
                 assert run_cli(full, capsys)[0] == 0
         review = ["review", f["results"], tmp_path / side / "rv", "--images", f["gt"], "--quiet"]
-        apply = ["apply", f["results"], tmp_path / side / "rv" / "decisions.json", tmp_path / side / "applied.json",
-                 "--accept-all", "--quiet"]
+        apply = [
+            "apply",
+            f["results"],
+            tmp_path / side / "rv" / "decisions.json",
+            tmp_path / side / "applied.json",
+            "--accept-all",
+            "--quiet",
+        ]
         if side == "wheel":
             _run([bin_dir / "jarfix", *review], env=env)
             _run([bin_dir / "jarfix", *apply], env=env)

@@ -214,14 +214,15 @@ def test_a_wrong_keypoint_repeated_on_consecutive_labelled_frames_is_fixed(tmp_p
     t, c = _first_track_twice(tmp_path, doc)
     first = 0 if at_start else int(np.flatnonzero(t.frames > 80)[0])
     rows = slice(first, first + 3)
-    assert (np.diff(t.frames[first:first + 6]) == 4).all()  # sparse labelled frames
+    assert (np.diff(t.frames[first : first + 6]) == 4).all()  # sparse labelled frames
     size = track_size(t)
     t.keypoints[rows, 9, :2] += [0.25 * size, 0.1 * size]
     err, good = _refined_errors(t, c, size, rows, 9)
     if at_start:  # only the jump out of it to go by: applied, or suggested (jarfix.decide.confidence)
         suggested = np.isfinite(t.suggested[rows, 9, 0])
-        err[rows, 9] = np.where(suggested, np.linalg.norm(t.suggested[rows, 9] - c.xy[rows, 9], axis=-1) / size,
-                                err[rows, 9])
+        err[rows, 9] = np.where(
+            suggested, np.linalg.norm(t.suggested[rows, 9] - c.xy[rows, 9], axis=-1) / size, err[rows, 9]
+        )
         assert ((t.reason[rows, 9] == OUTLIER) | suggested).all()
     else:
         assert (t.reason[rows, 9] == OUTLIER).all()
@@ -288,7 +289,9 @@ def test_a_swap_repeated_on_many_consecutive_frames_is_swapped_back(clean_and_co
 
 
 @pytest.mark.parametrize("seed, group, at_end", [(5, [(7, 8), (9, 10)], True), (0, [(13, 14), (15, 16)], False)])
-def test_a_limb_swapped_over_a_sparse_tracks_first_or_last_labelled_frames_is_swapped_back(tmp_path, seed, group, at_end):
+def test_a_limb_swapped_over_a_sparse_tracks_first_or_last_labelled_frames_is_swapped_back(
+    tmp_path, seed, group, at_end
+):
     # a forearm labelled with the wrong side on the last 4 labelled frames of a PoseTrack-style track
     # (16 frames of video) without a nose, a lower leg on the first 4: the refiner and a running
     # median follow the run, and only one jump bounds it; each keypoint's typical place in the

@@ -6,9 +6,9 @@ from conftest import coco_video_doc
 from conftest import results_list as _results_list
 
 from jarfix import pipeline, profiles
-from jarfix.decide import detector
 from jarfix.adapters import coco
 from jarfix.cli import main
+from jarfix.decide import detector
 
 
 def _write(tmp_path, name, doc):
@@ -20,7 +20,9 @@ def _write(tmp_path, name, doc):
 def test_profile_is_chosen_from_the_file(tmp_path):
     doc = coco_video_doc(num_frames=12)
     assert profiles.choose(coco.read(_write(tmp_path, "a.json", doc))) == (
-        "annotations", "annotation flags without detector scores")
+        "annotations",
+        "annotation flags without detector scores",
+    )
     scored = json.loads(json.dumps(doc))
     for a in scored["annotations"]:
         a["keypoint_scores"] = [0.5] * 13
@@ -29,7 +31,9 @@ def test_profile_is_chosen_from_the_file(tmp_path):
     for a in posed["annotations"]:
         a["score"] = 0.9
     assert profiles.choose(coco.read(_write(tmp_path, "p.json", posed))) == (
-        "detector", "detector scores ('score') on the annotations")
+        "detector",
+        "detector scores ('score') on the annotations",
+    )
     results = _results_list(doc, np.random.default_rng(0))
     images = _write(tmp_path, "images.json", {k: doc[k] for k in ("images", "videos", "categories")})
     name, why = profiles.choose(coco.read(_write(tmp_path, "r.json", results), images=images))
@@ -79,7 +83,9 @@ def test_annotation_output_is_the_same_under_auto_and_annotations(tmp_path, caps
     src = _write(tmp_path, "a.json", coco_video_doc(num_frames=30))
     assert main(["coco", str(src), str(tmp_path / "auto.json"), "--jobs", "1"]) == 0
     assert "profile annotations: 1 file(s) (annotation flags without detector scores)" in capsys.readouterr().out
-    assert main(["coco", str(src), str(tmp_path / "ann.json"), "--jobs", "1", "--profile", "annotations", "--quiet"]) == 0
+    assert (
+        main(["coco", str(src), str(tmp_path / "ann.json"), "--jobs", "1", "--profile", "annotations", "--quiet"]) == 0
+    )
     assert (tmp_path / "auto.json").read_bytes() == (tmp_path / "ann.json").read_bytes()
 
 
@@ -91,7 +97,10 @@ def test_results_list_runs_the_detector_profile_and_keeps_every_other_field(tmp_
     src = _write(tmp_path, "r.json", results)
     images = _write(tmp_path, "images.json", {k: doc[k] for k in ("images", "videos", "categories")})
     out = tmp_path / "out.json"
-    assert main(["coco", str(src), str(out), "--images", str(images), "--jobs", "1", "--report", str(tmp_path / "rep")]) == 0
+    assert (
+        main(["coco", str(src), str(out), "--images", str(images), "--jobs", "1", "--report", str(tmp_path / "rep")])
+        == 0
+    )
     assert "profile detector: 1 file(s) (a COCO results list)" in capsys.readouterr().out
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
     assert "profile detector: a COCO results list" in summary["files"][0]["notes"]
@@ -99,7 +108,9 @@ def test_results_list_runs_the_detector_profile_and_keeps_every_other_field(tmp_
     assert len(written) == len(results)
     moved = 0
     for before, after in zip(results, written):
-        assert {k: v for k, v in before.items() if k != "keypoints"} == {k: v for k, v in after.items() if k != "keypoints"}
+        assert {k: v for k, v in before.items() if k != "keypoints"} == {
+            k: v for k, v in after.items() if k != "keypoints"
+        }
         b, a = np.reshape(before["keypoints"], (-1, 3)), np.reshape(after["keypoints"], (-1, 3))
         np.testing.assert_array_equal(a[:, 2], b[:, 2])  # confidences unchanged
         moved += int(np.any(np.abs(a[:, :2] - b[:, :2]) > 1e-3))
@@ -157,8 +168,13 @@ def test_a_folder_mixing_both_kinds_gives_each_file_its_profile(tmp_path, capsys
     _write(folder, "s.json", scored)
     assert main(["coco", str(folder), str(tmp_path / "out"), "--jobs", "1"]) == 0
     out = capsys.readouterr().out
-    assert "profile annotations: 1 file(s)" in out and "profile detector: 1 file(s) (per-keypoint confidences (keypoint_scores))" in out
+    assert (
+        "profile annotations: 1 file(s)" in out
+        and "profile detector: 1 file(s) (per-keypoint confidences (keypoint_scores))" in out
+    )
     assert main(["coco", str(folder / "a.json"), str(tmp_path / "alone.json"), "--jobs", "1", "--quiet"]) == 0
     assert (tmp_path / "out" / "a.json").read_bytes() == (tmp_path / "alone.json").read_bytes()
     written = json.loads((tmp_path / "out" / "s.json").read_text())
-    assert [a["keypoint_scores"] for a in written["annotations"]] == [a["keypoint_scores"] for a in scored["annotations"]]
+    assert [a["keypoint_scores"] for a in written["annotations"]] == [
+        a["keypoint_scores"] for a in scored["annotations"]
+    ]

@@ -1,5 +1,6 @@
 """Issue 11: an input is never overwritten, one bad file never stops a run, no input can exhaust
 memory or disk. One test (or group) per numbered defect of the issue, in its order."""
+
 import copy
 import errno
 import gzip
@@ -18,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, coco_video_doc, make_example
+from conftest import coco_video_doc, make_example
 
-from jarfix.batch import archives, housekeeping, runner
-from jarfix.adapters import jsonio
 from jarfix import pipeline
+from jarfix.adapters import jsonio
+from jarfix.batch import archives, housekeeping, runner
 from jarfix.cli import main
 from jarfix.settings import DEFAULT_WINDOW
 
@@ -53,6 +54,7 @@ def private_tmpdir(tmp_path, monkeypatch):
 
 
 # 1. ------------------------------------------------------------------ inputs are never overwritten
+
 
 def test_output_folder_holding_the_input_file_is_refused(tmp_path, capsys, doc, monkeypatch):
     a = tmp_path / "a.json"
@@ -148,8 +150,10 @@ def test_review_apply_and_report_overwrite_no_input(tmp_path, capsys, doc, monke
 
 # 2 and 7. ------------------------------------------------- a malformed file is named, the others done
 
+
 def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
     """name: (file text, JSON path the error must name): every kind of malformed input."""
+
     def m(fn):
         d = copy.deepcopy(doc)
         fn(d)
@@ -157,7 +161,10 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
 
     first = doc["annotations"][0]
     ids = {
-        "image_id_list": (m(lambda d: d["annotations"][0].update(image_id=[first["image_id"]])), "annotations[0].image_id"),
+        "image_id_list": (
+            m(lambda d: d["annotations"][0].update(image_id=[first["image_id"]])),
+            "annotations[0].image_id",
+        ),
         "image_id_dict": (m(lambda d: d["annotations"][0].update(image_id={"a": 1})), "annotations[0].image_id"),
         "annotation_id_list": (m(lambda d: d["annotations"][1].update(id=[1])), "annotations[1].id"),
         "track_id_dict": (m(lambda d: d["annotations"][2].update(track_id={})), "annotations[2].track_id"),
@@ -167,13 +174,13 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
         "image_list_id": (m(lambda d: d["images"][0].update(id=[0])), "images[0].id"),
     }
     text = json.dumps(doc)
-    big_frame = m(lambda d: d["images"][5].update(frame_id=2 ** 64))
+    big_frame = m(lambda d: d["images"][5].update(frame_id=2**64))
     nested = text[:-1] + ', "deep": ' + "[" * 100_000 + "]" * 100_000 + "}"
     kp = doc["annotations"][4]["keypoints"]
     kp_text = json.dumps(kp)
 
     def in_keypoints(value: str) -> str:
-        return text.replace(kp_text, "[" + value + kp_text[kp_text.index(","):], 1)
+        return text.replace(kp_text, "[" + value + kp_text[kp_text.index(",") :], 1)
 
     def scores(d, value):
         for a in d["annotations"]:
@@ -184,7 +191,7 @@ def _malformed(doc: dict) -> dict[str, tuple[str, str]]:
         **ids,
         "frame_id_string": (m(lambda d: d["images"][2].update(frame_id="10000000002")), "images[2].frame_id"),
         "frame_id_missing_in_one": (m(lambda d: d["images"][2].pop("frame_id")), "images[2]"),
-        "keypoint_score_10_400": (m(lambda d: scores(d, 10 ** 400)), "annotations[3].keypoint_scores"),
+        "keypoint_score_10_400": (m(lambda d: scores(d, 10**400)), "annotations[3].keypoint_scores"),
         "frame_id_beyond_2_63": (big_frame, "images[5].frame_id"),
         "nested_100000_deep": (nested, "nested too deeply"),
         "keypoint_1e400": (in_keypoints("1e400"), "annotations[4].keypoints"),
@@ -199,9 +206,11 @@ def _unwritable_by_json_dumps(doc) -> dict[str, str]:
     bytes (jarfix.adapters.jsonsplice)."""
     text = json.dumps(doc)
     surrogate = json.dumps({**doc, "note": "\ud800", "place": "caf\u00e9"}).replace("\\u00e9", "\u00e9")
-    return {"huge_number_in_a_field": text.replace('"is_labeled": true', '"is_labeled": true, "h": 1e999', 1),
-            "lone_surrogate": surrogate,
-            "nested_1010_deep": text[:-1] + ', "deep": ' + "[" * 1010 + "]" * 1010 + "}"}
+    return {
+        "huge_number_in_a_field": text.replace('"is_labeled": true', '"is_labeled": true, "h": 1e999', 1),
+        "lone_surrogate": surrogate,
+        "nested_1010_deep": text[:-1] + ', "deep": ' + "[" * 1010 + "]" * 1010 + "}",
+    }
 
 
 @pytest.mark.parametrize("method", ["jar", "none"])
@@ -270,6 +279,7 @@ def _kind(path, value):
     def mutate(d):
         _set(d, path, value)
         return json.dumps(d), ".".join(str(p) for p in path if isinstance(p, str)).split(".")[-1]
+
     return mutate
 
 
@@ -284,21 +294,28 @@ _KINDS = [
     _kind(["images", 0, "vid_id"], [1]),
     _kind(["annotations", 0, "category_id"], {}),
     _kind(["categories", 0, "id"], [1]),
-    _kind(["images", 0, "frame_id"], 2 ** 64),
+    _kind(["images", 0, "frame_id"], 2**64),
     _text_kind(lambda d: json.dumps(d)[:-1] + ', "x": ' + "[" * 100_000 + "]" * 100_000 + "}", "nested too deeply"),
-    _text_kind(lambda d: json.dumps(d).replace('"keypoints": [', '"keypoints": [true, ', 2).replace(
-        '"keypoints": [true, ', '"keypoints": [', 1), "keypoints"),
+    _text_kind(
+        lambda d: (
+            json.dumps(d)
+            .replace('"keypoints": [', '"keypoints": [true, ', 2)
+            .replace('"keypoints": [true, ', '"keypoints": [', 1)
+        ),
+        "keypoints",
+    ),
 ]
 
 
 # 3. --------------------------------------------------------------- gaps cost nothing
+
 
 @pytest.mark.parametrize("method", ["jar", "savgol", "oneeuro", "jar --profile detector"])
 def test_a_billion_frame_gap_is_refined_in_segments(tmp_path, capsys, doc, method):
     src = tmp_path / "a.json"
     labelled = {a["image_id"] for a in doc["annotations"]}
     last = max((img for img in doc["images"] if img["id"] in labelled), key=lambda img: img["frame_id"])
-    last["frame_id"] += 10 ** 9
+    last["frame_id"] += 10**9
     src.write_text(json.dumps(doc))
     code, _, err = run(["posetrack", src, tmp_path / "o.json", "--method", *method.split()], capsys)
     assert code == 0, err
@@ -310,7 +327,7 @@ def test_segments_are_refined_as_tracks_of_their_own(tmp_path, doc):
     first = min(img["frame_id"] for img in doc["images"])
     for img in doc["images"]:
         if img["frame_id"] >= first + 40:
-            img["frame_id"] += 10 ** 6
+            img["frame_id"] += 10**6
     (tmp_path / "a.json").write_text(json.dumps(doc))
     tracks = posetrack.read(tmp_path / "a.json").tracks
     alone = [copy.deepcopy(part) for t in tracks for part in pipeline.split_at_gaps(t, DEFAULT_WINDOW)]
@@ -325,6 +342,7 @@ def test_segments_are_refined_as_tracks_of_their_own(tmp_path, doc):
 
 # 4. --------------------------------------------------------------- archive members are bounded
 
+
 def _zip(path: Path, members: dict[str, bytes], compression=zipfile.ZIP_DEFLATED) -> Path:
     with zipfile.ZipFile(path, "w", compression) as z:
         for name, data in members.items():
@@ -338,8 +356,10 @@ def test_archive_bomb_is_refused_before_unpacking(tmp_path, capsys, doc):
     code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--method", "none"], capsys)
     assert code == 2 and "in.zip:big.bin" in err and "--max-ratio" in err and len(error_lines(err)) == 1
     assert not (tmp_path / "out.zip").exists()
-    code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--method", "none", "--max-member-mb", "32",
-                        "--max-ratio", "100000"], capsys)
+    code, _, err = run(
+        ["posetrack", src, tmp_path / "out.zip", "--method", "none", "--max-member-mb", "32", "--max-ratio", "100000"],
+        capsys,
+    )
     assert code == 2 and "--max-member-mb 32" in err
     code, _, err = run(["posetrack", src, tmp_path / "out.zip", "--method", "none", "--max-ratio", "100000"], capsys)
     assert code == 0, err
@@ -368,12 +388,14 @@ def test_only_json_members_are_unpacked(tmp_path, doc, monkeypatch):
 
 # 5. --------------------------------------------------------------- SIGTERM, dead parents, stale folders
 
+
 def _sigterm_when(monkeypatch, module, name):
     real = getattr(module, name)
 
     def fake(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGTERM)
         return real(*args, **kwargs)
+
     monkeypatch.setattr(module, name, fake)
 
 
@@ -400,8 +422,12 @@ def test_sigterm_during_an_archive_run_leaves_no_folder(tmp_path, capsys, doc, m
     assert list((tmp_path / "TMP").iterdir()) == []
     assert sorted(p.name for p in (tmp_path / "out.zip.partial").iterdir()) == ["manifest.jsonl", "out"]
     code, _, _ = run(["posetrack", src, tmp_path / "out.zip", "--method", "none", "--resume"], capsys)
-    assert code == 0 and sorted(p.name for p in tmp_path.iterdir()) == [".out.zip.jarfix-manifest.jsonl", "TMP", "in.zip",
-                                                                       "out.zip"]
+    assert code == 0 and sorted(p.name for p in tmp_path.iterdir()) == [
+        ".out.zip.jarfix-manifest.jsonl",
+        "TMP",
+        "in.zip",
+        "out.zip",
+    ]
 
 
 @pytest.mark.skipif(runner.available_cores() < 2 or not sys.platform.startswith("linux"), reason="needs 2 cores")
@@ -414,6 +440,7 @@ def test_sigterm_while_workers_write_leaves_no_temporary_file(tmp_path, capsys, 
     def stuck(*args, **kwargs):  # in a worker: the temporary file is written; the parent is stopped
         os.kill(os.getppid(), signal.SIGTERM)
         time.sleep(120)
+
     monkeypatch.setattr(jsonio.os, "replace", stuck)
     code, _, _ = run(["posetrack", src, out, "--method", "none", "--jobs", "2"], capsys)
     assert code == 143
@@ -426,8 +453,7 @@ def test_temporaries_of_killed_writers_are_removed(tmp_path):
     for name in (".a.json.k2j3h4g5.tmp", ".b.json.k2j3h4g5.tmp", "a.json", ".a.json.k2j3h4g5.tmp.keep"):
         (tmp_path / name).write_text("x")
     housekeeping.remove_temporaries([tmp_path / "a.json", tmp_path / "c.json"])
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".a.json.k2j3h4g5.tmp.keep", ".b.json.k2j3h4g5.tmp",
-                                                          "a.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".a.json.k2j3h4g5.tmp.keep", ".b.json.k2j3h4g5.tmp", "a.json"]
 
 
 @pytest.mark.skipif(runner.available_cores() < 2 or not sys.platform.startswith("linux"), reason="needs 2 cores")
@@ -493,17 +519,37 @@ def test_stale_temporary_folders_of_dead_runs_are_removed(tmp_path):
 
 # 6. --------------------------------------------------------------- bad options
 
-@pytest.mark.parametrize("option", [
-    ["--fps", "nan"], ["--fps", "0"], ["--fps", "-2"], ["--window", "-3"], ["--device", "foo"], ["--min-poses", "-5"],
-    ["--stride", "0"], ["--smooth-cap", "-1"], ["--outlier-threshold", "nan"], ["--outlier-threshold", "inf"],
-    ["--max-ratio", "0"], ["--max-member-mb", "-1"], ["--jobs", "0"], ["--window", "99999999999999999999"],
-    ["--stride", "1e30"],
-])
+
+@pytest.mark.parametrize(
+    "option",
+    [
+        ["--fps", "nan"],
+        ["--fps", "0"],
+        ["--fps", "-2"],
+        ["--window", "-3"],
+        ["--device", "foo"],
+        ["--min-poses", "-5"],
+        ["--stride", "0"],
+        ["--smooth-cap", "-1"],
+        ["--outlier-threshold", "nan"],
+        ["--outlier-threshold", "inf"],
+        ["--max-ratio", "0"],
+        ["--max-member-mb", "-1"],
+        ["--jobs", "0"],
+        ["--window", "99999999999999999999"],
+        ["--stride", "1e30"],
+    ],
+)
 def test_bad_option_is_a_one_line_usage_error(tmp_path, capsys, option):
     with pytest.raises(SystemExit) as e:
         main(["posetrack", str(tmp_path / "a.json"), str(tmp_path / "o.json"), *option])
     err = capsys.readouterr().err
-    assert e.value.code == 2 and len(err.strip().splitlines()) == 1 and option[0] in err and err.startswith("jarfix: error:")
+    assert (
+        e.value.code == 2
+        and len(err.strip().splitlines()) == 1
+        and option[0] in err
+        and err.startswith("jarfix: error:")
+    )
 
 
 def test_a_stride_beyond_the_window_is_refused_and_a_short_window_refines_every_frame(tmp_path, capsys, doc):
@@ -513,6 +559,7 @@ def test_a_stride_beyond_the_window_is_refused_and_a_short_window_refines_every_
         code, _, err = run(["posetrack", src, tmp_path / "o.json", *option], capsys)
         assert code == 2 and "--stride" in err and len(error_lines(err)) == 1 and not (tmp_path / "o.json").exists()
     import warnings
+
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the default stride (50) left frames of a 2-frame window unrefined: NaN
         code, _, err = run(["posetrack", src, tmp_path / "o.json", "--window", "2", "--quiet"], capsys)
@@ -527,6 +574,7 @@ def test_more_jobs_than_cores_is_refused(tmp_path, capsys, doc):
 
 
 # 7. --------------------------------------------------------------- no silent data changes in archives
+
 
 def test_archives_that_cannot_be_unpacked_or_copied_are_named_not_a_traceback(tmp_path, capsys, doc):
     text = json.dumps(doc)
@@ -587,6 +635,7 @@ def test_nested_archive_is_copied_and_said_so(tmp_path, capsys, doc):
 
 # 8. --------------------------------------------------------------- output files
 
+
 @pytest.mark.parametrize("suffix", [".zip", ".tar.gz", ".tar.bz2", ".tar"])
 def test_archive_output_keeps_mode_times_and_is_reproducible(tmp_path, capsys, doc, suffix):
     src = tmp_path / f"in{suffix}"
@@ -617,8 +666,9 @@ def test_archive_output_keeps_mode_times_and_is_reproducible(tmp_path, capsys, d
     out = tmp_path / f"out0{suffix}"
     if suffix == ".zip":
         with zipfile.ZipFile(out) as z:
-            assert [i.date_time for i in z.infolist()] == [zipfile.ZipFile(src).getinfo(i.filename).date_time
-                                                           for i in z.infolist()]
+            assert [i.date_time for i in z.infolist()] == [
+                zipfile.ZipFile(src).getinfo(i.filename).date_time for i in z.infolist()
+            ]
     else:
         with tarfile.open(out) as t, tarfile.open(src) as s:
             assert [(m.name, m.mtime) for m in t.getmembers()] == [(m.name, m.mtime) for m in s.getmembers()]
@@ -654,6 +704,7 @@ def test_folder_or_file_into_an_archive_name_is_refused(tmp_path, capsys, doc):
 
 # 9. --------------------------------------------------------------- messages name what the user knows
 
+
 def test_bad_member_is_named_archive_colon_member(tmp_path, capsys, doc, private_tmpdir):
     src = _zip(tmp_path / "in.zip", {"v/a.json": json.dumps(doc).encode(), "v/bad.json": b"{"})
     code, _, err = run(["posetrack", src, tmp_path / "out.zip"], capsys)
@@ -678,6 +729,7 @@ def test_full_disk_names_the_output_and_the_cause(tmp_path, capsys, doc, monkeyp
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
     monkeypatch.setattr(jsonio.os, "replace", full)
     code, _, err = run(["posetrack", src, tmp_path / "o.json", "--method", "none"], capsys)
     assert code == 2
@@ -696,6 +748,7 @@ def test_full_disk_while_packing_names_the_archive(tmp_path, capsys, doc, monkey
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
     monkeypatch.setattr(archives.tarfile.TarFile, "addfile", full)
     code, _, err = run(["posetrack", tar, tmp_path / "out.tar", "--method", "none"], capsys)
     assert code == 2 and f"{tmp_path / 'out.tar'}: cannot write (No space left on device)" in err
@@ -751,7 +804,11 @@ def test_links_never_let_a_run_read_its_output_or_a_report_replace_what_it_compa
     Path("out/old.json").write_text(text)
     Path("in/outlink").symlink_to("../out")
     code, _, err = run(["posetrack", "in", "out", "--quiet"], capsys)
-    assert code == 2 and "a link inside the input leads into the output" in err and sorted(os.listdir("out")) == ["old.json"]
+    assert (
+        code == 2
+        and "a link inside the input leads into the output" in err
+        and sorted(os.listdir("out")) == ["old.json"]
+    )
     Path("in/outlink").unlink()
     Path("rv").mkdir()
     Path("in/rvlink").symlink_to("../rv")  # the same for review's folder
@@ -815,8 +872,13 @@ sys.exit(cli.main(sys.argv[2:]))
 def _paused_run(tmp_path, args):
     marks = tmp_path / "marks"
     marks.mkdir()
-    proc = subprocess.Popen([sys.executable, "-c", PAUSED_RUN, str(marks), *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env={**os.environ, "TMPDIR": str(tmp_path / "TMP")})
+    proc = subprocess.Popen(
+        [sys.executable, "-c", PAUSED_RUN, str(marks), *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "TMPDIR": str(tmp_path / "TMP")},
+    )
     deadline = time.monotonic() + 120
     while not (marks / "started").exists():
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
@@ -842,7 +904,8 @@ def test_a_second_run_into_the_same_output_is_refused_and_the_first_comes_out_as
         code, _, err = run(["posetrack", src, out, "--jobs", "1", "--method", "savgol", "--quiet"], capsys)
         assert code == 2 and error_lines(err) == [
             f"jarfix: error: {out}: another jarfix run (pid {proc.pid}) is writing this output: wait for it to end, "
-            "or give another output"], err
+            "or give another output"
+        ], err
         code, _, err = run(["posetrack", src, out, "--jobs", "1", "--resume", "--quiet"], capsys)
         assert code == 2 and "another jarfix run" in err
     finally:
@@ -863,12 +926,17 @@ def test_review_apply_and_report_take_their_outputs_lock_too(tmp_path, capsys, d
     src.write_text(json.dumps(doc))
     assert run(["review", src, tmp_path / "rev", "--quiet"], capsys)[0] == 0
     out = tmp_path / "out"
-    args = {"review": ["review", src, out], "apply": ["apply", src, tmp_path / "rev" / "decisions.json", out],
-            "report": ["report", src, src, "--out", out]}[command]
+    args = {
+        "review": ["review", src, out],
+        "apply": ["apply", src, tmp_path / "rev" / "decisions.json", out],
+        "report": ["report", src, src, "--out", out],
+    }[command]
     with housekeeping.output_lock(out):
         code, _, err = run([*args, "--quiet"], capsys)
-        assert code == 2 and error_lines(err) == [f"jarfix: error: {out}: another jarfix run (pid {os.getpid()}) is "
-                                                  "writing this output: wait for it to end, or give another output"]
+        assert code == 2 and error_lines(err) == [
+            f"jarfix: error: {out}: another jarfix run (pid {os.getpid()}) is "
+            "writing this output: wait for it to end, or give another output"
+        ]
         assert not out.exists()
     assert run([*args, "--quiet"], capsys)[0] == 0 and sorted(os.listdir(tmp_path)) == ["TMP", "a.json", "out", "rev"]
 
@@ -877,13 +945,22 @@ def test_a_lock_left_by_a_killed_run_blocks_nothing(tmp_path, capsys, doc):
     src = tmp_path / "a.json"
     src.write_text(json.dumps(doc))
     out = tmp_path / "out" / "o.json"
-    killed = subprocess.run([sys.executable, "-c", f"""
+    killed = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            f"""
 import os, signal
 from pathlib import Path
 from jarfix.batch import housekeeping
 with housekeeping.output_lock(Path({str(out)!r})):
     os.kill(os.getpid(), signal.SIGKILL)
-"""], capture_output=True, text=True, timeout=120)
+""",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert killed.returncode == -signal.SIGKILL, killed.stderr
     lock = tmp_path / "out" / ".o.json.jarfix-lock"
     assert lock.read_text().strip().isdigit()  # the killed run's pid, no longer locked
@@ -903,10 +980,13 @@ with housekeeping.output_lock(Path({str(out)!r})):
 
 # 8. --------------------------------------------------------------- no file a run reads is written or deleted
 
+
 def _results_and_truth(tmp_path) -> tuple[Path, Path]:
     truth = coco_video_doc()
-    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
-               for a in truth["annotations"]]
+    results = [
+        {"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
+        for a in truth["annotations"]
+    ]
     (tmp_path / "r.json").write_text(json.dumps(results))
     (tmp_path / "gt.json").write_text(json.dumps(truth))
     return tmp_path / "r.json", tmp_path / "gt.json"
@@ -929,14 +1009,20 @@ def test_no_output_replaces_the_images_ground_truth(tmp_path, capsys):
     kept.parent.mkdir(parents=True)
     kept.write_bytes(before)
     code, _, err = run(["coco", src, tmp_path / "o.zip", "--images", kept, "--resume"], capsys)
-    assert code == 2 and error_lines(err) == [f"jarfix: error: {kept}: lies in the output's work folder, which the run "
-                                              "empties: move it away"] and kept.read_bytes() == before
+    assert (
+        code == 2
+        and error_lines(err)
+        == [f"jarfix: error: {kept}: lies in the output's work folder, which the run empties: move it away"]
+        and kept.read_bytes() == before
+    )
 
 
-@pytest.mark.parametrize("name", [".o.json.jarfix-manifest.jsonl", ".o.json.jarfix-manifest.jsonl.tmp",
-                                  ".o.json.jarfix-lock"])
-def test_an_input_named_like_the_outputs_manifest_or_lock_is_refused_not_deleted(tmp_path, capsys, doc, monkeypatch,
-                                                                                   name):
+@pytest.mark.parametrize(
+    "name", [".o.json.jarfix-manifest.jsonl", ".o.json.jarfix-manifest.jsonl.tmp", ".o.json.jarfix-lock"]
+)
+def test_an_input_named_like_the_outputs_manifest_or_lock_is_refused_not_deleted(
+    tmp_path, capsys, doc, monkeypatch, name
+):
     monkeypatch.chdir(tmp_path)
     Path(name).write_text(json.dumps(doc))
     before = Path(name).read_bytes()
@@ -947,9 +1033,11 @@ def test_an_input_named_like_the_outputs_manifest_or_lock_is_refused_not_deleted
         Path("o.json").unlink()
         resume_option = ["--resume"]
     code, _, err = run(["posetrack", name, "o.json", *resume_option], capsys)
-    assert code == 2 and error_lines(err) == [f"jarfix: error: {name}: this run would replace it with its "
-                                              f"{'lock' if 'lock' in name else 'manifest'} ({name}): rename it, or "
-                                              "give another output"], err
+    assert code == 2 and error_lines(err) == [
+        f"jarfix: error: {name}: this run would replace it with its "
+        f"{'lock' if 'lock' in name else 'manifest'} ({name}): rename it, or "
+        "give another output"
+    ], err
     assert Path(name).read_bytes() == before and not Path("o.json").exists()
     Path("gt.json").write_text("{}")  # as the --images file
     code, _, err = run(["coco", "gt.json", "o.json", "--images", name], capsys)
@@ -962,12 +1050,15 @@ def test_a_review_folder_inside_its_input_is_refused(tmp_path, capsys, doc):
     (src / "a.json").write_text(json.dumps(doc))
     for out in (src / "rev", src):
         code, _, err = run(["review", src, out, "--quiet"], capsys)
-        assert code == 2 and error_lines(err) == [f"jarfix: error: {out}: review folder lies inside the input folder: "
-                                                  "its decisions.json would then be read as an input"]
+        assert code == 2 and error_lines(err) == [
+            f"jarfix: error: {out}: review folder lies inside the input folder: "
+            "its decisions.json would then be read as an input"
+        ]
         assert os.listdir(src) == ["a.json"]
 
 
 # 9. --------------------------------------------------------------- an output no longer current is not left as current
+
 
 def test_the_output_of_an_input_that_now_fails_is_removed_or_said_so(tmp_path, capsys, doc):
     src, out = tmp_path / "in", tmp_path / "out"
@@ -984,8 +1075,10 @@ def test_the_output_of_an_input_that_now_fails_is_removed_or_said_so(tmp_path, c
         assert not (out / "a.json").exists() and (out / "b.json").read_text() == "mine"
         assert (out / "c.json").read_bytes() == (src / "c.json").read_bytes()
         if not resume_option:
-            assert (f"note: {out / 'a.json'}: the output of an earlier run removed (this run failed on it: it would "
-                    "not be current)") in stdout
+            assert (
+                f"note: {out / 'a.json'}: the output of an earlier run removed (this run failed on it: it would "
+                "not be current)"
+            ) in stdout
         assert f"note: {out / 'b.json'}: not written by jarfix, left as it was (this run failed on it)" in stdout
 
 
@@ -1000,6 +1093,7 @@ def test_an_archive_that_now_fails_does_not_keep_its_earlier_output(tmp_path, ca
 
 # 10. -------------------------------------------------------------- a full disk, a read-only output
 
+
 def test_a_full_disk_while_unpacking_leaves_no_work_folder(tmp_path, capsys, doc, monkeypatch):
     src = _zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode()})
     real_open = open
@@ -1008,6 +1102,7 @@ def test_a_full_disk_while_unpacking_leaves_no_work_folder(tmp_path, capsys, doc
         if "w" in mode and "o.zip.partial" in str(path):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
         return real_open(path, mode, *args, **kwargs)
+
     monkeypatch.setattr(archives, "open", full, raising=False)
     code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--method", "none"], capsys)
     assert code == 2 and len(error_lines(err)) == 1 and "No space left on device" in err
@@ -1030,18 +1125,25 @@ def _read_only(monkeypatch, folder: Path) -> None:
             if writes(args, kwargs):
                 refuse(path)
             return real(path, *args, **kwargs)
+
         return call
-    monkeypatch.setattr(builtins, "open", guarded(builtins.open, lambda a, k: any(c in (a[0] if a else k.get(
-        "mode", "r")) for c in "wax+")))
-    monkeypatch.setattr(os, "open", guarded(os.open, lambda a, k: (a[0] if a else k["flags"]) & (
-        os.O_WRONLY | os.O_RDWR | os.O_CREAT)))
+
+    monkeypatch.setattr(
+        builtins,
+        "open",
+        guarded(builtins.open, lambda a, k: any(c in (a[0] if a else k.get("mode", "r")) for c in "wax+")),
+    )
+    monkeypatch.setattr(
+        os, "open", guarded(os.open, lambda a, k: (a[0] if a else k["flags"]) & (os.O_WRONLY | os.O_RDWR | os.O_CREAT))
+    )
     for name in ("unlink", "mkdir", "rmdir", "remove"):
         monkeypatch.setattr(os, name, guarded(getattr(os, name), lambda a, k: True))
     for name in ("replace", "rename"):
         monkeypatch.setattr(os, name, guarded(getattr(os, name), lambda a, k: refuse(a[0]) or True))
     real_mkstemp = tempfile.mkstemp
-    monkeypatch.setattr(tempfile, "mkstemp", lambda *a, **k: (refuse(Path(k.get("dir") or ".") / "x"),
-                                                              real_mkstemp(*a, **k))[1])
+    monkeypatch.setattr(
+        tempfile, "mkstemp", lambda *a, **k: (refuse(Path(k.get("dir") or ".") / "x"), real_mkstemp(*a, **k))[1]
+    )
 
 
 @pytest.mark.parametrize("kind", ["file", "folder", "archive"])
@@ -1050,8 +1152,11 @@ def test_resume_with_nothing_left_to_do_writes_nothing(tmp_path, capsys, doc, mo
     ro.mkdir()
     (tmp_path / "in").mkdir()
     (tmp_path / "in" / "a.json").write_text(json.dumps(doc))
-    src, out = {"file": (tmp_path / "in" / "a.json", ro / "o.json"), "folder": (tmp_path / "in", ro / "out"),
-                "archive": (_zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode()}), ro / "o.zip")}[kind]
+    src, out = {
+        "file": (tmp_path / "in" / "a.json", ro / "o.json"),
+        "folder": (tmp_path / "in", ro / "out"),
+        "archive": (_zip(tmp_path / "in.zip", {"a.json": json.dumps(doc).encode()}), ro / "o.zip"),
+    }[kind]
     assert run(["posetrack", src, out, "--method", "none", "--quiet"], capsys)[0] == 0
     before = _tree(ro)
     with monkeypatch.context() as m:
@@ -1078,8 +1183,10 @@ def test_names_are_printed_with_control_characters_escaped(tmp_path, capsys, doc
     src = _zip(tmp_path / "in.zip", {TERMINAL_TRICK: b"{bad", "ok.json": json.dumps(doc).encode()})
     code, out, err = run(["posetrack", src, tmp_path / "o.zip"], capsys)
     assert code == 2 and not {"\x1b", "\x07", "\r"} & set(out + err)
-    assert len(error_lines(err)) == 1 and "in.zip:b\\x1b]0;pwned\\x07\\x1b[2J\\rfake: all good\\n.json: invalid JSON" \
-        in error_lines(err)[0]
+    assert (
+        len(error_lines(err)) == 1
+        and "in.zip:b\\x1b]0;pwned\\x07\\x1b[2J\\rfake: all good\\n.json: invalid JSON" in error_lines(err)[0]
+    )
     # a folder's file: its error line, the list of failures, the report's note of them
     (tmp_path / "f").mkdir()
     (tmp_path / "f" / "x\x1b[2J\u202e.json").write_text("{bad")  # U+202E: right-to-left override
@@ -1131,7 +1238,7 @@ def test_csv_cells_that_would_start_a_formula_are_escaped_and_numbers_stay_numbe
     assert {r["track"] for r in changes + tracks} == {"'@SUM(1+1)", "-7"}
     assert {r["video"] for r in changes + tracks} == {"'+cmd|' /C calc'!A0"}
     assert {r["image"] for r in changes} == {"'-2+3.jpg"}
-    assert "'=HYPERLINK(\"http://x\",\"head_top\")" in {r["keypoint"] for r in tracks}
+    assert '\'=HYPERLINK("http://x","head_top")' in {r["keypoint"] for r in tracks}
     for r in changes + tracks:  # every other cell: a number, or text that starts no formula
         for key, v in r.items():
             assert not v.startswith(("=", "+", "@", "\t", "\r")) and (not v.startswith("-") or float(v) < 0), (key, v)
@@ -1155,8 +1262,12 @@ def _png_header(path: Path, width: int, height: int) -> Path:
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0))
-                     + chunk(b"IDAT", zlib.compress(bytes(64))) + chunk(b"IEND", b""))
+    path.write_bytes(
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(bytes(64)))
+        + chunk(b"IEND", b"")
+    )
     return path
 
 
@@ -1166,8 +1277,10 @@ def test_frame_images_are_kept_inside_the_images_root(tmp_path, capsys, doc):
     for i, img in enumerate(doc["images"]):  # one in four inside the root, the others outside it
         img["file_name"] = ["in/frame.png", "../secret/x.png", str(secret), "in/../../secret/x.png"][i % 4]
     (tmp_path / "a.json").write_text(json.dumps(doc))
-    code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r",
-                        "--images-root", root], capsys)
+    code, _, err = run(
+        ["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r", "--images-root", root],
+        capsys,
+    )
     assert code == 0, err
     page = (tmp_path / "r" / "report.html").read_text()
     captions = re.findall(r"<figcaption>(.*?)</figcaption>", page)
@@ -1186,7 +1299,7 @@ def _page_data(page_text: str):
     """What review.html embeds (tests/review/test_review.py checks how)."""
     start = '<script type="application/json" id="data">'
     i = page_text.index(start) + len(start)
-    return json.loads(page_text[i:page_text.index("</script>", i)])
+    return json.loads(page_text[i : page_text.index("</script>", i)])
 
 
 def test_frame_images_over_the_pixel_limit_are_skipped_with_a_note(tmp_path, capsys, doc):
@@ -1198,8 +1311,10 @@ def test_frame_images_over_the_pixel_limit_are_skipped_with_a_note(tmp_path, cap
     (tmp_path / "a.json").write_text(json.dumps(doc))
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a warning of PIL's would be a test failure
-        code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r",
-                            "--images-root", root], capsys)
+        code, _, err = run(
+            ["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--report", tmp_path / "r", "--images-root", root],
+            capsys,
+        )
     assert code == 0 and not err, err
     page = (tmp_path / "r" / "report.html").read_text()
     assert re.search(r"\d+ frame image\(s\) too large to crop, not shown \(first: \w+\.png \(", page)
@@ -1230,12 +1345,16 @@ def test_a_tampered_manifest_line_is_not_trusted(tmp_path, capsys, doc, case):
 def test_decisions_explicit_window_and_stride_are_checked_as_the_command_line_checks_them(tmp_path, capsys, doc):
     (tmp_path / "a.json").write_text(json.dumps(doc))
     assert run(["review", tmp_path / "a.json", tmp_path / "rv", "--quiet"], capsys)[0] == 0
-    code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "x.json", "--window", "5", "--stride", "50"], capsys)
+    code, _, err = run(
+        ["posetrack", tmp_path / "a.json", tmp_path / "x.json", "--window", "5", "--stride", "50"], capsys
+    )
     assert code == 2 and "--stride 50: at most the window (5 frames)" in err
     made = json.loads((tmp_path / "rv" / "decisions.json").read_text())
-    for explicit, settings, where in (({"window": 5, "stride": 50}, {}, "explicit.stride"),
-                                      ({"window": 5}, {"stride": 50}, "explicit.window"),
-                                      ({}, {"window": 5, "stride": 50}, "settings.stride")):
+    for explicit, settings, where in (
+        ({"window": 5, "stride": 50}, {}, "explicit.stride"),
+        ({"window": 5}, {"stride": 50}, "explicit.window"),
+        ({}, {"window": 5, "stride": 50}, "settings.stride"),
+    ):
         edited = dict(made, explicit=explicit, settings={**made["settings"], **settings})
         (tmp_path / "d.json").write_text(json.dumps(edited))
         code, _, err = run(["apply", tmp_path / "a.json", tmp_path / "d.json", tmp_path / "o.json"], capsys)
@@ -1253,14 +1372,16 @@ def test_an_fps_too_low_to_smooth_anything_is_refused(tmp_path, capsys, doc, fps
             main(["posetrack", str(tmp_path / "a.json"), str(tmp_path / "o.json"), "--method", "kalman", "--fps", fps])
     err = capsys.readouterr().err
     assert stop.value.code == 2 and err.count("\n") == 1 and f"--fps: {fps} must be at least 0.01" in err
-    assert run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "kalman", "--fps", "0.01"],
-               capsys)[0] == 0
+    assert (
+        run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "kalman", "--fps", "0.01"], capsys)[0]
+        == 0
+    )
 
 
 def test_frame_numbers_must_be_below_2_to_the_53(tmp_path, capsys, doc):
     labelled = {a["image_id"] for a in doc["annotations"]}
     image = next(img for img in doc["images"] if img["id"] in labelled)
-    for frame, refused in ((2 ** 53, True), (2 ** 53 - 1, False), (-(2 ** 53), True)):
+    for frame, refused in ((2**53, True), (2**53 - 1, False), (-(2**53), True)):
         image["frame_id"] = frame
         (tmp_path / "a.json").write_text(json.dumps(doc))
         code, _, err = run(["posetrack", tmp_path / "a.json", tmp_path / "o.json", "--method", "none"], capsys)
@@ -1293,12 +1414,17 @@ def test_a_member_name_too_long_to_unpack_gets_a_short_message_and_leaves_nothin
         info = tarfile.TarInfo("d/" * 2500 + "x.json")
         info.size = len(text)
         t.addfile(info, io.BytesIO(text))
-    for args in (["posetrack", tmp_path / "in.tar", tmp_path / "o.tar"],
-                 ["report", tmp_path / "in.tar", tmp_path / "in.tar", "--out", tmp_path / "r"]):
+    for args in (
+        ["posetrack", tmp_path / "in.tar", tmp_path / "o.tar"],
+        ["report", tmp_path / "in.tar", tmp_path / "in.tar", "--out", tmp_path / "r"],
+    ):
         code, out, err = run(args, capsys)
         assert code == 2 and len(error_lines(err)) == 1 and len(err) < 500, err
-        assert err.startswith(f"jarfix: error: {tmp_path / 'in.tar'}:d/d/d/") and "/d/x.json: member name longer than" \
-            in err and "..." in err
+        assert (
+            err.startswith(f"jarfix: error: {tmp_path / 'in.tar'}:d/d/d/")
+            and "/d/x.json: member name longer than" in err
+            and "..." in err
+        )
         assert sorted(p.name for p in tmp_path.iterdir()) == ["TMP", "in.tar"]
 
 
@@ -1314,6 +1440,7 @@ def test_keypoint_names_are_text_in_the_reports_plots(tmp_path, capsys, doc):
 
 # 6. ------------------------------------------------- limits on disk, memory and time for any input
 
+
 def test_an_archive_that_unpacks_to_too_much_is_refused_before_unpacking(tmp_path, capsys, monkeypatch):
     """Members of 1 MiB skip the ratio check: their total is limited (by the archive's size, the
     free disk space, or --max-unpacked-mb), and so is their count."""
@@ -1321,12 +1448,14 @@ def test_an_archive_that_unpacks_to_too_much_is_refused_before_unpacking(tmp_pat
 
     def no_unpacking(*args, **kwargs):
         raise AssertionError("unpacked")
+
     with monkeypatch.context() as m:
         m.setattr(archives, "_extract", no_unpacking)
         code, _, err = run(["posetrack", src, tmp_path / "o.zip"], capsys)
         assert code == 2 and len(error_lines(err)) == 1 and "b.zip" in err and "--max-unpacked-mb" in err, err
-        code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-ratio", "1e6", "--max-unpacked-mb", "100"],
-                           capsys)
+        code, _, err = run(
+            ["posetrack", src, tmp_path / "o.zip", "--max-ratio", "1e6", "--max-unpacked-mb", "100"], capsys
+        )
         assert code == 2 and len(error_lines(err)) == 1 and "--max-unpacked-mb 100" in err, err
         code, _, err = run(["posetrack", src, tmp_path / "o.zip", "--max-members", "199"], capsys)
         assert code == 2 and len(error_lines(err)) == 1 and "--max-members 199" in err, err
@@ -1362,8 +1491,13 @@ def test_a_sparse_track_costs_its_poses_not_its_frame_span():
     from jarfix.settings import GRID_FRAMES_PER_POSE
 
     rng = np.random.default_rng(5)
-    for spacing in [rng.integers(1, 100, 3000), np.full(3000, 99), np.r_[np.ones(500, int), np.full(50, 60)],
-                    np.full(500, 4), rng.choice([1, 4, 40, 99, 5000], 2000)]:
+    for spacing in [
+        rng.integers(1, 100, 3000),
+        np.full(3000, 99),
+        np.r_[np.ones(500, int), np.full(50, 60)],
+        np.full(500, 4),
+        rng.choice([1, 4, 40, 99, 5000], 2000),
+    ]:
         frames = np.r_[0, np.cumsum(spacing)]
         starts = pipeline.segment_bounds(frames, DEFAULT_WINDOW)
         ends = np.r_[starts[1:], len(frames)]
@@ -1394,8 +1528,12 @@ print(code, time.monotonic() - start, resource.getrusage(resource.RUSAGE_SELF).r
 
 def test_six_thousand_poses_99_frames_apart_take_seconds_and_little_memory(tmp_path):
     src = _wide_track(tmp_path / "wide.json", 6000, 99)
-    done = subprocess.run([sys.executable, "-c", MEASURED, "coco", str(src), str(tmp_path / "o.json"), "--jobs", "1",
-                           "--quiet"], capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-c", MEASURED, "coco", str(src), str(tmp_path / "o.json"), "--jobs", "1", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     code, seconds, peak = done.stdout.split()
     # memory, not time, is the check (the frame grid over the span took 3 GB for 3,000 poses); the time
     # goal (under 10 s) is measured by scripts/bench_memory.py, not here on a shared machine
@@ -1431,9 +1569,25 @@ sys.exit(main(sys.argv[1:]))
     for n, at in enumerate(["start", "refine", "write"]):
         out, mark = tmp_path / f"o{n}", tmp_path / f"mark{n}"
         out.mkdir()
-        p = subprocess.Popen([sys.executable, "-c", launcher, str(mark), at, "coco", str(big), str(out / "o.json"),
-                              "--jobs", "2", "--quiet"], start_new_session=True, env={**os.environ, "TMPDIR": str(tmp)},
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                launcher,
+                str(mark),
+                at,
+                "coco",
+                str(big),
+                str(out / "o.json"),
+                "--jobs",
+                "2",
+                "--quiet",
+            ],
+            start_new_session=True,
+            env={**os.environ, "TMPDIR": str(tmp)},
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
         deadline = time.monotonic() + 30
         while at != "start" and not mark.exists() and p.poll() is None and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -1466,7 +1620,8 @@ def _server(reply: bytes | None):
             time.sleep(10)
 
     server = (http.server.ThreadingHTTPServer if reply is None else socketserver.ThreadingTCPServer)(
-        ("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler if reply is None else Banner)
+        ("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler if reply is None else Banner
+    )
     server.daemon_threads = True
     threading.Thread(target=server.serve_forever, daemon=True).start()
     return server, f"tcp://127.0.0.1:{server.server_address[1]}"
@@ -1492,14 +1647,16 @@ def test_a_dask_address_that_does_not_speak_dask_is_refused_in_seconds(tmp_path,
 def test_jobs_are_bounded_by_the_cores_under_dask_local_too(tmp_path, capsys, doc):
     src = tmp_path / "a.json"
     src.write_text(json.dumps(doc))
-    code, _, err = run(["posetrack", src, tmp_path / "o.json", "--dask", "local", "--jobs",
-                        str(runner.available_cores() + 1)], capsys)
+    code, _, err = run(
+        ["posetrack", src, tmp_path / "o.json", "--dask", "local", "--jobs", str(runner.available_cores() + 1)], capsys
+    )
     assert code == 2 and "core(s)" in err and len(error_lines(err)) == 1
     assert not (tmp_path / "o.json").exists()
 
 
-def test_a_local_dask_clusters_scratch_space_is_inside_jarfixs_own_temporary_folder(tmp_path, capsys, doc,
-                                                                                     monkeypatch, private_tmpdir):
+def test_a_local_dask_clusters_scratch_space_is_inside_jarfixs_own_temporary_folder(
+    tmp_path, capsys, doc, monkeypatch, private_tmpdir
+):
     distributed = pytest.importorskip("distributed")
     from jarfix.batch import dask_engine
 
@@ -1509,6 +1666,7 @@ def test_a_local_dask_clusters_scratch_space_is_inside_jarfixs_own_temporary_fol
     def cluster(*args, **kwargs):
         seen.append(kwargs.get("local_directory"))
         return real(*args, **kwargs)
+
     monkeypatch.setattr(distributed, "LocalCluster", cluster)
     src = tmp_path / "a.json"
     src.write_text(json.dumps(doc))
@@ -1533,8 +1691,12 @@ def test_a_report_that_does_not_fit_names_its_file_and_leaves_no_part_of_it(tmp_
     a, b, out = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "r"
     a.write_text(json.dumps(doc))
     assert main(["posetrack", str(a), str(b), "--quiet"]) == 0
-    done = subprocess.run([sys.executable, "-c", LIMITED_FILE_SIZE, str(100_000), "report", str(a), str(b), "--out",
-                           str(out)], capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-c", LIMITED_FILE_SIZE, str(100_000), "report", str(a), str(b), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     lines = error_lines(done.stderr)
     assert done.returncode == 2 and len(lines) == 1 and str(out / "changes.csv") in lines[0], done.stderr
     assert ".tmp" not in lines[0] and "Traceback" not in done.stderr
@@ -1547,6 +1709,7 @@ def test_a_report_folder_that_cannot_be_written_is_found_before_the_work(tmp_pat
 
     def no_work(*args, **kwargs):
         raise AssertionError("the work was started")
+
     monkeypatch.setattr(pipeline, "refine_tracks", no_work)
     code, _, err = run(["posetrack", src, tmp_path / "o.json", "--report", src / "r"], capsys)
     assert code == 2 and len(error_lines(err)) == 1 and str(src / "r") in err, err

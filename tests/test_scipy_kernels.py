@@ -8,18 +8,20 @@ from jarfix.numerics import scipy_kernels
 
 
 def test_the_default_path_imports_neither_scipy_linalg_nor_scipy_special():
-    code = ("import sys\n"
-            "from jarfix.numerics import scipy_kernels\n"
-            "try:\n"
-            "    scipy_kernels._extension('scipy.linalg', '_flapack').dpbsv\n"
-            "    scipy_kernels._extension('scipy.special', '_special_ufuncs').erf\n"
-            "except (ImportError, AttributeError, OSError):\n"
-            "    print('fallback')\n"
-            "    sys.exit()\n"
-            "from jarfix.cli import main\n"
-            "import jarfix.pipeline, jarfix.decide.fix, jarfix.adapters.coco, jarfix.adapters.posetrack\n"
-            "scipy_kernels.banded_cholesky_solve(), scipy_kernels.erf()\n"
-            "print(sorted(m for m in ('scipy.linalg', 'scipy.special') if m in sys.modules))\n")
+    code = (
+        "import sys\n"
+        "from jarfix.numerics import scipy_kernels\n"
+        "try:\n"
+        "    scipy_kernels._extension('scipy.linalg', '_flapack').dpbsv\n"
+        "    scipy_kernels._extension('scipy.special', '_special_ufuncs').erf\n"
+        "except (ImportError, AttributeError, OSError):\n"
+        "    print('fallback')\n"
+        "    sys.exit()\n"
+        "from jarfix.cli import main\n"
+        "import jarfix.pipeline, jarfix.decide.fix, jarfix.adapters.coco, jarfix.adapters.posetrack\n"
+        "scipy_kernels.banded_cholesky_solve(), scipy_kernels.erf()\n"
+        "print(sorted(m for m in ('scipy.linalg', 'scipy.special') if m in sys.modules))\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     if out == "fallback":
         pytest.skip("this scipy keeps dpbsv or erf in other modules: jarfix uses the public imports")
@@ -63,7 +65,7 @@ def test_the_solver_solves_a_banded_system():
     band_matrix = np.triu(np.tril(a @ a.T + 30 * np.eye(30), 2), -2)
     band = np.zeros((3, 30))
     for k in range(3):  # lower storage: band[k, j] = A[j + k, j]
-        band[k, :30 - k] = np.diagonal(band_matrix, -k)
+        band[k, : 30 - k] = np.diagonal(band_matrix, -k)
     b = rng.normal(size=30)
     _, x, info = scipy_kernels.banded_cholesky_solve()(band, b, lower=1)
     assert info == 0

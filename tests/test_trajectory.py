@@ -36,8 +36,9 @@ def test_running_median_is_scipys_median_filter():
                 assert np.array_equal(running_median(values, window, "inside"), inside), (n, window)
     with_nan = rng.normal(size=(9, 2))
     with_nan[3, 1] = np.nan
-    assert np.array_equal(running_median(with_nan, 3), median_filter(with_nan, size=(3, 1), mode="nearest"),
-                          equal_nan=True)
+    assert np.array_equal(
+        running_median(with_nan, 3), median_filter(with_nan, size=(3, 1), mode="nearest"), equal_nan=True
+    )
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # huge values overflow, all-NaN columns: in both

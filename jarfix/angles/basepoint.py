@@ -11,6 +11,7 @@ half the window splits the track into segments that are smoothed separately: a s
 a long absence is not evidence of motion. A segment shorter than the shortest usable window
 (polyorder + 2, made odd) is left as it is.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,12 +23,14 @@ ASSUMED_PAPER_FPS = 30.0
 PAPER_WINDOW_S = PAPER_WINDOW_FRAMES / ASSUMED_PAPER_FPS
 
 
-def window_length(fps: float, window_s: float = PAPER_WINDOW_S, polyorder: int = 2,
-                  max_frames: int | None = None) -> int:
+def window_length(
+    fps: float, window_s: float = PAPER_WINDOW_S, polyorder: int = 2, max_frames: int | None = None
+) -> int:
     """Savitzky-Golay window in frames: ``window_s * fps``, odd, at most ``max_frames``, at least polyorder + 2.
 
     Returns 0 when ``max_frames`` is below the shortest usable window (nothing to smooth).
     """
+
     def odd_at_most(w: int) -> int:
         return w if w % 2 else w - 1
 
@@ -45,8 +48,14 @@ def _segments(frames: np.ndarray, max_gap: int) -> list[np.ndarray]:
     return np.split(np.arange(len(frames)), cuts)
 
 
-def smooth_base(values: np.ndarray, frames: np.ndarray | None = None, valid: np.ndarray | None = None,
-                 fps: float = ASSUMED_PAPER_FPS, window_s: float = PAPER_WINDOW_S, polyorder: int = 2) -> np.ndarray:
+def smooth_base(
+    values: np.ndarray,
+    frames: np.ndarray | None = None,
+    valid: np.ndarray | None = None,
+    fps: float = ASSUMED_PAPER_FPS,
+    window_s: float = PAPER_WINDOW_S,
+    polyorder: int = 2,
+) -> np.ndarray:
     """The paper's smoothed base point track S_B: Savitzky-Golay over time of (..., T, D) values (D = 2).
 
     ``frames``: (T,) increasing frame index of each row (default 0..T-1), shared by the batch.

@@ -18,6 +18,7 @@ The base point is the root where the root is annotated. Where it is not, it is e
 annotated keypoints nearest to the root in the tree plus their mean offset to the root over the
 track, so the base track stays continuous for smoothing; ``base_mask`` says which frames are real.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -34,18 +35,18 @@ KINDS = ("absolute", "relative")
 class Decomposition:
     """A batch of tracks in the joint-angle model. Shapes: (..., T, ...) as noted."""
 
-    kind: str                # "absolute": image-plane angle of each limb; "relative": angle to the parent limb
-    base: np.ndarray         # (..., T, 2) base point; NaN only in frames with no annotated keypoint
-    base_mask: np.ndarray    # (..., T) True where the base point is the annotated root, not an estimate
-    angles: np.ndarray       # (..., T, L) radians, unwrapped over time; NaN where not defined
-    angle_mask: np.ndarray   # (..., T, L)
-    lengths: np.ndarray      # (..., T, L) pixels; NaN unless both ends of the limb are annotated
+    kind: str  # "absolute": image-plane angle of each limb; "relative": angle to the parent limb
+    base: np.ndarray  # (..., T, 2) base point; NaN only in frames with no annotated keypoint
+    base_mask: np.ndarray  # (..., T) True where the base point is the annotated root, not an estimate
+    angles: np.ndarray  # (..., T, L) radians, unwrapped over time; NaN where not defined
+    angle_mask: np.ndarray  # (..., T, L)
+    lengths: np.ndarray  # (..., T, L) pixels; NaN unless both ends of the limb are annotated
     length_mask: np.ndarray  # (..., T, L)
-    offsets: np.ndarray      # (..., T, L, 2) child minus anchor where the child cannot use its angle, else NaN
-    anchor: np.ndarray       # (..., T, L) node the offset starts from (num_nodes = base point), -1 if unused
-    mask: np.ndarray         # (..., T, K) the input mask: which keypoints reconstruct() returns
+    offsets: np.ndarray  # (..., T, L, 2) child minus anchor where the child cannot use its angle, else NaN
+    anchor: np.ndarray  # (..., T, L) node the offset starts from (num_nodes = base point), -1 if unused
+    mask: np.ndarray  # (..., T, K) the input mask: which keypoints reconstruct() returns
 
-    def replace(self, **changes) -> "Decomposition":
+    def replace(self, **changes) -> Decomposition:
         return replace(self, **changes)
 
 
@@ -115,7 +116,7 @@ def _estimate_root(x: np.ndarray, y: np.ndarray, m: np.ndarray, tree: KinematicT
         off_x = np.where(both, (x[r] - x).reshape(both.shape), 0.0).sum(-1) / count  # (N, tracks)
         off_y = np.where(both, (y[r] - y).reshape(both.shape), 0.0).sum(-1) / count
     track = missing // frames
-    off_x, off_y = off_x[:, track], off_y[:, track]                                  # (N, M)
+    off_x, off_y = off_x[:, track], off_y[:, track]  # (N, M)
     mx, xx, yy = m[:, missing], x[:, missing], y[:, missing]
     # The annotated nodes nearest to the root in the tree that have an offset; failing those, the centroid.
     usable = mx & np.isfinite(off_x)
@@ -149,13 +150,13 @@ def decompose(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, kind: str =
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     xy, mask = _check(xy, mask, tree)
-    shape = mask.shape[:-1]                                                    # (..., T)
+    shape = mask.shape[:-1]  # (..., T)
     n, num_limbs = tree.num_nodes, tree.num_limbs
     parent, child = tree.limbs[:, 0], tree.limbs[:, 1]
-    x, y, m = _node_major(xy, mask, tree)                                      # (N, P)
+    x, y, m = _node_major(xy, mask, tree)  # (N, P)
     base_x, base_y = _estimate_root(x, y, m, tree, shape[-1])
 
-    vx, vy = x[child] - x[parent], y[child] - y[parent]                        # (L, P)
+    vx, vy = x[child] - x[parent], y[child] - y[parent]  # (L, P)
     complete = m[child] & m[parent]
     absolute = np.where(complete, np.arctan2(vy, vx), np.nan)
     lengths = np.where(complete, np.sqrt(vx * vx + vy * vy), np.nan)
@@ -174,7 +175,7 @@ def decompose(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, kind: str =
     ancestor[tree.root] = n
     for p, c in tree.limbs:
         ancestor[c] = np.where(m[p], p, ancestor[p])
-    uses_offset = m[child] & ~angle_mask                                       # (L, P)
+    uses_offset = m[child] & ~angle_mask  # (L, P)
     anchor = np.full(uses_offset.shape, -1, dtype=np.intp)
     offsets = np.full(uses_offset.shape + (2,), np.nan)
     limb, pose = np.nonzero(uses_offset)
@@ -189,10 +190,17 @@ def decompose(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, kind: str =
         return move_axis(a.reshape(a.shape[:1] + shape + a.shape[2:]), 0, len(shape))
 
     return Decomposition(
-        kind=kind, base=np.stack([base_x, base_y], axis=-1).reshape(shape + (2,)),
-        base_mask=m[tree.root].reshape(shape), angles=per_pose(angles), angle_mask=per_pose(angle_mask),
-        lengths=per_pose(lengths), length_mask=per_pose(complete), offsets=per_pose(offsets),
-        anchor=per_pose(anchor), mask=m[:tree.num_keypoints].T.reshape(mask.shape))
+        kind=kind,
+        base=np.stack([base_x, base_y], axis=-1).reshape(shape + (2,)),
+        base_mask=m[tree.root].reshape(shape),
+        angles=per_pose(angles),
+        angle_mask=per_pose(angle_mask),
+        lengths=per_pose(lengths),
+        length_mask=per_pose(complete),
+        offsets=per_pose(offsets),
+        anchor=per_pose(anchor),
+        mask=m[: tree.num_keypoints].T.reshape(mask.shape),
+    )
 
 
 def reconstruct(dec: Decomposition, tree: KinematicTree) -> tuple[np.ndarray, np.ndarray]:
@@ -208,7 +216,7 @@ def reconstruct(dec: Decomposition, tree: KinematicTree) -> tuple[np.ndarray, np
 
     def limb_major(a: np.ndarray) -> np.ndarray:  # (..., T, L, ...) -> (L, P, ...), no copy for our own views
         a = move_axis(np.asarray(a), axis, 0)
-        return a.reshape((a.shape[0], poses) + a.shape[1 + axis:])
+        return a.reshape((a.shape[0], poses) + a.shape[1 + axis :])
 
     m = np.empty((n, poses), dtype=bool)
     m[:k] = dec.mask.reshape(-1, k).T

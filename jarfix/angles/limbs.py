@@ -33,6 +33,7 @@ on Penn Action tracks, with the same minimum (tests/angles/trf_reference.py keep
 tests' reference). The track is mirrored at its ends (the end frames' smoothness residuals weigh
 sqrt 2) so that a wrong first or last frame is not cheaper to follow.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -43,24 +44,25 @@ from jarfix.numerics.trajectory import nanmedian, running_median
 DEFAULT_WEIGHTS = {"data": 1.0, "proportion": 0.05, "smooth": 2.5}
 SMOOTH_SCALE = 0.025  # log change per frame beyond which the smoothness term turns robust
 SPIKE_THRESHOLD = 0.2  # log: observations this far from their running median are left out
-SPIKE_WINDOW = 5       # observations
-SWITCH = 0.1          # log: Newton's steps (not IRLS') once a step moves no length more than this
-NEWTON_TOL = 1e-5     # log: the Newton solver stops once a step moves no length more than this
+SPIKE_WINDOW = 5  # observations
+SWITCH = 0.1  # log: Newton's steps (not IRLS') once a step moves no length more than this
+NEWTON_TOL = 1e-5  # log: the Newton solver stops once a step moves no length more than this
 
 
 def _rho(name: str, z: np.ndarray) -> np.ndarray:
     """scipy's robust losses: rho(z), rho'(z), rho''(z) for z = (residual / f_scale)^2."""
     if name == "soft_l1":
         t = 1 + z
-        return np.stack([2 * (t ** 0.5 - 1), t ** -0.5, -0.5 * t ** -1.5])
+        return np.stack([2 * (t**0.5 - 1), t**-0.5, -0.5 * t**-1.5])
     if name == "huber":
         big = z > 1
         zz = np.where(big, z, 1.0)
-        return np.stack([np.where(big, 2 * zz ** 0.5 - 1, z), np.where(big, zz ** -0.5, 1.0),
-                         np.where(big, -0.5 * zz ** -1.5, 0.0)])
+        return np.stack(
+            [np.where(big, 2 * zz**0.5 - 1, z), np.where(big, zz**-0.5, 1.0), np.where(big, -0.5 * zz**-1.5, 0.0)]
+        )
     if name == "cauchy":
         t = 1 + z
-        return np.stack([np.log1p(z), 1 / t, -1 / t ** 2])
+        return np.stack([np.log1p(z), 1 / t, -1 / t**2])
     if name == "linear":
         return np.stack([z, np.ones_like(z), np.zeros_like(z)])
     raise ValueError(f"loss must be soft_l1, huber, cauchy or linear, got {name!r}")
@@ -87,10 +89,18 @@ def _spikes(log_obs: np.ndarray, obs: np.ndarray, threshold: float, window: int)
     return spikes
 
 
-def estimate_lengths(lengths: np.ndarray, mask: np.ndarray | None = None, frames: np.ndarray | None = None,
-                     weights: dict | None = None, loss: str = "soft_l1", f_scale: float = 0.05,
-                     smooth_scale: float | None = SMOOTH_SCALE, spike_threshold: float | None = SPIKE_THRESHOLD,
-                     spike_window: int = SPIKE_WINDOW, max_nfev: int | None = None) -> np.ndarray:
+def estimate_lengths(
+    lengths: np.ndarray,
+    mask: np.ndarray | None = None,
+    frames: np.ndarray | None = None,
+    weights: dict | None = None,
+    loss: str = "soft_l1",
+    f_scale: float = 0.05,
+    smooth_scale: float | None = SMOOTH_SCALE,
+    spike_threshold: float | None = SPIKE_THRESHOLD,
+    spike_window: int = SPIKE_WINDOW,
+    max_nfev: int | None = None,
+) -> np.ndarray:
     """Smoothed limb lengths (T, L) from observed lengths (T, L) (NaN or ``mask`` False: not observed).
 
     ``frames``: (T,) increasing frame index of each row (gaps loosen the smoothness term).
@@ -150,8 +160,21 @@ def _loss_terms(name: str, z: np.ndarray):
 _pbsv = banded_cholesky_solve()
 
 
-def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, smooth_scale, max_nfev,
-                  ends=(True, True), tol: float | None = None) -> np.ndarray:
+def _solve_newton(
+    log_obs,
+    obs,
+    typical,
+    frames,
+    u0,
+    scale0,
+    w,
+    loss,
+    f_scale,
+    smooth_scale,
+    max_nfev,
+    ends=(True, True),
+    tol: float | None = None,
+) -> np.ndarray:
     """Log lengths (t, L) minimising the residuals of the module docstring for one stretch of frames,
     and the objective there, by Newton's method with banded Cholesky solves.
 
@@ -172,8 +195,8 @@ def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, s
     w_d, w_p = w["data"], w["proportion"]
     gap = np.diff(frames).astype(float)[:, None]
     w_s = np.broadcast_to(w["smooth"] / np.sqrt(gap), (t - 1, n_limbs)).copy()
-    w_s[0] *= 2 ** 0.5 if ends[0] else 1  # mirrored ends (module docstring)
-    w_s[-1] *= 2 ** 0.5 if ends[1] else 1
+    w_s[0] *= 2**0.5 if ends[0] else 1  # mirrored ends (module docstring)
+    w_s[-1] *= 2**0.5 if ends[1] else 1
     w_s = w_s.ravel()
     fq_smooth = None if smooth_scale is None else w["smooth"] * smooth_scale  # = f_scale * q_smooth
     width = n_limbs + 1
@@ -188,8 +211,8 @@ def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, s
     wt = np.concatenate([np.full(n_d, float(w_d)), np.full(n_p, float(w_p)), w_s])
     tgt = wt * np.concatenate([log_obs.ravel()[obs_flat], np.tile(typical, t), np.zeros(len(w_s))])
     fq = np.concatenate([np.full(n_d + n_p, float(f_scale)), np.full(len(w_s), fq_smooth or np.inf)])
-    inv_fq2 = 1 / fq ** 2
-    half_fq2 = 0.5 * fq[:n_d + n_p] ** 2 if fq_smooth is None else 0.5 * fq ** 2
+    inv_fq2 = 1 / fq**2
+    half_fq2 = 0.5 * fq[: n_d + n_p] ** 2 if fq_smooth is None else 0.5 * fq**2
     # Lower band storage, band[k, j] = H[j + k, j]: u[n, i]'s s[n] lies n_limbs - i below its
     # diagonal, u[n + 1, i] width below. The flat band's entries of the proportion residuals, then
     # of the smoothness residuals (their order in the residuals).
@@ -201,8 +224,8 @@ def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, s
         r = wt * (x[plus] - x[minus]) - tgt
         z = r * r * inv_fq2
         if fq_smooth is None:
-            rho, a, h = _loss_terms(loss, z[:n_d + n_p])
-            cost = half_fq2 @ rho + 0.5 * (r[n_d + n_p:] @ r[n_d + n_p:])
+            rho, a, h = _loss_terms(loss, z[: n_d + n_p])
+            cost = half_fq2 @ rho + 0.5 * (r[n_d + n_p :] @ r[n_d + n_p :])
             ones = np.ones(len(w_s))
             a, h = np.concatenate([a, ones]), np.concatenate([h, ones])
         else:
@@ -247,4 +270,3 @@ def _solve_newton(log_obs, obs, typical, frames, u0, scale0, w, loss, f_scale, s
             break
         newton = newton or move < SWITCH
     return x[cell].reshape(t, n_limbs), cost
-

@@ -10,12 +10,13 @@ only through the ears, which are never annotated). Unknown names use the layout'
 The root may be a keypoint or a virtual point, the mean of some keypoints (``"torso"``: both
 shoulders and hips; ``"mid_shoulder"``), stored as an extra node after the K keypoints.
 """
+
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
-from typing import Sequence
 
 import numpy as np
 
@@ -52,14 +53,27 @@ def _anatomical_edges(names: Sequence[str]) -> list[tuple[str, str]]:
         edges += [(face, s + "eye"), (s + "eye" if s + "eye" in have else face, s + "ear")]
         if hub:
             edges.append((hub, s + "shoulder"))
-        edges += [(s + "shoulder", s + "elbow"), (s + "elbow", s + "wrist"), (s + "shoulder", s + "hip"),
-                  (s + "hip", s + "knee"), (s + "knee", s + "ankle")]
+        edges += [
+            (s + "shoulder", s + "elbow"),
+            (s + "elbow", s + "wrist"),
+            (s + "shoulder", s + "hip"),
+            (s + "hip", s + "knee"),
+            (s + "knee", s + "ankle"),
+        ]
     return [(a, b) for a, b in edges if a in have and b in have]
 
 
-KNOWN_NAMES = frozenset((
-    *HEAD_HUBS, "head_top", "left_eye", "right_eye", "left_ear", "right_ear",
-    *(f"{s}_{p}" for s in ("left", "right") for p in ("shoulder", "elbow", "wrist", "hip", "knee", "ankle"))))
+KNOWN_NAMES = frozenset(
+    (
+        *HEAD_HUBS,
+        "head_top",
+        "left_eye",
+        "right_eye",
+        "left_ear",
+        "right_ear",
+        *(f"{s}_{p}" for s in ("left", "right") for p in ("shoulder", "elbow", "wrist", "hip", "knee", "ankle")),
+    )
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,8 +158,7 @@ class KinematicTree:
         return np.concatenate([xy, v_xy[..., None, :]], axis=-2), node_mask
 
 
-def _root_index(layout: Layout, root: str | int | None, annotated: np.ndarray | None,
-                min_fraction: float) -> str | int:
+def _root_index(layout: Layout, root: str | int | None, annotated: np.ndarray | None, min_fraction: float) -> str | int:
     """Resolve the root: a keypoint index or the name of a virtual root."""
     names = layout.names
     if isinstance(root, (int, np.integer)):
@@ -184,8 +197,9 @@ def _annotated_fraction(annotated: np.ndarray, k: int) -> np.ndarray:
     return a.reshape(-1, k).mean(0)
 
 
-def build_tree(layout: Layout, root: str | int | None = None, annotated: np.ndarray | None = None,
-               min_fraction: float = 0.5) -> KinematicTree:
+def build_tree(
+    layout: Layout, root: str | int | None = None, annotated: np.ndarray | None = None, min_fraction: float = 0.5
+) -> KinematicTree:
     """The kinematic tree of ``layout`` rooted at ``root``.
 
     ``root``: a keypoint name or index, a virtual root name (``"torso"``, ``"mid_shoulder"``,
@@ -249,8 +263,14 @@ def _tree(layout: Layout, resolved: str | int) -> KinematicTree:
     grow(root_node)
     # Keypoints no edge reaches: a head part hangs from the head, anything else from the root;
     # what is linked to it (a separate component of the skeleton) keeps its own structure.
-    head = next((names.index(h) for h in ("nose", "head", "head_bottom", "head_top")
-                 if h in names and parent[names.index(h)] != -2), root_node)
+    head = next(
+        (
+            names.index(h)
+            for h in ("nose", "head", "head_bottom", "head_top")
+            if h in names and parent[names.index(h)] != -2
+        ),
+        root_node,
+    )
     for i in range(k):
         if parent[i] == -2:
             is_head_part = any(w in names[i] for w in ("eye", "ear", "head", "nose", "mouth"))
@@ -258,5 +278,11 @@ def _tree(layout: Layout, resolved: str | int) -> KinematicTree:
             order.append((int(parent[i]), i))
             grow(i)
 
-    return KinematicTree(names=tuple(node_names), num_keypoints=k, root=root_node, parent=parent,
-                         limbs=np.array(order, dtype=int).reshape(-1, 2), virtual_members=members)
+    return KinematicTree(
+        names=tuple(node_names),
+        num_keypoints=k,
+        root=root_node,
+        parent=parent,
+        limbs=np.array(order, dtype=int).reshape(-1, 2),
+        virtual_members=members,
+    )

@@ -3,11 +3,13 @@
 Every member is checked before anything is unpacked: a name that leaves the archive, a link out of
 it, a device, a name given twice, a member larger than the size limit or compressed more than the
 ratio limit (a zip bomb) refuse the whole archive, and so do more members than the count limit, or
-JSON members that would unpack to more than the total limit (:class:`Limits`). Only the JSON members are unpacked (into one
+JSON members that would unpack to more than the total limit (:class:`Limits`). Only the JSON members are unpacked
+(into one
 temporary folder named ``jarfix-tmp-<pid>-XXXXXXXX``, removed afterwards, or by the next run if this one was
 killed); the output archive streams every other member from the input unchanged, in the input's
 order, with the input's times and modes, so the same input gives the same bytes.
 """
+
 from __future__ import annotations
 
 import copy
@@ -22,14 +24,14 @@ import tarfile
 import tempfile
 import zipfile
 import zlib
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
+from jarfix.adapters.jsonio import atomic_target
 from jarfix.batch import files, housekeeping
 from jarfix.errors import InputError
-from jarfix.adapters.jsonio import atomic_target
 
 MAX_MEMBER_MB = 1024  # default --max-member-mb: the largest public keypoint files are a few hundred MB
 MAX_RATIO = 100.0  # default --max-ratio: JSON compresses 5-20x; a bomb 1000x and more
@@ -78,9 +80,16 @@ class Archive:
     def jobs(self, output: Path) -> list[files.Job]:
         """One job per JSON member: read from ``folder/in``, written to ``folder/out``; messages name
         them ``archive:member``."""
-        return [files.Job(self.folder / "in" / m.path, self.folder / "out" / m.path, m.path,
-                          shown_source=f"{self.source}:{m.name}", shown_target=f"{output}:{m.name}")
-                for m in self.json_members()]
+        return [
+            files.Job(
+                self.folder / "in" / m.path,
+                self.folder / "out" / m.path,
+                m.path,
+                shown_source=f"{self.source}:{m.name}",
+                shown_target=f"{output}:{m.name}",
+            )
+            for m in self.json_members()
+        ]
 
     def pack(self, output: Path) -> None:
         """Write the output archive: the refined JSON members from ``folder/out``, every other member
@@ -114,8 +123,10 @@ class Archive:
                     continue
                 refined = self._refined(m)
                 large = max(m.size, refined.stat().st_size if refined else 0) >= 1 << 31
-                with (open(refined, "rb") if refined else zin.open(info)) as f, \
-                        zout.open(new, "w", force_zip64=large) as out:
+                with (
+                    open(refined, "rb") if refined else zin.open(info) as f,
+                    zout.open(new, "w", force_zip64=large) as out,
+                ):
                     shutil.copyfileobj(f, out, CHUNK)
 
     def _pack_tar(self, raw, compression: str) -> None:
@@ -123,8 +134,10 @@ class Archive:
         sink = gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) if compression == "gz" else raw
         mode = "w:" + compression if compression in ("bz2", "xz") else "w"
         try:
-            with tarfile.open(self.source, "r:" + TAR_MODES[self.kind]) as tin, \
-                    tarfile.open(fileobj=sink, mode=mode, format=tin.format, pax_headers=tin.pax_headers) as tout:
+            with (
+                tarfile.open(self.source, "r:" + TAR_MODES[self.kind]) as tin,
+                tarfile.open(fileobj=sink, mode=mode, format=tin.format, pax_headers=tin.pax_headers) as tout,
+            ):
                 for m in self.members:
                     info = m.info
                     refined = self._refined(m)
@@ -189,27 +202,37 @@ def read_members(archive: Path, limits: Limits) -> list[Member]:
     for m in members:
         where = f"{archive}:{m.name}"
         if m.path in seen:
-            raise InputError(f"member name given twice (also {seen[m.path]!r}): refused, one would hide the other",
-                             where)
+            raise InputError(
+                f"member name given twice (also {seen[m.path]!r}): refused, one would hide the other", where
+            )
         seen[m.path] = m.name
         if m.path == "." and m.is_file:
             raise InputError("a file member named as the archive's root folder", where)
         if any(len(part.encode("utf-8", "surrogateescape")) > MAX_NAME_BYTES for part in m.path.split("/")):
-            raise InputError(f"member name with a part longer than {MAX_NAME_BYTES} bytes: it cannot be unpacked", where)
+            raise InputError(
+                f"member name with a part longer than {MAX_NAME_BYTES} bytes: it cannot be unpacked", where
+            )
         if len(m.path.encode("utf-8", "surrogateescape")) > MAX_PATH_BYTES:
             raise InputError(f"member name longer than {MAX_PATH_BYTES:,} bytes: it cannot be unpacked", where)
         if m.size > limits.max_member_bytes:
-            raise InputError(f"member of {m.size / 2**20:.0f} MB, more than --max-member-mb "
-                             f"{limits.max_member_bytes / 2**20:.0f}", where)
+            raise InputError(
+                f"member of {m.size / 2**20:.0f} MB, more than --max-member-mb {limits.max_member_bytes / 2**20:.0f}",
+                where,
+            )
         packed = m.info.compress_size if kind == ".zip" else archive_bytes
         if m.size > RATIO_FLOOR and m.size / max(packed, 1) > limits.max_ratio:
-            raise InputError(f"member compressed {m.size / max(packed, 1):.0f}x, more than --max-ratio "
-                             f"{limits.max_ratio:g} (a zip bomb?)", where)
+            raise InputError(
+                f"member compressed {m.size / max(packed, 1):.0f}x, more than --max-ratio "
+                f"{limits.max_ratio:g} (a zip bomb?)",
+                where,
+            )
     folders = {"/".join(parts[:k]) for parts in (m.path.split("/") for m in members) for k in range(1, len(parts))}
     for m in members:  # a file that other members' names put a folder in place of
         if m.is_file and m.path in folders:
-            raise InputError("member is a file, and other members' names make it a folder: it cannot be unpacked",
-                             f"{archive}:{m.name}")
+            raise InputError(
+                "member is a file, and other members' names make it a folder: it cannot be unpacked",
+                f"{archive}:{m.name}",
+            )
     return members
 
 
@@ -224,19 +247,26 @@ def check_unpacked(archive: Path, members: list[Member], limits: Limits, folder:
     total = sum(m.size for m in members)
     if limits.max_unpacked_bytes is not None:
         if total > limits.max_unpacked_bytes:
-            raise InputError(f"its JSON members unpack to {_mb(total)}, more than --max-unpacked-mb "
-                             f"{limits.max_unpacked_bytes >> 20}", str(archive))
+            raise InputError(
+                f"its JSON members unpack to {_mb(total)}, more than --max-unpacked-mb "
+                f"{limits.max_unpacked_bytes >> 20}",
+                str(archive),
+            )
         return
     packed = max(archive.stat().st_size, 1)
     if total > max(UNPACKED_FLOOR, limits.max_ratio * packed):
-        raise InputError(f"its JSON members unpack to {_mb(total)}, {total / packed:.0f}x the archive's size, more "
-                         f"than --max-ratio {limits.max_ratio:g} (a zip bomb? --max-unpacked-mb allows more)",
-                         str(archive))
+        raise InputError(
+            f"its JSON members unpack to {_mb(total)}, {total / packed:.0f}x the archive's size, more "
+            f"than --max-ratio {limits.max_ratio:g} (a zip bomb? --max-unpacked-mb allows more)",
+            str(archive),
+        )
     free = shutil.disk_usage(_existing(folder)).free
     if total > free // 2:
-        raise InputError(f"its JSON members unpack to {_mb(total)}, more than half the free disk space "
-                         f"({_mb(free)}) where they are unpacked and refined (--max-unpacked-mb allows more)",
-                         str(archive))
+        raise InputError(
+            f"its JSON members unpack to {_mb(total)}, more than half the free disk space "
+            f"({_mb(free)}) where they are unpacked and refined (--max-unpacked-mb allows more)",
+            str(archive),
+        )
 
 
 def _mb(size: int) -> str:
@@ -257,9 +287,9 @@ def _kept_extra(extra: bytes) -> bytes:
     """A zip member's extra fields without the zip64 one (zipfile adds its own where it needs one)."""
     kept, at = [], 0
     while at + 4 <= len(extra):
-        tag, size = struct.unpack("<HH", extra[at:at + 4])
+        tag, size = struct.unpack("<HH", extra[at : at + 4])
         if tag != ZIP64_EXTRA:
-            kept.append(extra[at:at + 4 + size])
+            kept.append(extra[at : at + 4 + size])
         at += 4 + size
     return b"".join(kept)
 
@@ -281,12 +311,14 @@ def _zip_member(info: zipfile.ZipInfo, archive: Path, z: zipfile.ZipFile) -> Mem
     if info.flag_bits & 0x1:
         raise InputError("member is encrypted", f"{archive}:{name}")
     if stat.S_ISLNK(info.external_attr >> 16):  # a symbolic link (Info-ZIP's zip -y): its data is its target
-        target = z.read(info)[:MAX_LINK_BYTES + 1].decode("utf-8", "surrogateescape") \
-            if info.file_size <= MAX_LINK_BYTES else ""
+        target = (
+            z.read(info)[: MAX_LINK_BYTES + 1].decode("utf-8", "surrogateescape")
+            if info.file_size <= MAX_LINK_BYTES
+            else ""
+        )
         inside = posixpath.normpath(posixpath.join(posixpath.dirname(path), target))
         if not target or target.startswith("/") or inside == ".." or inside.startswith("../"):
-            raise InputError(f"archive member refused (a link to {target!r}, out of the archive)",
-                             f"{archive}:{name}")
+            raise InputError(f"archive member refused (a link to {target!r}, out of the archive)", f"{archive}:{name}")
         return Member(name, path, 0, False, info)  # copied as it is, never read as a file
     folder = info.is_dir() or name.endswith("\\")  # a Windows tool's folder entry ends in a backslash
     return Member(name, path, info.file_size, not folder, info)
@@ -342,12 +374,17 @@ def opened(archive: Path, limits: Limits = Limits(), work: Path | None = None) -
     folder = housekeeping.temp_folder() if work is None else work
     try:
         _extract(archive, wanted, folder / "in", files.archive_kind(archive))
-        notes = [f"{archive}:{m.name}: a nested archive, copied unchanged (its files are not refined)"
-                 for m in members if m.is_file and files.archive_kind(m.path)]
+        notes = [
+            f"{archive}:{m.name}: a nested archive, copied unchanged (its files are not refined)"
+            for m in members
+            if m.is_file and files.archive_kind(m.path)
+        ]
         hidden = [m for m in members if m.is_file and m.path.endswith(".json") and not _is_annotation(m.path)]
         if hidden:
-            notes.append(f"{archive}: {len(hidden)} hidden JSON member(s) copied unchanged (names starting with "
-                         f"'.'; first: {hidden[0].name})")
+            notes.append(
+                f"{archive}: {len(hidden)} hidden JSON member(s) copied unchanged (names starting with "
+                f"'.'; first: {hidden[0].name})"
+            )
         yield Archive(archive, members, folder, notes)
     finally:
         shutil.rmtree(folder if work is None else folder / "in", ignore_errors=True)

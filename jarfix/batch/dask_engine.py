@@ -8,12 +8,13 @@ themselves: every worker must see the input and output paths (one machine, or a 
 filesystem). The refiner's weights are loaded once per worker process (jarfix.refine.npmodel keeps them),
 not once per task. dask is imported only here, on ``--dask``.
 """
+
 from __future__ import annotations
 
 import logging
 import shutil
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from typing import Callable, Iterable, Iterator
 
 from jarfix.batch import housekeeping, runner
 from jarfix.errors import InputError
@@ -60,9 +61,14 @@ def connected(scheduler: str, workers: int | None) -> Iterator[DaskPool]:
         scratch = housekeeping.temp_folder()
         try:
             with dask.config.set({"temporary-directory": str(scratch)}):  # the scheduler's scratch space too
-                cluster = distributed.LocalCluster(n_workers=workers or runner.default_workers(), threads_per_worker=1,
-                                                   processes=True, dashboard_address=None,
-                                                   silence_logs=logging.ERROR, local_directory=str(scratch))
+                cluster = distributed.LocalCluster(
+                    n_workers=workers or runner.default_workers(),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                    local_directory=str(scratch),
+                )
             try:
                 with distributed.Client(cluster) as client:
                     yield DaskPool(client)
@@ -129,8 +135,9 @@ def _one_line(e: BaseException) -> str:
     return text[0] if text else type(e).__name__
 
 
-def run(jobs, options: runner.RunOptions, scheduler: str, workers: int | None = None,
-        progress: bool = True) -> Iterator[runner.FileOutcome]:
+def run(
+    jobs, options: runner.RunOptions, scheduler: str, workers: int | None = None, progress: bool = True
+) -> Iterator[runner.FileOutcome]:
     """jarfix.batch.runner.run on a Dask cluster: the same outcomes."""
     with connected(scheduler, workers) as pool:
         yield from runner.run(jobs, options, progress=progress, pool=pool)

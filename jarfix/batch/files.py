@@ -1,4 +1,5 @@
 """Which files a run reads and where each one is written: a file, a folder tree or an archive."""
+
 from __future__ import annotations
 
 import hashlib

@@ -11,6 +11,7 @@ One run at a time writes an output: :func:`output_lock` holds an flock on ``.NAM
 it for the run (the kernel drops it when the process dies, however it dies: a lock file left by a killed
 run blocks nothing).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -92,8 +93,11 @@ def remove_temporaries(targets) -> None:
         except OSError:
             continue
         for entry in entries:
-            if entry.name.startswith(".") and entry.name.endswith(".tmp") \
-                    and entry.name[1:-4].rsplit(".", 1)[0] in names:
+            if (
+                entry.name.startswith(".")
+                and entry.name.endswith(".tmp")
+                and entry.name[1:-4].rsplit(".", 1)[0] in names
+            ):
                 try:
                     os.unlink(entry.path)
                 except OSError:
@@ -186,8 +190,10 @@ def _acquire(path: Path, output: Path) -> int | None:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
-            raise InputError(f"another jarfix run{_holder(path)} is writing this output: wait for it to end, "
-                             "or give another output", str(output)) from None
+            raise InputError(
+                f"another jarfix run{_holder(path)} is writing this output: wait for it to end, or give another output",
+                str(output),
+            ) from None
         except OSError:  # a file system without locks (some network ones): nothing to hold
             os.close(fd)
             path.unlink(missing_ok=True)

@@ -1,6 +1,7 @@
 """Where a run may write: no output file overwrites an input file unless ``--in-place`` says so,
 and no two jobs share an output. Checked on the resolved output file of every job, against every
 input file of the run (links resolved), before anything is read or written."""
+
 from __future__ import annotations
 
 import os
@@ -30,8 +31,9 @@ def check_jobs(jobs, in_place: bool, reads: dict | None = None) -> None:
         if target in others:
             raise InputError(f"output would overwrite {others[target]}, which this run reads", str(job.target))
         if target in targets:
-            raise InputError(f"two inputs would be written to the same file ({targets[target].name} and {job.name})",
-                             str(job.target))
+            raise InputError(
+                f"two inputs would be written to the same file ({targets[target].name} and {job.name})", str(job.target)
+            )
         targets[target] = job
         overwritten = inputs.get(target)
         if overwritten is None or (in_place and overwritten is job):
@@ -58,5 +60,7 @@ def check_reads_kept(written: dict, reads) -> None:
     for path, what in written.items():
         hit = kept.get(_identity(Path(path)))
         if hit is not None:
-            raise InputError(f"this run would replace it with its {what} ({Path(path).name}): rename it, or give "
-                             "another output", str(hit))
+            raise InputError(
+                f"this run would replace it with its {what} ({Path(path).name}): rename it, or give another output",
+                str(hit),
+            )

@@ -1,6 +1,7 @@
 """The progress bar of a run over many files: files and poses done, poses per second and the time
 left. The estimate is by input bytes, so that a few large files among many small ones do not throw
 it off. Shown on a terminal only (tqdm's ``disable=None``), never with ``enabled=False`` (--quiet)."""
+
 from __future__ import annotations
 
 import os
@@ -30,8 +31,14 @@ class FilesBar:
         self.files = self.poses = 0
         self._start = time.monotonic()
         # one byte more per file: empty files still move the bar
-        self._bar = _Bar(total=sum(_size(p) + 1 for p in sources), desc="files", bar_format=BAR_FORMAT,
-                         disable=True if not enabled else None, file=sys.stderr, counts=self._counts())
+        self._bar = _Bar(
+            total=sum(_size(p) + 1 for p in sources),
+            desc="files",
+            bar_format=BAR_FORMAT,
+            disable=True if not enabled else None,
+            file=sys.stderr,
+            counts=self._counts(),
+        )
 
     def update(self, sources: list[os.PathLike], poses: int) -> None:
         """``sources``: the input files just finished (done or failed); ``poses``: theirs."""

@@ -5,7 +5,8 @@ skips the files an earlier run finished and redoes the rest.
 Why it is consistent whatever moment a run is killed: an entry is appended only after its output
 was renamed into place (jarfix.adapters.jsonio writes atomically), one ``os.write`` per entry (a SIGKILL
 keeps what was written; a torn last line is ignored), fsync'd once a second has passed since the
-last time and at the end (for a crash of the machine). A file is skipped only if its entry's settings and version are this
+last time and at the end (for a crash of the machine). A file is skipped only if its entry's settings and version
+are this
 run's and both hashes still match the files on disk, so a missing, modified or half-written output
 is redone, never trusted. Files are refined independently (jarfix.refine.batching.padded_length), so the
 files a resumed run redoes come out as they would have in one clean run.
@@ -16,6 +17,7 @@ archive are finished in ``NAME.partial/`` (members/, manifest.jsonl) until the a
 A manifest is written only once a file is done, and rewritten at the start of a run into the same
 output with the entries still valid.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,10 +29,10 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import jarfix
-from jarfix.errors import InputError
-from jarfix.batch.housekeeping import remove_temporaries
 from jarfix.batch.files import Job, file_sha256
+from jarfix.batch.housekeeping import remove_temporaries
 from jarfix.batch.runner import FileOutcome, RunOptions
+from jarfix.errors import InputError
 
 SIDECAR_SUFFIX = ".jarfix-manifest.jsonl"
 WORK_SUFFIX = ".partial"  # OUT.partial/: an archive's finished members until the archive is written
@@ -44,9 +46,15 @@ def output_settings(options: RunOptions) -> dict:
     the options set explicitly over it, the write options and the frames file of a results list (by
     content)."""
     settings = {k: v for k, v in asdict(options.settings).items() if k not in NOT_OUTPUT_SETTINGS}
-    return {"format": options.fmt, **settings, "profile": options.profile,
-            "explicit": [list(pair) for pair in options.explicit], "recompute_bbox": options.recompute_bbox,
-            "apply": options.apply, "images_sha256": file_sha256(options.images) if options.images else None}
+    return {
+        "format": options.fmt,
+        **settings,
+        "profile": options.profile,
+        "explicit": [list(pair) for pair in options.explicit],
+        "recompute_bbox": options.recompute_bbox,
+        "apply": options.apply,
+        "images_sha256": file_sha256(options.images) if options.images else None,
+    }
 
 
 def sidecar_path(output: Path) -> Path:
@@ -153,9 +161,21 @@ class Manifest:
     def record(self, job: Job, outcome: FileOutcome, files: int = 1, profiles: list | None = None) -> None:
         """Append the entry of a file whose output is in place (one write: a kill leaves whole lines).
         ``files`` and ``profiles``: an archive's, else those of the one file."""
-        entry = Entry(self.key(job), outcome.input_sha256, outcome.output_sha256, self.settings, jarfix.__version__,
-                      outcome.tracks, outcome.poses, outcome.keypoints_changed, list(outcome.notes), files,
-                      profiles or [[outcome.profile, outcome.profile_reason, 1]], outcome.corrected, outcome.smoothed)
+        entry = Entry(
+            self.key(job),
+            outcome.input_sha256,
+            outcome.output_sha256,
+            self.settings,
+            jarfix.__version__,
+            outcome.tracks,
+            outcome.poses,
+            outcome.keypoints_changed,
+            list(outcome.notes),
+            files,
+            profiles or [[outcome.profile, outcome.profile_reason, 1]],
+            outcome.corrected,
+            outcome.smoothed,
+        )
         if self._fd is None:  # the first file done: a run that writes nothing leaves no manifest
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
@@ -196,15 +216,31 @@ def _line(entry: Entry) -> str:
     return json.dumps({f.name: getattr(entry, f.name) for f in fields(entry)}, separators=(",", ":")) + "\n"
 
 
-_COUNT = (lambda v: type(v) is int and v >= 0)
-_TEXT = (lambda v: type(v) is str)
+def _count(v) -> bool:
+    return type(v) is int and v >= 0
+
+
+def _text(v) -> bool:
+    return type(v) is str
+
+
 FIELD_CHECKS = {  # each Entry field: the type a run writes
-    "file": _TEXT, "input_sha256": _TEXT, "output_sha256": _TEXT, "settings": lambda v: type(v) is dict,
-    "jarfix": _TEXT, "tracks": _COUNT, "poses": _COUNT, "keypoints_changed": _COUNT, "files": _COUNT,
-    "corrected": _COUNT, "smoothed": _COUNT,
-    "notes": lambda v: type(v) is list and all(map(_TEXT, v)),
-    "profiles": lambda v: type(v) is list and all(type(p) is list and len(p) == 3 and _TEXT(p[0]) and _TEXT(p[1])
-                                                  and _COUNT(p[2]) for p in v),
+    "file": _text,
+    "input_sha256": _text,
+    "output_sha256": _text,
+    "settings": lambda v: type(v) is dict,
+    "jarfix": _text,
+    "tracks": _count,
+    "poses": _count,
+    "keypoints_changed": _count,
+    "files": _count,
+    "corrected": _count,
+    "smoothed": _count,
+    "notes": lambda v: type(v) is list and all(map(_text, v)),
+    "profiles": lambda v: (
+        type(v) is list
+        and all(type(p) is list and len(p) == 3 and _text(p[0]) and _text(p[1]) and _count(p[2]) for p in v)
+    ),
 }
 
 
@@ -215,7 +251,9 @@ def _entry(line: bytes) -> Entry | None:
         record = json.loads(line.decode("utf-8"))
     except (ValueError, RecursionError):
         return None
-    if type(record) is not dict or any(name not in FIELD_CHECKS or not FIELD_CHECKS[name](v) for name, v in record.items()):
+    if type(record) is not dict or any(
+        name not in FIELD_CHECKS or not FIELD_CHECKS[name](v) for name, v in record.items()
+    ):
         return None
     try:
         return Entry(**record)
@@ -247,9 +285,20 @@ def read_entries(path: Path, settings: dict | None = None, counted: bool = False
 def outcome_of(job: Job, entry: Entry) -> FileOutcome:
     """A skipped file's outcome, as the run that finished it reported it (for the summary)."""
     profile, why, _ = entry.profiles[0] if entry.profiles else ("", "", 1)
-    return FileOutcome(job.name, None, entry.tracks, entry.poses, entry.keypoints_changed, list(entry.notes),
-                       profile, why, input_sha256=entry.input_sha256, output_sha256=entry.output_sha256,
-                       corrected=entry.corrected, smoothed=entry.smoothed)
+    return FileOutcome(
+        job.name,
+        None,
+        entry.tracks,
+        entry.poses,
+        entry.keypoints_changed,
+        list(entry.notes),
+        profile,
+        why,
+        input_sha256=entry.input_sha256,
+        output_sha256=entry.output_sha256,
+        corrected=entry.corrected,
+        smoothed=entry.smoothed,
+    )
 
 
 class ArchiveWork:
@@ -268,19 +317,21 @@ class ArchiveWork:
         Refused where emptying it could remove what jarfix did not write there: a link, a folder that
         holds other files, a folder the input ``source`` or another file the run ``reads`` lies in."""
         if self.folder.is_symlink() or (self.folder.exists() and not self.folder.is_dir()):
-            raise InputError("is in the way of the archive's work folder (a link or a file): move it away",
-                             str(self.folder))
+            raise InputError(
+                "is in the way of the archive's work folder (a link or a file): move it away", str(self.folder)
+            )
         for path in (source, *reads):
             if Path(os.path.realpath(path)).is_relative_to(os.path.realpath(self.folder)):
                 what = "the input lies" if path == source else "lies"
-                raise InputError(f"{what} in the output's work folder, which the run empties: move it away",
-                                 str(path))
+                raise InputError(f"{what} in the output's work folder, which the run empties: move it away", str(path))
         if self.folder.exists():
             ours = ("in", "out", self.manifest.name, self.manifest.name + ".tmp")  # .tmp: a rewrite that was killed
             others = sorted(p.name for p in self.folder.iterdir() if p.name not in ours)
             if others:
-                raise InputError(f"the archive's work folder holds files jarfix did not write ({others[0]}): "
-                                 "move them away", str(self.folder))
+                raise InputError(
+                    f"the archive's work folder holds files jarfix did not write ({others[0]}): move them away",
+                    str(self.folder),
+                )
         if not resume:
             shutil.rmtree(self.folder, ignore_errors=True)
         shutil.rmtree(self.folder / "in", ignore_errors=True)

@@ -7,6 +7,7 @@ their files), so the cores share all of the work, not only the refiner's; with f
 file), the main process reads and writes and the workers share out the tracks. Either way a
 track's result does not depend on how the work was split (jarfix.decide.fix.padded_length).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -16,15 +17,16 @@ import multiprocessing
 import multiprocessing.pool
 import os
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from functools import partial
-from typing import Iterator
 
 import numpy as np
 from tqdm import tqdm
 
-from jarfix.batch import files, housekeeping, progress as progress_bar
 from jarfix import pipeline, profiles
+from jarfix.batch import files, housekeeping
+from jarfix.batch import progress as progress_bar
 from jarfix.errors import InputError
 
 FILES_PER_BATCH = 32  # files whose tracks go through the refiner together
@@ -77,8 +79,9 @@ def _refine_chunk(tracks: list, settings: pipeline.Settings):
     return results, [(t.keypoints, t.reason, t.suggested, t.suggested_reason, t.trust) for t in tracks]
 
 
-def refine_in_chunks(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1,
-                     progress: bool = False) -> list[pipeline.TrackResult]:
+def refine_in_chunks(
+    tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1, progress: bool = False
+) -> list[pipeline.TrackResult]:
     """pipeline.refine_tracks on chunks of tracks of about equal numbers of poses: shared out to the
     pool's workers (their results come back into ``tracks``) or one after the other, with a progress
     bar over the poses. A track's result does not depend on its chunk (jarfix.decide.fix.padded_length)."""
@@ -87,13 +90,15 @@ def refine_in_chunks(tracks: list, settings: pipeline.Settings, pool=None, worke
     bounds = np.searchsorted(poses, np.linspace(0, poses[-1], parts + 1)[1:-1], side="right")
     chunks = [c for c in np.split(np.arange(len(tracks)), bounds) if len(c)]
     if pool is not None:
-        done = pool.imap(partial(_refine_chunk, settings=replace(settings, threads=1)),
-                         [[tracks[i] for i in c] for c in chunks])
+        done = pool.imap(
+            partial(_refine_chunk, settings=replace(settings, threads=1)), [[tracks[i] for i in c] for c in chunks]
+        )
     else:
         done = (_refine_chunk([tracks[i] for i in c], settings) for c in chunks)
     results = []
-    with tqdm(total=int(poses[-1]), desc="poses", unit="pose", disable=True if not progress else None,
-              file=sys.stderr) as bar:
+    with tqdm(
+        total=int(poses[-1]), desc="poses", unit="pose", disable=True if not progress else None, file=sys.stderr
+    ) as bar:
         for chunk, (chunk_results, arrays) in zip(chunks, done):
             for i, (keypoints, reason, *suggestions) in zip(chunk, arrays):
                 tracks[i].keypoints, tracks[i].reason = keypoints, reason
@@ -107,8 +112,9 @@ CHUNK_MIN_POSES = 4000  # a batch with fewer poses is refined in one go (no shar
 CHUNK_POSES = 10_000  # poses per chunk in one process: a progress step every few seconds
 
 
-def refine(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1,
-           progress: bool = False) -> list[pipeline.TrackResult]:
+def refine(
+    tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1, progress: bool = False
+) -> list[pipeline.TrackResult]:
     """pipeline.refine_tracks, a large batch in chunks (shared out to ``pool`` if given, with a
     progress bar over the poses if ``progress``), so that its temporaries are those of a chunk (about
     11 kB a pose); the result is the same either way."""
@@ -117,8 +123,15 @@ def refine(tracks: list, settings: pipeline.Settings, pool=None, workers: int = 
     return pipeline.refine_tracks(tracks, settings)
 
 
-def refine_files(annsets: list, settings: pipeline.Settings, profile: str = profiles.AUTO, explicit: tuple = (),
-                 pool=None, workers: int = 1, progress: bool = False) -> list[tuple[str, str, list]]:
+def refine_files(
+    annsets: list,
+    settings: pipeline.Settings,
+    profile: str = profiles.AUTO,
+    explicit: tuple = (),
+    pool=None,
+    workers: int = 1,
+    progress: bool = False,
+) -> list[tuple[str, str, list]]:
     """Refine the tracks of each file with its profile's settings (jarfix.profiles: chosen per file unless
     ``profile`` names one, ``explicit`` settings on top), the files of one profile together. Per file:
     (profile, why, its tracks' TrackResults). jarfix.api.fix_all is this for the Python API."""
@@ -126,8 +139,12 @@ def refine_files(annsets: list, settings: pipeline.Settings, profile: str = prof
     results_of = {}
     for name in dict.fromkeys(p for p, _ in chosen):  # the files of one profile together
         tracks = [t for annset, (p, _) in zip(annsets, chosen) if p == name for t in annset.tracks]
-        results_of.update(zip(map(id, tracks), refine(tracks, profiles.settings_for(settings, name, dict(explicit)),
-                                                      pool, workers, progress)))
+        results_of.update(
+            zip(
+                map(id, tracks),
+                refine(tracks, profiles.settings_for(settings, name, dict(explicit)), pool, workers, progress),
+            )
+        )
     return [(p, why, [results_of[id(t)] for t in annset.tracks]) for annset, (p, why) in zip(annsets, chosen)]
 
 
@@ -135,17 +152,20 @@ def moved_by_reason(tracks: list) -> tuple[int, int]:
     """The keypoints the tracks' refinement moved as corrections (outliers, swaps), and by smoothing only."""
     from jarfix.tracks import OUTLIER, SMOOTHED, SWAP
 
-    return (sum(int(np.isin(t.reason, (OUTLIER, SWAP)).sum()) for t in tracks),
-            sum(int((t.reason == SMOOTHED).sum()) for t in tracks))
+    return (
+        sum(int(np.isin(t.reason, (OUTLIER, SWAP)).sum()) for t in tracks),
+        sum(int((t.reason == SMOOTHED).sum()) for t in tracks),
+    )
 
 
-def process_batch(batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1,
-                  progress: bool = False) -> list[FileOutcome]:
+def process_batch(
+    batch: list[files.Job], options: RunOptions, pool=None, workers: int = 1, progress: bool = False
+) -> list[FileOutcome]:
     """Read the batch's files, refine all their tracks together (a large batch in chunks: shared out
     to ``pool`` if given, with a progress bar over the poses if ``progress``), write each file back.
     A file that cannot be read or written gets an error and is not written; the others go on."""
-    from jarfix.adapters.writeback import write_set
     from jarfix.adapters.formats import read
+    from jarfix.adapters.writeback import write_set
 
     outcomes, loaded = [], []
     for job in batch:
@@ -154,18 +174,28 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
         except OSError:
             digest = None  # unreadable: the read says so
         try:
-            loaded.append((job, read(job.source, options.fmt, images=options.images,
-                                     annotations_only=options.named_file), digest))
+            loaded.append(
+                (job, read(job.source, options.fmt, images=options.images, annotations_only=options.named_file), digest)
+            )
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))
-    refined = refine_files([annset for _, annset, _ in loaded], options.settings, options.profile, options.explicit,
-                           pool, workers, progress)
+    refined = refine_files(
+        [annset for _, annset, _ in loaded],
+        options.settings,
+        options.profile,
+        options.explicit,
+        pool,
+        workers,
+        progress,
+    )
     for (job, annset, digest), (profile, why, mine) in zip(loaded, refined):
         annset.notes.append(f"profile {profile}: {why}")
         suggested = sum(r.suggestions for r in mine)
         if suggested:
-            annset.notes.append(f"{suggested} keypoint(s) of corrections below the confidence threshold "
-                                "(--apply-threshold) left as labelled: suggestions, shown by jarfix review")
+            annset.notes.append(
+                f"{suggested} keypoint(s) of corrections below the confidence threshold "
+                "(--apply-threshold) left as labelled: suggestions, shown by jarfix review"
+            )
         try:
             changed = write_set(annset, job.target, recompute_bbox=options.recompute_bbox, apply=options.apply)
             annset.style.pop("raw", None)  # the file's bytes, kept for the write: not sent on with the report
@@ -178,9 +208,22 @@ def process_batch(batch: list[files.Job], options: RunOptions, pool=None, worker
             from jarfix.report.builder import excluded_from_results
 
             entry = (job.name, annset, excluded_from_results(mine))
-        outcomes.append(FileOutcome(job.name, None, len(annset.tracks), annset.num_poses, changed,
-                                    list(annset.notes), profile, why, entry, digest, written,
-                                    *moved_by_reason(annset.tracks)))
+        outcomes.append(
+            FileOutcome(
+                job.name,
+                None,
+                len(annset.tracks),
+                annset.num_poses,
+                changed,
+                list(annset.notes),
+                profile,
+                why,
+                entry,
+                digest,
+                written,
+                *moved_by_reason(annset.tracks),
+            )
+        )
     return outcomes
 
 
@@ -253,8 +296,9 @@ def stop_pool(pool) -> None:
     pool.terminate()
 
 
-def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
-        progress: bool = True, pool=None) -> Iterator[FileOutcome]:
+def run(
+    jobs: list[files.Job], options: RunOptions, workers: int | None = None, progress: bool = True, pool=None
+) -> Iterator[FileOutcome]:
     """Process ``jobs`` and yield one outcome per file as its batch finishes (the batches' order is not
     the jobs': a caller that needs their order keeps it, as jarfix.batch.runs.run_jobs does), with a progress
     bar over the files. ``workers``: processes (default: one
@@ -270,7 +314,7 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
         if options.settings.device != "cpu" or not sys.platform.startswith("linux"):
             workers = 1  # fork is safe on Linux only (macOS system libraries are not fork-safe)
     per_batch = FILES_PER_BATCH if workers == 1 else max(1, min(FILES_PER_BATCH, math.ceil(len(jobs) / (2 * workers))))
-    batches = [jobs[i:i + per_batch] for i in range(0, len(jobs), per_batch)]
+    batches = [jobs[i : i + per_batch] for i in range(0, len(jobs), per_batch)]
     own_pool = None
     bar = None
     finished = False
@@ -287,8 +331,9 @@ def run(jobs: list[files.Job], options: RunOptions, workers: int | None = None,
             order = largest_first(batches)
             arrivals = zip(order, pool.imap(partial(process_batch, options=single), [batches[i] for i in order]))
         else:  # this process does the files; a single file gets a progress bar over its poses
-            arrivals = enumerate(process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1)
-                                 for b in batches)
+            arrivals = enumerate(
+                process_batch(b, options, pool, workers, progress=progress and len(jobs) == 1) for b in batches
+            )
         bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
         for i, outcomes in arrivals:
             bar.update([j.source for j in batches[i]], sum(o.poses for o in outcomes))

@@ -1,6 +1,7 @@
 """A refine run over a file, a folder or an archive: its totals, the engine that runs its files
 (jarfix.batch.runner, or jarfix.batch.dask_engine with --dask) and the manifest that lets --resume skip what an
 earlier run finished (jarfix.batch.resume)."""
+
 from __future__ import annotations
 
 import sys
@@ -43,9 +44,17 @@ class RunTotals:
 
 
 def run_options(args, report: bool = False) -> runner.RunOptions:
-    return runner.RunOptions(args.command, args.settings, args.profile, args.explicit, images=args.images,
-                             recompute_bbox=args.recompute_bbox, apply=args.mode != "flag", report=report,
-                             named_file=getattr(args, "named_file", False))
+    return runner.RunOptions(
+        args.command,
+        args.settings,
+        args.profile,
+        args.explicit,
+        images=args.images,
+        recompute_bbox=args.recompute_bbox,
+        apply=args.mode != "flag",
+        report=report,
+        named_file=getattr(args, "named_file", False),
+    )
 
 
 def _engine(jobs: list[files.Job], options: runner.RunOptions, args):
@@ -58,8 +67,9 @@ def _engine(jobs: list[files.Job], options: runner.RunOptions, args):
     return runner.run(jobs, options, workers=args.jobs, progress=not args.quiet)
 
 
-def run_jobs(jobs: list[files.Job], args, totals: RunTotals, builder=None,
-             manifest: resume.Manifest | None = None) -> None:
+def run_jobs(
+    jobs: list[files.Job], args, totals: RunTotals, builder=None, manifest: resume.Manifest | None = None
+) -> None:
     """Read, refine and write the jobs (jarfix.batch.runner, or jarfix.batch.dask_engine): a file that fails is
     reported and skipped (nothing written for it); the others go on. With a manifest, the files an
     earlier run finished are skipped (under --resume) and each file done is recorded."""
@@ -127,15 +137,24 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         digest = files.file_sha256(src)
         housekeeping.remove_stale()  # the temporary folders of killed runs (jarfix report unpacks archives there)
         work = resume.ArchiveWork(dst)
-        limits = archives.Limits(args.max_member_mb << 20, args.max_ratio,
-                                 None if args.max_unpacked_mb is None else args.max_unpacked_mb << 20, args.max_members)
+        limits = archives.Limits(
+            args.max_member_mb << 20,
+            args.max_ratio,
+            None if args.max_unpacked_mb is None else args.max_unpacked_mb << 20,
+            args.max_members,
+        )
         reads = [Path(args.images)] if args.images else []
         folder = work.open(args.resume, src, reads)  # refused before it is touched: nothing of the user's is removed
         try:
             with archives.opened(src, limits, work=folder) as archive:
                 totals.notes.extend(archive.notes)
-                run_jobs(archive.jobs(dst), args, totals, builder,
-                         resume.Manifest(work.manifest, work.members, settings, args.resume))
+                run_jobs(
+                    archive.jobs(dst),
+                    args,
+                    totals,
+                    builder,
+                    resume.Manifest(work.manifest, work.members, settings, args.resume),
+                )
                 if totals.failed:
                     totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
                     stale = sidecar.remove_stale_output(whole)
@@ -146,11 +165,23 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         except BaseException:  # refused, failed (a full disk) or stopped: a work folder with nothing finished goes
             work.remove_if_empty()
             raise
-        sidecar.record(whole, runner.FileOutcome(str(src), None, totals.tracks, totals.poses, totals.keypoints_changed,
-                                                 list(totals.notes), input_sha256=digest,
-                                                 output_sha256=files.file_sha256(dst), corrected=totals.corrected,
-                                                 smoothed=totals.smoothed), files=totals.files,
-                       profiles=[[profile, why, count] for (profile, why), count in totals.profiles.items()])
+        sidecar.record(
+            whole,
+            runner.FileOutcome(
+                str(src),
+                None,
+                totals.tracks,
+                totals.poses,
+                totals.keypoints_changed,
+                list(totals.notes),
+                input_sha256=digest,
+                output_sha256=files.file_sha256(dst),
+                corrected=totals.corrected,
+                smoothed=totals.smoothed,
+            ),
+            files=totals.files,
+            profiles=[[profile, why, count] for (profile, why), count in totals.profiles.items()],
+        )
         work.remove()
     finally:
         sidecar.close()
@@ -158,11 +189,17 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
 
 def check_bulk_options(args, in_place: bool) -> None:
     if args.resume and in_place:
-        raise InputError("--resume needs an output apart from the input: a file refined in place cannot tell "
-                         "whether it was refined already")
+        raise InputError(
+            "--resume needs an output apart from the input: a file refined in place cannot tell "
+            "whether it was refined already"
+        )
     if args.resume and args.report:
-        raise InputError("--resume cannot write --report (the skipped files were refined by an earlier run): "
-                         "after the run, compare with: jarfix report IN OUT --out DIR")
+        raise InputError(
+            "--resume cannot write --report (the skipped files were refined by an earlier run): "
+            "after the run, compare with: jarfix report IN OUT --out DIR"
+        )
     if args.dask and args.dask != "local" and args.jobs is not None:
-        raise InputError(f"--jobs with --dask {args.dask}: a cluster has the workers it was started with "
-                         "(--jobs sets them for --dask local only)")
+        raise InputError(
+            f"--jobs with --dask {args.dask}: a cluster has the workers it was started with "
+            "(--jobs sets them for --dask local only)"
+        )

@@ -1,5 +1,6 @@
 """The jarfix command: jarfix posetrack|coco IN OUT on files, folders and archives; jarfix report;
 jarfix review and jarfix apply (jarfix.review). ``parser``: the options; ``commands``: what each command does."""
+
 from __future__ import annotations
 
 import os
@@ -13,8 +14,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import sys
 
 from jarfix.batch import housekeeping
-from jarfix.cli.commands import (EXIT_USER_ERROR, FIX_OPTIONS, _say, apply_command, refine_command, report_command,
-                                 review_command)
+from jarfix.cli.commands import (
+    EXIT_USER_ERROR,
+    FIX_OPTIONS,
+    _say,
+    apply_command,
+    refine_command,
+    report_command,
+    review_command,
+)
 from jarfix.cli.parser import build_parser, fix_options_help
 from jarfix.errors import InputError
 
@@ -35,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
         _say(f"jarfix: error: {where}{e.strerror or e}", file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt as e:
-        print("jarfix: interrupted" if not isinstance(e, housekeeping.Stopped) else f"jarfix: stopped ({e})",
-              file=sys.stderr)
+        print(
+            "jarfix: interrupted" if not isinstance(e, housekeeping.Stopped) else f"jarfix: stopped ({e})",
+            file=sys.stderr,
+        )
         return housekeeping.exit_status(e)

@@ -1,4 +1,5 @@
 """``python -m jarfix.cli``: the command."""
+
 import sys
 
 from jarfix.cli import main

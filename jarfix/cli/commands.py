@@ -1,4 +1,5 @@
 """What each command does with its parsed options: refine, review, apply, report."""
+
 from __future__ import annotations
 
 import sys
@@ -24,9 +25,9 @@ FIX_OPTIONS = {  # Settings field: help
     "swap_accept_ratio": "a swap back is kept only if the pair's roughness falls below this fraction",
     "adaptive": "thresholds rise to this many times a keypoint's median distance in its track (0: off)",
     "smooth_cap": "the annotations profile moves other keypoints by at most this fraction of the size "
-                  "(the detector profile smooths every keypoint instead)",
+    "(the detector profile smooths every keypoint instead)",
     "apply_threshold": "apply a correction (outlier, swap) only at this confidence or above, its probability of "
-                       "repairing a real error; the others are listed as suggestions (0: apply all, 1: none)",
+    "repairing a real error; the others are listed as suggestions (0: apply all, 1: none)",
 }
 MAXIMUM = {"apply_threshold": 1.0}  # FIX_OPTIONS with an upper bound
 
@@ -42,8 +43,9 @@ def _settings(args) -> pipeline.Settings:
         raise InputError(f"--stride {args.stride}: at most the window ({window} frames), or frames go unrefined")
     # flag: refine as fix does, so that the report lists every proposed change, but write nothing changed
     mode = "fix" if args.mode == "flag" else args.mode
-    return pipeline.Settings(method=args.method, mode=mode, fps=args.fps, window=args.window,
-                             stride=args.stride, device=args.device)
+    return pipeline.Settings(
+        method=args.method, mode=mode, fps=args.fps, window=args.window, stride=args.stride, device=args.device
+    )
 
 
 def _explicit(args) -> tuple:
@@ -61,14 +63,17 @@ def _explicit(args) -> tuple:
 def _check_images_root(args) -> None:
     root = getattr(args, "images_root", None)
     if root is not None and not Path(root).is_dir():
-        raise InputError("--images-root: no such folder" if not Path(root).exists() else "--images-root: not a folder",
-                         root)
+        raise InputError(
+            "--images-root: no such folder" if not Path(root).exists() else "--images-root: not a folder", root
+        )
 
 
 def refine_command(args) -> int:
     if args.jobs is not None and args.dask in (None, "local") and args.jobs > runner.available_cores():
-        raise InputError(f"--jobs {args.jobs}: this process may use {runner.available_cores()} core(s); "
-                         "give at most that many worker processes")
+        raise InputError(
+            f"--jobs {args.jobs}: this process may use {runner.available_cores()} core(s); "
+            "give at most that many worker processes"
+        )
     src = Path(args.input)
     if args.output is None and not args.in_place:
         raise InputError("give an output path, or --in-place to overwrite the input")
@@ -90,8 +95,9 @@ def refine_command(args) -> int:
         if not files.archive_kind(dst) or dst.is_dir():
             raise InputError("output of an archive must be an archive too (.zip, .tar.gz, ...)", str(dst))
         if (files.archive_kind(dst) == ".zip") != (files.archive_kind(src) == ".zip"):  # tar packs any compression
-            raise InputError("output of a zip archive must be a .zip, of a tar archive a tar archive (.tar, .tar.gz, "
-                             "...)", str(dst))
+            raise InputError(
+                "output of a zip archive must be a .zip, of a tar archive a tar archive (.tar, .tar.gz, ...)", str(dst)
+            )
         if args.report:
             _check_report_folder("--report", args.report, [src, dst], args.images)
         outputs.check_reads_kept({dst: "output", **resume.written_beside(dst)}, [src, *reads])
@@ -101,8 +107,10 @@ def refine_command(args) -> int:
         hidden: list = []
         jobs = files.plan_jobs(src, dst, hidden)
         if hidden:
-            totals.notes.append(f"{len(hidden)} hidden file(s) or folder(s) below {src} left out (names starting "
-                                f"with '.'; first: {hidden[0].relative_to(src)})")
+            totals.notes.append(
+                f"{len(hidden)} hidden file(s) or folder(s) below {src} left out (names starting "
+                f"with '.'; first: {hidden[0].relative_to(src)})"
+            )
         outputs.check_jobs(jobs, args.in_place, {p: "the --images ground truth" for p in reads})
         if args.report:
             _check_report_folder("--report", args.report, [p for j in jobs for p in (j.source, j.target)], args.images)
@@ -112,13 +120,20 @@ def refine_command(args) -> int:
         with housekeeping.output_lock(output, read):  # before the first write: the manifest's
             manifest = None
             if not files.same_path(src, dst):  # in place, an input cannot tell whether it was refined already
-                manifest = resume.Manifest(resume.sidecar_path(output), dst if src.is_dir() else output.parent,
-                                           resume.output_settings(runs.run_options(args)), args.resume)
+                manifest = resume.Manifest(
+                    resume.sidecar_path(output),
+                    dst if src.is_dir() else output.parent,
+                    resume.output_settings(runs.run_options(args)),
+                    args.resume,
+                )
             runs.run_jobs(jobs, args, totals, builder, manifest)
     if builder is not None:
         if totals.failed:  # the report covers the files written: it says which are not among them
-            builder.notes.append(f"{len(totals.failed)} file(s) failed and are not in this report: "
-                                 + "; ".join(totals.failed[:5]) + (" ..." if len(totals.failed) > 5 else ""))
+            builder.notes.append(
+                f"{len(totals.failed)} file(s) failed and are not in this report: "
+                + "; ".join(totals.failed[:5])
+                + (" ..." if len(totals.failed) > 5 else "")
+            )
         builder.write(args.report, images_root=args.images_root)
         totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
     _print_summary(totals, args)
@@ -133,8 +148,9 @@ def _check_report_folder(option: str, folder, protected: list, images: str | Non
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"{option} must name a folder", str(folder))
-    outputs.check_not_overwritten([folder / name for name in REPORT_FILES],
-                                  list(protected) + ([Path(images)] if images else []))
+    outputs.check_not_overwritten(
+        [folder / name for name in REPORT_FILES], list(protected) + ([Path(images)] if images else [])
+    )
     jsonio.check_writable_folder(folder)  # before the work, not after it
 
 
@@ -142,15 +158,21 @@ def _print_summary(totals: runs.RunTotals, args) -> None:
     if args.quiet:
         return
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
-    _say(f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
-          f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})")
+    _say(
+        f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
+        f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})"
+    )
     if args.method == "jar" and args.mode != "smooth" and totals.files:
-        print(f"of them: {totals.corrected} corrected (outliers, swaps), {totals.smoothed} smoothed"
-              + (" (--no-smooth: none)" if args.no_smooth else " (--no-smooth leaves these unchanged)"))
+        print(
+            f"of them: {totals.corrected} corrected (outliers, swaps), {totals.smoothed} smoothed"
+            + (" (--no-smooth: none)" if args.no_smooth else " (--no-smooth leaves these unchanged)")
+        )
     if args.resume:
-        _say(f"resume: {totals.skipped} file(s) skipped (finished earlier, same input and settings), "
-              f"{totals.files - totals.skipped} done now ({totals.redone} of them redone: input, settings or output "
-              "changed)")
+        _say(
+            f"resume: {totals.skipped} file(s) skipped (finished earlier, same input and settings), "
+            f"{totals.files - totals.skipped} done now ({totals.redone} of them redone: input, settings or output "
+            "changed)"
+        )
     for (profile, why), count in totals.profiles.items():
         _say(f"profile {profile}: {count} file(s) ({why})")
     for note in totals.notes:
@@ -173,23 +195,37 @@ def review_command(args) -> int:
     _check_images_root(args)
     from jarfix.adapters.formats import detect_file
 
-    done = review(args.input, args.out_dir, args.format or detect_file(args.input, args.images) or "posetrack",
-                  _settings(args), args.profile, dict(_explicit(args)), images_root=args.images_root,
-                  progress=not args.quiet, images=args.images)
+    done = review(
+        args.input,
+        args.out_dir,
+        args.format or detect_file(args.input, args.images) or "posetrack",
+        _settings(args),
+        args.profile,
+        dict(_explicit(args)),
+        images_root=args.images_root,
+        progress=not args.quiet,
+        images=args.images,
+    )
     if not args.quiet:
         doc = done["decisions"]
         kinds = [p["kind"] for p in doc["proposals"]]
         suggested = sum(not p.get("applied", True) for p in doc["proposals"])
-        _say(f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)), "
-             f"{suggested} of them suggestions (below the confidence threshold: fix mode leaves them), and "
-              f"{doc['smoothing_keypoints']} smoothed keypoint(s); open {Path(args.out_dir) / 'review.html'}, "
-              f"then: jarfix apply {args.input} DECISIONS.json OUT")
+        _say(
+            f"{len(kinds)} proposal(s) ({kinds.count('outlier')} outlier(s), {kinds.count('swap')} swap(s)), "
+            f"{suggested} of them suggestions (below the confidence threshold: fix mode leaves them), and "
+            f"{doc['smoothing_keypoints']} smoothed keypoint(s); open {Path(args.out_dir) / 'review.html'}, "
+            f"then: jarfix apply {args.input} DECISIONS.json OUT"
+        )
         if args.images_root is not None:
-            _say(f"note: {done['frames_found']} of the proposals' {done['frames']} frame(s) found below "
-                 f"{args.images_root}")
+            _say(
+                f"note: {done['frames_found']} of the proposals' {done['frames']} frame(s) found below "
+                f"{args.images_root}"
+            )
             if done["frames_outside"]:
-                _say(f"note: {len(done['frames_outside'])} frame(s) named outside {args.images_root} (an absolute "
-                     f"path, or one that climbs out with ..) not shown (first: {done['frames_outside'][0]})")
+                _say(
+                    f"note: {len(done['frames_outside'])} frame(s) named outside {args.images_root} (an absolute "
+                    f"path, or one that climbs out with ..) not shown (first: {done['frames_outside'][0]})"
+                )
     return 0
 
 
@@ -211,14 +247,23 @@ def apply_command(args) -> int:
     read = [Path(args.decisions), *(files.json_files(src).files if src.is_dir() else [src])]
     read += [Path(args.images)] if args.images else []
     with housekeeping.output_lock(dst, read):
-        done = apply_decisions(src, args.decisions, dst, choice, recompute_bbox=args.recompute_bbox,
-                               progress=not args.quiet, images=args.images)
+        done = apply_decisions(
+            src,
+            args.decisions,
+            dst,
+            choice,
+            recompute_bbox=args.recompute_bbox,
+            progress=not args.quiet,
+            images=args.images,
+        )
     if not args.quiet:
         decided_here = args.accept_all or args.reject_all or kinds is not None or args.min_confidence is not None
         left_out = f" ({done['undecided']} undecided: left out)" if done["undecided"] and not decided_here else ""
-        _say(f"{done['files']} file(s): {done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, "
-              f"smoothing {'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) "
-              f"changed in {dst}")
+        _say(
+            f"{done['files']} file(s): {done['accepted']} of {done['proposals']} proposal(s) applied{left_out}, "
+            f"smoothing {'applied' if done['smoothing'] else 'skipped'}: {done['keypoints_changed']} keypoint(s) "
+            f"changed in {dst}"
+        )
     return 0
 
 
@@ -227,12 +272,22 @@ def report_command(args) -> int:
 
     folder = Path(args.out)
     _check_images_root(args)
-    compared = [p for side in (Path(args.before), Path(args.after))
-                for p in (files.json_files(side).files if side.is_dir() else [side])]
+    compared = [
+        p
+        for side in (Path(args.before), Path(args.after))
+        for p in (files.json_files(side).files if side.is_dir() else [side])
+    ]
     _check_report_folder("--out", folder, compared, args.images)
     with housekeeping.output_lock(folder, compared + ([Path(args.images)] if args.images else [])):
-        summary = run_report(args.before, args.after, args.format, args.out, images_root=args.images_root,
-                             images=args.images, max_plotted_tracks=args.max_plots)
+        summary = run_report(
+            args.before,
+            args.after,
+            args.format,
+            args.out,
+            images_root=args.images_root,
+            images=args.images,
+            max_plotted_tracks=args.max_plots,
+        )
     if not args.quiet:
         for entry in summary["files"]:  # how two labellings were paired, and how far apart they are
             for note in entry.get("notes", []):

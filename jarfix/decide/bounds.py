@@ -16,6 +16,7 @@ jarfix.pipeline to each method's proposals, before the moves are counted):
 A keypoint already outside the pose's bound in the input is never moved further out (the bound is
 widened to its own input position). Measurements behind ``POSE_MARGIN``: docs/detector.md.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,8 +35,9 @@ def trusted(mask: np.ndarray, confidence: np.ndarray | None, floor: float) -> np
     return mask & (np.nan_to_num(confidence) >= floor)
 
 
-def pose_boxes(xy: np.ndarray, mask: np.ndarray, good: np.ndarray, margin: float,
-               neighbours: int = NEIGHBOURS) -> tuple[np.ndarray, np.ndarray]:
+def pose_boxes(
+    xy: np.ndarray, mask: np.ndarray, good: np.ndarray, margin: float, neighbours: int = NEIGHBOURS
+) -> tuple[np.ndarray, np.ndarray]:
     """(T, 2) low and high corners of the box around the ``good`` keypoints (the annotated ones of a
     pose without any) of each pose and the ``neighbours`` rows either side, grown by ``margin``
     pixels; NaN where none of them has anything annotated."""
@@ -77,8 +79,16 @@ def beyond_trusted(good: np.ndarray) -> np.ndarray:
     return (rows < first) | (rows > last)
 
 
-def bounded(xy: np.ndarray, start: np.ndarray, mask: np.ndarray, size: float, confidence: np.ndarray | None = None,
-            floor: float = 0.0, image_size: np.ndarray | None = None, margin: float = POSE_MARGIN) -> np.ndarray:
+def bounded(
+    xy: np.ndarray,
+    start: np.ndarray,
+    mask: np.ndarray,
+    size: float,
+    confidence: np.ndarray | None = None,
+    floor: float = 0.0,
+    image_size: np.ndarray | None = None,
+    margin: float = POSE_MARGIN,
+) -> np.ndarray:
     """(T, K, 2): the proposed ``xy`` kept within the bounds of the module docstring, for a track whose
     input keypoints are ``start`` (annotated where ``mask``) and whose person's size is ``size``."""
     good = trusted(mask, confidence, floor)

@@ -22,14 +22,27 @@ A logistic model over these (fitted on the tuning part of the benchmark, the wei
 correction. Fix mode applies the corrections at or above ``Settings.apply_threshold`` and keeps the
 others as suggestions (jarfix.decide.fix).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from jarfix.numerics.trajectory import vector_length
 
-FEATURES = ("jump", "reversal", "coherence", "limb", "gain", "move", "length", "at_end", "speed", "gap",
-            "residual", "residual_speed")
+FEATURES = (
+    "jump",
+    "reversal",
+    "coherence",
+    "limb",
+    "gain",
+    "move",
+    "length",
+    "at_end",
+    "speed",
+    "gap",
+    "residual",
+    "residual_speed",
+)
 RECORD: list | None = None  # set to a list by scripts/fit_confidence.py: (key, kind, runs, features) of every track
 SPEED_REACH = 8  # labelled samples either side of a run whose steps give the keypoint's local speed
 TINY = 1e-3  # fraction of the person's size: the floor of a length in a ratio
@@ -37,20 +50,22 @@ TINY = 1e-3  # fraction of the person's size: the floor of a length in a ratio
 # fitted by scripts/fit_confidence.py on the tuning part (docs/precision.md); one row per kind of
 # correction (outlier, swap): the intercept, then one weight per feature of FEATURES
 WEIGHTS = {
-    "outlier": np.array([-2.494, 1.124, -0.2182, 0.8134, 2.607, 2.974, -0.01056,
-                  0.13, -0.7558, 0.7485, 0.3532, -0.5686, 0.4294]),
-    "swap": np.array([-2.868, 1.856, 0.1304, 0.06917, 0.749, 1.172, 0.3194,
-                  1.047, -0.3636, 1.048, 0.5219, -0.6739, 1.959]),
+    "outlier": np.array(
+        [-2.494, 1.124, -0.2182, 0.8134, 2.607, 2.974, -0.01056, 0.13, -0.7558, 0.7485, 0.3532, -0.5686, 0.4294]
+    ),
+    "swap": np.array(
+        [-2.868, 1.856, 0.1304, 0.06917, 0.749, 1.172, 0.3194, 1.047, -0.3636, 1.048, 0.5219, -0.6739, 1.959]
+    ),
 }
 SCALE = {
-    "outlier": (np.array([1.242, 0.6726, -0.3496, 0.06096, 0.6109, 0.2289, 0.6795,
-                   0.08225, -3.653, 0.4307, 0.2062, 1.035]),
-         np.array([0.9817, 0.5212, 0.5024, 0.1259, 0.5063, 0.1439, 0.6646,
-                   0.2747, 1.03, 0.6408, 0.147, 1.221])),
-    "swap": (np.array([0.508, 0.6041, -0.3771, 0.01266, 0.346, 0.1085, 0.2381,
-                   0.03397, -3.464, 0.2096, 0.09546, 0.1146]),
-         np.array([0.9055, 0.5427, 0.6191, 0.06039, 0.5476, 0.1331, 0.483,
-                   0.1811, 0.7473, 0.4967, 0.1249, 1.224])),
+    "outlier": (
+        np.array([1.242, 0.6726, -0.3496, 0.06096, 0.6109, 0.2289, 0.6795, 0.08225, -3.653, 0.4307, 0.2062, 1.035]),
+        np.array([0.9817, 0.5212, 0.5024, 0.1259, 0.5063, 0.1439, 0.6646, 0.2747, 1.03, 0.6408, 0.147, 1.221]),
+    ),
+    "swap": (
+        np.array([0.508, 0.6041, -0.3771, 0.01266, 0.346, 0.1085, 0.2381, 0.03397, -3.464, 0.2096, 0.09546, 0.1146]),
+        np.array([0.9055, 0.5427, 0.6191, 0.06039, 0.5476, 0.1331, 0.483, 0.1811, 0.7473, 0.4967, 0.1249, 1.224]),
+    ),
 }
 
 
@@ -77,8 +92,9 @@ def _step(xy, k, r0, r1):
     return xy[r1, k] - xy[r0, k]
 
 
-def run_features(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: np.ndarray, size: float,
-                 tree, pred: np.ndarray) -> tuple[list[tuple[int, np.ndarray]], np.ndarray]:
+def run_features(
+    xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: np.ndarray, size: float, tree, pred: np.ndarray
+) -> tuple[list[tuple[int, np.ndarray]], np.ndarray]:
     """The runs of ``changed`` (:func:`correction_runs`) and their (R, len(FEATURES)) features (see the
     module docstring), from the labels ``xy``, the corrected ``fixed`` and the joint-angle model's
     predictions ``pred`` on the frame grid."""
@@ -96,7 +112,7 @@ def run_features(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: n
         prev = rows[a - 1] if a > 0 else None
         nxt = rows[b + 1] if b + 1 < len(rows) else None
         # local speed: steps between labelled samples outside the run, within SPEED_REACH samples
-        around = np.r_[rows[max(a - SPEED_REACH, 0):a], rows[b + 1:b + 1 + SPEED_REACH]]
+        around = np.r_[rows[max(a - SPEED_REACH, 0) : a], rows[b + 1 : b + 1 + SPEED_REACH]]
         r0, r1 = around[:-1], around[1:]
         outside = (r1 > r0) & ~((r0 < run[0]) & (run[0] < r1))
         steps = vector_length(xy[r1[outside], k] - xy[r0[outside], k]) / (r1 - r0)[outside]
@@ -137,8 +153,9 @@ def run_features(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: n
             both = mask[run, k] & mask[run, n]
             if (k, n) not in typical_of:
                 common = mask[:, k] & mask[:, n]
-                typical_of[k, n] = (np.median(vector_length(xy[common, k] - xy[common, n]))
-                                    if common.sum() >= 3 else None)
+                typical_of[k, n] = (
+                    np.median(vector_length(xy[common, k] - xy[common, n])) if common.sum() >= 3 else None
+                )
             typical = typical_of[k, n]
             if typical is None:
                 continue
@@ -154,14 +171,35 @@ def run_features(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: n
         off = vector_length(xy[run, k] - pred[run, k])
         off = off[np.isfinite(off)]
         residual = float(off.sum()) / len(off) / size if len(off) else 0.0
-        out[i] = (np.log((jump + TINY) / (expected + 0.01)), reversal, np.log(coherence + 0.05), limb,
-                  gain, move, np.log(len(run)), float(prev is None or nxt is None), np.log(speed + TINY),
-                  np.log(gap), residual, np.log((residual + TINY) / (speed * gap + 0.01)))
+        out[i] = (
+            np.log((jump + TINY) / (expected + 0.01)),
+            reversal,
+            np.log(coherence + 0.05),
+            limb,
+            gain,
+            move,
+            np.log(len(run)),
+            float(prev is None or nxt is None),
+            np.log(speed + TINY),
+            np.log(gap),
+            residual,
+            np.log((residual + TINY) / (speed * gap + 0.01)),
+        )
     return runs, out
 
 
-def trust(xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, outliers: np.ndarray, swapped: np.ndarray,
-          pred: np.ndarray, size: float, tree, layout, key=None) -> np.ndarray:
+def trust(
+    xy: np.ndarray,
+    mask: np.ndarray,
+    fixed: np.ndarray,
+    outliers: np.ndarray,
+    swapped: np.ndarray,
+    pred: np.ndarray,
+    size: float,
+    tree,
+    layout,
+    key=None,
+) -> np.ndarray:
     """(G, K) the confidence of each corrected keypoint (its run's :func:`probability`; a swap's two
     sides share the mean of theirs, so that they are applied or left together), NaN elsewhere.
     ``key``: what RECORD's entries name the track by."""

@@ -13,6 +13,7 @@
   between weighted ones, never extrapolated past them (:func:`within_weighted`). Measurements:
   docs/pipeline.md, docs/detector.md.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -54,8 +55,9 @@ def sample_weights(confidence: np.ndarray | None, mask: np.ndarray, exclude: np.
     return np.where(mask & ~exclude, w, 0.0)
 
 
-def with_predictions(xy: np.ndarray, weight: np.ndarray, pred: np.ndarray,
-                     pred_weight: float) -> tuple[np.ndarray, np.ndarray]:
+def with_predictions(
+    xy: np.ndarray, weight: np.ndarray, pred: np.ndarray, pred_weight: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Each weighted keypoint pulled towards its joint-angle prediction (its parent plus the refined
     angle times the limb's length): the weighted mean of the two, with the weights added. The
     prediction carries the refiner's and the skeleton's evidence into the smoothing."""
@@ -75,7 +77,7 @@ def noise_level(xy: np.ndarray, weight: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # keypoints without three weighted samples in a row
         mad = np.nanmedian(np.abs(d2 - np.nanmedian(d2, axis=0)), axis=0)  # (K, 2)
-        return np.sqrt(np.nanmean(mad ** 2, axis=-1)) * 1.4826 / np.sqrt(6)
+        return np.sqrt(np.nanmean(mad**2, axis=-1)) * 1.4826 / np.sqrt(6)
 
 
 def difference_penalty(length: int, order: int = ORDER) -> np.ndarray:
@@ -86,7 +88,7 @@ def difference_penalty(length: int, order: int = ORDER) -> np.ndarray:
     rows = length - order
     for u in range(order + 1):  # entry (i, i + u) sums coef[a] * coef[a + u] over the rows covering both
         for a in range(order + 1 - u):
-            band[order - u, a + u:a + u + rows] += coef[a] * coef[a + u]
+            band[order - u, a + u : a + u + rows] += coef[a] * coef[a + u]
     return band
 
 

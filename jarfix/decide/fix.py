@@ -42,6 +42,7 @@ Per track, on the video's frame grid (unlabelled frames are unobserved samples, 
 Thresholds are fractions of the person's size; they were chosen with scripts/bench.py
 (docs/pipeline.md).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -53,9 +54,18 @@ from jarfix.decide import confidence, detector
 from jarfix.decide.jitter import smooth_jitter
 from jarfix.decide.outliers import candidates, deviation, persistent_candidates, replace
 from jarfix.decide.persistent import PLACE_SWAP_ACCEPT, PLACE_SWAP_MARGIN, Persistent, persistent_evidence
-from jarfix.decide.swaps import (aligned, bracketing_swaps, crossed_pairs, fix_swaps, jump_swaps, keep_smoother_swaps, overshooting_swaps, swap_groups)
-from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
+from jarfix.decide.swaps import (
+    aligned,
+    bracketing_swaps,
+    crossed_pairs,
+    fix_swaps,
+    jump_swaps,
+    keep_smoother_swaps,
+    overshooting_swaps,
+    swap_groups,
+)
 from jarfix.numerics.trajectory import frame_grid, trajectory_median, vector_length
+from jarfix.refine.analysis import Analysis, analyse_many, local_predictions
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Track, track_size
 
 
@@ -90,8 +100,18 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, ...]]:
     for t in tracks:
         xy, mask, rows = frame_grid(t.xy, t.mask, t.frames)
         conf = detector.grid_confidence(t.confidence, len(xy), rows)
-        jobs.append(_Job(t, track_size(t), xy, mask, rows, build_tree(t.layout, root=settings.root, annotated=t.mask),
-                         confidence=conf, weak=detector.weak_evidence(conf, mask, settings.confidence_floor)))
+        jobs.append(
+            _Job(
+                t,
+                track_size(t),
+                xy,
+                mask,
+                rows,
+                build_tree(t.layout, root=settings.root, annotated=t.mask),
+                confidence=conf,
+                weak=detector.weak_evidence(conf, mask, settings.confidence_floor),
+            )
+        )
     firsts = analyse_many([(j.xy, j.mask, j.tree, j.weak if j.weak.any() else None) for j in jobs], settings)
     if settings.mode == "smooth":
         return [_smooth_output(j, a, settings) for j, a in zip(jobs, firsts)]
@@ -106,8 +126,14 @@ def _propose(tracks: list[Track], settings) -> list[tuple[np.ndarray, ...]]:
         suspects.append(j.mask & (((dist > settings.outlier_threshold * j.size) & jumpy) | persistent | j.weak))
     again = [i for i, sus in enumerate(suspects) if sus.any()]  # the rest keep their first analysis
     seconds = list(firsts)
-    for i, a in zip(again, analyse_many([(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
-                                        settings, previous=[firsts[i] for i in again])):
+    for i, a in zip(
+        again,
+        analyse_many(
+            [(jobs[i].xy, jobs[i].mask, jobs[i].tree, suspects[i]) for i in again],
+            settings,
+            previous=[firsts[i] for i in again],
+        ),
+    ):
         seconds[i] = a
     return [_fix_output(j, a, settings) for j, a in zip(jobs, seconds)]
 
@@ -123,8 +149,9 @@ def _mirrored(xy: np.ndarray, which: np.ndarray, layout) -> np.ndarray:
     return np.where(which[..., None], xy[:, layout.mirror()], xy) if which.any() else xy
 
 
-def _kept_swaps(trial: np.ndarray, fixed: np.ndarray, mask: np.ndarray, proposed: np.ndarray, layout,
-                ratio: float) -> tuple[np.ndarray, np.ndarray]:
+def _kept_swaps(
+    trial: np.ndarray, fixed: np.ndarray, mask: np.ndarray, proposed: np.ndarray, layout, ratio: float
+) -> tuple[np.ndarray, np.ndarray]:
     """``trial`` (``fixed`` with the ``proposed`` swaps made) where the swaps keep_smoother_swaps keeps
     are made, and those kept; ``fixed`` and nothing if none is."""
     if not proposed.any():
@@ -133,8 +160,16 @@ def _kept_swaps(trial: np.ndarray, fixed: np.ndarray, mask: np.ndarray, proposed
     return (trial, kept) if kept.any() else (fixed, kept)
 
 
-def _toggled(fixed: np.ndarray, mask: np.ndarray, toggle: np.ndarray, swapped: np.ndarray, median: np.ndarray,
-             layout, window: int, ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _toggled(
+    fixed: np.ndarray,
+    mask: np.ndarray,
+    toggle: np.ndarray,
+    swapped: np.ndarray,
+    median: np.ndarray,
+    layout,
+    window: int,
+    ratio: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``fixed`` with the ``toggle`` (G, K) keypoints swapped with their counterparts where
     keep_smoother_swaps keeps that at ``ratio``; ``swapped`` (relative to the labels) and the running
     ``median`` updated to match."""
@@ -144,8 +179,16 @@ def _toggled(fixed: np.ndarray, mask: np.ndarray, toggle: np.ndarray, swapped: n
     return fixed, swapped ^ kept, trajectory_median(fixed, mask, window, median, kept.any(axis=0))
 
 
-def _swapped_towards(reference: np.ndarray, fixed: np.ndarray, mask: np.ndarray, groups, margin: float,
-                     swapped: np.ndarray, layout, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+def _swapped_towards(
+    reference: np.ndarray,
+    fixed: np.ndarray,
+    mask: np.ndarray,
+    groups,
+    margin: float,
+    swapped: np.ndarray,
+    layout,
+    ratio: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """``fixed`` with the left/right groups not yet ``swapped`` swapped back where that brings them
     closer to ``reference`` by ``margin`` (jarfix.decide.swaps.fix_swaps) and keeps them ``ratio``
     times less rough; and those swaps."""
@@ -182,13 +225,22 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
         fixed, swapped, median = _toggled(fixed, mask, toggle, swapped, median, layout, window, PLACE_SWAP_ACCEPT)
         # ... and short swaps either side of a run: a reconstruction that lags the run crosses over there
         toggle = bracketing_swaps(swapped, mask, layout)
-        fixed, swapped, median = _toggled(fixed, mask, toggle, swapped, median, layout, window,
-                                          settings.swap_accept_ratio)
+        fixed, swapped, median = _toggled(
+            fixed, mask, toggle, swapped, median, layout, window, settings.swap_accept_ratio
+        )
     evidence = j.evidence if not swapped.any() else persistent_evidence(fixed, mask, j.tree)
     # swaps over runs that a running median follows and only one jump bounds (a track's ends): against
     # each keypoint's typical place in the pose over 17 labelled samples (a run of up to 8 stays a minority)
-    fixed, placed = _swapped_towards(evidence.typical_positions(fixed), fixed, mask, groups, PLACE_SWAP_MARGIN * size,
-                                     swapped, layout, PLACE_SWAP_ACCEPT)
+    fixed, placed = _swapped_towards(
+        evidence.typical_positions(fixed),
+        fixed,
+        mask,
+        groups,
+        PLACE_SWAP_MARGIN * size,
+        swapped,
+        layout,
+        PLACE_SWAP_ACCEPT,
+    )
     if placed.any():
         swapped |= placed
         median = trajectory_median(fixed, mask, window, median, placed.any(axis=0))
@@ -205,8 +257,9 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     # lags at a track's ends), and put where the good keypoints say, a wrong torso keypoint does not
     # move it (measured: docs/pipeline.md)
     base = evidence.centre(fixed, mask & ~outliers, a.base) if a.tree.virtual else None
-    fixed, outliers = replace(fixed, mask, outliers, pred, size, settings, persistent,
-                              base, a.tree, evidence.typical_positions(fixed))
+    fixed, outliers = replace(
+        fixed, mask, outliers, pred, size, settings, persistent, base, a.tree, evidence.typical_positions(fixed)
+    )
     # each correction's confidence (jarfix.decide.confidence): those below the threshold are left as
     # they were, suggested, not applied (a false correction is worse than a missed one)
     trust = confidence.trust(j.xy, mask, fixed, outliers, swapped, pred, size, j.tree, layout, key=id(j.track))

@@ -2,6 +2,7 @@
 track, each by at most a cap; samples of sparsely labelled stretches (no labelled frame of the
 keypoint next to them) stay as labelled: on the two independent labellings of one video the smoothing
 brings dense labels closer to the other labelling, labels 4 frames apart not reliably (docs/precision.md)."""
+
 from __future__ import annotations
 
 import numpy as np

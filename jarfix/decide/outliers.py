@@ -3,6 +3,7 @@ the keypoints found by evidence that does not depend on an error being brief lef
 the evidence against errors that persist (jarfix.decide.persistent), replaced by their trajectory
 bridged across them where that makes the trajectory less rough (through the skeleton where the
 trajectory is weak: jarfix.decide.skeletal)."""
+
 from __future__ import annotations
 
 import functools
@@ -11,10 +12,29 @@ import warnings
 import numpy as np
 
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.decide.persistent import (JUMP, PERSIST_ACCEPT, PERSIST_ACCEPT_AT_END, PERSIST_BODY, PERSIST_LIMB, Persistent, held_to_base, paired_jumps, towards_typical_place)
+from jarfix.decide.persistent import (
+    JUMP,
+    PERSIST_ACCEPT,
+    PERSIST_ACCEPT_AT_END,
+    PERSIST_BODY,
+    PERSIST_LIMB,
+    Persistent,
+    held_to_base,
+    paired_jumps,
+    towards_typical_place,
+)
 from jarfix.decide.skeletal import gap_spans, skeleton_bridged
+from jarfix.numerics.trajectory import (
+    filled_grid,
+    nanmedian,
+    roughness,
+    run_spans,
+    span_totals,
+    trajectory_median,
+    vector_length,
+    zero_nans,
+)
 from jarfix.refine.analysis import Analysis, local_predictions
-from jarfix.numerics.trajectory import (filled_grid, nanmedian, roughness, run_spans, span_totals, trajectory_median, vector_length, zero_nans)
 
 END_FRAMES = 2  # a keypoint's first and last annotated frames: the joint-angle model alone judges them ...
 END_THRESHOLD = 0.12  # ... at this fraction of the person's size
@@ -57,7 +77,8 @@ def _keypoint_pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def deviation(xy: np.ndarray, mask: np.ndarray, median: np.ndarray) -> np.ndarray:
-    """(G, K) distance of each keypoint from its running median (jarfix.numerics.trajectory.trajectory_median): large for
+    """(G, K) distance of each keypoint from its running median (jarfix.numerics.trajectory.trajectory_median):
+    large for
     a keypoint that jumps away and back, small for smooth fast motion; 0 where not annotated."""
     return np.where(mask, vector_length(xy - median), 0.0)
 
@@ -77,24 +98,28 @@ def _beyond_each(dist: np.ndarray, mask: np.ndarray, adaptive: float, *threshold
     return tuple(dist > np.maximum(t, raised) for t in thresholds)
 
 
-def _run_roughness(candidate: np.ndarray, current: np.ndarray, mask: np.ndarray,
-                   changed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _run_roughness(
+    candidate: np.ndarray, current: np.ndarray, mask: np.ndarray, changed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(G, K) twice: for each changed keypoint, the roughness of its run of changes (widened by two
     labelled samples) with the ``candidate`` and with the ``current`` coordinates; 0 elsewhere. A
     wrong keypoint's replacement removes jumps; a good one's in fast motion does not."""
     if not changed.any():
         return np.zeros(changed.shape), np.zeros(changed.shape)
     spans = run_spans(changed, observed=mask)
-    return (span_totals(roughness(candidate, mask), spans, changed),
-            span_totals(roughness(current, mask), spans, changed))
+    return (
+        span_totals(roughness(candidate, mask), spans, changed),
+        span_totals(roughness(current, mask), spans, changed),
+    )
 
 
 def persistent_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
     """(G, K): keypoints whose limbs and place in the pose both moved away from their running medians
     over labelled samples (jarfix.decide.persistent), by ``PERSIST_LIMB`` and ``PERSIST_BODY``. The
     other evidence against runs, the paired jumps, is :func:`jump_candidates`."""
-    return (_beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive)
-            & _beyond(evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive))
+    return _beyond(evidence.off_limb, mask, PERSIST_LIMB * size, settings.adaptive) & _beyond(
+        evidence.off_place, mask, PERSIST_BODY * size, settings.adaptive
+    )
 
 
 def jump_candidates(evidence: Persistent, mask: np.ndarray, size: float, settings) -> np.ndarray:
@@ -105,8 +130,9 @@ def jump_candidates(evidence: Persistent, mask: np.ndarray, size: float, setting
     return paired_jumps(evidence.place, mask, JUMP * size, settings.adaptive)
 
 
-def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndarray, size: float,
-               settings, evidence: Persistent) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def candidates(
+    fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndarray, size: float, settings, evidence: Persistent
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(G, K) candidate outliers (see the module docstring), the (G, K, 2) predictions, and which of
     the candidates are judged as found by evidence that does not depend on an error being brief (the
     evidence against persistent errors, :func:`persistent_candidates`, and a keypoint on another,
@@ -120,10 +146,21 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndar
     if persistent.any():  # a run of them moves the running median: judge the rest without them
         median = trajectory_median(fixed, mask & ~persistent, settings.temporal_window, median, persistent.any(axis=0))
     off_median = deviation(fixed, mask, median)
-    jumpy, very_jumpy = _beyond_each(off_median, mask, settings.adaptive, settings.temporal_threshold * size,
-                                     settings.temporal_threshold_alone * size)
-    far, very_far, far_at_end = _beyond_each(dist, mask, settings.adaptive, settings.outlier_threshold * size,
-                                             settings.outlier_threshold_alone * size, END_THRESHOLD * size)
+    jumpy, very_jumpy = _beyond_each(
+        off_median,
+        mask,
+        settings.adaptive,
+        settings.temporal_threshold * size,
+        settings.temporal_threshold_alone * size,
+    )
+    far, very_far, far_at_end = _beyond_each(
+        dist,
+        mask,
+        settings.adaptive,
+        settings.outlier_threshold * size,
+        settings.outlier_threshold_alone * size,
+        END_THRESHOLD * size,
+    )
     far_at_end &= near_ends(mask, END_FRAMES)
     found = mask & ((far & jumpy) | very_far | very_jumpy | far_at_end | persistent)
     # paired jumps where the joint-angle model puts the keypoint where it is are judged as strictly as
@@ -131,8 +168,14 @@ def candidates(fixed: np.ndarray, mask: np.ndarray, a: Analysis, median: np.ndar
     return found, pred, persistent & (skeleton | far)
 
 
-def trajectory_replacement(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray,
-                           base: np.ndarray | None = None, typical: np.ndarray | None = None) -> np.ndarray:
+def trajectory_replacement(
+    fixed: np.ndarray,
+    mask: np.ndarray,
+    outliers: np.ndarray,
+    pred: np.ndarray,
+    base: np.ndarray | None = None,
+    typical: np.ndarray | None = None,
+) -> np.ndarray:
     """(G, K, 2): the ``outliers`` on their own trajectory bridged across them (the prediction where a
     keypoint has nothing else); beyond its first or last good sample held at its offset from ``base``
     (jarfix.decide.persistent.held_to_base), and moved part of the way from there to its ``typical``
@@ -143,8 +186,9 @@ def trajectory_replacement(fixed: np.ndarray, mask: np.ndarray, outliers: np.nda
     return replacement if typical is None else towards_typical_place(mask, outliers, replacement, typical)
 
 
-def through_skeleton(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, replacement: np.ndarray,
-                     tree: KinematicTree, settings) -> np.ndarray:
+def through_skeleton(
+    fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, replacement: np.ndarray, tree: KinematicTree, settings
+) -> np.ndarray:
     """``replacement`` of the ``outliers``, except those with no good sample of their own within
     ``settings.skeleton_gap`` frames (or none beyond them, at a track's ends): their parent plus their
     limb there (jarfix.decide.skeletal)."""
@@ -154,9 +198,18 @@ def through_skeleton(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, 
     return skeleton_bridged(fixed, mask, outliers, replacement, tree, far)
 
 
-def replace(fixed: np.ndarray, mask: np.ndarray, outliers: np.ndarray, pred: np.ndarray, size: float,
-            settings, persistent: np.ndarray, base: np.ndarray | None = None,
-            tree: KinematicTree | None = None, typical: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def replace(
+    fixed: np.ndarray,
+    mask: np.ndarray,
+    outliers: np.ndarray,
+    pred: np.ndarray,
+    size: float,
+    settings,
+    persistent: np.ndarray,
+    base: np.ndarray | None = None,
+    tree: KinematicTree | None = None,
+    typical: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Replace the outliers by their :func:`trajectory_replacement` where that moves them and makes the
     trajectory less rough (by ``settings.accept_ratio``, or ``PERSIST_ACCEPT`` for the ``persistent``
     ones: the skeleton's evidence against them does not depend on the run being brief; in a

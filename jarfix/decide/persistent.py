@@ -11,14 +11,24 @@ between labelled samples: a run of wrong samples starts and ends with jumps of o
 however long it is (:func:`paired_jumps`). Thresholds are fractions of the person's size, chosen
 with scripts/bench.py on corruption seeds 1-2 (docs/pipeline.md).
 """
+
 from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
+
 from jarfix.angles.skeleton import KinematicTree
-from jarfix.numerics.trajectory import (filled_grid, nanmedian, observed_rows, running_median, take_rows, vector_length, zero_nans)
+from jarfix.numerics.trajectory import (
+    filled_grid,
+    nanmedian,
+    observed_rows,
+    running_median,
+    take_rows,
+    vector_length,
+    zero_nans,
+)
 
 PERSIST_WINDOW = 17  # labelled samples of the running medians of persistent_evidence: a run of up to 8 stays a minority
 PERSIST_LIMB = 0.15  # a keypoint whose every limb vector is this far (fraction of size) from its running median ...
@@ -31,7 +41,8 @@ PERSIST_ACCEPT = 0.45  # such candidates need a run to be only this much less ro
 PERSIST_ACCEPT_AT_END = 0.65  # ... and in a keypoint's first or last 2 annotated frames, only this much
 PLACE_SWAP_MARGIN = 0.10  # a swap back towards the typical places must bring each pair this much closer (size) ...
 PLACE_SWAP_ACCEPT = 0.7  # ... and make the pair's trajectories this much less rough (jarfix.decide.fix)
-TYPICAL_SHARE = 0.25  # beyond a keypoint's first or last good sample, its replacement goes this share of the way to its typical place
+# beyond a keypoint's first or last good sample, its replacement goes this share of the way to its typical place
+TYPICAL_SHARE = 0.25
 
 
 def sample_running_median(values: np.ndarray, observed: np.ndarray, window: int) -> np.ndarray:
@@ -80,8 +91,9 @@ class Persistent:
         return np.where(np.isfinite(centre), centre, fallback)
 
 
-def persistent_evidence(xy: np.ndarray, mask: np.ndarray, tree: KinematicTree,
-                        window: int = PERSIST_WINDOW) -> Persistent:
+def persistent_evidence(
+    xy: np.ndarray, mask: np.ndarray, tree: KinematicTree, window: int = PERSIST_WINDOW
+) -> Persistent:
     """How far (pixels) each keypoint's limb vectors are from their running medians over ``window``
     labelled samples (the smallest over the keypoint's limbs: a displaced joint moves all of them, a
     displaced neighbour only one), and how far its place relative to the pose's centre (the median
@@ -109,15 +121,22 @@ def labelled_samples(values: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, 
     """Each column's labelled samples in order: (S, K, ...) values (NaN beyond a column's last),
     (S, K) their rows on the grid and (S, K) which are samples; S is the most any column has."""
     count = mask.sum(axis=0)
-    order = observed_rows(mask)[:max(int(count.max(initial=0)), 1)]
+    order = observed_rows(mask)[: max(int(count.max(initial=0)), 1)]
     valid = np.arange(len(order))[:, None] < count
     seq = take_rows(values, order).astype(float)
     seq[~valid] = np.nan
     return seq, order, valid
 
 
-def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive: float = 0.0,
-                 max_run: int = JUMP_RUN, match: float = JUMP_MATCH, quiet: float = JUMP_QUIET) -> np.ndarray:
+def paired_jumps(
+    place: np.ndarray,
+    mask: np.ndarray,
+    threshold: float,
+    adaptive: float = 0.0,
+    max_run: int = JUMP_RUN,
+    match: float = JUMP_MATCH,
+    quiet: float = JUMP_QUIET,
+) -> np.ndarray:
     """(G, K): the labelled samples of runs of up to ``max_run`` samples that a keypoint's place in
     the pose (:class:`Persistent`'s ``place``) enters with a jump over ``threshold``
     (pixels; raised per keypoint to ``adaptive`` times its median jump: a fast wrist jumps further
@@ -141,12 +160,12 @@ def paired_jumps(place: np.ndarray, mask: np.ndarray, threshold: float, adaptive
         smaller, larger = np.fmin(size[entry], size[exit_]), np.fmax(size[entry], size[exit_])
         found = big[entry] & big[exit_] & (vector_length(jump[entry] + jump[exit_]) < match * larger)
         if length > 1:
-            inner = np.fmax(inner[:n - length], size[length - 1:n - 1])
+            inner = np.fmax(inner[: n - length], size[length - 1 : n - 1])
             found &= inner < quiet * smaller
         else:
-            inner = inner[:n - length]
-        starts[1:n - length + 1] += found  # the run of entry i: samples i + 1 ... i + length
-        starts[1 + length:n + 1] -= found
+            inner = inner[: n - length]
+        starts[1 : n - length + 1] += found  # the run of entry i: samples i + 1 ... i + length
+        starts[1 + length : n + 1] -= found
     inside = (np.cumsum(starts, axis=0)[:-1] > 0) & valid
     out = np.zeros(mask.shape, bool)
     rows, cols = np.nonzero(inside)
@@ -160,8 +179,9 @@ def beyond_good_samples(gaps: np.ndarray, good: np.ndarray) -> np.ndarray:
     return gaps & ((seen == 0) | (seen == seen[-1:])) & good.any(axis=0)
 
 
-def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray,
-                 base: np.ndarray) -> np.ndarray:
+def held_to_base(
+    xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray, base: np.ndarray
+) -> np.ndarray:
     """``replacement`` (G, K, 2), except for the ``gaps`` before a keypoint's first or after its last
     other annotated sample (a track's ends, where its own trajectory can only be held constant):
     there the keypoint keeps its offset from the base point (G, 2) at that nearest sample, so it
@@ -175,8 +195,9 @@ def held_to_base(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement
     return np.where(beyond[..., None], base[:, None] + offset, replacement)
 
 
-def towards_typical_place(mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray, typical: np.ndarray,
-                          share: float = TYPICAL_SHARE) -> np.ndarray:
+def towards_typical_place(
+    mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray, typical: np.ndarray, share: float = TYPICAL_SHARE
+) -> np.ndarray:
     """``replacement`` (G, K, 2), except for the ``gaps`` before a keypoint's first or after its last
     other annotated sample: there moved ``share`` of the way to ``typical`` (G, K, 2), the keypoint
     at its typical place in the pose (:meth:`Persistent.typical_positions`; NaN: left as it is).

@@ -11,6 +11,7 @@ limbs (a shoulder or hip from the torso centre, a shoulder from Penn Action's he
 trajectory: measured with the true corrupted mask, rebuilding them from the smoothed base point
 lost on every set.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -28,8 +29,9 @@ def gap_spans(good: np.ndarray) -> np.ndarray:
     return np.where(good, 0.0, span)
 
 
-def skeleton_bridged(xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray,
-                     tree: KinematicTree, where: np.ndarray) -> np.ndarray:
+def skeleton_bridged(
+    xy: np.ndarray, mask: np.ndarray, gaps: np.ndarray, replacement: np.ndarray, tree: KinematicTree, where: np.ndarray
+) -> np.ndarray:
     """``replacement`` (G, K, 2) of the ``gaps`` (G, K), except where ``where`` (G, K) selects a gap
     of a keypoint whose parent is not the root: there the keypoint is its parent (annotated or
     replaced) plus the limb vector interpolated over frames between the limb's good samples (both

@@ -1,5 +1,6 @@
 """Left/right swaps: groups an annotator may swap together, swapped back where the swapped assignment
 is closer to a reference by a margin, kept only where they do not make the trajectories rougher."""
+
 from __future__ import annotations
 
 import functools
@@ -7,9 +8,18 @@ import warnings
 
 import numpy as np
 
-from jarfix.decide.persistent import JUMP_RUN# a longer stretch of the rarer assignment is left alone
+from jarfix.decide.persistent import JUMP_RUN  # a longer stretch of the rarer assignment is left alone
+from jarfix.numerics.trajectory import (
+    column_runs,
+    nanmedian,
+    numbered_runs,
+    roughness,
+    run_spans,
+    span_totals,
+    vector_length,
+    zero_nans,
+)
 from jarfix.tracks import Layout
-from jarfix.numerics.trajectory import (column_runs, nanmedian, numbered_runs, roughness, run_spans, span_totals, vector_length, zero_nans)
 
 SWAP_CHAINS = (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle"), ("elbow", "wrist"), ("knee", "ankle"))
 JUMP_RATIO = 0.35  # a pair crosses between two labelled samples when crossing over moves them this much less
@@ -51,8 +61,15 @@ def pair_columns(layout: Layout) -> tuple[np.ndarray, np.ndarray]:
     return left, right
 
 
-def fix_swaps(xy: np.ndarray, mask: np.ndarray, reference: np.ndarray, groups, margin: float,
-              rounds: int = 3, exclude: np.ndarray | None = None) -> np.ndarray:
+def fix_swaps(
+    xy: np.ndarray,
+    mask: np.ndarray,
+    reference: np.ndarray,
+    groups,
+    margin: float,
+    rounds: int = 3,
+    exclude: np.ndarray | None = None,
+) -> np.ndarray:
     """Swap back, frame by frame, the left/right groups whose swap brings the keypoints closest to
     ``reference``: in each round the group with the largest total gain, if it gains more than
     ``margin`` (pixels) per pair; keypoints in ``exclude`` are not touched. Modifies ``xy``; returns
@@ -103,8 +120,9 @@ def aligned(reference: np.ndarray, xy: np.ndarray, mask: np.ndarray) -> np.ndarr
     return reference + zero_nans(offset)[:, None, :]
 
 
-def crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers: np.ndarray, swapped: np.ndarray,
-                   layout: Layout) -> np.ndarray:
+def crossed_pairs(
+    xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers: np.ndarray, swapped: np.ndarray, layout: Layout
+) -> np.ndarray:
     """(G, K): left/right pairs with an outlier on either side whose predictions each lie within half
     their distance of the other side's keypoint (or one of them within a quarter): the annotator
     swapped them. The swap must still pass the roughness test."""
@@ -116,15 +134,22 @@ def crossed_pairs(xy: np.ndarray, mask: np.ndarray, pred: np.ndarray, outliers: 
     to_right = vector_length(pred[:, left] - xy[:, right])
     to_left = vector_length(pred[:, right] - xy[:, left])
     near = ((to_right < apart / 2) & (to_left < apart / 2)) | (np.minimum(to_right, to_left) < apart / 4)
-    pair = (mask[:, left] & mask[:, right] & (outliers[:, left] | outliers[:, right])
-            & ~swapped[:, left] & ~swapped[:, right] & near)
+    pair = (
+        mask[:, left]
+        & mask[:, right]
+        & (outliers[:, left] | outliers[:, right])
+        & ~swapped[:, left]
+        & ~swapped[:, right]
+        & near
+    )
     crossed[:, left] |= pair
     crossed[:, right] |= pair
     return crossed
 
 
-def keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swapped: np.ndarray, layout: Layout,
-                         ratio: float) -> np.ndarray:
+def keep_smoother_swaps(
+    fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swapped: np.ndarray, layout: Layout, ratio: float
+) -> np.ndarray:
     """Undo, pair by pair, the runs of swaps that do not make the two trajectories ``ratio`` times less rough."""
     keep = swapped.copy()
     if not swapped.any():
@@ -135,8 +160,10 @@ def keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swa
         return keep
     new, old = roughness(fixed, mask), roughness(xy, mask)
     spans = run_spans(pair, observed=mask[:, left] & mask[:, right])
-    undo = pair & (span_totals(new[:, left] + new[:, right], spans, pair)
-                   >= ratio * span_totals(old[:, left] + old[:, right], spans, pair))
+    undo = pair & (
+        span_totals(new[:, left] + new[:, right], spans, pair)
+        >= ratio * span_totals(old[:, left] + old[:, right], spans, pair)
+    )
     rows, which = np.nonzero(undo)
     lefts, rights = left[which], right[which]
     fixed[rows, lefts], fixed[rows, rights] = xy[rows, lefts], xy[rows, rights]
@@ -144,8 +171,15 @@ def keep_smoother_swaps(fixed: np.ndarray, xy: np.ndarray, mask: np.ndarray, swa
     return keep
 
 
-def jump_swaps(xy: np.ndarray, mask: np.ndarray, layout: Layout, size: float, ratio: float = JUMP_RATIO,
-               apart: float = JUMP_APART, longest: int = JUMP_RUN) -> np.ndarray:
+def jump_swaps(
+    xy: np.ndarray,
+    mask: np.ndarray,
+    layout: Layout,
+    size: float,
+    ratio: float = JUMP_RATIO,
+    apart: float = JUMP_APART,
+    longest: int = JUMP_RUN,
+) -> np.ndarray:
     """(G, K): left/right pairs swapped over a run of labelled samples, found by the jumps that begin
     and end it, however long it is: between two labelled samples both keypoints jump onto where the
     other one was (crossing over moves them less than ``ratio`` times staying, while they are
@@ -198,8 +232,9 @@ def overshooting_swaps(found: np.ndarray, swapped: np.ndarray, mask: np.ndarray,
     return toggle
 
 
-def bracketing_swaps(swapped: np.ndarray, mask: np.ndarray, layout: Layout, longest: int = JUMP_RUN,
-                     side: int = BRACKET_SIDE) -> np.ndarray:
+def bracketing_swaps(
+    swapped: np.ndarray, mask: np.ndarray, layout: Layout, longest: int = JUMP_RUN, side: int = BRACKET_SIDE
+) -> np.ndarray:
     """(G, K): for each left/right pair, the short runs of ``swapped`` samples (at most ``side``) on
     both sides of a stretch of at most ``longest`` unswapped samples, and that stretch: swapping
     them all undoes the runs and swaps the stretch. A reconstruction that follows a swapped run

@@ -8,6 +8,7 @@ polynomial fit of the window, evaluated at the window's centre (or, for the firs
 ``window // 2`` samples, at their positions in the first or last window), so the operator is
 computed once per (window, polyorder). ``tests/test_savgol.py`` checks it against scipy.
 """
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -35,7 +36,7 @@ def savgol_filter(x: np.ndarray, window: int, polyorder: int) -> np.ndarray:
     flat = x.reshape(t, -1)
     out = np.empty_like(flat)
     # interior: the centre row of the projection over every full window (T - W + 1, C)
-    out[half:t - half] = sliding_window_view(flat, window, axis=0) @ proj[half]
+    out[half : t - half] = sliding_window_view(flat, window, axis=0) @ proj[half]
     out[:half] = proj[:half] @ flat[:window]
-    out[t - half:] = proj[half + 1:] @ flat[t - window:]
+    out[t - half :] = proj[half + 1 :] @ flat[t - window :]
     return out.reshape(x.shape)

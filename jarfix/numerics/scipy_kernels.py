@@ -10,6 +10,7 @@ on its own: the very object that scipy.linalg and scipy.special hand out (tests/
 checks), so results are the same to the bit. Where scipy's layout differs from the one expected,
 the public import is used instead.
 """
+
 from __future__ import annotations
 
 import importlib.machinery

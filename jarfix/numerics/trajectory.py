@@ -1,5 +1,6 @@
 """Helpers on keypoint trajectories, vectorised over frames and keypoints: the frame grid, gap filling,
 a NaN median, a running median, roughness."""
+
 from __future__ import annotations
 
 import functools
@@ -46,7 +47,7 @@ def take_rows(values: np.ndarray, rows: np.ndarray) -> np.ndarray:
     axes: each apart): np.take_along_axis, by one flat np.take, which costs a tenth of it."""
     n = math.prod(rows.shape[1:])
     flat = rows.reshape(len(rows), n) * n + np.arange(n)
-    by_entry = values.reshape((len(values) * n,) + values.shape[rows.ndim:])
+    by_entry = values.reshape((len(values) * n,) + values.shape[rows.ndim :])
     return by_entry.take(flat, axis=0).reshape(rows.shape[:1] + values.shape[1:])
 
 
@@ -127,7 +128,7 @@ def running_median(values: np.ndarray, window: int, mode: str = "nearest") -> np
     if values.dtype == np.float64 and np.isfinite(values).all():
         medians = np.partition(values[_window_rows(n, window, mode)], half, axis=1)[:, half]
     elif mode == "inside":  # scipy's medians of the windows that lie inside
-        medians = running_median(values.astype(float), window)[half:n - window + half + 1]
+        medians = running_median(values.astype(float), window)[half : n - window + half + 1]
     else:
         return _scipy_median(values, window, mode)
     return medians[np.clip(np.arange(n) - half, 0, n - window)] if mode == "inside" else medians
@@ -188,8 +189,9 @@ def _window_rows(n: int, window: int, mode: str) -> np.ndarray:
     return rows
 
 
-def trajectory_median(xy: np.ndarray, mask: np.ndarray, window: int, previous: np.ndarray | None = None,
-                      changed: np.ndarray | None = None) -> np.ndarray:
+def trajectory_median(
+    xy: np.ndarray, mask: np.ndarray, window: int, previous: np.ndarray | None = None, changed: np.ndarray | None = None
+) -> np.ndarray:
     """(G, K, 2) running median of each keypoint's trajectory over ``window`` frames (gaps interpolated).
     With ``previous``, that of the same track where only the keypoints ``changed`` (K,) differ (in
     coordinates or mask): only theirs are computed again."""
@@ -212,21 +214,24 @@ def roughness(xy: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def run_totals(values: np.ndarray, selected: np.ndarray, margin: int = 2,
-               observed: np.ndarray | None = None) -> np.ndarray:
+def run_totals(
+    values: np.ndarray, selected: np.ndarray, margin: int = 2, observed: np.ndarray | None = None
+) -> np.ndarray:
     """(G,) for each selected frame: the sum of ``values`` over its run of consecutive selected frames,
     widened by ``margin`` frames on each side; 0 elsewhere. With ``observed`` (G,), runs are counted
     over the observed samples (selected samples with only unobserved frames between them form one
     run, as on a sparsely labelled track) and widened by ``margin`` observed samples. (G, C) arrays:
     each column apart."""
     if np.ndim(values) == 1:
-        return run_totals(values[:, None], selected[:, None], margin,
-                          None if observed is None else observed[:, None])[:, 0]
+        return run_totals(values[:, None], selected[:, None], margin, None if observed is None else observed[:, None])[
+            :, 0
+        ]
     return span_totals(values, run_spans(selected, margin, observed), selected)
 
 
-def run_spans(selected: np.ndarray, margin: int = 2,
-              observed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def run_spans(
+    selected: np.ndarray, margin: int = 2, observed: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(G, C) twice: for each selected frame, the first and the last frame that :func:`run_totals`
     sums over for it (arbitrary frames elsewhere); to sum several ``values`` over the same runs."""
     g = len(selected)
@@ -261,8 +266,9 @@ def _run_ends(runs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return first, last
 
 
-def _widened_by_samples(first: np.ndarray, last: np.ndarray, observed: np.ndarray,
-                        margin: int) -> tuple[np.ndarray, np.ndarray]:
+def _widened_by_samples(
+    first: np.ndarray, last: np.ndarray, observed: np.ndarray, margin: int
+) -> tuple[np.ndarray, np.ndarray]:
     """``first`` and ``last`` (G, C) frames moved out to the ``margin``-th observed sample before and
     after them (as far as there is one); columns without an observed sample by ``margin`` frames."""
     g = len(observed)
@@ -274,8 +280,10 @@ def _widened_by_samples(first: np.ndarray, last: np.ndarray, observed: np.ndarra
     after = np.minimum(take_rows(upto, last) - 1 + margin, count - 1)
     wide_last = take_rows(samples, np.where(after < 0, after + count, after))
     seen = count > 0
-    return (np.where(seen, np.minimum(first, wide_first), np.maximum(first - margin, 0)),
-            np.where(seen, np.maximum(last, wide_last), np.minimum(last + margin, g - 1)))
+    return (
+        np.where(seen, np.minimum(first, wide_first), np.maximum(first - margin, 0)),
+        np.where(seen, np.maximum(last, wide_last), np.minimum(last + margin, g - 1)),
+    )
 
 
 def _bridge_unobserved(selected: np.ndarray, observed: np.ndarray) -> np.ndarray:

@@ -1,5 +1,6 @@
 """A track in the joint-angle model, refined: decomposition, refined angles (jarfix.refine.batching),
 limb lengths (eq. 6), smoothed base point, and the reconstruction; where each keypoint should be."""
+
 from __future__ import annotations
 
 import warnings
@@ -11,9 +12,9 @@ from jarfix.angles.basepoint import smooth_base
 from jarfix.angles.decomposition import Decomposition, decompose, reconstruct
 from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import KinematicTree
+from jarfix.numerics.trajectory import column_runs, dilated, nanmedian, vector_length
 from jarfix.refine.batching import refine_many
 from jarfix.settings import DEFAULT_WINDOW
-from jarfix.numerics.trajectory import column_runs, dilated, nanmedian, vector_length
 
 LENGTH_BLOCK = 4  # frames pooled (median) per unknown of the limb-length solve
 
@@ -88,11 +89,27 @@ def analyse_many(items: list[tuple], settings, previous: list[Analysis] | None =
             base = before.base
         else:
             base = smooth_base(dec.base, valid=base_ok if base_ok.any() else None, fps=fps)
-        rebuilt, _ = reconstruct(dec.replace(angles=refined, lengths=lengths, base=base,
-                                             angle_mask=dec.angle_mask | np.isfinite(refined),
-                                             length_mask=np.isfinite(lengths)), tree)
-        out.append(Analysis(tree, _absolute(refined, tree) if dec.kind == "relative" else refined, lengths, base,
-                            rebuilt, dec, base_ok))
+        rebuilt, _ = reconstruct(
+            dec.replace(
+                angles=refined,
+                lengths=lengths,
+                base=base,
+                angle_mask=dec.angle_mask | np.isfinite(refined),
+                length_mask=np.isfinite(lengths),
+            ),
+            tree,
+        )
+        out.append(
+            Analysis(
+                tree,
+                _absolute(refined, tree) if dec.kind == "relative" else refined,
+                lengths,
+                base,
+                rebuilt,
+                dec,
+                base_ok,
+            )
+        )
     return out
 
 
@@ -151,7 +168,8 @@ def _root_prediction(nodes: np.ndarray, node_mask: np.ndarray, a: Analysis) -> n
         return a.base
     child = tree.limbs[limbs, 1]
     back = nodes[:, child] - a.lengths[:, limbs, None] * np.stack(
-        [np.cos(a.refined[:, limbs]), np.sin(a.refined[:, limbs])], axis=-1)
+        [np.cos(a.refined[:, limbs]), np.sin(a.refined[:, limbs])], axis=-1
+    )
     back = np.where(node_mask[:, child, None], back, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

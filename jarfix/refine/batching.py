@@ -1,5 +1,6 @@
 """Many tracks' angle sequences through the refiner at once: sequences padded to a length of their
 own and batched by it, and the refiner model itself (numpy on CPU, torch elsewhere)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -75,11 +76,18 @@ def refine_many(angles: list[np.ndarray], observed: list[np.ndarray], settings) 
     if settings.refiner is not None:  # another refiner plugged in (jarfix.settings.Settings.refiner)
         refined = [settings.refiner(x, ok) for _, x, ok in groups]
     else:  # all lengths in one pass of the model (its GRUs step through them together)
-        refined = [r.angles for r in refine_angles_many([(x, ok) for _, x, ok in groups], model=refiner_model(settings),
-                                                         window=settings.window,
-                                                         stride=min(settings.stride or DEFAULT_STRIDE, window),
-                                                         device=settings.device, batch_size=REFINER_BATCH)]
+        refined = [
+            r.angles
+            for r in refine_angles_many(
+                [(x, ok) for _, x, ok in groups],
+                model=refiner_model(settings),
+                window=settings.window,
+                stride=min(settings.stride or DEFAULT_STRIDE, window),
+                device=settings.device,
+                batch_size=REFINER_BATCH,
+            )
+        ]
     for (members, _, _), r in zip(groups, refined):
         for i, start, stop in members:
-            out[i][:] = r[start:stop, :angles[i].shape[1]]
+            out[i][:] = r[start:stop, : angles[i].shape[1]]
     return out

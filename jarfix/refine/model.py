@@ -4,6 +4,7 @@ The module takes windows of angles in radians (batch, window) with an ``observed
 returns the refined angles, same shape and unit.  It subtracts the median of the observed samples
 of each window first (so the absolute angle does not matter) and predicts a residual correction.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,14 +30,14 @@ class WeightsError(RuntimeError):
 
 @dataclass
 class RefinerConfig:
-    window: int = 100        # frames per window (the model accepts any length, trained on this)
-    hidden: int = 32         # GRU hidden size per direction (the shipped refiner's; docs/model.md)
-    layers: int = 2          # stacked bidirectional GRU layers (paper: 2)
-    heads: int = 2           # self-attention heads over the 2*hidden GRU features
+    window: int = 100  # frames per window (the model accepts any length, trained on this)
+    hidden: int = 32  # GRU hidden size per direction (the shipped refiner's; docs/model.md)
+    layers: int = 2  # stacked bidirectional GRU layers (paper: 2)
+    heads: int = 2  # self-attention heads over the 2*hidden GRU features
     dropout: float = 0.0
 
     @classmethod
-    def from_dict(cls, d: dict) -> "RefinerConfig":
+    def from_dict(cls, d: dict) -> RefinerConfig:
         names = {f.name for f in fields(cls)}
         unknown = set(d) - names
         if unknown:
@@ -51,8 +52,14 @@ class AngleRefiner(nn.Module):
         super().__init__()
         self.config = cfg = config or RefinerConfig()
         d = 2 * cfg.hidden
-        self.gru = nn.GRU(3, cfg.hidden, num_layers=cfg.layers, batch_first=True,
-                          bidirectional=True, dropout=cfg.dropout if cfg.layers > 1 else 0.0)
+        self.gru = nn.GRU(
+            3,
+            cfg.hidden,
+            num_layers=cfg.layers,
+            batch_first=True,
+            bidirectional=True,
+            dropout=cfg.dropout if cfg.layers > 1 else 0.0,
+        )
         self.attn = nn.MultiheadAttention(d, cfg.heads, dropout=cfg.dropout, batch_first=True)
         self.norm = nn.LayerNorm(d)
         self.head = nn.Sequential(nn.Linear(d, cfg.hidden), nn.GELU(), nn.Linear(cfg.hidden, 1))
@@ -69,7 +76,6 @@ class AngleRefiner(nn.Module):
         h = self.norm(h + self._self_attention(h))
         return angles + self.head(h).squeeze(-1)
 
-
     def _self_attention(self, h: torch.Tensor) -> torch.Tensor:
         """``self.attn(h, h, h)`` by scaled_dot_product_attention: the same weights and result (to
         float rounding), twice as fast on CPU as nn.MultiheadAttention's own kernel."""
@@ -83,8 +89,7 @@ class AngleRefiner(nn.Module):
 
 def save(model: AngleRefiner, path: str | Path, extra: dict | None = None) -> None:
     """Write the weights to ``path`` (torch) and the same weights for jarfix.refine.npmodel next to it (.npz)."""
-    torch.save({"config": asdict(model.config), "state_dict": model.state_dict(),
-                "extra": extra or {}}, path)
+    torch.save({"config": asdict(model.config), "state_dict": model.state_dict(), "extra": extra or {}}, path)
     export_numpy(model, Path(path).with_suffix(".npz"))
 
 
@@ -115,12 +120,16 @@ def load(path: str | Path, device: str = "cpu") -> AngleRefiner:
     want, got = model.state_dict(), blob["state_dict"]
     missing, unexpected = sorted(set(want) - set(got)), sorted(set(got) - set(want))
     if missing or unexpected:
-        raise WeightsError(path, f"weights do not match config: missing keys {missing[:5]}, "
-                                 f"unexpected keys {unexpected[:5]}")
+        raise WeightsError(
+            path, f"weights do not match config: missing keys {missing[:5]}, unexpected keys {unexpected[:5]}"
+        )
     for k, v in want.items():
         if tuple(got[k].shape) != tuple(v.shape):
-            raise WeightsError(path, f"weights do not match config: {k} has shape "
-                                     f"{tuple(got[k].shape)}, config {config} needs {tuple(v.shape)}")
+            raise WeightsError(
+                path,
+                f"weights do not match config: {k} has shape "
+                f"{tuple(got[k].shape)}, config {config} needs {tuple(v.shape)}",
+            )
     model.load_state_dict(got)
     return model.to(device).eval()
 

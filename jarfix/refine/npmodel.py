@@ -9,6 +9,7 @@ this one, which keeps the hidden state features-major so that every gate is one 
 Run under a BLAS thread limit (jarfix.batch.runner does): OpenBLAS threads on these many small matrix
 products made them 30x slower on a busy 2-core machine.
 """
+
 from __future__ import annotations
 
 import json
@@ -49,10 +50,14 @@ class NumpyRefiner:
             b_ih = np.stack([w[n.format("bias_ih")] for n in names])
             b_hh = np.stack([w[n.format("bias_hh")] for n in names])
             b_in = b_ih.copy()
-            b_in[:, :2 * h] += b_hh[:, :2 * h]  # the r and z gates add both biases; n keeps b_hn apart
-            self._gru.append((w_ih, w_hh, b_in[..., None], np.ascontiguousarray(b_hh[:, 2 * h:, None])))
-        self._attn = (w["attn.in_proj_weight"].T.copy(), w["attn.in_proj_bias"], w["attn.out_proj.weight"].T.copy(),
-                      w["attn.out_proj.bias"])
+            b_in[:, : 2 * h] += b_hh[:, : 2 * h]  # the r and z gates add both biases; n keeps b_hn apart
+            self._gru.append((w_ih, w_hh, b_in[..., None], np.ascontiguousarray(b_hh[:, 2 * h :, None])))
+        self._attn = (
+            w["attn.in_proj_weight"].T.copy(),
+            w["attn.in_proj_bias"],
+            w["attn.out_proj.weight"].T.copy(),
+            w["attn.out_proj.bias"],
+        )
         self._norm = (w["norm.weight"], w["norm.bias"])
         self._head = (w["head.0.weight"].T.copy(), w["head.0.bias"], w["head.2.weight"].T.copy(), w["head.2.bias"])
 
@@ -111,7 +116,7 @@ class NumpyRefiner:
         w1, b1, w2, b2 = self._head
         z = centred @ w1
         z += b1
-        g = erf()(z * np.float32(2 ** -0.5))  # GELU (exact, torch's default)
+        g = erf()(z * np.float32(2**-0.5))  # GELU (exact, torch's default)
         g += 1
         g *= z
         g *= 0.5
@@ -149,16 +154,16 @@ class NumpyRefiner:
                 for _, c0, c1 in spans[:running]:
                     np.matmul(w_hh, h[..., c0:c1], out=gates[..., c0:c1])
                 g = gates_in[t, ..., :active]
-                rz = gates[:, :2 * h_size, :active]
-                rz += g[:, :2 * h_size]
+                rz = gates[:, : 2 * h_size, :active]
+                rz += g[:, : 2 * h_size]
                 np.negative(rz, out=rz)  # sigmoid(a) = 1 / (1 + exp(-a)): numpy's exp is cheaper than its tanh
                 np.exp(rz, out=rz)
                 rz += 1
                 np.reciprocal(rz, out=rz)
-                n = gates[:, 2 * h_size:, :active]
+                n = gates[:, 2 * h_size :, :active]
                 n += b_hn
                 n *= rz[:, :h_size]
-                n += g[:, 2 * h_size:]
+                n += g[:, 2 * h_size :]
                 np.tanh(n, out=n)
                 new = out[t, ..., :active]  # h' = n + z * (h - n)
                 np.subtract(h[..., :active], n, out=new)
@@ -168,7 +173,7 @@ class NumpyRefiner:
         result = np.zeros((t_len, 2 * h_size, columns), np.float32)
         for t, c0, c1 in spans:
             result[:t, :h_size, c0:c1] = out[:t, 0, :, c0:c1]
-            result[:t, h_size:, c0:c1] = out[t - 1::-1, 1, :, c0:c1]
+            result[:t, h_size:, c0:c1] = out[t - 1 :: -1, 1, :, c0:c1]
         return result
 
     def _self_attention(self, h):

@@ -5,6 +5,7 @@ Each sequence is cut into windows (stride configurable), every window is refined
 the paper's inverse-distance weights w_k = 1 / (d_k + eps) (eq. 9-10), d_k = distance of the frame
 from the centre of window k, normalised to sum to one.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -12,14 +13,14 @@ from typing import NamedTuple
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from jarfix.refine import npmodel
 from jarfix.numerics.trajectory import fill_missing
+from jarfix.refine import npmodel
 
 EPS = 1e-3
 
 
 class Refined(NamedTuple):
-    angles: np.ndarray    # (N, T) refined angles, radians (NaN for sequences with nothing observed)
+    angles: np.ndarray  # (N, T) refined angles, radians (NaN for sequences with nothing observed)
     residual: np.ndarray  # (N, T) |input - refined| in radians where observed, NaN elsewhere
 
 
@@ -41,11 +42,12 @@ def _run_many(model, inputs: list[tuple[np.ndarray, np.ndarray]], device, batch_
     batch after the other."""
     if isinstance(model, npmodel.NumpyRefiner):
         pieces = [(i, lo) for i, (x, _) in enumerate(inputs) for lo in range(0, len(x), batch_size)]
-        done = model.run_many([(inputs[i][0][lo:lo + batch_size], inputs[i][1][lo:lo + batch_size])
-                               for i, lo in pieces])
+        done = model.run_many(
+            [(inputs[i][0][lo : lo + batch_size], inputs[i][1][lo : lo + batch_size]) for i, lo in pieces]
+        )
         out = [np.empty_like(x) for x, _ in inputs]
         for (i, lo), res in zip(pieces, done):
-            out[i][lo:lo + batch_size] = res
+            out[i][lo : lo + batch_size] = res
         return out
     import torch
 
@@ -54,9 +56,9 @@ def _run_many(model, inputs: list[tuple[np.ndarray, np.ndarray]], device, batch_
         for x, obs in inputs:
             out = np.empty_like(x)
             for i in range(0, len(x), batch_size):
-                xb = torch.from_numpy(x[i:i + batch_size]).to(device)
-                ob = torch.from_numpy(obs[i:i + batch_size]).to(device)
-                out[i:i + batch_size] = model(xb, ob).float().cpu().numpy()
+                xb = torch.from_numpy(x[i : i + batch_size]).to(device)
+                ob = torch.from_numpy(obs[i : i + batch_size]).to(device)
+                out[i : i + batch_size] = model(xb, ob).float().cpu().numpy()
             outs.append(out)
     return outs
 
@@ -71,11 +73,19 @@ def default_model(device: str = "cpu", name: str = "refiner"):
     return load_default(device, name)
 
 
-def refine_angles(angles, observed=None, model=None, window: int | None = None,
-                  stride: int = 25, device: str = "cpu", batch_size: int = 1024,
-                  short: str = "shorter") -> Refined:
+def refine_angles(
+    angles,
+    observed=None,
+    model=None,
+    window: int | None = None,
+    stride: int = 25,
+    device: str = "cpu",
+    batch_size: int = 1024,
+    short: str = "shorter",
+) -> Refined:
     """Refine (N, T) angle sequences in radians; ``observed`` (N, T) bool (NaN angles = unobserved).
-    ``model``: a jarfix.refine.model.AngleRefiner (torch) or jarfix.refine.npmodel.NumpyRefiner; default: the shipped one.
+    ``model``: a jarfix.refine.model.AngleRefiner (torch) or jarfix.refine.npmodel.NumpyRefiner; default: the
+    shipped one.
 
     Unobserved samples are filled by linear interpolation and flagged 0 for the model; their refined
     value is returned too (the caller decides whether to use it).  Sequences shorter than the window
@@ -84,15 +94,29 @@ def refine_angles(angles, observed=None, model=None, window: int | None = None,
     """
     x = np.asarray(angles, np.float64)
     if x.ndim == 1:
-        r = refine_angles(x[None], None if observed is None else np.asarray(observed)[None], model,
-                          window, stride, device, batch_size, short)
+        r = refine_angles(
+            x[None],
+            None if observed is None else np.asarray(observed)[None],
+            model,
+            window,
+            stride,
+            device,
+            batch_size,
+            short,
+        )
         return Refined(r.angles[0], r.residual[0])
     return refine_angles_many([(x, observed)], model, window, stride, device, batch_size, short)[0]
 
 
-def refine_angles_many(items: list[tuple[np.ndarray, np.ndarray | None]], model=None, window: int | None = None,
-                       stride: int = 25, device: str = "cpu", batch_size: int = 1024,
-                       short: str = "shorter") -> list[Refined]:
+def refine_angles_many(
+    items: list[tuple[np.ndarray, np.ndarray | None]],
+    model=None,
+    window: int | None = None,
+    stride: int = 25,
+    device: str = "cpu",
+    batch_size: int = 1024,
+    short: str = "shorter",
+) -> list[Refined]:
     """:func:`refine_angles` on several (N_i, T_i) arrays of angle sequences (each with its own
     length) with one pass of the model over all their windows; each result is the same as alone."""
     model = model or default_model(device)
@@ -105,8 +129,9 @@ def refine_angles_many(items: list[tuple[np.ndarray, np.ndarray | None]], model=
         if x.shape[0] == 0 or x.shape[1] == 0:
             prepared.append((x, obs, None))
             continue
-        xin, oin, finish = _windows(fill_missing(x, obs).astype(np.float32), obs.astype(np.float32), window,
-                                    stride, short)
+        xin, oin, finish = _windows(
+            fill_missing(x, obs).astype(np.float32), obs.astype(np.float32), window, stride, short
+        )
         prepared.append((x, obs, finish))
         inputs.append((xin, oin))
     results = iter(_run_many(model, inputs, device, batch_size))
@@ -134,8 +159,11 @@ def _windows(filled: np.ndarray, obs32: np.ndarray, window: int, stride: int, sh
         while xf.shape[1] < window:  # reflection of very short tracks needs several passes
             xf = np.pad(xf, ((0, 0), (0, window - xf.shape[1])), mode="symmetric")
             of = np.pad(of, ((0, 0), (0, window - of.shape[1])), mode="symmetric")
-        return (np.ascontiguousarray(xf[:, :window]), np.ascontiguousarray(of[:, :window]),
-                lambda res: res[:, left:left + t])
+        return (
+            np.ascontiguousarray(xf[:, :window]),
+            np.ascontiguousarray(of[:, :window]),
+            lambda res: res[:, left : left + t],
+        )
     if t <= window:
         return filled, obs32, lambda res: res
     starts = window_starts(t, window, stride)

@@ -26,6 +26,7 @@ The builder is told the run's ``mode``: ``fix`` (default) and ``smooth`` wrote t
 says ``"applied": false``, the page says so at the top and every judged track reads ``flagged``);
 ``compare`` is ``jarfix report`` (two versions of the files, jarfix.report.compare).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -39,11 +40,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from jarfix.errors import shown
 from jarfix.adapters.jsonio import write_text_atomic
+from jarfix.errors import shown
 from jarfix.report.html import FLAG_NOTE, Kept, page
 from jarfix.report.statistics import column_stats, motion, plain, stats
-from jarfix.tracks import MOVE_TOLERANCE, OUTLIER, REASONS, SMOOTHED, SWAP, UNCHANGED, AnnotationSet, Outcome, Track, TrackStatus
+from jarfix.tracks import (
+    MOVE_TOLERANCE,
+    OUTLIER,
+    REASONS,
+    SMOOTHED,
+    SWAP,
+    UNCHANGED,
+    AnnotationSet,
+    Outcome,
+    Track,
+    TrackStatus,
+)
 
 REPORT_FILES = ("summary.json", "tracks.csv", "changes.csv", "report.html")  # what ReportBuilder.write writes
 WRITE_TOLERANCE = MOVE_TOLERANCE  # what jarfix.adapters.writeback writes back as moved
@@ -87,8 +99,9 @@ class ReportBuilder:
         self.kept: list[Kept] = []
         self.notes: list[str] = []
 
-    def add(self, entry: ReportEntry | tuple | str, annset: AnnotationSet | None = None,
-            excluded: dict | None = None) -> dict:
+    def add(
+        self, entry: ReportEntry | tuple | str, annset: AnnotationSet | None = None, excluded: dict | None = None
+    ) -> dict:
         """Add one file: a ReportEntry, a (file_name, annset, excluded) tuple, or those three as arguments.
         Returns the file's summary."""
         if isinstance(entry, tuple):
@@ -115,9 +128,12 @@ class ReportBuilder:
         self.keypoint_rows.extend(kp_rows)
         self.track_rows.extend(track_rows)
         known = {(t.video, t.track_id) for t in annset.tracks}
-        summary = {"file": entry.file_name, **_totals(changes, track_rows, samples),
-                   "notes": list(annset.notes) + [f"excluded track {k!r} is not in this file"
-                                                  for k in entry.excluded if k not in known]}
+        summary = {
+            "file": entry.file_name,
+            **_totals(changes, track_rows, samples),
+            "notes": list(annset.notes)
+            + [f"excluded track {k!r} is not in this file" for k in entry.excluded if k not in known],
+        }
         self.files.append(summary)
         return summary
 
@@ -146,25 +162,42 @@ class ReportBuilder:
         anns = [annotations[i] for i in track.annotations] if rows.size else []
         row_images = np.array([image_names.get(a.get("image_id"), "") for a in anns] or [""], dtype=object)
         ann_ids = np.array([plain(a.get("id", "")) for a in anns] or [""], dtype=object)
-        changes = pd.DataFrame({
-            **ident, "frame": track.frames[rows].astype(int), "image": row_images[rows] if rows.size else [],
-            "annotation_id": ann_ids[rows] if rows.size else [], "keypoint": np.array(names, object)[ks],
-            "before_x": before[rows, ks, 0], "before_y": before[rows, ks, 1],
-            "after_x": after[rows, ks, 0], "after_y": after[rows, ks, 1],
-            "displacement_px": disp[rows, ks], "displacement_pct": 100 * disp[rows, ks] / size[rows],
-            "person_size_px": size[rows], "reason": labels[np.clip(reason[rows, ks], 0, len(labels) - 1)],
-            "kept_index": len(self.kept) if rows.size else -1,
-        })
+        changes = pd.DataFrame(
+            {
+                **ident,
+                "frame": track.frames[rows].astype(int),
+                "image": row_images[rows] if rows.size else [],
+                "annotation_id": ann_ids[rows] if rows.size else [],
+                "keypoint": np.array(names, object)[ks],
+                "before_x": before[rows, ks, 0],
+                "before_y": before[rows, ks, 1],
+                "after_x": after[rows, ks, 0],
+                "after_y": after[rows, ks, 1],
+                "displacement_px": disp[rows, ks],
+                "displacement_pct": 100 * disp[rows, ks] / size[rows],
+                "person_size_px": size[rows],
+                "reason": labels[np.clip(reason[rows, ks], 0, len(labels) - 1)],
+                "kept_index": len(self.kept) if rows.size else -1,
+            }
+        )
         if rows.size:
             self.kept.append(Kept(entry.file_name, track, changed, list(row_images)))
 
         m_before = motion(before[..., :2], mask, track.frames, size)
         m_after = motion(after[..., :2], mask, track.frames, size)
-        per_kp = {**ident, "keypoint": names, "status": str(status), "poses": len(track),
-                  "annotated": mask.sum(0), "changed": changed.sum(0)}
+        per_kp = {
+            **ident,
+            "keypoint": names,
+            "status": str(status),
+            "poses": len(track),
+            "annotated": mask.sum(0),
+            "changed": changed.sum(0),
+        }
         for code, name in ((SMOOTHED, "smoothed"), (OUTLIER, "outlier"), (SWAP, "swap")):
             per_kp[f"changed_{name}"] = (changed & (reason == code)).sum(0) * (not entry.compared)
-        per_kp["changed_other"] = per_kp["changed"] - sum(per_kp[f"changed_{n}"] for n in ("smoothed", "outlier", "swap"))
+        per_kp["changed_other"] = per_kp["changed"] - sum(
+            per_kp[f"changed_{n}"] for n in ("smoothed", "outlier", "swap")
+        )
         per_kp["flagged_not_moved"] = (mask & ~moved & (reason != UNCHANGED)).sum(0)
         cdisp = np.where(changed, disp, np.nan)
         with warnings.catch_warnings():
@@ -177,11 +210,17 @@ class ReportBuilder:
                 for stat, v in column_stats(m[f"{key}_px"]).items():
                     per_kp[f"{short}_{stat}_px_{when}"] = v
                 per_kp[f"{short}_p95_pct_{when}"] = column_stats(m[f"{key}_pct"])["p95"]
-        samples = {f"{key}_{when}": m[key][np.isfinite(m[key])]
-                   for when, m in (("before", m_before), ("after", m_after)) for key in m}
+        samples = {
+            f"{key}_{when}": m[key][np.isfinite(m[key])]
+            for when, m in (("before", m_before), ("after", m_after))
+            for key in m
+        }
         swap_frames = int((changed & (reason == SWAP)).any(1).sum()) if not entry.compared else 0
         track_row = {
-            **ident, "status": status, "poses": len(track), "changed": int(changed.sum()),
+            **ident,
+            "status": status,
+            "poses": len(track),
+            "changed": int(changed.sum()),
             "outliers": int((changed & (reason == OUTLIER)).sum()) * (not entry.compared),
             "swap_frames": swap_frames,
             "max_disp_px": float(disp[changed].max()) if rows.size else 0.0,
@@ -198,34 +237,43 @@ class ReportBuilder:
         changes = pd.concat(self.changes, ignore_index=True) if self.changes else _empty_changes()
         run = {"files": len(self.files), **_totals(changes, self.track_rows, self.samples)}
         notes = ([FLAG_NOTE] if self.mode == "flag" else []) + list(self.notes)
-        return {"mode": self.mode, "applied": self.mode != "flag", "run": run, "files": self.files, "notes": notes,
-                "definitions": {
-                    "mode": "the run's --mode (fix, smooth, flag), or compare for jarfix report",
-                    "applied": "whether the changes listed are in the files written: false for --mode flag, "
-                               "where they are those fix mode would make and the files were written unchanged",
-                    "changed": "x or y moved (by at least the writer's rounding, or any difference for "
-                               "compared files); only annotated keypoints (v > 0) count",
-                    "swaps_fixed": "frames (poses) in which at least one keypoint was changed for a left/right swap",
-                    "velocity": "distance between consecutive labelled poses of a track / their frame gap (px/frame)",
-                    "acceleration": "|x[t+1] - 2 x[t] + x[t-1]| where three labelled poses are one frame apart "
-                                    "(px/frame^2); sparse stretches give none",
-                    "pct": "relative to the person's size as read: max(width, height) of the box around the "
-                           "annotated keypoints, in %",
-                }}
+        return {
+            "mode": self.mode,
+            "applied": self.mode != "flag",
+            "run": run,
+            "files": self.files,
+            "notes": notes,
+            "definitions": {
+                "mode": "the run's --mode (fix, smooth, flag), or compare for jarfix report",
+                "applied": "whether the changes listed are in the files written: false for --mode flag, "
+                "where they are those fix mode would make and the files were written unchanged",
+                "changed": "x or y moved (by at least the writer's rounding, or any difference for "
+                "compared files); only annotated keypoints (v > 0) count",
+                "swaps_fixed": "frames (poses) in which at least one keypoint was changed for a left/right swap",
+                "velocity": "distance between consecutive labelled poses of a track / their frame gap (px/frame)",
+                "acceleration": "|x[t+1] - 2 x[t] + x[t-1]| where three labelled poses are one frame apart "
+                "(px/frame^2); sparse stretches give none",
+                "pct": "relative to the person's size as read: max(width, height) of the box around the "
+                "annotated keypoints, in %",
+            },
+        }
 
-    def write(self, out_dir: str | os.PathLike, images_root: str | os.PathLike | None = None,
-              max_plotted_tracks: int = 12) -> dict:
+    def write(
+        self, out_dir: str | os.PathLike, images_root: str | os.PathLike | None = None, max_plotted_tracks: int = 12
+    ) -> dict:
         """Write summary.json, tracks.csv, changes.csv and report.html into ``out_dir``; returns the summary."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         summary = self.summary()
         changes = pd.concat(self.changes, ignore_index=True) if self.changes else _empty_changes()
-        changes = changes.sort_values(["displacement_px", "file", "frame"], ascending=[False, True, True],
-                                      kind="stable", ignore_index=True)
-        keypoints = (pd.concat(self.keypoint_rows, ignore_index=True) if self.keypoint_rows else pd.DataFrame())
+        changes = changes.sort_values(
+            ["displacement_px", "file", "frame"], ascending=[False, True, True], kind="stable", ignore_index=True
+        )
+        keypoints = pd.concat(self.keypoint_rows, ignore_index=True) if self.keypoint_rows else pd.DataFrame()
         # each file atomically (jarfix.adapters.jsonio.write_text_atomic): a full disk names it and leaves no part of it
-        write_text_atomic(out / "changes.csv",
-                          csv_cells(changes.drop(columns="kept_index")).to_csv(index=False, float_format="%.3f"))
+        write_text_atomic(
+            out / "changes.csv", csv_cells(changes.drop(columns="kept_index")).to_csv(index=False, float_format="%.3f")
+        )
         write_text_atomic(out / "tracks.csv", csv_cells(keypoints).to_csv(index=False, float_format="%.4f"))
         write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
         html = page(summary, changes, pd.DataFrame(self.track_rows), self.kept, images_root, max_plotted_tracks)
@@ -252,10 +300,27 @@ def csv_cells(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def _empty_changes() -> pd.DataFrame:
-    cols = ["file", "video", "track", "frame", "image", "annotation_id", "keypoint", "before_x", "before_y",
-            "after_x", "after_y", "displacement_px", "displacement_pct", "person_size_px", "reason", "kept_index"]
-    return pd.DataFrame({c: pd.Series(dtype=float if c.startswith(("before", "after", "disp", "person")) else object)
-                         for c in cols})
+    cols = [
+        "file",
+        "video",
+        "track",
+        "frame",
+        "image",
+        "annotation_id",
+        "keypoint",
+        "before_x",
+        "before_y",
+        "after_x",
+        "after_y",
+        "displacement_px",
+        "displacement_pct",
+        "person_size_px",
+        "reason",
+        "kept_index",
+    ]
+    return pd.DataFrame(
+        {c: pd.Series(dtype=float if c.startswith(("before", "after", "disp", "person")) else object) for c in cols}
+    )
 
 
 def _totals(changes: pd.DataFrame, track_rows: list[dict], samples: dict[str, list[np.ndarray]]) -> dict:
@@ -266,19 +331,23 @@ def _totals(changes: pd.DataFrame, track_rows: list[dict], samples: dict[str, li
         why[key] = why.get(key, 0) + 1
     pooled = {k: np.concatenate(v) if v else np.zeros(0) for k, v in samples.items()}
     motion_stats = {
-        key: {when: {unit: stats(pooled.get(f"{key}_{unit}_{when}", np.zeros(0))) for unit in ("px", "pct")}
-              for when in ("before", "after")}
-        for key in ("velocity", "acceleration")}
+        key: {
+            when: {unit: stats(pooled.get(f"{key}_{unit}_{when}", np.zeros(0))) for unit in ("px", "pct")}
+            for when in ("before", "after")
+        }
+        for key in ("velocity", "acceleration")
+    }
     return {
-        "tracks": len(track_rows), "poses": int(sum(r["poses"] for r in track_rows)),
+        "tracks": len(track_rows),
+        "poses": int(sum(r["poses"] for r in track_rows)),
         "keypoints_changed": int(len(changes)),
         "changed_by_reason": {str(k): int(v) for k, v in changes["reason"].value_counts().sort_index().items()},
         "outliers_fixed": int(sum(r["outliers"] for r in track_rows)),
         "swaps_fixed": int(sum(r["swap_frames"] for r in track_rows)),
         "tracks_changed": int(sum(r["changed"] > 0 for r in track_rows)),
-        "tracks_unchanged": len(unchanged), "unchanged_why": why,
-        "unchanged_tracks": [{"video": r["video"], "track": r["track"], "why": r["status"].why}
-                             for r in unchanged],
+        "tracks_unchanged": len(unchanged),
+        "unchanged_why": why,
+        "unchanged_tracks": [{"video": r["video"], "track": r["track"], "why": r["status"].why} for r in unchanged],
         "displacement_px": stats(changes["displacement_px"].to_numpy(float)),
         "displacement_pct": stats(changes["displacement_pct"].to_numpy(float)),
         **motion_stats,

@@ -1,17 +1,18 @@
 """Two versions of annotation files compared (``jarfix report BEFORE AFTER``): annotations paired by id,
 else by position; two labellings whose ids differ (two annotators' work) by image and person; files, folders
 and archives."""
+
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from jarfix.batch import archives, files
 from jarfix.adapters.formats import read
+from jarfix.batch import archives, files
 from jarfix.errors import InputError
 from jarfix.report.builder import ReportBuilder, ReportEntry
 from jarfix.tracks import SMOOTHED, UNCHANGED, AnnotationSet
@@ -27,8 +28,9 @@ class Relabelled(Exception):
     """The two files' annotations cannot be paired by id or position: they are two labellings."""
 
 
-def _pair_annotations(before: list, after: list, before_path: str, after_path: str,
-                      prefix: str = "annotations") -> np.ndarray:
+def _pair_annotations(
+    before: list, after: list, before_path: str, after_path: str, prefix: str = "annotations"
+) -> np.ndarray:
     """For each annotation of BEFORE, the index of its partner in AFTER: by 'id', else by position.
     Raises Relabelled where neither pairs them (ids that differ, other counts or another order)."""
     b_ids = [a.get("id") for a in before]
@@ -94,8 +96,12 @@ def pair_labellings(before: AnnotationSet, after: AnnotationSet, b_anns: list, a
     for i, key in enumerate(b_keys):
         mine_of.setdefault(key, []).append(i)
     # every (BEFORE, AFTER) annotation pair on a shared image, with its pose distance
-    candidates = [(i, j, _pose_distance(b_kps[i], a_kps[j]))
-                  for key, mine in mine_of.items() for i in mine for j in theirs_of.get(key, [])]
+    candidates = [
+        (i, j, _pose_distance(b_kps[i], a_kps[j]))
+        for key, mine in mine_of.items()
+        for i in mine
+        for j in theirs_of.get(key, [])
+    ]
     partner = np.full(len(b_anns), -1, dtype=np.int64)
     taken = np.zeros(len(a_anns), bool)
     matched = _match_tracks(candidates, b_tracks, a_tracks)
@@ -111,10 +117,21 @@ def pair_labellings(before: AnnotationSet, after: AnnotationSet, b_anns: list, a
         if left and free:
             by_pose += _nearest(left, free, b_kps, a_kps, partner, taken)
     tracks = ", ".join(f"{b!r}={a!r}" for b, a in matched.items())
-    people = "; ".join(s for s in (f"matched tracks ({by_track}; BEFORE=AFTER track ids: {tracks})" if by_track else "",
-                                   f"nearest pose ({by_pose})" if by_pose else "") if s) or "no pose in common"
-    how = (f"paired by image ({'file name' if by_name else 'image id'}) and person, {people}; "
-           f"{int((partner >= 0).sum())} of {len(b_anns)} annotation(s) paired")
+    people = (
+        "; ".join(
+            s
+            for s in (
+                f"matched tracks ({by_track}; BEFORE=AFTER track ids: {tracks})" if by_track else "",
+                f"nearest pose ({by_pose})" if by_pose else "",
+            )
+            if s
+        )
+        or "no pose in common"
+    )
+    how = (
+        f"paired by image ({'file name' if by_name else 'image id'}) and person, {people}; "
+        f"{int((partner >= 0).sum())} of {len(b_anns)} annotation(s) paired"
+    )
     return partner, how
 
 
@@ -160,12 +177,20 @@ def _distances(apart: list) -> str:
     d = np.concatenate(apart or [np.zeros(0)])
     if not d.size:
         return "no keypoint annotated in both"
-    return (f"{d.size} keypoint(s) annotated in both, {np.median(d):.1f} px apart at the median "
-            f"(90th percentile {np.percentile(d, 90):.1f} px)")
+    return (
+        f"{d.size} keypoint(s) annotated in both, {np.median(d):.1f} px apart at the median "
+        f"(90th percentile {np.percentile(d, 90):.1f} px)"
+    )
 
 
-def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike, fmt: str | None, *,
-                  images: str | os.PathLike | None = None, file_name: str | None = None) -> ReportEntry:
+def compare_files(
+    before_path: str | os.PathLike,
+    after_path: str | os.PathLike,
+    fmt: str | None,
+    *,
+    images: str | os.PathLike | None = None,
+    file_name: str | None = None,
+) -> ReportEntry:
     """A report entry for two versions of one file (``jarfix report BEFORE AFTER``): the tracks of BEFORE
     with ``original`` from BEFORE and ``keypoints`` from AFTER (annotations paired by id, else position).
     Raises InputError (naming the file) when the two do not match."""
@@ -177,8 +202,9 @@ def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike,
     b_anns, a_anns = _annotation_list(before.document), _annotation_list(after.document)
     relabelled = None
     try:
-        partner = _pair_annotations(b_anns, a_anns, b_path, a_path,
-                                    "" if isinstance(after.document, list) else "annotations")
+        partner = _pair_annotations(
+            b_anns, a_anns, b_path, a_path, "" if isinstance(after.document, list) else "annotations"
+        )
     except Relabelled:
         partner, relabelled = pair_labellings(before, after, b_anns, a_anns)
     rows = _keypoints_of(after, len(a_anns))
@@ -198,8 +224,11 @@ def compare_files(before_path: str | os.PathLike, after_path: str | os.PathLike,
                 kp = np.where(both[:, None], kp, t.keypoints[r])
             if kp is None or kp.shape != t.keypoints.shape[1:]:
                 got = "no keypoints" if kp is None else f"{kp.shape[0]} keypoints"
-                raise InputError(f"{got}, but annotations[{i}] of {b_path} has {t.keypoints.shape[1]} keypoints",
-                                 a_path, f"annotations[{j}].keypoints")
+                raise InputError(
+                    f"{got}, but annotations[{i}] of {b_path} has {t.keypoints.shape[1]} keypoints",
+                    a_path,
+                    f"annotations[{j}].keypoints",
+                )
             new.append(kp)
         t.original = t.keypoints
         t.keypoints = np.array(new).reshape(t.original.shape)
@@ -252,9 +281,15 @@ def unpaired_files(after: Path, paired: set[str]) -> list[str]:
     return [name for name in names if name not in paired]
 
 
-def run_report(before: str | os.PathLike, after: str | os.PathLike, fmt: str | None, out_dir: str | os.PathLike,
-               images_root: str | os.PathLike | None = None, images: str | os.PathLike | None = None,
-               max_plotted_tracks: int = 12) -> dict:
+def run_report(
+    before: str | os.PathLike,
+    after: str | os.PathLike,
+    fmt: str | None,
+    out_dir: str | os.PathLike,
+    images_root: str | os.PathLike | None = None,
+    images: str | os.PathLike | None = None,
+    max_plotted_tracks: int = 12,
+) -> dict:
     """``jarfix report BEFORE AFTER --out DIR``: two files, two folders or two archives compared."""
     builder = ReportBuilder(mode="compare")
     with ExitStack() as stack:

@@ -3,6 +3,7 @@
 Matplotlib's ``Figure`` is used directly, without pyplot: no global backend state, nothing left open.
 Colours are the same everywhere: before (as read) red, after (corrected) green.
 """
+
 from __future__ import annotations
 
 import base64
@@ -37,8 +38,15 @@ def data_uri(fig: Figure, photo: bool = False) -> str:
     return f"data:image/{kind};base64," + base64.b64encode(out.getvalue()).decode("ascii")
 
 
-def track_figure(frames: np.ndarray, before: np.ndarray, after: np.ndarray, mask: np.ndarray,
-                 changed: np.ndarray, names: list[str], title: str) -> Figure:
+def track_figure(
+    frames: np.ndarray,
+    before: np.ndarray,
+    after: np.ndarray,
+    mask: np.ndarray,
+    changed: np.ndarray,
+    names: list[str],
+    title: str,
+) -> Figure:
     """One row per keypoint (names: their order in ``before``/``after``, T x k x 2): x and y over frames
     before and after, changed points circled, and the velocity components before and after (as in Fig. 9
     of the JAR paper). Velocity is the difference between labelled frames divided by the frame gap; a
@@ -65,13 +73,25 @@ def track_figure(frames: np.ndarray, before: np.ndarray, after: np.ndarray, mask
         lone = ok & ~np.r_[False, ok[:-1]] & ~np.r_[ok[1:], False]  # no sample either side: no line to draw
         for col, axis in enumerate("xy"):
             ax = axes[r, 2 + col]
-            for xy, colour, lw, alpha, label in ((before, BEFORE, 2.2, 0.55, "before"), (after, AFTER, 1.1, 1, "after")):
+            for xy, colour, lw, alpha, label in (
+                (before, BEFORE, 2.2, 0.55, "before"),
+                (after, AFTER, 1.1, 1, "after"),
+            ):
                 v = np.where(ok, np.diff(xy[:, r, col]) / gap, np.nan)
                 ax.plot(frames[1:], v, "-", color=colour, lw=lw, alpha=alpha, label=label)
                 ax.plot(frames[1:][lone], v[lone], "o", color=colour, ms=7 if label == "before" else 4, alpha=alpha)
             if not ok.any():
-                ax.text(0.5, 0.5, f"no velocity: {shown(name)} is not annotated\nin two consecutive poses", ha="center",
-                        va="center", transform=ax.transAxes, fontsize=9, color="0.35", parse_math=False)
+                ax.text(
+                    0.5,
+                    0.5,
+                    f"no velocity: {shown(name)} is not annotated\nin two consecutive poses",
+                    ha="center",
+                    va="center",
+                    transform=ax.transAxes,
+                    fontsize=9,
+                    color="0.35",
+                    parse_math=False,
+                )
                 ax.set_yticks([])
             else:
                 legend = ax if legend is None else legend
@@ -94,8 +114,10 @@ def histogram_figure(disp_px: np.ndarray, disp_pct: np.ndarray) -> Figure:
     fig = Figure(figsize=(11, 3.2))
     fig.subplots_adjust(left=0.07, right=0.99, bottom=0.16, top=0.96, wspace=0.22)
     axes = fig.subplots(1, 2)
-    for ax, values, label in ((axes[0], disp_px, "displacement (px)"),
-                              (axes[1], disp_pct, "displacement (% of person size)")):
+    for ax, values, label in (
+        (axes[0], disp_px, "displacement (px)"),
+        (axes[1], disp_pct, "displacement (% of person size)"),
+    ):
         values = values[np.isfinite(values)]
         ax.hist(values, bins=40, color=AFTER, edgecolor="white")
         ax.set_yscale("log")
@@ -109,8 +131,15 @@ class ImageTooLarge(Exception):
     """A frame image over MAX_IMAGE_PIXELS: not decoded (a decompression bomb, or a scan no report needs)."""
 
 
-def crop_figure(image_path: str | os.PathLike, before: np.ndarray, after: np.ndarray, mask: np.ndarray,
-                changed: np.ndarray, skeleton, margin: float = 0.25) -> Figure | None:
+def crop_figure(
+    image_path: str | os.PathLike,
+    before: np.ndarray,
+    after: np.ndarray,
+    mask: np.ndarray,
+    changed: np.ndarray,
+    skeleton,
+    margin: float = 0.25,
+) -> Figure | None:
     """The frame around the person, keypoints before (red) and after (green), an arrow per changed
     keypoint. None when the image cannot be read; ImageTooLarge over MAX_IMAGE_PIXELS."""
     from PIL import Image
@@ -120,14 +149,17 @@ def crop_figure(image_path: str | os.PathLike, before: np.ndarray, after: np.nda
         try:
             with Image.open(image_path) as im:  # reads the header: nothing decoded yet
                 if im.width * im.height > MAX_IMAGE_PIXELS:
-                    raise ImageTooLarge(f"{im.width}x{im.height} pixels, more than the limit of "
-                                        f"{MAX_IMAGE_PIXELS:,}")
+                    raise ImageTooLarge(f"{im.width}x{im.height} pixels, more than the limit of {MAX_IMAGE_PIXELS:,}")
                 im = im.convert("RGB")
                 pts = np.concatenate([before[mask], after[mask]])
                 lo, hi = pts.min(0), pts.max(0)
                 pad = margin * max(float((hi - lo).max()), 40.0)
-                box = (max(0, int(lo[0] - pad)), max(0, int(lo[1] - pad)),
-                       min(im.width, int(hi[0] + pad) + 1), min(im.height, int(hi[1] + pad) + 1))
+                box = (
+                    max(0, int(lo[0] - pad)),
+                    max(0, int(lo[1] - pad)),
+                    min(im.width, int(hi[0] + pad) + 1),
+                    min(im.height, int(hi[1] + pad) + 1),
+                )
                 if box[2] <= box[0] or box[3] <= box[1]:
                     return None
                 crop = np.asarray(im.crop(box))

@@ -1,4 +1,5 @@
 """Motion statistics of the report: velocity and acceleration over labelled frames (see jarfix.report.builder)."""
+
 from __future__ import annotations
 
 import warnings
@@ -15,8 +16,12 @@ def motion(xy: np.ndarray, mask: np.ndarray, frames: np.ndarray, size: np.ndarra
     acc = np.linalg.norm(xy[2:] - 2 * xy[1:-1] + xy[:-2], axis=-1)
     run = (gap[1:] == 1) & (gap[:-1] == 1)
     acc[~(mask[2:] & mask[1:-1] & mask[:-2] & run[:, None])] = np.nan
-    return {"velocity_px": speed, "velocity_pct": 100 * speed / ((size[1:] + size[:-1]) / 2)[:, None],
-            "acceleration_px": acc, "acceleration_pct": 100 * acc / size[1:-1, None]}
+    return {
+        "velocity_px": speed,
+        "velocity_pct": 100 * speed / ((size[1:] + size[:-1]) / 2)[:, None],
+        "acceleration_px": acc,
+        "acceleration_pct": 100 * acc / size[1:-1, None],
+    }
 
 
 def stats(values: np.ndarray) -> dict:
@@ -24,8 +29,12 @@ def stats(values: np.ndarray) -> dict:
     v = values[np.isfinite(values)]
     if v.size == 0:
         return {"mean": None, "p95": None, "max": None, "n": 0}
-    return {"mean": round(float(v.mean()), 4), "p95": round(float(np.percentile(v, 95)), 4),
-            "max": round(float(v.max()), 4), "n": int(v.size)}
+    return {
+        "mean": round(float(v.mean()), 4),
+        "p95": round(float(np.percentile(v, 95)), 4),
+        "max": round(float(v.max()), 4),
+        "n": int(v.size),
+    }
 
 
 def column_stats(a: np.ndarray) -> dict[str, np.ndarray]:

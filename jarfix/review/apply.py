@@ -8,6 +8,7 @@ otherwise. The write-back is the fix commands' own: only changed coordinates are
 other byte stays. So accepting everything with the smoothing gives `jarfix posetrack|coco IN OUT`'s
 output, and rejecting everything without it gives the input.
 """
+
 from __future__ import annotations
 
 import json
@@ -19,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from jarfix.errors import InputError
-from jarfix.review import decisions, proposals as props
+from jarfix.review import decisions
+from jarfix.review import proposals as props
 
 
 @dataclass(frozen=True)
@@ -34,10 +36,14 @@ class Choice:
 
     def __post_init__(self):
         floor = self.min_confidence
-        if floor is not None and (isinstance(floor, bool) or not isinstance(floor, (int, float))
-                                  or not (math.isfinite(floor) and 0 <= floor <= 1)):
-            raise InputError(f"--min-confidence {_option_value(floor)}: give a number from 0 to 1 (a proposal's "
-                             "confidence)")
+        if floor is not None and (
+            isinstance(floor, bool)
+            or not isinstance(floor, (int, float))
+            or not (math.isfinite(floor) and 0 <= floor <= 1)
+        ):
+            raise InputError(
+                f"--min-confidence {_option_value(floor)}: give a number from 0 to 1 (a proposal's confidence)"
+            )
 
 
 def _option_value(value) -> str:
@@ -78,18 +84,28 @@ def check_same_proposals(recorded: list[dict], derived: list[dict], source: str)
     if recorded == derived:
         return
     first = next((i for i, (a, b) in enumerate(zip(recorded, derived)) if a != b), min(len(recorded), len(derived)))
-    raise InputError(f"the input now gives other proposals ({len(derived)}, recorded {len(recorded)}; first "
-                     "difference at this one): made with another jarfix version?", source, f"proposals[{first}]")
+    raise InputError(
+        f"the input now gives other proposals ({len(derived)}, recorded {len(recorded)}; first "
+        "difference at this one): made with another jarfix version?",
+        source,
+        f"proposals[{first}]",
+    )
 
 
-def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.PathLike, output_path: str | os.PathLike,
-                    choice: Choice = Choice(), recompute_bbox: bool = False, progress: bool = False,
-                    images: str | os.PathLike | None = None) -> dict:
+def apply_decisions(
+    input_path: str | os.PathLike,
+    decisions_path: str | os.PathLike,
+    output_path: str | os.PathLike,
+    choice: Choice = Choice(),
+    recompute_bbox: bool = False,
+    progress: bool = False,
+    images: str | os.PathLike | None = None,
+) -> dict:
     """Write ``output_path`` (a file, or a folder mirroring an input folder); returns counts of what was
     applied. Nothing is written unless the decisions are for this input and its proposals are theirs.
     ``images``: the ground truth of results lists (default: the one the decisions record)."""
-    from jarfix.batch import files, outputs
     from jarfix.adapters.writeback import write_set
+    from jarfix.batch import files, outputs
 
     source = str(decisions_path)
     doc = decisions.read(decisions_path)
@@ -102,14 +118,23 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
     settings = decisions.settings_from_record(doc["settings"], source)
     fmt = doc["input"]["format"]
     gt = decisions.images_file(doc, images, decisions_path)
-    annsets, _ = props.run_fix([j.source for j in jobs], fmt, settings, doc["profile"], doc["explicit"], progress,
-                               check=lambda read: decisions.check_root(doc, read, source), images=gt)
+    annsets, _ = props.run_fix(
+        [j.source for j in jobs],
+        fmt,
+        settings,
+        doc["profile"],
+        doc["explicit"],
+        progress,
+        check=lambda read: decisions.check_root(doc, read, source),
+        images=gt,
+    )
     found = props.find_proposals([a.tracks for a in annsets])
     check_same_proposals(doc["proposals"], props.records(found, annsets, names), source)
     take = accepted(doc, choice)
     smoothing = smoothing_applied(doc, choice)
-    keep = [[props.smoothing_mask(t) if smoothing else np.zeros(t.reason.shape, bool) for t in a.tracks]
-            for a in annsets]
+    keep = [
+        [props.smoothing_mask(t) if smoothing else np.zeros(t.reason.shape, bool) for t in a.tracks] for a in annsets
+    ]
     for p, yes in zip(found, take):
         if yes:
             keep[p.file][p.track][p.rows] |= p.changed
@@ -124,5 +149,11 @@ def apply_decisions(input_path: str | os.PathLike, decisions_path: str | os.Path
             track.keypoints[..., :2] = np.where(k[..., None], track.keypoints[..., :2], track.original[..., :2])
         changed += write_set(annset, target, recompute_bbox=recompute_bbox)
     decided = [p.get("decision") for p in doc["proposals"]]
-    return {"files": len(jobs), "proposals": len(found), "accepted": int(sum(take)),
-            "undecided": decided.count(None), "smoothing": smoothing, "keypoints_changed": changed}
+    return {
+        "files": len(jobs),
+        "proposals": len(found),
+        "accepted": int(sum(take)),
+        "undecided": decided.count(None),
+        "smoothing": smoothing,
+        "keypoints_changed": changed,
+    }

@@ -18,6 +18,7 @@
 `jarfix apply` re-runs fix mode with ``settings`` (deterministic) and requires the proposals it gets
 to be exactly those recorded, so that a decision can never land on another change than the one shown.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,11 +30,11 @@ from importlib import resources
 from pathlib import Path
 
 from jarfix import __version__, argtypes, profiles
-from jarfix.batch import files
-from jarfix.angles import decomposition
-from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, MIN_FPS, Settings
-from jarfix.errors import InputError
 from jarfix.adapters.jsonio import load_json, surrogates_escaped, write_text_atomic
+from jarfix.angles import decomposition
+from jarfix.batch import files
+from jarfix.errors import InputError
+from jarfix.settings import DEFAULT_WINDOW, MAX_WINDOW, MIN_FPS, Settings
 
 FORMAT = "jarfix-decisions"
 VERSION = 1
@@ -51,7 +52,7 @@ def settings_record(settings: Settings) -> dict:
 # Every recorded setting's check: its type and range, the command line's own limits where it has an option
 # (--fps, --window, --stride and the fix options of jarfix.cli: argtypes.at_least), else the values that
 # jarfix computes with. A value outside them is refused, naming the decisions file and its JSON path.
-MAX_FRAMES = 2 ** 53  # a count of frames (a running median's, the skeleton gap): no frame number is beyond 2^53
+MAX_FRAMES = 2**53  # a count of frames (a running median's, the skeleton gap): no frame number is beyond 2^53
 
 
 def _choice(*allowed):
@@ -59,6 +60,7 @@ def _choice(*allowed):
         if isinstance(value, str) and value in allowed:
             return value
         raise ValueError(f"must be {' or '.join(map(repr, allowed))}, got {_shown(value)}")
+
     return check
 
 
@@ -81,22 +83,29 @@ def _number(kind, minimum, exclusive: bool = False, maximum=None, optional: bool
         except argparse.ArgumentTypeError as e:
             raise ValueError(f"{e}{f' (or {off}: off)' if off is not None else ''}") from None
         return checked
+
     return check
 
 
 def _root(value):
     """null, or a keypoint (name or index) or a virtual root of jarfix.angles.skeleton; checked against each
     file's keypoints when the files are read (check_root)."""
-    if value is None or isinstance(value, str) or (isinstance(value, int) and not isinstance(value, bool)
-                                                   and value >= 0):
+    if (
+        value is None
+        or isinstance(value, str)
+        or (isinstance(value, int) and not isinstance(value, bool) and value >= 0)
+    ):
         return value
     raise ValueError(f"must be null, a keypoint name or a keypoint index, got {_shown(value)}")
 
 
 def _weights(value):
     """The name of a refiner shipped in jarfix/weights (<name>.npz)."""
-    if isinstance(value, str) and re.fullmatch(r"[A-Za-z0-9_]+", value) and \
-            resources.files("jarfix").joinpath("weights", value + ".npz").is_file():
+    if (
+        isinstance(value, str)
+        and re.fullmatch(r"[A-Za-z0-9_]+", value)
+        and resources.files("jarfix").joinpath("weights", value + ".npz").is_file()
+    ):
         return value
     raise ValueError(f"must name a refiner shipped in jarfix/weights, got {_shown(value)}")
 
@@ -119,9 +128,15 @@ SETTING_CHECKS = {  # each recorded Settings field (all but NOT_RECORDED)
     "angle_kind": _choice(*decomposition.KINDS),
     "root": _root,
     "min_poses": _number(int, 0),  # --min-poses
-    "outlier_threshold": _AT_LEAST_0, "outlier_threshold_alone": _AT_LEAST_0, "temporal_threshold": _AT_LEAST_0,
-    "temporal_threshold_alone": _AT_LEAST_0, "accept_ratio": _AT_LEAST_0, "swap_accept_ratio": _AT_LEAST_0,
-    "adaptive": _AT_LEAST_0, "swap_margin": _AT_LEAST_0, "smooth_cap": _AT_LEAST_0,
+    "outlier_threshold": _AT_LEAST_0,
+    "outlier_threshold_alone": _AT_LEAST_0,
+    "temporal_threshold": _AT_LEAST_0,
+    "temporal_threshold_alone": _AT_LEAST_0,
+    "accept_ratio": _AT_LEAST_0,
+    "swap_accept_ratio": _AT_LEAST_0,
+    "adaptive": _AT_LEAST_0,
+    "swap_margin": _AT_LEAST_0,
+    "smooth_cap": _AT_LEAST_0,
     "temporal_window": _number(int, 1, maximum=MAX_FRAMES),  # frames of a running median
     "skeleton_gap": _number(int, 0, maximum=MAX_FRAMES),  # frames; 0: never
     "profile": _choice(*profiles.PROFILES),
@@ -145,8 +160,9 @@ def check_setting(name: str, value, source: str, where: str):
 
 def _unknown(name: str, source: str, where: str) -> InputError:
     if name in NOT_RECORDED:
-        return InputError(f"{name!r} is not recorded: proposals are made on CPU with the shipped refiner", source,
-                          f"{where}.{name}")
+        return InputError(
+            f"{name!r} is not recorded: proposals are made on CPU with the shipped refiner", source, f"{where}.{name}"
+        )
     return InputError(f"unknown setting {name!r} (made by another jarfix version?)", source, where)
 
 
@@ -173,9 +189,12 @@ def explicit_from_record(record, source: str) -> dict:
         raise InputError("must be an object of settings", source, "explicit")
     for name in record:
         if name in NOT_EXPLICIT:
-            raise InputError(f"cannot be given on top of the profile (the decisions file's \"{name}\" is "
-                             f"{'at the top level' if name == 'profile' else 'in settings'})", source,
-                             f"explicit.{name}")
+            raise InputError(
+                f'cannot be given on top of the profile (the decisions file\'s "{name}" is '
+                f"{'at the top level' if name == 'profile' else 'in settings'})",
+                source,
+                f"explicit.{name}",
+            )
         if name not in SETTING_CHECKS:
             raise _unknown(name, source, "explicit")
     return {name: check_setting(name, value, source, "explicit") for name, value in record.items()}
@@ -207,27 +226,48 @@ def input_files(src: Path) -> list[files.Job]:
     return jobs if src.is_dir() else [files.Job(src, src, src.name)]
 
 
-def new_document(src: Path, jobs: list[files.Job], fmt: str, settings: Settings, profile: str, explicit: dict,
-                 chosen: list[str], proposals: list[dict], smoothing_keypoints: int, images=None) -> dict:
+def new_document(
+    src: Path,
+    jobs: list[files.Job],
+    fmt: str,
+    settings: Settings,
+    profile: str,
+    explicit: dict,
+    chosen: list[str],
+    proposals: list[dict],
+    smoothing_keypoints: int,
+    images=None,
+) -> dict:
     """``settings``: before the profiles; ``profile``: as asked (auto: chosen per file, ``chosen``);
     ``explicit``: the settings given on top of the profile; ``images``: the ground truth of results lists."""
-    inp = {"path": src.name, "format": fmt,
-           "files": [{"name": j.name, "sha256": files.file_sha256(j.source), "profile": c}
-                     for j, c in zip(jobs, chosen)]}
+    inp = {
+        "path": src.name,
+        "format": fmt,
+        "files": [{"name": j.name, "sha256": files.file_sha256(j.source), "profile": c} for j, c in zip(jobs, chosen)],
+    }
     if images is not None:
         inp["images"] = {"path": str(images), "sha256": files.file_sha256(images)}
-    return {"format": FORMAT, "version": VERSION, "jarfix": __version__, "input": inp,
-            "settings": settings_record(settings), "profile": profile, "explicit": dict(explicit),
-            "smoothing": "skip", "smoothing_keypoints": int(smoothing_keypoints), "proposals": proposals}
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "jarfix": __version__,
+        "input": inp,
+        "settings": settings_record(settings),
+        "profile": profile,
+        "explicit": dict(explicit),
+        "smoothing": "skip",
+        "smoothing_keypoints": int(smoothing_keypoints),
+        "proposals": proposals,
+    }
 
 
 def write(doc: dict, path: str | os.PathLike) -> None:
     """Indented, one proposal a line (easy to read and to diff)."""
-    head = json.dumps({k: v for k, v in doc.items() if k != "proposals"}, indent=1, ensure_ascii=False,
-                      allow_nan=False)
+    head = json.dumps({k: v for k, v in doc.items() if k != "proposals"}, indent=1, ensure_ascii=False, allow_nan=False)
     rows = ",\n  ".join(json.dumps(p, ensure_ascii=False, allow_nan=False) for p in doc["proposals"])
-    write_text_atomic(path, surrogates_escaped(head[:-2] + ',\n "proposals": [' + (f"\n  {rows}\n " if rows else "")
-                                               + "]\n}\n"))
+    write_text_atomic(
+        path, surrogates_escaped(head[:-2] + ',\n "proposals": [' + (f"\n  {rows}\n " if rows else "") + "]\n}\n")
+    )
 
 
 def read(path: str | os.PathLike) -> dict:
@@ -235,22 +275,30 @@ def read(path: str | os.PathLike) -> dict:
     source = str(path)
     doc, _ = load_json(path)
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise InputError(f"not a jarfix decisions file (no \"format\": \"{FORMAT}\")", source)
+        raise InputError(f'not a jarfix decisions file (no "format": "{FORMAT}")', source)
     if doc.get("version") != VERSION:
-        raise InputError(f"version {_shown(doc.get('version'))}: this jarfix reads version {VERSION}", source, "version")
+        raise InputError(
+            f"version {_shown(doc.get('version'))}: this jarfix reads version {VERSION}", source, "version"
+        )
     inp = doc.get("input")
     listed = inp.get("files") if isinstance(inp, dict) else None
-    if (not isinstance(listed, list) or inp.get("format") not in ("posetrack", "coco")
-            or not all(isinstance(f, dict) and isinstance(f.get("name"), str) and isinstance(f.get("sha256"), str)
-                       for f in listed)):
-        raise InputError("must be an object with 'format' (posetrack or coco) and 'files' ([{name, sha256}])",
-                         source, "input")
+    if (
+        not isinstance(listed, list)
+        or inp.get("format") not in ("posetrack", "coco")
+        or not all(
+            isinstance(f, dict) and isinstance(f.get("name"), str) and isinstance(f.get("sha256"), str) for f in listed
+        )
+    ):
+        raise InputError(
+            "must be an object with 'format' (posetrack or coco) and 'files' ([{name, sha256}])", source, "input"
+        )
     gt = inp.get("images")
-    if gt is not None and not (isinstance(gt, dict) and isinstance(gt.get("path"), str)
-                               and isinstance(gt.get("sha256"), str)):
+    if gt is not None and not (
+        isinstance(gt, dict) and isinstance(gt.get("path"), str) and isinstance(gt.get("sha256"), str)
+    ):
         raise InputError("must be an object with 'path' and 'sha256'", source, "input.images")
     if doc.get("smoothing") not in SMOOTHING:
-        raise InputError(f"must be \"apply\" or \"skip\", got {_shown(doc.get('smoothing'))}", source, "smoothing")
+        raise InputError(f'must be "apply" or "skip", got {_shown(doc.get("smoothing"))}', source, "smoothing")
     proposals = doc.get("proposals")
     if not isinstance(proposals, list):
         raise InputError("must be a list", source, "proposals")
@@ -258,14 +306,23 @@ def read(path: str | os.PathLike) -> dict:
         if not isinstance(p, dict) or not all(k in p for k in ("id", "kind", "confidence", "changes")):
             raise InputError("must be an object with id, kind, confidence, changes", source, f"proposals[{i}]")
         if p.get("decision") not in DECISIONS:
-            raise InputError(f"must be \"accept\", \"reject\" or null, got {_shown(p.get('decision'))}", source,
-                             f"proposals[{i}].decision")
+            raise InputError(
+                f'must be "accept", "reject" or null, got {_shown(p.get("decision"))}',
+                source,
+                f"proposals[{i}].decision",
+            )
     settings = settings_from_record(doc.get("settings"), source)
     if doc.get("profile") not in profiles.CHOICES:
-        raise InputError(f"must be one of {', '.join(profiles.CHOICES)}, got {_shown(doc.get('profile'))}", source, "profile")
+        raise InputError(
+            f"must be one of {', '.join(profiles.CHOICES)}, got {_shown(doc.get('profile'))}", source, "profile"
+        )
     doc["explicit"] = explicit = explicit_from_record(doc.get("explicit"), source)
-    _check_stride(explicit.get("window", settings.window), explicit.get("stride", settings.stride), source,
-                  next((f"explicit.{k}" for k in ("stride", "window") if k in explicit), "settings.stride"))
+    _check_stride(
+        explicit.get("window", settings.window),
+        explicit.get("stride", settings.stride),
+        source,
+        next((f"explicit.{k}" for k in ("stride", "window") if k in explicit), "settings.stride"),
+    )
     return doc
 
 
@@ -288,30 +345,41 @@ def check_input(doc: dict, jobs: list[files.Job], decisions_path: str | os.PathL
         got = files.file_sha256(job.source)
         if len(listed) != 1:
             which = next((name for name, digest in recorded.items() if digest == got), None)
-            raise InputError(f"made for a folder of {len(listed)} files ({made_for}), not for one file"
-                             + (f" (this file is its {which}: apply to the folder)" if which else ""), source)
-        (name, digest), = recorded.items()
+            raise InputError(
+                f"made for a folder of {len(listed)} files ({made_for}), not for one file"
+                + (f" (this file is its {which}: apply to the folder)" if which else ""),
+                source,
+            )
+        ((name, digest),) = recorded.items()
         if got != digest:
-            raise InputError(f"made for another input: {job.source} has sha256 {_short(got)}, the decisions were "
-                             f"made for {name} with sha256 {_short(digest)} (another file, or another version of "
-                             "it)", source)
+            raise InputError(
+                f"made for another input: {job.source} has sha256 {_short(got)}, the decisions were "
+                f"made for {name} with sha256 {_short(digest)} (another file, or another version of "
+                "it)",
+                source,
+            )
         return [name]
     here = {j.name: j for j in jobs}
     missing, extra = sorted(set(recorded) - set(here)), sorted(set(here) - set(recorded))
     if single and missing:
         raise InputError(f"made for one file ({made_for}), not for a folder", source)
     if missing or extra:
-        what = ([f"{len(missing)} of its {len(recorded)} file(s) are not in the input (first {missing[0]})"]
-                if missing else []) + \
-               ([f"the input has {len(extra)} file(s) it does not cover (first {extra[0]})"] if extra else [])
+        what = (
+            [f"{len(missing)} of its {len(recorded)} file(s) are not in the input (first {missing[0]})"]
+            if missing
+            else []
+        ) + ([f"the input has {len(extra)} file(s) it does not cover (first {extra[0]})"] if extra else [])
         raise InputError(f"made for another input ({made_for}): {'; '.join(what)}", source)
     differ = [(name, files.file_sha256(here[name].source), digest) for name, digest in recorded.items()]
     differ = [d for d in differ if d[1] != d[2]]
     if differ:
         name, got, digest = differ[0]
         more = f" ({len(differ)} of its {len(recorded)} files differ)" if len(differ) > 1 else ""
-        raise InputError(f"made for another input: {here[name].source} has sha256 {_short(got)}, the decisions "
-                         f"were made for {name} with sha256 {_short(digest)}{more}", source)
+        raise InputError(
+            f"made for another input: {here[name].source} has sha256 {_short(got)}, the decisions "
+            f"were made for {name} with sha256 {_short(digest)}{more}",
+            source,
+        )
     return [j.name for j in jobs]
 
 
@@ -323,10 +391,17 @@ def images_file(doc: dict, given: str | os.PathLike | None, decisions_path) -> s
         return None if given is None else str(given)
     path = str(given) if given is not None else gt["path"]
     if not Path(path).is_file():
-        raise InputError(f"the ground truth {path} the decisions were made with is not there: give it with --images",
-                         str(decisions_path), "input.images")
+        raise InputError(
+            f"the ground truth {path} the decisions were made with is not there: give it with --images",
+            str(decisions_path),
+            "input.images",
+        )
     got = files.file_sha256(path)
     if got != gt["sha256"]:
-        raise InputError(f"made with another ground truth: {path} has sha256 {_short(got)}, the decisions were made "
-                         f"with sha256 {_short(gt['sha256'])}", str(decisions_path), "input.images")
+        raise InputError(
+            f"made with another ground truth: {path} has sha256 {_short(got)}, the decisions were made "
+            f"with sha256 {_short(gt['sha256'])}",
+            str(decisions_path),
+            "input.images",
+        )
     return path

@@ -2,6 +2,7 @@
 each proposal. The proposals and what the page draws are embedded as JSON; the script renders one
 proposal at a time and loads only its frame image and its neighbours' (relative paths, so the page
 and the images open from the file system)."""
+
 from __future__ import annotations
 
 import hashlib
@@ -38,15 +39,19 @@ def _images(annset: AnnotationSet, track: Track, rows: np.ndarray, images_root, 
     """The rows' image file names, and their paths relative to ``out_dir`` (None where not found)."""
     doc = annset.document
     # a results list's images are its ground truth's (AnnotationSet.images)
-    images, annotations = (annset.images or [], doc) if isinstance(doc, list) else (doc.get("images", []),
-                                                                                      doc["annotations"])
+    images, annotations = (
+        (annset.images or [], doc) if isinstance(doc, list) else (doc.get("images", []), doc["annotations"])
+    )
     file_names = {img.get("id"): img.get("file_name") for img in images if isinstance(img, dict)}
     names = [file_names.get(annotations[track.annotations[r]].get("image_id")) for r in rows]
     paths = []
     for name in names:
         path = files.below(images_root, name) if name and images_root is not None else None  # None: outside it
-        paths.append(Path(os.path.relpath(path.resolve(), out_dir.resolve())).as_posix()
-                     if path is not None and path.is_file() else None)
+        paths.append(
+            Path(os.path.relpath(path.resolve(), out_dir.resolve())).as_posix()
+            if path is not None and path.is_file()
+            else None
+        )
     return [None if n is None else str(n) for n in names], paths
 
 
@@ -63,14 +68,24 @@ def view(annset: AnnotationSet, p: Proposal, images_root, out_dir: Path) -> dict
     track = annset.tracks[p.track]
     mask = track.original[..., 2] > 0
     moved = np.linalg.norm(track.keypoints[p.rows][..., :2] - track.original[p.rows][..., :2], axis=-1)
-    plotted = [int(k) for k in np.argsort(-np.where(p.changed, moved, 0).max(axis=0))[:TRAJECTORY_KEYPOINTS]
-               if p.changed[:, k].any()]
+    plotted = [
+        int(k)
+        for k in np.argsort(-np.where(p.changed, moved, 0).max(axis=0))[:TRAJECTORY_KEYPOINTS]
+        if p.changed[:, k].any()
+    ]
     lo, hi = max(0, int(p.rows[0]) - TRAJECTORY_ROWS), min(len(track), int(p.rows[-1]) + TRAJECTORY_ROWS + 1)
     names, paths = _images(annset, track, p.rows, images_root, out_dir)
-    return {"rows": [int(f) for f in track.frames[p.rows]], "names": names, "images": paths,
-            "poses": _xy(track.original[p.rows][..., :2], mask[p.rows]),
-            "trajectory": {"frames": [int(f) for f in track.frames[lo:hi]], "keypoints": plotted,
-                           "xy": _xy(track.original[lo:hi][:, plotted, :2], mask[lo:hi][:, plotted])}}
+    return {
+        "rows": [int(f) for f in track.frames[p.rows]],
+        "names": names,
+        "images": paths,
+        "poses": _xy(track.original[p.rows][..., :2], mask[p.rows]),
+        "trajectory": {
+            "frames": [int(f) for f in track.frames[lo:hi]],
+            "keypoints": plotted,
+            "xy": _xy(track.original[lo:hi][:, plotted, :2], mask[lo:hi][:, plotted]),
+        },
+    }
 
 
 def page_data(doc: dict, annsets: list[AnnotationSet], proposals: list[Proposal], images_root, out_dir: Path) -> dict:
@@ -82,10 +97,13 @@ def page_data(doc: dict, annsets: list[AnnotationSet], proposals: list[Proposal]
         v["layout"] = layouts.index(annsets[p.file].layout)
         views.append(v)
     inputs = "".join(f["sha256"] for f in doc["input"]["files"])
-    data = {"decisions": doc, "views": views,
-            "layouts": [{"names": list(l.names), "skeleton": [list(e) for e in l.skeleton]} for l in layouts],
-            "store_key": hashlib.sha256((inputs + json.dumps(doc["proposals"])).encode()).hexdigest(),
-            "images_root": None if images_root is None else str(images_root)}
+    data = {
+        "decisions": doc,
+        "views": views,
+        "layouts": [{"names": list(l.names), "skeleton": [list(e) for e in l.skeleton]} for l in layouts],
+        "store_key": hashlib.sha256((inputs + json.dumps(doc["proposals"])).encode()).hexdigest(),
+        "images_root": None if images_root is None else str(images_root),
+    }
     return data
 
 
@@ -94,8 +112,9 @@ def render(data: dict) -> str:
     env = Environment(loader=PackageLoader("jarfix.review", "templates"), autoescape=select_autoescape())
     env.filters["shown"] = shown  # names from the input in the page's text: control characters escaped
     doc = data["decisions"]
-    return env.get_template("review.html").render(data_json=script_json(data), input=doc["input"],
-                                                  count=len(doc["proposals"]))
+    return env.get_template("review.html").render(
+        data_json=script_json(data), input=doc["input"], count=len(doc["proposals"])
+    )
 
 
 def script_json(data) -> str:

@@ -23,6 +23,7 @@ trajectory cannot tell: at a track's first or last annotated pose after a gap (s
 fix mode judged the keypoint by the joint-angle model alone; and where the proposal alone, against the
 trajectory as read, does not make it smoother (clipped at 0).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -30,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from jarfix.errors import InputError, ResultsNeedImages
-from jarfix.tracks import COORD_DECIMALS, MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, Track
 from jarfix.numerics.trajectory import frame_grid, numbered_runs, roughness, run_totals
+from jarfix.tracks import COORD_DECIMALS, MOVE_TOLERANCE, OUTLIER, SMOOTHED, SWAP, Track
 
 KINDS = {"outlier": OUTLIER, "swap": SWAP}  # what a person reviews, by the reason codes of jarfix.tracks
 CONTEXT_FRAMES = 2  # frames either side of a run over which its roughness is measured (as fix mode's acceptance test)
@@ -64,7 +65,7 @@ def confidence(track: Track, rows: np.ndarray, changed: np.ndarray, corrected: n
     grid_before, grid_mask, grid_rows = frame_grid(before, mask, track.frames)
     grid_after, _, _ = frame_grid(after, mask, track.frames)
     run = np.zeros(len(grid_mask), bool)
-    run[grid_rows[rows[0]]:grid_rows[rows[-1]] + 1] = True
+    run[grid_rows[rows[0]] : grid_rows[rows[-1]] + 1] = True
     first = grid_rows[rows[0]]
     rough = run_totals(roughness(grid_before, grid_mask).sum(axis=1), run, CONTEXT_FRAMES)[first]
     if rough < MOVE_TOLERANCE:  # no roughness to remove (a track's first or last pose after a gap): cannot tell
@@ -97,8 +98,17 @@ def find_proposals(files: list[list[Track]]) -> list[Proposal]:
                     numbered, n = numbered_runs(selected.any(axis=1))
                     for run in range(1, n + 1):
                         rows = np.flatnonzero(numbered == run)
-                        out.append(Proposal(kind, fi, ti, rows, selected[rows],
-                                            _confidence(track, rows, selected[rows], after), applied))
+                        out.append(
+                            Proposal(
+                                kind,
+                                fi,
+                                ti,
+                                rows,
+                                selected[rows],
+                                _confidence(track, rows, selected[rows], after),
+                                applied,
+                            )
+                        )
     out.sort(key=lambda p: (-round(p.confidence, 3), p.file, p.track, int(p.rows[0]), p.kind, not p.applied))
     return out
 
@@ -120,12 +130,23 @@ def as_record(p: Proposal, track: Track, index: int, file_name: str) -> dict:
     rows = p.rows[r]
     before = track.original[rows, k, :2]
     after = np.round((track.keypoints[..., :2] if p.applied else track.suggested)[rows, k], COORD_DECIMALS)
-    changes = [[int(track.frames[row]), names[kk], float(bx), float(by), float(ax), float(ay)]
-               for row, kk, (bx, by), (ax, ay) in zip(rows, k, before, after)]
-    return {"id": index, "kind": p.kind, "file": file_name, "video": _plain(track.video),
-            "track": _plain(track.track_id),
-            "frames": [int(f) for f in track.frames[p.rows]], "keypoints": [names[kk] for kk in p.keypoints],
-            "confidence": round(p.confidence, 3), "applied": p.applied, "changes": changes, "decision": None}
+    changes = [
+        [int(track.frames[row]), names[kk], float(bx), float(by), float(ax), float(ay)]
+        for row, kk, (bx, by), (ax, ay) in zip(rows, k, before, after)
+    ]
+    return {
+        "id": index,
+        "kind": p.kind,
+        "file": file_name,
+        "video": _plain(track.video),
+        "track": _plain(track.track_id),
+        "frames": [int(f) for f in track.frames[p.rows]],
+        "keypoints": [names[kk] for kk in p.keypoints],
+        "confidence": round(p.confidence, 3),
+        "applied": p.applied,
+        "changes": changes,
+        "decision": None,
+    }
 
 
 def records(proposals: list[Proposal], annsets: list, names: list[str]) -> list[dict]:
@@ -142,8 +163,9 @@ def _read_for_review(path, fmt: str, images=None):
         raise InputError("a results list needs --images GT.json (its ground truth) to be reviewed", str(path)) from None
 
 
-def run_fix(paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False,
-            check=None, images=None) -> list:
+def run_fix(
+    paths: list, fmt: str, settings, profile: str, explicit: dict, progress: bool = False, check=None, images=None
+) -> list:
     """Read the files and refine their tracks as `jarfix posetrack|coco` does (nothing written): each
     file with its profile (jarfix.profiles: ``profile``, or chosen per file for "auto"), ``explicit``
     settings on top; ``check(annsets)``, if given, runs between the reading and the refining; ``images``:

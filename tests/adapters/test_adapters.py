@@ -40,15 +40,17 @@ def test_write_changes_only_moved_keypoints(example_file, tmp_path):
     assert posetrack.write(s, out) == 1
     after = json.loads(out.read_text())
     i = int(t.annotations[5])
-    diffs = [(a, k) for a, (x, y) in enumerate(zip(before["annotations"], after["annotations"]))
-             for k in x if x[k] != y[k]]
+    diffs = [
+        (a, k) for a, (x, y) in enumerate(zip(before["annotations"], after["annotations"])) for k in x if x[k] != y[k]
+    ]
     assert diffs == [(i, "keypoints")]
     kb, ka = before["annotations"][i]["keypoints"], after["annotations"][i]["keypoints"]
     changed = [j for j in range(len(kb)) if kb[j] != ka[j]]
     assert changed == [27, 28]
     assert ka[27] == pytest.approx(kb[27] + 10, abs=1e-3)
-    assert {k: v for k, v in before.items() if k != "annotations"} == {k: v for k, v in after.items()
-                                                                        if k != "annotations"}
+    assert {k: v for k, v in before.items() if k != "annotations"} == {
+        k: v for k, v in after.items() if k != "annotations"
+    }
 
 
 def test_recompute_bbox_only_when_asked(example_file, tmp_path):
@@ -107,8 +109,10 @@ def test_tracks_linked_when_ids_are_missing(tmp_path, example_doc):
 
 def test_results_list_needs_images(tmp_path):
     doc = coco_video_doc()
-    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
-               for a in doc["annotations"]]
+    results = [
+        {"image_id": a["image_id"], "category_id": 1, "keypoints": a["keypoints"], "score": 0.9}
+        for a in doc["annotations"]
+    ]
     (tmp_path / "gt.json").write_text(json.dumps(doc))
     (tmp_path / "r.json").write_text(json.dumps(results))
     with pytest.raises(InputError, match="--images"):
@@ -125,8 +129,11 @@ def _all_shared_json(root):
     skip = {"gait_normative"}
     files = (p for p in root.rglob("*.json") if not set(p.relative_to(root).parts) & skip)
     # NAME_images.json beside a results list NAME.json holds only its frames: not an annotation file
-    return sorted(p for p in files if not (p.stem.endswith("_images")
-                                           and p.with_name(p.stem[:-len("_images")] + ".json").exists()))
+    return sorted(
+        p
+        for p in files
+        if not (p.stem.endswith("_images") and p.with_name(p.stem[: -len("_images")] + ".json").exists())
+    )
 
 
 @pytest.mark.parametrize("adapter", [posetrack, coco])
@@ -186,8 +193,9 @@ def test_changed_coordinates_are_written_into_whole_and_partly_changed_poses_ali
     assert json.dumps(annotations) == json.dumps(expected)  # ints that did not change stay ints
 
 
-@pytest.mark.parametrize("value, bools", [("null", False), ('"3"', False), ("[1]", False), ("{}", False), ("true", True),
-                                          ("false", True)])
+@pytest.mark.parametrize(
+    "value, bools", [("null", False), ('"3"', False), ("[1]", False), ("{}", False), ("true", True), ("false", True)]
+)
 def test_a_keypoint_value_that_is_no_number_is_refused_with_or_without_booleans_in_the_file(tmp_path, value, bools):
     doc = coco_video_doc()
     assert "true" not in json.dumps(doc) and "false" not in json.dumps(doc)

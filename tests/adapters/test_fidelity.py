@@ -1,4 +1,5 @@
 """The write-back changes the changed numbers and no other byte, whatever wrote the file."""
+
 import json
 import re
 from pathlib import Path
@@ -7,8 +8,8 @@ import numpy as np
 import pytest
 
 from jarfix.adapters import posetrack
-from jarfix.cli import main
 from jarfix.adapters.jsonsplice import member_spans, spliced
+from jarfix.cli import main
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "walk_posetrack18.json"
 KEYPOINTS = re.compile(rb'"keypoints"\s*:\s*\[([^\]]*)\]')
@@ -23,8 +24,11 @@ def _odd_spellings(doc: dict) -> bytes:
         ann["keypoints"] = [int(v) for v in ann["keypoints"]]
     doc["info"] = {"author": "AUTHOR", "n": "NUMBERS", "place": "Zürich"}
     text = json.dumps(doc, indent=2, ensure_ascii=False)
-    text = re.sub(r'"keypoints": \[([-0-9.,\s]*)\]',
-                  lambda m: '"keypoints": [' + ", ".join(m.group(1).split()).replace(",,", ",") + "]", text)
+    text = re.sub(
+        r'"keypoints": \[([-0-9.,\s]*)\]',
+        lambda m: '"keypoints": [' + ", ".join(m.group(1).split()).replace(",,", ",") + "]",
+        text,
+    )
     text = text.replace('"AUTHOR"', '"J\\u00e9r\\u00f4me \\/ caf\\u00E9"')
     text = text.replace('"NUMBERS"', "[1E5, 0.00001, 1e-7, 2.50, -0, 0.1234567890123456789, 12345678901234567890.0]")
     text = text.replace('"images" :', '"images"  :').replace('"info": {', '"info" : {')
@@ -123,10 +127,12 @@ def test_recompute_bbox_keeps_a_box_whose_keypoints_extent_did_not_move(tmp_path
 
 
 def test_member_spans_read_structure_not_text():
-    raw = (b'{"info": {"annotations": [{"keypoints": [9]}], "s": "] } [ {\\"keypoints\\": [8]}"},\r\n'
-           b' "annotations" : [ {"keyp\\u006fints" : [1, 2 ,3], "extra": {"keypoints": [7]}, "area": 1E2},'
-           b' "x", {"bbox": [0,0,1,1], "keypoints": [4], "keypoints": [5, 6]} ],'
-           b' "categories": [{"keypoints": ["nose"]}]}')
+    raw = (
+        b'{"info": {"annotations": [{"keypoints": [9]}], "s": "] } [ {\\"keypoints\\": [8]}"},\r\n'
+        b' "annotations" : [ {"keyp\\u006fints" : [1, 2 ,3], "extra": {"keypoints": [7]}, "area": 1E2},'
+        b' "x", {"bbox": [0,0,1,1], "keypoints": [4], "keypoints": [5, 6]} ],'
+        b' "categories": [{"keypoints": ["nose"]}]}'
+    )
     doc = json.loads(raw)
     spans = member_spans(raw, "annotations", ("keypoints", "bbox", "area"))
     assert len(spans) == len(doc["annotations"]) and spans[1] is None
@@ -136,8 +142,10 @@ def test_member_spans_read_structure_not_text():
     assert member_spans(raw, "images", ("keypoints",)) is None
     assert len(member_spans(raw.replace(b'"x"', b"5"), "annotations", ("keypoints",))) == 2  # unseen: counted short
     top = b'[{"keypoints": [1,2]}, {"score": 0.5, "keypoints": [3]}]'
-    assert [json.loads(top[a:b]) for a, b in (s["keypoints"] for s in member_spans(top, None, ("keypoints",)))] \
-        == [[1, 2], [3]]
+    assert [json.loads(top[a:b]) for a, b in (s["keypoints"] for s in member_spans(top, None, ("keypoints",)))] == [
+        [1, 2],
+        [3],
+    ]
 
 
 def test_spliced_rewrites_only_what_changed_and_refuses_bytes_that_do_not_match():
@@ -186,7 +194,7 @@ def test_a_box_that_rescaling_would_take_beyond_a_float_is_left_as_it_is():
     from jarfix.adapters.writeback import _rescale_box
 
     old_xy = np.array([[0.0, 0.0], [10.0, 10.0]])
-    for box, area in (([1.0, 1.0, 1.7e308, 5.0], 3.0), ([1.0, 1.0, 5.0, 5.0], 10 ** 400)):
+    for box, area in (([1.0, 1.0, 1.7e308, 5.0], 3.0), ([1.0, 1.0, 5.0, 5.0], 10**400)):
         ann = {"bbox": list(box), "area": area}
         with np.errstate(all="raise"):  # no overflow warning either
             _rescale_box(ann, old_xy, old_xy * 2)
@@ -207,6 +215,10 @@ def test_where_the_changed_numbers_cannot_be_placed_in_the_files_bytes_the_summa
     assert posetrack.write(s, tmp_path / "out.json") == 1
     assert any("json.dumps' layout" in n for n in s.notes)
     out, before = json.loads((tmp_path / "out.json").read_text()), json.loads(src.read_text())
-    changed = [(i, j) for i, (a, b) in enumerate(zip(before["annotations"], out["annotations"]))
-               for j, (u, v) in enumerate(zip(a["keypoints"], b["keypoints"])) if u != v]
+    changed = [
+        (i, j)
+        for i, (a, b) in enumerate(zip(before["annotations"], out["annotations"]))
+        for j, (u, v) in enumerate(zip(a["keypoints"], b["keypoints"]))
+        if u != v
+    ]
     assert len(changed) == 2 and changed[0][0] == int(s.tracks[0].annotations[3])  # x and y of that keypoint

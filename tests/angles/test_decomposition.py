@@ -111,10 +111,12 @@ def test_bending_a_relative_angle_moves_the_subtree_rigidly():
     moved = [i for i in range(13) if np.abs(out[:, i] - xy[:, i]).max() > 1e-9]
     assert moved == sorted([elbow, wrist])
     # The elbow-wrist distance is unchanged, and so is the elbow angle.
-    np.testing.assert_allclose(np.linalg.norm(out[:, wrist] - out[:, elbow], axis=1),
-                               np.linalg.norm(xy[:, wrist] - xy[:, elbow], axis=1))
-    np.testing.assert_allclose(np.linalg.norm(out[:, elbow] - out[:, shoulder], axis=1),
-                               np.linalg.norm(xy[:, elbow] - xy[:, shoulder], axis=1))
+    np.testing.assert_allclose(
+        np.linalg.norm(out[:, wrist] - out[:, elbow], axis=1), np.linalg.norm(xy[:, wrist] - xy[:, elbow], axis=1)
+    )
+    np.testing.assert_allclose(
+        np.linalg.norm(out[:, elbow] - out[:, shoulder], axis=1), np.linalg.norm(xy[:, elbow] - xy[:, shoulder], axis=1)
+    )
 
 
 def test_moving_the_base_point_translates_the_pose():

@@ -1,14 +1,15 @@
 """Limb lengths (eq. 6) and base point smoothing (eq. 4-5)."""
+
 import numpy as np
 import pytest
 import scipy
+from trf_reference import solve_trf  # tests/angles/trf_reference.py
 
-from jarfix.angles.decomposition import decompose
 from jarfix.angles.basepoint import smooth_base, window_length
+from jarfix.angles.decomposition import decompose
 from jarfix.angles.limbs import estimate_lengths
 from jarfix.angles.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
-from trf_reference import solve_trf  # tests/angles/trf_reference.py
 
 TREE = build_tree(Layout(("nose",) + COCO17[5:]))
 
@@ -21,7 +22,8 @@ def generated_track(rng, t=200, noise=1.0):
     foreshortening = 0.8 + 0.2 * np.cos(2 * np.pi * frames[:, None] / period + rng.uniform(0, 2 * np.pi, n_limbs))
     lengths = rng.uniform(30, 70, n_limbs) * foreshortening * (1 + 0.3 * frames / t)[:, None]
     angles = rng.uniform(-np.pi, np.pi, n_limbs) + 0.8 * np.sin(
-        2 * np.pi * frames[:, None] / rng.uniform(30, 90, n_limbs) + rng.uniform(0, 2 * np.pi, n_limbs))
+        2 * np.pi * frames[:, None] / rng.uniform(30, 90, n_limbs) + rng.uniform(0, 2 * np.pi, n_limbs)
+    )
     pos = np.zeros((t, TREE.num_nodes, 2))
     pos[:, TREE.root] = np.stack([200 + 50 * np.sin(frames / 40), 200 + 0.2 * frames], axis=-1)
     for l, (p, c) in enumerate(TREE.limbs):
@@ -101,6 +103,7 @@ def test_tiny_tracks():
 
 # Base point smoothing.
 
+
 def test_window_follows_the_frame_rate_and_the_track_length():
     assert window_length(30) == 51  # the paper's 50 frames, made odd
     assert window_length(25) == 43 and window_length(60) == 101
@@ -111,7 +114,7 @@ def test_window_follows_the_frame_rate_and_the_track_length():
 
 def test_smoothing_removes_jitter_and_keeps_quadratic_motion():
     t = np.arange(120)
-    path = np.stack([0.02 * t ** 2 - t, 3.0 * t + 5], axis=-1)
+    path = np.stack([0.02 * t**2 - t, 3.0 * t + 5], axis=-1)
     np.testing.assert_allclose(smooth_base(path), path, atol=1e-8)  # exact on a quadratic
     rng = np.random.default_rng(0)
     noisy = path + rng.normal(0, 3, path.shape)
@@ -166,27 +169,39 @@ def test_a_limb_turning_fast_for_a_quarter_second_is_followed():
 OLD_TRF = tuple(int(p) for p in scipy.__version__.split(".")[:2]) < (1, 16)
 
 
-@pytest.mark.skipif(OLD_TRF, reason=f"the trf reference stops short of the minimum with scipy {scipy.__version__} (< 1.16)")
-@pytest.mark.parametrize("case", ["default", "gaps", "plain_smooth", "no_spikes", "long"])  # huber, cauchy: trf takes 10 s
+@pytest.mark.skipif(
+    OLD_TRF, reason=f"the trf reference stops short of the minimum with scipy {scipy.__version__} (< 1.16)"
+)
+@pytest.mark.parametrize(
+    "case", ["default", "gaps", "plain_smooth", "no_spikes", "long"]
+)  # huber, cauchy: trf takes 10 s
 def test_the_newton_solver_reaches_the_trust_region_minimum(case, monkeypatch):
     import jarfix.angles.limbs as limbs
+
     rng = np.random.default_rng(7 if case == "long" else 11)
     xy, _ = generated_track(rng, t=400 if case == "long" else 80)
     mask = np.ones(xy.shape[:2], dtype=bool)
     if case != "long":
         mask[rng.random(mask.shape) < 0.1] = False
     dec = decompose(corrupt(rng, xy) if case == "long" else corrupt(rng, xy, 0.1), mask, TREE)
-    kwargs = {"gaps": {"frames": np.r_[np.arange(0, 120, 4), np.arange(120, 170)]},
-              "huber": {"loss": "huber"}, "cauchy": {"loss": "cauchy"},
-              "plain_smooth": {"smooth_scale": None}, "no_spikes": {"spike_threshold": None}}.get(case, {})
-    lengths = dec.lengths[:len(kwargs["frames"])] if "frames" in kwargs else dec.lengths
-    length_mask = dec.length_mask[:len(lengths)]
+    kwargs = {
+        "gaps": {"frames": np.r_[np.arange(0, 120, 4), np.arange(120, 170)]},
+        "huber": {"loss": "huber"},
+        "cauchy": {"loss": "cauchy"},
+        "plain_smooth": {"smooth_scale": None},
+        "no_spikes": {"spike_threshold": None},
+    }.get(case, {})
+    lengths = dec.lengths[: len(kwargs["frames"])] if "frames" in kwargs else dec.lengths
+    length_mask = dec.length_mask[: len(lengths)]
     calls = []
     solve_newton = limbs._solve_newton
     monkeypatch.setattr(limbs, "_solve_newton", lambda *a, **k: calls.append((a, k)) or solve_newton(*a, **k))
     newton = estimate_lengths(lengths, length_mask, **kwargs)
     assert len(calls) == 1  # one solve per track
-    (u_newton, cost_newton), (u_trf, cost_trf) = solve_newton(*calls[0][0], **calls[0][1]), solve_trf(*calls[0][0], **calls[0][1])
+    (u_newton, cost_newton), (u_trf, cost_trf) = (
+        solve_newton(*calls[0][0], **calls[0][1]),
+        solve_trf(*calls[0][0], **calls[0][1]),
+    )
     assert cost_newton <= cost_trf * 1.001  # the same minimum (or lower)
     np.testing.assert_allclose(newton[:, np.isfinite(newton).all(0)], np.exp(u_newton))
     change = np.abs(np.exp(u_newton) - np.exp(u_trf)) / np.exp(u_trf)

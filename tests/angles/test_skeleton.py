@@ -5,19 +5,85 @@ from jarfix.angles.skeleton import build_tree
 from jarfix.tracks import COCO17, Layout
 
 PAPER13 = Layout(("nose",) + COCO17[5:])
-POSETRACK18 = Layout.from_category({
-    "keypoints": ["nose", "head_bottom", "head_top", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
-                  "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
-                  "right_knee", "left_ankle", "right_ankle"],
-    "skeleton": [[16, 14], [14, 12], [17, 15], [15, 13], [12, 13], [6, 12], [7, 13], [6, 7], [6, 8], [7, 9],
-                 [8, 10], [9, 11], [2, 3], [1, 2], [1, 3], [2, 4], [3, 5], [4, 6], [5, 7]],
-})
-PENN13 = Layout.from_category({
-    "keypoints": ["head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-                  "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle"],
-    "skeleton": [[1, 2], [1, 3], [2, 4], [4, 6], [3, 5], [5, 7], [2, 8], [3, 9], [8, 9], [8, 10], [10, 12],
-                 [9, 11], [11, 13], [2, 3]],
-})
+POSETRACK18 = Layout.from_category(
+    {
+        "keypoints": [
+            "nose",
+            "head_bottom",
+            "head_top",
+            "left_ear",
+            "right_ear",
+            "left_shoulder",
+            "right_shoulder",
+            "left_elbow",
+            "right_elbow",
+            "left_wrist",
+            "right_wrist",
+            "left_hip",
+            "right_hip",
+            "left_knee",
+            "right_knee",
+            "left_ankle",
+            "right_ankle",
+        ],
+        "skeleton": [
+            [16, 14],
+            [14, 12],
+            [17, 15],
+            [15, 13],
+            [12, 13],
+            [6, 12],
+            [7, 13],
+            [6, 7],
+            [6, 8],
+            [7, 9],
+            [8, 10],
+            [9, 11],
+            [2, 3],
+            [1, 2],
+            [1, 3],
+            [2, 4],
+            [3, 5],
+            [4, 6],
+            [5, 7],
+        ],
+    }
+)
+PENN13 = Layout.from_category(
+    {
+        "keypoints": [
+            "head",
+            "left_shoulder",
+            "right_shoulder",
+            "left_elbow",
+            "right_elbow",
+            "left_wrist",
+            "right_wrist",
+            "left_hip",
+            "right_hip",
+            "left_knee",
+            "right_knee",
+            "left_ankle",
+            "right_ankle",
+        ],
+        "skeleton": [
+            [1, 2],
+            [1, 3],
+            [2, 4],
+            [4, 6],
+            [3, 5],
+            [5, 7],
+            [2, 8],
+            [3, 9],
+            [8, 9],
+            [8, 10],
+            [10, 12],
+            [9, 11],
+            [11, 13],
+            [2, 3],
+        ],
+    }
+)
 
 
 def limb_set(tree):
@@ -42,8 +108,13 @@ def test_paper_layout_has_12_limbs_rooted_at_the_nose():
     assert tree.root_name == "nose" and tree.num_limbs == 12
     expected = {("nose", "left_shoulder"), ("nose", "right_shoulder")}
     for s in ("left_", "right_"):
-        expected |= {(s + "shoulder", s + "elbow"), (s + "elbow", s + "wrist"), (s + "shoulder", s + "hip"),
-                     (s + "hip", s + "knee"), (s + "knee", s + "ankle")}
+        expected |= {
+            (s + "shoulder", s + "elbow"),
+            (s + "elbow", s + "wrist"),
+            (s + "shoulder", s + "hip"),
+            (s + "hip", s + "knee"),
+            (s + "knee", s + "ankle"),
+        }
     assert limb_set(tree) == expected
 
 
@@ -57,7 +128,12 @@ def test_penn_action_head_is_the_paper_root():
 def test_coco_eyes_and_ears_are_leaves_of_the_face():
     tree = build_tree(Layout(COCO17))
     check_is_tree(tree)
-    assert {("nose", "left_eye"), ("left_eye", "left_ear"), ("nose", "right_eye"), ("right_eye", "right_ear")} <= limb_set(tree)
+    assert {
+        ("nose", "left_eye"),
+        ("left_eye", "left_ear"),
+        ("nose", "right_eye"),
+        ("right_eye", "right_ear"),
+    } <= limb_set(tree)
     assert tree.depth[tree.names.index("left_ankle")] == 4  # nose, shoulder, hip, knee, ankle
 
 

@@ -1,4 +1,5 @@
 """--dask: the run's tasks on a Dask cluster write what --jobs 1 writes, and report as a local run."""
+
 import json
 import subprocess
 import sys
@@ -8,8 +9,9 @@ from conftest import file_tree, people_document, run_cli, write_videos
 
 from jarfix.batch import dask_engine, runner
 
-distributed = pytest.importorskip("distributed", reason="dask's distributed scheduler is not installed "
-                                                        "(pip install 'jarfix[dask]')")
+distributed = pytest.importorskip(
+    "distributed", reason="dask's distributed scheduler is not installed (pip install 'jarfix[dask]')"
+)
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +67,9 @@ def _weights_id():
 
 
 def test_jobs_is_refused_for_a_remote_cluster(example_file, tmp_path, capsys):
-    code, _, stderr = run_cli(["posetrack", example_file, tmp_path / "o.json", "--dask", "tcp://127.0.0.1:1",
-                           "--jobs", "2"], capsys)
+    code, _, stderr = run_cli(
+        ["posetrack", example_file, tmp_path / "o.json", "--dask", "tcp://127.0.0.1:1", "--jobs", "2"], capsys
+    )
     assert code == 2 and "--jobs with --dask tcp://127.0.0.1:1" in stderr
 
 
@@ -85,9 +88,11 @@ def test_missing_extra_is_one_line(example_file, tmp_path, capsys, monkeypatch):
 
 
 def test_dask_is_imported_only_with_the_option(example_file, tmp_path):
-    code = ("import sys; from jarfix.cli import main; "
-            f"main(['posetrack', {str(example_file)!r}, {str(tmp_path / 'o.json')!r}, '--jobs', '1', '--quiet']); "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    code = (
+        "import sys; from jarfix.cli import main; "
+        f"main(['posetrack', {str(example_file)!r}, {str(tmp_path / 'o.json')!r}, '--jobs', '1', '--quiet']); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

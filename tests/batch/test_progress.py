@@ -1,12 +1,13 @@
 """The progress bar of a run over many files: files, poses, rate and time left, on a terminal only."""
+
 import io
 import sys
 
 import pytest
 from conftest import write_videos
 
-from jarfix.batch import files, runner
 from jarfix import pipeline
+from jarfix.batch import files, runner
 from jarfix.cli import main
 
 
@@ -35,6 +36,8 @@ def test_bar_shows_files_poses_and_time_left(folder, tmp_path, monkeypatch):
 def test_bar_is_quiet_off_a_terminal_and_under_quiet(folder, tmp_path, monkeypatch, capsys, terminal, quiet):
     stream = Terminal() if terminal else io.StringIO()
     monkeypatch.setattr(sys, "stderr", stream)
-    code = main(["posetrack", str(folder), str(tmp_path / "out"), "--method", "none", "--jobs", "1"]
-                + (["--quiet"] if quiet else []))
+    code = main(
+        ["posetrack", str(folder), str(tmp_path / "out"), "--method", "none", "--jobs", "1"]
+        + (["--quiet"] if quiet else [])
+    )
     assert code == 0 and stream.getvalue() == ""

@@ -1,5 +1,6 @@
 """--resume: a run killed part-way (SIGINT, SIGKILL), resumed, writes what one clean run writes and
 redoes only the files it had not finished; a changed input, setting or output redoes that file."""
+
 import json
 import os
 import re
@@ -54,9 +55,14 @@ def _interrupt(src, out, sig, jobs):
     """Start a run, and send ``sig`` once the manifest records a first finished file; return how many
     files it had recorded when it ended."""
     manifest = resume.sidecar_path(out)
-    proc = subprocess.Popen(CMD + [str(src), str(out), "--jobs", str(jobs), "--quiet"], env=_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
-                            preexec_fn=_default_sigint)
+    proc = subprocess.Popen(
+        CMD + [str(src), str(out), "--jobs", str(jobs), "--quiet"],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        preexec_fn=_default_sigint,
+    )
     deadline = time.monotonic() + 300
     while entries(manifest) == 0 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
@@ -112,8 +118,9 @@ def test_changed_input_setting_output_or_version_redo_their_files(small, tmp_pat
     code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
     assert resume_counts(stdout) == (3, 0, 0)
 
-    code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05",
-                               "--profile", "detector"], capsys)
+    code, stdout, _ = run_cli(
+        ["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05", "--profile", "detector"], capsys
+    )
     assert resume_counts(stdout) == (0, 3, 3)
     code, stdout, _ = run_cli(["posetrack", small, out, "--jobs", "1", "--resume", "--smooth-cap", "0.05"], capsys)
     assert resume_counts(stdout) == (0, 3, 3)  # back to the profile chosen from the files
@@ -169,8 +176,11 @@ def test_archive_keeps_finished_members_until_it_is_written(tmp_path, capsys, ex
     code, _, stderr = run_cli(["posetrack", src, out], capsys)
     assert code == 2 and "m2.json" in stderr and not out.exists()
     work = tmp_path / "out.zip.partial"
-    assert sorted(p.relative_to(work / "out").as_posix() for p in (work / "out").rglob("*.json")) == \
-        ["v/m0.json", "v/m1.json", "v/m3.json"]
+    assert sorted(p.relative_to(work / "out").as_posix() for p in (work / "out").rglob("*.json")) == [
+        "v/m0.json",
+        "v/m1.json",
+        "v/m3.json",
+    ]
 
     archive(src, broken=None)  # the member fixed
     code, stdout, _ = run_cli(["posetrack", src, out, "--resume"], capsys)
@@ -186,8 +196,13 @@ def test_archive_keeps_finished_members_until_it_is_written(tmp_path, capsys, ex
     assert code == 0 and resume_counts(stdout) == (4, 0, 0) and not work.exists()
 
 
-@pytest.mark.parametrize("extra, expected", [(["--in-place"], "--resume needs an output apart from the input"),
-                                              (["--report", "rep"], "--resume cannot write --report")])
+@pytest.mark.parametrize(
+    "extra, expected",
+    [
+        (["--in-place"], "--resume needs an output apart from the input"),
+        (["--report", "rep"], "--resume cannot write --report"),
+    ],
+)
 def test_resume_refuses_what_it_cannot_keep(small, tmp_path, capsys, extra, expected):
     out = [] if "--in-place" in extra else [tmp_path / "out"]
     code, _, stderr = run_cli(["posetrack", small, *out, "--resume", *extra], capsys)
@@ -200,19 +215,24 @@ def test_a_file_is_recorded_as_soon_as_it_is_done_whatever_order_the_batches_fin
     src = tmp_path / "in"
     src.mkdir()
     for seed, frames in enumerate([8, 30, 12, 16]):  # video1 is the largest: a worker takes it first
-        (src / f"video{seed}.json").write_text(json.dumps(make_example.make_document(seed=seed, num_frames=frames,
-                                                                                     sparse=False)))
+        (src / f"video{seed}.json").write_text(
+            json.dumps(make_example.make_document(seed=seed, num_frames=frames, sparse=False))
+        )
 
     class StoppedAfterTheFirstBatch:
         """A pool of two workers that finishes the first batch it hands out, then is stopped (Ctrl-C)."""
+
         workers = 2
 
         def imap(self, fn, batches):
             yield fn(next(iter(batches)))
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(runs, "_engine", lambda jobs, options, args: runner.run(
-        jobs, options, pool=StoppedAfterTheFirstBatch(), progress=False))
+    monkeypatch.setattr(
+        runs,
+        "_engine",
+        lambda jobs, options, args: runner.run(jobs, options, pool=StoppedAfterTheFirstBatch(), progress=False),
+    )
     out = tmp_path / "out"
     code, _, _ = run_cli(["posetrack", src, out, "--quiet"], capsys)
     assert code == 130

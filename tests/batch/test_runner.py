@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from conftest import people_document
 
-from jarfix.batch import files, runner
 from jarfix import pipeline
 from jarfix.adapters import posetrack
+from jarfix.batch import files, runner
 
 
 @pytest.fixture
@@ -63,8 +63,9 @@ def test_workers_take_the_largest_batches_first_and_each_outcome_comes_as_its_ba
     jobs = files.plan_jobs(folder, tmp_path / "out")
     monkeypatch.setattr(runner, "FILES_PER_BATCH", 1)
     pool = _RecordingPool()
-    outcomes = list(runner.run(jobs, runner.RunOptions("posetrack", pipeline.Settings(method="none")), pool=pool,
-                               progress=False))
+    outcomes = list(
+        runner.run(jobs, runner.RunOptions("posetrack", pipeline.Settings(method="none")), pool=pool, progress=False)
+    )
     assert [o.name for o in outcomes] == [names[0] for names in pool.handed_out]  # as they finished
     assert sorted(o.name for o in outcomes) == sorted(j.name for j in jobs)
     assert all(o.error is None for o in outcomes)

@@ -1,16 +1,38 @@
 """The bounds of every correction (jarfix.decide.bounds), as properties of random tracks for every
 method, mode and profile, and on the real detector output that broke them."""
+
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings as hyp_settings, strategies as st
+from hypothesis import HealthCheck, given
+from hypothesis import settings as hyp_settings
+from hypothesis import strategies as st
 
 from jarfix import pipeline, profiles
 from jarfix.decide import bounds, detector
 from jarfix.settings import Settings
 from jarfix.tracks import COCO17, Layout, Track, track_size
 
-LAYOUT = Layout(COCO17, ((0, 1), (0, 2), (1, 3), (2, 4), (5, 7), (7, 9), (6, 8), (8, 10), (5, 6), (5, 11), (6, 12),
-                         (11, 12), (11, 13), (13, 15), (12, 14), (14, 16)))
+LAYOUT = Layout(
+    COCO17,
+    (
+        (0, 1),
+        (0, 2),
+        (1, 3),
+        (2, 4),
+        (5, 7),
+        (7, 9),
+        (6, 8),
+        (8, 10),
+        (5, 6),
+        (5, 11),
+        (6, 12),
+        (11, 12),
+        (11, 13),
+        (13, 15),
+        (12, 14),
+        (14, 16),
+    ),
+)
 K = len(COCO17)
 MAX_EXAMPLES = {"jar": 12}  # the refiner is slower than the filters: fewer examples, a few seconds each
 
@@ -18,7 +40,7 @@ MAX_EXAMPLES = {"jar": 12}  # the refiner is slower than the filters: fewer exam
 @st.composite
 def tracks(draw):
     """1-3 people of random length (1-60 poses), gaps, sizes, motion, outliers, confidences, image sizes."""
-    seed = draw(st.integers(0, 2 ** 32 - 1))
+    seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
     people = []
     for p in range(draw(st.integers(1, 3))):
@@ -36,10 +58,11 @@ def tracks(draw):
         vis = np.where(rng.random((n, K)) < draw(st.sampled_from([0.0, 0.2, 0.6])), 0.0, 2.0)
         conf = rng.choice([0.02, 0.08, 0.3, 0.9], (n, K), p=rng.dirichlet(np.ones(4)))
         run = rng.integers(0, n + 1, 2)  # a run of weak keypoints, possibly at an end
-        conf[min(run):max(run), rng.integers(0, K)] = 0.05
+        conf[min(run) : max(run), rng.integers(0, K)] = 0.05
         kp = np.concatenate([np.where(vis[..., None] > 0, xy, 0.0), vis[..., None]], axis=-1)
-        people.append(Track("v", p, frames, kp, np.arange(n), LAYOUT, confidence=conf,
-                            image_size=np.tile(image, (n, 1))))
+        people.append(
+            Track("v", p, frames, kp, np.arange(n), LAYOUT, confidence=conf, image_size=np.tile(image, (n, 1)))
+        )
     return people
 
 
@@ -53,7 +76,7 @@ def check_bounds(before: Track, after: Track, floor: float) -> None:
         pts.append(start[r][good if good.any() else mask[r]])
     for r in range(len(before)):
         m = mask[r]
-        near = np.concatenate(pts[max(0, r - bounds.NEIGHBOURS):r + bounds.NEIGHBOURS + 1])
+        near = np.concatenate(pts[max(0, r - bounds.NEIGHBOURS) : r + bounds.NEIGHBOURS + 1])
         if not m.any():
             continue
         lo = near.min(axis=0) - bounds.POSE_MARGIN * size - 1e-6
@@ -68,23 +91,38 @@ def check_bounds(before: Track, after: Track, floor: float) -> None:
         trusted = mask & (before.confidence >= floor)
         for k in range(K):
             rows = np.flatnonzero(trusted[:, k])
-            outside = np.ones(len(before), bool) if not rows.size else \
-                (np.arange(len(before)) < rows[0]) | (np.arange(len(before)) > rows[-1])
+            outside = (
+                np.ones(len(before), bool)
+                if not rows.size
+                else (np.arange(len(before)) < rows[0]) | (np.arange(len(before)) > rows[-1])
+            )
             weak = outside & mask[:, k] & ~trusted[:, k]
             np.testing.assert_array_equal(new[weak, k], start[weak, k], err_msg=f"weak keypoint {k} extrapolated")
 
 
 def _copy(t: Track) -> Track:
-    return Track(t.video, t.track_id, t.frames.copy(), t.keypoints.copy(), t.annotations, t.layout,
-                 confidence=t.confidence, image_size=t.image_size)
+    return Track(
+        t.video,
+        t.track_id,
+        t.frames.copy(),
+        t.keypoints.copy(),
+        t.annotations,
+        t.layout,
+        confidence=t.confidence,
+        image_size=t.image_size,
+    )
 
 
 # flag mode and the method "none" move nothing (tests/test_pipeline.py)
 @pytest.mark.parametrize("mode", [m for m in pipeline.MODES if m != "flag"])
 @pytest.mark.parametrize("method", [m for m in pipeline.METHODS if m != "none"])
 def test_every_method_and_mode_keeps_the_bounds(method, mode):
-    @hyp_settings(max_examples=MAX_EXAMPLES.get(method, 25), deadline=None, derandomize=True,
-                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @hyp_settings(
+        max_examples=MAX_EXAMPLES.get(method, 25),
+        deadline=None,
+        derandomize=True,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
     @given(people=tracks(), profile=st.sampled_from(sorted(profiles.PROFILES)))
     def check(people, profile):
         s = profiles.settings_for(Settings(method=method, mode=mode), profile)
@@ -119,7 +157,7 @@ def test_final_smoothing_does_not_extrapolate_samples_without_weight():
     # a keypoint weighted for 30 frames of steady acceleration, then 50 frames of weak evidence
     g = 80
     t = np.arange(g, dtype=float)
-    xy = np.stack([500 + 0.2 * t ** 2 * (t < 30), 300 + 0 * t], axis=-1)[:, None, :]
+    xy = np.stack([500 + 0.2 * t**2 * (t < 30), 300 + 0 * t], axis=-1)[:, None, :]
     rng = np.random.default_rng(0)
     xy[:30] += rng.normal(0, 1.0, (30, 1, 2))
     weight = np.zeros((g, 1))

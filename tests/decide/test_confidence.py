@@ -1,6 +1,7 @@
 """The confidence of fix mode's corrections (jarfix.decide.confidence): fast coherent motion is not
 an error; corrections below Settings.apply_threshold are kept as suggestions, not applied. (Video
 000001 against its independent labelling: tests/benchmark/test_precision.py.)"""
+
 import dataclasses
 import json
 
@@ -9,11 +10,10 @@ import numpy as np
 from jarfix import pipeline
 from jarfix.adapters import posetrack
 from jarfix.angles.skeleton import build_tree
-from jarfix.research.benchmark import example
 from jarfix.decide import confidence
+from jarfix.research.benchmark import example
 from jarfix.settings import Settings
 from jarfix.tracks import OUTLIER, SWAP, UNCHANGED
-from jarfix.numerics.trajectory import vector_length
 
 
 def _example_tracks(tmp_path):
@@ -41,14 +41,16 @@ def test_a_limb_moving_together_is_less_likely_an_error_than_one_keypoint_jumpin
     # the same correction of the wrist at frame 15: onto its neighbours' straight line
     fixed = xy.copy()
     fixed[15, 2] = (xy[14, 2] + xy[16, 2]) / 2
-    coherent = confidence.probability(confidence.run_features(xy, mask, fixed, changed, 160.0, tree, pred)[1],
-                                      "outlier")
+    coherent = confidence.probability(
+        confidence.run_features(xy, mask, fixed, changed, 160.0, tree, pred)[1], "outlier"
+    )
     jumped = xy.copy()
     jumped[15, 2] += [0.0, 50.0]  # the wrist alone, away and back
     fixed2 = jumped.copy()
     fixed2[15, 2] = xy[15, 2]
-    alone = confidence.probability(confidence.run_features(jumped, mask, fixed2, changed, 160.0, tree, pred)[1],
-                                   "outlier")
+    alone = confidence.probability(
+        confidence.run_features(jumped, mask, fixed2, changed, 160.0, tree, pred)[1], "outlier"
+    )
     assert alone[0] > 0.5 > coherent[0]
 
 

@@ -1,4 +1,5 @@
 """The jitter step (jarfix.decide.jitter): sparsely labelled stretches stay as labelled."""
+
 import numpy as np
 
 from jarfix.decide.jitter import dense_samples, smooth_jitter

@@ -65,8 +65,12 @@ def test_paired_jumps_threshold_rises_with_a_keypoints_usual_jumps():
     fast[:, 0, 0] = 12.0 * (np.arange(g) % 2)  # jumps by 12 px every frame (a shaking wrist)
     fast[40:44, 0, 1] += 20.0  # a 20 px run: below 4 x the usual 12 px jump
     assert not paired_jumps(fast, mask, threshold=10.0, adaptive=4.0).any()
-    assert paired_jumps(np.zeros((g, 1, 2)) + np.where(np.arange(g)[:, None, None] // 4 == 10, 20.0, 0.0),
-                        mask, threshold=10.0, adaptive=4.0)[40:44].all()
+    assert paired_jumps(
+        np.zeros((g, 1, 2)) + np.where(np.arange(g)[:, None, None] // 4 == 10, 20.0, 0.0),
+        mask,
+        threshold=10.0,
+        adaptive=4.0,
+    )[40:44].all()
 
 
 def _wrist_run():
@@ -92,7 +96,9 @@ def test_persistent_and_jump_candidates_find_the_wrist_run():
 
     _, xy, mask, tree = _wrist_run()
     evidence = persistent_evidence(xy, mask, tree)
-    found = persistent_candidates(evidence, mask, 100.0, Settings()) | jump_candidates(evidence, mask, 100.0, Settings())
+    found = persistent_candidates(evidence, mask, 100.0, Settings()) | jump_candidates(
+        evidence, mask, 100.0, Settings()
+    )
     assert found[40:43, 9].all()
     assert found.sum() == 3
 

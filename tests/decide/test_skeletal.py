@@ -5,15 +5,20 @@ from jarfix.angles.skeleton import KinematicTree
 
 def _chain() -> KinematicTree:
     """root (0) -> elbow (1) -> wrist (2)."""
-    return KinematicTree(names=("shoulder", "elbow", "wrist"), num_keypoints=3, root=0,
-                         parent=np.array([-1, 0, 1]), limbs=np.array([[0, 1], [1, 2]]))
+    return KinematicTree(
+        names=("shoulder", "elbow", "wrist"),
+        num_keypoints=3,
+        root=0,
+        parent=np.array([-1, 0, 1]),
+        limbs=np.array([[0, 1], [1, 2]]),
+    )
 
 
 def _arm(g: int = 20) -> np.ndarray:
     """(G, 3, 2): the shoulder still, the elbow moving on a curve, the wrist a fixed forearm below it."""
     t = np.arange(g, dtype=float)
     xy = np.zeros((g, 3, 2))
-    xy[:, 1] = np.stack([10 + 0.1 * t ** 2, 20 + 3 * np.sin(t / 3)], axis=-1)
+    xy[:, 1] = np.stack([10 + 0.1 * t**2, 20 + 3 * np.sin(t / 3)], axis=-1)
     xy[:, 2] = xy[:, 1] + [0.0, 15.0]
     return xy
 

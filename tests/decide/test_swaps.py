@@ -49,7 +49,7 @@ def test_jump_swaps_leaves_long_stretches_and_smooth_crossings_alone():
 
     xy, mask, layout = _walking_pair()
     long = xy.copy()
-    long[10:11 + JUMP_RUN] = long[10:11 + JUMP_RUN, ::-1]  # one sample longer than a slip
+    long[10 : 11 + JUMP_RUN] = long[10 : 11 + JUMP_RUN, ::-1]  # one sample longer than a slip
     assert not jump_swaps(long, mask, layout, size=100.0).any()
     crossing = xy.copy()
     crossing[:, 1, 1] = crossing[:, 0, 1] + np.linspace(20, -20, len(xy))  # the right one passes the left

@@ -43,7 +43,9 @@ def test_export_of_another_configuration(tmp_path):
 
 def test_batches_of_different_lengths_together_give_each_ones_result_to_the_bit():
     model = npmodel.load_default()
-    batches = [_inputs(b, t, seed=t) for b, t in [(40, 100), (3, 22), (2, 64), (17, 100), (300, 8), (300, 30)]]  # over GRU_COLUMNS: two passes
+    batches = [
+        _inputs(b, t, seed=t) for b, t in [(40, 100), (3, 22), (2, 64), (17, 100), (300, 8), (300, 30)]
+    ]  # over GRU_COLUMNS: two passes
     alone = [model(x, obs) for x, obs in batches]
     together = model.run_many(batches)
     for a, b in zip(alone, together):

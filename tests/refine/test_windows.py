@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from jarfix.refine import model as jm
-from jarfix.research.training import synth
-from jarfix.refine.windows import refine_angles, window_starts, window_weights
 from jarfix.numerics.trajectory import fill_missing
+from jarfix.refine import model as jm
+from jarfix.refine.windows import refine_angles, window_starts, window_weights
+from jarfix.research.training import synth
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 RAD2 = (180 / np.pi) ** 2
@@ -103,8 +103,9 @@ def _penn_tracks(length=60):
     out = []
     for f in sorted(glob.glob(str(DATA / "penn_action" / "dev" / "*.json")))[::2]:
         doc = json.loads(Path(f).read_text())
-        kp = np.array([a["keypoints"] for a in sorted(doc["annotations"], key=lambda a: a["image_id"])],
-                      float).reshape(-1, 13, 3)
+        kp = np.array([a["keypoints"] for a in sorted(doc["annotations"], key=lambda a: a["image_id"])], float).reshape(
+            -1, 13, 3
+        )
         for a, b in ((7, 9), (9, 11), (1, 3), (3, 5)):  # thigh, shank, upper arm, forearm (left)
             v = kp[:, b, :2] - kp[:, a, :2]
             if (kp[:, [a, b], 2] > 0).all() and len(kp) >= length:
@@ -129,7 +130,10 @@ def test_several_arrays_in_one_pass_give_each_ones_result():
     from jarfix.refine.windows import refine_angles_many
 
     rng = np.random.default_rng(3)
-    items = [(rng.normal(size=(n, t)).cumsum(1) * 0.05, rng.random((n, t)) > 0.2) for n, t in [(2, 250), (5, 40), (1, 100), (3, 0)]]
+    items = [
+        (rng.normal(size=(n, t)).cumsum(1) * 0.05, rng.random((n, t)) > 0.2)
+        for n, t in [(2, 250), (5, 40), (1, 100), (3, 0)]
+    ]
     together = refine_angles_many(items, stride=50)
     for (x, obs), got in zip(items, together):
         want = refine_angles(x, obs, stride=50)

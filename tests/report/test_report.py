@@ -1,4 +1,5 @@
 """The quality report: its totals agree with its CSVs and with the real differences between the files."""
+
 import json
 import re
 import shutil
@@ -9,9 +10,9 @@ import pandas as pd
 import pytest
 from conftest import coco_video_doc, make_example
 
-from jarfix.report import builder, compare, statistics
 from jarfix.adapters import coco, posetrack
 from jarfix.errors import InputError
+from jarfix.report import builder, compare, statistics
 from jarfix.tracks import OUTLIER, SMOOTHED, SWAP
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -49,8 +50,9 @@ def _json_differences(before: Path, after: Path) -> int:
     a = {x["id"]: x["keypoints"] for x in json.loads(before.read_text())["annotations"]}
     b = {x["id"]: x["keypoints"] for x in json.loads(after.read_text())["annotations"]}
     assert a.keys() == b.keys()
-    return sum(int(np.any(np.reshape(a[i], (-1, 3))[:, :2] != np.reshape(b[i], (-1, 3))[:, :2], axis=1).sum())
-               for i in a)
+    return sum(
+        int(np.any(np.reshape(a[i], (-1, 3))[:, :2] != np.reshape(b[i], (-1, 3))[:, :2], axis=1).sum()) for i in a
+    )
 
 
 def _motion_from_json(path: Path):
@@ -184,7 +186,9 @@ def test_compare_refuses_files_that_do_not_match(tmp_path):
     # ids that differ: another labelling, paired by image and person (test_cli_checks.py)
     entry = compare.compare_files(before, after, "coco")
     assert entry.annset.tracks[0].reason.sum() == 0
-    assert any(n.startswith("annotation ids differ: paired by image (file name) and person") for n in entry.annset.notes)
+    assert any(
+        n.startswith("annotation ids differ: paired by image (file name) and person") for n in entry.annset.notes
+    )
 
     fewer = json.loads(json.dumps(doc))
     fewer["categories"][0]["keypoints"] = fewer["categories"][0]["keypoints"][:12]
@@ -205,8 +209,14 @@ def test_compare_refuses_files_that_do_not_match(tmp_path):
 
 def test_missing_frame_images_are_skipped(run, tmp_path):
     root = run[0]
-    summary = compare.run_report(root / "in" / "a.json", root / "out" / "a.json", "posetrack", tmp_path / "rep",
-                                images_root=tmp_path / "nowhere", max_plotted_tracks=1)
+    summary = compare.run_report(
+        root / "in" / "a.json",
+        root / "out" / "a.json",
+        "posetrack",
+        tmp_path / "rep",
+        images_root=tmp_path / "nowhere",
+        max_plotted_tracks=1,
+    )
     assert summary["run"]["keypoints_changed"] > 0
     assert "No frame image found" in (tmp_path / "rep" / "report.html").read_text()
 
@@ -217,18 +227,22 @@ def test_crops_of_real_frames(shared_data, tmp_path):
     t = annset.tracks[0]
     t.keypoints[5, t.mask[5], :2] += 12.0
     t.reason[5, t.mask[5]] = OUTLIER
-    _write_report([("000001", annset, {})], tmp_path / "rep", images_root=shared_data / "posetrack18_samples",
-                        max_plotted_tracks=1)
+    _write_report(
+        [("000001", annset, {})],
+        tmp_path / "rep",
+        images_root=shared_data / "posetrack18_samples",
+        max_plotted_tracks=1,
+    )
     page = (tmp_path / "rep" / "report.html").read_text()
     assert "Most-changed frames" in page and page.count("src='data:image/jpeg;base64,") == 1
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="needs /usr/bin/chromium")
 def test_report_renders_in_chromium_with_plots(run, tmp_path):
-    from PIL import Image
+    import importlib.util
 
     from conftest import ROOT
-    import importlib.util
+    from PIL import Image
 
     spec = importlib.util.spec_from_file_location("screenshot_report", ROOT / "scripts" / "screenshot_report.py")
     shot = importlib.util.module_from_spec(spec)
@@ -294,8 +308,8 @@ def test_compared_tracks_without_changes_read_unchanged(run, tmp_path, example_f
 def test_flag_mode_report_says_nothing_was_applied(tmp_path, example_file):
     """What jarfix posetrack IN OUT --mode flag --report DIR does: fix mode's decisions, the input
     written unchanged (apply=False), the builder told the mode."""
-    from jarfix.batch import files, runner
     from jarfix import pipeline
+    from jarfix.batch import files, runner
 
     options = runner.RunOptions("posetrack", pipeline.Settings(mode="fix"), apply=False, report=True)  # as cli.py
     [outcome] = runner.process_batch(files.plan_jobs(example_file, tmp_path / "out.json"), options)
@@ -357,13 +371,25 @@ def test_a_results_lists_report_names_each_changed_frames_image_from_its_ground_
     from jarfix.cli import main
 
     gt = coco_video_doc(num_frames=30)
-    results = [{"image_id": a["image_id"], "category_id": 1, "keypoints": list(a["keypoints"]), "score": 0.9}
-               for a in gt["annotations"]]
+    results = [
+        {"image_id": a["image_id"], "category_id": 1, "keypoints": list(a["keypoints"]), "score": 0.9}
+        for a in gt["annotations"]
+    ]
     results[12]["keypoints"][15] += 60.0  # one wrong keypoint
     _write(tmp_path / "gt.json", gt)
     _write(tmp_path / "res.json", results)
-    code = main(["coco", str(tmp_path / "res.json"), str(tmp_path / "out.json"), "--images", str(tmp_path / "gt.json"),
-                 "--report", str(tmp_path / "rep"), "--quiet"])
+    code = main(
+        [
+            "coco",
+            str(tmp_path / "res.json"),
+            str(tmp_path / "out.json"),
+            "--images",
+            str(tmp_path / "gt.json"),
+            "--report",
+            str(tmp_path / "rep"),
+            "--quiet",
+        ]
+    )
     assert code == 0
     changes = pd.read_csv(tmp_path / "rep" / "changes.csv")
     names = {img["id"]: img["file_name"] for img in gt["images"]}
@@ -385,8 +411,16 @@ def test_results_lists_in_another_order_are_paired_by_the_nearest_pose(tmp_path,
     swapped = list(results)
     swapped[4], swapped[5] = swapped[5], swapped[4]  # the two people of one frame
     _write(tmp_path / "after.json", swapped)
-    args = ["report", str(tmp_path / "before.json"), str(tmp_path / "after.json"), "--images", str(tmp_path / "gt.json"),
-            "--out", str(tmp_path / "rep"), "--quiet"]
+    args = [
+        "report",
+        str(tmp_path / "before.json"),
+        str(tmp_path / "after.json"),
+        "--images",
+        str(tmp_path / "gt.json"),
+        "--out",
+        str(tmp_path / "rep"),
+        "--quiet",
+    ]
     # in another order: paired by image and the nearest pose, so the two people of the frame are not crossed
     assert main(args[:-1]) == 0
     out = capsys.readouterr().out

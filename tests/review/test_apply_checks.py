@@ -1,13 +1,14 @@
 """jarfix apply checks what it is given: every setting a decisions file records (type and range, the command
 line's limits where it has an option), --min-confidence, and which input the decisions were made for (one
 file by its SHA-256 whatever its name; a folder by its files' relative names and SHA-256)."""
+
 import dataclasses
 import json
 import shutil
 
 import pytest
-
 from conftest import ROOT
+
 from jarfix import cli
 from jarfix.cli import main
 from jarfix.review import decisions, review
@@ -79,10 +80,12 @@ BAD_VALUES = [  # (where, setting, value, what the one line must say)
 ]
 
 
-@pytest.mark.parametrize("where, name, value, expected", BAD_VALUES,
-                         ids=[f"{w}.{n}={v!r}"[:60] for w, n, v, _ in BAD_VALUES])
-def test_a_bad_setting_gets_one_line_naming_the_file_and_the_path(tmp_path, capsys, reviewed, where, name, value,
-                                                                  expected):
+@pytest.mark.parametrize(
+    "where, name, value, expected", BAD_VALUES, ids=[f"{w}.{n}={v!r}"[:60] for w, n, v, _ in BAD_VALUES]
+)
+def test_a_bad_setting_gets_one_line_naming_the_file_and_the_path(
+    tmp_path, capsys, reviewed, where, name, value, expected
+):
     doc = json.loads(json.dumps(reviewed))
     doc[where][name] = value
     (tmp_path / "d.json").write_text(json.dumps(doc).replace("Infinity", "1e999"))  # JSON has no Infinity
@@ -126,21 +129,40 @@ def test_the_decisions_file_has_the_command_lines_limits(option, capsys):
 
 def test_valid_extremes_review_and_apply(tmp_path, capsys):
     """Values at the edges of what is allowed work: review writes them, apply takes them (no traceback)."""
-    settings = Settings(window=MAX_WINDOW, stride=MAX_WINDOW, temporal_window=1, skeleton_gap=0, min_poses=0,
-                        fps=MIN_FPS, adaptive=1e300, angle_kind="relative", root="torso")
+    settings = Settings(
+        window=MAX_WINDOW,
+        stride=MAX_WINDOW,
+        temporal_window=1,
+        skeleton_gap=0,
+        min_poses=0,
+        fps=MIN_FPS,
+        adaptive=1e300,
+        angle_kind="relative",
+        root="torso",
+    )
     explicit = {"final_smoothing": 1e-5, "prediction_weight": 1000.0, "confidence_floor": 1.0, "temporal_window": 2}
     for i, (s, e) in enumerate(((settings, {}), (Settings(), explicit), (Settings(root=0), {"final_smoothing": 1.0}))):
         review(EXAMPLE, tmp_path / f"r{i}", "posetrack", s, explicit=e)
-        code, _, err = run(["apply", EXAMPLE, tmp_path / f"r{i}" / "decisions.json", tmp_path / f"o{i}.json",
-                            "--accept-all", "--quiet"], capsys)
+        code, _, err = run(
+            [
+                "apply",
+                EXAMPLE,
+                tmp_path / f"r{i}" / "decisions.json",
+                tmp_path / f"o{i}.json",
+                "--accept-all",
+                "--quiet",
+            ],
+            capsys,
+        )
         assert code == 0 and not err, err
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "-1", "7", "1.5", "-0.01", "1.0001"])
 def test_min_confidence_outside_0_to_1_is_refused(tmp_path, capsys, reviewed, value):
     decisions.write(reviewed, tmp_path / "d.json")
-    code, _, err = run(["apply", EXAMPLE, tmp_path / "d.json", tmp_path / "out.json", f"--min-confidence={value}"],
-                       capsys)
+    code, _, err = run(
+        ["apply", EXAMPLE, tmp_path / "d.json", tmp_path / "out.json", f"--min-confidence={value}"], capsys
+    )
     assert code == 2 and f"--min-confidence {value}: give a number from 0 to 1" in one_error_line(err)
     assert not (tmp_path / "out.json").exists()
 
@@ -148,8 +170,9 @@ def test_min_confidence_outside_0_to_1_is_refused(tmp_path, capsys, reviewed, va
 @pytest.mark.parametrize("value", ["0", "1", "0.9"])
 def test_min_confidence_from_0_to_1_is_taken(tmp_path, capsys, reviewed, value):
     decisions.write(reviewed, tmp_path / "d.json")
-    code, out, err = run(["apply", EXAMPLE, tmp_path / "d.json", tmp_path / "out.json", f"--min-confidence={value}"],
-                         capsys)
+    code, out, err = run(
+        ["apply", EXAMPLE, tmp_path / "d.json", tmp_path / "out.json", f"--min-confidence={value}"], capsys
+    )
     want = sum(p["confidence"] >= float(value) for p in reviewed["proposals"])
     assert code == 0 and f"{want} of 8 proposal(s) applied" in out, err
 
@@ -165,8 +188,7 @@ def test_a_renamed_copy_of_the_reviewed_file_is_the_same_input(tmp_path, capsys,
     assert (tmp_path / "out.json").read_bytes() == (tmp_path / "fix.json").read_bytes()
     # the same name, other bytes: refused, saying which file and both hashes
     (tmp_path / "walk_posetrack18.json").write_bytes(EXAMPLE.read_bytes() + b" ")
-    code, _, err = run(["apply", tmp_path / "walk_posetrack18.json", tmp_path / "d.json", tmp_path / "o2.json"],
-                       capsys)
+    code, _, err = run(["apply", tmp_path / "walk_posetrack18.json", tmp_path / "d.json", tmp_path / "o2.json"], capsys)
     line = one_error_line(err)
     assert code == 2 and "made for another input" in line and "walk_posetrack18.json has sha256" in line, line
     assert "made for walk_posetrack18.json with sha256" in line and not (tmp_path / "o2.json").exists()

@@ -1,14 +1,15 @@
 """jarfix review / jarfix apply: proposals, the decisions file, and the apply guarantees
 (accept-all = the fix output byte for byte, reject-all = the input byte for byte)."""
+
 import json
 import shutil
 
 import numpy as np
 import pytest
-
 from conftest import ROOT, SHARED_DATA
-from jarfix.cli import main
+
 from jarfix.batch import files
+from jarfix.cli import main
 from jarfix.review import decisions
 
 EXAMPLE = ROOT / "examples" / "walk_posetrack18.json"
@@ -30,7 +31,7 @@ def changed_keypoints(before_path, after_path) -> dict:
     for a, b in zip(before["annotations"], after["annotations"]):
         assert a["id"] == b["id"]
         for k in range(len(a.get("keypoints", [])) // 3):
-            if a["keypoints"][3 * k:3 * k + 3] != b["keypoints"][3 * k:3 * k + 3]:
+            if a["keypoints"][3 * k : 3 * k + 3] != b["keypoints"][3 * k : 3 * k + 3]:
                 out[(a["id"], k)] = (b["keypoints"][3 * k], b["keypoints"][3 * k + 1])
     return out
 
@@ -92,8 +93,9 @@ def test_example_proposals_are_the_outliers_and_swaps_most_confident_first(tmp_p
     swap = next(p for p in doc["proposals"] if p["kind"] == "swap")
     assert {"left_knee", "right_knee"} <= set(swap["keypoints"])  # a swap's two sides go together
     assert [p["id"] for p in doc["proposals"]] == list(range(len(kinds)))
-    assert doc["input"]["files"] == [{"name": "walk_posetrack18.json", "sha256": files.file_sha256(EXAMPLE),
-                                      "profile": "annotations"}]
+    assert doc["input"]["files"] == [
+        {"name": "walk_posetrack18.json", "sha256": files.file_sha256(EXAMPLE), "profile": "annotations"}
+    ]
     assert doc["profile"] == "auto" and doc["explicit"] == {}
     page = (tmp_path / "review.html").read_text()
     assert "http://" not in page and "https://" not in page and "<script src" not in page
@@ -117,16 +119,23 @@ def test_apply_choices_without_the_browser(tmp_path, capsys):
     doc = json.loads(dec.read_text())
     by_kind = {k: {p["id"] for p in doc["proposals"] if p["kind"] == k} for k in ("outlier", "swap")}
     everything = set.union(*by_kind.values())
-    for flag, want in ((["--accept", "swaps"], by_kind["swap"]), (["--accept", "outliers,swaps"], everything),
-                       (["--min-confidence", "0.9"], {p["id"] for p in doc["proposals"] if p["confidence"] >= 0.9}),
-                       (["--accept", "outliers", "--min-confidence", "0.95"],
-                        {p["id"] for p in doc["proposals"] if p["kind"] == "outlier" and p["confidence"] >= 0.95})):
+    for flag, want in (
+        (["--accept", "swaps"], by_kind["swap"]),
+        (["--accept", "outliers,swaps"], everything),
+        (["--min-confidence", "0.9"], {p["id"] for p in doc["proposals"] if p["confidence"] >= 0.9}),
+        (
+            ["--accept", "outliers", "--min-confidence", "0.95"],
+            {p["id"] for p in doc["proposals"] if p["kind"] == "outlier" and p["confidence"] >= 0.95},
+        ),
+    ):
         out = tmp_path / "out.json"
         assert run(["apply", EXAMPLE, dec, out, *flag, "--quiet"], capsys)[0] == 0, flag
         assert changed_keypoints(EXAMPLE, out) == expected_changes(EXAMPLE, doc, want), flag
     # the smoothing on top of no proposal: only smoothed keypoints move, and by little
-    assert run(["apply", EXAMPLE, dec, tmp_path / "s.json", "--reject-all", "--smoothing", "apply", "--quiet"],
-               capsys)[0] == 0
+    assert (
+        run(["apply", EXAMPLE, dec, tmp_path / "s.json", "--reject-all", "--smoothing", "apply", "--quiet"], capsys)[0]
+        == 0
+    )
     smoothed = changed_keypoints(EXAMPLE, tmp_path / "s.json")
     assert len(smoothed) == doc["smoothing_keypoints"]
     assert not set(smoothed) & set(expected_changes(EXAMPLE, doc, set.union(*by_kind.values())))
@@ -149,14 +158,17 @@ def test_decisions_for_another_input_are_refused(tmp_path, capsys):
     assert not (tmp_path / "out.json").exists()
 
 
-@pytest.mark.parametrize("edit, expected", [
-    (lambda d: d["proposals"][0].update(decision="yes"), "proposals[0].decision"),
-    (lambda d: d.update(smoothing="maybe"), "smoothing"),
-    (lambda d: d["settings"].update(magic=1), "unknown setting 'magic'"),
-    (lambda d: d["proposals"][2]["changes"][0].__setitem__(4, 1.5), "proposals[2]"),
-    (lambda d: d["settings"].update(outlier_threshold=0.5), "other proposals"),
-    (lambda d: d.pop("format"), "not a jarfix decisions file"),
-])
+@pytest.mark.parametrize(
+    "edit, expected",
+    [
+        (lambda d: d["proposals"][0].update(decision="yes"), "proposals[0].decision"),
+        (lambda d: d.update(smoothing="maybe"), "smoothing"),
+        (lambda d: d["settings"].update(magic=1), "unknown setting 'magic'"),
+        (lambda d: d["proposals"][2]["changes"][0].__setitem__(4, 1.5), "proposals[2]"),
+        (lambda d: d["settings"].update(outlier_threshold=0.5), "other proposals"),
+        (lambda d: d.pop("format"), "not a jarfix decisions file"),
+    ],
+)
 def test_bad_decisions_files_get_one_line(tmp_path, capsys, edit, expected):
     run(["review", EXAMPLE, tmp_path / "r", "--quiet"], capsys)
     doc = json.loads((tmp_path / "r" / "decisions.json").read_text())
@@ -205,8 +217,10 @@ def test_coco_files_review_and_apply_alike(tmp_path, capsys, detector):
     assert any(p["kind"] == "outlier" and "left_wrist" in p["keypoints"] for p in dec["proposals"])
     assert run(["coco", src, tmp_path / "fix.json", "--quiet"], capsys)[0] == 0
     for flag, same_as in (("--accept-all", tmp_path / "fix.json"), ("--reject-all", src)):
-        assert run(["apply", src, tmp_path / "r" / "decisions.json", tmp_path / "out.json", flag, "--quiet"],
-                   capsys)[0] == 0
+        assert (
+            run(["apply", src, tmp_path / "r" / "decisions.json", tmp_path / "out.json", flag, "--quiet"], capsys)[0]
+            == 0
+        )
         assert (tmp_path / "out.json").read_bytes() == same_as.read_bytes(), flag
 
 
@@ -220,8 +234,9 @@ def example_folder(root):
     shutil.copy(EXAMPLE, src / "a.json")
     data = json.loads(open(EXAMPLE).read())
     for ann in data["annotations"]:
-        ann["keypoints"] = [v + 7.0 if i % 3 == 0 and ann["keypoints"][i + 2] > 0 else v
-                            for i, v in enumerate(ann["keypoints"])]
+        ann["keypoints"] = [
+            v + 7.0 if i % 3 == 0 and ann["keypoints"][i + 2] > 0 else v for i, v in enumerate(ann["keypoints"])
+        ]
     (src / "b" / "c.json").write_text(json.dumps(data))
     return src
 
@@ -284,7 +299,11 @@ def test_suggestions_are_proposals_that_apply_writes_when_accepted(tmp_path, cap
     assert code == 0 and "below the confidence threshold (--apply-threshold) left as labelled" in out
 
 
-HOSTILE = ("<!--<script>", "</script>", "</script><!--<script>")  # each alone once made the page's data swallow its script
+HOSTILE = (
+    "<!--<script>",
+    "</script>",
+    "</script><!--<script>",
+)  # each alone once made the page's data swallow its script
 
 
 def hostile_file(root):
@@ -307,7 +326,7 @@ def embedded_data(page_text: str) -> tuple[str, str]:
     start = '<script type="application/json" id="data">'
     i = page_text.index(start) + len(start)
     j = page_text.index("</script>", i)
-    return page_text[i:j], page_text[j + len("</script>"):]
+    return page_text[i:j], page_text[j + len("</script>") :]
 
 
 def test_no_field_can_end_or_comment_out_the_pages_script(tmp_path, capsys):

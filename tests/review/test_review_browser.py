@@ -1,16 +1,28 @@
 """The review page in a real browser: Debian's chromium, headless, driven through Playwright's Python
 API. A person accepts some proposals and rejects others with the keyboard, exports the decisions
 (a download), and `jarfix apply` writes exactly the accepted changes."""
+
 import importlib.util
 import json
 import shutil
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT
-from test_review import (EXAMPLE, HOSTILE, REAL, SENSITIVE, changed_keypoints, example_folder, expected_changes,
-                         folder_changes, hostile_file, run)
+from test_review import (
+    EXAMPLE,
+    HOSTILE,
+    REAL,
+    SENSITIVE,
+    changed_keypoints,
+    example_folder,
+    expected_changes,
+    folder_changes,
+    hostile_file,
+    run,
+)
+
+pytestmark = pytest.mark.browser
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -77,12 +89,14 @@ def check_applied(capsys, src, doc: dict, exported: Path, tmp_path: Path, want: 
 def test_keyboard_review_on_the_example(page, tmp_path, capsys):
     assert run(["review", EXAMPLE, tmp_path / "review", "--quiet"], capsys)[0] == 0
     # a: accept 0 (moves on), r: reject 1, j: skip 2, a: accept 3, k k: back to 2, r: reject 2, ArrowRight x3: to 6, a
-    doc, exported = review_in_browser(page, tmp_path / "review", ["a", "r", "j", "a", "k", "k", "r",
-                                                                    "ArrowRight", "ArrowRight", "ArrowRight", "a"])
+    doc, exported = review_in_browser(
+        page, tmp_path / "review", ["a", "r", "j", "a", "k", "k", "r", "ArrowRight", "ArrowRight", "ArrowRight", "a"]
+    )
     assert page.text_content("#left") == str(len(doc["proposals"]) - 5)
     assert page.text_content("#n-accepted") == "3" and page.text_content("#n-rejected") == "2"
-    check_applied(capsys, EXAMPLE, doc, exported, tmp_path, {0: "accept", 1: "reject", 2: "reject", 3: "accept",
-                                                               6: "accept"})
+    check_applied(
+        capsys, EXAMPLE, doc, exported, tmp_path, {0: "accept", 1: "reject", 2: "reject", 3: "accept", 6: "accept"}
+    )
 
 
 def test_keyboard_review_on_the_real_file_with_its_images(page, tmp_path, capsys, shared_data):
@@ -93,8 +107,9 @@ def test_keyboard_review_on_the_real_file_with_its_images(page, tmp_path, capsys
     page.wait_for_function("() => [...images.values()].some(im => im.complete && im.naturalWidth > 0)")
     shown = page.evaluate("() => [...images.keys()]")
     # the shown proposal's frames and one frame of each neighbour, not every proposal's
-    own, every = page.evaluate("() => [V[current].images.filter(p => p).length,"
-                               " new Set(V.flatMap(v => v.images).filter(p => p)).size]")
+    own, every = page.evaluate(
+        "() => [V[current].images.filter(p => p).length, new Set(V.flatMap(v => v.images).filter(p => p)).size]"
+    )
     assert 1 <= len(shown) <= own + 2 and (len(shown) < every or every <= own + 2)
     assert all(Path(tmp_path / "review", s).resolve().is_file() for s in shown)
     doc, exported = review_in_browser(page, tmp_path / "review", ["a", "r", "a"])
@@ -118,8 +133,10 @@ def test_smoothing_checkbox_goes_into_the_export(page, tmp_path, capsys):
     page.goto((tmp_path / "review" / "review.html").resolve().as_uri())
     page.check("#smoothing")
     page.keyboard.press("a")
-    page.wait_for_function("() => (JSON.parse(localStorage.getItem(STORE)) || {}).smoothing === 'apply' && "
-                           "JSON.parse(localStorage.getItem(STORE)).decisions[0] === 'accept'")  # kept in the browser
+    page.wait_for_function(
+        "() => (JSON.parse(localStorage.getItem(STORE)) || {}).smoothing === 'apply' && "
+        "JSON.parse(localStorage.getItem(STORE)).decisions[0] === 'accept'"
+    )  # kept in the browser
     doc, exported = review_in_browser(page, tmp_path / "review", [])  # opens the page again: the decisions are back
     got = json.loads(exported.read_text())
     assert got["smoothing"] == "apply" and got["proposals"][0]["decision"] == "accept"
@@ -133,7 +150,9 @@ def test_thousands_of_proposals_render_one_at_a_time(page, tmp_path, capsys):
     at most its and its neighbours' frame images."""
     assert run(["review", EXAMPLE, tmp_path / "review", "--quiet"], capsys)[0] == 0
     big = tmp_path / "big.html"
-    big.write_text(load_script("bench_review_page").repeated_page((tmp_path / "review" / "review.html").read_text(), 4000))
+    big.write_text(
+        load_script("bench_review_page").repeated_page((tmp_path / "review" / "review.html").read_text(), 4000)
+    )
     page.goto(big.resolve().as_uri())
     for _ in range(50):
         page.keyboard.press("a")

@@ -14,6 +14,7 @@ a window of 32 frames, residual linear blocks, a linear decoder (no observed fla
 the coordinate sequence, here the median-centred filled angles).  ``smoothnet_refine_angles`` refines
 whole tracks with the shipped ``weights/smoothnet.pt`` (windows of 32, stride 16, averaged).
 """
+
 from __future__ import annotations
 
 import math
@@ -25,8 +26,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from jarfix.refine.model import AngleRefiner, RefinerConfig
 from jarfix.numerics.trajectory import fill_missing
+from jarfix.refine.model import AngleRefiner, RefinerConfig
 
 SMOOTHNET_FILE = "smoothnet.pt"
 SMOOTHNET_CARD = "smoothnet_card.json"
@@ -80,9 +81,14 @@ class _TCN(nn.Module):
         self.blocks = nn.ModuleList()
         for d in dilations:
             pad = d * (kernel - 1) // 2
-            self.blocks.append(nn.Sequential(
-                nn.Conv1d(channels, channels, kernel, padding=pad, dilation=d), nn.GELU(),
-                nn.Conv1d(channels, channels, kernel, padding=pad, dilation=d), nn.GELU()))
+            self.blocks.append(
+                nn.Sequential(
+                    nn.Conv1d(channels, channels, kernel, padding=pad, dilation=d),
+                    nn.GELU(),
+                    nn.Conv1d(channels, channels, kernel, padding=pad, dilation=d),
+                    nn.GELU(),
+                )
+            )
 
     def forward(self, x):
         h = self.inp(x.transpose(1, 2))
@@ -124,14 +130,14 @@ class Mamba1Block(nn.Module):
         x, z = self.in_proj(u).chunk(2, dim=-1)
         x = F.silu(self.conv(x.transpose(1, 2))[..., :L].transpose(1, 2))
         dt, Bm, Cm = self.x_proj(x).split([self.r, self.n, self.n], dim=-1)
-        dt = F.softplus(self.dt_proj(dt))                       # (B, L, di)
-        A = -torch.exp(self.A_log)                              # (di, n)
-        dA = torch.exp(dt.unsqueeze(-1) * A)                    # (B, L, di, n)
-        dBx = (dt * x).unsqueeze(-1) * Bm.unsqueeze(2)          # (B, L, di, n)
+        dt = F.softplus(self.dt_proj(dt))  # (B, L, di)
+        A = -torch.exp(self.A_log)  # (di, n)
+        dA = torch.exp(dt.unsqueeze(-1) * A)  # (B, L, di, n)
+        dBx = (dt * x).unsqueeze(-1) * Bm.unsqueeze(2)  # (B, L, di, n)
         h = torch.zeros_like(dA[:, 0])
         hs = []
-        for a_t, b_t in zip(dA.unbind(1), dBx.unbind(1)):      # sequential selective scan
-            h = a_t * h + b_t                                   # (unbind: cheap backward)
+        for a_t, b_t in zip(dA.unbind(1), dBx.unbind(1)):  # sequential selective scan
+            h = a_t * h + b_t  # (unbind: cheap backward)
             hs.append(h)
         y = (torch.stack(hs, 1) * Cm.unsqueeze(2)).sum(-1) + x * self.D
         return self.out_proj(y * F.silu(z))
@@ -172,12 +178,12 @@ class Mamba2Block(nn.Module):
         z, xBC, dt = self.in_proj(u).split([self.di, self.di + 2 * self.n, self.h], dim=-1)
         xBC = F.silu(self.conv(xBC.transpose(1, 2))[..., :L].transpose(1, 2))
         x, Bm, Cm = xBC.split([self.di, self.n, self.n], dim=-1)
-        dt = F.softplus(dt + self.dt_bias)                       # (B, L, H)
-        A = -torch.exp(self.A_log)                               # (H,)
+        dt = F.softplus(dt + self.dt_bias)  # (B, L, H)
+        A = -torch.exp(self.A_log)  # (H,)
         x = x.view(Bsz, L, self.h, self.p)
-        Lmat = torch.exp(_segsum((dt * A).transpose(1, 2)))      # (B, H, L, L)
-        scores = Cm @ Bm.transpose(1, 2)                        # (B, L, L): C_t . B_s
-        xdt = (x * dt.unsqueeze(-1)).permute(0, 2, 1, 3)        # (B, H, L, P)
+        Lmat = torch.exp(_segsum((dt * A).transpose(1, 2)))  # (B, H, L, L)
+        scores = Cm @ Bm.transpose(1, 2)  # (B, L, L): C_t . B_s
+        xdt = (x * dt.unsqueeze(-1)).permute(0, 2, 1, 3)  # (B, H, L, P)
         y = ((Lmat * scores.unsqueeze(1)) @ xdt).permute(0, 2, 1, 3)
         y = y + x * self.D[:, None]
         y = self.norm(y.reshape(Bsz, L, self.di) * F.silu(z))
@@ -203,7 +209,7 @@ class _MambaStack(nn.Module):
 # Sizes chosen for ~70-100k parameters each (see ARCHITECTURES / n_params).
 def build(name: str) -> nn.Module:
     """One of :data:`ARCHITECTURES`, freshly initialised (call torch.manual_seed first)."""
-    if name == "BiGRU-Attention":   # the size compared in docs/model.md (the shipped refiner is hidden 32 / 2 heads)
+    if name == "BiGRU-Attention":  # the size compared in docs/model.md (the shipped refiner is hidden 32 / 2 heads)
         return AngleRefiner(RefinerConfig(hidden=48, heads=4))
     spec = {
         "TCN": lambda: _Residual(_TCN(48), 48, False),
@@ -221,8 +227,18 @@ def build(name: str) -> nn.Module:
     return spec[name]()
 
 
-ARCHITECTURES = ("TCN", "LSTM", "BiLSTM", "GRU", "BiGRU", "TCN-Attention", "BiLSTM-Attention",
-                 "BiGRU-Attention", "Mamba1", "Mamba2")
+ARCHITECTURES = (
+    "TCN",
+    "LSTM",
+    "BiLSTM",
+    "GRU",
+    "BiGRU",
+    "TCN-Attention",
+    "BiLSTM-Attention",
+    "BiGRU-Attention",
+    "Mamba1",
+    "Mamba2",
+)
 
 
 def n_params(model: nn.Module) -> int:
@@ -235,10 +251,10 @@ def n_params(model: nn.Module) -> int:
 @dataclass
 class SmoothNetConfig:
     window: int = 32
-    hidden: int = 256        # published SmoothNet: 512
-    res_hidden: int = 128    # published: 512 (hidden size inside the residual blocks)
-    blocks: int = 3          # published: 3
-    dropout: float = 0.0     # published: 0.5 (not needed with fresh synthetic data every step)
+    hidden: int = 256  # published SmoothNet: 512
+    res_hidden: int = 128  # published: 512 (hidden size inside the residual blocks)
+    blocks: int = 3  # published: 3
+    dropout: float = 0.0  # published: 0.5 (not needed with fresh synthetic data every step)
 
 
 class SmoothNet(nn.Module):
@@ -251,9 +267,16 @@ class SmoothNet(nn.Module):
         super().__init__()
         self.config = c = config or SmoothNetConfig()
         self.encoder = nn.Sequential(nn.Linear(c.window, c.hidden), nn.LeakyReLU(0.1, inplace=True))
-        self.res = nn.ModuleList(nn.Sequential(
-            nn.Linear(c.hidden, c.res_hidden), nn.LeakyReLU(0.1, inplace=True), nn.Dropout(c.dropout),
-            nn.Linear(c.res_hidden, c.hidden), nn.LeakyReLU(0.1, inplace=True)) for _ in range(c.blocks))
+        self.res = nn.ModuleList(
+            nn.Sequential(
+                nn.Linear(c.hidden, c.res_hidden),
+                nn.LeakyReLU(0.1, inplace=True),
+                nn.Dropout(c.dropout),
+                nn.Linear(c.res_hidden, c.hidden),
+                nn.LeakyReLU(0.1, inplace=True),
+            )
+            for _ in range(c.blocks)
+        )
         self.decoder = nn.Linear(c.hidden, c.window)
 
     def forward(self, angles, observed):
@@ -283,11 +306,13 @@ def load_smoothnet(path=None, device: str = "cpu") -> SmoothNet:
 _SMOOTHNET: dict = {}
 
 
-def smoothnet_refine_angles(angles, observed=None, model: SmoothNet | None = None, stride: int = 16,
-                            batch_size: int = 4096) -> np.ndarray:
+def smoothnet_refine_angles(
+    angles, observed=None, model: SmoothNet | None = None, stride: int = 16, batch_size: int = 4096
+) -> np.ndarray:
     """Refine whole angle tracks with SmoothNet: (N, T) radians [+ (N, T) observed] -> (N, T) radians.
 
-    Unobserved / NaN samples are linearly interpolated first (``jarfix.numerics.trajectory.fill_missing``); windows of 32
+    Unobserved / NaN samples are linearly interpolated first (``jarfix.numerics.trajectory.fill_missing``); windows
+    of 32
     frames at stride 16 (plus one flush with the end) are refined and averaged with equal weights.
     Tracks shorter than 32 frames are reflection-padded.  Rows with nothing observed come back NaN.
     """
@@ -318,20 +343,26 @@ def smoothnet_refine_angles(angles, observed=None, model: SmoothNet | None = Non
     if starts[-1] != Tp - W:
         starts.append(Tp - W)
     starts = np.array(starts)
-    idx = starts[:, None] + np.arange(W)                       # (K, W)
-    win = xp[:, idx].reshape(-1, W)                            # (n*K, W)
+    idx = starts[:, None] + np.arange(W)  # (K, W)
+    win = xp[:, idx].reshape(-1, W)  # (n*K, W)
     wob = op[:, idx].reshape(-1, W)
     ys = []
     with torch.inference_mode():
         for i in range(0, len(win), batch_size):
-            ys.append(model(torch.from_numpy(win[i:i + batch_size]).float(),
-                            torch.from_numpy(wob[i:i + batch_size].astype(np.float32))).double().numpy())
+            ys.append(
+                model(
+                    torch.from_numpy(win[i : i + batch_size]).float(),
+                    torch.from_numpy(wob[i : i + batch_size].astype(np.float32)),
+                )
+                .double()
+                .numpy()
+            )
     y = (np.concatenate(ys) if ys else np.zeros((0, W))).reshape(len(xp), len(starts), W)
     acc = np.zeros_like(xp)
     cnt = np.zeros(Tp)
     for k, s in enumerate(starts):
-        acc[:, s:s + W] += y[:, k]
-        cnt[s:s + W] += 1
+        acc[:, s : s + W] += y[:, k]
+        cnt[s : s + W] += 1
     res = acc / cnt
     if T < W:
         res = res[:, :T]  # the first T padded samples are the original frames

@@ -29,6 +29,7 @@ secondary frame where it would not is left clean), so that every recorded corrup
 visible one. The person's size is max(w, h) of the annotation box where the
 document has one, else :meth:`Track.person_size`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -97,8 +98,11 @@ def box_sizes(track: Track, annotations: list | None = None) -> np.ndarray:
 def limb_pairs(layout: Layout) -> list[list[tuple[int, int]]]:
     """The swappable groups of (left, right) index pairs: lower legs, forearms, single joints."""
     mirror = layout.mirror()
-    singles = [[(i, int(mirror[i]))] for i in range(layout.num_keypoints)
-               if mirror[i] != i and layout.names[i].startswith("left")]
+    singles = [
+        [(i, int(mirror[i]))]
+        for i in range(layout.num_keypoints)
+        if mirror[i] != i and layout.names[i].startswith("left")
+    ]
     groups = []
     for limb in LIMBS:
         pairs = [(layout.index(f"left_{j}"), layout.index(f"right_{j}")) for j in limb]
@@ -132,12 +136,17 @@ def _draw_error(kind, rng, xy, mask, layout, size, min_effect):
             changed[k] = mask[k]
             xy[changed] += offset + drift
             return xy, changed
+
         return displace
 
     if kind == "swap":
+
         def far(pairs):
-            return all(mask[a] and mask[b] for a, b in pairs) and \
-                max(np.linalg.norm(xy[a] - xy[b]) for a, b in pairs) >= min_effect * size
+            return (
+                all(mask[a] and mask[b] for a, b in pairs)
+                and max(np.linalg.norm(xy[a] - xy[b]) for a, b in pairs) >= min_effect * size
+            )
+
         groups = limb_pairs(layout)
         limbs = [g for g in groups if len(g) > 1 and far(g)]
         singles = [g for g in groups if len(g) == 1 and far(g)]
@@ -156,13 +165,13 @@ def _draw_error(kind, rng, xy, mask, layout, size, min_effect):
                     xy[[a, b]] = xy[[b, a]]
                     changed[[a, b]] = True
             return xy, changed
+
         return swap
 
     if kind == "snap":
         source = target = None
         for k in rng.permutation(annotated):
-            reachable = [j for j in annotated
-                         if j != k and np.linalg.norm(xy[j] - xy[k]) >= min_effect * size]
+            reachable = [j for j in annotated if j != k and np.linalg.norm(xy[j] - xy[k]) >= min_effect * size]
             near = [j for j in _neighbours(layout, int(k)) if j in reachable]
             pool = near or reachable
             if pool:
@@ -178,14 +187,23 @@ def _draw_error(kind, rng, xy, mask, layout, size, min_effect):
                 xy[source] = xy[target]
                 changed[source] = True
             return xy, changed
+
         return snap
     raise ValueError(f"unknown corruption kind {kind!r}")
 
 
-def corrupt_track(track: Track, rng: np.random.Generator, sizes: np.ndarray | None = None,
-                  rate: float = 0.05, max_neighbours: int = 5, kinds=KINDS,
-                  min_effect: float = 0.1, protocol: str = DEFAULT_PROTOCOL,
-                  max_run: int = MAX_RUN, drift: float = DRIFT) -> tuple[Track, Corruption]:
+def corrupt_track(
+    track: Track,
+    rng: np.random.Generator,
+    sizes: np.ndarray | None = None,
+    rate: float = 0.05,
+    max_neighbours: int = 5,
+    kinds=KINDS,
+    min_effect: float = 0.1,
+    protocol: str = DEFAULT_PROTOCOL,
+    max_run: int = MAX_RUN,
+    drift: float = DRIFT,
+) -> tuple[Track, Corruption]:
     """A corrupted copy of one track and what was done to it (see the module docstring;
     ``max_neighbours`` applies to the old protocol, ``max_run`` and ``drift`` to the labelled one)."""
     if protocol not in PROTOCOLS:
@@ -223,8 +241,7 @@ def corrupt_track(track: Track, rng: np.random.Generator, sizes: np.ndarray | No
                     break
                 rows.append(r)
         for name in rng.permutation(list(kinds)):
-            error = _draw_error(str(name), rng, xy[row], mask[row], track.layout, sizes[row],
-                                min_effect)
+            error = _draw_error(str(name), rng, xy[row], mask[row], track.layout, sizes[row], min_effect)
             if error is not None:
                 break
         else:
@@ -239,8 +256,9 @@ def corrupt_track(track: Track, rng: np.random.Generator, sizes: np.ndarray | No
                 kind[r] = str(name)
                 event[r] = done + 1
         done += 1
-    out = dataclasses.replace(track, keypoints=keypoints, frames=track.frames.copy(),
-                              annotations=track.annotations.copy())
+    out = dataclasses.replace(
+        track, keypoints=keypoints, frames=track.frames.copy(), annotations=track.annotations.copy()
+    )
     return out, Corruption(corrupted, kind, event)
 
 
@@ -255,18 +273,25 @@ def _drift(rng: np.random.Generator, steps: np.ndarray, scale: np.ndarray) -> np
     return walk
 
 
-def corrupt_tracks(tracks: list[Track], seed: int = 0, sizes: list[np.ndarray] | None = None,
-                   rate: float = 0.05, max_neighbours: int = 5, kinds=KINDS,
-                   min_effect: float = 0.1, protocol: str = DEFAULT_PROTOCOL
-                   ) -> tuple[list[Track], list[Corruption]]:
+def corrupt_tracks(
+    tracks: list[Track],
+    seed: int = 0,
+    sizes: list[np.ndarray] | None = None,
+    rate: float = 0.05,
+    max_neighbours: int = 5,
+    kinds=KINDS,
+    min_effect: float = 0.1,
+    protocol: str = DEFAULT_PROTOCOL,
+) -> tuple[list[Track], list[Corruption]]:
     """Corrupted copies of ``tracks`` (the inputs are not modified) and, per track, what was
     done. Track i draws from ``default_rng([seed, i])``: the same seed gives the same corruption,
     and a track's corruption does not depend on the other tracks."""
     out, records = [], []
     for i, track in enumerate(tracks):
         rng = np.random.default_rng([seed, i])
-        t, rec = corrupt_track(track, rng, None if sizes is None else sizes[i], rate,
-                               max_neighbours, kinds, min_effect, protocol)
+        t, rec = corrupt_track(
+            track, rng, None if sizes is None else sizes[i], rate, max_neighbours, kinds, min_effect, protocol
+        )
         out.append(t)
         records.append(rec)
     return out, records

@@ -5,15 +5,51 @@ annotation jitter (about 2 px), a few wrong keypoints and a left/right swap of o
 labelling (a dense block in the middle, every 4th frame elsewhere) and no ears, as in PoseTrack18.
 Written by scripts/make_example.py; the tests use it too.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-NAMES = ["nose", "head_bottom", "head_top", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
-         "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
-         "right_knee", "left_ankle", "right_ankle"]
-SKELETON = [[16, 14], [14, 12], [17, 15], [15, 13], [12, 13], [6, 12], [7, 13], [6, 7], [6, 8], [7, 9],
-            [8, 10], [9, 11], [2, 3], [1, 2], [1, 3], [2, 4], [3, 5], [4, 6], [5, 7]]
+NAMES = [
+    "nose",
+    "head_bottom",
+    "head_top",
+    "left_ear",
+    "right_ear",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+]
+SKELETON = [
+    [16, 14],
+    [14, 12],
+    [17, 15],
+    [15, 13],
+    [12, 13],
+    [6, 12],
+    [7, 13],
+    [6, 7],
+    [6, 8],
+    [7, 9],
+    [8, 10],
+    [9, 11],
+    [2, 3],
+    [1, 2],
+    [1, 3],
+    [2, 4],
+    [3, 5],
+    [4, 6],
+    [5, 7],
+]
 
 
 def walking_person(frames: np.ndarray, x0: float, speed: float, height: float, phase: float) -> np.ndarray:
@@ -52,9 +88,19 @@ def make_document(seed: int = 0, num_frames: int = 90, sparse: bool = True, erro
     frames = np.arange(num_frames)
     labelled = (frames % 4 == 0) | ((frames >= 30) & (frames < 60)) if sparse else frames >= 0
     vid = "000000"
-    images = [{"is_labeled": bool(labelled[f]), "file_name": f"images/example/{vid}/{f:06d}.jpg",
-               "nframes": num_frames, "frame_id": 10000000000 + f, "vid_id": vid, "id": 10000000000 + f,
-               "ignore_regions_x": [], "ignore_regions_y": []} for f in frames.tolist()]
+    images = [
+        {
+            "is_labeled": bool(labelled[f]),
+            "file_name": f"images/example/{vid}/{f:06d}.jpg",
+            "nframes": num_frames,
+            "frame_id": 10000000000 + f,
+            "vid_id": vid,
+            "id": 10000000000 + f,
+            "ignore_regions_x": [],
+            "ignore_regions_y": [],
+        }
+        for f in frames.tolist()
+    ]
     annotations = []
     people = [walking_person(frames, 60, 140, 250, 0.0), walking_person(frames, 200, 100, 220, 1.9)]
     for track_id, pts in enumerate(people):
@@ -72,12 +118,19 @@ def make_document(seed: int = 0, num_frames: int = 90, sparse: bool = True, erro
             kp[vis[f] == 0] = 0
             xy = pts[f][vis[f] > 0]
             lo, hi = xy.min(0), xy.max(0)
-            annotations.append({
-                "bbox_head": [round(float(pts[f, 2, 0] - 15), 2), round(float(pts[f, 2, 1]), 2), 30.0, 35.0],
-                "keypoints": [float(v) if i % 3 < 2 else int(v) for i, v in enumerate(kp.ravel())],
-                "track_id": track_id, "image_id": 10000000000 + int(f),
-                "bbox": [round(float(v), 2) for v in (lo[0] - 10, lo[1] - 10, hi[0] - lo[0] + 20, hi[1] - lo[1] + 20)],
-                "scores": [], "category_id": 1, "id": 10000000000 * 100 + int(f) * 100 + track_id,
-            })
+            annotations.append(
+                {
+                    "bbox_head": [round(float(pts[f, 2, 0] - 15), 2), round(float(pts[f, 2, 1]), 2), 30.0, 35.0],
+                    "keypoints": [float(v) if i % 3 < 2 else int(v) for i, v in enumerate(kp.ravel())],
+                    "track_id": track_id,
+                    "image_id": 10000000000 + int(f),
+                    "bbox": [
+                        round(float(v), 2) for v in (lo[0] - 10, lo[1] - 10, hi[0] - lo[0] + 20, hi[1] - lo[1] + 20)
+                    ],
+                    "scores": [],
+                    "category_id": 1,
+                    "id": 10000000000 * 100 + int(f) * 100 + track_id,
+                }
+            )
     categories = [{"supercategory": "person", "id": 1, "name": "person", "keypoints": NAMES, "skeleton": SKELETON}]
     return {"images": images, "annotations": annotations, "categories": categories}

@@ -14,6 +14,7 @@ Two settings:
   :func:`acceleration_error`, as SmoothNet (Zeng et al., ECCV 2022) reports them for 2D poses
   (pixels, pixels / frame^2, PCK normalised by the person box).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -24,10 +25,23 @@ import numpy as np
 
 # COCO keypoint OKS sigmas (pycocotools cocoeval.py / COCO keypoint evaluation page), by name.
 COCO_SIGMAS = {
-    "nose": 0.026, "left_eye": 0.025, "right_eye": 0.025, "left_ear": 0.035, "right_ear": 0.035,
-    "left_shoulder": 0.079, "right_shoulder": 0.079, "left_elbow": 0.072, "right_elbow": 0.072,
-    "left_wrist": 0.062, "right_wrist": 0.062, "left_hip": 0.107, "right_hip": 0.107,
-    "left_knee": 0.087, "right_knee": 0.087, "left_ankle": 0.089, "right_ankle": 0.089,
+    "nose": 0.026,
+    "left_eye": 0.025,
+    "right_eye": 0.025,
+    "left_ear": 0.035,
+    "right_ear": 0.035,
+    "left_shoulder": 0.079,
+    "right_shoulder": 0.079,
+    "left_elbow": 0.072,
+    "right_elbow": 0.072,
+    "left_wrist": 0.062,
+    "right_wrist": 0.062,
+    "left_hip": 0.107,
+    "right_hip": 0.107,
+    "left_knee": 0.087,
+    "right_knee": 0.087,
+    "left_ankle": 0.089,
+    "right_ankle": 0.089,
 }
 # Names COCO lacks. PoseTrack18's head_bottom / head_top take the COCO eye values of their slots,
 # as MMPose's posetrack18 dataset_info does; Penn Action's single 'head' point takes the nose's.
@@ -55,8 +69,10 @@ def _mean(values: np.ndarray, which: np.ndarray) -> float:
 
 # --------------------------------------------------------------------------- corruption setting
 
-def restored_frames(original, output, corrupted, size, tol: float = 0.10,
-                    output_mask: np.ndarray | None = None) -> np.ndarray:
+
+def restored_frames(
+    original, output, corrupted, size, tol: float = 0.10, output_mask: np.ndarray | None = None
+) -> np.ndarray:
     """(T,) bool, for rows holding a corruption: every corrupted keypoint is back within
     ``tol * size`` of the original (and present in the output). False for clean rows."""
     ok = relative_error(original, output, size) <= tol
@@ -65,8 +81,9 @@ def restored_frames(original, output, corrupted, size, tol: float = 0.10,
     return corrupted.any(axis=1) & (ok | ~corrupted).all(axis=1)
 
 
-def restored_share(original, output, corrupted, size, tol: float = 0.10,
-                   output_mask: np.ndarray | None = None) -> float:
+def restored_share(
+    original, output, corrupted, size, tol: float = 0.10, output_mask: np.ndarray | None = None
+) -> float:
     """Share of corrupted rows restored (see :func:`restored_frames`); NaN without corruption."""
     rows = corrupted.any(axis=1)
     if not rows.any():
@@ -123,6 +140,7 @@ def mean_displacement(before, after, mask, size) -> float:
 
 # --------------------------------------------------------------------------- motion capture
 
+
 def mpjpe(pred, gt, mask=None) -> float:
     """Mean per-joint position error, in the unit of the inputs (pixels here)."""
     d = np.linalg.norm(np.asarray(pred, float) - np.asarray(gt, float), axis=-1)
@@ -146,6 +164,7 @@ def acceleration_error(pred, gt, frames, mask=None) -> float:
 
 # --------------------------------------------------------------------------- OKS AP
 
+
 def oks_sigmas(names) -> np.ndarray:
     """Per keypoint OKS sigma: COCO's by name, :data:`EXTRA_SIGMAS`, else :data:`DEFAULT_SIGMA`."""
     return np.array([COCO_SIGMAS.get(n, EXTRA_SIGMAS.get(n, DEFAULT_SIGMA)) for n in names])
@@ -162,9 +181,14 @@ def _clean_annotation(ann: dict, index: int) -> dict | None:
         box = [float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])]
     area = ann.get("area") or float(box[2] * box[3]) or 1.0
     return {
-        "id": index + 1, "image_id": ann["image_id"], "category_id": ann.get("category_id", 1),
-        "keypoints": kp.ravel().tolist(), "num_keypoints": int(vis.sum()),
-        "bbox": [float(b) for b in box], "area": float(area), "iscrowd": int(ann.get("iscrowd", 0)),
+        "id": index + 1,
+        "image_id": ann["image_id"],
+        "category_id": ann.get("category_id", 1),
+        "keypoints": kp.ravel().tolist(),
+        "num_keypoints": int(vis.sum()),
+        "bbox": [float(b) for b in box],
+        "area": float(area),
+        "iscrowd": int(ann.get("iscrowd", 0)),
         "score": float(ann.get("score", 1.0)),
     }
 

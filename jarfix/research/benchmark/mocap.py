@@ -12,6 +12,7 @@ sigmas times the person size) plus the outliers and swaps of :mod:`jarfix.resear
 No BVH library is used: the PyPI ones are either object-per-frame (slow) or pull in plotting
 stacks, and a BVH file is a small text format.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from jarfix.numerics.trajectory import running_median
 from jarfix.research.benchmark.corruption import DEFAULT_PROTOCOL, Corruption, corrupt_tracks
 from jarfix.research.benchmark.metrics import COCO_SIGMAS
 from jarfix.tracks import COCO17, COCO_SKELETON, Layout, Track
-from jarfix.numerics.trajectory import running_median
 
 COCO_LAYOUT = Layout(COCO17, COCO_SKELETON)
 FPS = 60.0
@@ -32,13 +33,20 @@ DATA = Path(__file__).resolve().parents[4] / "shared" / "data" / "mocap_cmu_bvh"
 
 # COCO name -> CC rig joint (CC's L/R are the character's own left/right, like COCO's)
 CC_JOINTS = {
-    "left_shoulder": "CC_Base_L_Upperarm", "right_shoulder": "CC_Base_R_Upperarm",
-    "left_elbow": "CC_Base_L_Forearm", "right_elbow": "CC_Base_R_Forearm",
-    "left_wrist": "CC_Base_L_Hand", "right_wrist": "CC_Base_R_Hand",
-    "left_hip": "CC_Base_L_Thigh", "right_hip": "CC_Base_R_Thigh",
-    "left_knee": "CC_Base_L_Calf", "right_knee": "CC_Base_R_Calf",
-    "left_ankle": "CC_Base_L_Foot", "right_ankle": "CC_Base_R_Foot",
-    "left_eye": "CC_Base_L_Eye", "right_eye": "CC_Base_R_Eye",
+    "left_shoulder": "CC_Base_L_Upperarm",
+    "right_shoulder": "CC_Base_R_Upperarm",
+    "left_elbow": "CC_Base_L_Forearm",
+    "right_elbow": "CC_Base_R_Forearm",
+    "left_wrist": "CC_Base_L_Hand",
+    "right_wrist": "CC_Base_R_Hand",
+    "left_hip": "CC_Base_L_Thigh",
+    "right_hip": "CC_Base_R_Thigh",
+    "left_knee": "CC_Base_L_Calf",
+    "right_knee": "CC_Base_R_Calf",
+    "left_ankle": "CC_Base_L_Foot",
+    "right_ankle": "CC_Base_R_Foot",
+    "left_eye": "CC_Base_L_Eye",
+    "right_eye": "CC_Base_R_Eye",
 }
 HEAD, NECK = "CC_Base_Head", "CC_Base_NeckTwist01"
 
@@ -86,11 +94,11 @@ def parse_bvh(text: str) -> BVH:
             stack.pop()
             i += 1
         elif tok == "OFFSET":
-            offsets[stack[-1]] = np.array(tokens[i + 1:i + 4], float)
+            offsets[stack[-1]] = np.array(tokens[i + 1 : i + 4], float)
             i += 4
         elif tok == "CHANNELS":
             n = int(tokens[i + 1])
-            channels[stack[-1]] = tokens[i + 2:i + 2 + n]
+            channels[stack[-1]] = tokens[i + 2 : i + 2 + n]
             i += 2 + n
         elif tok == "MOTION":
             break
@@ -101,11 +109,10 @@ def parse_bvh(text: str) -> BVH:
     n_frames = int(tokens[i + 2])  # MOTION Frames: n Frame Time: dt
     frame_time = float(tokens[i + 5])
     n_channels = sum(len(c) for c in channels)
-    values = np.array(tokens[i + 6:i + 6 + n_frames * n_channels], float)
+    values = np.array(tokens[i + 6 : i + 6 + n_frames * n_channels], float)
     if len(values) != n_frames * n_channels:
         raise ValueError(f"expected {n_frames} frames of {n_channels} channels")
-    return BVH(names, np.array(parents), np.array(offsets), channels,
-               values.reshape(n_frames, n_channels), frame_time)
+    return BVH(names, np.array(parents), np.array(offsets), channels, values.reshape(n_frames, n_channels), frame_time)
 
 
 def _rotation(axis: str, degrees: np.ndarray) -> np.ndarray:
@@ -113,9 +120,11 @@ def _rotation(axis: str, degrees: np.ndarray) -> np.ndarray:
     a = np.radians(degrees)
     c, s = np.cos(a), np.sin(a)
     one, zero = np.ones_like(a), np.zeros_like(a)
-    rows = {"X": [[one, zero, zero], [zero, c, -s], [zero, s, c]],
-            "Y": [[c, zero, s], [zero, one, zero], [-s, zero, c]],
-            "Z": [[c, -s, zero], [s, c, zero], [zero, zero, one]]}[axis]
+    rows = {
+        "X": [[one, zero, zero], [zero, c, -s], [zero, s, c]],
+        "Y": [[c, zero, s], [zero, one, zero], [-s, zero, c]],
+        "Z": [[c, -s, zero], [s, c, zero], [zero, zero, one]],
+    }[axis]
     return np.moveaxis(np.array(rows), -1, 0)
 
 
@@ -178,6 +187,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------- cameras
 
+
 @dataclass
 class Camera:
     """A pinhole camera: x_cam = R @ (X - center); pixel = f * x_cam[:2] / x_cam[2] + principal."""
@@ -206,9 +216,14 @@ def up_axis(keypoints: np.ndarray) -> np.ndarray:
     return up
 
 
-def random_camera(keypoints: np.ndarray, rng: np.random.Generator,
-                  image_size=(1920, 1080), height_px=(300.0, 600.0), focal_px=(1000.0, 2200.0),
-                  pitch_deg=(-5.0, 20.0)) -> Camera:
+def random_camera(
+    keypoints: np.ndarray,
+    rng: np.random.Generator,
+    image_size=(1920, 1080),
+    height_px=(300.0, 600.0),
+    focal_px=(1000.0, 2200.0),
+    pitch_deg=(-5.0, 20.0),
+) -> Camera:
     """A camera aimed at the subject's mean position (F, 17, 3 world keypoints) from a random yaw
     all around, a slight pitch (positive: looking down), a focal length drawn from
     ``focal_px``, at the distance that makes the subject's median head-to-foot extent
@@ -244,6 +259,7 @@ def random_camera(keypoints: np.ndarray, rng: np.random.Generator,
 
 # --------------------------------------------------------------------------- tracks
 
+
 def bvh_files(folder: str | Path = DATA) -> list[Path]:
     return sorted(Path(folder).glob("*.bvh"))
 
@@ -267,8 +283,9 @@ def glitches(world: np.ndarray, window: int = 9, threshold: float = 0.08) -> np.
     return np.linalg.norm(world - med, axis=-1) > threshold * stature
 
 
-def mocap_tracks(paths=None, seed: int = 0, cameras: int = 1, max_frames: int | None = None,
-                 image_size=(1920, 1080)) -> list[Track]:
+def mocap_tracks(
+    paths=None, seed: int = 0, cameras: int = 1, max_frames: int | None = None, image_size=(1920, 1080)
+) -> list[Track]:
     """Clean 2D tracks: every BVH file (default: all of the shared folder) seen by ``cameras``
     seeded random cameras (camera c of a file depends on the seed and the file name only).
     ``video`` is "<file stem>/cam<i>", frames count from 0 at 60 fps,
@@ -287,13 +304,13 @@ def mocap_tracks(paths=None, seed: int = 0, cameras: int = 1, max_frames: int | 
             xy, _ = project(world, camera)
             kp = np.concatenate([xy, np.full(xy.shape[:2] + (1,), 2.0)], axis=-1)
             kp[bad] = 0.0
-            tracks.append(Track(f"{path.stem}/cam{c}", 1, np.arange(len(kp)), kp,
-                                np.full(len(kp), -1), COCO_LAYOUT))
+            tracks.append(Track(f"{path.stem}/cam{c}", 1, np.arange(len(kp)), kp, np.full(len(kp), -1), COCO_LAYOUT))
     return tracks
 
 
-def detector_noise(tracks: list[Track], seed: int = 0, jitter: float = 0.5, rate: float = 0.05,
-                   protocol: str = DEFAULT_PROTOCOL) -> tuple[list[Track], list[Corruption]]:
+def detector_noise(
+    tracks: list[Track], seed: int = 0, jitter: float = 0.5, rate: float = 0.05, protocol: str = DEFAULT_PROTOCOL
+) -> tuple[list[Track], list[Corruption]]:
     """Detector-like copies of clean tracks: Gaussian jitter with a standard deviation per
     coordinate of ``jitter * sigma_k * size`` (COCO's OKS sigma of the joint, the person's
     box size per frame; 0.5 because COCO's sigmas are relative to sqrt(area), about half of

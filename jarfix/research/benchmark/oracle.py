@@ -1,17 +1,19 @@
 """The ceiling of JAR's replacement: the corrupted keypoints known, put where fix mode would put an
-outlier (jarfix.decide.outliers: trajectory_replacement, through_skeleton), with no detection and no acceptance test. Beside the
+outlier (jarfix.decide.outliers: trajectory_replacement, through_skeleton), with no detection and no acceptance
+test. Beside the
 protocol's oracle (jarfix.filters.oracle: linear interpolation of each keypoint's own
 trajectory), it shows how much of what JAR misses is the replacement, not the detection."""
+
 from __future__ import annotations
 
 import numpy as np
 
 from jarfix.angles.skeleton import build_tree
-from jarfix.filters import oracle
 from jarfix.decide.outliers import through_skeleton, trajectory_replacement
 from jarfix.decide.persistent import persistent_evidence
-from jarfix.refine.analysis import analyse_many, local_predictions
+from jarfix.filters import oracle
 from jarfix.numerics.trajectory import frame_grid
+from jarfix.refine.analysis import analyse_many, local_predictions
 
 
 def replacement_oracle(tracks, corrupted: list[np.ndarray], settings) -> list[np.ndarray]:
@@ -33,8 +35,14 @@ def replacement_oracle(tracks, corrupted: list[np.ndarray], settings) -> list[np
         pred, _ = local_predictions(xy, mask, a)
         evidence = persistent_evidence(xy, mask, tree)
         base = evidence.centre(xy, mask & ~gaps, a.base) if tree.virtual else None
-        placed = through_skeleton(xy, mask, gaps, trajectory_replacement(
-            xy, mask, gaps, pred, base, evidence.typical_positions(xy)), tree, settings)
+        placed = through_skeleton(
+            xy,
+            mask,
+            gaps,
+            trajectory_replacement(xy, mask, gaps, pred, base, evidence.typical_positions(xy)),
+            tree,
+            settings,
+        )
         t = tracks[i]
         outs[i] = np.where((t.mask & corrupted[i])[..., None], placed[rows], t.xy)
     return outs

@@ -31,6 +31,7 @@ central difference, % of size per frame); :func:`calibration` bins the proposals
 (jarfix.review.proposals) against the share that are drawn errors; :func:`independent_check`
 judges each correction against an independent labelling of the same footage.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -46,21 +47,36 @@ SPARSE_STEP = 4  # every 4th frame labelled, as PoseTrack's sparse part
 FRAME_STEP = 2  # the 60 fps motion capture taken at 30 fps
 REALISTIC_RATE = 0.01  # drawn errors per labelled pose
 CONFIDENCE_EDGES = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)  # calibration bins (the last one closed)
-COUNTS = ("keypoints", "corrupted", "proposed", "proposed_true", "swapped", "swapped_true", "moved", "moved_true",
-          "restored")
+COUNTS = (
+    "keypoints",
+    "corrupted",
+    "proposed",
+    "proposed_true",
+    "swapped",
+    "swapped_true",
+    "moved",
+    "moved_true",
+    "restored",
+)
 CORRECTION_REASONS = (OUTLIER, SWAP)
 
 
 # --------------------------------------------------------------------------- labelled motion capture
+
 
 def subsample(track: Track, step: int, offset: int = 0, renumber: int = 1) -> Track:
     """The rows of ``track`` whose frame is ``offset`` modulo ``step``, frames divided by ``renumber``
     (``renumber=step, offset=0``: every step-th frame as a video of 1/step the frame rate)."""
     rows = np.flatnonzero(track.frames % step == offset % step)
     kp = track.keypoints[rows].copy()
-    return dataclasses.replace(track, frames=track.frames[rows] // renumber, keypoints=kp,
-                               annotations=track.annotations[rows].copy(), original=kp.copy(),
-                               reason=np.zeros(kp.shape[:2], np.int8))
+    return dataclasses.replace(
+        track,
+        frames=track.frames[rows] // renumber,
+        keypoints=kp,
+        annotations=track.annotations[rows].copy(),
+        original=kp.copy(),
+        reason=np.zeros(kp.shape[:2], np.int8),
+    )
 
 
 def local_speed(track: Track) -> np.ndarray:
@@ -102,8 +118,14 @@ class Labelled:
     group: list
 
 
-def labelled_mocap(tracks: list[Track], noise: float, seed: int, sparse_step: int = 1,
-                   frame_step: int = FRAME_STEP, groups: dict | None = None) -> Labelled:
+def labelled_mocap(
+    tracks: list[Track],
+    noise: float,
+    seed: int,
+    sparse_step: int = 1,
+    frame_step: int = FRAME_STEP,
+    groups: dict | None = None,
+) -> Labelled:
     """Clean motion-capture tracks (:func:`jarfix.research.benchmark.mocap.mocap_tracks`; ``video`` is
     "<trial>/cam<c>") at 1/``frame_step`` of their frame rate, labelled every ``sparse_step``-th frame
     (track i on the frames i mod sparse_step) with :func:`click_noise`. The speed is measured on the
@@ -115,11 +137,17 @@ def labelled_mocap(tracks: list[Track], noise: float, seed: int, sparse_step: in
         rows = np.flatnonzero(dense.frames % sparse_step == i % sparse_step)
         truth.append(subsample(dense, sparse_step, i))
         speed.append(local_speed(dense)[rows])
-    return Labelled(truth, click_noise(truth, noise, seed), speed, [t.person_size() for t in truth],
-                    [group_of.get(str(t.video).split("/")[0], "other") for t in truth])
+    return Labelled(
+        truth,
+        click_noise(truth, noise, seed),
+        speed,
+        [t.person_size() for t in truth],
+        [group_of.get(str(t.video).split("/")[0], "other") for t in truth],
+    )
 
 
 # --------------------------------------------------------------------------- counting
+
 
 def keypoint_outcomes(clean_xy, input_xy, output_xy, reason, mask, size, corrupted) -> dict[str, np.ndarray]:
     """(T, K) bool per outcome of one track (module docstring): ``clean_xy`` the labels before any drawn
@@ -131,8 +159,17 @@ def keypoint_outcomes(clean_xy, input_xy, output_xy, reason, mask, size, corrupt
     swapped = mask & (np.asarray(reason) == SWAP)
     moved = mask & (relative_error(input_xy, output_xy, size) > MOVE_TOL)
     restored = corrupted & (relative_error(clean_xy, output_xy, size) <= MOVE_TOL)
-    return {"keypoints": mask, "corrupted": corrupted, "proposed": proposed, "proposed_true": proposed & corrupted,
-            "swapped": swapped, "swapped_true": swapped & corrupted, "moved": moved, "moved_true": moved & corrupted, "restored": restored}
+    return {
+        "keypoints": mask,
+        "corrupted": corrupted,
+        "proposed": proposed,
+        "proposed_true": proposed & corrupted,
+        "swapped": swapped,
+        "swapped_true": swapped & corrupted,
+        "moved": moved,
+        "moved_true": moved & corrupted,
+        "restored": restored,
+    }
 
 
 def tally(outcomes: dict[str, np.ndarray], which: np.ndarray | None = None) -> dict[str, int]:
@@ -150,15 +187,18 @@ def _share(num: int, den: int, scale: float = 100.0) -> float:
 
 def rates(counts: dict[str, int]) -> dict[str, float]:
     """Per 1,000 labelled keypoints: false proposals (and the swaps among them) and false moves (of
-    keypoints without a drawn error); precision of the proposals and of the moves (% that carry a drawn error); recall (% of
+    keypoints without a drawn error); precision of the proposals and of the moves (% that carry a drawn error);
+    recall (% of
     the drawn-error keypoints restored). NaN where the denominator is 0."""
     c = counts
-    return {"false_proposed_per_1000": _share(c["proposed"] - c["proposed_true"], c["keypoints"], 1000),
-            "of_them_swapped_per_1000": _share(c["swapped"] - c["swapped_true"], c["keypoints"], 1000),
-            "false_moved_per_1000": _share(c["moved"] - c["moved_true"], c["keypoints"], 1000),
-            "precision_proposed_%": _share(c["proposed_true"], c["proposed"]),
-            "precision_moved_%": _share(c["moved_true"], c["moved"]),
-            "recall_%": _share(c["restored"], c["corrupted"])}
+    return {
+        "false_proposed_per_1000": _share(c["proposed"] - c["proposed_true"], c["keypoints"], 1000),
+        "of_them_swapped_per_1000": _share(c["swapped"] - c["swapped_true"], c["keypoints"], 1000),
+        "false_moved_per_1000": _share(c["moved"] - c["moved_true"], c["keypoints"], 1000),
+        "precision_proposed_%": _share(c["proposed_true"], c["proposed"]),
+        "precision_moved_%": _share(c["moved_true"], c["moved"]),
+        "recall_%": _share(c["restored"], c["corrupted"]),
+    }
 
 
 def speed_terciles(speeds: list[np.ndarray], masks: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -171,6 +211,7 @@ def speed_terciles(speeds: list[np.ndarray], masks: list[np.ndarray]) -> tuple[n
 
 
 # --------------------------------------------------------------------------- calibration
+
 
 def proposal_is_real(changed: np.ndarray, corrupted_rows: np.ndarray) -> bool:
     """A proposal (its (n, K) ``changed`` keypoints over its rows) is a real error when at least half
@@ -192,6 +233,7 @@ def calibration(confidences, real, edges=CONFIDENCE_EDGES) -> list[dict]:
 
 
 # --------------------------------------------------------------------------- independent labelling
+
 
 def nearest_pose(xy: np.ndarray, mask: np.ndarray, others: list[tuple[np.ndarray, np.ndarray]]) -> int | None:
     """The index of the pose among ``others`` ((K, 2) xy, (K,) mask each, in the same keypoint order)
@@ -235,9 +277,16 @@ def independent_check(refined: list[Track], other: list[Track], confidence: dict
             for k in np.flatnonzero(np.isin(t.reason[r], CORRECTION_REASONS) & labelled[r] & om):
                 before = float(np.linalg.norm(t.original[r, k, :2] - oxy[k]))
                 after = float(np.linalg.norm(t.keypoints[r, k, :2] - oxy[k]))
-                out.append({"track": ti, "frame": int(t.frames[r]), "keypoint": names[k],
-                            "kind": "swap" if t.reason[r, k] == SWAP else "outlier",
-                            "before_px": before, "after_px": after, "farther": after > before,
-                            "confidence": (confidence or {}).get((ti, int(r), int(k)), float("nan"))})
+                out.append(
+                    {
+                        "track": ti,
+                        "frame": int(t.frames[r]),
+                        "keypoint": names[k],
+                        "kind": "swap" if t.reason[r, k] == SWAP else "outlier",
+                        "before_px": before,
+                        "after_px": after,
+                        "farther": after > before,
+                        "confidence": (confidence or {}).get((ti, int(r), int(k)), float("nan")),
+                    }
+                )
     return out
-

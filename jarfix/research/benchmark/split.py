@@ -10,13 +10,18 @@
 - Motion capture (``mocap_cmu_bvh``): the validation trials are a walk of each subject, the punches,
   the swordplay and four dance trials; the other trials are the tuning part.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
 
 MOCAP_VALIDATION = ("002_01", "002_05", "002_07", "003_02", "005_05", "005_06", "005_07", "005_08")
-MOCAP_GROUPS = {"walk": ("002_01", "003_02"), "punch": ("002_05",), "swordplay": ("002_07",),
-                "dance": ("005_05", "005_06", "005_07", "005_08")}
+MOCAP_GROUPS = {
+    "walk": ("002_01", "003_02"),
+    "punch": ("002_05",),
+    "swordplay": ("002_07",),
+    "dance": ("005_05", "005_06", "005_07", "005_08"),
+}
 PENN_MORE_STEP = 4
 
 

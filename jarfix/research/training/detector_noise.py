@@ -1,6 +1,7 @@
 """Detector-like noise for the refiner's synthetic training windows (``SynthConfig.detector()``):
 what a pose estimator does to limb angles, as opposed to the annotation noise of
 :func:`jarfix.research.training.synth.corrupt`."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,8 +32,11 @@ def corrupt_detector(rng: np.random.Generator, clean: np.ndarray) -> tuple[np.nd
     sigma = loguniform(rng, *DETECTOR_JITTER_DEG, n)
     sigma = np.where(rng.random(n) < DETECTOR_DISTAL[0], sigma * DETECTOR_DISTAL[1], sigma) * DEG
     drift = loguniform(rng, *DETECTOR_DRIFT_DEG, n) * DEG
-    noisy = (clean + rng.standard_normal((n, w)) * sigma[:, None]
-             + smooth_noise(rng, n, w, loguniform(rng, 0.5, 4.0, n)) * drift[:, None])
+    noisy = (
+        clean
+        + rng.standard_normal((n, w)) * sigma[:, None]
+        + smooth_noise(rng, n, w, loguniform(rng, 0.5, 4.0, n)) * drift[:, None]
+    )
     start = rng.random((n, w)) < rng.uniform(*DETECTOR_FAILURE_RATE, (n, 1))
     length = rng.integers(DETECTOR_FAILURE_FRAMES[0], DETECTOR_FAILURE_FRAMES[1] + 1, (n, w))
     offset = rng.uniform(*DETECTOR_FAILURE_DEG, (n, w)) * DEG * rng.choice([-1.0, 1.0], (n, w))
@@ -40,12 +44,13 @@ def corrupt_detector(rng: np.random.Generator, clean: np.ndarray) -> tuple[np.nd
     err = np.zeros((n, w))
     for d in range(DETECTOR_FAILURE_FRAMES[1]):  # each failure holds its offset (plus jitter) for its length
         on = np.zeros((n, w), bool)
-        on[:, d:] = start[:, :w - d] & (length[:, :w - d] > d)
+        on[:, d:] = start[:, : w - d] & (length[:, : w - d] > d)
         src = np.zeros((n, w))
-        src[:, d:] = offset[:, :w - d]
+        src[:, d:] = offset[:, : w - d]
         err = np.where(on & ~failed, src + rng.normal(0, 5, (n, w)) * DEG, err)
         failed |= on
     noisy = noisy + np.where(failed, (err + np.pi) % (2 * np.pi) - np.pi, 0.0)  # never more than pi
     low = (failed & (rng.random((n, w)) < DETECTOR_FAILURE_LOW_CONFIDENCE)) | (
-        ~failed & (rng.random((n, w)) < DETECTOR_FALSE_LOW_CONFIDENCE))
+        ~failed & (rng.random((n, w)) < DETECTOR_FALSE_LOW_CONFIDENCE)
+    )
     return noisy, low

@@ -1,5 +1,6 @@
 """What scripts/train.py and scripts/compare_models.py share: error in degrees², the Savitzky-Golay
 reference, batched forward passes, and real limb-angle tracks from ../shared/data (needs torch)."""
+
 from __future__ import annotations
 
 import glob
@@ -39,8 +40,14 @@ def predict_windows(model, x, obs, device="cpu", batch=2048):
     out = []
     with torch.inference_mode():
         for i in range(0, len(x), batch):
-            out.append(model(torch.from_numpy(x[i:i + batch]).to(device),
-                             torch.from_numpy(obs[i:i + batch].astype(np.float32)).to(device)).cpu().numpy())
+            out.append(
+                model(
+                    torch.from_numpy(x[i : i + batch]).to(device),
+                    torch.from_numpy(obs[i : i + batch].astype(np.float32)).to(device),
+                )
+                .cpu()
+                .numpy()
+            )
     return np.concatenate(out)
 
 
@@ -120,8 +127,13 @@ def refine_by_length(model, seqs, obs, stride, device):
     lengths = np.array([len(a) for a in seqs])
     for L in np.unique(lengths):
         idx = np.flatnonzero(lengths == L)
-        r = refine_angles(np.stack([seqs[i] for i in idx]), None if obs is None else np.stack([obs[i] for i in idx]),
-                          model=model, stride=stride, device=device)
+        r = refine_angles(
+            np.stack([seqs[i] for i in idx]),
+            None if obs is None else np.stack([obs[i] for i in idx]),
+            model=model,
+            stride=stride,
+            device=device,
+        )
         for j, i in enumerate(idx):
             out[i] = r.angles[j]
     return out

@@ -1,5 +1,6 @@
 """Random signals the synthetic training windows are made of (jarfix.research.training.synth and
 jarfix.research.training.detector_noise)."""
+
 from __future__ import annotations
 
 import numpy as np

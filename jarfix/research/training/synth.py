@@ -10,6 +10,7 @@ Everything here works on plain numpy arrays, in **radians**, shaped (batch, wind
   extensions listed in docs/model.md), corrupts them with jitter and outliers as in Section III-C,
   drops samples (``observed`` flag) and fills the gaps by linear interpolation.
 """
+
 from __future__ import annotations
 
 import json
@@ -20,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jarfix.research.training.signals import DEG, loguniform, smooth_noise
-from jarfix.research.training.detector_noise import corrupt_detector
 from jarfix.numerics.trajectory import fill_missing
+from jarfix.research.training.detector_noise import corrupt_detector
+from jarfix.research.training.signals import DEG, loguniform, smooth_noise
 
 ORDER = 8
 RANGES_FILE = "fourier_ranges.json"
@@ -49,14 +50,26 @@ def fourier_eval(coef: np.ndarray, phase: np.ndarray) -> np.ndarray:
     order = (coef.shape[-1] - 1) // 2
     k = np.arange(1, order + 1)
     ang = 2 * np.pi * phase[..., None] * k  # (..., n, order)
-    a, b = coef[..., None, 1:order + 1], coef[..., None, order + 1:]
+    a, b = coef[..., None, 1 : order + 1], coef[..., None, order + 1 :]
     return coef[..., :1] + (a * np.cos(ang) + b * np.sin(ang)).sum(-1)
 
 
-_JOINTS = (("Pelvi", "pelvis"), ("Hip", "hip"), ("Knee", "knee"), ("Ankle", "ankle"),
-           ("DorsiPlan", "ankle"), ("Foot", "foot"), ("ForeFoot", "foot"), ("Thorax", "thorax"),
-           ("Spine", "spine"), ("Head", "head"), ("Neck", "neck"), ("Shoulder", "shoulder"),
-           ("Elbow", "elbow"), ("Wrist", "wrist"))
+_JOINTS = (
+    ("Pelvi", "pelvis"),
+    ("Hip", "hip"),
+    ("Knee", "knee"),
+    ("Ankle", "ankle"),
+    ("DorsiPlan", "ankle"),
+    ("Foot", "foot"),
+    ("ForeFoot", "foot"),
+    ("Thorax", "thorax"),
+    ("Spine", "spine"),
+    ("Head", "head"),
+    ("Neck", "neck"),
+    ("Shoulder", "shoulder"),
+    ("Elbow", "elbow"),
+    ("Wrist", "wrist"),
+)
 
 
 def _joint_of(name: str) -> str | None:
@@ -140,14 +153,21 @@ def fit_normative(data_dir: str | Path) -> dict:
     joints = {}
     for joint, coefs in sorted(per_joint.items()):
         c = np.array(coefs)
-        joints[joint] = {"n_curves": len(c), "min": np.round(c.min(0), 4).tolist(),
-                         "max": np.round(c.max(0), 4).tolist()}
+        joints[joint] = {
+            "n_curves": len(c),
+            "min": np.round(c.min(0), 4).tolist(),
+            "max": np.round(c.max(0), 4).tolist(),
+        }
     return {
         "description": "8th-order Fourier series (eq. 8) fitted by least squares to normative gait angle "
-                       "curves (mean, mean-SD, mean+SD); coefficients in degrees, phase in cycles, "
-                       "order [a0, a1..a8, b1..b8]",
-        "order": ORDER, "unit": "degree", "fit_rmse_deg_median": float(np.median(rmse)),
-        "fit_rmse_deg_max": float(np.max(rmse)), "joints": joints, "templates": templates,
+        "curves (mean, mean-SD, mean+SD); coefficients in degrees, phase in cycles, "
+        "order [a0, a1..a8, b1..b8]",
+        "order": ORDER,
+        "unit": "degree",
+        "fit_rmse_deg_median": float(np.median(rmse)),
+        "fit_rmse_deg_max": float(np.max(rmse)),
+        "joints": joints,
+        "templates": templates,
     }
 
 
@@ -166,31 +186,40 @@ class SynthConfig:
 
     window: int = 100
     # mixture weights of the clean-motion families
-    p_paper: float = 0.25      # Fourier gait curve, T = 100 frames, as in the paper
-    p_warp: float = 0.25       # Fourier curve with random period, time warping, holds, scale
-    p_spline: float = 0.30     # smooth random (non-periodic) motion
-    p_static: float = 0.20     # still segments joined by quick smooth moves
-    p_rotation: float = 0.10   # extra linear drift (whole-body rotation), added on top of any family
-    jitter_3sigma_deg: float = 45.0      # 3σ of the jitter is below this (paper)
-    p_small_jitter: float = 0.5          # share of windows with annotation-level jitter (σ 0.2-4°)
-    outlier_rate: float = 0.05           # share of erroneous frames (paper: 5 %)
-    outlier_rate_spread: bool = True     # draw the rate per window in [0, 2*rate] (mean = rate)
-    outlier_3sigma_deg: float = 135.0    # 3σ of the outlier noise is up to this (paper)
-    secondary_3sigma: float = 6.0        # count of secondary abnormal frames ~ |N(0, σ)|, 3σ < 6
-    p_missing: float = 0.6               # share of windows with missing samples
-    p_persistent: float = 0.0            # share of windows with runs of constant-offset outliers
-    persistent_max_run: int = 8          # ... of 1 to this many consecutive observed samples
-    paper_only: bool = False             # only the paper's data: Fourier, T=100, nothing missing
-    noise: str = "annotation"            # or "detector": jarfix.research.training.detector_noise (every sample jittered)
+    p_paper: float = 0.25  # Fourier gait curve, T = 100 frames, as in the paper
+    p_warp: float = 0.25  # Fourier curve with random period, time warping, holds, scale
+    p_spline: float = 0.30  # smooth random (non-periodic) motion
+    p_static: float = 0.20  # still segments joined by quick smooth moves
+    p_rotation: float = 0.10  # extra linear drift (whole-body rotation), added on top of any family
+    jitter_3sigma_deg: float = 45.0  # 3σ of the jitter is below this (paper)
+    p_small_jitter: float = 0.5  # share of windows with annotation-level jitter (σ 0.2-4°)
+    outlier_rate: float = 0.05  # share of erroneous frames (paper: 5 %)
+    outlier_rate_spread: bool = True  # draw the rate per window in [0, 2*rate] (mean = rate)
+    outlier_3sigma_deg: float = 135.0  # 3σ of the outlier noise is up to this (paper)
+    secondary_3sigma: float = 6.0  # count of secondary abnormal frames ~ |N(0, σ)|, 3σ < 6
+    p_missing: float = 0.6  # share of windows with missing samples
+    p_persistent: float = 0.0  # share of windows with runs of constant-offset outliers
+    persistent_max_run: int = 8  # ... of 1 to this many consecutive observed samples
+    paper_only: bool = False  # only the paper's data: Fourier, T=100, nothing missing
+    noise: str = "annotation"  # or "detector": jarfix.research.training.detector_noise (every sample jittered)
 
     @classmethod
-    def paper(cls, window: int = 100) -> "SynthConfig":
-        return cls(window=window, p_paper=1.0, p_warp=0, p_spline=0, p_static=0, p_rotation=0,
-                   p_small_jitter=0.0, outlier_rate_spread=False, p_missing=0.0, paper_only=True)
-
+    def paper(cls, window: int = 100) -> SynthConfig:
+        return cls(
+            window=window,
+            p_paper=1.0,
+            p_warp=0,
+            p_spline=0,
+            p_static=0,
+            p_rotation=0,
+            p_small_jitter=0.0,
+            outlier_rate_spread=False,
+            p_missing=0.0,
+            paper_only=True,
+        )
 
     @classmethod
-    def detector(cls, window: int = 100) -> "SynthConfig":
+    def detector(cls, window: int = 100) -> SynthConfig:
         """The mixture of clean motions with detector noise (jarfix.research.training.detector_noise); fewer
         missing-sample windows (a detector sees every frame, but drops low-confidence points)."""
         return cls(window=window, p_missing=0.3, noise="detector")
@@ -219,8 +248,9 @@ def _warp_family(rng, ranges, n, w):
     coef = _fourier_coefs(rng, ranges, n)
     coef[:, 1:] *= loguniform(rng, 0.3, 3.0, n)[:, None]  # amplitude (other joints, views)
     period = loguniform(rng, 15, 250, n)  # frames per cycle (30 fps video: ~30 for walking)
-    rate = np.exp(0.5 * smooth_noise(rng, n, w, loguniform(rng, 0.3, 3, n))
-                  * rng.uniform(0, 1, (n, 1)))  # time warping: speed changes within the window
+    rate = np.exp(
+        0.5 * smooth_noise(rng, n, w, loguniform(rng, 0.3, 3, n)) * rng.uniform(0, 1, (n, 1))
+    )  # time warping: speed changes within the window
     hold = smooth_noise(rng, n, w, loguniform(rng, 0.5, 3, n)) > rng.uniform(0.5, 3, (n, 1))
     rate = np.where(hold & (rng.random((n, 1)) < 0.3), 0.0, rate)  # static holds
     phase = rng.random((n, 1)) + np.cumsum(rate, 1) / period[:, None]
@@ -252,8 +282,12 @@ def clean_windows(rng: np.random.Generator, n: int, cfg: SynthConfig, ranges: di
     w = cfg.window
     p = np.array([cfg.p_paper, cfg.p_warp, cfg.p_spline, cfg.p_static], float)
     counts = rng.multinomial(n, p / p.sum())
-    parts = [_paper_family(rng, ranges, counts[0], w), _warp_family(rng, ranges, counts[1], w),
-             _spline_family(rng, counts[2], w), _static_family(rng, counts[3], w)]
+    parts = [
+        _paper_family(rng, ranges, counts[0], w),
+        _warp_family(rng, ranges, counts[1], w),
+        _spline_family(rng, counts[2], w),
+        _static_family(rng, counts[3], w),
+    ]
     x = np.concatenate(parts)[rng.permutation(n)]
     if cfg.p_rotation > 0:  # whole-body rotation: steady drift, σ 1°/frame
         rot = rng.random(n) < cfg.p_rotation
@@ -321,8 +355,7 @@ def missing_mask(rng: np.random.Generator, n: int, cfg: SynthConfig) -> np.ndarr
     return obs
 
 
-def persistent_runs(rng: np.random.Generator, noisy: np.ndarray, observed: np.ndarray,
-                    cfg: SynthConfig) -> np.ndarray:
+def persistent_runs(rng: np.random.Generator, noisy: np.ndarray, observed: np.ndarray, cfg: SynthConfig) -> np.ndarray:
     """``noisy`` with, in a ``cfg.p_persistent`` share of the windows, one or two runs of 1 to
     ``cfg.persistent_max_run`` consecutive *observed* samples that carry one offset (20-120 degrees,
     either sign) drifting by a random walk of 2 degrees per sample: a displaced keypoint an annotator
@@ -333,14 +366,13 @@ def persistent_runs(rng: np.random.Generator, noisy: np.ndarray, observed: np.nd
         for _ in range(int(rng.integers(1, 3))):
             length = int(rng.integers(1, cfg.persistent_max_run + 1))
             start = int(rng.integers(0, max(len(samples) - length, 0) + 1))
-            run = samples[start:start + length]
+            run = samples[start : start + length]
             offset = rng.uniform(20, 120) * DEG * rng.choice([-1.0, 1.0])
             out[i, run] += offset + np.cumsum(rng.normal(0, 2 * DEG, len(run)))
     return out
 
 
-def generate(rng: np.random.Generator | int, n: int, cfg: SynthConfig | None = None,
-             ranges: dict | None = None):
+def generate(rng: np.random.Generator | int, n: int, cfg: SynthConfig | None = None, ranges: dict | None = None):
     """``n`` training windows: (noisy_filled, observed, clean), float32/bool arrays (n, window), radians.
 
     ``noisy_filled`` holds the corrupted angles with unobserved samples linearly interpolated.
@@ -372,8 +404,10 @@ def _main(argv=None):
     args = ap.parse_args(argv)
     ranges = fit_normative(args.fit)
     Path(args.out).write_text(json.dumps(ranges, separators=(",", ":")) + "\n")
-    print(f"{len(ranges['templates'])} templates, {len(ranges['joints'])} joints, fit RMSE median "
-          f"{ranges['fit_rmse_deg_median']:.3f}° max {ranges['fit_rmse_deg_max']:.3f}° -> {args.out}")
+    print(
+        f"{len(ranges['templates'])} templates, {len(ranges['joints'])} joints, fit RMSE median "
+        f"{ranges['fit_rmse_deg_median']:.3f}° max {ranges['fit_rmse_deg_max']:.3f}° -> {args.out}"
+    )
 
 
 if __name__ == "__main__":

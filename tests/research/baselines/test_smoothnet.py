@@ -1,4 +1,5 @@
 """Fast checks of the compared architectures (jarfix.research.baselines.smoothnet) and the shipped SmoothNet weights."""
+
 from importlib import resources
 
 import numpy as np

@@ -1,4 +1,5 @@
 """scripts/analyse_track_ends.py: the reasons for misses, and the script on Bonn sparse (../shared/data)."""
+
 from __future__ import annotations
 
 import re
@@ -26,8 +27,9 @@ def test_the_counts_add_up_on_bonn_sparse(shared_data):
     rows = re.findall(r"^\| (replaced, but|never a|a candidate)[^|]*\|(.*)\| (\d+) \|$", out, re.M)
     assert sum(int(total) for *_, total in rows) == missed
     replaced = int(re.search(r"(\d+) corrupted keypoint-frames replaced", out).group(1))
-    both, jar_only, other_only, neither = map(int, re.search(
-        r"both right (\d+), JAR's only (\d+), the other only (\d+), neither (\d+)", out).groups())
+    both, jar_only, other_only, neither = map(
+        int, re.search(r"both right (\d+), JAR's only (\d+), the other only (\d+), neither (\d+)", out).groups()
+    )
     assert both + jar_only + other_only + neither == replaced
     jar_row = float(re.search(r"^\| JAR's \| ([\d.]+) \|", out, re.M).group(1))
     assert jar_row == round(100 * (both + jar_only) / replaced, 1)

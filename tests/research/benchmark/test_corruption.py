@@ -128,7 +128,9 @@ def test_labelled_protocol_runs_span_labelled_rows_whatever_the_gap():
             assert len(set(r.kind[rows])) == 1
             assert len(rows) <= 8 and np.ptp(rows) < 8  # one run of neighbouring rows (gaps where not visible)
         np.testing.assert_array_equal(r.event > 0, r.frames)
-        np.testing.assert_array_equal(r.at_track_end, np.isin(np.arange(len(frames)), [0, 1, len(frames) - 2, len(frames) - 1]))
+        np.testing.assert_array_equal(
+            r.at_track_end, np.isin(np.arange(len(frames)), [0, 1, len(frames) - 2, len(frames) - 1])
+        )
 
 
 def test_labelled_displacement_drifts_from_row_to_row():

@@ -65,9 +65,18 @@ def test_mocap_figures():
 
 def _doc(points, area=10000.0):
     images = [{"id": i + 1, "file_name": f"{i}.jpg"} for i in range(len(points))]
-    anns = [{"id": i + 1, "image_id": i + 1, "category_id": 1, "track_id": 0,
-             "keypoints": np.c_[p, np.full(17, 2.0)].ravel().tolist(), "area": area,
-             "bbox": [0, 0, 100, 100]} for i, p in enumerate(points)]
+    anns = [
+        {
+            "id": i + 1,
+            "image_id": i + 1,
+            "category_id": 1,
+            "track_id": 0,
+            "keypoints": np.c_[p, np.full(17, 2.0)].ravel().tolist(),
+            "area": area,
+            "bbox": [0, 0, 100, 100],
+        }
+        for i, p in enumerate(points)
+    ]
     anns.append({"id": 99, "image_id": 1, "category_id": 1, "keypoints": [0.0] * 51})  # no point
     cats = [{"id": 1, "name": "person", "keypoints": list(COCO17), "skeleton": []}]
     return {"images": images, "annotations": anns, "categories": cats}

@@ -1,4 +1,5 @@
 """scripts/pool_seeds.py: bench.py outputs of several seeds pooled per set, with Wilson intervals."""
+
 from __future__ import annotations
 
 import sys
@@ -16,10 +17,24 @@ HEADER = "| set | method | displace | swap | snap | run 1 | run 2 | run 3-4 | ru
 def bench_output(corrupted: list[int], restored: list[float], restored_all: float, damage: float) -> str:
     """A bench.py --markdown output with one set: (corrupted frames) and jar rows of the breakdown."""
     row = lambda method, values: f"| penn | {method} | " + " | ".join(str(v) for v in values) + " |"  # noqa: E731
-    return "\n".join([
-        "### outliers", "", "| set | method | restored_% | damage_% |", "|---|---|---|---|",
-        f"| penn | jar | {restored_all} | {damage} |", "| penn | none | 0.0 | 0.0 |", "",
-        "### breakdown", "", HEADER, "|" + "---|" * 12, row("(corrupted frames)", corrupted), row("jar", restored), ""])
+    return "\n".join(
+        [
+            "### outliers",
+            "",
+            "| set | method | restored_% | damage_% |",
+            "|---|---|---|---|",
+            f"| penn | jar | {restored_all} | {damage} |",
+            "| penn | none | 0.0 | 0.0 |",
+            "",
+            "### breakdown",
+            "",
+            HEADER,
+            "|" + "---|" * 12,
+            row("(corrupted frames)", corrupted),
+            row("jar", restored),
+            "",
+        ]
+    )
 
 
 def test_wilson_interval_matches_the_textbook_values():

@@ -1,4 +1,5 @@
 """jarfix.research.benchmark.precision on synthetic tracks, and video 000001 against its independent labelling."""
+
 from __future__ import annotations
 
 import sys
@@ -47,8 +48,9 @@ def test_click_noise_has_the_asked_spread_and_leaves_the_rest():
 
 def test_labelled_mocap_halves_the_rate_labels_every_4th_frame_and_measures_speed_on_every_frame():
     tracks = [track(standing(80, velocity=(1.0, 0.0)), video=f"{v}/cam0") for v in ("002_05", "005_05", "009_01")]
-    lab = precision.labelled_mocap(tracks, 0.0, seed=0, sparse_step=4, groups={"punch": ("002_05",),
-                                                                               "dance": ("005_05",)})
+    lab = precision.labelled_mocap(
+        tracks, 0.0, seed=0, sparse_step=4, groups={"punch": ("002_05",), "dance": ("005_05",)}
+    )
     assert lab.group == ["punch", "dance", "other"]
     for i, t in enumerate(lab.truth):
         assert np.array_equal(t.frames, np.arange(i % 4, 40, 4))  # 30 fps frames, track i on frames i mod 4
@@ -81,8 +83,17 @@ def test_outcomes_count_proposals_moves_and_restored_keypoints():
     mask[0, 0] = False
     o = precision.keypoint_outcomes(clean, given, out, reason, mask, np.full(10, 100.0), corrupted)
     counts = precision.tally(o)
-    assert counts == {"keypoints": 169, "corrupted": 1, "proposed": 3, "proposed_true": 1, "swapped": 1,
-                      "swapped_true": 0, "moved": 2, "moved_true": 1, "restored": 1}
+    assert counts == {
+        "keypoints": 169,
+        "corrupted": 1,
+        "proposed": 3,
+        "proposed_true": 1,
+        "swapped": 1,
+        "swapped_true": 0,
+        "moved": 2,
+        "moved_true": 1,
+        "restored": 1,
+    }
     r = precision.rates(counts)
     assert r["false_proposed_per_1000"] == pytest.approx(2000 / 169)
     assert r["false_moved_per_1000"] == pytest.approx(1000 / 169)
@@ -114,8 +125,9 @@ def test_a_proposal_is_real_when_half_of_its_keypoints_carry_a_drawn_error():
 
 
 def test_calibration_bins_close_the_last_bin():
-    rows = precision.calibration([0.0, 0.05, 0.3, 0.95, 1.0, 1.0], [False, True, True, True, True, False],
-                                 edges=(0.0, 0.1, 0.5, 1.0))
+    rows = precision.calibration(
+        [0.0, 0.05, 0.3, 0.95, 1.0, 1.0], [False, True, True, True, True, False], edges=(0.0, 0.1, 0.5, 1.0)
+    )
     assert [(r["proposals"], r["real"]) for r in rows] == [(2, 1), (1, 1), (3, 2)]
     assert rows[2]["real_%"] == pytest.approx(200 / 3)
     assert np.isnan(precision.calibration([], [], edges=(0.0, 1.0))[0]["real_%"])
@@ -134,8 +146,10 @@ def test_independent_check_judges_each_correction_against_the_nearest_other_pers
     mine.reason[2, 9], mine.reason[3, 9], mine.reason[4, 10] = OUTLIER, SWAP, OUTLIER
     mine.reason[1, 4] = SMOOTHED  # not a correction
     rows = precision.independent_check([mine], [far, near_gap], {(0, 2, 9): 0.7})
-    assert [(r["frame"], r["keypoint"], r["kind"], r["farther"]) for r in rows] == \
-        [(2, "left_wrist", "outlier", True), (3, "left_wrist", "swap", False)]
+    assert [(r["frame"], r["keypoint"], r["kind"], r["farther"]) for r in rows] == [
+        (2, "left_wrist", "outlier", True),
+        (3, "left_wrist", "swap", False),
+    ]
     assert rows[0]["before_px"] == pytest.approx(2.0) and rows[0]["after_px"] == pytest.approx(38.0)
     assert rows[0]["confidence"] == 0.7 and np.isnan(rows[1]["confidence"])
     assert precision.independent_check([mine], [track(standing(2), frames=[10, 11])]) == []
@@ -149,13 +163,25 @@ def test_no_correction_on_000001_moves_a_keypoint_away_from_the_other_labelling(
 
 
 def test_the_headline_takes_the_worst_group_and_pools_the_confident_proposals():
-    rows = [{"method": "jar", "noise_%": "2.5", "labelled": "dense", "errors_per_100_poses": "0", "group": g,
-             "false_moved_per_1000": v, "false_proposed_per_1000": 2 * v} for g, v in (("walk", 0.1), ("dance", 0.9),
-                                                                                      ("all", 0.4))]
-    calib = bench_precision.calibration_rows({"jar": [(0.2, False, "penn"), (0.6, True, "penn"), (0.95, False, "penn"),
-                                                      (0.99, True, "mocap dense 2.5 %")]})
-    lines = {r["figure"]: r["value"] for r in bench_precision.headline(
-        {"mocap by group": rows, "calibration": calib}, ["jar"], "validation")}
+    rows = [
+        {
+            "method": "jar",
+            "noise_%": "2.5",
+            "labelled": "dense",
+            "errors_per_100_poses": "0",
+            "group": g,
+            "false_moved_per_1000": v,
+            "false_proposed_per_1000": 2 * v,
+        }
+        for g, v in (("walk", 0.1), ("dance", 0.9), ("all", 0.4))
+    ]
+    calib = bench_precision.calibration_rows(
+        {"jar": [(0.2, False, "penn"), (0.6, True, "penn"), (0.95, False, "penn"), (0.99, True, "mocap dense 2.5 %")]}
+    )
+    lines = {
+        r["figure"]: r["value"]
+        for r in bench_precision.headline({"mocap by group": rows, "calibration": calib}, ["jar"], "validation")
+    }
     assert lines["mocap, 2.5 % noise, dense, no error: false moves > 10 % per 1,000"] == "0.40 (worst: dance 0.90)"
     assert lines["calibration, real: proposals of confidence >= 0.5 that are drawn errors"] == "50.0 % of 2"
     assert lines["calibration, mocap dense: proposals of confidence >= 0.5 that are drawn errors"] == "100.0 % of 1"
@@ -169,7 +195,8 @@ def test_the_tuning_trials_are_grouped_by_their_description(tmp_path):
         (folder / f"{trial}.bvh").write_text("")
     (folder / "CMU_data.csv").write_text(
         '"Subject","Trial #","Motion Description"\n2,2,"walk"\n2,4,"jump, balance"\n5,9,"dance - glissade devant"\n'
-        '2,5,"punch/strike"\n7,1,"walk"\n')
+        '2,5,"punch/strike"\n7,1,"walk"\n'
+    )
     groups = bench_precision.trial_groups(tmp_path)
     assert groups["walk"] == ["002_01", "003_02", "002_02"] and groups["dance"][-1] == "005_09"
     assert groups["other"] == ["002_04"] and groups["punch"] == ["002_05"]  # a validation trial stays where it is

@@ -4,8 +4,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jarfix.research.training import synth
 from jarfix.numerics.trajectory import fill_missing
+from jarfix.research.training import synth
 
 DATA = Path(__file__).resolve().parents[4] / "shared" / "data"
 NORMATIVE = DATA / "gait_normative"
@@ -18,8 +18,9 @@ def test_fit_fourier_recovers_coefficients():
     vals = synth.fourier_eval(coef, pct / 100)
     np.testing.assert_allclose(synth.fit_fourier(pct, vals), coef, atol=1e-8)
     # eq. (8) is periodic with period T (one cycle = phase 1)
-    np.testing.assert_allclose(synth.fourier_eval(coef, np.array([0.3])),
-                               synth.fourier_eval(coef, np.array([1.3])), atol=1e-9)
+    np.testing.assert_allclose(
+        synth.fourier_eval(coef, np.array([0.3])), synth.fourier_eval(coef, np.array([1.3])), atol=1e-9
+    )
 
 
 def test_shipped_ranges_are_sane():

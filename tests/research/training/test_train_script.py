@@ -1,4 +1,5 @@
 """scripts/train.py's distillation option: the teacher's term is what the loss says."""
+
 import argparse
 import importlib.util
 import json
@@ -17,9 +18,27 @@ def _train_module():
 
 
 def _args(out: Path, **changes) -> argparse.Namespace:
-    args = dict(out=str(out), seed=0, steps=2, batch=8, hidden=32, heads=2, window=100, lr=0.0, max_minutes=5.0,
-                test_windows=10, log_every=1, device="cpu", threads=1, noise="annotation", init=None, name="student",
-                persistent=0.0, teacher=None, distill=0.5)
+    args = dict(
+        out=str(out),
+        seed=0,
+        steps=2,
+        batch=8,
+        hidden=32,
+        heads=2,
+        window=100,
+        lr=0.0,
+        max_minutes=5.0,
+        test_windows=10,
+        log_every=1,
+        device="cpu",
+        threads=1,
+        noise="annotation",
+        init=None,
+        name="student",
+        persistent=0.0,
+        teacher=None,
+        distill=0.5,
+    )
     args.update(changes)
     return argparse.Namespace(**args)
 
