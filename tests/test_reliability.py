@@ -1518,11 +1518,17 @@ def _wide_track(path: Path, poses: int, step: int) -> Path:
     return path
 
 
-MEASURED = """import resource, sys, time
+# the peak is this process's own (VmHWM): ru_maxrss keeps the high-water mark of the forked parent
+# (pytest's, hundreds of MB by then) across the exec
+MEASURED = """import re, resource, sys, time
+from pathlib import Path
 from jarfix.cli import main
 start = time.monotonic()
 code = main(sys.argv[1:])
-print(code, time.monotonic() - start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss << 10)
+status = Path("/proc/self/status")
+hwm = re.search(r"VmHWM:\\s+(\\d+) kB", status.read_text()) if status.exists() else None
+peak = int(hwm.group(1)) << 10 if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss << 10
+print(code, time.monotonic() - start, peak)
 """
 
 
