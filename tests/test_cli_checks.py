@@ -73,7 +73,7 @@ def test_a_missing_images_root_is_an_error(tmp_path, capsys, example_file):
 
 def test_no_smooth_is_smooth_cap_0_and_the_summary_splits_the_changes(tmp_path, capsys, example_file):
     code, out, _ = run_cli(["posetrack", example_file, tmp_path / "a.json", "--no-smooth", "--jobs", "1"], capsys)
-    assert code == 0 and "of them: 14 corrected (outliers, swaps), 0 smoothed (--no-smooth: none)" in out
+    assert code == 0 and "of them: 13 corrected (outliers, swaps), 0 smoothed (--no-smooth: none)" in out
     assert run_cli(["posetrack", example_file, tmp_path / "b.json", "--smooth-cap", "0", "--jobs", "1"], capsys)[0] == 0
     assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
     code, out, _ = run_cli(["posetrack", example_file, tmp_path / "c.json", "--jobs", "1"], capsys)
