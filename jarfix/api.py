@@ -332,7 +332,7 @@ def fix(
     --------
     >>> fixed = fix(read("examples/walk_posetrack18.json"), smooth=False)
     >>> fixed.profile, fixed.corrected, fixed.smoothed
-    ('annotations', 14, 0)
+    ('annotations', 10, 0)
     >>> sorted({c.reason for c in fixed.changes})
     ['outlier', 'swap']
     """

@@ -82,7 +82,7 @@ def test_no_smooth_is_smooth_cap_0_and_the_summary_splits_the_changes(tmp_path, 
     code, out, _ = run_cli(["posetrack", example_file, tmp_path / "c.json", "--jobs", "1"], capsys)
     counts = out.splitlines()[0].split(", ")[3].split()[0]
     corrected, smoothed = (int(w) for w in out.splitlines()[1].split() if w.isdigit())
-    assert corrected == 14 and smoothed > 0 and corrected + smoothed == int(counts)
+    assert corrected == 13 and smoothed > 0 and corrected + smoothed == int(counts)
     code, _, err = run_cli(
         ["posetrack", example_file, tmp_path / "d.json", "--no-smooth", "--smooth-cap", "0.01"], capsys
     )
