@@ -1,4 +1,4 @@
-"""The package's shape: no import cycle between its modules, no module over 400 lines."""
+"""The package's shape: no import cycle between its modules, no module over 500 lines."""
 
 import ast
 import importlib
@@ -6,7 +6,7 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-MAX_LINES = 400
+MAX_LINES = 500  # in ruff format's layout (a call that does not fit gets one argument a line)
 
 
 def _modules() -> dict[str, Path]:
