@@ -62,7 +62,7 @@ def test_modules_import_each_other_without_a_cycle():
     assert "jarfix.decide.fix" in graph and graph["jarfix.pipeline"]  # the walk saw the package
 
 
-def test_no_module_is_over_400_lines():
+def test_no_module_is_over_the_line_limit():
     long = {
         str(p.relative_to(ROOT)): n
         for p in _modules().values()
