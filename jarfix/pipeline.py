@@ -7,7 +7,7 @@ the track's ``keypoints`` and ``reason`` are updated (unannotated keypoints neve
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -19,6 +19,29 @@ from jarfix.tracks import OUTLIER, SMOOTHED, SWAP, UNCHANGED, Outcome, Track, Tr
 CLASSIC = tuple(filters.FILTERS)
 METHODS = ("jar",) + CLASSIC
 MODES = ("fix", "smooth", "flag")
+
+
+@dataclass
+class Counts:
+    """What refinement did to a file, an archive or a run: the tracks and poses read, the keypoints
+    changed (none in flag mode) and of those moved (or, in flag mode, to be moved) the ones corrected
+    as outliers or swaps and the ones moved by the smoothing only."""
+
+    tracks: int = 0
+    poses: int = 0
+    keypoints_changed: int = 0
+    corrected: int = 0
+    smoothed: int = 0
+
+    def add(self, other: Counts) -> None:
+        """Add ``other``'s counts to these."""
+        for f in fields(self):
+            setattr(self, f.name, getattr(self, f.name) + getattr(other, f.name))
+
+    def __add__(self, other: Counts) -> Counts:
+        total = Counts(**{f.name: getattr(self, f.name) for f in fields(self)})
+        total.add(other)
+        return total
 
 
 @dataclass

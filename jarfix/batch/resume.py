@@ -33,6 +33,7 @@ from jarfix.batch.files import Job, file_sha256
 from jarfix.batch.housekeeping import remove_temporaries
 from jarfix.batch.runner import FileOutcome, RunOptions
 from jarfix.errors import InputError
+from jarfix.pipeline import Counts
 
 SIDECAR_SUFFIX = ".jarfix-manifest.jsonl"
 WORK_SUFFIX = ".partial"  # OUT.partial/: an archive's finished members until the archive is written
@@ -70,7 +71,7 @@ def written_beside(output: Path) -> dict[Path, str]:
 
 
 @dataclass
-class Entry:
+class Entry:  # one manifest line, field for field (its counts flat, as old manifests have them)
     file: str  # the output's path relative to the manifest's root
     input_sha256: str
     output_sha256: str
@@ -84,6 +85,10 @@ class Entry:
     profiles: list = field(default_factory=list)  # [profile, why, files] (jarfix.profiles), for the summary
     corrected: int = 0  # keypoints moved as outliers or swaps, and by the smoothing only (the summary's split)
     smoothed: int = 0
+
+    @property
+    def counts(self) -> Counts:
+        return Counts(self.tracks, self.poses, self.keypoints_changed, self.corrected, self.smoothed)
 
 
 @dataclass
@@ -167,14 +172,10 @@ class Manifest:
             outcome.output_sha256,
             self.settings,
             jarfix.__version__,
-            outcome.tracks,
-            outcome.poses,
-            outcome.keypoints_changed,
-            list(outcome.notes),
-            files,
-            profiles or [[outcome.profile, outcome.profile_reason, 1]],
-            outcome.corrected,
-            outcome.smoothed,
+            notes=list(outcome.notes),
+            files=files,
+            profiles=profiles or [[outcome.profile, outcome.profile_reason, 1]],
+            **asdict(outcome.counts),
         )
         if self._fd is None:  # the first file done: a run that writes nothing leaves no manifest
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -288,16 +289,12 @@ def outcome_of(job: Job, entry: Entry) -> FileOutcome:
     return FileOutcome(
         job.name,
         None,
-        entry.tracks,
-        entry.poses,
-        entry.keypoints_changed,
+        entry.counts,
         list(entry.notes),
         profile,
         why,
         input_sha256=entry.input_sha256,
         output_sha256=entry.output_sha256,
-        corrected=entry.corrected,
-        smoothed=entry.smoothed,
     )
 
 

@@ -54,17 +54,13 @@ class RunOptions:
 class FileOutcome:
     name: str
     error: str | None = None  # one line for the user: the file was not written
-    tracks: int = 0
-    poses: int = 0
-    keypoints_changed: int = 0
+    counts: pipeline.Counts = field(default_factory=pipeline.Counts)
     notes: list[str] = field(default_factory=list)
     profile: str = ""  # the profile the file was refined with (jarfix.profiles)
     profile_reason: str = ""
     report_entry: tuple | None = None  # (name, AnnotationSet, excluded tracks) with RunOptions.report
     input_sha256: str | None = None  # of the input as read and the output as written (jarfix.batch.resume)
     output_sha256: str | None = None
-    corrected: int = 0  # keypoints moved (or, in flag mode, to be moved) as outliers or swaps
-    smoothed: int = 0  # ... by the smoothing only
 
 
 def _user_error(job: files.Job, e: Exception) -> str:
@@ -212,16 +208,13 @@ def process_batch(
             FileOutcome(
                 job.name,
                 None,
-                len(annset.tracks),
-                annset.num_poses,
-                changed,
+                pipeline.Counts(len(annset.tracks), annset.num_poses, changed, *moved_by_reason(annset.tracks)),
                 list(annset.notes),
                 profile,
                 why,
                 entry,
                 digest,
                 written,
-                *moved_by_reason(annset.tracks),
             )
         )
     return outcomes
@@ -336,7 +329,7 @@ def run(
             )
         bar = progress_bar.FilesBar([j.source for j in jobs], enabled=progress and len(jobs) >= 2)
         for i, outcomes in arrivals:
-            bar.update([j.source for j in batches[i]], sum(o.poses for o in outcomes))
+            bar.update([j.source for j in batches[i]], sum(o.counts.poses for o in outcomes))
             yield from outcomes
         finished = True
     finally:

@@ -12,29 +12,22 @@ from tqdm import tqdm
 
 from jarfix.batch import archives, files, housekeeping, resume, runner
 from jarfix.errors import LINE_CHARS, InputError, shown
+from jarfix.pipeline import Counts
 
 
 @dataclass
 class RunTotals:
     files: int = 0
-    tracks: int = 0
-    poses: int = 0
-    keypoints_changed: int = 0
+    counts: Counts = field(default_factory=Counts)  # skipped files: as their manifest entries say
     failed: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     profiles: dict = field(default_factory=dict)  # (profile, why) -> files
-    corrected: int = 0  # keypoints moved as outliers or swaps (skipped files: as their manifest entries say)
-    smoothed: int = 0  # keypoints moved by the smoothing only
     skipped: int = 0  # --resume: finished by an earlier run
     redone: int = 0  # --resume: done again, since the input, the settings or the output changed
 
     def add(self, outcome: runner.FileOutcome) -> None:
         self.files += 1
-        self.tracks += outcome.tracks
-        self.poses += outcome.poses
-        self.keypoints_changed += outcome.keypoints_changed
-        self.corrected += outcome.corrected
-        self.smoothed += outcome.smoothed
+        self.counts.add(outcome.counts)
 
     def add_file_notes(self, name: str, outcome: runner.FileOutcome) -> None:
         """The file's profile (counted) and its other notes, in the order of the files."""
@@ -129,8 +122,7 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         if plan.skipped:  # the archive itself was finished with this input and these settings
             entry = plan.skipped[0][1]
             totals.files, totals.skipped = entry.files, entry.files
-            totals.tracks, totals.poses, totals.keypoints_changed = entry.tracks, entry.poses, entry.keypoints_changed
-            totals.corrected, totals.smoothed = entry.corrected, entry.smoothed
+            totals.counts = entry.counts
             totals.notes.extend(entry.notes)
             totals.profiles.update({(profile, why): count for profile, why, count in entry.profiles})
             return
@@ -170,14 +162,10 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
             runner.FileOutcome(
                 str(src),
                 None,
-                totals.tracks,
-                totals.poses,
-                totals.keypoints_changed,
+                totals.counts,
                 list(totals.notes),
                 input_sha256=digest,
                 output_sha256=files.file_sha256(dst),
-                corrected=totals.corrected,
-                smoothed=totals.smoothed,
             ),
             files=totals.files,
             profiles=[[profile, why, count] for (profile, why), count in totals.profiles.items()],

@@ -159,12 +159,12 @@ def _print_summary(totals: runs.RunTotals, args) -> None:
         return
     what = "flagged (nothing changed in the output)" if args.mode == "flag" else "changed"
     _say(
-        f"{totals.files} file(s), {totals.tracks} track(s), {totals.poses} pose(s), "
-        f"{totals.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})"
+        f"{totals.files} file(s), {totals.counts.tracks} track(s), {totals.counts.poses} pose(s), "
+        f"{totals.counts.keypoints_changed} keypoint(s) {what} (method {args.method}, mode {args.mode})"
     )
     if args.method == "jar" and args.mode != "smooth" and totals.files:
         print(
-            f"of them: {totals.corrected} corrected (outliers, swaps), {totals.smoothed} smoothed"
+            f"of them: {totals.counts.corrected} corrected (outliers, swaps), {totals.counts.smoothed} smoothed"
             + (" (--no-smooth: none)" if args.no_smooth else " (--no-smooth leaves these unchanged)")
         )
     if args.resume:

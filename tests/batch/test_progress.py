@@ -26,7 +26,7 @@ def test_bar_shows_files_poses_and_time_left(folder, tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "stderr", terminal)
     jobs = files.plan_jobs(folder, tmp_path / "out")
     options = runner.RunOptions("posetrack", pipeline.Settings(method="none"))
-    poses = sum(o.poses for o in runner.run(jobs, options, workers=1, progress=True))
+    poses = sum(o.counts.poses for o in runner.run(jobs, options, workers=1, progress=True))
     last = terminal.getvalue().replace("\r", "\n").strip().splitlines()[-1]
     assert last.startswith("files: 100%|") and f"3/3 files, {poses:,} poses" in last and "poses/s" in last
     assert last.endswith("<00:00]")  # elapsed<remaining
