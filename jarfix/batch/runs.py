@@ -12,7 +12,26 @@ from tqdm import tqdm
 
 from jarfix.batch import archives, files, housekeeping, resume, runner
 from jarfix.errors import LINE_CHARS, InputError, shown
-from jarfix.pipeline import Counts
+from jarfix.pipeline import Counts, Settings
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """A refine run's options, built once from the command line (jarfix.cli.commands)."""
+
+    fmt: str  # "posetrack" or "coco"
+    settings: Settings  # before the profile (jarfix.profiles) of each file is applied
+    mode: str  # "fix", "smooth" or "flag" (flag: refined as fix, the input written unchanged)
+    profile: str
+    explicit: tuple = ()  # (setting, value) pairs the user set: they override the profile's
+    images: str | None = None  # ground-truth file giving the frames of a results list
+    recompute_bbox: bool = False
+    named_file: bool = False  # the one file named on the command line: refused if it is no annotation file
+    resume: bool = False
+    dask: str | None = None  # a scheduler's address, or "local"
+    jobs: int | None = None  # worker processes (None: one per core)
+    quiet: bool = False
+    limits: archives.Limits = field(default_factory=archives.Limits)  # an archive input's
 
 
 @dataclass
@@ -36,32 +55,36 @@ class RunTotals:
         self.notes.extend(f"{name}: {n}" for n in outcome.notes if not n.startswith("profile "))
 
 
-def run_options(args, report: bool = False) -> runner.RunOptions:
+def run_options(options: RefineOptions, report: bool = False) -> runner.RunOptions:
     return runner.RunOptions(
-        args.command,
-        args.settings,
-        args.profile,
-        args.explicit,
-        images=args.images,
-        recompute_bbox=args.recompute_bbox,
-        apply=args.mode != "flag",
+        options.fmt,
+        options.settings,
+        options.profile,
+        options.explicit,
+        images=options.images,
+        recompute_bbox=options.recompute_bbox,
+        apply=options.mode != "flag",
         report=report,
-        named_file=getattr(args, "named_file", False),
+        named_file=options.named_file,
     )
 
 
-def _engine(jobs: list[files.Job], options: runner.RunOptions, args):
+def _engine(jobs: list[files.Job], options: runner.RunOptions, run: RefineOptions):
     if not jobs:
         return iter(())
-    if args.dask:
+    if run.dask:
         from jarfix.batch import dask_engine
 
-        return dask_engine.run(jobs, options, args.dask, workers=args.jobs, progress=not args.quiet)
-    return runner.run(jobs, options, workers=args.jobs, progress=not args.quiet)
+        return dask_engine.run(jobs, options, run.dask, workers=run.jobs, progress=not run.quiet)
+    return runner.run(jobs, options, workers=run.jobs, progress=not run.quiet)
 
 
 def run_jobs(
-    jobs: list[files.Job], args, totals: RunTotals, builder=None, manifest: resume.Manifest | None = None
+    jobs: list[files.Job],
+    options: RefineOptions,
+    totals: RunTotals,
+    builder=None,
+    manifest: resume.Manifest | None = None,
 ) -> None:
     """Read, refine and write the jobs (jarfix.batch.runner, or jarfix.batch.dask_engine): a file that fails is
     reported and skipped (nothing written for it); the others go on. With a manifest, the files an
@@ -83,7 +106,7 @@ def run_jobs(
     position = {job.name: i for i, job in enumerate(queue)}
     held, following, failed, stale = {}, 0, {}, {}
     try:
-        for outcome in _engine(queue, run_options(args, report=builder is not None), args):
+        for outcome in _engine(queue, run_options(options, report=builder is not None), options):
             if outcome.error is not None:
                 failed[order[outcome.name]] = outcome.error
                 tqdm.write(shown(f"jarfix: error: {outcome.error}", LINE_CHARS), file=sys.stderr)
@@ -111,12 +134,12 @@ def run_jobs(
         totals.add_file_notes(jobs[i].name, done[i])
 
 
-def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) -> None:
+def refine_archive(src: Path, dst: Path, options: RefineOptions, totals: RunTotals, builder=None) -> None:
     """An archive: its members are refined into the work folder OUT.partial/ (kept, with their
     manifest, until the archive is written), then packed. Written only when every member succeeded."""
-    settings = resume.output_settings(run_options(args))
+    settings = resume.output_settings(run_options(options))
     whole = files.Job(src, dst, str(src))
-    sidecar = resume.Manifest(resume.sidecar_path(dst), dst.parent, settings, args.resume)
+    sidecar = resume.Manifest(resume.sidecar_path(dst), dst.parent, settings, options.resume)
     try:
         plan = sidecar.plan([whole])
         if plan.skipped:  # the archive itself was finished with this input and these settings
@@ -129,23 +152,17 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         digest = files.file_sha256(src)
         housekeeping.remove_stale()  # the temporary folders of killed runs (jarfix report unpacks archives there)
         work = resume.ArchiveWork(dst)
-        limits = archives.Limits(
-            args.max_member_mb << 20,
-            args.max_ratio,
-            None if args.max_unpacked_mb is None else args.max_unpacked_mb << 20,
-            args.max_members,
-        )
-        reads = [Path(args.images)] if args.images else []
-        folder = work.open(args.resume, src, reads)  # refused before it is touched: nothing of the user's is removed
+        reads = [Path(options.images)] if options.images else []
+        folder = work.open(options.resume, src, reads)  # refused before it is touched: nothing of the user's is removed
         try:
-            with archives.opened(src, limits, work=folder) as archive:
+            with archives.opened(src, options.limits, work=folder) as archive:
                 totals.notes.extend(archive.notes)
                 run_jobs(
                     archive.jobs(dst),
-                    args,
+                    options,
                     totals,
                     builder,
-                    resume.Manifest(work.manifest, work.members, settings, args.resume),
+                    resume.Manifest(work.manifest, work.members, settings, options.resume),
                 )
                 if totals.failed:
                     totals.notes.append(f"{dst}: not written, since {len(totals.failed)} member(s) failed")
@@ -175,19 +192,20 @@ def refine_archive(src: Path, dst: Path, args, totals: RunTotals, builder=None) 
         sidecar.close()
 
 
-def check_bulk_options(args, in_place: bool) -> None:
-    if args.resume and in_place:
+def check_bulk_options(*, resume: bool, report, dask: str | None, jobs: int | None, in_place: bool) -> None:
+    """Refuse the options a refine run cannot combine (``report``: the --report folder, or None)."""
+    if resume and in_place:
         raise InputError(
             "--resume needs an output apart from the input: a file refined in place cannot tell "
             "whether it was refined already"
         )
-    if args.resume and args.report:
+    if resume and report:
         raise InputError(
             "--resume cannot write --report (the skipped files were refined by an earlier run): "
             "after the run, compare with: jarfix report IN OUT --out DIR"
         )
-    if args.dask and args.dask != "local" and args.jobs is not None:
+    if dask and dask != "local" and jobs is not None:
         raise InputError(
-            f"--jobs with --dask {args.dask}: a cluster has the workers it was started with "
+            f"--jobs with --dask {dask}: a cluster has the workers it was started with "
             "(--jobs sets them for --dask local only)"
         )

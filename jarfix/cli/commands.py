@@ -7,7 +7,7 @@ from pathlib import Path
 
 from jarfix import pipeline
 from jarfix.adapters import jsonio
-from jarfix.batch import files, housekeeping, outputs, resume, runner, runs
+from jarfix.batch import archives, files, housekeeping, outputs, resume, runner, runs
 from jarfix.errors import LINE_CHARS, InputError, shown
 from jarfix.settings import DEFAULT_WINDOW
 
@@ -80,10 +80,10 @@ def refine_command(args) -> int:
     dst = Path(args.output) if args.output is not None else src
     files.check_paths(src, dst, args.in_place)
     _check_images_root(args)
-    # a file named alone must be an annotation file (in a folder or an archive, other JSON is copied)
-    args.named_file = not src.is_dir() and not files.archive_kind(src)
-    runs.check_bulk_options(args, in_place=files.same_path(src, dst))
-    args.settings, args.explicit = _settings(args), _explicit(args)
+    runs.check_bulk_options(
+        resume=args.resume, report=args.report, dask=args.dask, jobs=args.jobs, in_place=files.same_path(src, dst)
+    )
+    options = _refine_options(args, src)
     totals = runs.RunTotals()
     reads = [Path(args.images)] if args.images else []  # files the run reads besides its inputs: never written
     builder = None
@@ -102,7 +102,7 @@ def refine_command(args) -> int:
             _check_report_folder("--report", args.report, [src, dst], args.images)
         outputs.check_reads_kept({dst: "output", **resume.written_beside(dst)}, [src, *reads])
         with housekeeping.output_lock(dst, [src, *reads]):  # before the first write (the manifest, the work folder)
-            runs.refine_archive(src, dst, args, totals, builder)
+            runs.refine_archive(src, dst, options, totals, builder)
     else:
         hidden: list = []
         jobs = files.plan_jobs(src, dst, hidden)
@@ -123,10 +123,10 @@ def refine_command(args) -> int:
                 manifest = resume.Manifest(
                     resume.sidecar_path(output),
                     dst if src.is_dir() else output.parent,
-                    resume.output_settings(runs.run_options(args)),
-                    args.resume,
+                    resume.output_settings(runs.run_options(options)),
+                    options.resume,
                 )
-            runs.run_jobs(jobs, args, totals, builder, manifest)
+            runs.run_jobs(jobs, options, totals, builder, manifest)
     if builder is not None:
         if totals.failed:  # the report covers the files written: it says which are not among them
             builder.notes.append(
@@ -138,6 +138,31 @@ def refine_command(args) -> int:
         totals.notes.append(f"report: {Path(args.report) / 'report.html'}")
     _print_summary(totals, args)
     return EXIT_USER_ERROR if totals.failed else 0
+
+
+def _refine_options(args, src: Path) -> runs.RefineOptions:
+    """The run's options from the command line, once: nothing downstream reads ``args``."""
+    return runs.RefineOptions(
+        fmt=args.command,
+        settings=_settings(args),
+        mode=args.mode,
+        profile=args.profile,
+        explicit=_explicit(args),
+        images=args.images,
+        recompute_bbox=args.recompute_bbox,
+        # a file named alone must be an annotation file (in a folder or an archive, other JSON is copied)
+        named_file=not src.is_dir() and not files.archive_kind(src),
+        resume=args.resume,
+        dask=args.dask,
+        jobs=args.jobs,
+        quiet=args.quiet,
+        limits=archives.Limits(
+            args.max_member_mb << 20,
+            args.max_ratio,
+            None if args.max_unpacked_mb is None else args.max_unpacked_mb << 20,
+            args.max_members,
+        ),
+    )
 
 
 def _check_report_folder(option: str, folder, protected: list, images: str | None = None) -> None:
