@@ -55,21 +55,7 @@ __all__ = [
 ]
 
 POSETRACK18 = ("nose", "head_bottom", "head_top", *COCO17[3:])
-PENN13 = (
-    "head",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
-)
+PENN13 = ("head", *COCO17[5:])  # Penn Action: one head point, then COCO's body
 LAYOUTS = {  # the skeleton layouts refine_arrays knows by name (0-based edges)
     "coco17": Layout(COCO17, COCO_SKELETON),
     "posetrack18": Layout(POSETRACK18, COCO_SKELETON),
