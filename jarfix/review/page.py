@@ -67,12 +67,12 @@ def view(annset: AnnotationSet, p: Proposal, images_root, out_dir: Path) -> dict
     most moved keypoints, their trajectories (as read) around the run."""
     track = annset.tracks[p.track]
     mask = track.original[..., 2] > 0
-    moved = np.linalg.norm(track.keypoints[p.rows][..., :2] - track.original[p.rows][..., :2], axis=-1)
-    plotted = [
-        int(k)
-        for k in np.argsort(-np.where(p.changed, moved, 0).max(axis=0))[:TRAJECTORY_KEYPOINTS]
-        if p.changed[:, k].any()
-    ]
+    after = track.keypoints[p.rows][..., :2]
+    if not p.applied and track.suggested is not None:  # a suggestion: fix mode left the keypoints as read
+        after = np.where(np.isfinite(track.suggested[p.rows]), track.suggested[p.rows], after)
+    moved = np.linalg.norm(after - track.original[p.rows][..., :2], axis=-1)
+    order = np.argsort(-np.where(p.changed, moved, 0).max(axis=0), kind="stable")
+    plotted = [int(k) for k in order if p.changed[:, k].any()][:TRAJECTORY_KEYPOINTS]
     lo, hi = max(0, int(p.rows[0]) - TRAJECTORY_ROWS), min(len(track), int(p.rows[-1]) + TRAJECTORY_ROWS + 1)
     names, paths = _images(annset, track, p.rows, images_root, out_dir)
     return {

@@ -285,6 +285,8 @@ def test_suggestions_are_proposals_that_apply_writes_when_accepted(tmp_path, cap
     dec = tmp_path / "r" / "decisions.json"
     doc = json.loads(dec.read_text())
     assert [p["applied"] for p in doc["proposals"]] == [False] * 8
+    page_text, _ = embedded_data((tmp_path / "r" / "review.html").read_text())
+    assert all(v["trajectory"]["keypoints"] for v in json.loads(page_text)["views"])  # a suggestion's too
     confidence = [p["confidence"] for p in doc["proposals"]]
     assert confidence == sorted(confidence, reverse=True)  # the most likely first
     # accepting every suggestion writes their corrected coordinates
