@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from jarfix.api import LAYOUTS, PENN13
 from jarfix.research.benchmark import example as make_example  # the shipped example's generator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,37 +41,8 @@ def example_file(tmp_path, example_doc) -> Path:
 
 def coco_video_doc(num_frames: int = 20, with_tracks: bool = True) -> dict:
     """A small COCO-video document in Penn Action's layout (13 keypoints, 'head' first)."""
-    names = [
-        "head",
-        "left_shoulder",
-        "right_shoulder",
-        "left_elbow",
-        "right_elbow",
-        "left_wrist",
-        "right_wrist",
-        "left_hip",
-        "right_hip",
-        "left_knee",
-        "right_knee",
-        "left_ankle",
-        "right_ankle",
-    ]
-    skeleton = [
-        [1, 2],
-        [1, 3],
-        [2, 4],
-        [4, 6],
-        [3, 5],
-        [5, 7],
-        [2, 8],
-        [3, 9],
-        [8, 9],
-        [8, 10],
-        [10, 12],
-        [9, 11],
-        [11, 13],
-        [2, 3],
-    ]
+    names = list(PENN13)
+    skeleton = [[a + 1, b + 1] for a, b in LAYOUTS["penn13"].skeleton]
     doc = make_example.make_document(seed=2, num_frames=num_frames, sparse=False)
     keep = [0, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]
     images = [

@@ -10,46 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-NAMES = [
-    "nose",
-    "head_bottom",
-    "head_top",
-    "left_ear",
-    "right_ear",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
-]
-SKELETON = [
-    [16, 14],
-    [14, 12],
-    [17, 15],
-    [15, 13],
-    [12, 13],
-    [6, 12],
-    [7, 13],
-    [6, 7],
-    [6, 8],
-    [7, 9],
-    [8, 10],
-    [9, 11],
-    [2, 3],
-    [1, 2],
-    [1, 3],
-    [2, 4],
-    [3, 5],
-    [4, 6],
-    [5, 7],
-]
+from jarfix.tracks import COCO17, COCO_SKELETON
+
+# PoseTrack18's slots (head_bottom and head_top for COCO's eyes) and COCO's skeleton, 1-based as in the file
+NAMES = ["nose", "head_bottom", "head_top", *COCO17[3:]]
+SKELETON = [[a + 1, b + 1] for a, b in COCO_SKELETON]
 
 
 def walking_person(frames: np.ndarray, x0: float, speed: float, height: float, phase: float) -> np.ndarray:
