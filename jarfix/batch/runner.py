@@ -277,6 +277,9 @@ def stop_pool(pool) -> None:
     waited on it forever. The workers are killed first, no new ones are started, and the queues get
     fresh locks."""
     pool._worker_handler._state = multiprocessing.pool.TERMINATE  # not replaced behind our back
+    # the handler thread replaces dead workers every 0.1 s: once it has stopped no new one appears (one
+    # forked after the kill below kept the run's SIGTERM handler and could block before running it)
+    pool._worker_handler.join(timeout=1)
     for worker in list(pool._pool):
         if worker.exitcode is None:
             worker.kill()
