@@ -1,16 +1,22 @@
-"""Fit the confidence model of fix mode's corrections (jarfix.decide.confidence) on the tuning part.
+"""Fit the confidence model of fix mode's corrections (jarfix.decide.confidence) on the training videos.
 
-Fix mode runs with every correction applied (``apply_threshold`` 0) on the tuning part of the
-benchmark data (jarfix.research.benchmark.split; seeds 0-2 only): clean motion capture labelled as the
-precision benchmark does (jarfix.research.benchmark.precision.labelled_mocap: 30 fps, click noise of 1.5 and
-2.5 % of the person's size per coordinate, every frame and every 4th frame labelled, 2 cameras),
-with no errors and with 1 error per 100 poses drawn by the benchmark's corruption; Penn Action's and Bonn
-PoseTrack's (dense and sparse) tuning videos with 1 error per 100 poses. Each run of corrections of a
-keypoint is labelled a real error where most of its samples were corrupted; one logistic model per
-kind (outlier, swap) is fitted on the runs' features, weighted by their samples, and printed as the
-``WEIGHTS`` and ``SCALE`` of jarfix/decide/confidence.py.
+Fix mode runs with every correction applied (``apply_threshold`` 0) on every video but the validation
+part of the benchmark's split (jarfix.research.benchmark.split) and seeds other than 5-7: Penn Action's
+``dev/`` and the 718 videos of ``more/`` outside the validation part, Bonn PoseTrack's tuning videos
+(dense and sparse), each with 1 and with 5 errors per 100 poses drawn by the benchmark's corruption;
+the tuning motion-capture trials labelled as the precision benchmark does
+(jarfix.research.benchmark.precision.labelled_mocap: 30 fps, click noise of 1.5 and 2.5 % of the
+person's size, every frame and every 4th frame labelled, 2 cameras) with none, 1 and 5 errors per
+100 poses. Each run of corrections of a keypoint is a real error where most of its samples were
+corrupted. One small network per kind (outlier, swap; 2 hidden layers of tanh units, trained with
+torch on the runs of 4 videos in 5, weighted by their samples) is fitted on the runs' features,
+then calibrated (Platt) on the other videos' runs at 1 error per 100 poses, the realistic rate.
+The weights are written to jarfix/weights/confidence.npz (numpy inference at runtime: no torch),
+and the held-out videos' precision of moves and recall at each threshold are printed.
 
-    nice .venv/bin/python scripts/fit_confidence.py [--data ../shared/data] [--seeds 0,1,2]
+    nice .venv/bin/python scripts/fit_confidence.py [--data ../shared/data] [--cache /tmp/runs.npz]
+
+About 20 minutes of CPU to collect the runs (kept in ``--cache`` when given), a minute to fit.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -30,14 +37,23 @@ from jarfix.research.benchmark import corruption, mocap, precision, split
 from jarfix.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
-RATE = 0.01  # drawn errors per pose: a realistic rate (a dataset has well under 1 wrong keypoint in 100)
+REAL_SEEDS = {"penn": (0, 1, 2, 3, 4, 10), "bonn-dense": (0, 1, 2, 3, 4, 10, 11, 12, 13, 14)}
+REAL_SEEDS["bonn-sparse"] = REAL_SEEDS["bonn-dense"]
+MOCAP_SEEDS = (0, 1, 2, 3)
+RATES = (0.01, 0.05)  # drawn errors per pose: realistic, and the recall benchmark's protocol
+CALIBRATION_RATE = 0.01
 MOCAP_FRAMES = 1200  # of the 60 fps trials: 600 frames at the benchmark's 30 fps
 MOCAP_CAMERAS = 2
-PENN_VIDEOS = 100
+HIDDEN = (32, 16)
+EPOCHS = 300
+DECAY = 1e-3  # Adam's weight decay
+HELD_OUT = 5  # one video in 5 (by a hash of its name) calibrates and judges, the others train
+THRESHOLDS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 
 
-def runs_of(tracks, records, settings) -> list[tuple[str, np.ndarray, float, int]]:
-    """(kind, features, real-error share, samples) of every run of corrections fix mode makes."""
+def runs_of(tracks, records, settings, tag: str) -> list[tuple]:
+    """(kind, features, real-error share, samples, moved, moved real, real, tag, video) of every run
+    of corrections fix mode makes (moved: samples it moves by more than 10 % of size)."""
     work = []
     for t in tracks:
         w = copy.copy(t)
@@ -48,91 +64,176 @@ def runs_of(tracks, records, settings) -> list[tuple[str, np.ndarray, float, int
     made, confidence.RECORD = confidence.RECORD, None
     index = {id(w): i for i, w in enumerate(work)}
     out = []
-    for key, kind, runs, features in made:
+    for key, kind, runs, features, moved in made:
         i = index[key]
         t = tracks[i]
         _, gmask, rows = frame_grid(t.xy, t.mask, t.frames)
         bad = np.zeros(gmask.shape, bool)
         if records is not None:
             bad[rows] = records[i].corrupted
+        video = str(t.video).split("/")[0]  # a motion-capture trial's cameras are one video
         for (k, run), f in zip(runs, features):
-            out.append((kind, f, float(bad[run, k].mean()), len(run)))
+            b, m = bad[run, k], moved[run, k]
+            out.append((kind == "swap", f, b.mean(), len(run), m.sum(), (m & b).sum(), b.sum(), tag, video))
     return out
 
 
-def logistic(x: np.ndarray, y: np.ndarray, weight: np.ndarray, ridge: float = 1.0) -> np.ndarray:
-    """Weighted logistic regression by Newton's method, an L2 ``ridge`` on the weights (not the intercept)."""
-    x1 = np.c_[np.ones(len(x)), x]
-    w = np.zeros(x1.shape[1])
-    penalty = ridge * np.eye(len(w))
-    penalty[0, 0] = 0
-    for _ in range(50):
-        p = 1 / (1 + np.exp(-x1 @ w))
-        w -= np.linalg.solve(
-            (x1 * (weight * p * (1 - p))[:, None]).T @ x1 + penalty, x1.T @ (weight * (p - y)) + penalty @ w
-        )
-    return w
+def penn_training(data: Path) -> list[Path]:
+    """Penn Action's videos outside the validation part: ``dev/`` and the rest of ``more/``."""
+    validation = set(split.penn_action(data, "validation"))
+    more = sorted((data / "penn_action" / "more").glob("*.json"))
+    return split.penn_action(data, "tune") + [f for f in more if f not in validation]
 
 
-def collect(data: Path, seeds) -> list:
+def _read(files, adapter):
+    tracks, sizes = [], []
+    for f in files:
+        s = adapter.read(f)
+        tracks += s.tracks
+        sizes += [corruption.box_sizes(t, s.document["annotations"]) for t in s.tracks]
+    return tracks, sizes
+
+
+def collect(data: Path) -> dict[str, np.ndarray]:
     settings = dataclasses.replace(Settings(), apply_threshold=0.0)
     at30 = dataclasses.replace(settings, fps=mocap.FPS / precision.FRAME_STEP)
     found = []
-    for seed in seeds:
+    for seed in MOCAP_SEEDS:
         truth = mocap.mocap_tracks(split.mocap(data, "tune"), seed=seed, cameras=MOCAP_CAMERAS, max_frames=MOCAP_FRAMES)
         for noise in precision.CLICK_NOISE:
             for step in (1, precision.SPARSE_STEP):
                 lab = precision.labelled_mocap(truth, noise, seed, step)
-                found += runs_of(lab.labels, None, at30)
-                bad, records = corruption.corrupt_tracks(lab.labels, seed=seed, sizes=lab.size, rate=RATE)
-                found += runs_of(bad, records, at30)
-        sets = [(split.penn_action(data, "tune")[:PENN_VIDEOS], coco)]
-        sets += [(split.bonn(data, d, "tune"), posetrack) for d in ("dense", "sparse")]
-        for files, adapter in sets:
-            tracks, sizes = [], []
-            for f in files:
-                s = adapter.read(f)
-                tracks += s.tracks
-                sizes += [corruption.box_sizes(t, s.document["annotations"]) for t in s.tracks]
-            bad, records = corruption.corrupt_tracks(tracks, seed=seed, sizes=sizes, rate=RATE)
-            found += runs_of(bad, records, settings)
-    return found
+                found += runs_of(lab.labels, None, at30, f"mocap{step}/r0/s{seed}")
+                for rate in RATES:
+                    bad, records = corruption.corrupt_tracks(lab.labels, seed=seed, sizes=lab.size, rate=rate)
+                    found += runs_of(bad, records, at30, f"mocap{step}/r{rate}/s{seed}")
+    sets = {"penn": (penn_training(data), coco)}
+    sets.update({f"bonn-{d}": (split.bonn(data, d, "tune"), posetrack) for d in ("dense", "sparse")})
+    for name, (files, adapter) in sets.items():
+        tracks, sizes = _read(files, adapter)
+        for seed in REAL_SEEDS[name]:
+            for rate in RATES:
+                bad, records = corruption.corrupt_tracks(tracks, seed=seed, sizes=sizes, rate=rate)
+                found += runs_of(bad, records, settings, f"{name}/r{rate}/s{seed}")
+    keys = ("swap", "x", "y", "n", "moved", "moved_bad", "nbad", "tag", "video")
+    return {k: np.array([r[i] for r in found]) for i, k in enumerate(keys)}
+
+
+def held_out(runs) -> np.ndarray:
+    """The runs of the videos kept out of training (one in HELD_OUT, by a hash of the name)."""
+    return np.array([zlib.crc32(str(v).encode()) % HELD_OUT == 0 for v in runs["video"]])
+
+
+def train(x: np.ndarray, y: np.ndarray, weight: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (weights, bias) of each layer of a network of HIDDEN tanh units fitted by weighted
+    cross-entropy (Adam, full batch, a small weight decay)."""
+    import torch  # training only: fix mode evaluates the network in numpy
+
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
+    layers, width = [], x.shape[1]
+    for h in HIDDEN:
+        layers += [torch.nn.Linear(width, h), torch.nn.Tanh()]
+        width = h
+    net = torch.nn.Sequential(*layers, torch.nn.Linear(width, 1))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2, weight_decay=DECAY)
+    xt, yt, wt = (torch.tensor(a, dtype=torch.float32) for a in (x, y, weight / weight.mean()))
+    for _ in range(EPOCHS):
+        opt.zero_grad()
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(net(xt)[:, 0], yt, weight=wt)
+        loss.backward()
+        opt.step()
+    return [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in net if hasattr(m, "weight")]
+
+
+def logit(layers, x: np.ndarray) -> np.ndarray:
+    h = x
+    for i, (w, b) in enumerate(layers):
+        h = h @ w + b
+        h = np.tanh(h) if i < len(layers) - 1 else h
+    return h[:, 0]
+
+
+def platt(z: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """a, b of p = 1 / (1 + exp(-(a z + b))) by Newton's method: Platt's smoothed targets, weighted,
+    a small ridge."""
+    pos, neg = w[y > 0.5].sum(), w[y <= 0.5].sum()
+    t = np.where(y > 0.5, (pos + 1) / (pos + 2), 1 / (neg + 2))
+    ab = np.array([1.0, 0.0])
+    for _ in range(50):
+        p = 1 / (1 + np.exp(-np.clip(ab[0] * z + ab[1], -50, 50)))
+        s = p * (1 - p) * w
+        hess = np.array([[(s * z * z).sum(), (s * z).sum()], [(s * z).sum(), s.sum()]]) + 1e-3 * w.sum() * np.eye(2)
+        ab -= np.linalg.solve(hess, np.array([((p - t) * w * z).sum(), ((p - t) * w).sum()]))
+    return float(ab[0]), float(ab[1])
+
+
+def fit(runs, columns=None, seed: int = 0) -> tuple[dict, np.ndarray]:
+    """The model (confidence.model's arrays) and every run's calibrated probability."""
+    cols = np.arange(runs["x"].shape[1]) if columns is None else np.asarray(columns)
+    out = {"features": np.array(confidence.FEATURES)[cols]}
+    prob = np.zeros(len(runs["y"]))
+    test = held_out(runs)
+    at_rate = np.array([f"/r{CALIBRATION_RATE}/" in t for t in runs["tag"]])
+    for kind, swap in (("outlier", False), ("swap", True)):
+        mine = runs["swap"] == swap
+        x, y, n = runs["x"][:, cols], (runs["y"] >= 0.5).astype(float), runs["n"].astype(float)
+        fitted = mine & ~test
+        mean, spread = x[fitted].mean(axis=0), x[fitted].std(axis=0) + 1e-9
+        layers = train((x[fitted] - mean) / spread, y[fitted], n[fitted], seed)
+        z = logit(layers, (x - mean) / spread)
+        cal = mine & test & at_rate
+        a, b = platt(z[cal], y[cal], n[cal])
+        prob[mine] = 1 / (1 + np.exp(-np.clip(a * z[mine] + b, -50, 50)))
+        out.update({f"{kind}/mean": mean, f"{kind}/spread": spread, f"{kind}/layers": np.array(len(layers))})
+        out.update({f"{kind}/platt": np.array([a, b])})
+        for i, (w, bias) in enumerate(layers):
+            out[f"{kind}/w{i}"], out[f"{kind}/b{i}"] = w, bias
+    return out, prob
+
+
+def table(runs, prob) -> list[str]:
+    """Held-out videos at 1 error per 100 poses: per set and threshold, the share of moves (> 10 % of
+    size) that are drawn errors and the share of the drawn-error samples the corrections applied cover."""
+    test = held_out(runs)
+    lines = ["| set | " + " | ".join(f"{t:g}" for t in THRESHOLDS) + " |", "|---" * (len(THRESHOLDS) + 1) + "|"]
+    for name in ("penn", "bonn-dense", "bonn-sparse", "mocap1", "mocap4"):
+        mine = test & np.array([t.startswith(name + "/") and "/r0.01/" in t for t in runs["tag"]])
+        cells = []
+        for t in THRESHOLDS:
+            on = mine & (prob >= t)
+            moves = 100 * runs["moved_bad"][on].sum() / max(runs["moved"][on].sum(), 1)
+            covered = 100 * runs["nbad"][on].sum() / max(runs["nbad"][mine].sum(), 1)
+            cells.append(f"{moves:.1f} / {covered:.1f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data")
-    parser.add_argument("--seeds", default="0,1,2")
-    parser.add_argument("--save", type=Path, help="also keep the runs (kind, features, label, samples) in this .npy")
+    parser.add_argument("--cache", type=Path, help="the collected runs (.npz): read if it exists, else written")
+    parser.add_argument("--out", type=Path, default=ROOT / "jarfix" / "weights" / confidence.MODEL_FILE)
     args = parser.parse_args()
-    if not (args.data / "mocap_cmu_bvh").is_dir():
-        parser.error(f"{args.data}: no benchmark data there (give --data)")
-    found = collect(args.data, [int(s) for s in args.seeds.split(",")])
-    if args.save:
-        np.save(args.save, np.array(found, dtype=object), allow_pickle=True)
-    weights, scale = {}, {}
-    for kind in ("outlier", "swap"):
-        mine = [r for r in found if r[0] == kind]
-        x = np.array([r[1] for r in mine])
-        y = np.array([r[2] >= 0.5 for r in mine], float)
-        n = np.array([r[3] for r in mine], float)
-        mean, spread = x.mean(axis=0), x.std(axis=0) + 1e-9
-        weights[kind], scale[kind] = logistic((x - mean) / spread, y, n), (mean, spread)
-        print(f"# {kind}: {len(mine)} runs, {int(y.sum())} real errors")
-    print("WEIGHTS = {")
-    for kind, w in weights.items():
-        print(f'    "{kind}": {_literal(w, 8)},')
-    print("}\nSCALE = {")
-    for kind, (m, s) in scale.items():
-        print(f'    "{kind}": ({_literal(m, 9)},\n{" " * 9}{_literal(s, 9)}),')
-    print("}")
-
-
-def _literal(values: np.ndarray, indent: int) -> str:
-    """``values`` as an np.array literal of 4 significant digits, 7 numbers a line."""
-    text = [f"{v:.4g}" for v in values]
-    lines = [", ".join(text[i : i + 7]) for i in range(0, len(text), 7)]
-    return "np.array([" + (",\n" + " " * (indent + 10)).join(lines) + "])"
+    if args.cache and args.cache.is_file():
+        with np.load(args.cache) as z:
+            runs = {k: z[k] for k in z.files}
+    else:
+        if not (args.data / "mocap_cmu_bvh").is_dir():
+            parser.error(f"{args.data}: no benchmark data there (give --data)")
+        runs = collect(args.data)
+        if args.cache:
+            np.savez(args.cache, **runs)
+    model, prob = fit(runs)
+    np.savez(args.out, **model)
+    for kind, swap in (("outlier", False), ("swap", True)):
+        mine = runs["swap"] == swap
+        print(f"# {kind}: {mine.sum()} runs, {int((runs['y'][mine] >= 0.5).sum())} real errors")
+    print(
+        "\n".join(
+            ["held-out videos, 1 error per 100 poses: moves drawn % / drawn samples covered %"] + table(runs, prob)
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -25,9 +25,13 @@ others as suggestions (jarfix.decide.fix).
 
 from __future__ import annotations
 
+import functools
+from importlib import resources
+
 import numpy as np
 
 from jarfix.numerics.trajectory import vector_length
+from jarfix.tracks import Layout
 
 FEATURES = (
     "jump",
@@ -42,31 +46,30 @@ FEATURES = (
     "gap",
     "residual",
     "residual_speed",
+    "neighbour_residual",
+    "pose_residual",
+    "end_residual",
+    "deviation",
+    "along",
+    "crowd",
+    "gap_beside",
+    "flip",
+    "is_head",
+    "is_shoulder",
+    "is_elbow",
+    "is_wrist",
+    "is_hip",
+    "is_knee",
+    "is_ankle",
 )
+BASE = 12  # the first features: the run's own jumps, limbs and residual
 RECORD: list | None = None  # set to a list by scripts/fit_confidence.py: (key, kind, runs, features) of every track
 SPEED_REACH = 8  # labelled samples either side of a run whose steps give the keypoint's local speed
+MOVED = 0.10  # fraction of size: a move the benchmarks count (RECORD keeps which samples made one)
+LOGIT_CAP = 20.0  # the model never says 0 or 1 (a threshold of 1 applies nothing)
 TINY = 1e-3  # fraction of the person's size: the floor of a length in a ratio
 
-# fitted by scripts/fit_confidence.py on the tuning part (docs/precision.md); one row per kind of
-# correction (outlier, swap): the intercept, then one weight per feature of FEATURES
-WEIGHTS = {
-    "outlier": np.array(
-        [-2.494, 1.124, -0.2182, 0.8134, 2.607, 2.974, -0.01056, 0.13, -0.7558, 0.7485, 0.3532, -0.5686, 0.4294]
-    ),
-    "swap": np.array(
-        [-2.868, 1.856, 0.1304, 0.06917, 0.749, 1.172, 0.3194, 1.047, -0.3636, 1.048, 0.5219, -0.6739, 1.959]
-    ),
-}
-SCALE = {
-    "outlier": (
-        np.array([1.242, 0.6726, -0.3496, 0.06096, 0.6109, 0.2289, 0.6795, 0.08225, -3.653, 0.4307, 0.2062, 1.035]),
-        np.array([0.9817, 0.5212, 0.5024, 0.1259, 0.5063, 0.1439, 0.6646, 0.2747, 1.03, 0.6408, 0.147, 1.221]),
-    ),
-    "swap": (
-        np.array([0.508, 0.6041, -0.3771, 0.01266, 0.346, 0.1085, 0.2381, 0.03397, -3.464, 0.2096, 0.09546, 0.1146]),
-        np.array([0.9055, 0.5427, 0.6191, 0.06039, 0.5476, 0.1331, 0.483, 0.1811, 0.7473, 0.4967, 0.1249, 1.224]),
-    ),
-}
+MODEL_FILE = "confidence.npz"  # jarfix/weights: the fitted model, written by scripts/fit_confidence.py
 
 
 def neighbours(tree, k: int) -> list[int]:
@@ -93,12 +96,23 @@ def _step(xy, k, r0, r1):
 
 
 def run_features(
-    xy: np.ndarray, mask: np.ndarray, fixed: np.ndarray, changed: np.ndarray, size: float, tree, pred: np.ndarray
+    xy: np.ndarray,
+    mask: np.ndarray,
+    fixed: np.ndarray,
+    changed: np.ndarray,
+    size: float,
+    tree,
+    pred: np.ndarray,
+    proposed: np.ndarray | None = None,
 ) -> tuple[list[tuple[int, np.ndarray]], np.ndarray]:
     """The runs of ``changed`` (:func:`correction_runs`) and their (R, len(FEATURES)) features (see the
     module docstring), from the labels ``xy``, the corrected ``fixed`` and the joint-angle model's
-    predictions ``pred`` on the frame grid."""
+    predictions ``pred`` on the frame grid; ``proposed``: every keypoint proposed for a correction of
+    any kind (default ``changed``)."""
     runs = correction_runs(changed, mask)
+    proposed = changed if proposed is None else proposed
+    names = tuple(tree.names[: tree.num_keypoints])
+    mirror, groups = Layout(names).mirror(), _groups(names)
     out = np.zeros((len(runs), len(FEATURES)))
     size = max(float(size), 1e-9)
     labelled, typical_of, gap_of, nb_of = {}, {}, {}, {}  # per keypoint, per limb: once per track
@@ -171,7 +185,10 @@ def run_features(
         off = vector_length(xy[run, k] - pred[run, k])
         off = off[np.isfinite(off)]
         residual = float(off.sum()) / len(off) / size if len(off) else 0.0
-        out[i] = (
+        context = _context(xy, mask, proposed, pred, size, k, run, prev, nxt, rows, a, b, nb, mirror, names, residual)
+        out[i, BASE : BASE + len(context)] = context
+        out[i, BASE + len(context) :] = groups[k]
+        out[i, :BASE] = (
             np.log((jump + TINY) / (expected + 0.01)),
             reversal,
             np.log(coherence + 0.05),
@@ -186,6 +203,79 @@ def run_features(
             np.log((residual + TINY) / (speed * gap + 0.01)),
         )
     return runs, out
+
+
+GROUPS = ("shoulder", "elbow", "wrist", "hip", "knee", "ankle")  # by name; any other keypoint is the head's
+
+
+def _groups(names) -> np.ndarray:
+    """(K, 7) one-hot: the head (and face), then GROUPS, by the keypoint's name."""
+    out = np.zeros((len(names), 1 + len(GROUPS)))
+    for k, name in enumerate(names):
+        hit = [i for i, g in enumerate(GROUPS) if g in name]
+        out[k, 1 + hit[0] if hit else 0] = 1.0
+    return out
+
+
+def _axis(xy, names, rows):
+    """(len(rows), 2) the left-to-right axis of the shoulders (else the hips) on ``rows``, NaN where unlabelled."""
+    for part in ("shoulder", "hip"):
+        if f"left_{part}" in names and f"right_{part}" in names:
+            a, b = names.index(f"left_{part}"), names.index(f"right_{part}")
+            return xy[rows, b] - xy[rows, a]
+    return np.full((len(rows), 2), np.nan)
+
+
+def _context(xy, mask, changed_any, pred, size, k, run, prev, nxt, rows, a, b, nb, mirror, names, res):
+    """The evidence around a run beyond its own jumps (module docstring): 8 numbers."""
+    on = run
+    # the residuals of the neighbours and of the rest of the pose on the run's samples
+    off = vector_length(xy[on] - pred[on]) / size  # (len(run), K)
+    off = np.where(mask[on] & np.isfinite(off), off, np.nan)
+    nb_res = np.nanmean(off[:, nb]) if nb and np.isfinite(off[:, nb]).any() else 0.0
+    others = [j for j in range(mask.shape[1]) if j != k]
+    pose_res = np.nanmedian(off[:, others]) if np.isfinite(off[:, others]).any() else 0.0
+    # the residual on the samples either side of the run
+    ends = [r for r in (prev, nxt) if r is not None]
+    end_res = vector_length(xy[ends, k] - pred[ends, k]) / size if ends else np.zeros(0)
+    end_res = float(np.nanmean(end_res)) if len(end_res) and np.isfinite(end_res).any() else res
+    # the jump against the motion it would continue: the step before it carried on (and after)
+    dev, along = [], []
+    for r0, r1, r2 in (
+        (rows[a - 2] if a > 1 else None, prev, run[0]),
+        (rows[b + 2] if b + 2 < len(rows) else None, nxt, run[-1]),
+    ):
+        if r0 is None or r1 is None:
+            continue
+        u = (xy[r1, k] - xy[r0, k]) / (r1 - r0)  # the velocity outside the run
+        v = xy[r2, k] - xy[r1, k]
+        dev.append(vector_length(v - u * (r2 - r1)) / size)
+        along.append(float(u @ v) / max(vector_length(u) * vector_length(v), (TINY * size) ** 2))
+    # other proposals in the same poses, the labelling's gaps either side
+    crowd = float(changed_any[on][:, others].mean()) if others else 0.0
+    gaps = [run[0] - prev if prev is not None else 0, nxt - run[-1] if nxt is not None else 0]
+    usual = float(np.median(np.diff(rows))) if len(rows) > 1 else 1.0
+    # the left/right order of the keypoint and its mirror against the shoulders', on the run and beside it
+    flip = 0.0
+    m = mirror[k]
+    if m != k and ends:
+        side = np.einsum(
+            "ij,ij->i", xy[np.r_[run, ends], k] - xy[np.r_[run, ends], m], _axis(xy, names, np.r_[run, ends])
+        )
+        ok = mask[np.r_[run, ends], m] & np.isfinite(side)
+        s_run, s_end = np.sign(side[: len(run)][ok[: len(run)]]), np.sign(side[len(run) :][ok[len(run) :]])
+        if len(s_run) and len(s_end):
+            flip = float(-np.mean(s_run) * np.sign(np.sum(s_end)))
+    return (
+        np.log((res + 0.01) / (nb_res + 0.01)),
+        pose_res,
+        np.log((res + 0.01) / (end_res + 0.01)),
+        np.log(_mean(dev) + 0.01) if dev else 0.0,
+        _mean(along),
+        crowd,
+        np.log(max(gaps) / usual + 1e-3) if max(gaps) else 0.0,
+        flip,
+    )
 
 
 def trust(
@@ -207,9 +297,9 @@ def trust(
     for kind, changed in (("outlier", outliers), ("swap", swapped)):
         if not changed.any():
             continue
-        runs, features = run_features(xy, mask, fixed, changed, size, tree, pred)
+        runs, features = run_features(xy, mask, fixed, changed, size, tree, pred, outliers | swapped)
         if RECORD is not None:
-            RECORD.append((key, kind, runs, features))
+            RECORD.append((key, kind, runs, features, vector_length(fixed - xy) > MOVED * size))
         for (k, run), p in zip(runs, probability(features, kind)):
             out[run, k] = p
     if swapped.any():
@@ -223,9 +313,27 @@ def _mean(values: list) -> float:
     return float(sum(values)) / len(values) if values else 0.0
 
 
+@functools.cache
+def model() -> dict[str, np.ndarray]:
+    """The shipped model (jarfix/weights/confidence.npz), per kind: the features' ``mean`` and ``spread``,
+    the layers ``w<i>``, ``b<i>`` (tanh between them) and the calibration ``platt`` (a, b); read once."""
+    with resources.as_file(resources.files("jarfix").joinpath("weights", MODEL_FILE)) as path:
+        with np.load(path) as z:
+            out = {k: z[k] for k in z.files}
+    if tuple(str(f) for f in out["features"]) != FEATURES:
+        raise ValueError(f"{MODEL_FILE}: fitted on other features than confidence.FEATURES (refit it)")
+    return out
+
+
 def probability(features: np.ndarray, kind: str) -> np.ndarray:
-    """(R,) the logistic model's probability that each run of ``kind`` is a real error."""
-    mean, spread = SCALE[kind]
-    w = WEIGHTS[kind]
-    z = w[0] + ((features - mean) / spread) @ w[1:]
-    return 1.0 / (1.0 + np.exp(-z))
+    """(R,) the probability that each run of ``kind`` (``"outlier"`` or ``"swap"``) is a real error:
+    the model's output, calibrated at a realistic error rate."""
+    m = model()
+    h = (np.asarray(features, float) - m[f"{kind}/mean"]) / m[f"{kind}/spread"]
+    layers = int(m[f"{kind}/layers"])
+    for i in range(layers):
+        h = h @ m[f"{kind}/w{i}"] + m[f"{kind}/b{i}"]
+        if i < layers - 1:
+            h = np.tanh(h)
+    a, b = m[f"{kind}/platt"]
+    return 1.0 / (1.0 + np.exp(-np.clip(a * h[:, 0] + b, -LOGIT_CAP, LOGIT_CAP)))

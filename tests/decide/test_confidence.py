@@ -72,3 +72,77 @@ def test_corrections_below_the_threshold_are_suggestions_left_as_labelled(tmp_pa
         assert np.array_equal(b.suggested_reason[suggested], a.reason[corrected])
         assert (b.suggested_reason[~suggested] == UNCHANGED).all()
         assert np.isfinite(a.trust[corrected]).all() and ((0 <= a.trust[corrected]) & (a.trust[corrected] <= 1)).all()
+
+
+# a person about 180 px tall (Penn Action's 13 keypoints) drifting right and swaying, 60 frames at 30 fps
+POSE = np.array(
+    [[0, -85], [-22, -60], [22, -60], [-30, -30], [30, -30], [-32, 0], [32, 0]]
+    + [[-15, 0], [15, 0], [-16, 45], [16, 45], [-17, 90], [17, 90]],
+    float,
+)
+RIGHT_ELBOW, RIGHT_WRIST = 4, 6
+
+
+def _person(g=60):
+    t = np.arange(g)[:, None]
+    return POSE[None] + [400.0, 300.0] + np.c_[2.0 * t, 3 * np.sin(0.2 * t)][:, None]
+
+
+def _spike():
+    """One clear error: the right wrist 70 px off on one frame of a smooth track."""
+    xy = _person()
+    xy[30, RIGHT_WRIST] += [0.0, -70.0]
+    return xy
+
+
+def _punch():
+    """Fast motion: the right elbow and wrist punch out and back together over 7 frames (the wrist
+    up to 83 px from where it was, 30 px a frame)."""
+    xy = _person()
+    reach = np.array([0, 0.35, 0.8, 1.0, 0.6, 0.2, 0])
+    xy[27:34, RIGHT_ELBOW] += reach[:, None] * [25.0, -20.0]
+    xy[27:34, RIGHT_WRIST] += reach[:, None] * [70.0, -45.0]
+    return xy
+
+
+def _fixed(xy, threshold):
+    from jarfix.api import LAYOUTS
+    from jarfix.tracks import Track
+
+    kp = np.concatenate([xy, np.full(xy.shape[:2] + (1,), 2.0)], axis=-1)
+    t = Track("v", 1, np.arange(len(xy)), kp, np.arange(len(xy)), LAYOUTS["penn13"])
+    pipeline.refine_tracks([t], dataclasses.replace(Settings(), apply_threshold=threshold))
+    return t
+
+
+def test_an_isolated_wrist_spike_is_applied_and_a_fast_coherent_punch_is_not():
+    # with every correction applied both are corrected: only the confidence tells them apart
+    spike, punch = (_fixed(f(), 0.0) for f in (_spike, _punch))
+    assert spike.reason[30, RIGHT_WRIST] == OUTLIER and (punch.reason[:, RIGHT_WRIST] == OUTLIER).any()
+    p_spike = spike.trust[30, RIGHT_WRIST]
+    p_punch = np.nanmax(punch.trust[:, RIGHT_WRIST])
+    assert p_spike >= Settings().apply_threshold > p_punch  # both orderings: a constant model fails one
+    default = Settings().apply_threshold
+    spike, punch = _fixed(_spike(), default), _fixed(_punch(), default)
+    np.testing.assert_allclose(spike.xy[30, RIGHT_WRIST], _person()[30, RIGHT_WRIST], atol=10.0)  # put back
+    assert (punch.reason != OUTLIER).all() and (punch.reason != SWAP).all()
+    off = np.linalg.norm(punch.xy[:, RIGHT_WRIST] - punch.original[:, RIGHT_WRIST, :2], axis=-1)
+    assert off.max() < Settings().smooth_cap * 180  # left as labelled, but for the light smoothing
+
+
+def test_the_model_loads_and_runs_without_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "import numpy as np\n"
+        "from jarfix.decide import confidence\n"
+        "x = np.random.default_rng(0).normal(size=(200, len(confidence.FEATURES))) * 3\n"
+        "for kind in ('outlier', 'swap'):\n"
+        "    p = confidence.probability(x, kind)\n"
+        "    assert p.shape == (200,) and ((0 <= p) & (p <= 1)).all() and p.std() > 0.01, kind\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
