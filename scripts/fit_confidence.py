@@ -44,11 +44,14 @@ RATES = (0.01, 0.05)  # drawn errors per pose: realistic, and the recall benchma
 CALIBRATION_RATE = 0.01
 MOCAP_FRAMES = 1200  # of the 60 fps trials: 600 frames at the benchmark's 30 fps
 MOCAP_CAMERAS = 2
-HIDDEN = (32, 16)
-EPOCHS = 300
-DECAY = 1e-3  # Adam's weight decay
-HELD_OUT = 5  # one video in 5 (by a hash of its name) calibrates and judges, the others train
-THRESHOLDS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+HIDDEN = (16, 8)
+EPOCHS = 150
+DECAY = 1e-2  # Adam's weight decay
+BALANCE = True
+FOLDS = 5  # videos (by a hash of the name): the network trains on 4 folds and is calibrated on the 5th
+THRESHOLDS = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
+GOAL = 0.90  # precision of moves at 1 error per 100 poses that the threshold rule asks of every set
+SETS = ("penn", "bonn-dense", "bonn-sparse", "mocap1", "mocap4")  # mocap<step>: labelled every step-th frame
 
 
 def runs_of(tracks, records, settings, tag: str) -> list[tuple]:
@@ -119,9 +122,9 @@ def collect(data: Path) -> dict[str, np.ndarray]:
     return {k: np.array([r[i] for r in found]) for i, k in enumerate(keys)}
 
 
-def held_out(runs) -> np.ndarray:
-    """The runs of the videos kept out of training (one in HELD_OUT, by a hash of the name)."""
-    return np.array([zlib.crc32(str(v).encode()) % HELD_OUT == 0 for v in runs["video"]])
+def folds(runs) -> np.ndarray:
+    """Each run's fold (0 to FOLDS - 1): its video's, by a hash of the video's name."""
+    return np.array([zlib.crc32(str(v).encode()) % FOLDS for v in runs["video"]])
 
 
 def train(x: np.ndarray, y: np.ndarray, weight: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -168,17 +171,36 @@ def platt(z: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
     return float(ab[0]), float(ab[1])
 
 
-def fit(runs, columns=None, seed: int = 0) -> tuple[dict, np.ndarray]:
-    """The model (confidence.model's arrays) and every run's calibrated probability."""
+def balance(runs, chosen) -> np.ndarray:
+    """Per run, the weight that gives each set (Penn Action, Bonn dense, Bonn sparse, motion capture
+    dense, every 4th frame) of the ``chosen`` runs the same total: Penn Action's many videos do not
+    drown the sets labelled otherwise."""
+    sets = np.array([str(t).split("/")[0] for t in runs["tag"]])
+    out = np.ones(len(sets))
+    for s in np.unique(sets[chosen]):
+        mine = sets == s
+        out[mine] = (
+            chosen.sum()
+            / len(np.unique(sets[chosen]))
+            / max((runs["n"] * (mine & chosen)).sum(), 1)
+            * runs["n"][chosen].mean()
+        )
+    return out
+
+
+def fit(runs, columns=None, seed: int = 0, fold: int = 0) -> tuple[dict, np.ndarray]:
+    """The model (confidence.model's arrays) trained on the folds but ``fold``, calibrated on it, and
+    every run's calibrated probability."""
     cols = np.arange(runs["x"].shape[1]) if columns is None else np.asarray(columns)
     out = {"features": np.array(confidence.FEATURES)[cols]}
     prob = np.zeros(len(runs["y"]))
-    test = held_out(runs)
+    test = folds(runs) == fold
     at_rate = np.array([f"/r{CALIBRATION_RATE}/" in t for t in runs["tag"]])
     for kind, swap in (("outlier", False), ("swap", True)):
         mine = runs["swap"] == swap
         x, y, n = runs["x"][:, cols], (runs["y"] >= 0.5).astype(float), runs["n"].astype(float)
         fitted = mine & ~test
+        n = n * balance(runs, fitted) if BALANCE else n
         mean, spread = x[fitted].mean(axis=0), x[fitted].std(axis=0) + 1e-9
         layers = train((x[fitted] - mean) / spread, y[fitted], n[fitted], seed)
         z = logit(layers, (x - mean) / spread)
@@ -192,20 +214,42 @@ def fit(runs, columns=None, seed: int = 0) -> tuple[dict, np.ndarray]:
     return out, prob
 
 
-def table(runs, prob) -> list[str]:
-    """Held-out videos at 1 error per 100 poses: per set and threshold, the share of moves (> 10 % of
-    size) that are drawn errors and the share of the drawn-error samples the corrections applied cover."""
-    test = held_out(runs)
-    lines = ["| set | " + " | ".join(f"{t:g}" for t in THRESHOLDS) + " |", "|---" * (len(THRESHOLDS) + 1) + "|"]
-    for name in ("penn", "bonn-dense", "bonn-sparse", "mocap1", "mocap4"):
-        mine = test & np.array([t.startswith(name + "/") and "/r0.01/" in t for t in runs["tag"]])
-        cells = []
+def out_of_fold(runs) -> np.ndarray:
+    """Every run's probability from the model of the folds without its video (calibrated on its fold)."""
+    prob, fold = np.zeros(len(runs["y"])), folds(runs)
+    for f in range(FOLDS):
+        prob[fold == f] = fit(runs, fold=f)[1][fold == f]
+    return prob
+
+
+def curves(runs, prob) -> dict[str, np.ndarray]:
+    """Per set, (len(THRESHOLDS), 3): at 1 error per 100 poses the share of moves (> 10 % of size) that
+    are drawn errors and the share of the drawn-error samples in the corrections applied, and the
+    latter at 5 errors per 100 poses."""
+    out = {}
+    for name in SETS:
+        mine = {r: np.array([t.startswith(name + "/") and f"/r{r}/" in t for t in runs["tag"]]) for r in RATES}
+        rows = []
         for t in THRESHOLDS:
-            on = mine & (prob >= t)
-            moves = 100 * runs["moved_bad"][on].sum() / max(runs["moved"][on].sum(), 1)
-            covered = 100 * runs["nbad"][on].sum() / max(runs["nbad"][mine].sum(), 1)
-            cells.append(f"{moves:.1f} / {covered:.1f}")
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+            on = {r: m & (prob >= t) for r, m in mine.items()}
+            moves = runs["moved_bad"][on[0.01]].sum() / max(runs["moved"][on[0.01]].sum(), 1)
+            rows.append([moves] + [runs["nbad"][on[r]].sum() / max(runs["nbad"][mine[r]].sum(), 1) for r in RATES])
+        out[name] = 100 * np.array(rows)
+    return out
+
+
+def chosen_threshold(curve: dict[str, np.ndarray]) -> float:
+    """The lowest threshold at which every set's precision of moves is at least GOAL."""
+    ok = np.all([c[:, 0] >= 100 * GOAL for c in curve.values()], axis=0)
+    return float(THRESHOLDS[int(np.argmax(ok))]) if ok.any() else float(THRESHOLDS[-1])
+
+
+def table(curve) -> list[str]:
+    lines = ["| threshold | " + " | ".join(curve) + " |", "|---" * (len(curve) + 1) + "|"]
+    for i, t in enumerate(THRESHOLDS):
+        lines.append(
+            f"| {t:g} | " + " | ".join("{:.1f} / {:.1f} / {:.1f}".format(*c[i]) for c in curve.values()) + " |"
+        )
     return lines
 
 
@@ -224,16 +268,15 @@ def main() -> None:
         runs = collect(args.data)
         if args.cache:
             np.savez(args.cache, **runs)
-    model, prob = fit(runs)
-    np.savez(args.out, **model)
     for kind, swap in (("outlier", False), ("swap", True)):
         mine = runs["swap"] == swap
         print(f"# {kind}: {mine.sum()} runs, {int((runs['y'][mine] >= 0.5).sum())} real errors")
-    print(
-        "\n".join(
-            ["held-out videos, 1 error per 100 poses: moves drawn % / drawn samples covered %"] + table(runs, prob)
-        )
-    )
+    np.savez(args.out, **fit(runs)[0])
+    curve = curves(runs, out_of_fold(runs))
+    print("out of fold, per set: moves that are drawn errors at 1 error per 100 poses / drawn-error samples")
+    print("in the corrections applied, at 1 and at 5 errors per 100 poses (%)")
+    print("\n".join(table(curve)))
+    print(f"the lowest threshold with every set's precision of moves >= {100 * GOAL:g} %: {chosen_threshold(curve):g}")
 
 
 if __name__ == "__main__":
