@@ -112,7 +112,7 @@ def run_features(
     runs = correction_runs(changed, mask)
     proposed = changed if proposed is None else proposed
     names = tuple(tree.names[: tree.num_keypoints])
-    mirror, groups = Layout(names).mirror(), _groups(names)
+    mirror, groups = _by_name(names)
     out = np.zeros((len(runs), len(FEATURES)))
     size = max(float(size), 1e-9)
     labelled, typical_of, gap_of, nb_of = {}, {}, {}, {}  # per keypoint, per limb: once per track
@@ -185,7 +185,9 @@ def run_features(
         off = vector_length(xy[run, k] - pred[run, k])
         off = off[np.isfinite(off)]
         residual = float(off.sum()) / len(off) / size if len(off) else 0.0
-        context = _context(xy, mask, proposed, pred, size, k, run, prev, nxt, rows, a, b, nb, mirror, names, residual)
+        context = _context(
+            xy, mask, proposed, pred, size, k, run, prev, nxt, rows, a, b, nb, mirror, names, residual, gap
+        )
         out[i, BASE : BASE + len(context)] = context
         out[i, BASE + len(context) :] = groups[k]
         out[i, :BASE] = (
@@ -217,6 +219,12 @@ def _groups(names) -> np.ndarray:
     return out
 
 
+@functools.cache
+def _by_name(names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Each keypoint's left/right mirror and its group (:func:`_groups`), once per layout."""
+    return Layout(names).mirror(), _groups(names)
+
+
 def _axis(xy, names, rows):
     """(len(rows), 2) the left-to-right axis of the shoulders (else the hips) on ``rows``, NaN where unlabelled."""
     for part in ("shoulder", "hip"):
@@ -226,19 +234,25 @@ def _axis(xy, names, rows):
     return np.full((len(rows), 2), np.nan)
 
 
-def _context(xy, mask, changed_any, pred, size, k, run, prev, nxt, rows, a, b, nb, mirror, names, res):
+def _finite(values: np.ndarray) -> np.ndarray:
+    return values[np.isfinite(values)]
+
+
+def _context(xy, mask, changed_any, pred, size, k, run, prev, nxt, rows, a, b, nb, mirror, names, res, usual):
     """The evidence around a run beyond its own jumps (module docstring): 8 numbers."""
     on = run
     # the residuals of the neighbours and of the rest of the pose on the run's samples
     off = vector_length(xy[on] - pred[on]) / size  # (len(run), K)
-    off = np.where(mask[on] & np.isfinite(off), off, np.nan)
-    nb_res = np.nanmean(off[:, nb]) if nb and np.isfinite(off[:, nb]).any() else 0.0
-    others = [j for j in range(mask.shape[1]) if j != k]
-    pose_res = np.nanmedian(off[:, others]) if np.isfinite(off[:, others]).any() else 0.0
+    off = np.where(mask[on], off, np.nan)
+    near = _finite(off[:, nb]) if nb else off[:0, 0]
+    nb_res = float(near.mean()) if len(near) else 0.0
+    others = np.arange(mask.shape[1]) != k
+    rest = _finite(off[:, others])
+    pose_res = float(np.median(rest)) if len(rest) else 0.0
     # the residual on the samples either side of the run
     ends = [r for r in (prev, nxt) if r is not None]
-    end_res = vector_length(xy[ends, k] - pred[ends, k]) / size if ends else np.zeros(0)
-    end_res = float(np.nanmean(end_res)) if len(end_res) and np.isfinite(end_res).any() else res
+    end_res = _finite(vector_length(xy[ends, k] - pred[ends, k]) / size) if ends else off[:0, 0]
+    end_res = float(end_res.mean()) if len(end_res) else res
     # the jump against the motion it would continue: the step before it carried on (and after)
     dev, along = [], []
     for r0, r1, r2 in (
@@ -252,17 +266,15 @@ def _context(xy, mask, changed_any, pred, size, k, run, prev, nxt, rows, a, b, n
         dev.append(vector_length(v - u * (r2 - r1)) / size)
         along.append(float(u @ v) / max(vector_length(u) * vector_length(v), (TINY * size) ** 2))
     # other proposals in the same poses, the labelling's gaps either side
-    crowd = float(changed_any[on][:, others].mean()) if others else 0.0
+    crowd = float(changed_any[on][:, others].mean()) if others.any() else 0.0
     gaps = [run[0] - prev if prev is not None else 0, nxt - run[-1] if nxt is not None else 0]
-    usual = float(np.median(np.diff(rows))) if len(rows) > 1 else 1.0
     # the left/right order of the keypoint and its mirror against the shoulders', on the run and beside it
     flip = 0.0
     m = mirror[k]
     if m != k and ends:
-        side = np.einsum(
-            "ij,ij->i", xy[np.r_[run, ends], k] - xy[np.r_[run, ends], m], _axis(xy, names, np.r_[run, ends])
-        )
-        ok = mask[np.r_[run, ends], m] & np.isfinite(side)
+        at = np.concatenate([run, ends])
+        side = ((xy[at, k] - xy[at, m]) * _axis(xy, names, at)).sum(axis=-1)
+        ok = mask[at, m] & np.isfinite(side)
         s_run, s_end = np.sign(side[: len(run)][ok[: len(run)]]), np.sign(side[len(run) :][ok[len(run) :]])
         if len(s_run) and len(s_end):
             flip = float(-np.mean(s_run) * np.sign(np.sum(s_end)))
