@@ -15,12 +15,27 @@ described by what separates the two on real and motion-capture tracks (docs/prec
 - ``residual``: how far the labels lie from the joint-angle model's prediction (pass 2), and
   ``residual_speed``, that residual against the keypoint's local speed per labelled step;
 - ``move``, ``length``, ``at_end``, ``speed``, ``gap``: the size of the correction, the run's
-  samples, whether it holds a track's first or last sample, the local speed and the labelling's gap.
+  samples, whether it holds a track's first or last sample, the local speed and the labelling's gap;
 
-A logistic model over these (fitted on the tuning part of the benchmark, the weights in
-``WEIGHTS``) gives each run its probability of being a real error: the confidence of the
-correction. Fix mode applies the corrections at or above ``Settings.apply_threshold`` and keeps the
-others as suggestions (jarfix.decide.fix).
+and by the evidence around it (:func:`_context`): an error is local, a whole pose off the model is not
+one keypoint's error, and fast motion continues what it was doing:
+
+- ``neighbour_residual``: the keypoint's residual against its skeleton neighbours' on the run;
+  ``pose_residual``: the median residual of the rest of the pose there; ``end_residual``: the
+  keypoint's residual on the run against its residual on the samples beside it;
+- ``deviation``: the jump into (and out of) the run less the motion the step before it carried on;
+  ``along``: the cosine between the two (continuing motion near 1);
+- ``crowd``: the share of the pose's other keypoints proposed for a correction on the run's samples;
+  ``gap_beside``: the labelling's gap beside the run against its usual gap;
+- ``flip``: whether the keypoint and its mirror swap their left/right order against the shoulders'
+  (else the hips') on the run, relative to the samples beside it;
+- ``is_head`` ... ``is_ankle``: the keypoint's group, by its name (wrists and ankles move fastest).
+
+A small network per kind (outlier, swap: two layers of tanh units, fitted by
+scripts/fit_confidence.py on the training videos, calibrated at 1 error per 100 poses; the weights
+in jarfix/weights/confidence.npz, evaluated here in numpy) gives each run its probability of being a
+real error: the confidence of the correction. Fix mode applies the corrections at or above
+``Settings.apply_threshold`` and keeps the others as suggestions (jarfix.decide.fix).
 """
 
 from __future__ import annotations
@@ -63,7 +78,7 @@ FEATURES = (
     "is_ankle",
 )
 BASE = 12  # the first features: the run's own jumps, limbs and residual
-RECORD: list | None = None  # set to a list by scripts/fit_confidence.py: (key, kind, runs, features) of every track
+RECORD: list | None = None  # a list while scripts/fit_confidence.py runs: (key, kind, runs, features, moved) per track
 SPEED_REACH = 8  # labelled samples either side of a run whose steps give the keypoint's local speed
 MOVED = 0.10  # fraction of size: a move the benchmarks count (RECORD keeps which samples made one)
 LOGIT_CAP = 20.0  # the model never says 0 or 1 (a threshold of 1 applies nothing)
