@@ -114,7 +114,7 @@ def test_the_readme_examples_run_in_the_installed_package(installed, tmp_path, c
     # the Python section
     block = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)[0]
     done = _run([bin_dir / "python", "-c", block], cwd=tmp_path / "wheel", env=env)
-    assert done.stdout.splitlines()[-1] == "(46, 17, 2) 1"
+    assert done.stdout.splitlines()[-1] == "(46, 17, 2) 2"
 
 
 def _inputs(folder: Path) -> dict:
