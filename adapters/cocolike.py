@@ -337,7 +337,12 @@ def build_set(
     confidences = None
     for cat, rows in rows_by_cat.items():
         layout = layouts[cat]
-        kps = parse_keypoints(annotations, rows, layout.num_keypoints, source, prefix, style.get("booleans", True))
+        if style.get("keypoints") is None:
+            kps = parse_keypoints(annotations, rows, layout.num_keypoints, source, prefix, style.get("booleans", True))
+        else:  # read with the document (jarfix.adapters.jsonlarge)
+            from jarfix.adapters.jsonlarge import preparsed
+
+            kps = preparsed(style["keypoints"], rows, layout.num_keypoints)
         img_rows = np.array([image_index[annotations[i]["image_id"]] for i in rows], dtype=np.int64)
         video = [videos[j] for j in img_rows]
         frame = frames[img_rows]

@@ -61,6 +61,7 @@ def read(
     *,
     images: str | os.PathLike | None = None,
     annotations_only: bool = False,
+    large: bool = False,
 ) -> AnnotationSet:
     """Read an annotation file.
 
@@ -75,6 +76,10 @@ def read(
         The ground truth giving a results list's frames and keypoint layout.
     annotations_only : bool, default False
         Refuse a JSON file that is no annotation file (else it is read with no tracks, to be copied).
+    large : bool, default False
+        A file of LARGE_FILE_BYTES or more (jarfix.settings) is read without its parsed document
+        (jarfix.adapters.jsonlarge): the AnnotationSet's document then holds no images or annotations
+        (what the command's write needs, not a report's).
 
     Returns
     -------
@@ -92,12 +97,34 @@ def read(
     >>> doc.format, len(doc.tracks), doc.num_poses
     ('posetrack', 2, 92)
     """
-    from jarfix.adapters import adapter_for, cocolike
+    from jarfix.adapters import jsonlarge
     from jarfix.adapters.jsonio import load_json
+    from jarfix.settings import LARGE_FILE_BYTES
 
     if format is not None and format not in FORMATS:
         raise InputError(f"unknown format {format!r} (posetrack or coco)")
-    document, style = load_json(path)
+    try:
+        large = large and os.path.getsize(path) >= LARGE_FILE_BYTES
+    except OSError:
+        large = False  # the read says why
+    if large:
+        try:
+            annset = _read(path, format, images, annotations_only, jsonlarge.load)
+        except jsonlarge.Fallback:
+            pass
+        else:
+            annset.style.pop("keypoints")  # in the tracks now
+            if isinstance(annset.document, dict):
+                annset.document["images"] = annset.document["annotations"] = []  # what reading used
+            return annset
+    return _read(path, format, images, annotations_only, load_json)
+
+
+def _read(path, format: str | None, images, annotations_only: bool, load) -> AnnotationSet:
+    from jarfix.adapters import adapter_for, cocolike
+    from jarfix.adapters.jsonio import load_json
+
+    document, style = load(path)
     found = detect_format(document)
     if found is None and format is None and isinstance(document, list) and images is not None:
         found = detect_format(load_json(images)[0])

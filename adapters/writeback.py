@@ -4,13 +4,14 @@ out otherwise)."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 from typing import Any
 
 import numpy as np
 
 from jarfix.adapters.cocolike import is_number
-from jarfix.adapters.jsonio import dump_json, serialize, write_text_atomic
+from jarfix.adapters.jsonio import dump_json, load_json, serialize, write_text_atomic
 from jarfix.adapters.jsonsplice import member_spans, spliced
 from jarfix.errors import InputError
 from jarfix.tracks import COORD_DECIMALS, AnnotationSet, Track
@@ -99,10 +100,21 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
     With ``apply=False``, or where nothing changed, the file's own bytes are written. A file that
     json.dumps writes as it was read is written by it; any other (jarfix.adapters.jsonsplice) gets the changed
     numbers written into its own bytes, every other byte as read."""
-    doc, raw = annset.document, annset.style.get("raw")
-    annotations = doc if isinstance(doc, list) else doc.get("annotations", [])
     moves = [t.moved_coordinates() for t in annset.tracks]
     changed = sum(int(m.any(axis=-1).sum()) for m in moves)
+    if "large" in annset.style:  # read without its document (jarfix.adapters.jsonlarge)
+        from jarfix.adapters import jsonlarge
+
+        try:
+            jsonlarge.write(annset, path, moves, apply)
+            return changed
+        except jsonlarge.Fallback:  # the whole document, then written as any other
+            source = annset.style["large"]
+            annset.document, annset.style = load_json(source["path"])
+            if hashlib.sha256(annset.style["raw"]).digest() != source["sha256"]:
+                raise InputError("the file changed while it was being refined: not written", source["path"]) from None
+    doc, raw = annset.document, annset.style.get("raw")
+    annotations = doc if isinstance(doc, list) else doc.get("annotations", [])
     if raw is not None and (not apply or changed == 0):
         write_text_atomic(path, raw)
         return changed

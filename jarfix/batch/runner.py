@@ -171,7 +171,17 @@ def process_batch(
             digest = None  # unreadable: the read says so
         try:
             loaded.append(
-                (job, read(job.source, options.fmt, images=options.images, annotations_only=options.named_file), digest)
+                (
+                    job,
+                    read(
+                        job.source,
+                        options.fmt,
+                        images=options.images,
+                        annotations_only=options.named_file,
+                        large=not (options.report or options.recompute_bbox),
+                    ),
+                    digest,
+                )
             )
         except (InputError, OSError) as e:
             outcomes.append(FileOutcome(job.name, error=_user_error(job, e)))

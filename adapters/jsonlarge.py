@@ -1,0 +1,295 @@
+"""A large annotation document read without its parsed document, and written back from the file's bytes.
+
+:func:`load` finds the structure of the file (its strings and brackets, by numpy over the bytes: no
+byte of a string is taken for structure), parses each image and annotation alone (orjson) and keeps
+of each only the members the tracks are built from (jarfix.adapters.cocolike.build_set reads them as it
+reads any document, with the same checks and messages), and the keypoints in one array. The file's
+bytes are not kept: :func:`write` reads them again, in pieces, and writes the changed numbers into
+them (checking that the file is still the one read). Whatever this reading is not sure to read as
+the whole-document path does (escapes, a results list, bad keypoints, invalid JSON) raises
+:class:`Fallback`: that path then reads the file, and says what is wrong with it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from itertools import chain
+from pathlib import Path
+
+import numpy as np
+import orjson
+
+from jarfix.adapters.cocolike import MAX_COORDINATE
+from jarfix.adapters.jsonio import _DIGITS_AS_ZERO, atomic_target, collector_paused
+from jarfix.errors import InputError
+
+CHUNK = 16 << 20  # bytes of the file looked at (or copied) at a time
+BATCH = 4096  # annotations whose keypoints are made one array at a time
+MAX_DEPTH = 512  # deeper nesting is left to the whole-document path (which reads 1,024 levels)
+# the members of an image and of an annotation that reading uses (jarfix.adapters.cocolike, .formats)
+VIDEO_KEYS, FRAME_KEYS = ("vid_id", "video_id"), ("frame_id", "frame_index")
+IMAGE_MEMBERS = ("id", *VIDEO_KEYS, *FRAME_KEYS, "width", "height")
+ANNOTATION_MEMBERS = ("id", "image_id", "category_id", "track_id", "instance_id", "keypoint_scores", "scores", "score")
+MARKERS = {"images": ("is_labeled", "nframes"), "annotations": ("bbox_head",)}  # formats.detect_format's
+_BRACKETS = np.zeros(256, np.int8)
+_BRACKETS[[ord("["), ord("{")]] = 1
+_BRACKETS[[ord("]"), ord("}")]] = -1
+_WHITESPACE = b" \t\r\n"
+
+
+class Fallback(Exception):
+    """The file is read as a whole document instead."""
+
+
+def _structure(data: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quotes, the brackets outside strings and the nesting after each bracket, of a file without
+    backslashes (so that every quote opens or closes a string)."""
+    quotes, brackets = [], []
+    for a in range(0, len(data), CHUNK):
+        chunk = data[a : a + CHUNK]
+        quotes.append(np.flatnonzero(chunk == ord('"')) + a)
+        brackets.append(np.flatnonzero(_BRACKETS[chunk]) + a)
+    quotes, brackets = np.concatenate(quotes), np.concatenate(brackets)
+    brackets = brackets[np.searchsorted(quotes, brackets) % 2 == 0]
+    return quotes, brackets, np.cumsum(_BRACKETS[data[brackets]], dtype=np.int64)
+
+
+def _keyed(data: np.ndarray, quotes: np.ndarray, at: np.ndarray, key: bytes) -> np.ndarray:
+    """Whether the object member whose value opens at each of ``at`` is ``key`` (the string just before it)."""
+    k = np.searchsorted(quotes, at)
+    start, end = quotes[k - 2] + 1, quotes[k - 1]
+    same = end - start == len(key)
+    for n, byte in enumerate(key):
+        same[same] = data[start[same] + n] == byte
+    return same
+
+
+def _elements(raw: bytes, data, brackets, depth, i: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """The objects of the top-level list whose bracket is brackets[i]: their starts and ends, and the
+    index of the list's closing bracket. Anything else in the list (a number, a string, a list) raises
+    Fallback (the whole-document path says what is wrong with it)."""
+    j = i + 1 + int(np.argmax(depth[i + 1 :] == 1))
+    d, inner = depth[i + 1 : j], brackets[i + 1 : j]
+    starts, ends = inner[(d == 3) & (_BRACKETS[data[inner]] == 1)], inner[d == 2] + 1
+    if len(starts) != len(ends) or (data[starts] != ord("{")).any():
+        raise Fallback
+    gaps = zip(np.r_[brackets[i] + 1, ends].tolist(), np.r_[starts, brackets[j]].tolist())
+    for n, (a, b) in enumerate(gaps):
+        if raw[a:b].strip(_WHITESPACE) != (b"" if n in (0, len(starts)) else b","):
+            raise Fallback  # not an object, or not only objects
+    return starts, ends, j
+
+
+def _member_values(data, quotes, brackets, depth, i: int, j: int, key: bytes, starts: np.ndarray) -> np.ndarray:
+    """(len(starts), 2): the span of each element's list member ``key`` (-1 where it has none)."""
+    d, inner = depth[i + 1 : j], brackets[i + 1 : j]
+    opens, closes = inner[(d == 4) & (_BRACKETS[data[inner]] == 1)], inner[(d == 3) & (_BRACKETS[data[inner]] == -1)]
+    if len(opens) != len(closes):
+        raise Fallback
+    mine = np.flatnonzero(_keyed(data, quotes, opens, key))
+    owner = np.searchsorted(starts, opens[mine], side="right") - 1
+    if len(np.unique(owner)) != len(owner) or (data[opens[mine]] != ord("[")).any():
+        raise Fallback  # a duplicate key, or an object
+    spans = np.full((len(starts), 2), -1, dtype=np.int64)
+    spans[owner, 0], spans[owner, 1] = opens[mine], closes[mine] + 1
+    return spans
+
+
+def _first(d: dict, keys: tuple) -> object:
+    return next((d[k] for k in keys if k in d), None)
+
+
+def _slim_image(d: dict, markers: set) -> dict:
+    out = {k: d[k] for k in IMAGE_MEMBERS if k in d}
+    if None in (_first(d, VIDEO_KEYS), _first(d, VIDEO_KEYS[::-1]), _first(d, FRAME_KEYS)):
+        if "file_name" in d:  # the video or the frames come from the file names
+            out["file_name"] = d["file_name"]
+    for k in MARKERS["images"]:
+        if k in d and k not in markers:  # formats.detect_format asks whether any image has one
+            markers.add(k)
+            out[k] = d[k]
+    return out
+
+
+def _annotations(raw, starts, ends, booleans: bool) -> tuple[list[dict], np.ndarray | None]:
+    """Each annotation's members that reading uses (its keypoints replaced by True), and the keypoints
+    of all in one (annotations, numbers) float array (zeros where an annotation has none)."""
+    view, loads = memoryview(raw), orjson.loads
+    slim, batch, rows, markers = [], [], [], set()
+    keypoints = None
+    for n, (a, b) in enumerate(zip(starts.tolist(), ends.tolist())):
+        d = loads(view[a:b])
+        out = {k: d[k] for k in ANNOTATION_MEMBERS if k in d}
+        if "scores" in out and out["scores"] == []:
+            del out["scores"]  # no per-keypoint scores, as if absent (cocolike.keypoint_confidences)
+        for k in MARKERS["annotations"]:
+            if k in d and k not in markers:
+                markers.add(k)
+                out[k] = d[k]
+        if "keypoints" in d:
+            out["keypoints"] = True
+            batch.append(d["keypoints"])
+            rows.append(n)
+        slim.append(out)
+        if len(batch) == BATCH or (n == len(starts) - 1 and batch):
+            if keypoints is None:
+                keypoints = np.zeros((len(starts), len(batch[0]) if isinstance(batch[0], list) else 0))
+            keypoints[rows] = _numbers(batch, keypoints.shape[1], booleans)
+            batch, rows = [], []
+    return slim, keypoints
+
+
+def _numbers(lists: list, width: int, booleans: bool) -> np.ndarray:
+    """The lists as a float array if they all are ``width`` finite numbers within MAX_COORDINATE, else Fallback
+    (cocolike.parse_keypoints then says what is wrong)."""
+    if not all(type(kp) is list for kp in lists) or (
+        booleans and not set(map(type, chain.from_iterable(lists))) <= {int, float}
+    ):
+        raise Fallback
+    try:
+        arr = np.array(lists)
+    except (ValueError, TypeError, OverflowError):
+        raise Fallback from None
+    if arr.ndim != 2 or arr.shape[1] != width or width % 3 or arr.dtype.kind not in "if":
+        raise Fallback
+    arr = arr.astype(np.float64, copy=False)
+    if (np.abs(arr.reshape(len(arr), -1, 3)[..., :2]) > MAX_COORDINATE).any():
+        raise Fallback
+    return arr
+
+
+def load(path: str | os.PathLike) -> tuple[dict, dict]:
+    """(document, style) as jarfix.adapters.jsonio.load_json gives them, but for the images and the
+    annotations, which hold only what reading uses; the style holds the keypoints (``keypoints``,
+    for cocolike.parse_keypoints) and what :func:`write` needs (``large``) instead of the bytes."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as e:
+        raise InputError(f"cannot read file ({e.strerror})", str(path)) from None
+    start = 3 if raw.startswith(b"\xef\xbb\xbf") else 0
+    if b"\\" in raw or any(
+        raw[a : a + CHUNK + 18].translate(_DIGITS_AS_ZERO).find(b"0" * 19) >= 0 for a in range(0, len(raw), CHUNK)
+    ):
+        raise Fallback  # escapes; an integer orjson could read as a float
+    if raw[start:].lstrip(_WHITESPACE)[:1] != b"{":
+        raise Fallback  # a results list, or no document
+    data = np.frombuffer(raw, np.uint8)
+    quotes, brackets, depth = _structure(data)
+    if len(brackets) == 0 or depth.max() > MAX_DEPTH:
+        raise Fallback
+    lists = {}
+    tops = np.flatnonzero((depth == 2) & (_BRACKETS[data[brackets]] == 1))
+    for key in (b"images", b"annotations"):
+        found = tops[_keyed(data, quotes, brackets[tops], key)]
+        if len(found) != 1 or data[brackets[found[0]]] != ord("["):
+            raise Fallback  # none, a key given twice, or an object
+        lists[key] = (int(found[0]), *_elements(raw, data, brackets, depth, int(found[0])))
+    (i1, _, _, j1), (i2, _, _, j2) = sorted(lists.values())
+    b = brackets
+    try:
+        doc = orjson.loads(raw[start : b[i1] + 1] + raw[b[j1] : b[i2] + 1] + raw[b[j2] :])
+    except orjson.JSONDecodeError:
+        raise Fallback from None
+    if not isinstance(doc, dict) or doc.get("images") != [] or doc.get("annotations") != []:
+        raise Fallback  # a key given twice
+    i, a_starts, a_ends, j = lists[b"annotations"]
+    spans = _member_values(data, quotes, brackets, depth, i, j, b"keypoints", a_starts)
+    del quotes, brackets, depth, data
+    booleans = raw.find(b"true") >= 0 or raw.find(b"false") >= 0
+    _, i_starts, i_ends, _ = lists[b"images"]
+    try:
+        with collector_paused():
+            view, markers, cache = memoryview(raw), set(), {}
+            images = []
+            for a, e in zip(i_starts.tolist(), i_ends.tolist()):
+                image = _slim_image(orjson.loads(view[a:e]), markers)
+                for k in VIDEO_KEYS:  # one string object per video, not per image
+                    if type(image.get(k)) is str:
+                        image[k] = cache.setdefault(image[k], image[k])
+                images.append(image)
+            annotations, keypoints = _annotations(raw, a_starts, a_ends, booleans)
+    except orjson.JSONDecodeError:
+        raise Fallback from None
+    doc["images"], doc["annotations"] = images, annotations
+    source = {"path": str(path), "size": len(raw), "sha256": hashlib.sha256(raw).digest(), "spans": spans}
+    return doc, {"booleans": booleans, "keypoints": keypoints, "large": source}
+
+
+def preparsed(keypoints: np.ndarray, rows: list[int], num: int) -> np.ndarray:
+    """(len(rows), num, 3): the rows of :func:`load`'s keypoints (a view where they are all of them)."""
+    if keypoints is None or keypoints.shape[1] != 3 * num:
+        raise Fallback
+    if len(rows) == len(keypoints) and rows[-1] == len(rows) - 1:
+        return keypoints.reshape(len(rows), num, 3)
+    return keypoints[rows].reshape(len(rows), num, 3)
+
+
+def _spliced_row(text: bytes, old: list, new: list) -> bytes:
+    """The keypoints list ``text`` (which reads as ``old``) with the numbers that changed in ``new``
+    rewritten, each keeping the spaces around it (as jarfix.adapters.jsonsplice.spliced); Fallback
+    where the text does not read as ``old``."""
+    try:
+        if orjson.loads(text) != old:
+            raise Fallback
+    except orjson.JSONDecodeError:
+        raise Fallback from None
+    parts = text[1:-1].split(b",")
+    for k, (was, now) in enumerate(zip(old, new)):
+        if now != was:
+            part = parts[k]
+            lead, trail = len(part) - len(part.lstrip()), len(part.rstrip())
+            parts[k] = part[:lead] + repr(now).encode() + part[trail:]  # json.dumps' spelling of a float
+    return b"[" + b",".join(parts) + b"]"
+
+
+def write(annset, path: str | os.PathLike, moves: list, apply: bool) -> None:
+    """The file :func:`load` read, written to ``path`` with the tracks' moved coordinates (``moves``:
+    their Track.moved_coordinates) in its own bytes, in pieces. InputError where the file changed since
+    it was read; Fallback where a keypoints list does not hold what was read (not seen in testing)."""
+    from jarfix.tracks import COORD_DECIMALS
+
+    source = annset.style["large"]
+    edits = []
+    for track, moved in zip(annset.tracks, moves) if apply else ():
+        rows = np.flatnonzero(moved.any(axis=(1, 2)))
+        if len(rows) == 0:
+            continue
+        old = track.original[rows]
+        new = old.copy()
+        new[..., :2] = np.where(moved[rows], np.round(track.keypoints[rows][..., :2], COORD_DECIMALS), old[..., :2])
+        if not np.isfinite(new).all():
+            raise Fallback
+        spans = source["spans"][track.annotations[rows]]
+        edits.extend(
+            zip(
+                spans[:, 0].tolist(),
+                spans[:, 1].tolist(),
+                old.reshape(len(rows), -1).tolist(),
+                new.reshape(len(rows), -1).tolist(),
+            )
+        )
+    edits.sort(key=lambda e: e[0])
+    digest = hashlib.sha256()
+    with open(source["path"], "rb") as src, atomic_target(Path(path)) as tmp, open(tmp, "wb") as out:
+
+        def copy(count: int) -> None:
+            while count > 0:
+                piece = src.read(min(count, CHUNK))
+                if not piece:
+                    break
+                digest.update(piece)
+                out.write(piece)
+                count -= len(piece)
+
+        at = 0
+        for start, end, old, new in edits:
+            copy(start - at)
+            text = src.read(end - start)
+            digest.update(text)
+            out.write(_spliced_row(text, old, new))
+            at = end
+        copy(source["size"] - at)
+        if src.read(1) or digest.digest() != source["sha256"]:
+            raise InputError("the file changed while it was being refined: not written", source["path"])
