@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from itertools import chain
 from pathlib import Path
 
@@ -36,6 +37,7 @@ _BRACKETS = np.zeros(256, np.int8)
 _BRACKETS[[ord("["), ord("{")]] = 1
 _BRACKETS[[ord("]"), ord("}")]] = -1
 _WHITESPACE = b" \t\r\n"
+_WHITESPACE_RE = re.compile(rb"[ \t\r\n]")
 
 
 class Fallback(Exception):
@@ -226,21 +228,28 @@ def preparsed(keypoints: np.ndarray, rows: list[int], num: int) -> np.ndarray:
     return keypoints[rows].reshape(len(rows), num, 3)
 
 
-def _spliced_row(text: bytes, old: list, new: list) -> bytes:
+def _spliced_row(text: bytes, old: list, new: list, changed: list) -> bytes:
     """The keypoints list ``text`` (which reads as ``old``) with the numbers that changed in ``new``
-    rewritten, each keeping the spaces around it (as jarfix.adapters.jsonsplice.spliced); Fallback
-    where the text does not read as ``old``."""
+    (where ``changed``) rewritten as json.dumps writes them, each keeping the spaces around it (as
+    jarfix.adapters.jsonsplice.spliced); Fallback where the text does not read as ``old``."""
     try:
         if orjson.loads(text) != old:
             raise Fallback
     except orjson.JSONDecodeError:
         raise Fallback from None
-    parts = text[1:-1].split(b",")
-    for k, (was, now) in enumerate(zip(old, new)):
-        if now != was:
+    inner = text[1:-1]
+    written = orjson.dumps(new)
+    for sep in (b",", b", ") if b"e" not in written else ():  # json.dumps' spelling (no 1e-05 or 1e+16)
+        parts = inner.split(sep)  # a list laid out by json.dumps: the numbers between the separators only
+        if len(parts) == len(old) and not _WHITESPACE_RE.search(inner.replace(sep, b",")):
+            written = written[1:-1].split(b",")
+            return b"[" + sep.join([w if c else p for p, w, c in zip(parts, written, changed)]) + b"]"
+    parts = inner.split(b",")
+    for k, c in enumerate(changed):
+        if c:
             part = parts[k]
             lead, trail = len(part) - len(part.lstrip()), len(part.rstrip())
-            parts[k] = part[:lead] + repr(now).encode() + part[trail:]  # json.dumps' spelling of a float
+            parts[k] = part[:lead] + repr(new[k]).encode() + part[trail:]  # json.dumps' spelling of a float
     return b"[" + b",".join(parts) + b"]"
 
 
@@ -251,26 +260,28 @@ def write(annset, path: str | os.PathLike, moves: list, apply: bool) -> None:
     from jarfix.tracks import COORD_DECIMALS
 
     source = annset.style["large"]
-    edits = []
-    for track, moved in zip(annset.tracks, moves) if apply else ():
-        rows = np.flatnonzero(moved.any(axis=(1, 2)))
-        if len(rows) == 0:
-            continue
-        old = track.original[rows]
-        new = old.copy()
-        new[..., :2] = np.where(moved[rows], np.round(track.keypoints[rows][..., :2], COORD_DECIMALS), old[..., :2])
-        if not np.isfinite(new).all():
-            raise Fallback
-        spans = source["spans"][track.annotations[rows]]
-        edits.extend(
-            zip(
-                spans[:, 0].tolist(),
-                spans[:, 1].tolist(),
-                old.reshape(len(rows), -1).tolist(),
-                new.reshape(len(rows), -1).tolist(),
-            )
-        )
-    edits.sort(key=lambda e: e[0])
+    which = [(n, np.flatnonzero(moved.any(axis=(1, 2)))) for n, moved in enumerate(moves if apply else ())]
+    tracks = np.concatenate([np.full(len(rows), n) for n, rows in which] + [np.zeros(0, int)])
+    rows = np.concatenate([rows for _, rows in which] + [np.zeros(0, int)])
+    annotations = np.concatenate([annset.tracks[n].annotations[r] for n, r in which] + [np.zeros(0, int)])
+    order = np.argsort(annotations, kind="stable")  # the file's order
+
+    def edits():
+        for a in range(0, len(order), BATCH):
+            part = [
+                (annset.tracks[n], moves[n], r)
+                for n, r in zip(tracks[order[a : a + BATCH]], rows[order[a : a + BATCH]])
+            ]
+            old = np.array([t.original[r] for t, _, r in part])
+            new = old.copy()
+            xy = np.round(np.array([t.keypoints[r, :, :2] for t, _, r in part]), COORD_DECIMALS)
+            new[..., :2] = np.where(np.array([m[r] for _, m, r in part]), xy, old[..., :2])
+            if not np.isfinite(new).all():
+                raise Fallback
+            spans = source["spans"][annotations[order[a : a + BATCH]]].tolist()
+            old, new = old.reshape(len(part), -1), new.reshape(len(part), -1)
+            yield from zip(spans, old.tolist(), new.tolist(), (old != new).tolist())
+
     digest = hashlib.sha256()
     with open(source["path"], "rb") as src, atomic_target(Path(path)) as tmp, open(tmp, "wb") as out:
 
@@ -284,11 +295,11 @@ def write(annset, path: str | os.PathLike, moves: list, apply: bool) -> None:
                 count -= len(piece)
 
         at = 0
-        for start, end, old, new in edits:
+        for (start, end), old, new, changed in edits():
             copy(start - at)
             text = src.read(end - start)
             digest.update(text)
-            out.write(_spliced_row(text, old, new))
+            out.write(_spliced_row(text, old, new, changed))
             at = end
         copy(source["size"] - at)
         if src.read(1) or digest.digest() != source["sha256"]:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jarfix.settings
-from jarfix.adapters import formats, jsonlarge
+from jarfix.adapters import formats, jsonlarge, writeback
 from jarfix.research.benchmark import example as make_example
 from tests.conftest import coco_video_doc, results_list, run_cli
 
@@ -103,6 +103,8 @@ def test_a_large_file_reads_as_the_whole_document_and_is_written_back_alike(
     outputs = []
     for threshold in (1 << 62, 0):
         monkeypatch.setattr(jarfix.settings, "LARGE_FILE_BYTES", threshold)
+        if threshold == 0:  # written from the file's bytes, not through the whole document
+            monkeypatch.setattr(writeback, "load_json", None)
         out = tmp_path / f"out-{threshold}.json"
         outputs.append((run_cli([fmt, src, out, "--jobs", "1"], capsys), out.read_bytes()))
     assert outputs[0] == outputs[1]
