@@ -38,6 +38,7 @@ _BRACKETS[[ord("["), ord("{")]] = 1
 _BRACKETS[[ord("]"), ord("}")]] = -1
 _WHITESPACE = b" \t\r\n"
 _WHITESPACE_RE = re.compile(rb"[ \t\r\n]")
+_LEADING_WHITESPACE = re.compile(rb"[ \t\r\n]*")
 
 
 class Fallback(Exception):
@@ -104,9 +105,10 @@ def _first(d: dict, keys: tuple) -> object:
 
 def _slim_image(d: dict, markers: set) -> dict:
     out = {k: d[k] for k in IMAGE_MEMBERS if k in d}
-    if None in (_first(d, VIDEO_KEYS), _first(d, VIDEO_KEYS[::-1]), _first(d, FRAME_KEYS)):
-        if "file_name" in d:  # the video or the frames come from the file names
-            out["file_name"] = d["file_name"]
+    if out.get("vid_id") is None or out.get("frame_id") is None or "video_id" in out:  # else none is None
+        if None in (_first(d, VIDEO_KEYS), _first(d, VIDEO_KEYS[::-1]), _first(d, FRAME_KEYS)):
+            if "file_name" in d:  # the video or the frames come from the file names
+                out["file_name"] = d["file_name"]
     for k in MARKERS["images"]:
         if k in d and k not in markers:  # formats.detect_format asks whether any image has one
             markers.add(k)
@@ -175,7 +177,8 @@ def load(path: str | os.PathLike) -> tuple[dict, dict]:
         raw[a : a + CHUNK + 18].translate(_DIGITS_AS_ZERO).find(b"0" * 19) >= 0 for a in range(0, len(raw), CHUNK)
     ):
         raise Fallback  # escapes; an integer orjson could read as a float
-    if raw[start:].lstrip(_WHITESPACE)[:1] != b"{":
+    first = _LEADING_WHITESPACE.match(raw, start).end()
+    if raw[first : first + 1] != b"{":
         raise Fallback  # a results list, or no document
     data = np.frombuffer(raw, np.uint8)
     quotes, brackets, depth = _structure(data)
@@ -211,7 +214,11 @@ def load(path: str | os.PathLike) -> tuple[dict, dict]:
                     if type(image.get(k)) is str:
                         image[k] = cache.setdefault(image[k], image[k])
                 images.append(image)
-            annotations, keypoints = _annotations(raw, a_starts, a_ends, booleans)
+            # true/false in a keypoints list, which numpy would take for 1/0: their values' types are checked
+            literals = booleans and any(
+                raw.find(b"t", a, e) >= 0 or raw.find(b"f", a, e) >= 0 for a, e in spans.tolist() if a >= 0
+            )
+            annotations, keypoints = _annotations(raw, a_starts, a_ends, literals)
     except orjson.JSONDecodeError:
         raise Fallback from None
     doc["images"], doc["annotations"] = images, annotations

@@ -57,6 +57,9 @@ def _variants(example_doc) -> dict[str, tuple[str, dict]]:
     boxes = coco_video_doc()
     boxes["categories"].append({"id": 2, "name": "ball"})
     boxes["annotations"].append({"id": 99, "image_id": 1, "category_id": 2, "bbox": [1, 2, 3, 4]})
+    video_null = coco_video_doc()
+    for img in video_null["images"]:
+        img["vid_id"], img["video_id"] = 3, None  # COCO's key first: the video is the file names' folder
     scored = coco_video_doc()
     for ann in scored["annotations"]:
         ann["keypoint_scores"] = [0.5] * 13
@@ -67,6 +70,7 @@ def _variants(example_doc) -> dict[str, tuple[str, dict]]:
         "coco, no track ids (linked)": ("coco", no_tracks),
         "coco, box annotations beside": ("coco", boxes),
         "coco, keypoint scores": ("coco", scored),
+        "coco, video_id null beside vid_id": ("coco", video_null),
     }
 
 
@@ -89,6 +93,7 @@ def _variants(example_doc) -> dict[str, tuple[str, dict]]:
         "coco, no track ids (linked)",
         "coco, box annotations beside",
         "coco, keypoint scores",
+        "coco, video_id null beside vid_id",
     ],
 )
 def test_a_large_file_reads_as_the_whole_document_and_is_written_back_alike(
