@@ -72,7 +72,10 @@ def _elements(raw: bytes, data, brackets, depth, i: int) -> tuple[np.ndarray, np
     """The objects of the top-level list whose bracket is brackets[i]: their starts and ends, and the
     index of the list's closing bracket. Anything else in the list (a number, a string, a list) raises
     Fallback (the whole-document path says what is wrong with it)."""
-    j = i + 1 + int(np.argmax(depth[i + 1 :] == 1))
+    closing = np.flatnonzero(depth[i + 1 :] == 1)
+    if len(closing) == 0:
+        raise Fallback  # the list is not closed
+    j = i + 1 + int(closing[0])
     d, inner = depth[i + 1 : j], brackets[i + 1 : j]
     starts, ends = inner[(d == 3) & (_BRACKETS[data[inner]] == 1)], inner[d == 2] + 1
     if len(starts) != len(ends) or (data[starts] != ord("{")).any():

@@ -132,7 +132,7 @@ def test_what_the_large_path_does_not_read_is_read_as_a_whole_document(tmp_path,
         "a key given twice": json.dumps(example_doc)[:-1] + ', "annotations": []}',
         "annotations key given twice": json.dumps(example_doc)[:-1] + ', "annotations": [{"id": 1}]}',
     }
-    for name, text in odd.items():
+    for text in odd.values():
         src = tmp_path / "odd.json"
         src.write_text(text)
         with pytest.raises(jsonlarge.Fallback):
@@ -153,6 +153,9 @@ def _broken(example_doc) -> dict[str, bytes]:
 
     return {
         "invalid JSON in an annotation": text.replace(ann, ann[:-1] + ",}").encode(),
+        "a truncated file": text[: text.index(ann) + 20].encode(),
+        "an unclosed list": text[: text.index(ann) + len(ann)].encode(),
+        "nothing after the list's bracket": text[: text.index('"annotations": [') + 16].encode(),
         "NaN": text.replace(ann, ann.replace('"keypoints": [', '"keypoints": [NaN, ')).encode(),
         "a number between annotations": text.replace(ann, ann + ", 5").encode(),
         "null keypoints": edited(lambda d: d["annotations"][5].update(keypoints=None)),
