@@ -77,7 +77,7 @@ def read(
     annotations_only : bool, default False
         Refuse a JSON file that is no annotation file (else it is read with no tracks, to be copied).
     large : bool, default False
-        A file of LARGE_FILE_BYTES or more (jarfix.settings) is read without its parsed document
+        A file of LARGE_READ_BYTES or more (jarfix.settings) is read without its parsed document
         (jarfix.adapters.jsonlarge): the AnnotationSet's document then holds no images or annotations
         (what the command's write needs, not a report's).
 
@@ -99,12 +99,12 @@ def read(
     """
     from jarfix.adapters import jsonlarge
     from jarfix.adapters.jsonio import load_json
-    from jarfix.settings import LARGE_FILE_BYTES
+    from jarfix.settings import LARGE_READ_BYTES
 
     if format is not None and format not in FORMATS:
         raise InputError(f"unknown format {format!r} (posetrack or coco)")
     try:
-        large = large and os.path.getsize(path) >= LARGE_FILE_BYTES
+        large = large and os.path.getsize(path) >= LARGE_READ_BYTES
     except OSError:
         large = False  # the read says why
     if large:

@@ -17,7 +17,7 @@ TRACK_ARRAYS = ("frames", "keypoints", "annotations", "original", "reason", "con
 @pytest.fixture
 def everything_large(monkeypatch):
     """Every file counts as large."""
-    monkeypatch.setattr(jarfix.settings, "LARGE_FILE_BYTES", 0)
+    monkeypatch.setattr(jarfix.settings, "LARGE_READ_BYTES", 0)
 
 
 def _assert_same_read(path, fmt=None, images=None):
@@ -103,11 +103,11 @@ def test_a_large_file_reads_as_the_whole_document_and_is_written_back_alike(
     src = tmp_path / "in.json"
     src.write_bytes(_layouts(doc)[layout])
     jsonlarge.load(src)  # read by the large path, not given up
-    monkeypatch.setattr(jarfix.settings, "LARGE_FILE_BYTES", 0)
+    monkeypatch.setattr(jarfix.settings, "LARGE_READ_BYTES", 0)
     _assert_same_read(src, fmt)
     outputs = []
     for threshold in (1 << 62, 0):
-        monkeypatch.setattr(jarfix.settings, "LARGE_FILE_BYTES", threshold)
+        monkeypatch.setattr(jarfix.settings, "LARGE_READ_BYTES", threshold)
         if threshold == 0:  # written from the file's bytes, not through the whole document
             monkeypatch.setattr(writeback, "load_json", None)
         out = tmp_path / f"out-{threshold}.json"
@@ -185,7 +185,7 @@ def test_bad_input_read_as_large_gets_the_same_one_line_error(tmp_path, capsys, 
     src.write_bytes(_broken(example_doc)[case])
     results = []
     for threshold in (1 << 62, 0):
-        monkeypatch.setattr(jarfix.settings, "LARGE_FILE_BYTES", threshold)
+        monkeypatch.setattr(jarfix.settings, "LARGE_READ_BYTES", threshold)
         results.append(run_cli(["posetrack", src, tmp_path / "out.json"], capsys))
         assert not (tmp_path / "out.json").exists()
     assert results[0] == results[1]
