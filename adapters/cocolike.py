@@ -342,7 +342,7 @@ def build_set(
         else:  # read with the document (jarfix.adapters.jsonlarge)
             from jarfix.adapters.jsonlarge import preparsed
 
-            kps = preparsed(style["keypoints"], rows, layout.num_keypoints)
+            kps = preparsed(style["keypoints"], rows, layout.num_keypoints, MAX_COORDINATE)
         img_rows = np.array([image_index[annotations[i]["image_id"]] for i in rows], dtype=np.int64)
         video = [videos[j] for j in img_rows]
         frame = frames[img_rows]

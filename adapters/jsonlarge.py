@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 import orjson
 
-from jarfix.adapters.cocolike import MAX_COORDINATE
 from jarfix.adapters.jsonio import _DIGITS_AS_ZERO, atomic_target, collector_paused
 from jarfix.errors import InputError
 
@@ -148,8 +147,8 @@ def _annotations(raw, starts, ends, booleans: bool) -> tuple[list[dict], np.ndar
 
 
 def _numbers(lists: list, width: int, booleans: bool) -> np.ndarray:
-    """The lists as a float array if they all are ``width`` finite numbers within MAX_COORDINATE, else Fallback
-    (cocolike.parse_keypoints then says what is wrong)."""
+    """The lists as a float array if they all are ``width`` numbers, else Fallback (cocolike.parse_keypoints
+    then says what is wrong)."""
     if not all(type(kp) is list for kp in lists) or (
         booleans and not set(map(type, chain.from_iterable(lists))) <= {int, float}
     ):
@@ -160,10 +159,7 @@ def _numbers(lists: list, width: int, booleans: bool) -> np.ndarray:
         raise Fallback from None
     if arr.ndim != 2 or arr.shape[1] != width or width % 3 or arr.dtype.kind not in "if":
         raise Fallback
-    arr = arr.astype(np.float64, copy=False)
-    if (np.abs(arr.reshape(len(arr), -1, 3)[..., :2]) > MAX_COORDINATE).any():
-        raise Fallback
-    return arr
+    return arr.astype(np.float64, copy=False)
 
 
 def load(path: str | os.PathLike) -> tuple[dict, dict]:
@@ -229,13 +225,18 @@ def load(path: str | os.PathLike) -> tuple[dict, dict]:
     return doc, {"booleans": booleans, "keypoints": keypoints, "large": source}
 
 
-def preparsed(keypoints: np.ndarray, rows: list[int], num: int) -> np.ndarray:
-    """(len(rows), num, 3): the rows of :func:`load`'s keypoints (a view where they are all of them)."""
+def preparsed(keypoints: np.ndarray, rows: list[int], num: int, bound: float) -> np.ndarray:
+    """(len(rows), num, 3): the rows of :func:`load`'s keypoints (a view where they are all of them);
+    Fallback where they are not ``num`` keypoints or a coordinate lies beyond ``bound``."""
     if keypoints is None or keypoints.shape[1] != 3 * num:
         raise Fallback
     if len(rows) == len(keypoints) and rows[-1] == len(rows) - 1:
-        return keypoints.reshape(len(rows), num, 3)
-    return keypoints[rows].reshape(len(rows), num, 3)
+        kps = keypoints.reshape(len(rows), num, 3)
+    else:
+        kps = keypoints[rows].reshape(len(rows), num, 3)
+    if (np.abs(kps[..., :2]) > bound).any():
+        raise Fallback
+    return kps
 
 
 def _spliced_row(text: bytes, old: list, new: list, changed: list) -> bytes:
