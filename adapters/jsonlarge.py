@@ -181,7 +181,7 @@ def load(path: str | os.PathLike) -> tuple[dict, dict]:
         raise Fallback  # a results list, or no document
     data = np.frombuffer(raw, np.uint8)
     quotes, brackets, depth = _structure(data)
-    if len(brackets) == 0 or depth.max() > MAX_DEPTH:
+    if len(quotes) < 2 or len(brackets) == 0 or depth.max() > MAX_DEPTH:
         raise Fallback
     lists = {}
     tops = np.flatnonzero((depth == 2) & (_BRACKETS[data[brackets]] == 1))

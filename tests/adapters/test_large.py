@@ -154,6 +154,7 @@ def _broken(example_doc) -> dict[str, bytes]:
     return {
         "invalid JSON in an annotation": text.replace(ann, ann[:-1] + ",}").encode(),
         "a truncated file": text[: text.index(ann) + 20].encode(),
+        "brackets, no strings": b"{[[]]}",
         "an unclosed list": text[: text.index(ann) + len(ann)].encode(),
         "nothing after the list's bracket": text[: text.index('"annotations": [') + 16].encode(),
         "NaN": text.replace(ann, ann.replace('"keypoints": [', '"keypoints": [NaN, ')).encode(),
