@@ -55,9 +55,6 @@ class Settings:
     # fix mode applies a correction (outlier, swap) only at this confidence or above (its probability of
     # repairing a real error, jarfix.decide.confidence); the others are listed as suggestions. 0: apply all
     apply_threshold: float = 0.5
-    # a swap whose result makes a limb longer than this many times its longest in the track gets
-    # confidence 0 (jarfix.decide.confidence.breaks_limbs); 0: no such check
-    swap_limb_cap: float = 1.5
     # set by a profile (jarfix.profiles; the defaults are the annotations profile's)
     profile: str = "annotations"
     final_smoothing: float | None = (

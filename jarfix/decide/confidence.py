@@ -316,12 +316,10 @@ def trust(
     tree,
     layout,
     key=None,
-    limb_cap: float = 0.0,
 ) -> np.ndarray:
     """(G, K) the confidence of each corrected keypoint (its run's :func:`probability`; a swap's two
     sides share the mean of theirs, so that they are applied or left together), NaN elsewhere.
-    ``key``: what RECORD's entries name the track by; ``limb_cap``: a swap that :func:`breaks_limbs`
-    by this factor gets confidence 0 (0: no such check)."""
+    ``key``: what RECORD's entries name the track by."""
     out = np.full(mask.shape, np.nan)
     for kind, changed in (("outlier", outliers), ("swap", swapped)):
         if not changed.any():
@@ -335,34 +333,6 @@ def trust(
         mirror = layout.mirror()
         pair = swapped & swapped[:, mirror]
         out = np.where(pair, (out + out[:, mirror]) / 2, out)
-        if limb_cap:
-            broken = breaks_limbs(xy, mask, fixed, swapped, tree, size, limb_cap)
-            for k, run in correction_runs(swapped, mask):
-                if broken[run, k].any() or broken[run, mirror[k]].any():
-                    out[run, k] = out[run, mirror[k]] = 0.0
-    return out
-
-
-def breaks_limbs(xy, mask, fixed, swapped, tree, size: float, cap: float) -> np.ndarray:
-    """(G, K) the swapped keypoints whose limb to a keypoint left in place is, after the swap, longer
-    than ``cap`` times the longest that limb is in the track as labelled (its 95th percentile, outside
-    the swapped samples; plus 5 % of ``size``): a swap that tears a limb apart (a wrist put across the
-    body from its elbow) is not a left/right mix-up but a person turning, seen every few frames."""
-    out = np.zeros(mask.shape, bool)
-    n = tree.num_keypoints
-    for p, c in tree.limbs:
-        if p >= n or c >= n:
-            continue
-        for k, other in ((p, c), (c, p)):
-            torn = mask[:, k] & mask[:, other] & swapped[:, k] & ~swapped[:, other]
-            if not torn.any():
-                continue
-            seen = mask[:, k] & mask[:, other] & ~swapped[:, k] & ~swapped[:, other]
-            if seen.sum() < 3:
-                continue
-            longest = np.percentile(vector_length(xy[seen, k] - xy[seen, other]), 95)
-            after = vector_length(fixed[:, k] - fixed[:, other])
-            out[:, k] |= torn & (after > cap * longest + 0.05 * size)
     return out
 
 

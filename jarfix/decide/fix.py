@@ -262,19 +262,7 @@ def _fix_output(j: _Job, a: Analysis, settings) -> tuple[np.ndarray, np.ndarray]
     )
     # each correction's confidence (jarfix.decide.confidence): those below the threshold are left as
     # they were, suggested, not applied (a false correction is worse than a missed one)
-    trust = confidence.trust(
-        j.xy,
-        mask,
-        fixed,
-        outliers,
-        swapped,
-        pred,
-        size,
-        j.tree,
-        layout,
-        key=id(j.track),
-        limb_cap=settings.swap_limb_cap,
-    )
+    trust = confidence.trust(j.xy, mask, fixed, outliers, swapped, pred, size, j.tree, layout, key=id(j.track))
     doubt = (outliers | swapped) & ~(trust >= settings.apply_threshold)
     suggestion = np.where(doubt[..., None], fixed, np.nan)
     suggested_reason = np.where(doubt & swapped, SWAP, np.where(doubt, OUTLIER, UNCHANGED)).astype(np.int8)

@@ -146,38 +146,3 @@ def test_the_model_loads_and_runs_without_torch():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
-
-
-LEFT_ELBOW, LEFT_WRIST = 3, 5
-
-
-def _tree():
-    from jarfix.api import LAYOUTS
-
-    layout = LAYOUTS["penn13"]
-    return layout, build_tree(layout, root="head")
-
-
-def test_a_swap_that_tears_a_limb_apart_gets_no_confidence():
-    layout, tree = _tree()
-    truth = _person()
-    mask = np.ones(truth.shape[:2], bool)
-    swapped = np.zeros(mask.shape, bool)
-    swapped[:6, [LEFT_WRIST, RIGHT_WRIST]] = True
-    mirrored = truth.copy()
-    mirrored[:6, [LEFT_WRIST, RIGHT_WRIST]] = truth[:6, [RIGHT_WRIST, LEFT_WRIST]]
-    # labels right, the swap puts each wrist across the body from its elbow: torn
-    torn = confidence.breaks_limbs(truth, mask, mirrored, swapped, tree, 180.0, 1.5)
-    assert torn[:6, [LEFT_WRIST, RIGHT_WRIST]].all() and torn.sum() == 12
-    # labels swapped (an annotator's mix-up), the swap puts them back: nothing torn
-    assert not confidence.breaks_limbs(mirrored, mask, truth, swapped, tree, 180.0, 1.5).any()
-    pred = truth.copy()
-    outliers = np.zeros(mask.shape, bool)
-    kept = confidence.trust(truth, mask, mirrored, outliers, swapped, pred, 180.0, tree, layout)
-    vetoed = confidence.trust(truth, mask, mirrored, outliers, swapped, pred, 180.0, tree, layout, limb_cap=1.5)
-    assert (kept[swapped] > 0).all() and (vetoed[swapped] == 0).all()
-    repaired = confidence.trust(mirrored, mask, truth, outliers, swapped, pred, 180.0, tree, layout, limb_cap=1.5)
-    assert np.allclose(
-        repaired[swapped],
-        confidence.trust(mirrored, mask, truth, outliers, swapped, pred, 180.0, tree, layout)[swapped],
-    )
