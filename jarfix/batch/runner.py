@@ -70,37 +70,58 @@ def _user_error(job: files.Job, e: Exception) -> str:
     return f"{job.shown(e.filename)}: {e.strerror or e}"
 
 
-def _refine_chunk(tracks: list, settings: pipeline.Settings):
+def _refine_chunk(tracks: list, settings: pipeline.Settings, suggestions: bool = True):
+    """A worker's chunk: its results and, per track, what refinement changed (the x and y of the
+    keypoints, the reasons, and the suggestions if asked for), not the tracks themselves."""
     results = pipeline.refine_tracks(tracks, settings)
-    return results, [(t.keypoints, t.reason, t.suggested, t.suggested_reason, t.trust) for t in tracks]
+    return results, [_changed(t, suggestions) for t in tracks]
+
+
+def _changed(track, suggestions: bool) -> tuple:
+    kept = (track.suggested, track.suggested_reason, track.trust) if suggestions else (None, None, None)
+    return track.keypoints[..., :2], track.reason, *kept
+
+
+def _chunks(tracks: list, parts: int) -> list[np.ndarray]:
+    """The tracks' indices in ``parts`` runs of about equal numbers of poses (fewer where tracks are long)."""
+    poses = np.cumsum([len(t) for t in tracks])
+    bounds = np.searchsorted(poses, np.linspace(0, poses[-1], parts + 1)[1:-1], side="right")
+    return [c for c in np.split(np.arange(len(tracks)), bounds) if len(c)]
 
 
 def refine_in_chunks(
-    tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1, progress: bool = False
+    tracks: list,
+    settings: pipeline.Settings,
+    pool=None,
+    workers: int = 1,
+    progress: bool = False,
+    suggestions: bool = True,
 ) -> list[pipeline.TrackResult]:
-    """pipeline.refine_tracks on chunks of tracks of about equal numbers of poses: shared out to the
-    pool's workers (their results come back into ``tracks``) or one after the other, with a progress
-    bar over the poses. A track's result does not depend on its chunk (jarfix.decide.fix.padded_length)."""
-    poses = np.cumsum([len(t) for t in tracks])
-    parts = CHUNKS_PER_WORKER * workers if pool is not None else max(1, int(poses[-1]) // CHUNK_POSES)
-    bounds = np.searchsorted(poses, np.linspace(0, poses[-1], parts + 1)[1:-1], side="right")
-    chunks = [c for c in np.split(np.arange(len(tracks)), bounds) if len(c)]
+    """pipeline.refine_tracks on chunks of tracks of about equal numbers of poses (at most about
+    CHUNK_POSES, and at least CHUNKS_PER_WORKER per worker): shared out to the pool's workers or one
+    after the other, with a progress bar over the poses. A worker's chunk comes back as what changed,
+    written into ``tracks`` as it arrives. ``suggestions=False``: the tracks keep none (their
+    results still count them), which a caller that only writes the file does not need (about 0.4 kB a
+    pose). A track's result does not depend on its chunk (jarfix.decide.fix.padded_length)."""
+    total = sum(len(t) for t in tracks)
+    parts = max(1, math.ceil(total / CHUNK_POSES))
+    chunks = _chunks(tracks, max(parts, CHUNKS_PER_WORKER * workers) if pool is not None else parts)
     if pool is not None:
-        done = pool.imap(
-            partial(_refine_chunk, settings=replace(settings, threads=1)), [[tracks[i] for i in c] for c in chunks]
-        )
+        shared = partial(_refine_chunk, settings=replace(settings, threads=1), suggestions=suggestions)
+        done = pool.imap(shared, ([tracks[i] for i in c] for c in chunks))
     else:
-        done = (_refine_chunk([tracks[i] for i in c], settings) for c in chunks)
+        done = (_refine_chunk([tracks[i] for i in c], settings, suggestions) for c in chunks)
     results = []
-    with tqdm(
-        total=int(poses[-1]), desc="poses", unit="pose", disable=True if not progress else None, file=sys.stderr
-    ) as bar:
+    with tqdm(total=total, desc="poses", unit="pose", disable=True if not progress else None, file=sys.stderr) as bar:
         for chunk, (chunk_results, arrays) in zip(chunks, done):
-            for i, (keypoints, reason, *suggestions) in zip(chunk, arrays):
-                tracks[i].keypoints, tracks[i].reason = keypoints, reason
-                tracks[i].suggested, tracks[i].suggested_reason, tracks[i].trust = suggestions
+            for i, (xy, reason, *kept) in zip(chunk, arrays):
+                track = tracks[i]
+                if not np.may_share_memory(xy, track.keypoints):  # from a worker: into the track's own array
+                    track.keypoints[..., :2] = xy
+                track.reason, (track.suggested, track.suggested_reason, track.trust) = reason, kept
             results.extend(chunk_results)
             bar.update(sum(len(tracks[i]) for i in chunk))
+            del chunk_results, arrays
     return results
 
 
@@ -109,14 +130,22 @@ CHUNK_POSES = 10_000  # poses per chunk in one process: a progress step every fe
 
 
 def refine(
-    tracks: list, settings: pipeline.Settings, pool=None, workers: int = 1, progress: bool = False
+    tracks: list,
+    settings: pipeline.Settings,
+    pool=None,
+    workers: int = 1,
+    progress: bool = False,
+    suggestions: bool = True,
 ) -> list[pipeline.TrackResult]:
     """pipeline.refine_tracks, a large batch in chunks (shared out to ``pool`` if given, with a
     progress bar over the poses if ``progress``), so that its temporaries are those of a chunk (about
-    11 kB a pose); the result is the same either way."""
+    11 kB a pose); the result is the same either way. ``suggestions``: as refine_in_chunks'."""
     if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES:
-        return refine_in_chunks(tracks, settings, pool, workers, progress)
-    return pipeline.refine_tracks(tracks, settings)
+        return refine_in_chunks(tracks, settings, pool, workers, progress, suggestions)
+    results = pipeline.refine_tracks(tracks, settings)
+    for track in tracks if not suggestions else ():
+        track.suggested = track.suggested_reason = track.trust = None
+    return results
 
 
 def refine_files(
@@ -127,10 +156,12 @@ def refine_files(
     pool=None,
     workers: int = 1,
     progress: bool = False,
+    suggestions: bool = True,
 ) -> list[tuple[str, str, list]]:
     """Refine the tracks of each file with its profile's settings (jarfix.profiles: chosen per file unless
     ``profile`` names one, ``explicit`` settings on top), the files of one profile together. Per file:
-    (profile, why, its tracks' TrackResults). jarfix.api.fix_all is this for the Python API."""
+    (profile, why, its tracks' TrackResults). jarfix.api.fix_all is this for the Python API.
+    ``suggestions``: as refine_in_chunks'."""
     chosen = [profiles.choose(annset, profile) for annset in annsets]
     results_of = {}
     for name in dict.fromkeys(p for p, _ in chosen):  # the files of one profile together
@@ -138,7 +169,14 @@ def refine_files(
         results_of.update(
             zip(
                 map(id, tracks),
-                refine(tracks, profiles.settings_for(settings, name, dict(explicit)), pool, workers, progress),
+                refine(
+                    tracks,
+                    profiles.settings_for(settings, name, dict(explicit)),
+                    pool,
+                    workers,
+                    progress,
+                    suggestions,
+                ),
             )
         )
     return [(p, why, [results_of[id(t)] for t in annset.tracks]) for annset, (p, why) in zip(annsets, chosen)]
@@ -193,6 +231,7 @@ def process_batch(
         pool,
         workers,
         progress,
+        suggestions=options.report,  # only the report shows them
     )
     for (job, annset, digest), (profile, why, mine) in zip(loaded, refined):
         annset.notes.append(f"profile {profile}: {why}")
