@@ -41,6 +41,63 @@ def test_tracks_shared_out_to_workers_come_back(tracks_file):
         assert (a.reason == b.reason).all()
 
 
+class _ChunkCountingPool:
+    """A fork pool that records the poses of each chunk it is handed."""
+
+    def __init__(self, pool):
+        self.pool, self.poses = pool, []
+
+    def imap(self, fn, chunks):
+        chunks = list(chunks)
+        self.poses = [sum(len(t) for t in chunk) for chunk in chunks]
+        return self.pool.imap(fn, chunks)
+
+
+def _same_suggestions(a, b) -> bool:
+    """The same suggestions, and confidences within 1e-6 (the refiner's batch sums them in another order)."""
+    if a.trust is None or b.trust is None:
+        return a.trust is b.trust is a.suggested is b.suggested is None
+    return (
+        np.array_equal(a.suggested, b.suggested, equal_nan=True)
+        and np.array_equal(a.suggested_reason, b.suggested_reason)
+        and np.allclose(a.trust, b.trust, atol=1e-6, equal_nan=True)
+    )
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="needs fork")
+def test_a_file_in_many_small_chunks_shared_out_gives_what_one_process_gives(tracks_file, monkeypatch):
+    whole, shared = posetrack.read(tracks_file).tracks, posetrack.read(tracks_file).tracks
+    want = pipeline.refine_tracks(whole, pipeline.Settings())
+    assert any(t.suggested is not None for t in whole)
+    monkeypatch.setattr(runner, "CHUNK_POSES", 200)  # more chunks than CHUNKS_PER_WORKER per worker
+    monkeypatch.setattr(runner, "CHUNKS_PER_WORKER", 1)
+    arrays = [t.keypoints for t in shared]
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        counting = _ChunkCountingPool(pool)
+        got = runner.refine_in_chunks(shared, pipeline.Settings(), pool=counting, workers=2)
+    assert len(counting.poses) >= 5 and max(counting.poses) <= 2 * 200 and sum(counting.poses) == 900
+    assert got == want
+    for a, b, array in zip(whole, shared, arrays):
+        assert b.keypoints is array  # written into the track's own array
+        assert np.array_equal(a.keypoints, b.keypoints) and np.array_equal(a.reason, b.reason)
+        assert _same_suggestions(a, b)
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="needs fork")
+@pytest.mark.parametrize("shared_out", [False, True])
+def test_suggestions_left_out_where_not_wanted_change_nothing_else(tracks_file, shared_out):
+    whole, lean = posetrack.read(tracks_file).tracks, posetrack.read(tracks_file).tracks
+    want = pipeline.refine_tracks(whole, pipeline.Settings())
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        got = runner.refine_in_chunks(
+            lean, pipeline.Settings(), pool=pool if shared_out else None, workers=2, suggestions=False
+        )
+    assert got == want and sum(r.suggestions for r in got) > 0  # still counted
+    for a, b in zip(whole, lean):
+        assert b.suggested is b.suggested_reason is b.trust is None
+        assert np.array_equal(a.keypoints, b.keypoints) and np.array_equal(a.reason, b.reason)
+
+
 class _RecordingPool:
     """An engine's pool (``imap`` and ``workers``) that runs in this process, in the order given."""
 
