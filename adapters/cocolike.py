@@ -379,6 +379,7 @@ def build_set(
                 source,
                 prefix,
                 image_sizes(images)[img_rows],
+                style.get("keypoints") is not None,
             )
         )
     return AnnotationSet(source, fmt, document, next(iter(layouts.values())), tracks, style, notes, confidences)
@@ -431,7 +432,11 @@ def _confidences(annotations: list, rows: list[int], key: str, source: str, pref
     return scores
 
 
-def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix, sizes) -> list[Track]:
+def _group_tracks(
+    rows, video, frame, track_ids, kps, scores, layout, linked, source, prefix, sizes, copies_later=False
+) -> list[Track]:
+    """The tracks of the rows; ``copies_later``: each track's ``original`` is its ``keypoints`` (the
+    caller copies it once ``kps`` is let go: jarfix.adapters.formats.read)."""
     groups: dict[tuple, list[int]] = defaultdict(list)
     for r, key in enumerate(zip(video, track_ids)):
         groups[key].append(r)
@@ -446,15 +451,17 @@ def _group_tracks(rows, video, frame, track_ids, kps, scores, layout, linked, so
             raise InputError(
                 f"track {tid!r} has two annotations in one frame (also {prefix}[{a}])", source, f"{prefix}[{b}]"
             )
+        keypoints = kps[order]
         out.append(
             Track(
                 vid,
                 tid,
                 f,
-                kps[order],
+                keypoints,
                 np.asarray([rows[o] for o in order]),
                 layout,
                 linked,
+                original=keypoints if copies_later else None,
                 confidence=None if scores is None else scores[order],
                 image_size=sizes[order],
             )

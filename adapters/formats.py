@@ -114,6 +114,8 @@ def read(
             pass
         else:
             annset.style.pop("keypoints")  # in the tracks now
+            for track in annset.tracks:  # their copies as read, now that the file's array is let go
+                track.original = track.original.copy()
             if isinstance(annset.document, dict):
                 annset.document["images"] = annset.document["annotations"] = []  # what reading used
             return annset

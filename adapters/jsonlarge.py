@@ -118,14 +118,15 @@ def _slim_image(d: dict, markers: set) -> dict:
     return out
 
 
-def _annotations(raw, starts, ends, booleans: bool) -> tuple[list[dict], np.ndarray | None]:
+def _annotations(texts, count: int, booleans: bool) -> tuple[list[dict], np.ndarray | None]:
     """Each annotation's members that reading uses (its keypoints replaced by True), and the keypoints
-    of all in one (annotations, numbers) float array (zeros where an annotation has none)."""
-    view, loads = memoryview(raw), orjson.loads
+    of all in one (annotations, numbers) float array (zeros where an annotation has none), from the
+    ``count`` annotations' ``texts``."""
+    loads = orjson.loads
     slim, batch, rows, markers = [], [], [], set()
     keypoints = None
-    for n, (a, b) in enumerate(zip(starts.tolist(), ends.tolist())):
-        d = loads(view[a:b])
+    for n, text in enumerate(texts):
+        d = loads(text)
         out = {k: d[k] for k in ANNOTATION_MEMBERS if k in d}
         if "scores" in out and out["scores"] == []:
             del out["scores"]  # no per-keypoint scores, as if absent (cocolike.keypoint_confidences)
@@ -138,12 +139,37 @@ def _annotations(raw, starts, ends, booleans: bool) -> tuple[list[dict], np.ndar
             batch.append(d["keypoints"])
             rows.append(n)
         slim.append(out)
-        if len(batch) == BATCH or (n == len(starts) - 1 and batch):
+        if len(batch) == BATCH or (n == count - 1 and batch):
             if keypoints is None:
-                keypoints = np.zeros((len(starts), len(batch[0]) if isinstance(batch[0], list) else 0))
+                keypoints = np.zeros((count, len(batch[0]) if isinstance(batch[0], list) else 0))
             keypoints[rows] = _numbers(batch, keypoints.shape[1], booleans)
             batch, rows = [], []
     return slim, keypoints
+
+
+def _texts_again(path, starts: np.ndarray, ends: np.ndarray, sha256: bytes):
+    """Each annotation's text, read from the file again in pieces of about CHUNK bytes (its bytes as
+    a whole are let go by then); Fallback where the file is no longer the one read (the whole-document
+    path then reads it as it is)."""
+    digest = hashlib.sha256()
+    cuts = [0]
+    while cuts[-1] < len(starts):  # pieces of whole annotations
+        cuts.append(max(cuts[-1] + 1, int(np.searchsorted(ends, starts[cuts[-1]] + CHUNK, side="right"))))
+    at, first = 0, int(starts[0]) if len(starts) else 0
+    with open(path, "rb") as f:
+        while at < first and (piece := f.read(min(CHUNK, first - at))):  # what comes before them
+            digest.update(piece)
+            at += len(piece)
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            piece = f.read(int(ends[b - 1]) - at)
+            digest.update(piece)
+            view = memoryview(piece)
+            yield from (view[s:e] for s, e in zip((starts[a:b] - at).tolist(), (ends[a:b] - at).tolist()))
+            at = int(ends[b - 1])
+        while piece := f.read(CHUNK):
+            digest.update(piece)
+    if digest.digest() != sha256:
+        raise Fallback
 
 
 def _numbers(lists: list, width: int, booleans: bool) -> np.ndarray:
@@ -217,11 +243,14 @@ def load(path: str | os.PathLike) -> tuple[dict, dict]:
             literals = booleans and any(
                 raw.find(b"t", a, e) >= 0 or raw.find(b"f", a, e) >= 0 for a, e in spans.tolist() if a >= 0
             )
-            annotations, keypoints = _annotations(raw, a_starts, a_ends, literals)
+            source = {"path": str(path), "size": len(raw), "sha256": hashlib.sha256(raw).digest(), "spans": spans}
+            # the annotations are read again in pieces: the file's bytes, their members and keypoints not all at once
+            del view, raw
+            texts = _texts_again(path, a_starts, a_ends, source["sha256"])
+            annotations, keypoints = _annotations(texts, len(a_starts), literals)
     except orjson.JSONDecodeError:
         raise Fallback from None
     doc["images"], doc["annotations"] = images, annotations
-    source = {"path": str(path), "size": len(raw), "sha256": hashlib.sha256(raw).digest(), "spans": spans}
     return doc, {"booleans": booleans, "keypoints": keypoints, "large": source}
 
 

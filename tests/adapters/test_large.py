@@ -226,3 +226,57 @@ def test_keypoints_that_do_not_hold_what_was_read_are_written_through_the_whole_
     write_set(annset, tmp_path / "large.json")
     write_set(ordinary, tmp_path / "whole.json")
     assert (tmp_path / "large.json").read_bytes() == (tmp_path / "whole.json").read_bytes()
+
+
+def _many_people(copies: int) -> dict:
+    """The example's two people again and again, one pair after the other (as scripts/bench_memory.py)."""
+    base = make_example.make_document(seed=3, num_frames=150, sparse=False)
+    doc = {**base, "images": [], "annotations": []}
+    for c in range(copies):
+        doc["images"] += [
+            {**img, "id": img["id"] + 150 * c, "frame_id": img["frame_id"] + 150 * c} for img in base["images"]
+        ]
+        doc["annotations"] += [
+            {
+                **a,
+                "id": len(doc["annotations"]) + n + 1,
+                "image_id": a["image_id"] + 150 * c,
+                "track_id": a["track_id"] + 2 * c,
+            }
+            for n, a in enumerate(base["annotations"])
+        ]
+    return doc
+
+
+def test_the_annotations_are_read_again_in_pieces_once_the_bytes_are_let_go(tmp_path, everything_large, monkeypatch):
+    import tracemalloc
+
+    src = tmp_path / "in.json"
+    src.write_text(json.dumps(_many_people(12)))
+    monkeypatch.setattr(jsonlarge, "CHUNK", 1 << 16)  # pieces much smaller than the file, as for a large one
+    _assert_same_read(src, "posetrack")
+    tracemalloc.start()
+    try:
+        annset = formats.read(src, "posetrack", large=True)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert "large" in annset.style and all(t.original is not t.keypoints for t in annset.tracks)
+    # 5.6 times (traced) with its bytes, the members kept, the keypoints' array and the tracks' copies at once
+    assert peak < 5 * src.stat().st_size, peak / src.stat().st_size
+
+
+def test_a_file_changed_while_its_annotations_are_read_again_is_read_as_it_is_then(
+    tmp_path, everything_large, example_doc, monkeypatch
+):
+    src = tmp_path / "in.json"
+    src.write_text(json.dumps(example_doc))
+    parse = jsonlarge._annotations
+
+    def changed_first(*args):
+        src.write_text(json.dumps(example_doc).replace('"nframes": 90', '"nframes": 91'))
+        return parse(*args)
+
+    monkeypatch.setattr(jsonlarge, "_annotations", changed_first)
+    annset = formats.read(src, "posetrack", large=True)
+    assert "large" not in annset.style and b'"nframes": 91' in annset.style["raw"]
