@@ -3,8 +3,9 @@
 :func:`load` finds the structure of the file (its strings and brackets, by numpy over the bytes: no
 byte of a string is taken for structure), parses each image and annotation alone (orjson) and keeps
 of each only the members the tracks are built from (jarfix.adapters.cocolike.build_set reads them as it
-reads any document, with the same checks and messages), and the keypoints in one array. The file's
-bytes are not kept: :func:`write` reads them again, in pieces, and writes the changed numbers into
+reads any document, with the same checks and messages), and the keypoints in one array; the
+annotations are parsed from the file read again in pieces, once its bytes are let go (and checked to be
+the bytes read). The file's bytes are not kept: :func:`write` reads them again, in pieces, and writes the changed numbers into
 them (checking that the file is still the one read). Whatever this reading is not sure to read as
 the whole-document path does (escapes, a results list, bad keypoints, invalid JSON) raises
 :class:`Fallback`: that path then reads the file, and says what is wrong with it.
@@ -127,6 +128,8 @@ def _annotations(texts, count: int, booleans: bool) -> tuple[list[dict], np.ndar
     keypoints = None
     for n, text in enumerate(texts):
         d = loads(text)
+        if type(d) is not dict:
+            raise Fallback  # read again from a file that changed meanwhile
         out = {k: d[k] for k in ANNOTATION_MEMBERS if k in d}
         if "scores" in out and out["scores"] == []:
             del out["scores"]  # no per-keypoint scores, as if absent (cocolike.keypoint_confidences)
