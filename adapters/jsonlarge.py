@@ -5,9 +5,9 @@ byte of a string is taken for structure), parses each image and annotation alone
 of each only the members the tracks are built from (jarfix.adapters.cocolike.build_set reads them as it
 reads any document, with the same checks and messages), and the keypoints in one array; the
 annotations are parsed from the file read again in pieces, once its bytes are let go (and checked to be
-the bytes read). The file's bytes are not kept: :func:`write` reads them again, in pieces, and writes the changed numbers into
-them (checking that the file is still the one read). Whatever this reading is not sure to read as
-the whole-document path does (escapes, a results list, bad keypoints, invalid JSON) raises
+the bytes read). The file's bytes are not kept: :func:`write` reads them again, in pieces, and writes
+the changed numbers into them (checking that the file is still the one read). Whatever this reading is
+not sure to read as the whole-document path does (escapes, a results list, bad keypoints, invalid JSON) raises
 :class:`Fallback`: that path then reads the file, and says what is wrong with it.
 """
 
