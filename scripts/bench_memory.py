@@ -4,8 +4,9 @@ each, entering one after the other), refined by `jarfix posetrack` in a process 
 Usage: python scripts/bench_memory.py [--mb 200] [--methods none jar] [--jobs 1] [--keep DIR]
                                       [--trees TREE ...] [--repeat 1] [--max-ratio X]
 
-Prints, per method: the run's seconds, the peak resident memory of its main process and of its
-workers, if any (the largest of them), and their sum as a multiple of the file's size. ``--trees``:
+Prints, per method: the run's seconds and the peak memory of its whole process tree (the largest sum
+of the resident sets of the main process and its workers, sampled every 20 ms) as a multiple of the
+file's size, with the main process's and the largest worker's own peaks beside it. ``--trees``:
 run jarfix from these source trees (a checkout's root, e.g. ``git archive REF | tar -x -C DIR``; "."
 is this one), one after the other for each method and repeat, so that their figures are side by side.
 ``--max-ratio``: exit status 1 where a run's peak exceeds that many times the file's size. A
@@ -19,9 +20,13 @@ import json
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 from jarfix.research.benchmark import example
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_speed  # noqa: E402
 
 FRAMES = 150  # frames of each person's track
 
@@ -96,33 +101,41 @@ def main() -> None:
 
 
 def _measure(src: Path, folder: Path, method: str, jobs: str, tree: str, size: int) -> int:
-    """One run of ``jarfix posetrack``: its figures printed; its peak memory (main and workers) returned."""
+    """One run of ``jarfix posetrack``: its figures printed; the peak memory of its whole process tree
+    returned (the largest sum of the resident sets of the process and its workers, sampled every 20 ms
+    as scripts/bench_speed.py does; the main process's and the largest worker's own peaks are printed
+    beside it)."""
     root = "" if tree == "." else str(Path(tree).resolve())
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            MEASURED,
-            root,
-            "posetrack",
-            str(src),
-            str(folder / f"out-{method}-{Path(tree).resolve().name}.json"),
-            "--method",
-            method,
-            "--jobs",
-            jobs,
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-    )
-    if done.returncode != 0 or not done.stdout.strip():
-        sys.exit(f"{method}: failed\n{done.stderr}")
-    code, seconds, own, workers = done.stdout.split()
-    peak = int(own) + int(workers)
+    cmd = [sys.executable, "-c", MEASURED, root, "posetrack", str(src)]
+    cmd += [
+        str(folder / f"out-{method}-{Path(tree).resolve().name}.json"),
+        "--method",
+        method,
+        "--jobs",
+        jobs,
+        "--quiet",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    peak_kb, done = [0], threading.Event()
+
+    def sample():
+        while not done.is_set():
+            peak_kb[0] = max(peak_kb[0], bench_speed._tree_rss_kb(proc.pid))
+            done.wait(0.02)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    out, err = proc.communicate()
+    done.set()
+    sampler.join()
+    if proc.returncode != 0 or not out.strip():
+        sys.exit(f"{method}: failed\n{err}")
+    code, seconds, own, workers = out.split()
+    peak = peak_kb[0] << 10
     print(
-        f"{tree:12.12s} --method {method:5s} exit {code}  {float(seconds):6.1f} s  peak {int(own) / 2**20:6.0f} MB "
-        f"+ workers' {int(workers) / 2**20:.0f} MB = {peak / size:.1f}x the file",
+        f"{tree:12.12s} --method {method:5s} exit {code}  {float(seconds):6.1f} s  peak of the tree "
+        f"{peak / 2**20:6.0f} MB = {peak / size:.1f}x the file (main {int(own) / 2**20:.0f} MB, "
+        f"largest worker {int(workers) / 2**20:.0f} MB)",
         flush=True,
     )
     return peak

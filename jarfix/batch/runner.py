@@ -126,7 +126,7 @@ def refine_in_chunks(
 
 
 CHUNK_MIN_POSES = 4000  # a batch with fewer poses is refined in one go (no sharing out, no progress bar)
-CHUNK_POSES = 10_000  # poses per chunk in one process: a progress step every few seconds
+CHUNK_POSES = 4_000  # poses per chunk: a progress step every second or two, and a worker's memory bounded
 
 
 def refine(
