@@ -37,12 +37,7 @@ def load(data: Path, name: str, part: str):
         if name == "penn"
         else (split.bonn(data, name.split("-")[1], part), posetrack)
     )
-    tracks, sizes = [], []
-    for f in files:
-        s = adapter.read(f)
-        tracks += s.tracks
-        sizes += [corruption.box_sizes(t, s.document["annotations"]) for t in s.tracks]
-    return tracks, sizes
+    return corruption.read_tracks(files, adapter)
 
 
 def keypoints(clean, given, sizes, records) -> dict:

@@ -88,15 +88,6 @@ def penn_training(data: Path) -> list[Path]:
     return split.penn_action(data, "tune") + [f for f in more if f not in validation]
 
 
-def _read(files, adapter):
-    tracks, sizes = [], []
-    for f in files:
-        s = adapter.read(f)
-        tracks += s.tracks
-        sizes += [corruption.box_sizes(t, s.document["annotations"]) for t in s.tracks]
-    return tracks, sizes
-
-
 def collect(data: Path) -> dict[str, np.ndarray]:
     settings = dataclasses.replace(Settings(), apply_threshold=0.0)
     at30 = dataclasses.replace(settings, fps=mocap.FPS / precision.FRAME_STEP)
@@ -113,7 +104,7 @@ def collect(data: Path) -> dict[str, np.ndarray]:
     sets = {"penn": (penn_training(data), coco)}
     sets.update({f"bonn-{d}": (split.bonn(data, d, "tune"), posetrack) for d in ("dense", "sparse")})
     for name, (files, adapter) in sets.items():
-        tracks, sizes = _read(files, adapter)
+        tracks, sizes = corruption.read_tracks(files, adapter)
         for seed in REAL_SEEDS[name]:
             for rate in RATES:
                 bad, records = corruption.corrupt_tracks(tracks, seed=seed, sizes=sizes, rate=rate)

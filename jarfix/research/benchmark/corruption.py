@@ -78,6 +78,17 @@ class Corruption:
         return (rows < END_ROWS) | (rows >= len(rows) - END_ROWS)
 
 
+def read_tracks(files, adapter) -> tuple[list[Track], list[np.ndarray]]:
+    """The tracks of ``files`` read by ``adapter`` (jarfix.adapters.coco or posetrack), and each one's
+    :func:`box_sizes`."""
+    tracks, sizes = [], []
+    for f in files:
+        s = adapter.read(f)
+        tracks += s.tracks
+        sizes += [box_sizes(t, s.document["annotations"]) for t in s.tracks]
+    return tracks, sizes
+
+
 def box_sizes(track: Track, annotations: list | None = None) -> np.ndarray:
     """(T,) person size per row: max(w, h) of the annotation's ``bbox`` where ``annotations``
     (the document's list, indexed by ``track.annotations``) has a positive one, else the extent
