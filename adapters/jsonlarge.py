@@ -23,8 +23,10 @@ import numpy as np
 import orjson
 
 from jarfix.adapters.jsonio import _DIGITS_AS_ZERO, atomic_target, collector_paused
+from jarfix.adapters.jsonsplice import spliced
 from jarfix.errors import InputError
 
+CHANGED = "the file changed while it was being refined: not written"
 CHUNK = 16 << 20  # bytes of the file looked at (or copied) at a time
 BATCH = 4096  # annotations whose keypoints are made one array at a time
 MAX_DEPTH = 512  # deeper nesting is left to the whole-document path (which reads 1,024 levels)
@@ -273,27 +275,25 @@ def preparsed(keypoints: np.ndarray, rows: list[int], num: int, bound: float) ->
 
 def _spliced_row(text: bytes, old: list, new: list, changed: list) -> bytes:
     """The keypoints list ``text`` (which reads as ``old``) with the numbers that changed in ``new``
-    (where ``changed``) rewritten as json.dumps writes them, each keeping the spaces around it (as
-    jarfix.adapters.jsonsplice.spliced); Fallback where the text does not read as ``old``."""
-    try:
-        if orjson.loads(text) != old:
-            raise Fallback
-    except orjson.JSONDecodeError:
-        raise Fallback from None
-    inner = text[1:-1]
+    (where ``changed``) rewritten as json.dumps writes them, each keeping the spaces around it
+    (jarfix.adapters.jsonsplice.spliced, but for a list laid out by json.dumps, whose numbers lie
+    between its separators); Fallback where the text does not read as ``old``."""
     written = orjson.dumps(new)
+    inner = text[1:-1]
     for sep in (b",", b", ") if b"e" not in written else ():  # json.dumps' spelling (no 1e-05 or 1e+16)
-        parts = inner.split(sep)  # a list laid out by json.dumps: the numbers between the separators only
+        parts = inner.split(sep)
         if len(parts) == len(old) and not _WHITESPACE_RE.search(inner.replace(sep, b",")):
+            try:
+                if orjson.loads(text) != old:
+                    raise Fallback
+            except orjson.JSONDecodeError:
+                raise Fallback from None
             written = written[1:-1].split(b",")
             return b"[" + sep.join([w if c else p for p, w, c in zip(parts, written, changed)]) + b"]"
-    parts = inner.split(b",")
-    for k, c in enumerate(changed):
-        if c:
-            part = parts[k]
-            lead, trail = len(part) - len(part.lstrip()), len(part.rstrip())
-            parts[k] = part[:lead] + repr(new[k]).encode() + part[trail:]  # json.dumps' spelling of a float
-    return b"[" + b",".join(parts) + b"]"
+    out = spliced(text, [(0, len(text), old, new)])
+    if out is None:
+        raise Fallback
+    return out
 
 
 def write(annset, path: str | os.PathLike, moves: list, apply: bool) -> None:
@@ -346,4 +346,4 @@ def write(annset, path: str | os.PathLike, moves: list, apply: bool) -> None:
             at = end
         copy(source["size"] - at)
         if src.read(1) or digest.digest() != source["sha256"]:
-            raise InputError("the file changed while it was being refined: not written", source["path"])
+            raise InputError(CHANGED, source["path"])

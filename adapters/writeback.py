@@ -112,7 +112,7 @@ def write_set(annset: AnnotationSet, path: str | os.PathLike, recompute_bbox: bo
             source = annset.style["large"]
             annset.document, annset.style = load_json(source["path"])
             if hashlib.sha256(annset.style["raw"]).digest() != source["sha256"]:
-                raise InputError("the file changed while it was being refined: not written", source["path"]) from None
+                raise InputError(jsonlarge.CHANGED, source["path"]) from None
     doc, raw = annset.document, annset.style.get("raw")
     annotations = doc if isinstance(doc, list) else doc.get("annotations", [])
     if raw is not None and (not apply or changed == 0):

@@ -17,8 +17,8 @@ MAX_IMAGE_PIXELS = 90_000_000
 # a track's segment is split further where its frame grid would exceed this many frames per pose: twice
 # PoseTrack's labelling of every 4th frame (the widest of any track under ../shared/data: 3.5)
 GRID_FRAMES_PER_POSE = 8
-# bytes: the command reads a larger annotation file without its parsed document, its peak memory 3.5-3.7 times
-# its size instead of 8-10 (jarfix.adapters.jsonlarge; docs/speed.md)
+# bytes: the command reads a larger annotation file without its parsed document, its peak memory about 3 to 4
+# times its size instead of 8-10 (jarfix.adapters.jsonlarge; docs/speed.md)
 LARGE_READ_BYTES = 64 << 20
 DEFAULT_STRIDE = 50  # half the window: as accurate as 10 on synthetic and real tracks, 5x faster (docs/model.md)
 

@@ -143,8 +143,9 @@ def refine(
     if len(tracks) >= 2 and sum(len(t) for t in tracks) >= CHUNK_MIN_POSES:
         return refine_in_chunks(tracks, settings, pool, workers, progress, suggestions)
     results = pipeline.refine_tracks(tracks, settings)
-    for track in tracks if not suggestions else ():
-        track.suggested = track.suggested_reason = track.trust = None
+    if not suggestions:
+        for track in tracks:
+            track.suggested = track.suggested_reason = track.trust = None
     return results
 
 
