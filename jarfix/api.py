@@ -318,7 +318,7 @@ def fix(
     --------
     >>> fixed = fix(read("examples/walk_posetrack18.json"), smooth=False)
     >>> fixed.profile, fixed.corrected, fixed.smoothed
-    ('annotations', 13, 0)
+    ('annotations', 12, 0)
     >>> sorted({c.reason for c in fixed.changes})
     ['outlier', 'swap']
     """

@@ -98,10 +98,29 @@ def outcomes_of(clean, given, work, sizes, records):
     ]
 
 
-def proposal_rows(work, records):
-    """(confidence, real) of every proposal of the refined tracks."""
-    found = proposals.find_proposals([work])
-    return [(p.confidence, precision.proposal_is_real(p.changed, records[p.track].corrupted[p.rows])) for p in found]
+def proposal_rows(work, records, published=None):
+    """(confidence, real) of every proposal of the refined tracks; with ``published`` (per track, the
+    (T, K) keypoints proposed on the labels as published, :func:`proposed_keypoints`), (confidence, real,
+    whether most of the keypoints it changes were proposed there too)."""
+    out = []
+    for p in proposals.find_proposals([work]):
+        row = (p.confidence, precision.proposal_is_real(p.changed, records[p.track].corrupted[p.rows]))
+        if published is not None:
+            row += (precision.proposal_is_real(p.changed, published[p.track][p.rows]),)
+        out.append(row)
+    return out
+
+
+def proposed_keypoints(work) -> list[np.ndarray]:
+    """Per refined track, (T, K): the keypoints it proposes an outlier or swap correction for, applied
+    or suggested."""
+    out = []
+    for w in work:
+        hit = (w.reason == precision.OUTLIER) | (w.reason == precision.SWAP)
+        if w.suggested_reason is not None:
+            hit |= (w.suggested_reason == precision.OUTLIER) | (w.suggested_reason == precision.SWAP)
+        out.append(hit)
+    return out
 
 
 def pooled(rows_by_key: dict, key, counts: dict) -> None:
@@ -183,6 +202,7 @@ def real_section(args, methods, settings, loaded):
     for name, ld in loaded.items():
         for m in methods:
             total = {}
+            published = proposed_keypoints(refine(ld.tracks, settings, m)[0])
             for seed in args.seeds:
                 given, records = corruption.corrupt_tracks(
                     ld.tracks, seed=seed, sizes=ld.sizes, rate=precision.REALISTIC_RATE
@@ -190,7 +210,9 @@ def real_section(args, methods, settings, loaded):
                 work, _ = refine(given, settings, m)
                 for o in outcomes_of(ld.tracks, given, work, ld.sizes, records):
                     total = precision.add(total, precision.tally(o))
-                calib[m] += [(c, r, name) for c, r in proposal_rows(work, records)]
+                calib[m] += [
+                    (c, r, "real as published" if p else "real") for c, r, p in proposal_rows(work, records, published)
+                ]
             r = precision.rates(total)
             rows.append(
                 {
@@ -237,12 +259,17 @@ def clean_section(args, methods, settings, loaded):
     return rows
 
 
-CALIBRATION_DATA = ("mocap dense", "mocap sparse", "real")
+# the real videos' proposals, all of them and those not also made on the labels as published
+CALIBRATION_DATA = ("mocap dense", "mocap sparse", "real", "real, not as published")
 
 
-def _calibration_data(where: str) -> str:
-    """ "mocap dense" or "mocap sparse" for a motion-capture proposal ("mocap dense 2.5 %"), else "real"."""
-    return " ".join(where.split()[:2]) if where.startswith("mocap") else "real"
+def _calibration_data(where: str) -> tuple[str, ...]:
+    """The CALIBRATION_DATA a proposal counts in: "mocap dense" or "mocap sparse" for a motion-capture
+    proposal ("mocap dense 2.5 %"); "real" for every proposal on the real videos, and "real, not as
+    published" too unless most of the keypoints it changes are proposed on the labels as published."""
+    if where.startswith("mocap"):
+        return (" ".join(where.split()[:2]),)
+    return ("real",) if where == "real as published" else ("real", "real, not as published")
 
 
 def calibration_rows(calib: dict) -> list[dict]:
@@ -250,7 +277,7 @@ def calibration_rows(calib: dict) -> list[dict]:
     rows = []
     for m, pairs in calib.items():
         for source in CALIBRATION_DATA:
-            mine = [(c, r) for c, r, where in pairs if _calibration_data(where) == source]
+            mine = [(c, r) for c, r, where in pairs if source in _calibration_data(where)]
             if mine:
                 c, r = zip(*mine)
                 rows += [{"method": m, "data": source, **row} for row in precision.calibration(c, r)]

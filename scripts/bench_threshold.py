@@ -28,7 +28,7 @@ from jarfix.settings import Settings
 from jarfix.tracks import OUTLIER, SWAP
 
 ROOT = Path(__file__).resolve().parents[1]
-THRESHOLDS = (0.0, 0.1, 0.3, 0.5, 0.7)
+THRESHOLDS = (0.0, 0.1, 0.3, 0.45, 0.5, 0.7)
 
 
 def load(data: Path, name: str, part: str):

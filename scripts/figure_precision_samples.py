@@ -3,9 +3,11 @@
     python scripts/figure_precision_samples.py [--data ../shared/data] [--part validation] [--method jar]
                                                [--sets bonn-dense,bonn-sparse,penn] [--per-set 4] [--seed 0]
                                                [--out docs/figures/precision_samples.png]
+    python scripts/figure_precision_samples.py --applied --out docs/figures/precision_applied.png
 
 The sets of the split's part as published (scripts/bench_precision.py's clean section) are refined;
-``--per-set`` proposals of each set are drawn at random (``--seed``). One panel per proposal: the x
+``--per-set`` proposals of each set are drawn at random (``--seed``), or with ``--applied`` every
+proposal fix mode applies (its confidence at or above the threshold). One panel per proposal: the x
 and y of the keypoint it moves farthest, in % of the person's size from its value on the proposal's
 first frame, over the proposal's frames and 20 frames either side, as read (grey, labelled frames
 dotted) and after fix mode (blue); the proposal's frames are shaded.
@@ -29,14 +31,20 @@ from jarfix.review import proposals  # noqa: E402
 CONTEXT = 20  # frames either side of a proposal
 
 
-def samples(data: Path, part: str, method: str, sets: list[str], per_set: int, seed: int) -> list[dict]:
+def samples(
+    data: Path, part: str, method: str, sets: list[str], per_set: int, seed: int, applied: bool = False
+) -> list[dict]:
     rng = np.random.default_rng(seed)
     out = []
     for name in sets:
         loaded = bench.load_set(data, name, None, bp.REAL_SETS[name](data, part))
         work, _ = bp.refine(loaded.tracks, pipeline.Settings(), method)
         found = proposals.find_proposals([work])
-        for i in sorted(rng.choice(len(found), min(per_set, len(found)), replace=False)) if found else []:
+        if applied:
+            chosen = [i for i, p in enumerate(found) if p.applied]
+        else:
+            chosen = sorted(rng.choice(len(found), min(per_set, len(found)), replace=False)) if found else []
+        for i in chosen:
             p = found[i]
             t, size = work[p.track], loaded.sizes[p.track]
             r, k = np.nonzero(p.changed)
@@ -102,9 +110,10 @@ def main() -> None:
     parser.add_argument("--sets", default="bonn-dense,bonn-sparse,penn")
     parser.add_argument("--per-set", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--applied", action="store_true", help="every proposal fix mode applies, not a sample")
     parser.add_argument("--out", type=Path, default=bench.ROOT / "docs" / "figures" / "precision_samples.png")
     args = parser.parse_args()
-    entries = samples(args.data, args.part, args.method, args.sets.split(","), args.per_set, args.seed)
+    entries = samples(args.data, args.part, args.method, args.sets.split(","), args.per_set, args.seed, args.applied)
     for e in entries:
         print(
             f"{e['set']} {e['video']} track {e['track']} frames {e['span'][0]}-{e['span'][1]} {e['keypoint']} "

@@ -51,6 +51,7 @@ BALANCE = True
 FOLDS = 5  # videos (by a hash of the name): the network trains on 4 folds and is calibrated on the 5th
 THRESHOLDS = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
 GOAL = 0.90  # precision of moves at 1 error per 100 poses that the threshold rule asks of every set
+MARGIN = 0.01  # ... with a point to spare: a set of 15 videos moves by more than that on unseen videos
 SETS = ("penn", "bonn-dense", "bonn-sparse", "mocap1", "mocap4")  # mocap<step>: labelled every step-th frame
 
 
@@ -89,6 +90,16 @@ def penn_training(data: Path) -> list[Path]:
 
 
 def collect(data: Path) -> dict[str, np.ndarray]:
+    # every correction is applied (threshold 0), so the shipped model's confidence changes nothing here;
+    # it is not evaluated, so that the runs can be collected for features it was not fitted on
+    shipped, confidence.probability = confidence.probability, lambda features, kind: np.ones(len(features))
+    try:
+        return _collect(data)
+    finally:
+        confidence.probability = shipped
+
+
+def _collect(data: Path) -> dict[str, np.ndarray]:
     settings = dataclasses.replace(Settings(), apply_threshold=0.0)
     at30 = dataclasses.replace(settings, fps=mocap.FPS / precision.FRAME_STEP)
     found = []
@@ -230,8 +241,8 @@ def curves(runs, prob) -> dict[str, np.ndarray]:
 
 
 def chosen_threshold(curve: dict[str, np.ndarray]) -> float:
-    """The lowest threshold at which every set's precision of moves is at least GOAL."""
-    ok = np.all([c[:, 0] >= 100 * GOAL for c in curve.values()], axis=0)
+    """The lowest threshold at which every set's precision of moves is at least GOAL + MARGIN."""
+    ok = np.all([c[:, 0] >= 100 * (GOAL + MARGIN) for c in curve.values()], axis=0)
     return float(THRESHOLDS[int(np.argmax(ok))]) if ok.any() else float(THRESHOLDS[-1])
 
 
@@ -267,7 +278,10 @@ def main() -> None:
     print("out of fold, per set: moves that are drawn errors at 1 error per 100 poses / drawn-error samples")
     print("in the corrections applied, at 1 and at 5 errors per 100 poses (%)")
     print("\n".join(table(curve)))
-    print(f"the lowest threshold with every set's precision of moves >= {100 * GOAL:g} %: {chosen_threshold(curve):g}")
+    print(
+        f"the lowest threshold with every set's precision of moves >= {100 * (GOAL + MARGIN):g} %: "
+        f"{chosen_threshold(curve):g}"
+    )
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ def test_the_readme_python_section_runs_and_writes_what_the_command_writes(tmp_p
 
 def test_fix_gives_the_commands_output_and_reviews_confidences(tmp_path, capsys):
     fixed = jarfix.fix(jarfix.read(EXAMPLE))
-    assert fixed.profile == "annotations" and fixed.corrected == 13 and fixed.smoothed > 0
+    assert fixed.profile == "annotations" and fixed.corrected == 12 and fixed.smoothed > 0
     assert len(fixed.changes) == fixed.corrected + fixed.smoothed
     jarfix.write(fixed, tmp_path / "api.json")
     assert run_cli(["posetrack", EXAMPLE, tmp_path / "cli.json", "--jobs", "1"], capsys)[0] == 0
@@ -52,7 +52,7 @@ def test_fix_gives_the_commands_output_and_reviews_confidences(tmp_path, capsys)
     applied = [p for p in proposals if p.get("applied", True)]  # the others are fix mode's suggestions
     reviewed = {(frame, name, p["kind"], p["confidence"]) for p in applied for frame, name, *_ in p["changes"]}
     ours = {(c.frame, c.keypoint, c.reason, c.confidence) for c in fixed.changes if c.reason != "smoothed"}
-    assert ours == reviewed and len(reviewed) == 13
+    assert ours == reviewed and len(reviewed) == 12
     assert all(c.confidence is None for c in fixed.changes if c.reason == "smoothed")
 
 

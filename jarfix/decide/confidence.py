@@ -29,6 +29,13 @@ one keypoint's error, and fast motion continues what it was doing:
   ``gap_beside``: the labelling's gap beside the run against its usual gap;
 - ``flip``: whether the keypoint and its mirror swap their left/right order against the shoulders'
   (else the hips') on the run, relative to the samples beside it;
+- ``nearest``: the distance from the keypoint to the nearest other keypoint of its pose on the run, and
+  ``nearest_beside``, that against the same beside the run: a keypoint put onto another joint (an
+  annotator's click on the wrong joint, a detector's double) lies on it only where it is wrong;
+- ``track_residual``: the keypoint's residual on the run against its median residual over the track, and
+  ``track_jump``: the jump against the keypoint's 90th percentile step per frame over the track, times
+  the jump's frames (a dancer's wrist is off the model and fast all through the track; an error stands
+  out of its own track);
 - ``is_head`` ... ``is_ankle``: the keypoint's group, by its name (wrists and ankles move fastest).
 
 A small network per kind (outlier, swap: two layers of tanh units, fitted by
@@ -69,6 +76,10 @@ FEATURES = (
     "crowd",
     "gap_beside",
     "flip",
+    "nearest",
+    "nearest_beside",
+    "track_residual",
+    "track_jump",
     "is_head",
     "is_shoulder",
     "is_elbow",
@@ -130,12 +141,13 @@ def run_features(
     mirror, groups = _by_name(names)
     out = np.zeros((len(runs), len(FEATURES)))
     size = max(float(size), 1e-9)
-    labelled, typical_of, gap_of, nb_of = {}, {}, {}, {}  # per keypoint, per limb: once per track
+    labelled, typical_of, gap_of, nb_of, usual_of = {}, {}, {}, {}, {}  # per keypoint, per limb: once per track
     for i, (k, run) in enumerate(runs):
         if k not in labelled:
             labelled[k] = np.flatnonzero(mask[:, k])
             gaps = np.diff(labelled[k])
             gap_of[k] = float(np.median(gaps)) if len(gaps) else 1.0
+            usual_of[k] = _usual(xy, pred, labelled[k], k, size)
         rows, gap = labelled[k], gap_of[k]
         a, b = np.searchsorted(rows, run[0]), np.searchsorted(rows, run[-1])
         prev = rows[a - 1] if a > 0 else None
@@ -146,7 +158,7 @@ def run_features(
         outside = (r1 > r0) & ~((r0 < run[0]) & (run[0] < r1))
         steps = vector_length(xy[r1[outside], k] - xy[r0[outside], k]) / (r1 - r0)[outside]
         speed = float(np.median(steps)) / size if len(steps) else 0.0
-        jumps_in, jumps_out, exp, fixed_jumps, coh = [], [], [], [], []
+        jumps_in, jumps_out, exp, fixed_jumps, coh, spans = [], [], [], [], [], []
         v_in = v_out = None
         if k not in nb_of:
             nb_of[k] = neighbours(tree, k)
@@ -161,6 +173,7 @@ def run_features(
             else:
                 v_out = v
             exp.append(speed * (r1 - r0))
+            spans.append(r1 - r0)
             fixed_jumps.append(vector_length(_step(fixed, k, r0, r1)) / size)
             # the neighbours' steps over the same samples (as labelled)
             for n in nb:
@@ -202,6 +215,9 @@ def run_features(
         residual = float(off.sum()) / len(off) / size if len(off) else 0.0
         context = _context(
             xy, mask, proposed, pred, size, k, run, prev, nxt, rows, a, b, nb, mirror, names, residual, gap
+        ) + (
+            np.log((residual + 0.01) / (usual_of[k][0] + 0.01)),
+            np.log((jump + TINY) / (usual_of[k][1] * (_mean(spans) or 1.0) + 0.01)),
         )
         out[i, BASE : BASE + len(context)] = context
         out[i, BASE + len(context) :] = groups[k]
@@ -254,7 +270,7 @@ def _finite(values: np.ndarray) -> np.ndarray:
 
 
 def _context(xy, mask, changed_any, pred, size, k, run, prev, nxt, rows, a, b, nb, mirror, names, res, usual):
-    """The evidence around a run beyond its own jumps (module docstring): 8 numbers."""
+    """The evidence around a run beyond its own jumps (module docstring): 10 numbers."""
     on = run
     # the residuals of the neighbours and of the rest of the pose on the run's samples
     off = vector_length(xy[on] - pred[on]) / size  # (len(run), K)
@@ -293,6 +309,8 @@ def _context(xy, mask, changed_any, pred, size, k, run, prev, nxt, rows, a, b, n
         s_run, s_end = np.sign(side[: len(run)][ok[: len(run)]]), np.sign(side[len(run) :][ok[len(run) :]])
         if len(s_run) and len(s_end):
             flip = float(-np.mean(s_run) * np.sign(np.sum(s_end)))
+    nearest = _nearest(xy, mask, k, run, size)
+    beside = _nearest(xy, mask, k, np.asarray(ends, int), size) if ends else nearest
     return (
         np.log((res + 0.01) / (nb_res + 0.01)),
         pose_res,
@@ -302,7 +320,29 @@ def _context(xy, mask, changed_any, pred, size, k, run, prev, nxt, rows, a, b, n
         crowd,
         np.log(max(gaps) / usual + 1e-3) if max(gaps) else 0.0,
         flip,
+        np.log(nearest + 0.01),
+        np.log((nearest + 0.01) / (beside + 0.01)),
     )
+
+
+def _usual(xy, pred, rows, k, size) -> tuple[float, float]:
+    """Keypoint ``k``'s median residual over its labelled ``rows`` and the 90th percentile of its steps
+    between them per frame (a track labelled densely in one stretch and every 4th frame in another has
+    steps of both), in units of ``size`` (0 where there are none)."""
+    off = _finite(vector_length(xy[rows, k] - pred[rows, k])) / size
+    steps = vector_length(np.diff(xy[rows, k], axis=0)) / np.diff(rows) / size
+    return (float(np.median(off)) if len(off) else 0.0, float(np.percentile(steps, 90)) if len(steps) else 0.0)
+
+
+def _nearest(xy, mask, k, rows, size) -> float:
+    """The mean over ``rows`` of keypoint ``k``'s distance to the nearest other labelled keypoint of its
+    pose, in units of ``size`` (1 where the pose has no other)."""
+    d = vector_length(xy[rows] - xy[rows, k][:, None]) / size  # (len(rows), K)
+    d = np.where(mask[rows], d, np.inf)
+    d[:, k] = np.inf
+    d = d.min(axis=1)
+    d = d[np.isfinite(d)]
+    return float(d.mean()) if len(d) else 1.0
 
 
 def trust(

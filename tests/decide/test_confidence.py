@@ -146,3 +146,54 @@ def test_the_model_loads_and_runs_without_torch():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_a_keypoint_put_onto_another_joint_lies_on_it_only_on_the_run():
+    from jarfix.tracks import Layout
+
+    layout = Layout(("right_shoulder", "right_elbow", "right_wrist"), ((0, 1), (1, 2)))
+    tree = build_tree(layout, root="right_shoulder")
+    g = 20
+    xy = np.zeros((g, 3, 2))
+    xy[:, 1] = [60.0, 0.0]
+    xy[:, 2] = [110.0, 0.0]
+    xy[8:11, 2] = xy[8:11, 1] + 0.5  # the wrist clicked on the elbow for 3 frames
+    mask = np.ones((g, 3), bool)
+    changed = np.zeros((g, 3), bool)
+    changed[8:11, 2] = True
+    fixed = xy.copy()
+    fixed[8:11, 2] = [110.0, 0.0]
+    f = confidence.run_features(xy, mask, fixed, changed, 160.0, tree, xy)[1][0]
+    names = list(confidence.FEATURES)
+    nearest, beside = f[names.index("nearest")], f[names.index("nearest_beside")]
+    assert np.isclose(nearest, np.log(np.hypot(0.5, 0.5) / 160 + 0.01))
+    assert np.isclose(beside, np.log((np.hypot(0.5, 0.5) / 160 + 0.01) / (50 / 160 + 0.01)))
+    mask[:, :2] = False  # no other keypoint labelled: nothing to lie on
+    f = confidence.run_features(xy, mask, fixed, changed, 160.0, tree, xy)[1][0]
+    assert f[names.index("nearest")] == np.log(1.01) and f[names.index("nearest_beside")] == 0.0
+
+
+def test_a_jump_is_judged_against_the_tracks_usual_step_per_frame_whatever_the_labelling():
+    from jarfix.tracks import Layout
+
+    layout = Layout(("right_shoulder", "right_elbow", "right_wrist"), ((0, 1), (1, 2)))
+    tree = build_tree(layout, root="right_shoulder")
+    g, v, size = 90, 2.0, 160.0  # every joint drifts right by 2 px a frame
+    xy = np.zeros((g, 3, 2))
+    xy[..., 0] = v * np.arange(g)[:, None]
+    xy[:, 1, 1], xy[:, 2, 1] = 60.0, 110.0
+    mask = np.zeros((g, 3), bool)
+    mask[:30] = True  # labelled densely, then every 4th frame: steps of 2 and 8 px
+    mask[30::4] = True
+    xy[15, 2, 1] += 40.0  # the wrist off by 40 px on one densely labelled frame
+    changed = np.zeros((g, 3), bool)
+    changed[15, 2] = True
+    fixed = xy.copy()
+    fixed[15, 2, 1] -= 40.0
+    pred = fixed.copy()
+    f = confidence.run_features(xy, mask, fixed, changed, size, tree, pred)[1][0]
+    names = list(confidence.FEATURES)
+    jump = np.hypot(v, 40.0) / size  # into and out of the run, one frame each
+    assert np.isclose(f[names.index("track_jump")], np.log((jump + confidence.TINY) / (v / size + 0.01)))
+    # the residual on the run against the wrist's median residual over the track (0: the model fits it)
+    assert np.isclose(f[names.index("track_residual")], np.log((40.0 / size + 0.01) / 0.01))

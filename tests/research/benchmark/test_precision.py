@@ -176,7 +176,14 @@ def test_the_headline_takes_the_worst_group_and_pools_the_confident_proposals():
         for g, v in (("walk", 0.1), ("dance", 0.9), ("all", 0.4))
     ]
     calib = bench_precision.calibration_rows(
-        {"jar": [(0.2, False, "penn"), (0.6, True, "penn"), (0.95, False, "penn"), (0.99, True, "mocap dense 2.5 %")]}
+        {
+            "jar": [
+                (0.2, False, "real"),
+                (0.6, True, "real"),
+                (0.95, False, "real as published"),
+                (0.99, True, "mocap dense 2.5 %"),
+            ]
+        }
     )
     lines = {
         r["figure"]: r["value"]
@@ -184,6 +191,10 @@ def test_the_headline_takes_the_worst_group_and_pools_the_confident_proposals():
     }
     assert lines["mocap, 2.5 % noise, dense, no error: false moves > 10 % per 1,000"] == "0.40 (worst: dance 0.90)"
     assert lines["calibration, real: proposals of confidence >= 0.5 that are drawn errors"] == "50.0 % of 2"
+    # the proposal also made on the labels as published is left out of the second real row
+    assert lines["calibration, real, not as published: proposals of confidence >= 0.5 that are drawn errors"] == (
+        "100.0 % of 1"
+    )
     assert lines["calibration, mocap dense: proposals of confidence >= 0.5 that are drawn errors"] == "100.0 % of 1"
     assert not any("mocap sparse" in figure for figure in lines)
 
