@@ -211,3 +211,28 @@ def test_the_tuning_trials_are_grouped_by_their_description(tmp_path):
     groups = bench_precision.trial_groups(tmp_path)
     assert groups["walk"] == ["002_01", "003_02", "002_02"] and groups["dance"][-1] == "005_09"
     assert groups["other"] == ["002_04"] and groups["punch"] == ["002_05"]  # a validation trial stays where it is
+
+
+def test_a_proposal_also_made_on_the_labels_as_published_is_marked_so(tmp_path):
+    import json
+
+    from jarfix import pipeline
+    from jarfix.adapters import posetrack
+    from jarfix.research.benchmark import corruption, example
+
+    path = tmp_path / "v.json"
+    path.write_text(json.dumps(example.make_document(seed=1)))
+    clean = posetrack.read(path).tracks
+    published = bench_precision.proposed_keypoints(bench_precision.refine(clean, pipeline.Settings(), "jar")[0])
+    assert any(p.any() for p in published)
+    given, records = corruption.corrupt_tracks(clean, seed=3, rate=0.05)
+    work = bench_precision.refine(given, pipeline.Settings(), "jar")[0]
+    rows = bench_precision.proposal_rows(work, records, published)
+    nothing = [np.zeros_like(p) for p in published]
+    assert rows and all(len(r) == 3 for r in rows)
+    assert [r[:2] for r in rows] == bench_precision.proposal_rows(work, records)  # the same (confidence, real)
+    assert not any(r[2] for r in bench_precision.proposal_rows(work, records, nothing))
+    # the proposals on keypoints the labels as published already have are marked, the drawn errors' are not
+    marked = [r for r in rows if r[2]]
+    assert marked and not any(real for _, real, _ in marked)
+    assert any(real and not mark for _, real, mark in rows)
