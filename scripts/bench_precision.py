@@ -114,13 +114,19 @@ def proposal_rows(work, records, published=None):
 def proposed_keypoints(work) -> list[np.ndarray]:
     """Per refined track, (T, K): the keypoints it proposes an outlier or swap correction for, applied
     or suggested."""
-    out = []
-    for w in work:
-        hit = (w.reason == precision.OUTLIER) | (w.reason == precision.SWAP)
-        if w.suggested_reason is not None:
-            hit |= (w.suggested_reason == precision.OUTLIER) | (w.suggested_reason == precision.SWAP)
-        out.append(hit)
-    return out
+    return [
+        np.isin(w.reason, precision.CORRECTION_REASONS)
+        | (w.suggested_reason is not None and np.isin(w.suggested_reason, precision.CORRECTION_REASONS))
+        for w in work
+    ]
+
+
+def refined_as_published(name, ld, settings, method, done: dict):
+    """refine() of a set's tracks as published, once per set and method for the sections that share it
+    (``done``: what was refined so far)."""
+    if (name, method) not in done:
+        done[name, method] = refine(ld.tracks, settings, method)
+    return done[name, method]
 
 
 def pooled(rows_by_key: dict, key, counts: dict) -> None:
@@ -196,13 +202,13 @@ def load_real(args):
     return out
 
 
-def real_section(args, methods, settings, loaded):
+def real_section(args, methods, settings, loaded, done):
     """Realistic-rate rows per set (pooled over the seeds) and the calibration pairs."""
     rows, calib = [], {m: [] for m in methods}
     for name, ld in loaded.items():
         for m in methods:
             total = {}
-            published = proposed_keypoints(refine(ld.tracks, settings, m)[0])
+            published = proposed_keypoints(refined_as_published(name, ld, settings, m, done)[0])
             for seed in args.seeds:
                 given, records = corruption.corrupt_tracks(
                     ld.tracks, seed=seed, sizes=ld.sizes, rate=precision.REALISTIC_RATE
@@ -231,12 +237,12 @@ def real_section(args, methods, settings, loaded):
     return rows, calib
 
 
-def clean_section(args, methods, settings, loaded):
+def clean_section(args, methods, settings, loaded, done):
     """Proposals per 1,000 labelled keypoints on the sets as published, and the poses per second."""
     rows = []
     for name, ld in loaded.items():
         for m in methods:
-            work, seconds = refine(ld.tracks, settings, m)
+            work, seconds = refined_as_published(name, ld, settings, m, done)
             n = sum(int(t.mask.sum()) for t in ld.tracks)
             outlier = sum(int(((w.reason == precision.OUTLIER) & t.mask).sum()) for w, t in zip(work, ld.tracks))
             swap = sum(int(((w.reason == precision.SWAP) & t.mask).sum()) for w, t in zip(work, ld.tracks))
@@ -443,16 +449,16 @@ def main() -> None:
                 print(bench._fmt(r), flush=True)
         seconds["mocap"] = time.perf_counter() - t0
     if "real" in sections or "clean" in sections:
-        loaded = load_real(args)
+        loaded, done = load_real(args), {}
         if "real" in sections:
             t1 = time.perf_counter()
-            tables["real, 1 drawn error per 100 poses"], c = real_section(args, methods, settings, loaded)
+            tables["real, 1 drawn error per 100 poses"], c = real_section(args, methods, settings, loaded, done)
             for m in methods:
                 calib[m] += c[m]
             seconds["real"] = time.perf_counter() - t1
         if "clean" in sections:
             t1 = time.perf_counter()
-            tables["clean, as published"] = clean_section(args, methods, settings, loaded)
+            tables["clean, as published"] = clean_section(args, methods, settings, loaded, done)
             seconds["clean"] = time.perf_counter() - t1
     if any(calib.values()):
         tables["calibration"] = calibration_rows(calib)
