@@ -54,7 +54,7 @@ class Settings:
     smooth_cap: float = 0.03  # fix mode moves good keypoints at most this fraction of person size
     # fix mode applies a correction (outlier, swap) only at this confidence or above (its probability of
     # repairing a real error, jarfix.decide.confidence); the others are listed as suggestions. 0: apply all
-    apply_threshold: float = 0.45
+    apply_threshold: float = 0.5
     # set by a profile (jarfix.profiles; the defaults are the annotations profile's)
     profile: str = "annotations"
     final_smoothing: float | None = (

@@ -10,8 +10,10 @@ person's size, every frame and every 4th frame labelled, 2 cameras) with none, 1
 100 poses. Each run of corrections of a keypoint is a real error where most of its samples were
 corrupted. One small network per kind (outlier, swap; 2 hidden layers of tanh units, trained with
 torch on the runs of 4 videos in 5, weighted by their samples) is fitted on the runs' features,
-then calibrated (Platt) on the other videos' runs at 1 error per 100 poses, the realistic rate.
-The weights are written to jarfix/weights/confidence.npz (numpy inference at runtime: no torch),
+then calibrated (Platt) on the other videos' runs at 1 error per 100 poses, the realistic rate. A
+second stage per kind (a logistic regression on the first stage's logit and the other runs of the
+same track: confidence.track_context) is fitted on the first stage's out-of-fold probabilities and
+calibrated alike. The weights are written to jarfix/weights/confidence.npz (numpy inference at runtime: no torch),
 and the held-out videos' precision of moves and recall at each threshold are printed.
 
     nice .venv/bin/python scripts/fit_confidence.py [--data ../shared/data] [--cache /tmp/runs.npz]
@@ -44,20 +46,22 @@ RATES = (0.01, 0.05)  # drawn errors per pose: realistic, and the recall benchma
 CALIBRATION_RATE = 0.01
 MOCAP_FRAMES = 1200  # of the 60 fps trials: 600 frames at the benchmark's 30 fps
 MOCAP_CAMERAS = 2
-HIDDEN = (16, 8)
-EPOCHS = 150
+HIDDEN = (32, 16)
+EPOCHS = 300
 DECAY = 1e-2  # Adam's weight decay
 BALANCE = True
 FOLDS = 5  # videos (by a hash of the name): the network trains on 4 folds and is calibrated on the 5th
 THRESHOLDS = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
 GOAL = 0.90  # precision of moves at 1 error per 100 poses that the threshold rule asks of every set
 MARGIN = 0.01  # ... with a point to spare: a set of 15 videos moves by more than that on unseen videos
+FLOOR = 0.5  # ... and no lower: an applied correction is, by its probability, at least as likely real as not
 SETS = ("penn", "bonn-dense", "bonn-sparse", "mocap1", "mocap4")  # mocap<step>: labelled every step-th frame
 
 
 def runs_of(tracks, records, settings, tag: str) -> list[tuple]:
-    """(kind, features, real-error share, samples, moved, moved real, real, tag, video) of every run
-    of corrections fix mode makes (moved: samples it moves by more than 10 % of size)."""
+    """(kind, features, real-error share, samples, moved, moved real, real, tag, video, track, poses) of
+    every run of corrections fix mode makes (moved: samples it moves by more than 10 % of size; track:
+    the track's index in ``tracks``; poses: the track's labelled poses)."""
     work = []
     for t in tracks:
         w = copy.copy(t)
@@ -76,9 +80,10 @@ def runs_of(tracks, records, settings, tag: str) -> list[tuple]:
         if records is not None:
             bad[rows] = records[i].corrupted
         video = str(t.video).split("/")[0]  # a motion-capture trial's cameras are one video
+        poses = int(gmask.any(axis=1).sum())
         for (k, run), f in zip(runs, features):
             b, m = bad[run, k], moved[run, k]
-            out.append((kind == "swap", f, b.mean(), len(run), m.sum(), (m & b).sum(), b.sum(), tag, video))
+            out.append((kind == "swap", f, b.mean(), len(run), m.sum(), (m & b).sum(), b.sum(), tag, video, i, poses))
     return out
 
 
@@ -120,7 +125,7 @@ def _collect(data: Path) -> dict[str, np.ndarray]:
             for rate in RATES:
                 bad, records = corruption.corrupt_tracks(tracks, seed=seed, sizes=sizes, rate=rate)
                 found += runs_of(bad, records, settings, f"{name}/r{rate}/s{seed}")
-    keys = ("swap", "x", "y", "n", "moved", "moved_bad", "nbad", "tag", "video")
+    keys = ("swap", "x", "y", "n", "moved", "moved_bad", "nbad", "tag", "video", "track", "poses")
     return {k: np.array([r[i] for r in found]) for i, k in enumerate(keys)}
 
 
@@ -216,6 +221,51 @@ def fit(runs, columns=None, seed: int = 0, fold: int = 0) -> tuple[dict, np.ndar
     return out, prob
 
 
+def tracks_of(runs) -> np.ndarray:
+    """Each run's track (its set, rate and seed, video and index): the group of confidence.track_context."""
+    return np.array([f"{t}|{v}|{i}" for t, v, i in zip(runs["tag"], runs["video"], runs["track"])])
+
+
+def logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The coefficients of a weighted logistic regression of ``y`` on ``x`` (Newton's method, a small ridge)."""
+    coef = np.zeros(x.shape[1])
+    for _ in range(30):
+        p = 1 / (1 + np.exp(-np.clip(x @ coef, -50, 50)))
+        hess = x.T @ (x * (p * (1 - p) * w)[:, None]) + 1e-3 * w.sum() * np.eye(x.shape[1])
+        coef -= np.linalg.solve(hess, x.T @ ((p - y) * w))
+    return coef
+
+
+def fit_context(runs, prob: np.ndarray, fold: int = 0) -> tuple[dict, np.ndarray]:
+    """The second stage (confidence.in_track's coefficients per kind, the calibration folded in) fitted on
+    the runs' out-of-fold first-stage probabilities ``prob`` of the folds but ``fold`` and calibrated
+    (Platt) on it at 1 error per 100 poses, and every run's probability."""
+    x = confidence.track_context(prob, tracks_of(runs))
+    y = (runs["y"] >= 0.5).astype(float)
+    test = folds(runs) == fold
+    at_rate = np.array([f"/r{CALIBRATION_RATE}/" in t for t in runs["tag"]])
+    out, second = {}, np.zeros(len(y))
+    for kind, swap in (("outlier", False), ("swap", True)):
+        mine = runs["swap"] == swap
+        fitted = mine & ~test
+        w = runs["n"] * balance(runs, fitted)
+        coef = logistic(x[fitted], y[fitted], w[fitted])
+        cal = mine & test & at_rate
+        a, b = platt(x[cal] @ coef, y[cal], w[cal])
+        coef = a * coef + b * (np.arange(len(coef)) == len(coef) - 1)
+        out[f"{kind}/context"] = coef
+        second[mine] = 1 / (1 + np.exp(-np.clip(x[mine] @ coef, -50, 50)))
+    return out, second
+
+
+def context_out_of_fold(runs, prob: np.ndarray) -> np.ndarray:
+    """Every run's probability from the second stage of the folds without its video."""
+    out, fold = np.zeros(len(prob)), folds(runs)
+    for f in range(FOLDS):
+        out[fold == f] = fit_context(runs, prob, fold=f)[1][fold == f]
+    return out
+
+
 def out_of_fold(runs) -> np.ndarray:
     """Every run's probability from the model of the folds without its video (calibrated on its fold)."""
     prob, fold = np.zeros(len(runs["y"])), folds(runs)
@@ -241,8 +291,9 @@ def curves(runs, prob) -> dict[str, np.ndarray]:
 
 
 def chosen_threshold(curve: dict[str, np.ndarray]) -> float:
-    """The lowest threshold at which every set's precision of moves is at least GOAL + MARGIN."""
-    ok = np.all([c[:, 0] >= 100 * (GOAL + MARGIN) for c in curve.values()], axis=0)
+    """The lowest threshold of at least FLOOR at which every set's precision of moves is at least GOAL +
+    MARGIN."""
+    ok = np.all([c[:, 0] >= 100 * (GOAL + MARGIN) for c in curve.values()], axis=0) & (np.array(THRESHOLDS) >= FLOOR)
     return float(THRESHOLDS[int(np.argmax(ok))]) if ok.any() else float(THRESHOLDS[-1])
 
 
@@ -273,14 +324,17 @@ def main() -> None:
     for kind, swap in (("outlier", False), ("swap", True)):
         mine = runs["swap"] == swap
         print(f"# {kind}: {mine.sum()} runs, {int((runs['y'][mine] >= 0.5).sum())} real errors")
-    np.savez(args.out, **fit(runs)[0])
-    curve = curves(runs, out_of_fold(runs))
+    first = out_of_fold(runs)
+    np.savez(args.out, **fit(runs)[0], **fit_context(runs, first)[0])
     print("out of fold, per set: moves that are drawn errors at 1 error per 100 poses / drawn-error samples")
-    print("in the corrections applied, at 1 and at 5 errors per 100 poses (%)")
+    print("in the corrections applied, at 1 and at 5 errors per 100 poses (%); the first stage alone:")
+    print("\n".join(table(curves(runs, first))))
+    curve = curves(runs, context_out_of_fold(runs, first))
+    print("with the track's context (what fix mode uses):")
     print("\n".join(table(curve)))
     print(
-        f"the lowest threshold with every set's precision of moves >= {100 * (GOAL + MARGIN):g} %: "
-        f"{chosen_threshold(curve):g}"
+        f"the lowest threshold of at least {FLOOR:g} with every set's precision of moves >= "
+        f"{100 * (GOAL + MARGIN):g} %: {chosen_threshold(curve):g}"
     )
 
 

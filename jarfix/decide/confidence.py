@@ -36,13 +36,19 @@ one keypoint's error, and fast motion continues what it was doing:
   ``track_jump``: the jump against the keypoint's 90th percentile step per frame over the track, times
   the jump's frames (a dancer's wrist is off the model and fast all through the track; an error stands
   out of its own track);
+- ``pose_limb``: how much the corrections bring all the pose's limbs back to their lengths in the track
+  on the run (``limb`` judges the keypoint's own limbs, which a swap of a whole arm keeps: swapping
+  both elbows and wrists of a spinning dancer keeps the forearms and tears the upper arms);
 - ``is_head`` ... ``is_ankle``: the keypoint's group, by its name (wrists and ankles move fastest).
 
 A small network per kind (outlier, swap: two layers of tanh units, fitted by
 scripts/fit_confidence.py on the training videos, calibrated at 1 error per 100 poses; the weights
 in jarfix/weights/confidence.npz, evaluated here in numpy) gives each run its probability of being a
-real error: the confidence of the correction. Fix mode applies the corrections at or above
-``Settings.apply_threshold`` and keeps the others as suggestions (jarfix.decide.fix).
+real error. A second stage (:func:`in_track`) weighs it with the other corrections proposed in the same
+track: several other likely errors say the track was labelled carelessly, many unlikely ones that it
+moves in ways the model does not know. That is the confidence of the correction. Fix mode applies
+the corrections at or above ``Settings.apply_threshold`` and keeps the others as suggestions
+(jarfix.decide.fix).
 """
 
 from __future__ import annotations
@@ -80,6 +86,7 @@ FEATURES = (
     "nearest_beside",
     "track_residual",
     "track_jump",
+    "pose_limb",
     "is_head",
     "is_shoulder",
     "is_elbow",
@@ -142,6 +149,7 @@ def run_features(
     out = np.zeros((len(runs), len(FEATURES)))
     size = max(float(size), 1e-9)
     labelled, typical_of, gap_of, nb_of, usual_of = {}, {}, {}, {}, {}  # per keypoint, per limb: once per track
+    pose_limb = _pose_limbs(xy, fixed, mask, tree, size) if runs else None
     for i, (k, run) in enumerate(runs):
         if k not in labelled:
             labelled[k] = np.flatnonzero(mask[:, k])
@@ -218,6 +226,7 @@ def run_features(
         ) + (
             np.log((residual + 0.01) / (usual_of[k][0] + 0.01)),
             np.log((jump + TINY) / (usual_of[k][1] * (_mean(spans) or 1.0) + 0.01)),
+            float(pose_limb[run].mean()),
         )
         out[i, BASE : BASE + len(context)] = context
         out[i, BASE + len(context) :] = groups[k]
@@ -334,6 +343,21 @@ def _usual(xy, pred, rows, k, size) -> tuple[float, float]:
     return (float(np.median(off)) if len(off) else 0.0, float(np.percentile(steps, 90)) if len(steps) else 0.0)
 
 
+def _pose_limbs(xy, fixed, mask, tree, size) -> np.ndarray:
+    """(G,) per pose, the sum over its limbs of |length - the limb's median over the track| as labelled
+    less the same after ``fixed``, in units of ``size``: positive where the corrections bring the limbs
+    back to their lengths (limbs labelled at both ends on fewer than 3 samples are left out)."""
+    n = tree.num_keypoints
+    limbs = np.array([(p, c) for p, c in tree.limbs if p < n and c < n], int).reshape(-1, 2)
+    both = mask[:, limbs[:, 0]] & mask[:, limbs[:, 1]]  # (G, E)
+    before = np.where(both, vector_length(xy[:, limbs[:, 0]] - xy[:, limbs[:, 1]]), np.nan)
+    after = vector_length(fixed[:, limbs[:, 0]] - fixed[:, limbs[:, 1]])
+    enough = both.sum(axis=0) >= 3
+    typical = np.nanmedian(before[:, enough], axis=0)
+    change = np.abs(before[:, enough] - typical) - np.abs(after[:, enough] - typical)
+    return np.where(both[:, enough], change, 0.0).sum(axis=1) / size
+
+
 def _nearest(xy, mask, k, rows, size) -> float:
     """The mean over ``rows`` of keypoint ``k``'s distance to the nearest other labelled keypoint of its
     pose, in units of ``size`` (1 where the pose has no other)."""
@@ -357,17 +381,22 @@ def trust(
     layout,
     key=None,
 ) -> np.ndarray:
-    """(G, K) the confidence of each corrected keypoint (its run's :func:`probability`; a swap's two
+    """(G, K) the confidence of each corrected keypoint (its run's :func:`probability` in its track's
+    context, :func:`in_track`; a swap's two
     sides share the mean of theirs, so that they are applied or left together), NaN elsewhere.
     ``key``: what RECORD's entries name the track by."""
     out = np.full(mask.shape, np.nan)
+    found = []
     for kind, changed in (("outlier", outliers), ("swap", swapped)):
         if not changed.any():
             continue
         runs, features = run_features(xy, mask, fixed, changed, size, tree, pred, outliers | swapped)
         if RECORD is not None:
             RECORD.append((key, kind, runs, features, vector_length(fixed - xy) > MOVED * size))
-        for (k, run), p in zip(runs, probability(features, kind)):
+        found += [(kind == "swap", k, run, p) for (k, run), p in zip(runs, probability(features, kind))]
+    if found:
+        swap, prob = np.array([f[0] for f in found]), np.array([f[3] for f in found])
+        for (_, k, run, _), p in zip(found, in_track(prob, swap)):
             out[run, k] = p
     if swapped.any():
         mirror = layout.mirror()
@@ -390,6 +419,29 @@ def model() -> dict[str, np.ndarray]:
     if tuple(str(f) for f in out["features"]) != FEATURES:
         raise ValueError(f"{MODEL_FILE}: fitted on other features than confidence.FEATURES (refit it)")
     return out
+
+
+def track_context(prob: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
+    """(R, 4) the inputs of the second stage per run: the logit of its :func:`probability`, log(1 + the sum
+    of the probabilities of the other runs of its track, of both kinds), log(1 + their number), and 1.
+    ``group``: (R,) each run's track (default: one track)."""
+    prob = np.asarray(prob, float)
+    inv = np.unique(group, return_inverse=True)[1].ravel() if group is not None else np.zeros(len(prob), int)
+    others = np.bincount(inv, weights=prob)[inv] - prob
+    count = np.bincount(inv)[inv] - 1
+    p = np.clip(prob, 1e-9, 1 - 1e-9)
+    return np.c_[np.log(p / (1 - p)), np.log1p(np.maximum(others, 0.0)), np.log1p(count), np.ones(len(prob))]
+
+
+def in_track(prob: np.ndarray, swap: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
+    """(R,) each run's probability of being a real error given the other corrections proposed in its track
+    (:func:`track_context`; calibrated at a realistic error rate, as :func:`probability`): a track whose
+    other corrections are likely real errors was labelled carelessly; one with many unlikely ones moves
+    in ways the model does not know. ``swap``: (R,) whether each run is a swap."""
+    m = model()
+    coef = np.where(np.asarray(swap, bool)[:, None], m["swap/context"], m["outlier/context"])
+    z = (track_context(prob, group) * coef).sum(axis=1)
+    return 1.0 / (1.0 + np.exp(-np.clip(z, -LOGIT_CAP, LOGIT_CAP)))
 
 
 def probability(features: np.ndarray, kind: str) -> np.ndarray:

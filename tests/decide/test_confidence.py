@@ -142,6 +142,8 @@ def test_the_model_loads_and_runs_without_torch():
         "for kind in ('outlier', 'swap'):\n"
         "    p = confidence.probability(x, kind)\n"
         "    assert p.shape == (200,) and ((0 <= p) & (p <= 1)).all() and p.std() > 0.01, kind\n"
+        "    q = confidence.in_track(p, np.full(200, kind == 'swap'), np.arange(200) % 7)\n"
+        "    assert q.shape == (200,) and ((0 <= q) & (q <= 1)).all() and q.std() > 0.01, kind\n"
         "print('ok')\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
@@ -197,3 +199,46 @@ def test_a_jump_is_judged_against_the_tracks_usual_step_per_frame_whatever_the_l
     assert np.isclose(f[names.index("track_jump")], np.log((jump + confidence.TINY) / (v / size + 0.01)))
     # the residual on the run against the wrist's median residual over the track (0: the model fits it)
     assert np.isclose(f[names.index("track_residual")], np.log((40.0 / size + 0.01) / 0.01))
+
+
+def test_swapping_a_whole_arm_keeps_its_forearm_and_tears_the_upper_arm():
+    from jarfix.tracks import Layout
+
+    names = ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist")
+    layout = Layout(names, ((0, 1), (0, 2), (1, 3), (2, 4), (3, 5)))
+    tree = build_tree(layout, root="left_shoulder")
+    g, size = 20, 200.0
+    xy = np.zeros((g, 6, 2))
+    xy[:, 1, 0] = 80.0  # shoulders 80 px apart, upper arms 50 px down, forearms 40 px further
+    xy[:, 2], xy[:, 3] = xy[:, 0] + [0.0, 50.0], xy[:, 1] + [0.0, 50.0]
+    xy[:, 4], xy[:, 5] = xy[:, 2] + [0.0, 40.0], xy[:, 3] + [0.0, 40.0]
+    mask = np.ones((g, 6), bool)
+    changed = np.zeros((g, 6), bool)
+    changed[5:8, 2:] = True
+    fixed = xy.copy()
+    fixed[5:8, 2:] = xy[5:8, [3, 2, 5, 4]]  # both elbows and wrists swapped: a good pose torn
+    runs, f = confidence.run_features(xy, mask, fixed, changed, size, tree, xy)
+    column = list(confidence.FEATURES).index("pose_limb")
+    torn = 2 * (np.hypot(80.0, 50.0) - 50.0) / size  # each upper arm as long as the diagonal
+    assert np.allclose(f[:, column], -torn)
+    assert np.allclose(f[[k for k, _ in runs].index(4), list(confidence.FEATURES).index("limb")], 0.0)
+    # the labels swapped instead, and the correction puts them back: the same amount, the other way
+    runs, f = confidence.run_features(fixed, mask, xy, changed, size, tree, xy)
+    assert np.allclose(f[:, column], torn)
+
+
+def test_the_tracks_context_counts_the_other_runs_of_the_same_track_only():
+    prob = np.array([0.5, 0.9, 0.2, 0.7])
+    x = confidence.track_context(prob, np.array([0, 0, 0, 1]))
+    assert np.allclose(x[:, 0], np.log(prob / (1 - prob)))
+    assert np.allclose(x[:, 1], np.log1p([1.1, 0.7, 1.4, 0.0]))
+    assert np.allclose(x[:, 2], np.log1p([2, 2, 2, 0])) and (x[:, 3] == 1).all()
+    assert np.allclose(confidence.track_context(prob)[:, 2], np.log1p(3))  # default: one track
+
+
+def test_a_correction_is_more_likely_real_among_likely_errors_and_less_among_many_unlikely_ones():
+    for swap in (False, True):
+        alone = confidence.in_track(np.array([0.4]), np.array([swap]))[0]
+        among_errors = confidence.in_track(np.array([0.4, 0.95, 0.95]), np.full(3, swap))[0]
+        among_doubts = confidence.in_track(np.r_[0.4, np.full(12, 0.03)], np.full(13, swap))[0]
+        assert among_doubts < alone < among_errors, swap
