@@ -6,7 +6,8 @@ each correction's confidence (``Track.trust``); a threshold then keeps the corre
 (the others stay as labelled: what fix mode does at that threshold, but for the light smoothing
 beside them, at most 3 % of size). Restored: a drawn-error keypoint back within 10 % of size of its
 clean label; damage: a good keypoint moved more than 5 % (as scripts/bench.py); moves: keypoints
-moved more than 10 %. The videos are the fixed split's (jarfix.research.benchmark.split).
+moved more than 10 % (all per keypoint; scripts/bench.py's restored counts rows). A last row per set runs fix
+mode with its default threshold, as a user does. The videos are the fixed split's (jarfix.research.benchmark.split).
 
     nice python scripts/bench_threshold.py --data ../shared/data --part validation --seeds 5,6,7 [--rate 0.05]
 """
@@ -40,10 +41,10 @@ def load(data: Path, name: str, part: str):
     return corruption.read_tracks(files, adapter)
 
 
-def keypoints(clean, given, sizes, records) -> dict:
-    """Per keypoint of every track, after fix mode with every correction applied: totals, and for the
-    corrected ones their confidence and what they would count."""
-    settings = dataclasses.replace(Settings(), apply_threshold=0.0)
+def keypoints(clean, given, sizes, records, settings: Settings | None = None) -> dict:
+    """Per keypoint of every track, after fix mode with ``settings`` (default: every correction applied):
+    totals, and for the corrected ones their confidence and what they would count."""
+    settings = settings or dataclasses.replace(Settings(), apply_threshold=0.0)
     work = []
     for t in given:
         w = copy.copy(t)
@@ -103,20 +104,23 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for name in args.sets.split(","):
         clean, sizes = load(args.data, name, args.part)
-        drawn = []
+        drawn, default = [], []
         for seed in map(int, args.seeds.split(",")):
             bad, records = corruption.corrupt_tracks(clean, seed=seed, sizes=sizes, rate=args.rate)
             drawn.append(keypoints(clean, bad, sizes, records))
+            default.append(keypoints(clean, bad, sizes, records, Settings()))
         published = [keypoints(clean, clean, sizes, None)]
         for label, runs in ((f"{args.rate:g}", drawn), ("none", published)):
-            for t in THRESHOLDS:
-                r = at_threshold(runs, t)
+            for t in THRESHOLDS + (("default",) if label != "none" else ()):
+                # "default": fix mode run with its own threshold (it applies only what it keeps)
+                r = at_threshold(default, 0.0) if t == "default" else at_threshold(runs, t)
                 cells = (f"{r['corrected_per_1000']:.2f}",) + (
                     (f"{r['restored_%']:.2f}", f"{r['damage_%']:.2f}", f"{r['moves_drawn_%']:.1f}")
                     if label != "none"
                     else ("", "", "")
                 )
-                print(f"| {name} | {label} | {t:g} | " + " | ".join(cells) + " |", flush=True)
+                shown = f"{t:g}" if t != "default" else f"{Settings().apply_threshold:g}, as run"
+                print(f"| {name} | {label} | {shown} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":
