@@ -382,9 +382,8 @@ def trust(
     key=None,
 ) -> np.ndarray:
     """(G, K) the confidence of each corrected keypoint (its run's :func:`probability` in its track's
-    context, :func:`in_track`; a swap's two
-    sides share the mean of theirs, so that they are applied or left together), NaN elsewhere.
-    ``key``: what RECORD's entries name the track by."""
+    context, :func:`in_track`; a swap's two sides share the mean of theirs, so that they are applied or
+    left together), NaN elsewhere. ``key``: what RECORD's entries name the track by."""
     out = np.full(mask.shape, np.nan)
     found = []
     for kind, changed in (("outlier", outliers), ("swap", swapped)):
