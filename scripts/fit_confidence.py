@@ -59,9 +59,9 @@ SETS = ("penn", "bonn-dense", "bonn-sparse", "mocap1", "mocap4")  # mocap<step>:
 
 
 def runs_of(tracks, records, settings, tag: str) -> list[tuple]:
-    """(kind, features, real-error share, samples, moved, moved real, real, tag, video, track, poses) of
-    every run of corrections fix mode makes (moved: samples it moves by more than 10 % of size; track:
-    the track's index in ``tracks``; poses: the track's labelled poses)."""
+    """(kind, features, real-error share, samples, moved, moved real, real, tag, video, track) of every
+    run of corrections fix mode makes (moved: samples it moves by more than 10 % of size; track: the
+    track's index in ``tracks``)."""
     work = []
     for t in tracks:
         w = copy.copy(t)
@@ -80,10 +80,9 @@ def runs_of(tracks, records, settings, tag: str) -> list[tuple]:
         if records is not None:
             bad[rows] = records[i].corrupted
         video = str(t.video).split("/")[0]  # a motion-capture trial's cameras are one video
-        poses = int(gmask.any(axis=1).sum())
         for (k, run), f in zip(runs, features):
             b, m = bad[run, k], moved[run, k]
-            out.append((kind == "swap", f, b.mean(), len(run), m.sum(), (m & b).sum(), b.sum(), tag, video, i, poses))
+            out.append((kind == "swap", f, b.mean(), len(run), m.sum(), (m & b).sum(), b.sum(), tag, video, i))
     return out
 
 
@@ -96,12 +95,14 @@ def penn_training(data: Path) -> list[Path]:
 
 def collect(data: Path) -> dict[str, np.ndarray]:
     # every correction is applied (threshold 0), so the shipped model's confidence changes nothing here;
-    # it is not evaluated, so that the runs can be collected for features it was not fitted on
-    shipped, confidence.probability = confidence.probability, lambda features, kind: np.ones(len(features))
+    # neither stage is evaluated, so that the runs can be collected for features it was not fitted on
+    shipped = confidence.probability, confidence.in_track
+    confidence.probability = lambda features, kind: np.ones(len(features))
+    confidence.in_track = lambda prob, swap, group=None: np.asarray(prob, float)
     try:
         return _collect(data)
     finally:
-        confidence.probability = shipped
+        confidence.probability, confidence.in_track = shipped
 
 
 def _collect(data: Path) -> dict[str, np.ndarray]:
@@ -125,7 +126,7 @@ def _collect(data: Path) -> dict[str, np.ndarray]:
             for rate in RATES:
                 bad, records = corruption.corrupt_tracks(tracks, seed=seed, sizes=sizes, rate=rate)
                 found += runs_of(bad, records, settings, f"{name}/r{rate}/s{seed}")
-    keys = ("swap", "x", "y", "n", "moved", "moved_bad", "nbad", "tag", "video", "track", "poses")
+    keys = ("swap", "x", "y", "n", "moved", "moved_bad", "nbad", "tag", "video", "track")
     return {k: np.array([r[i] for r in found]) for i, k in enumerate(keys)}
 
 
@@ -165,17 +166,11 @@ def logit(layers, x: np.ndarray) -> np.ndarray:
 
 
 def platt(z: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
-    """a, b of p = 1 / (1 + exp(-(a z + b))) by Newton's method: Platt's smoothed targets, weighted,
-    a small ridge."""
+    """a, b of p = 1 / (1 + exp(-(a z + b))): :func:`logistic` on Platt's smoothed targets, weighted."""
     pos, neg = w[y > 0.5].sum(), w[y <= 0.5].sum()
     t = np.where(y > 0.5, (pos + 1) / (pos + 2), 1 / (neg + 2))
-    ab = np.array([1.0, 0.0])
-    for _ in range(50):
-        p = 1 / (1 + np.exp(-np.clip(ab[0] * z + ab[1], -50, 50)))
-        s = p * (1 - p) * w
-        hess = np.array([[(s * z * z).sum(), (s * z).sum()], [(s * z).sum(), s.sum()]]) + 1e-3 * w.sum() * np.eye(2)
-        ab -= np.linalg.solve(hess, np.array([((p - t) * w * z).sum(), ((p - t) * w).sum()]))
-    return float(ab[0]), float(ab[1])
+    a, b = logistic(np.c_[z, np.ones(len(z))], t, w)
+    return float(a), float(b)
 
 
 def balance(runs, chosen) -> np.ndarray:

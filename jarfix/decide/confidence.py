@@ -385,17 +385,18 @@ def trust(
     context, :func:`in_track`; a swap's two sides share the mean of theirs, so that they are applied or
     left together), NaN elsewhere. ``key``: what RECORD's entries name the track by."""
     out = np.full(mask.shape, np.nan)
-    found = []
+    found, swap, prob = [], [], []  # every run of both kinds, whether a swap, its first stage's probability
     for kind, changed in (("outlier", outliers), ("swap", swapped)):
         if not changed.any():
             continue
         runs, features = run_features(xy, mask, fixed, changed, size, tree, pred, outliers | swapped)
         if RECORD is not None:
             RECORD.append((key, kind, runs, features, vector_length(fixed - xy) > MOVED * size))
-        found += [(kind == "swap", k, run, p) for (k, run), p in zip(runs, probability(features, kind))]
+        found += runs
+        swap += [kind == "swap"] * len(runs)
+        prob.append(probability(features, kind))
     if found:
-        swap, prob = np.array([f[0] for f in found]), np.array([f[3] for f in found])
-        for (_, k, run, _), p in zip(found, in_track(prob, swap)):
+        for (k, run), p in zip(found, in_track(np.concatenate(prob), np.array(swap))):
             out[run, k] = p
     if swapped.any():
         mirror = layout.mirror()
