@@ -8,13 +8,14 @@ the tuning motion-capture trials labelled as the precision benchmark does
 (jarfix.research.benchmark.precision.labelled_mocap: 30 fps, click noise of 1.5 and 2.5 % of the
 person's size, every frame and every 4th frame labelled, 2 cameras) with none, 1 and 5 errors per
 100 poses. Each run of corrections of a keypoint is a real error where most of its samples were
-corrupted. One small network per kind (outlier, swap; 2 hidden layers of tanh units, trained with
-torch on the runs of 4 videos in 5, weighted by their samples) is fitted on the runs' features,
-then calibrated (Platt) on the other videos' runs at 1 error per 100 poses, the realistic rate. A
-second stage per kind (a logistic regression on the first stage's logit and the other runs of the
-same track: confidence.track_context) is fitted on the first stage's out-of-fold probabilities and
-calibrated alike. The weights are written to jarfix/weights/confidence.npz (numpy inference at runtime: no torch),
-and the held-out videos' precision of moves and recall at each threshold are printed.
+corrupted. Gradient-boosted trees per kind (outlier, swap; jarfix.research.training.forest:
+scikit-learn, fitted on the runs of 4 videos in 5, weighted by their samples) are fitted on the runs'
+features, then calibrated (Platt) on the other videos' runs at 1 error per 100 poses, the realistic
+rate. A second stage per kind (a logistic regression on the first stage's logit and the other runs of
+the same track: confidence.track_context) is fitted on the first stage's out-of-fold probabilities and
+calibrated alike. The trees and coefficients are written to jarfix/weights/confidence.npz (numpy
+inference at runtime: no scikit-learn), and the held-out videos' precision of moves and recall at each
+threshold are printed.
 
     nice .venv/bin/python scripts/fit_confidence.py [--data ../shared/data] [--cache /tmp/runs.npz]
 
@@ -34,8 +35,10 @@ import numpy as np
 from jarfix import pipeline
 from jarfix.adapters import coco, posetrack
 from jarfix.decide import confidence
+from jarfix.numerics.forest import forest_logit
 from jarfix.numerics.trajectory import frame_grid
 from jarfix.research.benchmark import corruption, mocap, precision, split
+from jarfix.research.training import forest
 from jarfix.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,11 +49,8 @@ RATES = (0.01, 0.05)  # drawn errors per pose: realistic, and the recall benchma
 CALIBRATION_RATE = 0.01
 MOCAP_FRAMES = 1200  # of the 60 fps trials: 600 frames at the benchmark's 30 fps
 MOCAP_CAMERAS = 2
-HIDDEN = (32, 16)
-EPOCHS = 300
-DECAY = 1e-2  # Adam's weight decay
 BALANCE = True
-FOLDS = 5  # videos (by a hash of the name): the network trains on 4 folds and is calibrated on the 5th
+FOLDS = 5  # videos (by a hash of the name): the model is fitted on 4 folds and calibrated on the 5th
 THRESHOLDS = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
 GOAL = 0.90  # precision of moves at 1 error per 100 poses that the threshold rule asks of every set
 MARGIN = 0.01  # ... with a point to spare: a set of 15 videos moves by more than that on unseen videos
@@ -135,36 +135,6 @@ def folds(runs) -> np.ndarray:
     return np.array([zlib.crc32(str(v).encode()) % FOLDS for v in runs["video"]])
 
 
-def train(x: np.ndarray, y: np.ndarray, weight: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The (weights, bias) of each layer of a network of HIDDEN tanh units fitted by weighted
-    cross-entropy (Adam, full batch, a small weight decay)."""
-    import torch  # training only: fix mode evaluates the network in numpy
-
-    torch.manual_seed(seed)
-    torch.set_num_threads(1)
-    layers, width = [], x.shape[1]
-    for h in HIDDEN:
-        layers += [torch.nn.Linear(width, h), torch.nn.Tanh()]
-        width = h
-    net = torch.nn.Sequential(*layers, torch.nn.Linear(width, 1))
-    opt = torch.optim.Adam(net.parameters(), lr=1e-2, weight_decay=DECAY)
-    xt, yt, wt = (torch.tensor(a, dtype=torch.float32) for a in (x, y, weight / weight.mean()))
-    for _ in range(EPOCHS):
-        opt.zero_grad()
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(net(xt)[:, 0], yt, weight=wt)
-        loss.backward()
-        opt.step()
-    return [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in net if hasattr(m, "weight")]
-
-
-def logit(layers, x: np.ndarray) -> np.ndarray:
-    h = x
-    for i, (w, b) in enumerate(layers):
-        h = h @ w + b
-        h = np.tanh(h) if i < len(layers) - 1 else h
-    return h[:, 0]
-
-
 def platt(z: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
     """a, b of p = 1 / (1 + exp(-(a z + b))): :func:`logistic` on Platt's smoothed targets, weighted."""
     pos, neg = w[y > 0.5].sum(), w[y <= 0.5].sum()
@@ -191,7 +161,7 @@ def balance(runs, chosen) -> np.ndarray:
 
 
 def fit(runs, columns=None, seed: int = 0, fold: int = 0) -> tuple[dict, np.ndarray]:
-    """The model (confidence.model's arrays) trained on the folds but ``fold``, calibrated on it, and
+    """The model (confidence.model's arrays) fitted on the folds but ``fold``, calibrated on it, and
     every run's calibrated probability."""
     cols = np.arange(runs["x"].shape[1]) if columns is None else np.asarray(columns)
     out = {"features": np.array(confidence.FEATURES)[cols]}
@@ -203,16 +173,13 @@ def fit(runs, columns=None, seed: int = 0, fold: int = 0) -> tuple[dict, np.ndar
         x, y, n = runs["x"][:, cols], (runs["y"] >= 0.5).astype(float), runs["n"].astype(float)
         fitted = mine & ~test
         n = n * balance(runs, fitted) if BALANCE else n
-        mean, spread = x[fitted].mean(axis=0), x[fitted].std(axis=0) + 1e-9
-        layers = train((x[fitted] - mean) / spread, y[fitted], n[fitted], seed)
-        z = logit(layers, (x - mean) / spread)
+        trees = forest.export(forest.fit(x[fitted], y[fitted], n[fitted], seed))
+        z = forest_logit(x, trees)
         cal = mine & test & at_rate
         a, b = platt(z[cal], y[cal], n[cal])
         prob[mine] = 1 / (1 + np.exp(-np.clip(a * z[mine] + b, -50, 50)))
-        out.update({f"{kind}/mean": mean, f"{kind}/spread": spread, f"{kind}/layers": np.array(len(layers))})
-        out.update({f"{kind}/platt": np.array([a, b])})
-        for i, (w, bias) in enumerate(layers):
-            out[f"{kind}/w{i}"], out[f"{kind}/b{i}"] = w, bias
+        out.update({f"{kind}/trees/{k}": v for k, v in trees.items()})
+        out[f"{kind}/platt"] = np.array([a, b])
     return out, prob
 
 

@@ -268,37 +268,35 @@ def test_a_wrong_keypoint_held_over_8_labelled_frames_is_fixed_and_its_neighbour
     rows = slice(50, 58)
     drift = np.cumsum(np.full((8, 2), 0.01 * size), axis=0)  # the error drifts a little, as by hand
     t.keypoints[rows, 10, :2] += np.array([0.18 * size, -0.1 * size]) + drift
+    labelled = t.keypoints.copy()
     err, good = _refined_errors(t, c, size, rows, 10)
-    assert (err[rows, 10] < 0.1).all()
-    assert (t.reason[rows, 10] == OUTLIER).all()
+    # the default leaves it as labelled (confidence 0.47: an 8-frame run of 20 % of size on a walk is
+    # also what a fast limb does) and suggests the fix; with every correction applied it is fixed
+    assert (t.suggested_reason[rows, 10] == OUTLIER).all() and (t.xy[rows, 10] == labelled[rows, 10, :2]).all()
+    assert (np.linalg.norm(t.suggested[rows, 10] - c.xy[rows, 10], axis=-1) / size < 0.1).all()
     assert (err[good] <= 0.05).all()
+    t.keypoints[:] = labelled
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks([t], dataclasses.replace(pipeline.Settings(), apply_threshold=0.0))
+    err = np.linalg.norm(t.xy - c.xy, axis=-1) / size
+    assert (err[rows, 10] < 0.1).all() and (t.reason[rows, 10] == OUTLIER).all() and (err[good] <= 0.05).all()
 
 
-@pytest.mark.parametrize(
-    "pair, rows, applied",
-    [((15, 16), slice(0, 6), True), ((9, 10), slice(74, 80), False), ((15, 16), slice(72, 80), True)],
-)
-def test_a_swap_repeated_on_many_consecutive_frames_is_swapped_back(clean_and_corrupted, pair, rows, applied):
+@pytest.mark.parametrize("pair, rows", [((15, 16), slice(0, 6)), ((9, 10), slice(74, 80)), ((15, 16), slice(72, 80))])
+def test_a_swap_repeated_on_many_consecutive_frames_is_swapped_back(clean_and_corrupted, pair, rows):
     # left/right ankles over the first 6 frames, wrists over the last 6, ankles over the last 8:
     # a 13-frame running median cannot tell at a track's end or over a run longer than half of it;
-    # the jumps that begin and end the run give it away. The default applies the ankles; the wrists,
-    # which swing across each other and are bounded by one jump at the track's end, stay a suggestion
-    # (confidence 0.44, jarfix.decide.confidence)
+    # the jumps that begin and end the run give it away. The default applies all three, the wrists too,
+    # which swing across each other and are bounded by one jump at the track's end
     clean, bad, size = clean_and_corrupted
     c = clean.tracks[0]
-    for threshold in (0.0, pipeline.Settings().apply_threshold):
-        t = copy.deepcopy(bad.tracks[0])
-        t.keypoints[:] = c.keypoints
-        t.keypoints[rows, list(pair)] = c.keypoints[rows, list(pair[::-1])]
-        t.original = t.keypoints.copy()
-        pipeline.refine_tracks([t], dataclasses.replace(pipeline.Settings(), apply_threshold=threshold))
-        if threshold == 0.0 or applied:
-            assert (t.reason[rows][:, list(pair)] == SWAP).all()
-            assert (np.linalg.norm(t.xy[rows][:, list(pair)] - c.xy[rows][:, list(pair)], axis=-1) < 0.05 * size).all()
-        else:  # left as labelled, the swap back suggested
-            assert (t.suggested_reason[rows][:, list(pair)] == SWAP).all()
-            suggested = t.suggested[rows][:, list(pair)]
-            assert (np.linalg.norm(suggested - c.xy[rows][:, list(pair)], axis=-1) < 0.05 * size).all()
+    t = copy.deepcopy(bad.tracks[0])
+    t.keypoints[:] = c.keypoints
+    t.keypoints[rows, list(pair)] = c.keypoints[rows, list(pair[::-1])]
+    t.original = t.keypoints.copy()
+    pipeline.refine_tracks([t], pipeline.Settings())
+    assert (t.reason[rows][:, list(pair)] == SWAP).all()
+    assert (np.linalg.norm(t.xy[rows][:, list(pair)] - c.xy[rows][:, list(pair)], axis=-1) < 0.05 * size).all()
 
 
 @pytest.mark.parametrize("seed, group, at_end", [(5, [(7, 8), (9, 10)], True), (0, [(13, 14), (15, 16)], False)])

@@ -41,14 +41,14 @@ one keypoint's error, and fast motion continues what it was doing:
   both elbows and wrists of a spinning dancer keeps the forearms and tears the upper arms);
 - ``is_head`` ... ``is_ankle``: the keypoint's group, by its name (wrists and ankles move fastest).
 
-A small network per kind (outlier, swap: two layers of tanh units, fitted by
-scripts/fit_confidence.py on the training videos, calibrated at 1 error per 100 poses; the weights
-in jarfix/weights/confidence.npz, evaluated here in numpy) gives each run its probability of being a
-real error. A second stage (:func:`in_track`) weighs it with the other corrections proposed in the same
-track: several other likely errors say the track was labelled carelessly, many unlikely ones that it
-moves in ways the model does not know. That is the confidence of the correction. Fix mode applies
-the corrections at or above ``Settings.apply_threshold`` and keeps the others as suggestions
-(jarfix.decide.fix).
+Gradient-boosted trees per kind (outlier, swap: fitted by scripts/fit_confidence.py on the training
+videos, calibrated at 1 error per 100 poses; the trees in jarfix/weights/confidence.npz, evaluated here
+in numpy, jarfix.numerics.forest) give each run its probability of being a real error. A second stage
+(:func:`in_track`) weighs it with the other corrections proposed in the same track: several other likely
+errors say the track was labelled carelessly, many unlikely ones that it moves in ways the model does
+not know. The runs of one swapped limb share their mean (:func:`joined_swaps`). That is the confidence
+of the correction. Fix mode applies the corrections at or above ``Settings.apply_threshold`` and keeps
+the others as suggestions (jarfix.decide.fix).
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ from importlib import resources
 
 import numpy as np
 
+from jarfix.numerics.forest import forest_logit
 from jarfix.numerics.trajectory import vector_length
 from jarfix.tracks import Layout
 
@@ -382,8 +383,9 @@ def trust(
     key=None,
 ) -> np.ndarray:
     """(G, K) the confidence of each corrected keypoint (its run's :func:`probability` in its track's
-    context, :func:`in_track`; a swap's two sides share the mean of theirs, so that they are applied or
-    left together), NaN elsewhere. ``key``: what RECORD's entries name the track by."""
+    context, :func:`in_track`; the runs of one swapped limb, both sides, share the mean of theirs,
+    :func:`joined_swaps`, so that they are applied or left together), NaN elsewhere. ``key``: what
+    RECORD's entries name the track by."""
     out = np.full(mask.shape, np.nan)
     found, swap, prob = [], [], []  # every run of both kinds, whether a swap, its first stage's probability
     for kind, changed in (("outlier", outliers), ("swap", swapped)):
@@ -396,13 +398,41 @@ def trust(
         swap += [kind == "swap"] * len(runs)
         prob.append(probability(features, kind))
     if found:
-        for (k, run), p in zip(found, in_track(np.concatenate(prob), np.array(swap))):
-            out[run, k] = p
-    if swapped.any():
-        mirror = layout.mirror()
-        pair = swapped & swapped[:, mirror]
-        out = np.where(pair, (out + out[:, mirror]) / 2, out)
+        swap = np.array(swap)
+        p = joined_swaps(found, in_track(np.concatenate(prob), swap), swap, tree, layout.mirror())
+        for (k, run), q in zip(found, p):
+            out[run, k] = q
     return out
+
+
+def joined_swaps(runs, prob, swap, tree, mirror) -> np.ndarray:
+    """``prob`` (R,) with each group of swap runs that are one event given the group's mean: the runs of
+    a keypoint, its mirror and its skeleton neighbours that share a labelled sample (a lower leg swapped
+    is four runs: both knees and both ankles). Applied or left together, a swapped limb is never torn.
+    ``runs``: (keypoint, rows) per run; ``swap``: (R,) whether each is a swap; ``mirror``: Layout.mirror."""
+    prob = np.asarray(prob, float).copy()
+    idx = np.flatnonzero(swap)
+    if len(idx) < 2:
+        return prob
+    n = tree.num_keypoints
+    linked = np.eye(n, dtype=bool)
+    linked[np.arange(n), mirror[:n]] = True
+    for a, b in tree.limbs:
+        if a < n and b < n:
+            linked[a, b] = linked[b, a] = True
+    k = np.array([runs[i][0] for i in idx])
+    first = np.array([runs[i][1][0] for i in idx])
+    last = np.array([runs[i][1][-1] for i in idx])
+    adj = linked[k[:, None], k[None, :]] & (first[:, None] <= last[None, :]) & (first[None, :] <= last[:, None])
+    label = np.arange(len(idx))
+    while True:  # each run takes the least label it is linked to, until the groups settle (a few steps)
+        new = np.where(adj, label[None, :], len(idx)).min(axis=1)
+        if (new == label).all():
+            break
+        label = new
+    label = np.unique(label, return_inverse=True)[1].ravel()
+    prob[idx] = (np.bincount(label, weights=prob[idx]) / np.bincount(label))[label]
+    return prob
 
 
 def _mean(values: list) -> float:
@@ -411,14 +441,21 @@ def _mean(values: list) -> float:
 
 @functools.cache
 def model() -> dict[str, np.ndarray]:
-    """The shipped model (jarfix/weights/confidence.npz), per kind: the features' ``mean`` and ``spread``,
-    the layers ``w<i>``, ``b<i>`` (tanh between them) and the calibration ``platt`` (a, b); read once."""
+    """The shipped model (jarfix/weights/confidence.npz), per kind: the trees ``<kind>/trees/<array>``
+    (jarfix.numerics.forest.forest_logit), their calibration ``<kind>/platt`` (a, b) and the second stage's coefficients
+    ``<kind>/context`` (:func:`in_track`); read once."""
     with resources.as_file(resources.files("jarfix").joinpath("weights", MODEL_FILE)) as path:
         with np.load(path) as z:
             out = {k: z[k] for k in z.files}
     if tuple(str(f) for f in out["features"]) != FEATURES:
         raise ValueError(f"{MODEL_FILE}: fitted on other features than confidence.FEATURES (refit it)")
     return out
+
+
+@functools.cache
+def _trees(kind: str) -> dict[str, np.ndarray]:
+    prefix = f"{kind}/trees/"
+    return {k[len(prefix) :]: v for k, v in model().items() if k.startswith(prefix)}
 
 
 def track_context(prob: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
@@ -446,13 +483,7 @@ def in_track(prob: np.ndarray, swap: np.ndarray, group: np.ndarray | None = None
 
 def probability(features: np.ndarray, kind: str) -> np.ndarray:
     """(R,) the probability that each run of ``kind`` (``"outlier"`` or ``"swap"``) is a real error:
-    the model's output, calibrated at a realistic error rate."""
-    m = model()
-    h = (np.asarray(features, float) - m[f"{kind}/mean"]) / m[f"{kind}/spread"]
-    layers = int(m[f"{kind}/layers"])
-    for i in range(layers):
-        h = h @ m[f"{kind}/w{i}"] + m[f"{kind}/b{i}"]
-        if i < layers - 1:
-            h = np.tanh(h)
-    a, b = m[f"{kind}/platt"]
-    return 1.0 / (1.0 + np.exp(-np.clip(a * h[:, 0] + b, -LOGIT_CAP, LOGIT_CAP)))
+    the trees' output, calibrated at a realistic error rate."""
+    z = forest_logit(features, _trees(kind))
+    a, b = model()[f"{kind}/platt"]
+    return 1.0 / (1.0 + np.exp(-np.clip(a * z + b, -LOGIT_CAP, LOGIT_CAP)))

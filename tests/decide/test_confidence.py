@@ -242,3 +242,20 @@ def test_a_correction_is_more_likely_real_among_likely_errors_and_less_among_man
         among_errors = confidence.in_track(np.array([0.4, 0.95, 0.95]), np.full(3, swap))[0]
         among_doubts = confidence.in_track(np.r_[0.4, np.full(12, 0.03)], np.full(13, swap))[0]
         assert among_doubts < alone < among_errors, swap
+
+
+def test_the_runs_of_one_swapped_limb_share_one_probability_and_other_runs_keep_theirs():
+    from jarfix.tracks import Layout
+
+    names = ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle", "left_wrist")
+    layout = Layout(names, ((0, 1), (0, 2), (1, 3), (2, 4), (3, 5)))
+    tree = build_tree(layout, root="left_hip")
+    rows = np.arange(5, 9)
+    runs = [(2, rows), (3, rows), (4, rows[1:]), (5, rows[1:]), (6, rows), (2, np.arange(20, 22)), (0, rows)]
+    swap = np.array([True, True, True, True, True, True, False])
+    prob = np.array([0.9, 0.8, 0.3, 0.2, 0.1, 0.7, 0.6])
+    out = confidence.joined_swaps(runs, prob, swap, tree, layout.mirror())
+    # a lower leg swapped: both knees and both ankles over the same poses, one event
+    assert np.allclose(out[:4], 0.55)
+    # a wrist is no skeleton neighbour of a leg; the knee's later run shares no pose; an outlier stays apart
+    assert np.allclose(out[4:], prob[4:])
