@@ -259,3 +259,18 @@ def test_the_runs_of_one_swapped_limb_share_one_probability_and_other_runs_keep_
     assert np.allclose(out[:4], 0.55)
     # a wrist is no skeleton neighbour of a leg; the knee's later run shares no pose; an outlier stays apart
     assert np.allclose(out[4:], prob[4:])
+
+
+def test_a_lower_leg_swapped_is_applied_or_left_whole(tmp_path):
+    for rows in (slice(20, 23), slice(34, 36)):  # of the 46 rows of the example's first track
+        t = _example_tracks(tmp_path)[0]
+        names = list(t.layout.names)
+        leg = [names.index(n) for n in ("left_knee", "right_knee", "left_ankle", "right_ankle")]
+        t.keypoints[rows, leg] = t.keypoints[rows, [leg[1], leg[0], leg[3], leg[2]]]
+        t.original = t.keypoints.copy()
+        pipeline.refine_tracks([t], Settings())
+        assert np.isfinite(t.trust[rows][:, leg]).all(), rows  # all four proposed
+        # one confidence for the four, so both sides of the knee and the ankle go together
+        assert np.allclose(t.trust[rows][:, leg], t.trust[rows][:, leg][0, 0])
+        applied = t.reason[rows][:, leg] == SWAP
+        assert applied.all() or not applied.any()
