@@ -135,6 +135,10 @@ def folds(runs) -> np.ndarray:
     return np.array([zlib.crc32(str(v).encode()) % FOLDS for v in runs["video"]])
 
 
+def sigmoid(z: np.ndarray) -> np.ndarray:
+    return 1 / (1 + np.exp(-np.clip(z, -50, 50)))
+
+
 def platt(z: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
     """a, b of p = 1 / (1 + exp(-(a z + b))): :func:`logistic` on Platt's smoothed targets, weighted."""
     pos, neg = w[y > 0.5].sum(), w[y <= 0.5].sum()
@@ -174,10 +178,10 @@ def fit(runs, columns=None, seed: int = 0, fold: int = 0) -> tuple[dict, np.ndar
         fitted = mine & ~test
         n = n * balance(runs, fitted) if BALANCE else n
         trees = forest.export(forest.fit(x[fitted], y[fitted], n[fitted], seed))
-        z = forest_logit(x, trees)
-        cal = mine & test & at_rate
-        a, b = platt(z[cal], y[cal], n[cal])
-        prob[mine] = 1 / (1 + np.exp(-np.clip(a * z[mine] + b, -50, 50)))
+        z = forest_logit(x[mine], trees)
+        cal = (test & at_rate)[mine]
+        a, b = platt(z[cal], y[mine][cal], n[mine][cal])
+        prob[mine] = sigmoid(a * z + b)
         out.update({f"{kind}/trees/{k}": v for k, v in trees.items()})
         out[f"{kind}/platt"] = np.array([a, b])
     return out, prob
@@ -192,7 +196,7 @@ def logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
     """The coefficients of a weighted logistic regression of ``y`` on ``x`` (Newton's method, a small ridge)."""
     coef = np.zeros(x.shape[1])
     for _ in range(30):
-        p = 1 / (1 + np.exp(-np.clip(x @ coef, -50, 50)))
+        p = sigmoid(x @ coef)
         hess = x.T @ (x * (p * (1 - p) * w)[:, None]) + 1e-3 * w.sum() * np.eye(x.shape[1])
         coef -= np.linalg.solve(hess, x.T @ ((p - y) * w))
     return coef
@@ -216,7 +220,7 @@ def fit_context(runs, prob: np.ndarray, fold: int = 0) -> tuple[dict, np.ndarray
         a, b = platt(x[cal] @ coef, y[cal], w[cal])
         coef = a * coef + b * (np.arange(len(coef)) == len(coef) - 1)
         out[f"{kind}/context"] = coef
-        second[mine] = 1 / (1 + np.exp(-np.clip(x[mine] @ coef, -50, 50)))
+        second[mine] = sigmoid(x[mine] @ coef)
     return out, second
 
 

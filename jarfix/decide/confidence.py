@@ -442,8 +442,8 @@ def _mean(values: list) -> float:
 @functools.cache
 def model() -> dict[str, np.ndarray]:
     """The shipped model (jarfix/weights/confidence.npz), per kind: the trees ``<kind>/trees/<array>``
-    (jarfix.numerics.forest.forest_logit), their calibration ``<kind>/platt`` (a, b) and the second stage's coefficients
-    ``<kind>/context`` (:func:`in_track`); read once."""
+    (jarfix.numerics.forest.forest_logit), their calibration ``<kind>/platt`` (a, b) and the second
+    stage's coefficients ``<kind>/context`` (:func:`in_track`); read once."""
     with resources.as_file(resources.files("jarfix").joinpath("weights", MODEL_FILE)) as path:
         with np.load(path) as z:
             out = {k: z[k] for k in z.files}
